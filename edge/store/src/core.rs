@@ -1,0 +1,682 @@
+//! The in-memory model of the store: global events merged from sightings
+//! (Table 4.1 of the dissertation), their tag index, and the queries.
+//!
+//! Pure and deterministic: the same inputs in the same order give the same
+//! state, which is how the store rebuilds itself from its durable log.
+
+use std::collections::{BTreeSet, HashMap, HashSet};
+use std::ops::Bound;
+
+use homeseek_keyexprs::{
+    EdgeFeedback, EventKind, Feedback, Id, Location, ObjectEvent, Sighting, Source, Tag, TagScore,
+    Verdict,
+};
+
+/// Merge parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MergeConfig {
+    /// Sightings from different nodes merge when their stamps differ by at most this.
+    pub window_ns: u64,
+    /// ... and their positions, where both are given, lie within this distance.
+    pub radius_m: f64,
+}
+
+impl Default for MergeConfig {
+    fn default() -> Self {
+        Self {
+            window_ns: 5_000_000_000,
+            radius_m: 0.3,
+        }
+    }
+}
+
+/// One node's sighting, as merged into a global event.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Member {
+    /// Reporting node.
+    pub node: Id,
+    /// The node's id.
+    pub local_id: u64,
+    /// Node clock, UNIX ns.
+    pub stamp_ns: u64,
+    /// Home frame, metres.
+    pub position_m: Option<[f64; 3]>,
+    /// Recognised tags.
+    pub tags: Vec<TagScore>,
+    /// The store's HLC reception time, UNIX ns.
+    pub received_ns: u64,
+    /// For a taken event: the placement it undoes.
+    pub placed_local_id: Option<u64>,
+}
+
+/// A global event: one or more sightings of the same thing happening.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Global {
+    /// The store's id, from 1, never reused.
+    pub id: u64,
+    /// Placed or taken.
+    pub kind: EventKind,
+    /// Tracking or search (of the first sighting).
+    pub source: Source,
+    /// The sightings.
+    pub members: Vec<Member>,
+    /// Mean of the members' stamps.
+    pub stamp_ns: u64,
+    /// Mean of the members' known positions.
+    pub position_m: Option<[f64; 3]>,
+    /// Intersection of the members' tags.
+    pub tags: BTreeSet<Tag>,
+    /// Hard labels from the user.
+    pub labels: BTreeSet<Tag>,
+    /// Tags for which the user marked this event invalid.
+    pub invalid: BTreeSet<Tag>,
+    /// Tags for which the user confirmed this event.
+    pub confirmed: BTreeSet<Tag>,
+    /// Stamp of the `taken` event that retired this placement.
+    pub retired_ns: Option<u64>,
+}
+
+impl Global {
+    /// The tags this event answers for: its merged tags and the user's labels.
+    pub fn answer_tags(&self) -> impl Iterator<Item = &Tag> {
+        self.tags.union(&self.labels)
+    }
+
+    fn carries(&self, tag: &Tag) -> bool {
+        self.tags.contains(tag) || self.labels.contains(tag)
+    }
+
+    /// Builds the Location message of this event for `tag`.
+    pub fn location(&self, tag: &Tag) -> Location {
+        let mut tags: Vec<Tag> = self.answer_tags().cloned().collect();
+        tags.sort();
+        Location {
+            tag: tag.clone(),
+            event_id: self.id,
+            stamp_ns: self.stamp_ns,
+            position_m: self.position_m,
+            tags,
+            sightings: self
+                .members
+                .iter()
+                .map(|m| Sighting {
+                    node: m.node.clone(),
+                    local_id: m.local_id,
+                })
+                .collect(),
+            source: self.source,
+            kind: self.kind,
+            received_ns: self
+                .members
+                .iter()
+                .map(|m| m.received_ns)
+                .min()
+                .unwrap_or(0),
+            confirmed: self.confirmed.contains(tag),
+            invalid: self.invalid.contains(tag),
+            retired_ns: self.retired_ns,
+        }
+    }
+
+    fn answerable(&self, tag: &Tag) -> bool {
+        self.kind == EventKind::Placed && self.retired_ns.is_none() && !self.invalid.contains(tag)
+    }
+
+    fn recompute(&mut self) {
+        let n = self.members.len() as u128;
+        let sum: u128 = self.members.iter().map(|m| u128::from(m.stamp_ns)).sum();
+        self.stamp_ns = u64::try_from(sum / n.max(1)).unwrap_or(u64::MAX);
+        let known: Vec<[f64; 3]> = self.members.iter().filter_map(|m| m.position_m).collect();
+        self.position_m = if known.is_empty() {
+            None
+        } else {
+            let k = known.len() as f64;
+            let mut p = [0.0; 3];
+            for q in &known {
+                for i in 0..3 {
+                    p[i] += q[i] / k;
+                }
+            }
+            Some(p)
+        };
+        let mut tags: Option<BTreeSet<Tag>> = None;
+        for m in &self.members {
+            let mine: BTreeSet<Tag> = m.tags.iter().map(|t| t.tag.clone()).collect();
+            tags = Some(match tags {
+                None => mine,
+                Some(acc) => acc.intersection(&mine).cloned().collect(),
+            });
+        }
+        self.tags = tags.unwrap_or_default();
+    }
+}
+
+/// What applying a sighting did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Applied {
+    /// `(node, local_id)` was already known: nothing changed.
+    Duplicate,
+    /// A new global event with this id.
+    New(u64),
+    /// Joined the existing global event with this id.
+    Merged(u64),
+}
+
+/// Why a query found nothing.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Miss {
+    /// The tag was never seen.
+    UnknownTag,
+    /// Nothing carrying the tag in the time frame.
+    NoneInFrame,
+    /// Every candidate is invalid or retired.
+    NoLocation {
+        /// The stamp of the newest retirement, if the object was taken away.
+        taken_ns: Option<u64>,
+        /// How many candidates the user marked invalid.
+        invalid: usize,
+    },
+}
+
+/// Bounds on the `(stamp_ns, event_id)` index.
+type StampRange = (Bound<(u64, u64)>, Bound<(u64, u64)>);
+
+/// A half-open time frame on event stamps: `after` inclusive, `before` exclusive.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Frame {
+    /// Inclusive lower bound, UNIX ns.
+    pub after_ns: Option<u64>,
+    /// Exclusive upper bound, UNIX ns.
+    pub before_ns: Option<u64>,
+}
+
+impl Frame {
+    fn range(&self) -> StampRange {
+        let lo = match self.after_ns {
+            Some(a) => Bound::Included((a, 0)),
+            None => Bound::Unbounded,
+        };
+        let hi = match self.before_ns {
+            Some(b) => Bound::Excluded((b, 0)),
+            None => Bound::Unbounded,
+        };
+        (lo, hi)
+    }
+}
+
+/// Why feedback was refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum FeedbackError {
+    /// Neither the sighting nor the event id is known here.
+    #[error("no event has sighting ({node}, {local_id}) or id {event_id}")]
+    UnknownEvent {
+        /// Sighting node.
+        node: Id,
+        /// Sighting local id.
+        local_id: u64,
+        /// Event id given.
+        event_id: u64,
+    },
+    /// The other event of a pair is not known.
+    #[error("the other event ({0}) is not known")]
+    UnknownOther(String),
+    /// A pair names one event twice.
+    #[error("`same`/`different` needs two distinct events; both resolve to event {0}")]
+    SameEvent(u64),
+    /// The event does not carry the tag of the key.
+    #[error("event {event_id} does not carry tag `{tag}`")]
+    TagNotOnEvent {
+        /// The event.
+        event_id: u64,
+        /// The tag of the key.
+        tag: Tag,
+    },
+}
+
+/// Feedback resolved against this store, ready to apply.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ResolvedFeedback {
+    /// The tag of the key.
+    pub tag: Tag,
+    /// The feedback, with `stamp_ns` filled in.
+    pub feedback: Feedback,
+    /// The event it is about.
+    pub event_id: u64,
+    /// The other event of a pair.
+    pub other_event_id: Option<u64>,
+    /// Exactly this feedback was already applied.
+    pub duplicate: bool,
+    /// What to forward to which node.
+    pub forwards: Vec<(Id, EdgeFeedback)>,
+}
+
+type FeedbackKey = (Id, u64, Tag, &'static str, Option<Tag>, Option<u64>, u64);
+
+/// The store's state.
+#[derive(Debug, Default)]
+pub struct Core {
+    cfg: MergeConfig,
+    globals: Vec<Global>,
+    by_sighting: HashMap<(Id, u64), u64>,
+    by_tag: HashMap<Tag, BTreeSet<(u64, u64)>>,
+    merges: u64,
+    feedback_seen: HashSet<FeedbackKey>,
+    pairs: Vec<(u64, u64, bool)>,
+}
+
+impl Core {
+    /// An empty store.
+    pub fn new(cfg: MergeConfig) -> Self {
+        Self {
+            cfg,
+            ..Self::default()
+        }
+    }
+
+    /// Sightings stored.
+    pub fn sighting_count(&self) -> usize {
+        self.by_sighting.len()
+    }
+    /// Global events.
+    pub fn event_count(&self) -> usize {
+        self.globals.len()
+    }
+    /// Distinct tags.
+    pub fn tag_count(&self) -> usize {
+        self.by_tag.len()
+    }
+    /// Sightings that joined an existing event.
+    pub fn merge_count(&self) -> u64 {
+        self.merges
+    }
+    /// Feedback applied.
+    pub fn feedback_count(&self) -> usize {
+        self.feedback_seen.len()
+    }
+    /// User pairs `(a, b, same)`.
+    pub fn pairs(&self) -> &[(u64, u64, bool)] {
+        &self.pairs
+    }
+    /// A global event by id.
+    pub fn event(&self, id: u64) -> Option<&Global> {
+        id.checked_sub(1)
+            .and_then(|i| self.globals.get(usize::try_from(i).ok()?))
+    }
+    fn event_mut(&mut self, id: u64) -> Option<&mut Global> {
+        let i = usize::try_from(id.checked_sub(1)?).ok()?;
+        self.globals.get_mut(i)
+    }
+    /// Whether `(node, local_id)` is stored.
+    pub fn knows(&self, node: &Id, local_id: u64) -> bool {
+        self.by_sighting.contains_key(&(node.clone(), local_id))
+    }
+    /// The event holding a sighting.
+    pub fn event_of(&self, s: &Sighting) -> Option<u64> {
+        self.by_sighting.get(&(s.node.clone(), s.local_id)).copied()
+    }
+    /// Every known tag, sorted.
+    pub fn tags(&self) -> Vec<&Tag> {
+        let mut v: Vec<&Tag> = self.by_tag.keys().collect();
+        v.sort();
+        v
+    }
+
+    fn index(&mut self, id: u64) {
+        let Some(g) = self.event(id) else { return };
+        let stamp = g.stamp_ns;
+        let tags: Vec<Tag> = g.answer_tags().cloned().collect();
+        for t in tags {
+            self.by_tag.entry(t).or_default().insert((stamp, id));
+        }
+    }
+
+    fn unindex(&mut self, id: u64) {
+        let Some(g) = self.event(id) else { return };
+        let stamp = g.stamp_ns;
+        let tags: Vec<Tag> = g.answer_tags().cloned().collect();
+        for t in tags {
+            if let Some(set) = self.by_tag.get_mut(&t) {
+                set.remove(&(stamp, id));
+                if set.is_empty() {
+                    self.by_tag.remove(&t);
+                }
+            }
+        }
+    }
+
+    fn compatible(&self, g: &Global, e: &ObjectEvent) -> bool {
+        if g.kind != e.kind {
+            return false;
+        }
+        if !e.tags.iter().any(|t| g.tags.contains(&t.tag)) {
+            return false;
+        }
+        g.members.iter().all(|m| {
+            m.node != e.node
+                && m.stamp_ns.abs_diff(e.stamp_ns) <= self.cfg.window_ns
+                && match (m.position_m, e.position_m) {
+                    (Some(a), Some(b)) => distance(a, b) <= self.cfg.radius_m,
+                    _ => true,
+                }
+        })
+    }
+
+    /// Applies one validated sighting received at `received_ns`.
+    pub fn apply_event(&mut self, e: &ObjectEvent, received_ns: u64) -> Applied {
+        if self.knows(&e.node, e.local_id) {
+            return Applied::Duplicate;
+        }
+        let lo = e.stamp_ns.saturating_sub(self.cfg.window_ns);
+        let hi = e.stamp_ns.saturating_add(self.cfg.window_ns);
+        let mut best: Option<(u64, u64)> = None;
+        for ts in &e.tags {
+            let Some(set) = self.by_tag.get(&ts.tag) else {
+                continue;
+            };
+            for &(stamp, id) in set.range((lo, 0)..=(hi, u64::MAX)) {
+                let Some(g) = self.event(id) else { continue };
+                if !self.compatible(g, e) {
+                    continue;
+                }
+                let key = (stamp.abs_diff(e.stamp_ns), id);
+                if best.is_none_or(|b| key < b) {
+                    best = Some(key);
+                }
+            }
+        }
+        let member = Member {
+            node: e.node.clone(),
+            local_id: e.local_id,
+            stamp_ns: e.stamp_ns,
+            position_m: e.position_m,
+            tags: e.tags.clone(),
+            received_ns,
+            placed_local_id: e.placed_local_id,
+        };
+        let applied = if let Some((_, id)) = best {
+            self.unindex(id);
+            if let Some(g) = self.event_mut(id) {
+                g.members.push(member);
+                g.recompute();
+            }
+            self.index(id);
+            self.merges += 1;
+            Applied::Merged(id)
+        } else {
+            let id = self.globals.len() as u64 + 1;
+            let mut g = Global {
+                id,
+                kind: e.kind,
+                source: e.source,
+                members: vec![member],
+                stamp_ns: e.stamp_ns,
+                position_m: e.position_m,
+                tags: BTreeSet::new(),
+                labels: BTreeSet::new(),
+                invalid: BTreeSet::new(),
+                confirmed: BTreeSet::new(),
+                retired_ns: None,
+            };
+            g.recompute();
+            self.globals.push(g);
+            self.index(id);
+            Applied::New(id)
+        };
+        self.by_sighting
+            .insert((e.node.clone(), e.local_id), applied_id(applied));
+        if e.kind == EventKind::Taken {
+            self.retire_for(e);
+        }
+        applied
+    }
+
+    /// A `taken` sighting retires the object's current location: the placement
+    /// it names, or else, per tag, the newest answerable placement at or before
+    /// it (at the same place where both positions are known).
+    fn retire_for(&mut self, e: &ObjectEvent) {
+        let mut targets = Vec::new();
+        if let Some(placed) = e.placed_local_id {
+            if let Some(&id) = self.by_sighting.get(&(e.node.clone(), placed)) {
+                targets.push(id);
+            }
+        }
+        if targets.is_empty() {
+            for ts in &e.tags {
+                let Some(set) = self.by_tag.get(&ts.tag) else {
+                    continue;
+                };
+                let found = set
+                    .range(..=(e.stamp_ns, u64::MAX))
+                    .rev()
+                    .find_map(|&(_, id)| {
+                        let g = self.event(id)?;
+                        let here = match (g.position_m, e.position_m) {
+                            (Some(a), Some(b)) => distance(a, b) <= self.cfg.radius_m,
+                            _ => true,
+                        };
+                        (g.answerable(&ts.tag) && here).then_some(id)
+                    });
+                targets.extend(found);
+            }
+        }
+        for id in targets {
+            if let Some(g) = self.event_mut(id) {
+                if g.kind == EventKind::Placed && g.retired_ns.is_none() {
+                    g.retired_ns = Some(e.stamp_ns);
+                }
+            }
+        }
+    }
+
+    /// The newest answerable event carrying `tag` in `frame`.
+    pub fn latest(&self, tag: &Tag, frame: Frame) -> Result<&Global, Miss> {
+        let set = self.by_tag.get(tag).ok_or(Miss::UnknownTag)?;
+        let mut seen = false;
+        let mut taken_ns = None;
+        let mut invalid = 0;
+        for &(_, id) in set.range(frame.range()).rev() {
+            let Some(g) = self.event(id) else { continue };
+            seen = true;
+            if g.answerable(tag) {
+                return Ok(g);
+            }
+            if g.invalid.contains(tag) {
+                invalid += 1;
+            } else if g.kind == EventKind::Taken && taken_ns.is_none() {
+                taken_ns = Some(g.stamp_ns);
+            }
+        }
+        if seen {
+            Err(Miss::NoLocation { taken_ns, invalid })
+        } else {
+            Err(Miss::NoneInFrame)
+        }
+    }
+
+    /// Events carrying `tag` in `frame`, newest first, at most `limit`; and
+    /// whether more matched.
+    pub fn history(
+        &self,
+        tag: &Tag,
+        frame: Frame,
+        limit: usize,
+        include_invalid: bool,
+    ) -> Result<(Vec<&Global>, bool), Miss> {
+        let set = self.by_tag.get(tag).ok_or(Miss::UnknownTag)?;
+        let mut out = Vec::new();
+        let mut more = false;
+        for &(_, id) in set.range(frame.range()).rev() {
+            let Some(g) = self.event(id) else { continue };
+            if !include_invalid && g.invalid.contains(tag) {
+                continue;
+            }
+            if out.len() == limit {
+                more = true;
+                break;
+            }
+            out.push(g);
+        }
+        Ok((out, more))
+    }
+
+    /// Checks feedback against this store and works out what to forward.
+    pub fn resolve_feedback(
+        &self,
+        tag: &Tag,
+        mut fb: Feedback,
+        received_ns: u64,
+    ) -> Result<ResolvedFeedback, FeedbackError> {
+        let stamp_ns = *fb.stamp_ns.get_or_insert(received_ns);
+        let event_id = self
+            .event_of(&fb.sighting)
+            .or_else(|| self.event(fb.event_id).map(|g| g.id))
+            .ok_or_else(|| FeedbackError::UnknownEvent {
+                node: fb.sighting.node.clone(),
+                local_id: fb.sighting.local_id,
+                event_id: fb.event_id,
+            })?;
+        let Some(g) = self.event(event_id) else {
+            return Err(FeedbackError::UnknownOther(event_id.to_string()));
+        };
+        if !g.carries(tag) && fb.verdict != Verdict::Label {
+            return Err(FeedbackError::TagNotOnEvent {
+                event_id,
+                tag: tag.clone(),
+            });
+        }
+        let other_event_id = if fb.verdict.is_pair() {
+            let other = fb
+                .other_sighting
+                .as_ref()
+                .and_then(|s| self.event_of(s))
+                .or_else(|| {
+                    fb.other_event_id
+                        .and_then(|id| self.event(id).map(|g| g.id))
+                })
+                .ok_or_else(|| {
+                    FeedbackError::UnknownOther(match (&fb.other_sighting, fb.other_event_id) {
+                        (Some(s), _) => format!("sighting ({}, {})", s.node, s.local_id),
+                        (None, Some(id)) => format!("event id {id}"),
+                        (None, None) => "none given".into(),
+                    })
+                })?;
+            if other == event_id {
+                return Err(FeedbackError::SameEvent(event_id));
+            }
+            Some(other)
+        } else {
+            None
+        };
+        let key: FeedbackKey = (
+            fb.sighting.node.clone(),
+            fb.sighting.local_id,
+            tag.clone(),
+            fb.verdict.as_str(),
+            fb.label.clone(),
+            other_event_id,
+            stamp_ns,
+        );
+        let duplicate = self.feedback_seen.contains(&key);
+        let other_sightings: Vec<Sighting> = other_event_id
+            .and_then(|id| self.event(id))
+            .map(|o| o.location(tag).sightings)
+            .unwrap_or_default();
+        let mut forwards: Vec<(Id, EdgeFeedback)> = Vec::new();
+        if !duplicate {
+            let mut nodes: Vec<&Id> = g.members.iter().map(|m| &m.node).collect();
+            nodes.sort();
+            nodes.dedup();
+            for node in nodes {
+                forwards.push((
+                    node.clone(),
+                    EdgeFeedback {
+                        tag: tag.clone(),
+                        event_id,
+                        local_ids: g
+                            .members
+                            .iter()
+                            .filter(|m| &m.node == node)
+                            .map(|m| m.local_id)
+                            .collect(),
+                        verdict: fb.verdict,
+                        label: fb.label.clone(),
+                        other_event_id,
+                        other_sightings: other_sightings.clone(),
+                        stamp_ns,
+                    },
+                ));
+            }
+        }
+        fb.event_id = event_id;
+        if let Some(o) = other_event_id {
+            fb.other_event_id = Some(o);
+        }
+        Ok(ResolvedFeedback {
+            tag: tag.clone(),
+            feedback: fb,
+            event_id,
+            other_event_id,
+            duplicate,
+            forwards,
+        })
+    }
+
+    /// Applies resolved feedback (a duplicate changes nothing).
+    pub fn apply_feedback(&mut self, r: &ResolvedFeedback) {
+        if r.duplicate {
+            return;
+        }
+        let fb = &r.feedback;
+        self.feedback_seen.insert((
+            fb.sighting.node.clone(),
+            fb.sighting.local_id,
+            r.tag.clone(),
+            fb.verdict.as_str(),
+            fb.label.clone(),
+            r.other_event_id,
+            fb.stamp_ns.unwrap_or(0),
+        ));
+        let id = r.event_id;
+        match fb.verdict {
+            Verdict::Invalid => {
+                if let Some(g) = self.event_mut(id) {
+                    g.invalid.insert(r.tag.clone());
+                    g.confirmed.remove(&r.tag);
+                }
+            }
+            Verdict::Valid => {
+                if let Some(g) = self.event_mut(id) {
+                    g.confirmed.insert(r.tag.clone());
+                    g.invalid.remove(&r.tag);
+                }
+            }
+            Verdict::Label => {
+                if let Some(label) = &fb.label {
+                    self.unindex(id);
+                    if let Some(g) = self.event_mut(id) {
+                        g.labels.insert(label.clone());
+                        g.confirmed.insert(label.clone());
+                        g.invalid.remove(label);
+                    }
+                    self.index(id);
+                }
+            }
+            Verdict::Same | Verdict::Different => {
+                if let Some(other) = r.other_event_id {
+                    self.pairs.push((id, other, fb.verdict == Verdict::Same));
+                }
+            }
+        }
+    }
+}
+
+fn applied_id(a: Applied) -> u64 {
+    match a {
+        Applied::New(id) | Applied::Merged(id) => id,
+        Applied::Duplicate => 0,
+    }
+}
+
+fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}

@@ -1,0 +1,196 @@
+//! Query parameters of the store's queryables, parsed and validated.
+//!
+//! Selectors carry parameters the zenoh way (`?after=…;before=…;limit=…`).
+//! Parameters whose names start with `_` are zenoh's own and are ignored;
+//! any other unknown parameter is an error, so a typo is not silently
+//! answered as if it were absent.
+
+use thiserror::Error;
+
+use crate::core::Frame;
+
+/// Default `limit` of a history query.
+pub const DEFAULT_HISTORY_LIMIT: usize = 20;
+/// Largest `limit` of a history query.
+pub const MAX_HISTORY_LIMIT: usize = 1000;
+
+/// A malformed parameter.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("parameter `{param}`: {reason}")]
+pub struct ParamError {
+    /// Its name.
+    pub param: String,
+    /// What was wrong.
+    pub reason: String,
+}
+
+fn bad(param: &str, reason: impl Into<String>) -> ParamError {
+    ParamError {
+        param: param.to_owned(),
+        reason: reason.into(),
+    }
+}
+
+/// Parameters of `objects/<tag>` and `objects/*`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LatestParams {
+    /// The time frame.
+    pub frame: Frame,
+}
+
+/// Parameters of `objects/<tag>/history`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HistoryParams {
+    /// The time frame.
+    pub frame: Frame,
+    /// At most this many events (1–1000).
+    pub limit: usize,
+    /// Include events the user marked invalid.
+    pub include_invalid: bool,
+}
+
+fn ns(param: &str, v: &str) -> Result<u64, ParamError> {
+    if v.is_empty() || !v.bytes().all(|b| b.is_ascii_digit()) {
+        return Err(bad(param, format!("`{v}` is not UNIX time in nanoseconds")));
+    }
+    v.parse()
+        .map_err(|_| bad(param, format!("`{v}` does not fit in u64 nanoseconds")))
+}
+
+fn boolean(param: &str, v: &str) -> Result<bool, ParamError> {
+    match v {
+        "" | "true" | "1" | "yes" => Ok(true),
+        "false" | "0" | "no" => Ok(false),
+        _ => Err(bad(
+            param,
+            format!("`{v}` is not a boolean (true or false)"),
+        )),
+    }
+}
+
+fn parse<'a>(
+    pairs: impl IntoIterator<Item = (&'a str, &'a str)>,
+    allowed: &[&str],
+    mut each: impl FnMut(&str, &str) -> Result<(), ParamError>,
+) -> Result<Frame, ParamError> {
+    let mut frame = Frame::default();
+    let mut seen: Vec<&str> = Vec::new();
+    for (k, v) in pairs {
+        if k.starts_with('_') || k.is_empty() {
+            continue;
+        }
+        if seen.contains(&k) {
+            return Err(bad(k, "is given twice"));
+        }
+        seen.push(k);
+        match k {
+            "after" => frame.after_ns = Some(ns(k, v)?),
+            "before" => frame.before_ns = Some(ns(k, v)?),
+            _ if allowed.contains(&k) => each(k, v)?,
+            _ => {
+                let mut known = vec!["after", "before"];
+                known.extend_from_slice(allowed);
+                return Err(bad(
+                    k,
+                    format!("is not a parameter here (known: {})", known.join(", ")),
+                ));
+            }
+        }
+    }
+    if let (Some(a), Some(b)) = (frame.after_ns, frame.before_ns) {
+        if a >= b {
+            return Err(bad("before", format!("{b} is not after `after` ({a})")));
+        }
+    }
+    Ok(frame)
+}
+
+impl LatestParams {
+    /// Parses `after` and `before`.
+    pub fn parse<'a>(
+        pairs: impl IntoIterator<Item = (&'a str, &'a str)>,
+    ) -> Result<Self, ParamError> {
+        Ok(Self {
+            frame: parse(pairs, &[], |_, _| Ok(()))?,
+        })
+    }
+}
+
+impl HistoryParams {
+    /// Parses `after`, `before`, `limit` and `include_invalid`.
+    pub fn parse<'a>(
+        pairs: impl IntoIterator<Item = (&'a str, &'a str)>,
+    ) -> Result<Self, ParamError> {
+        let mut limit = DEFAULT_HISTORY_LIMIT;
+        let mut include_invalid = false;
+        let frame = parse(pairs, &["limit", "include_invalid"], |k, v| {
+            match k {
+                "limit" => {
+                    limit = v
+                        .parse::<usize>()
+                        .ok()
+                        .filter(|n| (1..=MAX_HISTORY_LIMIT).contains(n))
+                        .ok_or_else(|| {
+                            bad(
+                                k,
+                                format!(
+                                    "`{v}` is not a whole number from 1 to {MAX_HISTORY_LIMIT}"
+                                ),
+                            )
+                        })?
+                }
+                _ => include_invalid = boolean(k, v)?,
+            }
+            Ok(())
+        })?;
+        Ok(Self {
+            frame,
+            limit,
+            include_invalid,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn history_defaults_and_values() {
+        let p = HistoryParams::parse([]).unwrap();
+        assert_eq!(p.limit, 20);
+        assert!(!p.include_invalid);
+        let p = HistoryParams::parse([("after", "10"), ("limit", "5"), ("include_invalid", "")])
+            .unwrap();
+        assert_eq!(p.frame.after_ns, Some(10));
+        assert_eq!(p.limit, 5);
+        assert!(p.include_invalid);
+    }
+
+    #[test]
+    fn malformed_parameters_name_themselves() {
+        for (pairs, param) in [
+            (vec![("limit", "0")], "limit"),
+            (vec![("limit", "1001")], "limit"),
+            (vec![("limit", "ten")], "limit"),
+            (vec![("after", "-5")], "after"),
+            (vec![("before", "1e9")], "before"),
+            (vec![("after", "9"), ("before", "9")], "before"),
+            (vec![("include_invalid", "maybe")], "include_invalid"),
+            (vec![("colour", "red")], "colour"),
+            (vec![("after", "1"), ("after", "2")], "after"),
+        ] {
+            let e = HistoryParams::parse(pairs.clone()).unwrap_err();
+            assert_eq!(e.param, param, "{pairs:?}");
+        }
+        assert_eq!(
+            LatestParams::parse([("limit", "3")]).unwrap_err().param,
+            "limit"
+        );
+    }
+
+    #[test]
+    fn zenoh_reserved_parameters_are_ignored() {
+        assert!(LatestParams::parse([("_time", "[now(-1h)..]")]).is_ok());
+    }
+}

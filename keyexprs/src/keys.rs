@@ -1,0 +1,354 @@
+//! Key expressions: each key of the homeseek space is declared once here, and
+//! that one declaration both formats and parses it.
+//!
+//! A declaration is a pattern such as `homeseek/{home}/objects/{tag}` plus a
+//! typed field per `{placeholder}`. `Display` writes the key; `parse` reads a
+//! concrete key back into its fields, validating each. Nothing outside this
+//! module assembles key strings by hand.
+
+use std::fmt;
+
+use thiserror::Error;
+
+use crate::ids::{Id, IdError, Tag};
+
+/// A key that did not match its declaration.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum KeyError {
+    /// The key does not have the declared shape.
+    #[error("key `{key}` does not match `{pattern}`")]
+    Shape {
+        /// The key that was given.
+        key: String,
+        /// The declared pattern.
+        pattern: &'static str,
+    },
+    /// A chunk had the right place but an invalid value.
+    #[error("key `{key}`: {field}: {source}")]
+    Chunk {
+        /// The key that was given.
+        key: String,
+        /// The placeholder name.
+        field: &'static str,
+        /// What was wrong with it.
+        source: IdError,
+    },
+}
+
+/// A value that can stand in one chunk of a key.
+pub trait KeyChunk: Sized {
+    /// Parses the chunk.
+    fn from_chunk(chunk: &str) -> Result<Self, IdError>;
+    /// Writes the chunk.
+    fn write_chunk(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result;
+}
+
+impl KeyChunk for Id {
+    fn from_chunk(chunk: &str) -> Result<Self, IdError> {
+        Id::new(chunk)
+    }
+    fn write_chunk(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl KeyChunk for Tag {
+    fn from_chunk(chunk: &str) -> Result<Self, IdError> {
+        Tag::new(chunk)
+    }
+    fn write_chunk(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl KeyChunk for u64 {
+    fn from_chunk(chunk: &str) -> Result<Self, IdError> {
+        if chunk.is_empty() || !chunk.bytes().all(|b| b.is_ascii_digit()) {
+            return Err(IdError::NotNumber(chunk.to_owned()));
+        }
+        chunk
+            .parse()
+            .map_err(|_| IdError::NotNumber(chunk.to_owned()))
+    }
+    fn write_chunk(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{self}")
+    }
+}
+
+/// Splits `key` along `pattern`, returning the chunks that stand where the
+/// pattern has `{placeholders}`, in order.
+#[doc(hidden)]
+pub fn capture<'k>(pattern: &'static str, key: &'k str) -> Result<Vec<&'k str>, KeyError> {
+    let shape = || KeyError::Shape {
+        key: key.to_owned(),
+        pattern,
+    };
+    let mut out = Vec::new();
+    let mut key_chunks = key.split('/');
+    for pat in pattern.split('/') {
+        let chunk = key_chunks.next().ok_or_else(shape)?;
+        if pat.starts_with('{') {
+            out.push(chunk);
+        } else if pat != chunk {
+            return Err(shape());
+        }
+    }
+    if key_chunks.next().is_some() {
+        return Err(shape());
+    }
+    Ok(out)
+}
+
+/// Writes `pattern` with its placeholders replaced by `values`, in order.
+#[doc(hidden)]
+pub fn write_pattern(
+    f: &mut fmt::Formatter<'_>,
+    pattern: &'static str,
+    values: &[&dyn Fn(&mut fmt::Formatter<'_>) -> fmt::Result],
+) -> fmt::Result {
+    let mut values = values.iter();
+    for (i, pat) in pattern.split('/').enumerate() {
+        if i > 0 {
+            f.write_str("/")?;
+        }
+        if pat.starts_with('{') {
+            match values.next() {
+                Some(write) => write(f)?,
+                None => return Err(fmt::Error),
+            }
+        } else {
+            f.write_str(pat)?;
+        }
+    }
+    Ok(())
+}
+
+macro_rules! declare_key {
+    ($(#[$meta:meta])* $name:ident = $pattern:literal { $($field:ident : $ty:ty),* $(,)? }) => {
+        $(#[$meta])*
+        #[derive(Debug, Clone, PartialEq, Eq, Hash)]
+        pub struct $name {
+            $(
+                #[allow(missing_docs)]
+                pub $field: $ty,
+            )*
+        }
+
+        impl $name {
+            /// The declared pattern; `{name}` marks a field.
+            pub const PATTERN: &'static str = $pattern;
+
+            /// Builds the key from its fields.
+            pub fn new($($field: $ty),*) -> Self {
+                Self { $($field),* }
+            }
+
+            /// Parses a concrete key of this shape, validating every field.
+            #[allow(unused_variables, unused_mut)]
+            pub fn parse(key: &str) -> Result<Self, KeyError> {
+                let chunks = capture(Self::PATTERN, key)?;
+                let mut chunks = chunks.into_iter();
+                $(
+                    let $field = {
+                        let chunk = chunks.next().ok_or_else(|| KeyError::Shape {
+                            key: key.to_owned(),
+                            pattern: Self::PATTERN,
+                        })?;
+                        <$ty as KeyChunk>::from_chunk(chunk).map_err(|source| KeyError::Chunk {
+                            key: key.to_owned(),
+                            field: stringify!($field),
+                            source,
+                        })?
+                    };
+                )*
+                Ok(Self { $($field),* })
+            }
+        }
+
+        impl fmt::Display for $name {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                write_pattern(f, Self::PATTERN, &[$(&|f: &mut fmt::Formatter<'_>| self.$field.write_chunk(f)),*])
+            }
+        }
+    };
+}
+
+declare_key! {
+    /// `pub` ObjectEvent: an edge node's still-object detection.
+    EdgeEventKey = "homeseek/{home}/edge/{node}/event" { home: Id, node: Id }
+}
+declare_key! {
+    /// Subscription expression for every edge node's events.
+    EdgeEventsAll = "homeseek/{home}/edge/*/event" { home: Id }
+}
+declare_key! {
+    /// `qbl` JPEG crop of a region of object, by the node's `local_id`.
+    RooKey = "homeseek/{home}/edge/{node}/roo/{local_id}" { home: Id, node: Id, local_id: u64 }
+}
+declare_key! {
+    /// `qbl` full JPEG scene of a detection, by the node's `local_id`. Never routed to the cloud.
+    ImageKey = "homeseek/{home}/edge/{node}/image/{local_id}" { home: Id, node: Id, local_id: u64 }
+}
+declare_key! {
+    /// `sub` on the node: feedback the store forwards (EdgeFeedback).
+    EdgeFeedbackKey = "homeseek/{home}/edge/{node}/feedback" { home: Id, node: Id }
+}
+declare_key! {
+    /// `qbl` the store: the latest known Location of a tag.
+    ObjectKey = "homeseek/{home}/objects/{tag}" { home: Id, tag: Tag }
+}
+declare_key! {
+    /// Expression for one Location per known tag.
+    ObjectsAll = "homeseek/{home}/objects/*" { home: Id }
+}
+declare_key! {
+    /// The store's queryable: everything under `objects/`.
+    ObjectsTree = "homeseek/{home}/objects/**" { home: Id }
+}
+declare_key! {
+    /// `qbl` the store: one History reply, newest first.
+    ObjectHistoryKey = "homeseek/{home}/objects/{tag}/history" { home: Id, tag: Tag }
+}
+declare_key! {
+    /// `put` or acknowledged `get`: user feedback on a sighting.
+    ObjectFeedbackKey = "homeseek/{home}/objects/{tag}/feedback" { home: Id, tag: Tag }
+}
+declare_key! {
+    /// Subscription expression for feedback on every tag.
+    ObjectFeedbackAll = "homeseek/{home}/objects/*/feedback" { home: Id }
+}
+declare_key! {
+    /// `qbl` the store's counters (StoreStats).
+    StoreStatsKey = "homeseek/{home}/store/stats" { home: Id }
+}
+declare_key! {
+    /// Liveliness token every homeseek node process declares: its role and name.
+    NodeAliveKey = "homeseek/{home}/nodes/{role}/{node}" { home: Id, role: Id, node: Id }
+}
+declare_key! {
+    /// Liveliness expression for every node of one role.
+    NodesOfRole = "homeseek/{home}/nodes/{role}/*" { home: Id, role: Id }
+}
+declare_key! {
+    /// Liveliness expression for every node of a home.
+    NodesAll = "homeseek/{home}/nodes/**" { home: Id }
+}
+declare_key! {
+    /// Everything of one home (the recorder's default).
+    HomeAll = "homeseek/{home}/**" { home: Id }
+}
+
+/// The role under which edge (sensor) nodes declare their liveliness token.
+pub const ROLE_EDGE: &str = "edge";
+/// The role of the gateway (store) process.
+pub const ROLE_GATEWAY: &str = "gateway";
+
+/// The role id of edge nodes.
+pub fn edge_role() -> Id {
+    Id::from_trusted(ROLE_EDGE)
+}
+
+/// The role id of the gateway.
+pub fn gateway_role() -> Id {
+    Id::from_trusted(ROLE_GATEWAY)
+}
+
+/// The role id of other command-line processes (recorder, replay, demo).
+pub fn tool_role() -> Id {
+    Id::from_trusted(ROLE_TOOL)
+}
+
+/// The role of other homeseek processes (recorder, replay, demo).
+pub const ROLE_TOOL: &str = "tool";
+
+/// What a key under `homeseek/<home>/objects/` asks for.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ObjectsRequest {
+    /// `objects/<tag>`
+    Latest(Tag),
+    /// `objects/<tag>/history`
+    History(Tag),
+    /// `objects/<tag>/feedback`
+    Feedback(Tag),
+}
+
+impl ObjectsRequest {
+    /// Parses a concrete (wildcard-free) key below `objects/`.
+    pub fn parse(key: &str) -> Result<Self, KeyError> {
+        if let Ok(k) = ObjectKey::parse(key) {
+            return Ok(Self::Latest(k.tag));
+        }
+        if let Ok(k) = ObjectHistoryKey::parse(key) {
+            return Ok(Self::History(k.tag));
+        }
+        match ObjectFeedbackKey::parse(key) {
+            Ok(k) => Ok(Self::Feedback(k.tag)),
+            Err(e @ KeyError::Chunk { .. }) => Err(e),
+            Err(_) => ObjectKey::parse(key).map(|k| Self::Latest(k.tag)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn id(s: &str) -> Id {
+        Id::new(s).unwrap()
+    }
+    fn tag(s: &str) -> Tag {
+        Tag::new(s).unwrap()
+    }
+
+    #[test]
+    fn formats_and_parses_back() {
+        let k = RooKey::new(id("home"), id("cam-1"), 42);
+        assert_eq!(k.to_string(), "homeseek/home/edge/cam-1/roo/42");
+        assert_eq!(RooKey::parse(&k.to_string()).unwrap(), k);
+        let k = ObjectHistoryKey::new(id("h"), tag("book"));
+        assert_eq!(k.to_string(), "homeseek/h/objects/book/history");
+        assert_eq!(
+            EdgeEventsAll::new(id("h")).to_string(),
+            "homeseek/h/edge/*/event"
+        );
+    }
+
+    #[test]
+    fn rejects_wrong_shapes_and_chunks() {
+        assert!(matches!(
+            ObjectKey::parse("homeseek/h/objects/book/history"),
+            Err(KeyError::Shape { .. })
+        ));
+        assert!(matches!(
+            ObjectKey::parse("homeseek/h/objects/Book"),
+            Err(KeyError::Chunk { field: "tag", .. })
+        ));
+        assert!(RooKey::parse("homeseek/h/edge/n/roo/-1").is_err());
+        assert!(RooKey::parse("homeseek/h/edge/n/roo/99999999999999999999999").is_err());
+    }
+
+    #[test]
+    fn role_constants_are_valid_ids() {
+        for r in [ROLE_EDGE, ROLE_GATEWAY, ROLE_TOOL] {
+            assert!(Id::new(r).is_ok());
+        }
+        assert_eq!(edge_role().as_str(), ROLE_EDGE);
+    }
+
+    #[test]
+    fn objects_request_dispatch() {
+        assert_eq!(
+            ObjectsRequest::parse("homeseek/h/objects/cup").unwrap(),
+            ObjectsRequest::Latest(tag("cup"))
+        );
+        assert_eq!(
+            ObjectsRequest::parse("homeseek/h/objects/cup/history").unwrap(),
+            ObjectsRequest::History(tag("cup"))
+        );
+        assert_eq!(
+            ObjectsRequest::parse("homeseek/h/objects/cup/feedback").unwrap(),
+            ObjectsRequest::Feedback(tag("cup"))
+        );
+        assert!(ObjectsRequest::parse("homeseek/h/objects/cup/other").is_err());
+    }
+}

@@ -1,0 +1,25 @@
+//! The homeseek key-expression space and wire contract.
+//!
+//! This crate has no I/O and no runtime: it declares every key expression once
+//! ([`keys`]), the validated names that appear in them ([`ids`]), and the CBOR
+//! wire messages with their decoders ([`wire`]). The contract for clients in
+//! other languages is in `WIRE.md` beside this crate. The typed zenoh layer
+//! lives in `homeseek-zenoh`, so that depending on the messages never drags in
+//! a runtime.
+
+#![warn(missing_docs)]
+
+mod cbor;
+pub mod clock;
+pub mod ids;
+pub mod keys;
+pub mod wire;
+
+pub use clock::{Clock, ManualClock, SystemClock};
+pub use ids::{Id, IdError, Tag};
+pub use keys::KeyError;
+pub use wire::{
+    DecodeCtx, Decoded, EdgeFeedback, ErrorReply, EventKind, Feedback, FeedbackAck, History,
+    Location, Message, ObjectEvent, Reject, Roo, Sighting, Source, StoreStats, TagScore, Verdict,
+    WireError, WIRE_VERSION,
+};

@@ -1,0 +1,471 @@
+//! `homeseek experiments`: benchmarks that regenerate the project's numbers.
+//!
+//! `store-bench` measures the store against the transport floor: it starts a
+//! `homeseek gateway` and a bare zenoh queryable (answering from memory with a
+//! reply of the same size) as separate processes on loopback, ingests events
+//! with blocking congestion control and counts every one back, then measures
+//! `get` latency and throughput, sequential and with concurrent clients,
+//! interleaving store and bare queries so both see the same machine noise.
+
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use homeseek_keyexprs::keys::{
+    gateway_role, EdgeEventKey, NodesOfRole, ObjectKey, ObjectsTree, StoreStatsKey,
+};
+use homeseek_keyexprs::{
+    EventKind, Id, Message, ObjectEvent, Roo, Source, StoreStats, Tag, TagScore,
+};
+use homeseek_zenoh::{query_one, query_raw, SessionOptions};
+use indicatif::{ProgressBar, ProgressStyle};
+use zenoh::qos::CongestionControl;
+
+use crate::common::{now_ns, Common};
+
+/// Experiments.
+#[derive(Debug, Subcommand)]
+pub enum Experiments {
+    /// Store get latency/throughput against a bare queryable, and ingest rate.
+    StoreBench(StoreBenchArgs),
+    /// (Used by store-bench) a bare queryable answering from memory.
+    #[command(hide = true)]
+    BareQueryable(BareArgs),
+}
+
+/// `homeseek experiments store-bench`
+#[derive(Debug, Args)]
+pub struct StoreBenchArgs {
+    /// Events to ingest.
+    #[arg(long, default_value_t = 1_000_000)]
+    pub events: u64,
+    /// Distinct tags.
+    #[arg(long, default_value_t = 1000)]
+    pub tags: u64,
+    /// Edge nodes publishing.
+    #[arg(long, default_value_t = 50)]
+    pub nodes: u64,
+    /// Gets per measurement (sequential; the concurrent run makes the same number).
+    #[arg(long, default_value_t = 20_000)]
+    pub queries: u64,
+    /// Concurrent clients.
+    #[arg(long, default_value_t = 16)]
+    pub clients: u64,
+    /// Seed of the event positions and query order.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Keep the store here (default: a temporary file, removed after).
+    #[arg(long)]
+    pub db: Option<PathBuf>,
+    /// Write the results as JSON here.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+/// `homeseek experiments bare-queryable`
+#[derive(Debug, Args)]
+pub struct BareArgs {
+    /// Size of every reply, bytes.
+    #[arg(long)]
+    pub reply_bytes: usize,
+}
+
+/// Runs an experiment.
+pub async fn run(common: &Common, e: &Experiments) -> Result<()> {
+    match e {
+        Experiments::StoreBench(a) => store_bench(common, a).await,
+        Experiments::BareQueryable(a) => bare(common, a).await,
+    }
+}
+
+async fn bare(common: &Common, a: &BareArgs) -> Result<()> {
+    let home = common.home()?;
+    if a.reply_bytes == 0 || a.reply_bytes > 1 << 20 {
+        bail!("--reply-bytes {}: give 1 to 1048576", a.reply_bytes);
+    }
+    let session = common.open().await?;
+    let payload: Arc<Vec<u8>> = Arc::new((0..a.reply_bytes).map(|i| (i % 251) as u8).collect());
+    let _q = session
+        .declare_queryable(ObjectsTree::new(home.clone()).to_string())
+        .callback(move |q| {
+            use zenoh::Wait;
+            let key = q.key_expr().clone();
+            let _ = q.reply(key, payload.as_slice().to_vec()).wait();
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let _token = homeseek_zenoh::declare_alive(
+        &session,
+        &homeseek_keyexprs::keys::NodeAliveKey::new(home, gateway_role(), Id::new("bare")?)
+            .to_string(),
+    )
+    .await?;
+    crate::record::wait_for_signal().await;
+    Ok(())
+}
+
+/// A small deterministic generator (SplitMix64), so runs are reproducible.
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+    fn unit(&mut self) -> f64 {
+        (self.next() >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+fn free_port() -> Result<u16> {
+    let l = std::net::TcpListener::bind("127.0.0.1:0")?;
+    Ok(l.local_addr()?.port())
+}
+
+struct Proc(Child);
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn spawn(args: &[String]) -> Result<Proc> {
+    let exe = std::env::current_exe().context("locating the homeseek binary")?;
+    let child = Command::new(exe)
+        .args(args)
+        .env("HOMESEEK_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .context("starting a homeseek process")?;
+    Ok(Proc(child))
+}
+
+async fn wait_alive(session: &zenoh::Session, home: &Id, within: Duration) -> Result<()> {
+    let key = NodesOfRole::new(home.clone(), gateway_role()).to_string();
+    let until = Instant::now() + within;
+    while Instant::now() < until {
+        if !homeseek_zenoh::alive(session, &key, Duration::from_millis(300))
+            .await?
+            .is_empty()
+        {
+            return Ok(());
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    bail!("no gateway for home `{home}` came up within {within:?}")
+}
+
+fn pct(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+async fn one_get(session: &zenoh::Session, key: &str) -> Result<usize> {
+    let replies = query_raw(session, key, None, Duration::from_secs(10)).await?;
+    match replies.into_iter().next() {
+        Some(Ok((_, b))) => Ok(b.len()),
+        Some(Err(e)) => bail!("{key}: {e}"),
+        None => bail!("{key}: no reply"),
+    }
+}
+
+async fn concurrent(
+    session: &zenoh::Session,
+    keys: Arc<Vec<String>>,
+    clients: u64,
+    total: u64,
+) -> Result<f64> {
+    let per = (total / clients).max(1);
+    let start = Instant::now();
+    let mut tasks = Vec::new();
+    for c in 0..clients {
+        let s = session.clone();
+        let keys = Arc::clone(&keys);
+        tasks.push(tokio::spawn(async move {
+            for i in 0..per {
+                let k = &keys[((c * per + i) as usize) % keys.len()];
+                one_get(&s, k).await?;
+            }
+            anyhow::Ok(())
+        }));
+    }
+    for t in tasks {
+        t.await??;
+    }
+    Ok((per * clients) as f64 / start.elapsed().as_secs_f64())
+}
+
+async fn store_bench(common: &Common, a: &StoreBenchArgs) -> Result<()> {
+    if a.events == 0 || a.tags == 0 || a.nodes == 0 || a.queries == 0 || a.clients == 0 {
+        bail!("--events, --tags, --nodes, --queries and --clients must be positive");
+    }
+    let store_home = Id::new("bench")?;
+    let bare_home = Id::new("bare")?;
+    let (p_store, p_bare) = (free_port()?, free_port()?);
+    let ep = |p: u16| format!("tcp/127.0.0.1:{p}");
+    let temp = std::env::temp_dir().join(format!("homeseek-bench-{}.db", std::process::id()));
+    let db = a.db.clone().unwrap_or_else(|| temp.clone());
+    for suffix in ["", "-wal", "-shm"] {
+        let mut p = db.clone().into_os_string();
+        p.push(suffix);
+        let _ = std::fs::remove_file(PathBuf::from(p));
+    }
+    let _gw = spawn(&[
+        "--home".into(),
+        store_home.to_string(),
+        "--listen".into(),
+        ep(p_store),
+        "--no-multicast".into(),
+        "gateway".into(),
+        "--db".into(),
+        db.display().to_string(),
+    ])?;
+    let session = SessionOptions::loopback(&[], &[ep(p_store), ep(p_bare)])
+        .open()
+        .await?;
+    wait_alive(&session, &store_home, Duration::from_secs(30)).await?;
+    let _ = common;
+
+    // Ingest.
+    let mut rng = Rng(a.seed);
+    let tags: Vec<Tag> = (0..a.tags)
+        .map(|i| Tag::new(&format!("tag{i:05}")))
+        .collect::<Result<_, _>>()?;
+    let nodes: Vec<Id> = (0..a.nodes)
+        .map(|i| Id::new(&format!("cam{i:03}")))
+        .collect::<Result<_, _>>()?;
+    let mut pubs = Vec::new();
+    for n in &nodes {
+        pubs.push(
+            session
+                .declare_publisher(EdgeEventKey::new(store_home.clone(), n.clone()).to_string())
+                .congestion_control(CongestionControl::Block)
+                .encoding(homeseek_zenoh::cbor_encoding())
+                .await
+                .map_err(|e| anyhow::anyhow!("{e}"))?,
+        );
+    }
+    let bar = ProgressBar::new(a.events);
+    bar.set_style(ProgressStyle::with_template(
+        "ingest {bar:40} {pos}/{len} {per_sec} {elapsed}",
+    )?);
+    let base = now_ns() - 30 * 86400 * 1_000_000_000;
+    let stats_key = StoreStatsKey::new(store_home.clone()).to_string();
+    let t0 = Instant::now();
+    for i in 0..a.events {
+        let n = (i % a.nodes) as usize;
+        let e = ObjectEvent {
+            node: nodes[n].clone(),
+            local_id: i / a.nodes,
+            kind: EventKind::Placed,
+            stamp_ns: base + i * 2_000_000,
+            tags: vec![TagScore {
+                tag: tags[(rng.next() % a.tags) as usize].clone(),
+                score: 0.5 + rng.unit() / 2.0,
+            }],
+            roo: Roo {
+                x: 10,
+                y: 20,
+                w: 30,
+                h: 40,
+            },
+            position_m: Some([rng.unit() * 12.8, rng.unit() * 8.5, 0.8]),
+            source: Source::Tracking,
+            placed_local_id: None,
+        };
+        pubs[n]
+            .put(e.encode())
+            .await
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        if i % 1000 == 0 {
+            bar.set_position(i);
+        }
+    }
+    let published_s = t0.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let mut last = 0;
+    let mut last_change = Instant::now();
+    let stored = loop {
+        let s: StoreStats = query_one(&session, &stats_key, None, Duration::from_secs(10)).await?;
+        if s.events >= a.events {
+            break s.events;
+        }
+        if s.events != last {
+            last = s.events;
+            last_change = Instant::now();
+        } else if last_change.elapsed() > Duration::from_secs(20) {
+            break s.events;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    };
+    let ingest_s = t0.elapsed().as_secs_f64();
+    let ingest_rate = stored as f64 / ingest_s;
+    eprintln!(
+        "ingest: {stored}/{} events stored in {ingest_s:.2} s ({ingest_rate:.0} events/s; publishing took {published_s:.2} s)",
+        a.events
+    );
+
+    // The bare queryable answers with a reply the size of the store's.
+    let store_keys: Vec<String> = tags
+        .iter()
+        .map(|t| ObjectKey::new(store_home.clone(), t.clone()).to_string())
+        .collect();
+    let mut sizes = Vec::new();
+    for k in store_keys.iter().take(50) {
+        sizes.push(one_get(&session, k).await?);
+    }
+    let reply_bytes = (sizes.iter().sum::<usize>() / sizes.len().max(1)).max(1);
+    let _bare = spawn(&[
+        "--home".into(),
+        bare_home.to_string(),
+        "--listen".into(),
+        ep(p_bare),
+        "--no-multicast".into(),
+        "experiments".into(),
+        "bare-queryable".into(),
+        "--reply-bytes".into(),
+        reply_bytes.to_string(),
+    ])?;
+    wait_alive(&session, &bare_home, Duration::from_secs(30)).await?;
+    let bare_keys: Vec<String> = tags
+        .iter()
+        .map(|t| ObjectKey::new(bare_home.clone(), t.clone()).to_string())
+        .collect();
+
+    // Sequential latency, interleaved.
+    let order: Vec<usize> = (0..a.queries)
+        .map(|_| (rng.next() % a.tags) as usize)
+        .collect();
+    for &i in order.iter().take(200) {
+        one_get(&session, &store_keys[i]).await?;
+        one_get(&session, &bare_keys[i]).await?;
+    }
+    let bar = ProgressBar::new(a.queries);
+    bar.set_style(ProgressStyle::with_template(
+        "sequential gets {bar:40} {pos}/{len} {elapsed}",
+    )?);
+    let (mut lat_store, mut lat_bare) = (Vec::new(), Vec::new());
+    let (mut t_store, mut t_bare) = (0.0, 0.0);
+    for (n, &i) in order.iter().enumerate() {
+        let s = Instant::now();
+        one_get(&session, &store_keys[i]).await?;
+        let d = s.elapsed().as_secs_f64();
+        lat_store.push(d * 1e6);
+        t_store += d;
+        let s = Instant::now();
+        one_get(&session, &bare_keys[i]).await?;
+        let d = s.elapsed().as_secs_f64();
+        lat_bare.push(d * 1e6);
+        t_bare += d;
+        if n % 100 == 0 {
+            bar.set_position(n as u64);
+        }
+    }
+    bar.finish_and_clear();
+    lat_store.sort_by(f64::total_cmp);
+    lat_bare.sort_by(f64::total_cmp);
+    let seq_store = a.queries as f64 / t_store;
+    let seq_bare = a.queries as f64 / t_bare;
+
+    // Concurrent throughput, alternating.
+    let sk = Arc::new(
+        order
+            .iter()
+            .map(|&i| store_keys[i].clone())
+            .collect::<Vec<_>>(),
+    );
+    let bk = Arc::new(
+        order
+            .iter()
+            .map(|&i| bare_keys[i].clone())
+            .collect::<Vec<_>>(),
+    );
+    let mut conc_store = Vec::new();
+    let mut conc_bare = Vec::new();
+    for _ in 0..2 {
+        conc_bare.push(concurrent(&session, Arc::clone(&bk), a.clients, a.queries).await?);
+        conc_store.push(concurrent(&session, Arc::clone(&sk), a.clients, a.queries).await?);
+    }
+    let best = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
+    let (cs, cb) = (best(&conc_store), best(&conc_bare));
+
+    let result = serde_json::json!({
+        "events": a.events, "tags": a.tags, "nodes": a.nodes, "queries": a.queries, "clients": a.clients, "seed": a.seed,
+        "ingest": {"published": a.events, "stored": stored, "lost": a.events.saturating_sub(stored),
+                   "seconds": ingest_s, "events_per_s": ingest_rate, "publish_seconds": published_s},
+        "reply_bytes": reply_bytes,
+        "store": {"p50_us": pct(&lat_store, 0.5), "p99_us": pct(&lat_store, 0.99), "seq_per_s": seq_store, "concurrent_per_s": cs},
+        "bare": {"p50_us": pct(&lat_bare, 0.5), "p99_us": pct(&lat_bare, 0.99), "seq_per_s": seq_bare, "concurrent_per_s": cb},
+        "ratios": {"p50": pct(&lat_store, 0.5) / pct(&lat_bare, 0.5), "p99": pct(&lat_store, 0.99) / pct(&lat_bare, 0.99),
+                   "seq_throughput": seq_store / seq_bare, "concurrent_throughput": cs / cb},
+    });
+    println!(
+        "store-bench: {} events over {} tags, {} queries, {} clients (reply {reply_bytes} B)",
+        a.events, a.tags, a.queries, a.clients
+    );
+    println!(
+        "  ingest      {stored}/{} stored, lost {}, {ingest_rate:.0} events/s",
+        a.events,
+        a.events.saturating_sub(stored)
+    );
+    println!(
+        "              {:>10} {:>10} {:>12} {:>14}",
+        "p50 µs",
+        "p99 µs",
+        "seq get/s",
+        &format!("{}× get/s", a.clients)
+    );
+    println!(
+        "  store       {:>10.1} {:>10.1} {:>12.0} {:>14.0}",
+        pct(&lat_store, 0.5),
+        pct(&lat_store, 0.99),
+        seq_store,
+        cs
+    );
+    println!(
+        "  bare        {:>10.1} {:>10.1} {:>12.0} {:>14.0}",
+        pct(&lat_bare, 0.5),
+        pct(&lat_bare, 0.99),
+        seq_bare,
+        cb
+    );
+    println!(
+        "  store/bare  {:>10.2} {:>10.2} {:>12.2} {:>14.2}",
+        pct(&lat_store, 0.5) / pct(&lat_bare, 0.5),
+        pct(&lat_store, 0.99) / pct(&lat_bare, 0.99),
+        seq_store / seq_bare,
+        cs / cb
+    );
+    if let Some(p) = &a.out {
+        std::fs::write(p, serde_json::to_string_pretty(&result)?)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    session.close().await.ok();
+    drop(_gw);
+    if a.db.is_none() {
+        for suffix in ["", "-wal", "-shm"] {
+            let mut p = temp.clone().into_os_string();
+            p.push(suffix);
+            let _ = std::fs::remove_file(PathBuf::from(p));
+        }
+    }
+    if stored < a.events {
+        bail!(
+            "{} of {} published events were not counted back",
+            a.events - stored,
+            a.events
+        );
+    }
+    Ok(())
+}

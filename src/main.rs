@@ -1,0 +1,179 @@
+//! `homeseek`: find misplaced things at home.
+//!
+//! The one command-line binary of the project. It parses arguments and wires
+//! nodes together; the work is done by the library crates (`homeseek-store`,
+//! `homeseek-gateway`, `homeseek-recorder`, …).
+
+mod bench;
+mod common;
+mod demo;
+mod query;
+mod record;
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use homeseek_gateway::{Gateway, GatewayConfig, DEFAULT_BATCH_MAX};
+use homeseek_keyexprs::{Id, SystemClock};
+use homeseek_store::MergeConfig;
+use tracing_subscriber::EnvFilter;
+
+use crate::common::Common;
+
+/// Find misplaced things at home, with whatever sensing the home has.
+#[derive(Debug, Parser)]
+#[command(name = "homeseek", version, about, long_about = None)]
+struct Cli {
+    #[command(flatten)]
+    common: Common,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the object-location store on a zenoh session that others connect to.
+    Gateway(GatewayArgs),
+    /// Ask where an object was last seen (a zenoh get on its key).
+    Get(query::GetArgs),
+    /// Interactive retrieval: show candidates newest first, mark them valid or invalid.
+    Find(query::FindArgs),
+    /// List the live homeseek nodes (from their liveliness tokens).
+    Nodes,
+    /// Record zenoh traffic to an MCAP file until Ctrl-C or SIGTERM.
+    Record(record::RecordArgs),
+    /// Publish a recording back on its keys.
+    Replay(record::ReplayArgs),
+    /// The whole system in one process on an embedded zenoh peer, with a scripted home session.
+    Demo(demo::DemoArgs),
+    /// Benchmarks and experiments.
+    #[command(subcommand)]
+    Experiments(bench::Experiments),
+}
+
+#[derive(Debug, clap::Args)]
+struct GatewayArgs {
+    /// The SQLite database file (created if absent).
+    #[arg(long, value_name = "PATH")]
+    db: Option<PathBuf>,
+    /// This gateway's node name.
+    #[arg(long, default_value = "gateway")]
+    name: String,
+    /// Sightings from different nodes merge within this many seconds.
+    #[arg(long, default_value_t = 5.0)]
+    merge_window_s: f64,
+    /// ... and within this many metres, where both positions are known.
+    #[arg(long, default_value_t = 0.3)]
+    merge_radius_m: f64,
+}
+
+fn default_db(home: &str) -> PathBuf {
+    let base = std::env::var_os("XDG_DATA_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local/share")))
+        .unwrap_or_else(|| PathBuf::from("."));
+    base.join("homeseek").join(format!("{home}.db"))
+}
+
+async fn gateway(common: &Common, args: &GatewayArgs) -> Result<()> {
+    let home = common.home()?;
+    let node = Id::new(&args.name).with_context(|| format!("--name `{}`", args.name))?;
+    if !(args.merge_window_s.is_finite() && (0.0..=3600.0).contains(&args.merge_window_s)) {
+        anyhow::bail!(
+            "--merge-window-s {}: give 0 to 3600 seconds",
+            args.merge_window_s
+        );
+    }
+    if !(args.merge_radius_m.is_finite() && (0.0..=100.0).contains(&args.merge_radius_m)) {
+        anyhow::bail!(
+            "--merge-radius-m {}: give 0 to 100 metres",
+            args.merge_radius_m
+        );
+    }
+    let db = args.db.clone().unwrap_or_else(|| default_db(home.as_str()));
+    if let Some(dir) = db.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let session = common.open().await?;
+    let gw = Gateway::start(
+        session.clone(),
+        GatewayConfig {
+            home: home.clone(),
+            node,
+            db: db.clone(),
+            merge: MergeConfig {
+                window_ns: (args.merge_window_s * 1e9) as u64,
+                radius_m: args.merge_radius_m,
+            },
+            batch_max: DEFAULT_BATCH_MAX,
+        },
+        Arc::new(SystemClock),
+    )
+    .await?;
+    tracing::info!(home = %home, db = %db.display(), zid = %session.zid(), "gateway running; Ctrl-C to stop");
+    record::wait_for_signal().await;
+    tracing::info!("stopping: writing what is queued");
+    gw.stop();
+    session.close().await.ok();
+    Ok(())
+}
+
+async fn nodes(common: &Common) -> Result<()> {
+    let home = common.home()?;
+    let session = common.open().await?;
+    let keys = homeseek_zenoh::alive(
+        &session,
+        &homeseek_keyexprs::keys::NodesAll::new(home).to_string(),
+        common.timeout()?,
+    )
+    .await?;
+    if keys.is_empty() {
+        println!("no live homeseek nodes");
+    }
+    for k in keys {
+        match homeseek_keyexprs::keys::NodeAliveKey::parse(&k) {
+            Ok(n) => println!("{:<10} {}", n.role, n.node),
+            Err(_) => println!("{k}"),
+        }
+    }
+    session.close().await.ok();
+    Ok(())
+}
+
+fn init_tracing(default: &str) {
+    let filter =
+        EnvFilter::try_from_env("HOMESEEK_LOG").unwrap_or_else(|_| EnvFilter::new(default));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+#[tokio::main]
+async fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let level = match cli.command {
+        Command::Gateway(_) | Command::Record(_) | Command::Replay(_) => "info",
+        _ => "warn",
+    };
+    init_tracing(&format!("{level},zenoh=warn"));
+    let result = match &cli.command {
+        Command::Gateway(a) => gateway(&cli.common, a).await,
+        Command::Get(a) => query::get(&cli.common, a).await,
+        Command::Find(a) => query::find(&cli.common, a).await,
+        Command::Nodes => nodes(&cli.common).await,
+        Command::Record(a) => record::record(&cli.common, a).await,
+        Command::Replay(a) => record::replay(&cli.common, a).await,
+        Command::Demo(a) => demo::run(&cli.common, a).await,
+        Command::Experiments(e) => bench::run(&cli.common, e).await,
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("homeseek: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,350 @@
+//! `homeseek get` and `homeseek find`: the user's side of the store.
+
+use std::io::BufRead;
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use homeseek_keyexprs::keys::{
+    ImageKey, ObjectFeedbackKey, ObjectHistoryKey, ObjectKey, ObjectsAll, RooKey,
+};
+use homeseek_keyexprs::{Feedback, FeedbackAck, History, Id, Location, Message, Tag, Verdict};
+use homeseek_zenoh::{query_one, query_raw, QueryError};
+
+use crate::common::{ago, cbor_to_json, now_ns, parse_time, utc, Common};
+
+/// `homeseek get`
+#[derive(Debug, Args)]
+pub struct GetArgs {
+    /// The object's tag (e.g. `book`), or `*` for every known tag.
+    pub tag: String,
+    /// Past sightings, newest first, instead of the latest.
+    #[arg(long)]
+    pub history: bool,
+    /// Print the replies as JSON (the wire fields).
+    #[arg(long)]
+    pub json: bool,
+    /// Only sightings at or after this time (UNIX ns, or an age: 30m, 2h, 3d).
+    #[arg(long)]
+    pub after: Option<String>,
+    /// Only sightings before this time (UNIX ns, or an age).
+    #[arg(long)]
+    pub before: Option<String>,
+    /// With --history: at most this many (1–1000).
+    #[arg(long)]
+    pub limit: Option<u32>,
+    /// With --history: include sightings marked invalid.
+    #[arg(long)]
+    pub include_invalid: bool,
+}
+
+fn selector(key: String, params: &[(&str, String)]) -> String {
+    if params.is_empty() {
+        return key;
+    }
+    let p: Vec<String> = params.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    format!("{key}?{}", p.join(";"))
+}
+
+fn describe(loc: &Location, now: u64) -> String {
+    let place = match loc.position_m {
+        Some([x, y, z]) => format!("at ({x:.2}, {y:.2}, {z:.2}) m"),
+        None => "at an unknown position".to_owned(),
+    };
+    let nodes: Vec<String> = loc
+        .sightings
+        .iter()
+        .map(|s| format!("{} #{}", s.node, s.local_id))
+        .collect();
+    let tags: Vec<&str> = loc.tags.iter().map(|t| t.as_str()).collect();
+    let mut flags = Vec::new();
+    if loc.kind == homeseek_keyexprs::EventKind::Taken {
+        flags.push("TAKEN AWAY".to_owned());
+    }
+    if let Some(r) = loc.retired_ns {
+        flags.push(format!("taken away {}", ago(r, now)));
+    }
+    if loc.invalid {
+        flags.push("marked invalid".to_owned());
+    }
+    if loc.confirmed {
+        flags.push("confirmed".to_owned());
+    }
+    let flags = if flags.is_empty() {
+        String::new()
+    } else {
+        format!(" [{}]", flags.join(", "))
+    };
+    format!(
+        "{tag}: {place}, seen {ago} ({when}){flags}\n    by {nodes}; event {id}, {source}, tags {tags}",
+        tag = loc.tag,
+        ago = ago(loc.stamp_ns, now),
+        when = utc(loc.stamp_ns),
+        nodes = nodes.join(", "),
+        id = loc.event_id,
+        source = loc.source.as_str(),
+        tags = tags.join(" "),
+    )
+}
+
+/// `homeseek get`
+pub async fn get(common: &Common, a: &GetArgs) -> Result<()> {
+    let home = common.home()?;
+    let now = now_ns();
+    let mut params: Vec<(&str, String)> = Vec::new();
+    if let Some(t) = &a.after {
+        params.push(("after", parse_time("--after", t, now)?.to_string()));
+    }
+    if let Some(t) = &a.before {
+        params.push(("before", parse_time("--before", t, now)?.to_string()));
+    }
+    if !a.history && (a.limit.is_some() || a.include_invalid) {
+        bail!("--limit and --include-invalid go with --history");
+    }
+    if let Some(l) = a.limit {
+        params.push(("limit", l.to_string()));
+    }
+    if a.include_invalid {
+        params.push(("include_invalid", "true".into()));
+    }
+    let all = a.tag == "*";
+    if all && a.history {
+        bail!("--history needs one tag, not `*`");
+    }
+    let key = if all {
+        ObjectsAll::new(home.clone()).to_string()
+    } else {
+        let tag = Tag::new(&a.tag).with_context(|| format!("tag `{}`", a.tag))?;
+        if a.history {
+            ObjectHistoryKey::new(home.clone(), tag).to_string()
+        } else {
+            ObjectKey::new(home.clone(), tag).to_string()
+        }
+    };
+    let sel = selector(key, &params);
+    let session = common.open().await?;
+    let replies = query_raw(&session, &sel, None, common.timeout()?).await?;
+    session.close().await.ok();
+    if replies.is_empty() {
+        bail!("{}", QueryError::NoReply(sel));
+    }
+    let mut failed = None;
+    let mut json_out = Vec::new();
+    for r in replies {
+        match r {
+            Ok((_, bytes)) if a.json => json_out.push(cbor_to_json(&bytes)?),
+            Ok((key, bytes)) => {
+                let ctx = homeseek_keyexprs::DecodeCtx::trusting();
+                if a.history {
+                    let h = History::decode(&bytes, &ctx)
+                        .map_err(|error| QueryError::BadReply { key, error })?
+                        .msg;
+                    println!(
+                        "{} sighting(s) of {}{}",
+                        h.events.len(),
+                        h.tag,
+                        if h.more { " (more with --limit)" } else { "" }
+                    );
+                    for loc in &h.events {
+                        println!("{}", describe(loc, now));
+                    }
+                } else {
+                    let loc = Location::decode(&bytes, &ctx)
+                        .map_err(|error| QueryError::BadReply { key, error })?
+                        .msg;
+                    println!("{}", describe(&loc, now));
+                }
+            }
+            Err(QueryError::Remote(e)) if a.json => {
+                json_out.push(
+                    serde_json::json!({"error": e.error, "param": e.param, "reason": e.reason}),
+                );
+                failed = Some(e.to_string());
+            }
+            Err(e) => failed = Some(e.to_string()),
+        }
+    }
+    if a.json {
+        let out = if all || json_out.len() != 1 {
+            serde_json::Value::Array(json_out)
+        } else {
+            json_out.remove(0)
+        };
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    }
+    match failed {
+        Some(e) => bail!("{}: {e}", a.tag),
+        None => Ok(()),
+    }
+}
+
+/// `homeseek find`
+#[derive(Debug, Args)]
+pub struct FindArgs {
+    /// The object's tag.
+    pub tag: String,
+    /// Scripted answers, one letter per candidate: y (valid), n (invalid), q (quit).
+    /// Without it, answers are read from standard input, one per line.
+    #[arg(long)]
+    pub answers: Option<String>,
+    /// Where to save the crops and images fetched from the nodes.
+    #[arg(long, default_value = ".")]
+    pub out_dir: PathBuf,
+}
+
+enum Answer {
+    Yes,
+    No,
+    Quit,
+}
+
+struct Answers {
+    scripted: Option<std::vec::IntoIter<char>>,
+}
+
+impl Answers {
+    fn next(&mut self) -> Result<Answer> {
+        loop {
+            let c = match &mut self.scripted {
+                Some(it) => it.next().unwrap_or('q'),
+                None => {
+                    let mut line = String::new();
+                    if std::io::stdin().lock().read_line(&mut line)? == 0 {
+                        'q'
+                    } else {
+                        line.trim().chars().next().unwrap_or(' ')
+                    }
+                }
+            };
+            match c.to_ascii_lowercase() {
+                'y' => return Ok(Answer::Yes),
+                'n' => return Ok(Answer::No),
+                'q' => return Ok(Answer::Quit),
+                _ => eprintln!("answer y (yes, that's it), n (no) or q (quit)"),
+            }
+        }
+    }
+}
+
+async fn fetch_first(
+    session: &zenoh::Session,
+    keys: &[String],
+    timeout: std::time::Duration,
+) -> Option<(String, Vec<u8>)> {
+    for k in keys {
+        if let Ok(replies) = query_raw(session, k, None, timeout).await {
+            if let Some(Ok((key, bytes))) = replies.into_iter().find(|r| r.is_ok()) {
+                return Some((key, bytes));
+            }
+        }
+    }
+    None
+}
+
+fn save(dir: &std::path::Path, name: &str, bytes: &[u8]) -> Result<PathBuf> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let p = dir.join(name);
+    std::fs::write(&p, bytes).with_context(|| format!("writing {}", p.display()))?;
+    Ok(p)
+}
+
+async fn send_feedback(
+    session: &zenoh::Session,
+    home: &Id,
+    loc: &Location,
+    verdict: Verdict,
+    timeout: std::time::Duration,
+) -> Result<FeedbackAck> {
+    let Some(sighting) = loc.sightings.first().cloned() else {
+        bail!("event {} has no sighting to give feedback on", loc.event_id);
+    };
+    let fb = Feedback {
+        event_id: loc.event_id,
+        sighting,
+        verdict,
+        label: None,
+        other_event_id: None,
+        other_sighting: None,
+        stamp_ns: Some(now_ns()),
+    };
+    let key = ObjectFeedbackKey::new(home.clone(), loc.tag.clone()).to_string();
+    Ok(query_one::<FeedbackAck>(session, &key, Some(fb.encode()), timeout).await?)
+}
+
+/// `homeseek find`: section 4.4.2's interactive retrieval.
+pub async fn find(common: &Common, a: &FindArgs) -> Result<()> {
+    let home = common.home()?;
+    let tag = Tag::new(&a.tag).with_context(|| format!("tag `{}`", a.tag))?;
+    let timeout = common.timeout()?;
+    let session = common.open().await?;
+    let mut answers = Answers {
+        scripted: a.answers.as_ref().map(|s| {
+            s.chars()
+                .filter(|c| !c.is_whitespace())
+                .collect::<Vec<_>>()
+                .into_iter()
+        }),
+    };
+    let key = ObjectKey::new(home.clone(), tag.clone()).to_string();
+    let result = loop {
+        let now = now_ns();
+        let loc = match query_one::<Location>(&session, &key, None, timeout).await {
+            Ok(l) => l,
+            Err(QueryError::Remote(e)) => {
+                break Err(anyhow::anyhow!(
+                    "no (more) candidates for {tag}: {}",
+                    e.reason
+                ))
+            }
+            Err(e) => break Err(e.into()),
+        };
+        println!("Candidate: {}", describe(&loc, now));
+        let crop_keys: Vec<String> = loc
+            .sightings
+            .iter()
+            .map(|s| RooKey::new(home.clone(), s.node.clone(), s.local_id).to_string())
+            .collect();
+        match fetch_first(&session, &crop_keys, timeout).await {
+            Some((k, bytes)) => {
+                let name = format!("{tag}-event{}-crop.jpg", loc.event_id);
+                let p = save(&a.out_dir, &name, &bytes)?;
+                println!("    crop from {k} saved to {}", p.display());
+            }
+            None => println!("    (no node serves a crop of this sighting)"),
+        }
+        println!("Is this your {tag}? [y]es / [n]o / [q]uit");
+        match answers.next()? {
+            Answer::Yes => {
+                let ack = send_feedback(&session, &home, &loc, Verdict::Valid, timeout).await?;
+                println!("Confirmed (event {}).", ack.event_id);
+                let image_keys: Vec<String> = loc
+                    .sightings
+                    .iter()
+                    .map(|s| ImageKey::new(home.clone(), s.node.clone(), s.local_id).to_string())
+                    .collect();
+                match fetch_first(&session, &image_keys, timeout).await {
+                    Some((k, bytes)) => {
+                        let p = save(
+                            &a.out_dir,
+                            &format!("{tag}-event{}-scene.jpg", loc.event_id),
+                            &bytes,
+                        )?;
+                        println!("    full image from {k} saved to {}", p.display());
+                    }
+                    None => println!("    (no node serves the full image)"),
+                }
+                break Ok(());
+            }
+            Answer::No => {
+                let ack = send_feedback(&session, &home, &loc, Verdict::Invalid, timeout).await?;
+                println!(
+                    "Marked event {} invalid for {tag}; looking at the next older sighting.",
+                    ack.event_id
+                );
+            }
+            Answer::Quit => break Ok(()),
+        }
+    };
+    session.close().await.ok();
+    result
+}

@@ -1,0 +1,207 @@
+//! `homeseek record` and `homeseek replay`.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use homeseek_keyexprs::keys::{tool_role, HomeAll, NodeAliveKey, NodesAll};
+use homeseek_keyexprs::{Id, SystemClock};
+use homeseek_recorder::{read_recording, replay as replay_messages, Recorder, ReplayOptions};
+use indicatif::{ProgressBar, ProgressStyle};
+use zenoh::key_expr::KeyExpr;
+
+use crate::common::Common;
+
+/// Resolves on Ctrl-C or SIGTERM.
+pub async fn wait_for_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        match signal(SignalKind::terminate()) {
+            Ok(mut term) => {
+                tokio::select! {
+                    _ = tokio::signal::ctrl_c() => {}
+                    _ = term.recv() => {}
+                }
+            }
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
+/// `homeseek record`
+#[derive(Debug, Args)]
+pub struct RecordArgs {
+    /// The MCAP file to write.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub out: PathBuf,
+    /// Key expressions to record (default: `homeseek/<home>/**`).
+    pub key_exprs: Vec<String>,
+    /// Stop by itself after this many seconds.
+    #[arg(long)]
+    pub duration_s: Option<f64>,
+}
+
+/// `homeseek record`
+pub async fn record(common: &Common, a: &RecordArgs) -> Result<()> {
+    let home = common.home()?;
+    let keys = if a.key_exprs.is_empty() {
+        vec![HomeAll::new(home.clone()).to_string()]
+    } else {
+        a.key_exprs.clone()
+    };
+    for k in &keys {
+        KeyExpr::try_from(k.as_str()).map_err(|e| anyhow::anyhow!("key expression `{k}`: {e}"))?;
+    }
+    if let Some(d) = a.duration_s {
+        if !(d.is_finite() && d > 0.0) {
+            bail!("--duration-s {d}: give a positive number of seconds");
+        }
+    }
+    let session = common.open().await?;
+    let recorder = Recorder::start(
+        &session,
+        &keys,
+        &a.out,
+        home.as_str(),
+        Arc::new(SystemClock),
+    )?;
+    let name = Id::new(&format!("record-{}", std::process::id()))?;
+    let _token = homeseek_zenoh::declare_alive(
+        &session,
+        &NodeAliveKey::new(home, tool_role(), name).to_string(),
+    )
+    .await?;
+    tracing::info!(file = %a.out.display(), keys = ?keys, "recording; Ctrl-C or SIGTERM to finish");
+    let bar = ProgressBar::new_spinner();
+    bar.set_style(ProgressStyle::with_template("{spinner} {elapsed} {msg}")?);
+    let deadline = a
+        .duration_s
+        .map(|d| Instant::now() + Duration::from_secs_f64(d));
+    let signal = wait_for_signal();
+    tokio::pin!(signal);
+    loop {
+        let (n, bytes) = recorder.progress();
+        bar.set_message(format!("{n} messages, {bytes} bytes → {}", a.out.display()));
+        bar.tick();
+        if deadline.is_some_and(|d| Instant::now() >= d) {
+            break;
+        }
+        tokio::select! {
+            _ = &mut signal => break,
+            _ = tokio::time::sleep(Duration::from_millis(200)) => {}
+        }
+    }
+    let (n, bytes) = tokio::task::spawn_blocking(move || recorder.finish()).await??;
+    bar.finish_and_clear();
+    eprintln!(
+        "recorded {n} messages ({bytes} bytes) to {}",
+        a.out.display()
+    );
+    session.close().await.ok();
+    Ok(())
+}
+
+/// `homeseek replay`
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The MCAP recording.
+    pub file: PathBuf,
+    /// Timing scale: 2 plays twice as fast; 0 as fast as possible.
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+    /// Start again at the end, until Ctrl-C.
+    #[arg(long = "loop")]
+    pub repeat: bool,
+    /// Wait up to this long for a homeseek node to be listening before publishing.
+    #[arg(long, default_value_t = 10.0)]
+    pub wait_s: f64,
+}
+
+/// Waits until some homeseek node of `home` has a liveliness token.
+pub async fn wait_for_nodes(session: &zenoh::Session, home: &Id, within: Duration) -> Result<bool> {
+    let key = NodesAll::new(home.clone()).to_string();
+    let until = Instant::now() + within;
+    loop {
+        let left = until.saturating_duration_since(Instant::now());
+        let alive = homeseek_zenoh::alive(
+            session,
+            &key,
+            left.min(Duration::from_millis(500))
+                .max(Duration::from_millis(50)),
+        )
+        .await?;
+        if !alive.is_empty() {
+            return Ok(true);
+        }
+        if Instant::now() >= until {
+            return Ok(false);
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// `homeseek replay`
+pub async fn replay(common: &Common, a: &ReplayArgs) -> Result<()> {
+    let home = common.home()?;
+    if !(a.speed.is_finite() && a.speed >= 0.0) {
+        bail!(
+            "--speed {}: give 0 (as fast as possible) or a positive factor",
+            a.speed
+        );
+    }
+    if !(a.wait_s.is_finite() && a.wait_s >= 0.0) {
+        bail!("--wait-s {}: give a number of seconds", a.wait_s);
+    }
+    let file = a.file.clone();
+    let messages = tokio::task::spawn_blocking(move || read_recording(&file))
+        .await?
+        .with_context(|| format!("reading {}", a.file.display()))?;
+    let session = common.open().await?;
+    if !wait_for_nodes(&session, &home, Duration::from_secs_f64(a.wait_s)).await? {
+        tracing::warn!(
+            "no homeseek node answered within {} s; publishing anyway",
+            a.wait_s
+        );
+    }
+    let total = messages.len() as u64;
+    let bar = ProgressBar::new(total);
+    bar.set_style(ProgressStyle::with_template(
+        "{bar:40} {pos}/{len} messages {elapsed}",
+    )?);
+    let stop = Arc::new(AtomicBool::new(false));
+    let (s2, b2, stop2) = (session.clone(), bar.clone(), Arc::clone(&stop));
+    let opts = ReplayOptions {
+        speed: a.speed,
+        repeat: a.repeat,
+    };
+    let mut task = tokio::task::spawn_blocking(move || {
+        replay_messages(&s2, &messages, opts, &stop2, |n| {
+            b2.set_position(if total > 0 { n % (total + 1) } else { n })
+        })
+    });
+    let published = tokio::select! {
+        r = &mut task => r??,
+        _ = wait_for_signal() => {
+            stop.store(true, Ordering::Relaxed);
+            task.await??
+        }
+    };
+    bar.finish_and_clear();
+    // A get travels behind the puts on the same link: once the gateway has
+    // answered, it has received everything replayed.
+    let stats = homeseek_gateway::stats_key(&home);
+    let _ = homeseek_zenoh::query_raw(&session, &stats, None, common.timeout()?).await;
+    eprintln!("replayed {published} messages from {}", a.file.display());
+    session.close().await.ok();
+    Ok(())
+}
