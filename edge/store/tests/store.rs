@@ -1,0 +1,591 @@
+//! The store's behaviour: merging (Table 4.1), retirement, feedback,
+//! queries, and durability across reopen.
+
+use std::path::PathBuf;
+
+use homeseek_keyexprs::*;
+use homeseek_store::*;
+use proptest::prelude::*;
+
+const S: u64 = 1_000_000_000;
+
+struct TempDb(PathBuf);
+impl TempDb {
+    fn new(name: &str) -> Self {
+        let p = std::env::temp_dir().join(format!(
+            "homeseek-store-test-{}-{name}-{}.db",
+            std::process::id(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_nanos()
+        ));
+        Self(p)
+    }
+    fn open(&self) -> Store {
+        Store::open(&self.0, MergeConfig::default()).unwrap()
+    }
+}
+impl Drop for TempDb {
+    fn drop(&mut self) {
+        for s in ["", "-wal", "-shm"] {
+            let mut p = self.0.clone().into_os_string();
+            p.push(s);
+            let _ = std::fs::remove_file(PathBuf::from(p));
+        }
+    }
+}
+
+fn tag(s: &str) -> Tag {
+    Tag::new(s).unwrap()
+}
+fn id(s: &str) -> Id {
+    Id::new(s).unwrap()
+}
+
+fn ev(node: &str, local_id: u64, stamp_s: f64, tags: &[&str], pos: Option<[f64; 3]>) -> Incoming {
+    Incoming {
+        event: ObjectEvent {
+            node: id(node),
+            local_id,
+            kind: EventKind::Placed,
+            stamp_ns: (stamp_s * 1e9) as u64,
+            tags: tags
+                .iter()
+                .map(|t| TagScore {
+                    tag: tag(t),
+                    score: 0.8,
+                })
+                .collect(),
+            roo: Roo {
+                x: 0,
+                y: 0,
+                w: 10,
+                h: 10,
+            },
+            position_m: pos,
+            source: Source::Tracking,
+            placed_local_id: None,
+        },
+        received_ns: (stamp_s * 1e9) as u64 + 1,
+    }
+}
+
+fn taken(
+    node: &str,
+    local_id: u64,
+    stamp_s: f64,
+    tags: &[&str],
+    pos: Option<[f64; 3]>,
+) -> Incoming {
+    let mut i = ev(node, local_id, stamp_s, tags, pos);
+    i.event.kind = EventKind::Taken;
+    i
+}
+
+fn latest(store: &Store, t: &str) -> Result<Location, Miss> {
+    let core = store.core();
+    let core = read_core(&core);
+    core.latest(&tag(t), Frame::default())
+        .map(|g| g.location(&tag(t)))
+}
+
+fn fb(loc: &Location, verdict: Verdict) -> Feedback {
+    Feedback {
+        event_id: loc.event_id,
+        sighting: loc.sightings[0].clone(),
+        verdict,
+        label: None,
+        other_event_id: None,
+        other_sighting: None,
+        stamp_ns: Some(loc.stamp_ns + 1),
+    }
+}
+
+#[test]
+fn overlapping_nodes_merge_into_one_event() {
+    let db = TempDb::new("merge");
+    let mut s = db.open();
+    let r = s
+        .ingest(&[
+            ev("a", 1, 100.0, &["book", "cup"], Some([1.0, 1.0, 1.0])),
+            ev("b", 9, 104.0, &["book"], Some([1.2, 1.0, 1.0])),
+        ])
+        .unwrap();
+    assert_eq!((r.created, r.merged), (1, 1));
+    let l = latest(&s, "book").unwrap();
+    assert_eq!(l.tags, vec![tag("book")], "tags are the intersection");
+    assert_eq!(l.stamp_ns, 102 * S, "stamp is the mean");
+    let p = l.position_m.unwrap();
+    assert!((p[0] - 1.1).abs() < 1e-9, "position is the mean: {p:?}");
+    assert_eq!(l.sightings.len(), 2);
+    assert_eq!(
+        latest(&s, "cup").unwrap_err(),
+        Miss::UnknownTag,
+        "cup left the merged tags"
+    );
+}
+
+#[test]
+fn sightings_that_must_not_merge_stay_apart() {
+    let db = TempDb::new("apart");
+    let mut s = db.open();
+    s.ingest(&[
+        ev("a", 1, 100.0, &["book"], Some([1.0, 1.0, 1.0])),
+        ev("a", 2, 101.0, &["book"], Some([1.0, 1.0, 1.0])), // same node as a/1
+        ev("b", 1, 106.0, &["book"], Some([1.0, 1.0, 1.0])), // 6 s after a/1, 5 s after a/2
+        ev("c", 1, 100.5, &["book"], Some([1.5, 1.0, 1.0])), // 0.5 m away
+        ev("d", 1, 100.2, &["cup"], Some([1.0, 1.0, 1.0])),  // no shared tag
+    ])
+    .unwrap();
+    let core = s.core();
+    let core = read_core(&core);
+    // b/1 is within 5 s of a/2 (101 → 106) and merges with it; nothing else merges.
+    assert_eq!(core.event_count(), 4);
+    assert_eq!(core.merge_count(), 1);
+}
+
+#[test]
+fn a_late_sighting_joins_its_event_in_place() {
+    let db = TempDb::new("late");
+    let mut s = db.open();
+    s.ingest(&[ev("a", 1, 100.0, &["keys"], None)]).unwrap();
+    s.ingest(&[ev("x", 1, 200.0, &["keys"], None)]).unwrap();
+    let before = latest(&s, "keys").unwrap();
+    assert_eq!(before.event_id, 2);
+    s.ingest(&[ev("b", 5, 101.0, &["keys"], None)]).unwrap();
+    let core = s.core();
+    let core = read_core(&core);
+    let g = core.event(1).unwrap();
+    assert_eq!(g.members.len(), 2, "joined event 1");
+    assert_eq!(g.id, 1, "kept its id");
+    assert_eq!(core.event_count(), 2);
+}
+
+#[test]
+fn a_repeated_sighting_changes_nothing() {
+    let db = TempDb::new("dup");
+    let mut s = db.open();
+    let batch = [
+        ev("a", 1, 100.0, &["cup"], None),
+        ev("b", 1, 101.0, &["cup"], None),
+    ];
+    s.ingest(&batch).unwrap();
+    let before = latest(&s, "cup").unwrap();
+    let r = s.ingest(&batch).unwrap();
+    assert_eq!(r.duplicates, 2);
+    let r = s.ingest(&[ev("a", 1, 500.0, &["phone"], None)]).unwrap();
+    assert_eq!(
+        r.duplicates, 1,
+        "same (node, local_id) with other content is still a duplicate"
+    );
+    assert_eq!(latest(&s, "cup").unwrap(), before);
+    assert_eq!(latest(&s, "phone").unwrap_err(), Miss::UnknownTag);
+}
+
+#[test]
+fn taken_retires_the_current_location() {
+    let db = TempDb::new("taken");
+    let mut s = db.open();
+    s.ingest(&[
+        ev("k", 1, 100.0, &["cup"], Some([6.0, 1.0, 0.9])),
+        taken("k", 2, 400.0, &["cup"], Some([6.05, 1.0, 0.9])),
+    ])
+    .unwrap();
+    match latest(&s, "cup").unwrap_err() {
+        Miss::NoLocation { taken_ns, invalid } => {
+            assert_eq!(taken_ns, Some(400 * S));
+            assert_eq!(invalid, 0);
+        }
+        other => panic!("{other:?}"),
+    }
+    s.ingest(&[ev("l", 1, 500.0, &["cup"], Some([2.0, 3.0, 0.7]))])
+        .unwrap();
+    assert_eq!(latest(&s, "cup").unwrap().position_m, Some([2.0, 3.0, 0.7]));
+    let core = s.core();
+    let core = read_core(&core);
+    let (h, more) = core
+        .history(&tag("cup"), Frame::default(), 10, false)
+        .unwrap();
+    assert!(!more);
+    let kinds: Vec<_> = h.iter().map(|g| (g.kind, g.retired_ns)).collect();
+    assert_eq!(
+        kinds,
+        vec![
+            (EventKind::Placed, None),
+            (EventKind::Taken, None),
+            (EventKind::Placed, Some(400 * S))
+        ]
+    );
+}
+
+#[test]
+fn taken_names_its_placement_explicitly() {
+    let db = TempDb::new("taken-explicit");
+    let mut s = db.open();
+    let mut t = taken("k", 3, 400.0, &["cup"], None);
+    t.event.placed_local_id = Some(1);
+    s.ingest(&[
+        ev("k", 1, 100.0, &["cup"], Some([6.0, 1.0, 0.9])),
+        ev("m", 1, 300.0, &["cup"], Some([1.0, 1.0, 0.9])),
+        t,
+    ])
+    .unwrap();
+    // The newer cup sighting elsewhere (m/1) is untouched; k/1 is retired.
+    assert_eq!(latest(&s, "cup").unwrap().sightings[0].node, id("m"));
+    let core = s.core();
+    let core = read_core(&core);
+    assert_eq!(core.event(1).unwrap().retired_ns, Some(400 * S));
+}
+
+#[test]
+fn invalid_brings_the_next_older_forward_and_valid_confirms() {
+    let db = TempDb::new("feedback");
+    let mut s = db.open();
+    s.ingest(&[
+        ev("a", 1, 100.0, &["keys"], None),
+        ev("a", 2, 200.0, &["keys"], None),
+    ])
+    .unwrap();
+    let newest = latest(&s, "keys").unwrap();
+    assert_eq!(newest.event_id, 2);
+    let out = s
+        .feedback(&tag("keys"), fb(&newest, Verdict::Invalid), 1)
+        .unwrap()
+        .unwrap();
+    assert!(!out.resolved.duplicate);
+    assert_eq!(out.resolved.forwards.len(), 1);
+    assert_eq!(out.resolved.forwards[0].0, id("a"));
+    assert_eq!(out.resolved.forwards[0].1.local_ids, vec![2]);
+    let older = latest(&s, "keys").unwrap();
+    assert_eq!(older.event_id, 1);
+    s.feedback(&tag("keys"), fb(&older, Verdict::Valid), 2)
+        .unwrap()
+        .unwrap();
+    assert!(latest(&s, "keys").unwrap().confirmed);
+    // Same feedback again: a duplicate, nothing forwarded.
+    let again = s
+        .feedback(&tag("keys"), fb(&older, Verdict::Valid), 3)
+        .unwrap()
+        .unwrap();
+    assert!(again.resolved.duplicate);
+    assert!(again.outbox_ids.is_empty());
+    // Both invalid: no location, and the reason says so.
+    s.feedback(&tag("keys"), fb(&older, Verdict::Invalid), 4)
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        latest(&s, "keys").unwrap_err(),
+        Miss::NoLocation {
+            taken_ns: None,
+            invalid: 2
+        }
+    );
+    let core = s.core();
+    let core = read_core(&core);
+    let (h, _) = core
+        .history(&tag("keys"), Frame::default(), 10, false)
+        .unwrap();
+    assert!(h.is_empty());
+    let (h, _) = core
+        .history(&tag("keys"), Frame::default(), 10, true)
+        .unwrap();
+    assert_eq!(h.len(), 2);
+}
+
+#[test]
+fn a_label_makes_the_event_answer_for_it() {
+    let db = TempDb::new("label");
+    let mut s = db.open();
+    s.ingest(&[ev("a", 1, 100.0, &["unknown"], None)]).unwrap();
+    let l = latest(&s, "unknown").unwrap();
+    let mut f = fb(&l, Verdict::Label);
+    f.label = Some(tag("wallet"));
+    s.feedback(&tag("unknown"), f, 1).unwrap().unwrap();
+    let w = latest(&s, "wallet").unwrap();
+    assert_eq!(w.event_id, l.event_id);
+    assert!(w.confirmed);
+    assert!(w.tags.contains(&tag("wallet")));
+}
+
+#[test]
+fn pairs_record_must_and_cannot_links() {
+    let db = TempDb::new("pairs");
+    let mut s = db.open();
+    s.ingest(&[
+        ev("a", 1, 100.0, &["cup"], None),
+        ev("b", 1, 900.0, &["cup"], None),
+    ])
+    .unwrap();
+    let newest = latest(&s, "cup").unwrap();
+    let mut f = fb(&newest, Verdict::Same);
+    f.other_sighting = Some(Sighting {
+        node: id("a"),
+        local_id: 1,
+    });
+    f.other_event_id = Some(1);
+    let out = s.feedback(&tag("cup"), f.clone(), 1).unwrap().unwrap();
+    assert_eq!(out.resolved.other_event_id, Some(1));
+    assert_eq!(out.resolved.forwards[0].1.other_sightings[0].node, id("a"));
+    let core = s.core();
+    assert_eq!(read_core(&core).pairs(), &[(2, 1, true)]);
+    f.other_sighting = None;
+    f.other_event_id = Some(2);
+    f.verdict = Verdict::Different;
+    assert_eq!(
+        s.feedback(&tag("cup"), f, 2).unwrap().unwrap_err(),
+        FeedbackError::SameEvent(2)
+    );
+}
+
+#[test]
+fn feedback_on_unknown_events_or_tags_is_refused() {
+    let db = TempDb::new("refused");
+    let mut s = db.open();
+    s.ingest(&[ev("a", 1, 100.0, &["cup"], None)]).unwrap();
+    let l = latest(&s, "cup").unwrap();
+    let mut f = fb(&l, Verdict::Invalid);
+    f.sighting.local_id = 99;
+    f.event_id = 99;
+    assert!(matches!(
+        s.feedback(&tag("cup"), f, 1).unwrap(),
+        Err(FeedbackError::UnknownEvent { .. })
+    ));
+    assert!(matches!(
+        s.feedback(&tag("book"), fb(&l, Verdict::Invalid), 1)
+            .unwrap(),
+        Err(FeedbackError::TagNotOnEvent { .. })
+    ));
+    assert_eq!(s.stats().unwrap().feedback, 0);
+}
+
+#[test]
+fn feedback_resolves_by_sighting_in_a_store_with_other_ids() {
+    let db = TempDb::new("by-sighting");
+    let mut s = db.open();
+    s.ingest(&[
+        ev("z", 1, 10.0, &["pen"], None),
+        ev("a", 1, 100.0, &["cup"], None),
+    ])
+    .unwrap();
+    let l = latest(&s, "cup").unwrap();
+    let mut f = fb(&l, Verdict::Invalid);
+    f.event_id = 1; // the id it had in another store: here that is the pen
+    let out = s.feedback(&tag("cup"), f, 1).unwrap().unwrap();
+    assert_eq!(out.resolved.event_id, l.event_id);
+}
+
+#[test]
+fn time_frames_bound_the_answer() {
+    let db = TempDb::new("frame");
+    let mut s = db.open();
+    s.ingest(&[
+        ev("a", 1, 100.0, &["book"], None),
+        ev("a", 2, 200.0, &["book"], None),
+        ev("a", 3, 300.0, &["book"], None),
+    ])
+    .unwrap();
+    let core = s.core();
+    let core = read_core(&core);
+    let at = |after: Option<u64>, before: Option<u64>| {
+        core.latest(
+            &tag("book"),
+            Frame {
+                after_ns: after.map(|a| a * S),
+                before_ns: before.map(|b| b * S),
+            },
+        )
+        .map(|g| g.stamp_ns / S)
+    };
+    assert_eq!(at(None, None), Ok(300));
+    assert_eq!(at(None, Some(300)), Ok(200), "before is exclusive");
+    assert_eq!(at(Some(100), Some(101)), Ok(100), "after is inclusive");
+    assert_eq!(at(Some(301), None), Err(Miss::NoneInFrame));
+    let (h, more) = core
+        .history(&tag("book"), Frame::default(), 2, false)
+        .unwrap();
+    assert_eq!(
+        h.iter().map(|g| g.stamp_ns / S).collect::<Vec<_>>(),
+        vec![300, 200]
+    );
+    assert!(more);
+}
+
+#[test]
+fn a_reopened_store_answers_exactly_as_before() {
+    let db = TempDb::new("reopen");
+    let snapshot = |s: &Store| {
+        let core = s.core();
+        let core = read_core(&core);
+        let tags: Vec<Tag> = core.tags().into_iter().cloned().collect();
+        tags.iter()
+            .map(|t| {
+                (
+                    core.latest(t, Frame::default()).map(|g| g.location(t)),
+                    core.history(t, Frame::default(), 1000, true)
+                        .unwrap()
+                        .0
+                        .iter()
+                        .map(|g| g.location(t))
+                        .collect::<Vec<_>>(),
+                )
+            })
+            .collect::<Vec<_>>()
+    };
+    let before = {
+        let mut s = db.open();
+        s.ingest(&[
+            ev("a", 1, 100.0, &["book", "cup"], Some([1.0, 1.0, 1.0])),
+            ev("b", 1, 101.0, &["book"], Some([1.1, 1.0, 1.0])),
+            ev("a", 2, 300.0, &["keys"], None),
+            taken("a", 3, 400.0, &["keys"], None),
+            ev("c", 1, 500.0, &["keys"], None),
+        ])
+        .unwrap();
+        let l = latest(&s, "keys").unwrap();
+        s.feedback(&tag("keys"), fb(&l, Verdict::Invalid), 7)
+            .unwrap()
+            .unwrap();
+        let snap = snapshot(&s);
+        // No clean shutdown: the process just goes away.
+        std::mem::forget(s);
+        snap
+    };
+    let s = db.open();
+    assert_eq!(snapshot(&s), before);
+    assert_eq!(s.stats().unwrap().feedback, 1);
+    assert_eq!(
+        s.stats().unwrap().pending_feedback,
+        1,
+        "the forward to c is still owed"
+    );
+}
+
+#[test]
+fn the_outbox_survives_reopen_until_delivered() {
+    let db = TempDb::new("outbox");
+    {
+        let mut s = db.open();
+        s.ingest(&[
+            ev("a", 1, 100.0, &["cup"], None),
+            ev("b", 4, 101.0, &["cup"], None),
+        ])
+        .unwrap();
+        let l = latest(&s, "cup").unwrap();
+        let out = s
+            .feedback(&tag("cup"), fb(&l, Verdict::Valid), 1)
+            .unwrap()
+            .unwrap();
+        assert_eq!(out.outbox_ids.len(), 2, "one forward per reporting node");
+        s.mark_delivered(&out.outbox_ids[..1]).unwrap();
+    }
+    let mut s = db.open();
+    assert!(s.pending_for(&id("a")).unwrap().is_empty());
+    let pending = s.pending_for(&id("b")).unwrap();
+    assert_eq!(pending.len(), 1);
+    assert_eq!(pending[0].1.local_ids, vec![4]);
+    assert_eq!(pending[0].1.verdict, Verdict::Valid);
+    s.mark_delivered(&[pending[0].0]).unwrap();
+    assert_eq!(s.stats().unwrap().pending_feedback, 0);
+}
+
+#[test]
+fn a_database_of_another_schema_is_refused() {
+    let db = TempDb::new("schema");
+    drop(db.open());
+    let conn = rusqlite::Connection::open(&db.0).unwrap();
+    conn.execute("UPDATE meta SET value = 99 WHERE key = 'schema'", [])
+        .unwrap();
+    drop(conn);
+    match Store::open(&db.0, MergeConfig::default()) {
+        Err(StoreError::Config(m)) => assert!(m.contains("schema 99"), "{m}"),
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("opened a database of another schema"),
+    }
+}
+
+#[test]
+fn a_corrupt_log_record_is_reported_not_served() {
+    let db = TempDb::new("corrupt");
+    {
+        let mut s = db.open();
+        s.ingest(&[ev("a", 1, 100.0, &["cup"], None)]).unwrap();
+    }
+    let conn = rusqlite::Connection::open(&db.0).unwrap();
+    conn.execute("UPDATE log SET payload = x'ff00' WHERE seq = 1", [])
+        .unwrap();
+    drop(conn);
+    match Store::open(&db.0, MergeConfig::default()) {
+        Err(StoreError::Corrupt { seq, .. }) => assert_eq!(seq, 1),
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("served a corrupt log"),
+    }
+}
+
+fn arb_events() -> impl Strategy<Value = Vec<Incoming>> {
+    proptest::collection::vec(
+        (
+            0..4u8,
+            0..20u64,
+            0..60u32,
+            0..3u8,
+            proptest::option::of((0..4u8, 0..4u8)),
+            any::<bool>(),
+        ),
+        1..40,
+    )
+    .prop_map(|items| {
+        items
+            .into_iter()
+            .map(|(node, lid, t, tg, pos, is_taken)| {
+                let tags: &[&str] = match tg {
+                    0 => &["book"],
+                    1 => &["book", "cup"],
+                    _ => &["cup"],
+                };
+                let pos = pos.map(|(x, y)| [f64::from(x) * 0.2, f64::from(y) * 0.2, 0.0]);
+                let node = ["a", "b", "c", "d"][node as usize];
+                if is_taken && t % 5 == 0 {
+                    taken(node, lid, f64::from(t), tags, pos)
+                } else {
+                    ev(node, lid, f64::from(t), tags, pos)
+                }
+            })
+            .collect()
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(32))]
+
+    /// Replaying a session twice is harmless, and a reopened store (which
+    /// rebuilds from its log) answers as the live one did.
+    #[test]
+    fn replays_and_reopens_are_idempotent(events in arb_events()) {
+        let db = TempDb::new("prop");
+        let answers = |s: &Store| {
+            let core = s.core();
+            let core = read_core(&core);
+            ["book", "cup"].iter().map(|t| {
+                (core.latest(&tag(t), Frame::default()).map(|g| g.location(&tag(t))),
+                 core.history(&tag(t), Frame::default(), 1000, true).map(|(h, _)| h.iter().map(|g| g.location(&tag(t))).collect::<Vec<_>>()))
+            }).collect::<Vec<_>>()
+        };
+        let once = {
+            let mut s = db.open();
+            for e in &events { s.ingest(std::slice::from_ref(e)).unwrap(); }
+            let a = answers(&s);
+            s.ingest(&events).unwrap();
+            prop_assert_eq!(answers(&s), a.clone());
+            a
+        };
+        let s = db.open();
+        prop_assert_eq!(answers(&s), once);
+        // Every sighting landed in exactly one event.
+        let core = s.core();
+        let core = read_core(&core);
+        let mut uniq = std::collections::HashSet::new();
+        for e in &events { uniq.insert((e.event.node.clone(), e.event.local_id)); }
+        prop_assert_eq!(core.sighting_count(), uniq.len());
+    }
+}
