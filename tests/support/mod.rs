@@ -1,0 +1,247 @@
+//! Shared helpers of the end-to-end tests: real `homeseek` processes on free
+//! loopback ports (multicast scouting off), and a test-side zenoh session.
+//! Waits are on liveliness tokens and replies, never fixed sleeps.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use homeseek_keyexprs::keys::{NodesOfRole, StoreStatsKey};
+use homeseek_keyexprs::{Id, StoreStats};
+use homeseek_zenoh::SessionOptions;
+
+pub const BIN: &str = env!("CARGO_BIN_EXE_homeseek");
+
+pub fn free_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    l.local_addr().unwrap().port()
+}
+
+pub fn endpoint(port: u16) -> String {
+    format!("tcp/127.0.0.1:{port}")
+}
+
+/// A temporary directory removed on drop.
+pub struct TempDir(pub PathBuf);
+impl TempDir {
+    pub fn new(name: &str) -> Self {
+        let p = std::env::temp_dir().join(format!(
+            "homeseek-e2e-{name}-{}-{}",
+            std::process::id(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .unwrap()
+                .as_nanos()
+        ));
+        std::fs::create_dir_all(&p).unwrap();
+        Self(p)
+    }
+    pub fn path(&self, f: &str) -> PathBuf {
+        self.0.join(f)
+    }
+}
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// A child process killed (SIGKILL) on drop.
+pub struct Proc {
+    pub child: Child,
+    pub log: PathBuf,
+}
+impl Proc {
+    pub fn kill9(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+    pub fn term(&mut self) -> std::process::ExitStatus {
+        let pid = self.child.id().to_string();
+        let _ = Command::new("kill").args(["-TERM", &pid]).status();
+        let until = Instant::now() + Duration::from_secs(30);
+        loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return s;
+            }
+            assert!(
+                Instant::now() < until,
+                "process {pid} ignored SIGTERM; log:\n{}",
+                self.log_text()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    pub fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.kill9();
+    }
+}
+
+/// Starts `homeseek ARGS`, its stderr into `log`.
+pub fn spawn(args: &[&str], log: &Path) -> Proc {
+    let err = std::fs::File::create(log).unwrap();
+    let child = Command::new(BIN)
+        .args(args)
+        .env("HOMESEEK_LOG", "info,zenoh=warn")
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(err)
+        .spawn()
+        .unwrap();
+    Proc {
+        child,
+        log: log.to_owned(),
+    }
+}
+
+/// Runs `homeseek ARGS` to completion.
+pub fn run(args: &[&str], stdin: Option<&str>) -> Output {
+    let mut c = Command::new(BIN);
+    c.args(args).stdout(Stdio::piped()).stderr(Stdio::piped());
+    c.stdin(if stdin.is_some() {
+        Stdio::piped()
+    } else {
+        Stdio::null()
+    });
+    let mut child = c.spawn().unwrap();
+    if let Some(input) = stdin {
+        use std::io::Write;
+        child
+            .stdin
+            .take()
+            .unwrap()
+            .write_all(input.as_bytes())
+            .unwrap();
+    }
+    child.wait_with_output().unwrap()
+}
+
+pub fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// A gateway process on its own port and database.
+pub struct GatewayProc {
+    pub proc: Proc,
+    pub port: u16,
+    pub db: PathBuf,
+    pub home: String,
+}
+
+impl GatewayProc {
+    pub fn start(dir: &TempDir, home: &str, port: u16, db: &Path) -> Self {
+        let ep = endpoint(port);
+        static N: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let log = dir.path(&format!("gateway-{port}-{n}.log"));
+        let proc = spawn(
+            &[
+                "--home",
+                home,
+                "--listen",
+                &ep,
+                "--no-multicast",
+                "gateway",
+                "--db",
+                db.to_str().unwrap(),
+            ],
+            &log,
+        );
+        Self {
+            proc,
+            port,
+            db: db.to_owned(),
+            home: home.to_owned(),
+        }
+    }
+    pub fn restart(&mut self, dir: &TempDir) {
+        self.proc.kill9();
+        let port = self.port;
+        let db = self.db.clone();
+        let home = self.home.clone();
+        *self = Self::start(dir, &home, port, &db);
+    }
+    /// Common flags for a CLI process talking to this gateway.
+    pub fn cli_flags(&self) -> Vec<String> {
+        vec![
+            "--home".into(),
+            self.home.clone(),
+            "--connect".into(),
+            endpoint(self.port),
+            "--no-multicast".into(),
+        ]
+    }
+}
+
+/// A test-side peer connected to `ports`.
+pub async fn session(ports: &[u16]) -> zenoh::Session {
+    let eps: Vec<String> = ports.iter().map(|p| endpoint(*p)).collect();
+    SessionOptions::loopback(&[], &eps).open().await.unwrap()
+}
+
+/// Waits until a liveliness token of `role` is visible under `home`.
+pub async fn wait_for_role(s: &zenoh::Session, home: &str, role: &str, within: Duration) {
+    let key = NodesOfRole::new(Id::new(home).unwrap(), Id::new(role).unwrap()).to_string();
+    let until = Instant::now() + within;
+    loop {
+        let alive = homeseek_zenoh::alive(s, &key, Duration::from_millis(300))
+            .await
+            .unwrap();
+        if !alive.is_empty() {
+            return;
+        }
+        assert!(
+            Instant::now() < until,
+            "no {role} token under {home} within {within:?}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+pub async fn stats(s: &zenoh::Session, home: &str) -> StoreStats {
+    try_stats(s, home).await.unwrap()
+}
+
+pub async fn try_stats(
+    s: &zenoh::Session,
+    home: &str,
+) -> Result<StoreStats, homeseek_zenoh::QueryError> {
+    homeseek_zenoh::query_one(
+        s,
+        &StoreStatsKey::new(Id::new(home).unwrap()).to_string(),
+        None,
+        Duration::from_secs(5),
+    )
+    .await
+}
+
+/// Waits until the store's stats satisfy `ok`.
+pub async fn wait_stats(
+    s: &zenoh::Session,
+    home: &str,
+    what: &str,
+    ok: impl Fn(&StoreStats) -> bool,
+) -> StoreStats {
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        // A store that is (re)starting may not answer yet: keep asking.
+        let st = try_stats(s, home).await;
+        if let Ok(st) = &st {
+            if ok(st) {
+                return st.clone();
+            }
+        }
+        assert!(
+            Instant::now() < until,
+            "store never reached: {what}; last stats {st:?}"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
