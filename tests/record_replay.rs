@@ -1,0 +1,307 @@
+//! End to end: record a live session to MCAP, replay it into a fresh store,
+//! and get the same answers (compared without store-local ids and times).
+
+mod support;
+
+use std::time::Duration;
+
+use homeseek_keyexprs::keys::{EdgeEventKey, ObjectFeedbackKey, ObjectHistoryKey, ObjectKey};
+use homeseek_keyexprs::*;
+use homeseek_zenoh::{publish, query_one};
+use support::*;
+
+const T: Duration = Duration::from_secs(5);
+
+fn id(s: &str) -> Id {
+    Id::new(s).unwrap()
+}
+fn tag(s: &str) -> Tag {
+    Tag::new(s).unwrap()
+}
+
+fn event(
+    node: &str,
+    local_id: u64,
+    stamp_ns: u64,
+    kind: EventKind,
+    tags: &[&str],
+    pos: Option<[f64; 3]>,
+) -> ObjectEvent {
+    ObjectEvent {
+        node: id(node),
+        local_id,
+        kind,
+        stamp_ns,
+        tags: tags
+            .iter()
+            .map(|t| TagScore {
+                tag: tag(t),
+                score: 0.7,
+            })
+            .collect(),
+        roo: Roo {
+            x: 1,
+            y: 1,
+            w: 9,
+            h: 9,
+        },
+        position_m: pos,
+        source: Source::Tracking,
+        placed_local_id: None,
+    }
+}
+
+fn strip(mut l: Location) -> Location {
+    l.event_id = 0;
+    l.received_ns = 0;
+    l
+}
+
+async fn answers(s: &zenoh::Session, home: &str) -> Vec<(Option<Location>, Vec<Location>)> {
+    let mut out = Vec::new();
+    for t in ["book", "cup", "keys", "phone"] {
+        let latest =
+            query_one::<Location>(s, &ObjectKey::new(id(home), tag(t)).to_string(), None, T)
+                .await
+                .ok()
+                .map(strip);
+        let h: History = query_one(
+            s,
+            &format!(
+                "{}?limit=1000;include_invalid=true",
+                ObjectHistoryKey::new(id(home), tag(t))
+            ),
+            None,
+            T,
+        )
+        .await
+        .unwrap();
+        out.push((latest, h.events.into_iter().map(strip).collect()));
+    }
+    out
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_recording_replays_into_a_fresh_store_to_the_same_answers() {
+    let dir = TempDir::new("replay");
+    let a = GatewayProc::start(&dir, "hr", free_port(), &dir.path("a.db"));
+    let s = session(&[a.port]).await;
+    wait_for_role(&s, "hr", "gateway", Duration::from_secs(30)).await;
+    let rec = dir.path("session.mcap");
+    let mut flags = a.cli_flags();
+    flags.extend(["record".into(), "--out".into(), rec.display().to_string()]);
+    let args: Vec<&str> = flags.iter().map(String::as_str).collect();
+    let mut recorder = spawn(&args, &dir.path("record.log"));
+    wait_for_role(&s, "hr", "tool", Duration::from_secs(30)).await;
+
+    let t0 = SystemClock.now_ns() - 7_200_000_000_000;
+    let m = 60_000_000_000u64;
+    let script = [
+        event(
+            "cam-a",
+            1,
+            t0,
+            EventKind::Placed,
+            &["book", "cup"],
+            Some([1.0, 1.0, 1.2]),
+        ),
+        event(
+            "cam-b",
+            1,
+            t0 + 1_000_000_000,
+            EventKind::Placed,
+            &["book"],
+            Some([1.1, 1.0, 1.2]),
+        ),
+        event(
+            "cam-a",
+            2,
+            t0 + 10 * m,
+            EventKind::Placed,
+            &["keys"],
+            Some([3.0, 2.0, 0.7]),
+        ),
+        event(
+            "cam-c",
+            1,
+            t0 + 20 * m,
+            EventKind::Placed,
+            &["cup"],
+            Some([6.0, 1.0, 0.9]),
+        ),
+        event(
+            "cam-c",
+            2,
+            t0 + 40 * m,
+            EventKind::Taken,
+            &["cup"],
+            Some([6.0, 1.0, 0.9]),
+        ),
+        event(
+            "cam-a",
+            3,
+            t0 + 42 * m,
+            EventKind::Placed,
+            &["cup"],
+            Some([2.0, 3.0, 0.7]),
+        ),
+        event(
+            "cam-c",
+            3,
+            t0 + 60 * m,
+            EventKind::Placed,
+            &["keys", "phone"],
+            None,
+        ),
+    ];
+    for e in &script {
+        publish(
+            &s,
+            &EdgeEventKey::new(id("hr"), e.node.clone()).to_string(),
+            e,
+        )
+        .await
+        .unwrap();
+    }
+    wait_stats(&s, "hr", "all sightings", |st| {
+        st.events == script.len() as u64
+    })
+    .await;
+    // The user rejects the newest keys sighting through the acknowledged path.
+    let keys: Location = query_one(
+        &s,
+        &ObjectKey::new(id("hr"), tag("keys")).to_string(),
+        None,
+        T,
+    )
+    .await
+    .unwrap();
+    let fb = Feedback {
+        event_id: keys.event_id,
+        sighting: keys.sightings[0].clone(),
+        verdict: Verdict::Invalid,
+        label: None,
+        other_event_id: None,
+        other_sighting: None,
+        stamp_ns: None,
+    };
+    let _: FeedbackAck = query_one(
+        &s,
+        &ObjectFeedbackKey::new(id("hr"), tag("keys")).to_string(),
+        Some(fb.encode()),
+        T,
+    )
+    .await
+    .unwrap();
+    let live = answers(&s, "hr").await;
+    assert_eq!(
+        live[2].0.as_ref().unwrap().position_m,
+        Some([3.0, 2.0, 0.7]),
+        "feedback took effect"
+    );
+    // The file is readable while it is written (chunks close every second):
+    // wait until it holds the store's announcement of the feedback.
+    let until = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        let so_far = homeseek_recorder::read_recording(&rec).unwrap_or_default();
+        if so_far
+            .iter()
+            .any(|r| r.key == "homeseek/hr/objects/keys/feedback")
+        {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < until,
+            "the feedback never reached the recording"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let status = recorder.term();
+    assert!(status.success(), "recorder failed: {}", recorder.log_text());
+
+    let recorded = homeseek_recorder::read_recording(&rec).unwrap();
+    let events = recorded
+        .iter()
+        .filter(|r| r.key.ends_with("/event"))
+        .count();
+    assert_eq!(events, script.len(), "every event recorded once");
+    assert!(recorded
+        .iter()
+        .any(|r| r.key == "homeseek/hr/objects/keys/feedback"));
+    assert!(
+        recorded.iter().all(|r| r.log_time_ns > t0),
+        "log times from zenoh timestamps"
+    );
+
+    // A fresh store on another port, fed by `homeseek replay` at full speed.
+    // Stop the live store first so nothing reaches the fresh one but the replay.
+    drop(s);
+    drop(a);
+    let b = GatewayProc::start(&dir, "hr", free_port(), &dir.path("b.db"));
+    let s2 = session(&[b.port]).await;
+    wait_for_role(&s2, "hr", "gateway", Duration::from_secs(30)).await;
+    let mut flags = b.cli_flags();
+    flags.extend([
+        "replay".into(),
+        rec.display().to_string(),
+        "--speed".into(),
+        "0".into(),
+    ]);
+    let args: Vec<&str> = flags.iter().map(String::as_str).collect();
+    for pass in 0..2 {
+        let o = run(&args, None);
+        assert!(
+            o.status.success(),
+            "replay {pass}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        wait_stats(&s2, "hr", "replayed", |st| {
+            st.events == script.len() as u64 && st.feedback == 1
+        })
+        .await;
+        assert_eq!(
+            answers(&s2, "hr").await,
+            live,
+            "pass {pass}: same answers as the live store"
+        );
+    }
+}
+
+#[test]
+fn the_demo_runs_and_its_recording_replays() {
+    let dir = TempDir::new("demo");
+    let rec = dir.path("demo.mcap");
+    let o = run(
+        &[
+            "--home",
+            "demohome",
+            "demo",
+            "--record",
+            rec.to_str().unwrap(),
+        ],
+        None,
+    );
+    let text = stdout(&o);
+    assert!(
+        o.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for q in [
+        "Where is my book?",
+        "Where is my cup?",
+        "Where are my keys?",
+        "2 sighting(s): cam-living #1, cam-shelf #1",
+    ] {
+        assert!(text.contains(q), "missing `{q}` in:\n{text}");
+    }
+    let recorded = homeseek_recorder::read_recording(&rec).unwrap();
+    assert_eq!(
+        recorded
+            .iter()
+            .filter(|r| r.key.ends_with("/event"))
+            .count(),
+        11,
+        "8 sightings and 3 repeats"
+    );
+}
