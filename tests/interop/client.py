@@ -1,0 +1,868 @@
+#!/usr/bin/env python3
+"""Interoperability test: a Python zenoh client against a real `homeseek gateway`.
+
+    pip install -r tests/interop/requirements.txt
+    python3 tests/interop/client.py --homeseek target/debug/homeseek
+
+Written from the wire contract in keyexprs/WIRE.md only (not from the Rust
+sources); the CLI flags come from `homeseek --help`. Where WIRE.md leaves
+something open (e.g. which reason wins when a payload has two faults, or the
+reason for a position beyond 1e6 m), the test only checks that the message is
+rejected and counted once, not under which reason.
+Prints one line per check and ends with `interop: N passed, M failed`; exits 0
+only when nothing failed.
+"""
+
+import argparse
+import json
+import math
+import os
+import queue
+import shutil
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+
+import cbor2
+import zenoh
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import read_mcap  # noqa: E402  (the recording checker next to this file)
+
+HOME = "interop"
+P = f"homeseek/{HOME}"
+CAM_A = "py-cam-a"
+CAM_B = "py-cam-b"
+TAG = "book"
+OTHER_TAG = "umbrella"  # only on the older event
+CBOR = zenoh.Encoding.APPLICATION_CBOR
+SEC = 1_000_000_000
+READY_TIMEOUT_S = 30.0
+WAIT_S = 15.0
+QUERY_TIMEOUT_S = 5.0
+
+
+class Fatal(Exception):
+    """A check failed that later checks depend on."""
+
+
+class Raw:
+    """A payload that is not CBOR."""
+
+    def __init__(self, data, err):
+        self.data, self.err = data, err
+
+    def __repr__(self):
+        return f"<not CBOR ({self.err}): {self.data[:80]!r}>"
+
+
+def decode(data):
+    try:
+        return cbor2.loads(data)
+    except Exception as e:  # noqa: BLE001
+        return Raw(data, f"{type(e).__name__}: {e}")
+
+
+def enc_min(obj):
+    """CBOR with floats in their shortest exact width (half/single/double)."""
+    return cbor2.dumps(obj, canonical=True)
+
+
+def enc_double(obj):
+    """CBOR with every float as a double (cbor2's default)."""
+    return cbor2.dumps(obj)
+
+
+def is_u(x):
+    return isinstance(x, int) and not isinstance(x, bool) and x >= 0
+
+
+def short(x, n=400):
+    s = repr(x)
+    return s if len(s) <= n else s[:n] + "..."
+
+
+class Checks:
+    def __init__(self):
+        self.passed = 0
+        self.failed = []
+
+    def check(self, name, ok, detail=""):
+        if ok:
+            self.passed += 1
+            print(f"  ok    {name}", flush=True)
+        else:
+            self.failed.append(name)
+            print(f"  FAIL  {name}" + (f": {detail}" if detail else ""), flush=True)
+        return ok
+
+    def require(self, name, ok, detail=""):
+        if not self.check(name, ok, detail):
+            raise Fatal(name)
+
+
+def section(title):
+    print(f"-- {title}", flush=True)
+
+
+# ---------------------------------------------------------------- processes
+
+def free_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Gateway:
+    def __init__(self, binary, port, db, logdir):
+        self.binary, self.port, self.db, self.logdir = binary, port, db, logdir
+        self.proc = None
+        self.runs = 0
+        self.log = None
+
+    def start(self):
+        self.runs += 1
+        path = os.path.join(self.logdir, f"gateway-{self.runs}.log")
+        self.log = open(path, "wb")
+        env = dict(os.environ)
+        env.setdefault("HOMESEEK_LOG", "info")
+        self.proc = subprocess.Popen(
+            [self.binary, "--home", HOME, "--listen", f"tcp/127.0.0.1:{self.port}",
+             "--no-multicast", "gateway", "--db", self.db],
+            stdin=subprocess.DEVNULL, stdout=self.log, stderr=self.log, env=env)
+        print(f"   gateway pid {self.proc.pid}, log {path}", flush=True)
+
+    def alive(self):
+        return self.proc is not None and self.proc.poll() is None
+
+    def kill(self):
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGKILL)
+            self.proc.wait(10)
+
+    def stop(self):
+        if self.proc is None:
+            return
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+        if self.log:
+            self.log.close()
+            self.log = None
+
+    def tail(self, n=30):
+        path = os.path.join(self.logdir, f"gateway-{self.runs}.log")
+        try:
+            with open(path, "rb") as f:
+                return b"".join(f.readlines()[-n:]).decode(errors="replace")
+        except OSError:
+            return ""
+
+
+# ---------------------------------------------------------------- zenoh
+
+def open_session(port):
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    conf.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    # Keep retrying the gateway's endpoint (it is started just before, and
+    # restarted later in the test) rather than failing.
+    conf.insert_json5("connect/exit_on_failure", "false")
+    conf.insert_json5("connect/timeout_ms", "-1")
+    conf.insert_json5("connect/retry", json.dumps(
+        {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}))
+    return zenoh.open(conf)
+
+
+def query(session, selector, payload=None, timeout=QUERY_TIMEOUT_S):
+    """All replies: list of (kind 'ok'|'err', key or None, decoded payload, encoding)."""
+    kwargs = {"timeout": timeout}
+    if payload is not None:
+        kwargs["payload"] = payload
+        kwargs["encoding"] = CBOR
+    out = []
+    for r in session.get(selector, **kwargs):
+        if r.ok is not None:
+            out.append(("ok", str(r.ok.key_expr), decode(r.ok.payload.to_bytes()), str(r.ok.encoding)))
+        else:
+            out.append(("err", None, decode(r.err.payload.to_bytes()), str(r.err.encoding)))
+    return out
+
+
+def query_one(t, name, session, selector, payload=None, timeout=QUERY_TIMEOUT_S):
+    """Exactly one reply; returns (kind, key, value, encoding) or None (check failed)."""
+    replies = query(session, selector, payload, timeout)
+    if not t.check(f"{name}: exactly one reply", len(replies) == 1,
+                   f"got {len(replies)}: {short(replies)}"):
+        return None
+    return replies[0]
+
+
+def alive_keys(session, keyexpr, timeout=1.0):
+    keys = []
+    for r in session.liveliness().get(keyexpr, timeout=timeout):
+        if r.ok is not None:
+            keys.append(str(r.ok.key_expr))
+    return keys
+
+
+def wait_until(pred, timeout, period=0.1):
+    """Polls pred() until truthy or timeout; returns its last value."""
+    deadline = time.monotonic() + timeout
+    while True:
+        v = pred()
+        if v or time.monotonic() >= deadline:
+            return v
+        time.sleep(period)
+
+
+def get_stats(session):
+    try:
+        replies = query(session, f"{P}/store/stats", timeout=2.0)
+    except Exception:  # noqa: BLE001
+        return None
+    for kind, _key, value, _enc in replies:
+        if kind == "ok" and isinstance(value, dict):
+            return value
+    return None
+
+
+def rejected_of(stats):
+    r = stats.get("rejected") if isinstance(stats, dict) else None
+    return dict(r) if isinstance(r, dict) else {}
+
+
+# ---------------------------------------------------------------- messages
+
+def object_event(node, local_id, stamp_ns, tags, position, **extra):
+    ev = {
+        "v": 1,
+        "node": node,
+        "local_id": local_id,
+        "stamp_ns": stamp_ns,
+        "tags": [{"tag": tg, "score": sc} for tg, sc in tags],
+        "roo": {"x": 10, "y": 20, "w": 64, "h": 48},
+        "position_m": position,
+    }
+    ev.update(extra)
+    return ev
+
+
+def f32(x):
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+LOCATION_FIELDS = {
+    "v": is_u,
+    "tag": lambda x: isinstance(x, str),
+    "event_id": is_u,
+    "stamp_ns": is_u,
+    "tags": lambda x: isinstance(x, list) and all(isinstance(s, str) for s in x),
+    "sightings": lambda x: isinstance(x, list) and all(
+        isinstance(s, dict) and isinstance(s.get("node"), str) and is_u(s.get("local_id")) for s in x),
+    "source": lambda x: x in ("tracking", "search"),
+    "kind": lambda x: x in ("placed", "taken"),
+    "received_ns": is_u,
+    "confirmed": lambda x: isinstance(x, bool),
+    "invalid": lambda x: isinstance(x, bool),
+}
+
+
+def location_shape(loc):
+    """Problems with a Location's fields and types (WIRE.md "Location")."""
+    if not isinstance(loc, dict):
+        return [f"not a map: {short(loc)}"]
+    probs = []
+    for f, ok in LOCATION_FIELDS.items():
+        if f not in loc:
+            probs.append(f"missing {f}")
+        elif not ok(loc[f]):
+            probs.append(f"bad {f}={short(loc[f], 80)}")
+    if loc.get("v") != 1:
+        probs.append(f"v={loc.get('v')!r}")
+    pos = loc.get("position_m", "absent")
+    if pos == "absent":
+        probs.append("missing position_m")
+    elif pos is not None and not (isinstance(pos, list) and len(pos) == 3 and all(
+            isinstance(c, (int, float)) and not isinstance(c, bool) for c in pos)):
+        probs.append(f"bad position_m={short(pos, 80)}")
+    if loc.get("retired_ns") is not None and not is_u(loc.get("retired_ns")):
+        probs.append(f"bad retired_ns={loc.get('retired_ns')!r}")
+    return probs
+
+
+def sightings_set(loc):
+    return {(s.get("node"), s.get("local_id")) for s in loc.get("sightings", []) if isinstance(s, dict)}
+
+
+def close3(a, b, eps=1e-6):
+    return (isinstance(a, list) and isinstance(b, list) and len(a) == len(b) == 3
+            and all(abs(float(x) - float(y)) <= eps for x, y in zip(a, b)))
+
+
+# ---------------------------------------------------------------- the test
+
+class Interop:
+    def __init__(self, t, binary, workdir, record):
+        self.t = t
+        self.binary = binary
+        self.workdir = workdir
+        self.record = record
+        self.port = free_port()
+        self.gw = Gateway(binary, self.port, os.path.join(workdir, "store.db"), workdir)
+        self.session = None
+        self.pubs = {}
+        self.feedback_q = queue.Queue()
+        self.recorder = None
+        self.rec_path = os.path.join(workdir, "rec.mcap")
+        self.t0_ns = time.time_ns()
+
+    # ---- helpers bound to the session
+
+    def wait_gateway(self, label):
+        t = self.t
+        keys = wait_until(lambda: (not self.gw.alive()) or alive_keys(self.session, f"{P}/nodes/gateway/*"),
+                          READY_TIMEOUT_S, 0.2)
+        t.require(f"{label}: gateway process running", self.gw.alive(),
+                  f"exit code {self.gw.proc.poll()}; log:\n{self.gw.tail()}")
+        t.require(f"{label}: gateway liveliness token visible within {READY_TIMEOUT_S:.0f} s",
+                  bool(keys), f"log:\n{self.gw.tail()}")
+        t.check(f"{label}: token key is {P}/nodes/gateway/gateway",
+                f"{P}/nodes/gateway/gateway" in keys, f"got {keys}")
+        # Our puts only reach the store once its subscriber is known here, and
+        # gets only once its queryables are: wait for both (bounded).
+        matched = wait_until(lambda: all(p.matching_status.matching for p in self.pubs.values()),
+                             WAIT_S, 0.05)
+        t.require(f"{label}: store subscribes to edge/<node>/event", matched)
+        stats = wait_until(lambda: get_stats(self.session), WAIT_S, 0.1)
+        t.require(f"{label}: store/stats answers", stats is not None)
+        return stats
+
+    def put(self, node, payload):
+        self.pubs[node].put(payload)
+
+    def wait_stats(self, pred, timeout=WAIT_S):
+        """Polls store/stats until pred(stats); returns the last stats seen."""
+        last = [None]
+
+        def step():
+            s = get_stats(self.session)
+            if s is not None:
+                last[0] = s
+            return s is not None and pred(s)
+
+        wait_until(step, timeout, 0.05)
+        return last[0]
+
+    def expect_err(self, name, selector, error, param=None, payload=None):
+        t = self.t
+        r = query_one(t, name, self.session, selector, payload)
+        if r is None:
+            return None
+        kind, _key, value, encoding = r
+        if not t.check(f"{name}: reply_err", kind == "err", f"got {kind}: {short(value)}"):
+            return value
+        t.check(f"{name}: ErrorReply is a CBOR map with v=1",
+                isinstance(value, dict) and value.get("v") == 1, short(value))
+        t.check(f"{name}: ErrorReply encoding application/cbor", encoding.startswith("application/cbor"),
+                encoding)
+        if isinstance(value, dict):
+            t.check(f"{name}: error == {error!r}", value.get("error") == error,
+                    f"observed error={value.get('error')!r}, full reply {short(value)}")
+            if param is not None:
+                t.check(f"{name}: param == {param!r}", value.get("param") == param,
+                        f"observed param={value.get('param')!r}, full reply {short(value)}")
+            t.check(f"{name}: reason is text", isinstance(value.get("reason"), str), short(value))
+        return value
+
+    def get_location(self, name, selector):
+        t = self.t
+        r = query_one(t, name, self.session, selector)
+        if r is None:
+            return None
+        kind, key, value, encoding = r
+        if not t.check(f"{name}: reply is ok (a Location)", kind == "ok", f"got {kind}: {short(value)}"):
+            return None
+        t.check(f"{name}: encoding application/cbor", encoding.startswith("application/cbor"), encoding)
+        probs = location_shape(value)
+        t.check(f"{name}: Location fields and types", not probs, f"{probs} in {short(value)}")
+        return value if isinstance(value, dict) else None
+
+    # ---- phases
+
+    def run(self):
+        t = self.t
+        section("start the gateway and connect")
+        self.gw.start()
+        self.session = open_session(self.port)
+        for node in (CAM_A, CAM_B):
+            self.pubs[node] = self.session.declare_publisher(
+                f"{P}/edge/{node}/event", encoding=CBOR,
+                congestion_control=zenoh.CongestionControl.BLOCK)
+        stats0 = self.wait_gateway("first start")
+        t.check("stats: StoreStats shape", self.stats_shape(stats0), short(stats0))
+        t.check("stats: fresh store has 0 events", stats0.get("events") == 0, short(stats0))
+
+        # WIRE.md: declare the token *after* the feedback subscriber.
+        self.fb_sub = self.session.declare_subscriber(
+            f"{P}/edge/{CAM_A}/feedback",
+            lambda s: self.feedback_q.put((str(s.key_expr), s.payload.to_bytes(), str(s.encoding))))
+        self.token = self.session.liveliness().declare_token(f"{P}/nodes/edge/{CAM_A}")
+
+        if self.record:
+            self.start_recorder()
+
+        self.events_and_merge()
+        self.queries()
+        self.feedback()
+        self.history()
+        if self.recorder is not None:
+            self.stop_recorder()
+        self.garbage()
+        self.restart()
+
+    @staticmethod
+    def stats_shape(s):
+        if not isinstance(s, dict) or s.get("v") != 1:
+            return False
+        for f in ("events", "global_events", "tags", "merges", "duplicates", "feedback",
+                  "pending_feedback", "unknown_fields"):
+            if not is_u(s.get(f)):
+                return False
+        return isinstance(s.get("rejected"), dict) and all(
+            isinstance(k, str) and is_u(v) for k, v in s["rejected"].items())
+
+    def events_and_merge(self):
+        t = self.t
+        section("publish ObjectEvents (two nodes that merge, one older)")
+        now = time.time_ns()
+        self.T = (now - 30 * SEC) // 2 * 2  # even, so the mean of T and T+2 s is exact
+        self.T_old = self.T - 120 * SEC
+        # py-cam-a, older, elsewhere: int coordinates, int score.
+        self.ev_old = object_event(CAM_A, 1, self.T_old, [(TAG, 1), (OTHER_TAG, 0.5)], [3, 1, 0])
+        # py-cam-a: ints, half and single floats (shortest encoding), an unknown field.
+        self.pos_a = [1, 2.25, f32(0.8)]
+        self.ev_a = object_event(CAM_A, 2, self.T, [(TAG, 1), ("tv_remote", 0.5)], self.pos_a,
+                                 kind="placed", source="tracking",
+                                 future_field={"nested": [1, 2, 3], "note": "ignore me"})
+        # py-cam-b, 2 s later, 0.21 m away, shares only `book`; doubles; optional fields null.
+        self.pos_b = [1.1, 2.1, 0.9]
+        self.ev_b = object_event(CAM_B, 1, self.T + 2 * SEC, [(TAG, 0.75), ("key-ring", 0.25)],
+                                 self.pos_b, kind=None, source=None, placed_local_id=None)
+        b_old, b_a, b_b = enc_min(self.ev_old), enc_min(self.ev_a), enc_double(self.ev_b)
+        # Self-checks that the test really sends the number widths it claims to.
+        t.check("encoding: event A holds a half float (0xf9)", b"\xf9" in b_a and cbor2.loads(b_a) == self.ev_a)
+        t.check("encoding: event A holds a single float (0xfa)", b"\xfa" in b_a)
+        t.check("encoding: event A position x is a CBOR integer", cbor2.loads(b_a)["position_m"][0] == 1
+                and isinstance(cbor2.loads(b_a)["position_m"][0], int))
+        t.check("encoding: event B uses doubles (0xfb)", b"\xfb" in b_b)
+        dist = math.dist(self.pos_a, self.pos_b)
+        t.check(f"precondition: A and B are {dist:.3f} m apart (< 0.3)", dist < 0.3)
+
+        self.put(CAM_A, b_old)
+        self.put(CAM_A, b_a)
+        self.put(CAM_B, b_b)
+        self.put(CAM_A, b_a)  # a repeated (node, local_id): a duplicate
+        self.published = 3
+        s = self.wait_stats(lambda s: s.get("events", 0) >= self.published and s.get("duplicates", 0) >= 1)
+        t.require(f"stats: events reaches {self.published}",
+                  s is not None and s.get("events") == self.published, short(s))
+        t.check("stats: global_events == 2 (A+B merged, the older apart)", s.get("global_events") == 2, short(s))
+        t.check("stats: merges == 1", s.get("merges") == 1, short(s))
+        t.check("stats: duplicates == 1", s.get("duplicates") == 1, short(s))
+        t.check("stats: unknown_fields >= 1 (future_field)", s.get("unknown_fields", 0) >= 1, short(s))
+        t.check("stats: nothing rejected", sum(rejected_of(s).values()) == 0, short(s))
+        self.stats_after_events = s
+
+    def queries(self):
+        t = self.t
+        section(f"objects/{TAG}: one merged Location")
+        loc = self.get_location(f"get objects/{TAG}", f"{P}/objects/{TAG}")
+        t.require(f"objects/{TAG} answered", loc is not None)
+        self.merged = loc
+        t.check("merged: tag", loc.get("tag") == TAG, short(loc))
+        t.check("merged: both sightings", sightings_set(loc) == {(CAM_A, 2), (CAM_B, 1)},
+                f"observed sightings={loc.get('sightings')!r}")
+        t.check("merged: tags = intersection ['book']", sorted(loc.get("tags", [])) == [TAG],
+                f"observed tags={loc.get('tags')!r}")
+        t.check("merged: stamp_ns = mean", loc.get("stamp_ns") == self.T + SEC,
+                f"observed {loc.get('stamp_ns')}, expected {self.T + SEC}")
+        mean = [(a + b) / 2 for a, b in zip(self.pos_a, self.pos_b)]
+        t.check("merged: position_m = mean (1e-6)", close3(loc.get("position_m"), mean),
+                f"observed {loc.get('position_m')!r}, expected {mean!r}")
+        t.check("merged: source tracking, kind placed", loc.get("source") == "tracking"
+                and loc.get("kind") == "placed", short(loc))
+        t.check("merged: not confirmed, not invalid, not retired",
+                loc.get("confirmed") is False and loc.get("invalid") is False
+                and loc.get("retired_ns") is None, short(loc))
+        now = time.time_ns()
+        t.check("merged: received_ns is the store's recent reception time",
+                self.t0_ns - 5 * SEC <= loc.get("received_ns", 0) <= now + 5 * SEC,
+                f"received_ns={loc.get('received_ns')}, test ran {self.t0_ns}..{now}")
+
+        section("selector parameters on objects/<tag>")
+        old = self.get_location("before=T: the older event", f"{P}/objects/{TAG}?before={self.T}")
+        if old:
+            t.check("before=T: older event's sighting", sightings_set(old) == {(CAM_A, 1)}, short(old))
+            t.check("before=T: older position", close3(old.get("position_m"), [3, 1, 0]), short(old))
+            t.check("before=T: stamp", old.get("stamp_ns") == self.T_old, short(old))
+            t.check("before=T: tags book+umbrella", sorted(old.get("tags", [])) == [TAG, OTHER_TAG], short(old))
+            t.check("before=T: distinct event_id", old.get("event_id") != loc.get("event_id"), short(old))
+            self.old_event_id = old.get("event_id")
+        after = self.get_location("after=T: the merged event", f"{P}/objects/{TAG}?after={self.T}")
+        if after:
+            t.check("after=T: same event as the plain get", after == loc, f"{short(after)} vs {short(loc)}")
+        und = self.get_location("_zenoh parameter ignored", f"{P}/objects/{TAG}?_interop=1")
+        if und:
+            t.check("_zenoh parameter: same answer", und == loc)
+        self.expect_err("unknown parameter", f"{P}/objects/{TAG}?colour=red", "bad_parameter", "colour")
+        self.expect_err("malformed after", f"{P}/objects/{TAG}?after=yesterday", "bad_parameter", "after")
+        self.expect_err("repeated before", f"{P}/objects/{TAG}?before=1;before=2", "bad_parameter", "before")
+        self.expect_err("unknown tag", f"{P}/objects/never_seen_tag", "unknown_tag")
+
+        section("objects/*: one Location per known tag")
+        replies = query(self.session, f"{P}/objects/*")
+        oks = {key: value for kind, key, value, _ in replies if kind == "ok"}
+        t.check("objects/*: a reply on objects/book equal to the direct answer",
+                oks.get(f"{P}/objects/{TAG}") == loc, short(replies))
+        t.check("objects/*: a reply on objects/umbrella", f"{P}/objects/{OTHER_TAG}" in oks, short(sorted(oks)))
+        t.check("objects/*: every reply's tag matches its key",
+                all(isinstance(v, dict) and k == f"{P}/objects/{v.get('tag')}" for k, v in oks.items()),
+                short(oks))
+
+    def feedback(self):
+        t = self.t
+        loc = self.merged
+        section("Feedback `invalid` as a get")
+        fb = {"v": 1, "event_id": loc["event_id"], "sighting": {"node": CAM_A, "local_id": 2},
+              "verdict": "invalid"}
+        r = query_one(t, "feedback get", self.session, f"{P}/objects/{TAG}/feedback", enc_min(fb),
+                      timeout=10.0)
+        t.require("feedback get answered", r is not None)
+        kind, _key, ack, _enc = r
+        t.require("feedback get: reply ok (FeedbackAck)", kind == "ok", f"got {kind}: {short(ack)}")
+        t.check("FeedbackAck: v, tag, event_id, verdict",
+                isinstance(ack, dict) and ack.get("v") == 1 and ack.get("tag") == TAG
+                and ack.get("event_id") == loc["event_id"] and ack.get("verdict") == "invalid", short(ack))
+        t.check("FeedbackAck: stamp_ns filled in by the store",
+                isinstance(ack, dict) and is_u(ack.get("stamp_ns"))
+                and self.t0_ns - 5 * SEC <= ack["stamp_ns"] <= time.time_ns() + 5 * SEC, short(ack))
+        t.check("FeedbackAck: duplicate false", isinstance(ack, dict) and ack.get("duplicate") is False, short(ack))
+
+        section("EdgeFeedback reaches py-cam-a")
+        try:
+            key, data, enc = self.feedback_q.get(timeout=WAIT_S)
+        except queue.Empty:
+            key = None
+        if t.check(f"EdgeFeedback arrives within {WAIT_S:.0f} s", key is not None):
+            efb = decode(data)
+            t.check("EdgeFeedback: on edge/py-cam-a/feedback", key == f"{P}/edge/{CAM_A}/feedback", key)
+            t.check("EdgeFeedback: encoding application/cbor", enc.startswith("application/cbor"), enc)
+            ok = isinstance(efb, dict)
+            t.check("EdgeFeedback: v, tag, event_id, verdict",
+                    ok and efb.get("v") == 1 and efb.get("tag") == TAG
+                    and efb.get("event_id") == loc["event_id"] and efb.get("verdict") == "invalid", short(efb))
+            t.check("EdgeFeedback: local_ids == [2] (py-cam-a's sighting)", ok and efb.get("local_ids") == [2],
+                    short(efb))
+            t.check("EdgeFeedback: other_sightings is an empty array",
+                    ok and efb.get("other_sightings") == [], short(efb))
+            t.check("EdgeFeedback: stamp_ns == the ack's", ok and efb.get("stamp_ns") == ack.get("stamp_ns"),
+                    short(efb))
+
+        section("identical feedback is applied once")
+        fb2 = dict(fb, stamp_ns=ack.get("stamp_ns"))
+        r = query_one(t, "repeated feedback", self.session, f"{P}/objects/{TAG}/feedback", enc_min(fb2),
+                      timeout=10.0)
+        if r is not None:
+            t.check("repeated feedback: ack with duplicate true",
+                    r[0] == "ok" and isinstance(r[2], dict) and r[2].get("duplicate") is True, short(r))
+        bad = {"v": 1, "event_id": 987654321, "sighting": {"node": "py-cam-z", "local_id": 99},
+               "verdict": "valid"}
+        self.expect_err("feedback on an unknown event", f"{P}/objects/{TAG}/feedback", "unknown_event",
+                        payload=enc_min(bad))
+        wrong_tag = dict(fb, verdict="valid")
+        self.expect_err("feedback for a tag not on the event", f"{P}/objects/{OTHER_TAG}/feedback",
+                        "tag_not_on_event", payload=enc_min(wrong_tag))
+
+        section(f"objects/{TAG} after `invalid`: the older event answers")
+        now_loc = self.get_location(f"get objects/{TAG} after invalid", f"{P}/objects/{TAG}")
+        if now_loc:
+            t.check("after invalid: the older event", sightings_set(now_loc) == {(CAM_A, 1)}
+                    and now_loc.get("event_id") == getattr(self, "old_event_id", None),
+                    f"observed {short(now_loc)}")
+            t.check("after invalid: older position", close3(now_loc.get("position_m"), [3, 1, 0]), short(now_loc))
+        self.answer = now_loc
+        self.expect_err("after invalid, after=T: no_location", f"{P}/objects/{TAG}?after={self.T}",
+                        "no_location")
+
+    def history(self):
+        t = self.t
+        section("history")
+        r = query_one(t, "history limit=1;include_invalid", self.session,
+                      f"{P}/objects/{TAG}/history?limit=1;include_invalid")
+        if r is not None and t.check("history: reply ok", r[0] == "ok", short(r)):
+            h = r[2]
+            ok = isinstance(h, dict)
+            t.check("history: v, tag", ok and h.get("v") == 1 and h.get("tag") == TAG, short(h))
+            t.check("history limit=1: one event", ok and isinstance(h.get("events"), list)
+                    and len(h["events"]) == 1, short(h))
+            t.check("history limit=1: more is true", ok and h.get("more") is True, short(h))
+            if ok and h.get("events"):
+                e = h["events"][0]
+                t.check("history: newest first (the merged, invalid event)",
+                        isinstance(e, dict) and e.get("event_id") == self.merged["event_id"]
+                        and e.get("invalid") is True, short(e))
+                t.check("history: event has Location fields", not location_shape(e), location_shape(e))
+        r = query_one(t, "history default", self.session, f"{P}/objects/{TAG}/history")
+        if r is not None and r[0] == "ok" and isinstance(r[2], dict):
+            h = r[2]
+            t.check("history default: hides the invalid event (1 event, more false)",
+                    [e.get("event_id") for e in h.get("events", [])] == [getattr(self, "old_event_id", None)]
+                    and h.get("more") is False, short(h))
+        else:
+            t.check("history default: reply ok", False, short(r))
+        r = query_one(t, "history include_invalid=true", self.session,
+                      f"{P}/objects/{TAG}/history?include_invalid=true;limit=1000")
+        if r is not None and r[0] == "ok" and isinstance(r[2], dict):
+            h = r[2]
+            ids = [e.get("event_id") for e in h.get("events", [])]
+            t.check("history include_invalid=true: both events newest first, more false",
+                    ids == [self.merged["event_id"], getattr(self, "old_event_id", None)]
+                    and h.get("more") is False, short(h))
+            self.history_all = h
+        else:
+            t.check("history include_invalid=true: reply ok", False, short(r))
+            self.history_all = None
+        self.expect_err("history limit=0", f"{P}/objects/{TAG}/history?limit=0", "bad_parameter", "limit")
+        self.expect_err("history limit=1001", f"{P}/objects/{TAG}/history?limit=1001", "bad_parameter", "limit")
+        self.expect_err("history include_invalid=maybe", f"{P}/objects/{TAG}/history?include_invalid=maybe",
+                        "bad_parameter", "include_invalid")
+
+    def garbage(self):
+        t = self.t
+        section("garbage is counted under its reason; the store keeps answering")
+        base = self.wait_stats(lambda s: True)
+        t.require("stats before garbage", base is not None)
+        now = time.time_ns()
+        good = lambda **kw: object_event(CAM_A, 100, now - 10 * SEC, [(TAG, 0.5)], [0.5, 0.5, 0.5], **kw)  # noqa: E731
+        no_stamp = good()
+        del no_stamp["stamp_ns"]
+        no_v = good()
+        del no_v["v"]
+        dup_field = (b"\xa8" + cbor2.dumps("v") + cbor2.dumps(1) + b"".join(
+            cbor2.dumps(k) + cbor2.dumps(v) for k, v in good().items() if k != "v")
+            + cbor2.dumps("v") + cbor2.dumps(1))
+        # (name, node whose key is used, payload bytes, expected reason or None = any reason)
+        cases = [
+            ("random bytes", CAM_A, b"\xff" + os.urandom(40), "cbor"),
+            ("wrong v (2)", CAM_A, enc_min(dict(good(), v=2)), "version"),
+            ("no v", CAM_A, enc_min(no_v), "version"),
+            ("NaN position", CAM_A, enc_min(dict(good(), position_m=[float("nan"), 0.0, 0.0])), "non_finite"),
+            ("infinite score", CAM_A, enc_min(dict(good(), tags=[{"tag": TAG, "score": float("inf")}])),
+             "non_finite"),
+            ("empty tags array", CAM_A, enc_min(dict(good(), tags=[])), "empty_tags"),
+            ("upper-case tag", CAM_A, enc_min(dict(good(), tags=[{"tag": "Book", "score": 0.5}])), "bad_tag"),
+            ("CBOR array, not a map", CAM_A, cbor2.dumps([1, "event"]), "not_map"),
+            ("missing stamp_ns", CAM_A, enc_min(no_stamp), "missing_field"),
+            ("negative local_id", CAM_A, enc_min(dict(good(), local_id=-5)), "bad_field"),
+            ("float local_id", CAM_A, enc_min(dict(good(), local_id=3.5)), "bad_field"),
+            ("text stamp_ns", CAM_A, enc_min(dict(good(), stamp_ns=str(now))), "bad_field"),
+            ("stamp 1 h ahead", CAM_A, enc_min(dict(good(), stamp_ns=now + 3600 * SEC)), "future_stamp"),
+            ("node != key's node", CAM_A, enc_min(dict(good(), node=CAM_B)), "node_mismatch"),
+            ("oversize (70 000 bytes)", CAM_A, enc_min(dict(good(), padding="x" * 70_000)), "oversize"),
+            ("position beyond 1e6 m", CAM_A, enc_min(dict(good(), position_m=[2e6, 0, 0])), None),
+            ("a field given twice", CAM_A, dup_field, None),
+            ("33 tags", CAM_A, enc_min(dict(good(), tags=[{"tag": f"t{i}", "score": 0.1} for i in range(33)])), None),
+            ("repeated tag", CAM_A, enc_min(dict(good(), tags=[{"tag": TAG, "score": 0.1}] * 2)), None),
+            ("negative score", CAM_A, enc_min(dict(good(), tags=[{"tag": TAG, "score": -1}])), None),
+            ("roo w = 0", CAM_A, enc_min(dict(good(), roo={"x": 0, "y": 0, "w": 0, "h": 1})), None),
+            ("kind 'moved'", CAM_A, enc_min(dict(good(), kind="moved")), None),
+        ]
+        # Self-check: the case with a repeated field really repeats it.
+        t.check("precondition: duplicate-field payload is well-formed CBOR",
+                not isinstance(decode(dup_field), Raw))
+        events_before = base.get("events")
+        prev = rejected_of(base)
+        for name, node, payload, reason in cases:
+            self.put(node, payload)
+            prev_total = sum(prev.values())
+            s = self.wait_stats(lambda s: sum(rejected_of(s).values()) > prev_total or s.get("events") != events_before,
+                                timeout=WAIT_S)
+            cur = rejected_of(s)
+            delta = {k: cur.get(k, 0) - prev.get(k, 0) for k in set(cur) | set(prev) if cur.get(k, 0) != prev.get(k, 0)}
+            stored = s is not None and s.get("events") != events_before
+            if reason is None:
+                t.check(f"garbage '{name}': rejected (counted once)", not stored and sum(delta.values()) == 1,
+                        f"observed delta {delta}, events {events_before} -> {s.get('events') if s else None}")
+            else:
+                t.check(f"garbage '{name}': counted as rejected.{reason}",
+                        not stored and delta == {reason: 1},
+                        f"observed delta {delta}, events {events_before} -> {s.get('events') if s else None}")
+            if stored:
+                events_before = s.get("events")
+            prev = cur
+        # bad_key: a well-formed event (payload node a valid id) put on a key
+        # whose <node> chunk is not an id. (When the payload's node is
+        # invalid too, the store reports bad_field instead: WIRE.md gives no
+        # precedence between the two, so this case keeps the payload valid.)
+        for name, bad_node in (("'.' in the key's node", "bad.node"), ("65-char key node", "n" * 65)):
+            key = f"{P}/edge/{bad_node}/event"
+            prev_total = sum(prev.values())
+            self.session.put(key, enc_min(good()), encoding=CBOR,
+                             congestion_control=zenoh.CongestionControl.BLOCK)
+            s = self.wait_stats(lambda s: sum(rejected_of(s).values()) > prev_total
+                                or s.get("events") != events_before, timeout=WAIT_S)
+            cur = rejected_of(s)
+            delta = {k: cur.get(k, 0) - prev.get(k, 0) for k in set(cur) | set(prev)
+                     if cur.get(k, 0) != prev.get(k, 0)}
+            t.check(f"garbage bad key ({name}): counted as rejected.bad_key",
+                    delta == {"bad_key": 1} and s.get("events") == events_before,
+                    f"observed delta {delta}, events {events_before} -> {s.get('events') if s else None}")
+            prev = cur
+
+        loc = self.get_location("store still answers after garbage", f"{P}/objects/{TAG}")
+        t.check("after garbage: same answer", loc == self.answer, f"{short(loc)} vs {short(self.answer)}")
+        s = self.wait_stats(lambda s: True)
+        t.check("after garbage: events unchanged", s is not None and s.get("events") == self.published, short(s))
+
+    def restart(self):
+        t = self.t
+        section("SIGKILL the gateway, restart it on the same db and port")
+        before = get_stats(self.session)
+        self.gw.kill()
+        gone = wait_until(lambda: not alive_keys(self.session, f"{P}/nodes/gateway/*", 0.5), WAIT_S, 0.2)
+        t.check("after SIGKILL: gateway token disappears", bool(gone))
+        self.gw.start()
+        stats = self.wait_gateway("restart")
+        t.check("restart: events kept", stats.get("events") == self.published, short(stats))
+        t.check("restart: global_events kept", stats.get("global_events") == before.get("global_events"),
+                f"{short(stats)} vs {short(before)}")
+        loc = self.get_location(f"restart: get objects/{TAG}", f"{P}/objects/{TAG}")
+        if loc is not None and self.answer is not None:
+            diff = {f: (self.answer.get(f), loc.get(f)) for f in set(loc) | set(self.answer)
+                    if loc.get(f) != self.answer.get(f)}
+            t.check("restart: same Location (every field)", not diff, f"differs: {diff}")
+        if self.history_all is not None:
+            r = query_one(t, "restart: history", self.session,
+                          f"{P}/objects/{TAG}/history?include_invalid=true;limit=1000")
+            t.check("restart: same history with include_invalid", r is not None and r[0] == "ok"
+                    and r[2] == self.history_all, short(r))
+
+    # ---- recorder (checks tests/interop/read_mcap.py on a real recording)
+
+    def start_recorder(self):
+        t = self.t
+        section("start `homeseek record`")
+        probe = self.session.declare_publisher(f"{P}/interop-probe/x")
+        already = probe.matching_status.matching
+        self.rec_log = open(os.path.join(self.workdir, "record.log"), "wb")
+        self.recorder = subprocess.Popen(
+            [self.binary, "--home", HOME, "--connect", f"tcp/127.0.0.1:{self.port}", "--no-multicast",
+             "record", "--out", self.rec_path],
+            stdin=subprocess.DEVNULL, stdout=self.rec_log, stderr=self.rec_log)
+        if already:
+            ok = wait_until(lambda: len(alive_keys(self.session, f"{P}/nodes/**")) >= 3, READY_TIMEOUT_S, 0.2)
+        else:
+            # Only a `homeseek/<home>/**` subscriber matches this probe key.
+            ok = wait_until(lambda: probe.matching_status.matching or self.recorder.poll() is not None,
+                            READY_TIMEOUT_S, 0.05) and self.recorder.poll() is None
+        probe.undeclare()
+        t.check("recorder subscribed", bool(ok))
+
+    def stop_recorder(self):
+        t = self.t
+        section("stop the recorder; check the MCAP with read_mcap.py")
+        self.recorder.send_signal(signal.SIGTERM)
+        try:
+            rc = self.recorder.wait(20)
+        except subprocess.TimeoutExpired:
+            self.recorder.kill()
+            rc = self.recorder.wait(10)
+        self.recorder = None
+        self.rec_log.close()
+        t.check("recorder exits 0 on SIGTERM", rc == 0, f"rc={rc}")
+        if not t.check("recording written", os.path.isfile(self.rec_path)):
+            return
+        try:
+            problems, counts = read_mcap.check_recording(self.rec_path, expect_min=5)
+        except Exception as e:  # noqa: BLE001
+            t.check("read_mcap: recording readable", False, f"{type(e).__name__}: {e}")
+            return
+        for topic in sorted(counts):
+            print(f"   {counts[topic]:5d}  {topic}")
+        t.check("read_mcap: no problems", not problems, "; ".join(problems[:10]))
+        t.check("recording: py-cam-a events (older, A, A repeated)", counts.get(f"{P}/edge/{CAM_A}/event") == 3,
+                short(dict(counts)))
+        t.check("recording: py-cam-b event", counts.get(f"{P}/edge/{CAM_B}/event") == 1, short(dict(counts)))
+        t.check("recording: the store's EdgeFeedback to py-cam-a",
+                counts.get(f"{P}/edge/{CAM_A}/feedback", 0) >= 1, short(dict(counts)))
+        rc = subprocess.run([sys.executable, os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                                          "read_mcap.py"), self.rec_path, "--expect-min", "5"],
+                            capture_output=True, text=True)
+        t.check("read_mcap.py CLI exits 0", rc.returncode == 0, rc.stdout + rc.stderr)
+        t.check("read_mcap.py CLI --expect-min 1000000 exits non-zero",
+                subprocess.run([sys.executable, os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                                             "read_mcap.py"), self.rec_path,
+                                "--expect-min", "1000000"], capture_output=True).returncode != 0)
+
+    def close(self):
+        if self.recorder is not None and self.recorder.poll() is None:
+            self.recorder.terminate()
+            try:
+                self.recorder.wait(10)
+            except subprocess.TimeoutExpired:
+                self.recorder.kill()
+        if self.session is not None:
+            try:
+                self.session.close()
+            except Exception:  # noqa: BLE001
+                pass
+        self.gw.stop()
+
+
+def main():
+    ap = argparse.ArgumentParser(description="homeseek wire-contract interop test (Python)")
+    ap.add_argument("--homeseek", required=True, help="path to the homeseek binary")
+    ap.add_argument("--keep", action="store_true", help="keep the temporary directory (db, logs)")
+    ap.add_argument("--no-record", action="store_true", help="skip the `homeseek record` / MCAP part")
+    args = ap.parse_args()
+    binary = os.path.abspath(args.homeseek)
+    if not os.access(binary, os.X_OK):
+        print(f"interop: {binary} is not an executable", file=sys.stderr)
+        return 2
+    workdir = tempfile.mkdtemp(prefix="homeseek-interop-")
+    print(f"interop: temp dir {workdir}", flush=True)
+    t = Checks()
+    it = Interop(t, binary, workdir, record=not args.no_record)
+    try:
+        it.run()
+    except Fatal as e:
+        print(f"interop: stopped after failed check: {e}", flush=True)
+    except Exception:  # noqa: BLE001
+        t.failed.append("unexpected exception")
+        traceback.print_exc()
+    finally:
+        it.close()
+    if t.failed:
+        print(f"failed checks: {t.failed}")
+        print(f"gateway log (last lines):\n{it.gw.tail(15)}")
+        print(f"logs kept in {workdir}")
+    elif not args.keep:
+        shutil.rmtree(workdir, ignore_errors=True)
+    print(f"interop: {t.passed} passed, {len(t.failed)} failed")
+    return 0 if not t.failed else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
