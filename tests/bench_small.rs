@@ -11,12 +11,29 @@ fn store_bench_runs_small_with_zero_loss() {
     let out = dir.path("bench.json");
     let o = run(
         &[
-            "experiments", "store-bench", "--events", "3000", "--tags", "20", "--nodes", "7",
-            "--queries", "200", "--clients", "4", "--out", out.to_str().unwrap(),
+            "experiments",
+            "store-bench",
+            "--events",
+            "3000",
+            "--tags",
+            "20",
+            "--nodes",
+            "7",
+            "--queries",
+            "200",
+            "--clients",
+            "4",
+            "--out",
+            out.to_str().unwrap(),
         ],
         None,
     );
-    assert!(o.status.success(), "{}\n{}", stdout(&o), String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        stdout(&o),
+        String::from_utf8_lossy(&o.stderr)
+    );
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     assert_eq!(j["ingest"]["stored"], 3000);
     assert_eq!(j["ingest"]["lost"], 0);
@@ -26,5 +43,8 @@ fn store_bench_runs_small_with_zero_loss() {
             assert!(v.is_finite() && v > 0.0, "{side}.{k} = {v}");
         }
     }
-    assert!(j["reply_bytes"].as_u64().unwrap() > 100, "the bare reply matches a real Location's size");
+    assert!(
+        j["reply_bytes"].as_u64().unwrap() > 100,
+        "the bare reply matches a real Location's size"
+    );
 }
