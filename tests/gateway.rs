@@ -13,15 +13,6 @@ use homeseek_keyexprs::*;
 use homeseek_zenoh::{publish, query, query_one, QueryError};
 use support::*;
 
-const T: Duration = Duration::from_secs(5);
-
-fn id(s: &str) -> Id {
-    Id::new(s).unwrap()
-}
-fn tag(s: &str) -> Tag {
-    Tag::new(s).unwrap()
-}
-
 fn event(
     node: &str,
     local_id: u64,
@@ -29,29 +20,10 @@ fn event(
     tags: &[&str],
     pos: Option<[f64; 3]>,
 ) -> ObjectEvent {
-    ObjectEvent {
-        node: id(node),
-        local_id,
-        kind: EventKind::Placed,
-        stamp_ns,
-        tags: tags
-            .iter()
-            .map(|t| TagScore {
-                tag: tag(t),
-                score: 0.9,
-            })
-            .collect(),
-        roo: Roo {
-            x: 5,
-            y: 6,
-            w: 20,
-            h: 30,
-        },
-        position_m: pos,
-        source: Source::Tracking,
-        placed_local_id: None,
-    }
+    sighting(node, local_id, stamp_ns, EventKind::Placed, tags, pos)
 }
+
+const T: Duration = Duration::from_secs(5);
 
 async fn put(s: &zenoh::Session, home: &str, e: &ObjectEvent) {
     publish(

@@ -8,48 +8,9 @@ use std::time::Duration;
 use homeseek_keyexprs::keys::{EdgeEventKey, ObjectFeedbackKey, ObjectHistoryKey, ObjectKey};
 use homeseek_keyexprs::*;
 use homeseek_zenoh::{publish, query_one};
-use support::*;
+use support::{sighting as event, *};
 
 const T: Duration = Duration::from_secs(5);
-
-fn id(s: &str) -> Id {
-    Id::new(s).unwrap()
-}
-fn tag(s: &str) -> Tag {
-    Tag::new(s).unwrap()
-}
-
-fn event(
-    node: &str,
-    local_id: u64,
-    stamp_ns: u64,
-    kind: EventKind,
-    tags: &[&str],
-    pos: Option<[f64; 3]>,
-) -> ObjectEvent {
-    ObjectEvent {
-        node: id(node),
-        local_id,
-        kind,
-        stamp_ns,
-        tags: tags
-            .iter()
-            .map(|t| TagScore {
-                tag: tag(t),
-                score: 0.7,
-            })
-            .collect(),
-        roo: Roo {
-            x: 1,
-            y: 1,
-            w: 9,
-            h: 9,
-        },
-        position_m: pos,
-        source: Source::Tracking,
-        placed_local_id: None,
-    }
-}
 
 fn strip(mut l: Location) -> Location {
     l.event_id = 0;

@@ -9,7 +9,7 @@ use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use homeseek_keyexprs::keys::{NodesOfRole, StoreStatsKey};
-use homeseek_keyexprs::{Id, StoreStats};
+use homeseek_keyexprs::{EventKind, Id, ObjectEvent, Roo, Source, StoreStats, Tag, TagScore};
 use homeseek_zenoh::SessionOptions;
 
 pub const BIN: &str = env!("CARGO_BIN_EXE_homeseek");
@@ -243,5 +243,46 @@ pub async fn wait_stats(
             "store never reached: {what}; last stats {st:?}"
         );
         tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+pub fn id(s: &str) -> Id {
+    Id::new(s).unwrap()
+}
+
+pub fn tag(s: &str) -> Tag {
+    Tag::new(s).unwrap()
+}
+
+/// An edge node's report, as the tests publish it.
+pub fn sighting(
+    node: &str,
+    local_id: u64,
+    stamp_ns: u64,
+    kind: EventKind,
+    tags: &[&str],
+    pos: Option<[f64; 3]>,
+) -> ObjectEvent {
+    ObjectEvent {
+        node: id(node),
+        local_id,
+        kind,
+        stamp_ns,
+        tags: tags
+            .iter()
+            .map(|t| TagScore {
+                tag: tag(t),
+                score: 0.8,
+            })
+            .collect(),
+        roo: Roo {
+            x: 5,
+            y: 6,
+            w: 20,
+            h: 30,
+        },
+        position_m: pos,
+        source: Source::Tracking,
+        placed_local_id: None,
     }
 }
