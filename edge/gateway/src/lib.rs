@@ -28,7 +28,7 @@ use homeseek_keyexprs::{
 };
 use homeseek_store::params::{HistoryParams, LatestParams, ParamError};
 use homeseek_store::{
-    read_core, stats_of, Core, Counters, FeedbackError, Incoming, MergeConfig, Miss, Store,
+    read_core, stats_of, Core, Counters, FeedbackError, Frame, Incoming, MergeConfig, Miss, Store,
     StoreError,
 };
 use homeseek_zenoh::{hlc_now_ns, publish_wait, reply, reply_error, Received};
@@ -472,6 +472,16 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
                 Err(e) => return send_error(&q, &param_reply(e)),
             };
             let core = read_core(&shared.core);
+            if p.frame == Frame::default() {
+                if let Some(Some(encoded)) = core.latest_encoded(&tag) {
+                    let encoded = encoded.to_vec();
+                    drop(core);
+                    if let Err(e) = homeseek_zenoh::reply_encoded(&q, encoded) {
+                        warn!(key, "reply failed: {e}");
+                    }
+                    return;
+                }
+            }
             match core.latest(&tag, p.frame) {
                 Ok(g) => {
                     let loc = g.location(&tag);

@@ -8,8 +8,8 @@ use std::collections::{BTreeSet, HashMap, HashSet};
 use std::ops::Bound;
 
 use homeseek_keyexprs::{
-    EdgeFeedback, EventKind, Feedback, Id, Location, ObjectEvent, Sighting, Source, Tag, TagScore,
-    Verdict,
+    EdgeFeedback, EventKind, Feedback, Id, Location, Message, ObjectEvent, Sighting, Source, Tag,
+    TagScore, Verdict,
 };
 
 /// Merge parameters.
@@ -262,6 +262,11 @@ pub struct Core {
     merges: u64,
     feedback_seen: HashSet<FeedbackKey>,
     pairs: Vec<(u64, u64, bool)>,
+    /// The encoded Location of each tag's latest answer (no time frame), or
+    /// `None` for a miss: gets answer from here, as cheaply as from memory.
+    encoded_latest: HashMap<Tag, Option<Vec<u8>>>,
+    /// Tags whose latest answer may have changed since the last refresh.
+    dirty: HashSet<Tag>,
 }
 
 impl Core {
@@ -326,8 +331,45 @@ impl Core {
         let stamp = g.stamp_ns;
         let tags: Vec<Tag> = g.answer_tags().cloned().collect();
         for t in tags {
-            self.by_tag.entry(t).or_default().insert((stamp, id));
+            self.by_tag
+                .entry(t.clone())
+                .or_default()
+                .insert((stamp, id));
+            self.dirty.insert(t);
         }
+    }
+
+    fn touch(&mut self, id: u64) {
+        let Some(g) = self.event(id) else { return };
+        let tags: Vec<Tag> = g.answer_tags().cloned().collect();
+        self.dirty.extend(tags);
+    }
+
+    /// Re-encodes the latest answer of every tag touched since the last call.
+    /// The store calls it after each batch, under the same write lock.
+    pub fn refresh(&mut self) {
+        let dirty: Vec<Tag> = self.dirty.drain().collect();
+        for t in dirty {
+            let encoded = match self.latest(&t, Frame::default()) {
+                Ok(g) => Some(g.location(&t).encode()),
+                Err(Miss::UnknownTag) => {
+                    self.encoded_latest.remove(&t);
+                    continue;
+                }
+                Err(_) => None,
+            };
+            self.encoded_latest.insert(t, encoded);
+        }
+    }
+
+    /// The encoded Location answering `tag` with no time frame: `Some(None)`
+    /// when the tag is known but has no location, `None` when it is unknown
+    /// or not refreshed yet (then ask [`Core::latest`]).
+    pub fn latest_encoded(&self, tag: &Tag) -> Option<Option<&[u8]>> {
+        if self.dirty.contains(tag) {
+            return None;
+        }
+        self.encoded_latest.get(tag).map(|e| e.as_deref())
     }
 
     fn unindex(&mut self, id: u64) {
@@ -335,6 +377,7 @@ impl Core {
         let stamp = g.stamp_ns;
         let tags: Vec<Tag> = g.answer_tags().cloned().collect();
         for t in tags {
+            self.dirty.insert(t.clone());
             if let Some(set) = self.by_tag.get_mut(&t) {
                 set.remove(&(stamp, id));
                 if set.is_empty() {
@@ -465,6 +508,7 @@ impl Core {
                     g.retired_ns = Some(e.stamp_ns);
                 }
             }
+            self.touch(id);
         }
     }
 
@@ -637,6 +681,7 @@ impl Core {
             fb.stamp_ns.unwrap_or(0),
         ));
         let id = r.event_id;
+        self.touch(id);
         match fb.verdict {
             Verdict::Invalid => {
                 if let Some(g) = self.event_mut(id) {

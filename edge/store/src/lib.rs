@@ -127,6 +127,7 @@ impl Store {
                 }
             }
         })?;
+        core.refresh();
         if let Some(e) = failed {
             return Err(StoreError::Corrupt {
                 seq: -1,
@@ -186,6 +187,7 @@ impl Store {
                     Applied::Duplicate => report.duplicates += 1,
                 }
             }
+            core.refresh();
         }
         self.counters.duplicate(report.duplicates);
         Ok(report)
@@ -215,7 +217,11 @@ impl Store {
         let outbox_ids =
             self.db
                 .append_feedback(tag, &resolved.feedback, received_ns, &resolved.forwards)?;
-        self.write().apply_feedback(&resolved);
+        {
+            let mut core = self.write();
+            core.apply_feedback(&resolved);
+            core.refresh();
+        }
         Ok(Ok(FeedbackOutcome {
             resolved,
             outbox_ids,

@@ -571,15 +571,35 @@ proptest! {
                  core.history(&tag(t), Frame::default(), 1000, true).map(|(h, _)| h.iter().map(|g| g.location(&tag(t))).collect::<Vec<_>>()))
             }).collect::<Vec<_>>()
         };
+        let cache_agrees = |s: &Store| {
+            let core = s.core();
+            let core = read_core(&core);
+            for t in core.tags() {
+                let direct = core.latest(t, Frame::default()).ok().map(|g| g.location(t));
+                let cached = core
+                    .latest_encoded(t)
+                    .expect("refreshed after every batch")
+                    .map(|b| Location::decode(b, &DecodeCtx::trusting()).unwrap().msg);
+                assert_eq!(cached, direct, "cached answer for {t}");
+            }
+        };
         let once = {
             let mut s = db.open();
-            for e in &events { s.ingest(std::slice::from_ref(e)).unwrap(); }
+            for e in &events { s.ingest(std::slice::from_ref(e)).unwrap(); cache_agrees(&s); }
+            // Feedback changes answers too: reject the newest cup, confirm the newest book.
+            for (t, v) in [("cup", Verdict::Invalid), ("book", Verdict::Valid)] {
+                if let Ok(l) = latest(&s, t) {
+                    s.feedback(&tag(t), fb(&l, v), 1).unwrap().unwrap();
+                    cache_agrees(&s);
+                }
+            }
             let a = answers(&s);
             s.ingest(&events).unwrap();
             prop_assert_eq!(answers(&s), a.clone());
             a
         };
         let s = db.open();
+        cache_agrees(&s);
         prop_assert_eq!(answers(&s), once);
         // Every sighting landed in exactly one event.
         let core = s.core();

@@ -332,6 +332,15 @@ pub fn reply<M: Message>(query: &Query, key: &str, msg: &M) -> Result<(), Error>
         .map_err(zerr)
 }
 
+/// Replies on the query's own (concrete) key with an already encoded message.
+pub fn reply_encoded(query: &Query, encoded: Vec<u8>) -> Result<(), Error> {
+    query
+        .reply(query.key_expr().clone(), encoded)
+        .encoding(cbor_encoding())
+        .wait()
+        .map_err(zerr)
+}
+
 /// Replies to a query with an error.
 pub fn reply_error(query: &Query, err: &ErrorReply) -> Result<(), Error> {
     query
