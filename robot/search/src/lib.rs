@@ -1,0 +1,13 @@
+//! Single-agent active search (the dissertation's chapter 5), as a pure
+//! library: home maps ([`map`]), the layered probability grid ([`grid`]),
+//! sensor and visibility models ([`sensor`]), the Bayes update ([`belief`]),
+//! harmonic-function navigation ([`nav`]). No zenoh and no async runtime:
+//! agents and the simulator wire these in their own crates.
+
+#![warn(missing_docs)]
+
+pub mod belief;
+pub mod grid;
+pub mod map;
+pub mod nav;
+pub mod sensor;

@@ -1,0 +1,408 @@
+//! Harmonic-function navigation (Connolly and Grupen, the dissertation's
+//! ref. 33): a potential over free space with the agent's goal as sink (0)
+//! and obstacles and walls as sources (1), solved by multigrid in f64 on a
+//! navigation grid of about 5 cm. Harmonic functions have no local minima in
+//! free space, so gradient descent from any reachable cell ends at the sink;
+//! path lengths from every cell come from one pass over the cells in
+//! increasing potential.
+//!
+//! Far from the sink (behind a door, say) the potential comes within 1e-12
+//! of 1, where f64 cannot tell neighbours apart. The solver therefore works
+//! on the complement `ψ = 1 − φ` (walls 0, sink 1), whose tiny values keep
+//! their full relative precision, and iterates until the residual is small
+//! relative to ψ itself in every free cell.
+
+use crate::map::HomeMap;
+
+/// The navigation grid: which base positions are free for a robot of a given radius.
+#[derive(Debug, Clone)]
+pub struct NavGrid {
+    /// Cell size, metres.
+    pub res_m: f64,
+    /// Cells along x.
+    pub nx: usize,
+    /// Cells along y.
+    pub ny: usize,
+    free: Vec<bool>,
+}
+
+impl NavGrid {
+    /// Free cells of `map` for a round base of `radius_m`, at `res_m`.
+    pub fn new(map: &HomeMap, res_m: f64, radius_m: f64) -> Self {
+        let nx = (map.room.width_m / res_m).ceil().max(1.0) as usize;
+        let ny = (map.room.depth_m / res_m).ceil().max(1.0) as usize;
+        let mut free = vec![false; nx * ny];
+        for iy in 0..ny {
+            for ix in 0..nx {
+                let (x, y) = ((ix as f64 + 0.5) * res_m, (iy as f64 + 0.5) * res_m);
+                free[iy * nx + ix] = !map.blocks_base(x, y, radius_m);
+            }
+        }
+        Self {
+            res_m,
+            nx,
+            ny,
+            free,
+        }
+    }
+
+    /// Whether cell `i` is free.
+    pub fn is_free(&self, i: usize) -> bool {
+        self.free[i]
+    }
+    /// Cells in all.
+    pub fn len(&self) -> usize {
+        self.free.len()
+    }
+    /// Whether the grid is empty.
+    pub fn is_empty(&self) -> bool {
+        self.free.is_empty()
+    }
+    /// The cell holding a point (clamped).
+    pub fn cell_of(&self, x: f64, y: f64) -> usize {
+        let ix = ((x / self.res_m).floor().max(0.0) as usize).min(self.nx - 1);
+        let iy = ((y / self.res_m).floor().max(0.0) as usize).min(self.ny - 1);
+        iy * self.nx + ix
+    }
+    /// Centre of a cell, metres.
+    pub fn center(&self, i: usize) -> (f64, f64) {
+        (
+            ((i % self.nx) as f64 + 0.5) * self.res_m,
+            ((i / self.nx) as f64 + 0.5) * self.res_m,
+        )
+    }
+    /// Free cells 4-connected to `from` (diagonal moves never cut corners,
+    /// so this is also what 8-connected descent can reach).
+    pub fn connected_to(&self, from: usize) -> Vec<bool> {
+        let mut seen = vec![false; self.len()];
+        if from >= self.len() || !self.free[from] {
+            return seen;
+        }
+        let mut stack = vec![from];
+        seen[from] = true;
+        while let Some(i) = stack.pop() {
+            let (x, y) = (i % self.nx, i / self.nx);
+            let mut push = |j: usize| {
+                if self.free[j] && !seen[j] {
+                    seen[j] = true;
+                    stack.push(j);
+                }
+            };
+            if x > 0 {
+                push(i - 1);
+            }
+            if x + 1 < self.nx {
+                push(i + 1);
+            }
+            if y > 0 {
+                push(i - self.nx);
+            }
+            if y + 1 < self.ny {
+                push(i + self.nx);
+            }
+        }
+        seen
+    }
+
+    /// The free cell nearest to (x, y), within `max_m`.
+    pub fn nearest_free(&self, x: f64, y: f64, max_m: f64) -> Option<usize> {
+        let c = self.cell_of(x, y);
+        if self.free[c] {
+            return Some(c);
+        }
+        let r = (max_m / self.res_m).ceil() as i64;
+        let (cx, cy) = ((c % self.nx) as i64, (c / self.nx) as i64);
+        let mut best: Option<(f64, usize)> = None;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let (ix, iy) = (cx + dx, cy + dy);
+                if ix < 0 || iy < 0 || ix >= self.nx as i64 || iy >= self.ny as i64 {
+                    continue;
+                }
+                let i = iy as usize * self.nx + ix as usize;
+                if !self.free[i] {
+                    continue;
+                }
+                let (px, py) = self.center(i);
+                let d = ((px - x).powi(2) + (py - y).powi(2)).sqrt();
+                if d <= max_m && best.is_none_or(|b| d < b.0) {
+                    best = Some((d, i));
+                }
+            }
+        }
+        best.map(|b| b.1)
+    }
+}
+
+struct Level {
+    nx: usize,
+    ny: usize,
+    fixed: Vec<bool>,
+    u: Vec<f64>,
+    f: Vec<f64>,
+    /// Value of neighbours beyond the edge: 1 on the finest level (walls), 0 for corrections.
+    edge: f64,
+}
+
+impl Level {
+    fn neighbours_sum(&self, ix: usize, iy: usize) -> f64 {
+        let nx = self.nx;
+        let at = |x: i64, y: i64| -> f64 {
+            if x < 0 || y < 0 || x >= self.nx as i64 || y >= self.ny as i64 {
+                self.edge
+            } else {
+                self.u[y as usize * nx + x as usize]
+            }
+        };
+        let (x, y) = (ix as i64, iy as i64);
+        at(x - 1, y) + at(x + 1, y) + at(x, y - 1) + at(x, y + 1)
+    }
+
+    fn smooth(&mut self, sweeps: usize) {
+        for _ in 0..sweeps {
+            for colour in 0..2 {
+                for iy in 0..self.ny {
+                    let start = (iy + colour) % 2;
+                    for ix in (start..self.nx).step_by(2) {
+                        let i = iy * self.nx + ix;
+                        if !self.fixed[i] {
+                            self.u[i] = (self.f[i] + self.neighbours_sum(ix, iy)) / 4.0;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn residual(&self) -> Vec<f64> {
+        let mut r = vec![0.0; self.u.len()];
+        for iy in 0..self.ny {
+            for ix in 0..self.nx {
+                let i = iy * self.nx + ix;
+                if !self.fixed[i] {
+                    r[i] = self.f[i] - (4.0 * self.u[i] - self.neighbours_sum(ix, iy));
+                }
+            }
+        }
+        r
+    }
+
+    fn coarser(&self) -> Option<Level> {
+        if self.nx < 4 || self.ny < 4 {
+            return None;
+        }
+        let (cx, cy) = (self.nx.div_ceil(2), self.ny.div_ceil(2));
+        let mut fixed = vec![true; cx * cy];
+        for iy in 0..self.ny {
+            for ix in 0..self.nx {
+                if !self.fixed[iy * self.nx + ix] {
+                    fixed[(iy / 2) * cx + ix / 2] = false;
+                }
+            }
+        }
+        Some(Level {
+            nx: cx,
+            ny: cy,
+            fixed,
+            u: vec![0.0; cx * cy],
+            f: vec![0.0; cx * cy],
+            edge: 0.0,
+        })
+    }
+}
+
+fn v_cycle(levels: &mut [Level]) {
+    let (fine, rest) = levels.split_first_mut().expect("at least one level");
+    if rest.is_empty() {
+        fine.smooth(60);
+        return;
+    }
+    fine.smooth(3);
+    let r = fine.residual();
+    {
+        let coarse = &mut rest[0];
+        coarse.f.iter_mut().for_each(|x| *x = 0.0);
+        coarse.u.iter_mut().for_each(|x| *x = 0.0);
+        for iy in 0..fine.ny {
+            for ix in 0..fine.nx {
+                let c = (iy / 2) * coarse.nx + ix / 2;
+                if !coarse.fixed[c] {
+                    // Sum restriction with constant prolongation: half the
+                    // summed residual keeps the coarse correction Galerkin-consistent.
+                    coarse.f[c] += 0.5 * r[iy * fine.nx + ix];
+                }
+            }
+        }
+    }
+    v_cycle(rest);
+    let coarse = &rest[0];
+    for iy in 0..fine.ny {
+        for ix in 0..fine.nx {
+            let i = iy * fine.nx + ix;
+            if !fine.fixed[i] {
+                fine.u[i] += coarse.u[(iy / 2) * coarse.nx + ix / 2];
+            }
+        }
+    }
+    fine.smooth(3);
+}
+
+/// A solved harmonic potential with its sink.
+#[derive(Debug, Clone)]
+pub struct Harmonic {
+    /// The complement of the potential, `1 − φ`: 1 at the sink, 0 at walls.
+    psi: Vec<f64>,
+    sink: usize,
+    /// V-cycles the solve took.
+    pub cycles: usize,
+    /// Largest remaining residual, relative to the potential's complement.
+    pub residual: f64,
+}
+
+impl Harmonic {
+    /// Solves with the sink at free cell `sink`, warm-started from `warm`
+    /// (a previous solution on the same grid), until the largest residual is
+    /// below `tol` or 500 V-cycles have run.
+    pub fn solve(nav: &NavGrid, sink: usize, warm: Option<&Harmonic>, tol: f64) -> Self {
+        let n = nav.len();
+        // Only the free cells connected to the sink take part; the rest stay
+        // at ψ = 0 (unreachable), so no correction can leak into them.
+        let connected = nav.connected_to(sink);
+        let mut fixed: Vec<bool> = connected.iter().map(|c| !c).collect();
+        fixed[sink] = true;
+        let mut u = match warm {
+            Some(w) if w.psi.len() == n => w.psi.clone(),
+            _ => vec![0.0; n],
+        };
+        for (i, x) in u.iter_mut().enumerate() {
+            if !connected[i] {
+                *x = 0.0;
+            }
+        }
+        u[sink] = 1.0;
+        let mut levels = vec![Level {
+            nx: nav.nx,
+            ny: nav.ny,
+            fixed,
+            u,
+            f: vec![0.0; n],
+            edge: 0.0,
+        }];
+        while let Some(c) = levels.last().and_then(Level::coarser) {
+            levels.push(c);
+        }
+        let mut cycles = 0;
+        let mut residual = f64::INFINITY;
+        while cycles < 500 {
+            v_cycle(&mut levels);
+            cycles += 1;
+            let fine = &levels[0];
+            residual = fine
+                .residual()
+                .iter()
+                .zip(&fine.u)
+                .zip(&fine.fixed)
+                .filter(|(_, fixed)| !**fixed)
+                .fold(0.0f64, |m, ((r, u), _)| {
+                    m.max(r.abs() / (4.0 * u.abs()).max(f64::MIN_POSITIVE))
+                });
+            if residual < tol {
+                break;
+            }
+        }
+        let psi = std::mem::take(&mut levels[0].u);
+        Self {
+            psi,
+            sink,
+            cycles,
+            residual,
+        }
+    }
+
+    /// The potential's complement `1 − φ` (1 at the sink, 0 at walls and
+    /// wherever the sink cannot be reached).
+    pub fn complement(&self) -> &[f64] {
+        &self.psi
+    }
+
+    fn reachable(&self, i: usize) -> bool {
+        self.psi[i] > 0.0
+    }
+
+    fn lowest_neighbour(&self, nav: &NavGrid, i: usize) -> Option<(usize, f64)> {
+        let (ix, iy) = ((i % nav.nx) as i64, (i / nav.nx) as i64);
+        let mut best: Option<(usize, f64)> = None;
+        for (dx, dy) in [
+            (-1, 0),
+            (1, 0),
+            (0, -1),
+            (0, 1),
+            (-1, -1),
+            (1, -1),
+            (-1, 1),
+            (1, 1),
+        ] {
+            let (x, y) = (ix + dx, iy + dy);
+            if x < 0 || y < 0 || x >= nav.nx as i64 || y >= nav.ny as i64 {
+                continue;
+            }
+            let j = y as usize * nav.nx + x as usize;
+            if !nav.free[j] {
+                continue;
+            }
+            // Diagonal moves must not cut an obstacle corner.
+            if dx != 0 && dy != 0 {
+                let a = iy as usize * nav.nx + x as usize;
+                let b = y as usize * nav.nx + ix as usize;
+                if !nav.free[a] || !nav.free[b] {
+                    continue;
+                }
+            }
+            // Descending φ is ascending ψ.
+            if self.psi[j] > self.psi[i] && best.is_none_or(|b| self.psi[j] > b.1) {
+                best = Some((j, self.psi[j]));
+            }
+        }
+        best
+    }
+
+    /// Length of the descent path from every cell to the sink, metres
+    /// (infinite where unreachable): one pass in increasing potential.
+    pub fn path_lengths(&self, nav: &NavGrid) -> Vec<f64> {
+        let mut order: Vec<usize> = (0..nav.len())
+            .filter(|&i| nav.free[i] && self.reachable(i))
+            .collect();
+        order.sort_by(|a, b| self.psi[*b].total_cmp(&self.psi[*a]));
+        let mut len = vec![f64::INFINITY; nav.len()];
+        len[self.sink] = 0.0;
+        for i in order {
+            if i == self.sink {
+                continue;
+            }
+            if let Some((j, _)) = self.lowest_neighbour(nav, i) {
+                let diag = (i % nav.nx != j % nav.nx) && (i / nav.nx != j / nav.nx);
+                let step = if diag { std::f64::consts::SQRT_2 } else { 1.0 } * nav.res_m;
+                len[i] = len[j] + step;
+            }
+        }
+        len
+    }
+
+    /// The descent path from `from` to the sink, as cell centres.
+    pub fn path(&self, nav: &NavGrid, from: usize) -> Option<Vec<(f64, f64)>> {
+        if !nav.free[from] || !self.reachable(from) {
+            return None;
+        }
+        let mut out = vec![nav.center(from)];
+        let mut i = from;
+        while i != self.sink {
+            let (j, _) = self.lowest_neighbour(nav, i)?;
+            out.push(nav.center(j));
+            i = j;
+            if out.len() > nav.len() {
+                return None;
+            }
+        }
+        Some(out)
+    }
+}

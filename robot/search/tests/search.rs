@@ -1,0 +1,185 @@
+//! The search library against the shipped maps, and its invariants.
+
+use std::path::PathBuf;
+
+use homeseek_search::belief::{Belief, Observation};
+use homeseek_search::grid::{Grid, Place, UNIFORM_FLOOR};
+use homeseek_search::map::HomeMap;
+use homeseek_search::nav::{Harmonic, NavGrid};
+use homeseek_search::sensor::Occluders;
+use proptest::prelude::*;
+
+fn map(name: &str) -> HomeMap {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../deploy/maps")
+        .join(name);
+    HomeMap::load(&p).unwrap()
+}
+
+#[test]
+fn shipped_maps_load_and_tessellate() {
+    let lpr = map("lpr-1.toml");
+    assert_eq!(lpr.camera_mounts.len(), 4);
+    assert!(lpr.camera_mounts.iter().all(|c| (c.z_m - 2.4).abs() < 1e-9));
+    let g = Grid::new(&lpr, 0.02).unwrap();
+    assert_eq!((g.nx, g.ny, g.layers), (640, 425, 5));
+    let flat = map("flat-2room.toml");
+    assert!(Grid::new(&flat, 0.05).is_ok());
+    assert!(Grid::new(&flat, 0.001).is_err());
+}
+
+#[test]
+fn priors_follow_the_map_and_keep_a_uniform_floor() {
+    let lpr = map("lpr-1.toml");
+    let g = Grid::new(&lpr, 0.05).unwrap();
+    let p = g.prior(&lpr, "book").unwrap();
+    let total: f64 = p.iter().sum();
+    assert!((total - 1.0).abs() < 1e-9);
+    let surfaces = (0..g.len()).filter(|&i| g.is_surface(i)).count() as f64;
+    let floor = UNIFORM_FLOOR / surfaces;
+    let mut on_shelves = 0.0;
+    for i in 0..g.len() {
+        if g.is_surface(i) {
+            assert!(
+                p[i] >= floor * (1.0 - 1e-9),
+                "cell {i} below the uniform floor"
+            );
+        } else {
+            assert_eq!(p[i], 0.0);
+        }
+        if let Place::On(fi) = g.place(i) {
+            if lpr.furniture[usize::from(fi)].kind.as_str() == "shelf" {
+                on_shelves += p[i];
+            }
+        }
+    }
+    assert!(
+        on_shelves > 0.5,
+        "books are mostly on shelves: {on_shelves}"
+    );
+    assert!(g.prior(&lpr, "unicorn").is_err());
+}
+
+#[test]
+fn ptz_rays_see_surfaces_but_not_under_tables() {
+    let lpr = map("lpr-1.toml");
+    let g = Grid::new(&lpr, 0.05).unwrap();
+    let occ = Occluders::new(&lpr);
+    let mount = &lpr.camera_mounts[0];
+    let eye = [mount.x_m, mount.y_m, mount.z_m];
+    // The top of desk-2 (4.0..5.5 × 1.0..1.75, 0.75 m) is seen from the SW mount.
+    let (ix, iy) = g.column_of(4.7, 1.4);
+    let top = g.index(1, ix, iy);
+    assert!(matches!(g.place(top), Place::On(_)));
+    assert!(occ.visible(eye, g.point(top), g.place(top)));
+    // The floor under it is not, from above (the top hides it) ...
+    let under = g.index(0, ix, iy);
+    assert!(matches!(g.place(under), Place::Under(_)));
+    assert!(!occ.visible([4.7, 1.4, 2.4], g.point(under), g.place(under)));
+    // ... but it is from a low camera beside the desk (desks stand on legs).
+    assert!(occ.visible([3.5, 1.4, 0.5], g.point(under), g.place(under)));
+    // A shelf level is seen through its open face only: shelf-north-1 opens to -y.
+    let (sx, sy) = g.column_of(1.6, 8.3);
+    let level = g.index(2, sx, sy);
+    assert!(matches!(g.place(level), Place::On(_)));
+    let front = [1.6, 5.0, 1.0];
+    let behind = [1.6, 8.49, 2.6];
+    assert!(occ.visible(front, g.point(level), g.place(level)));
+    assert!(!occ.visible(behind, g.point(level), g.place(level)));
+}
+
+#[test]
+fn harmonic_paths_go_through_the_door() {
+    let flat = map("flat-2room.toml");
+    let nav = NavGrid::new(&flat, 0.05, 0.2);
+    let sink = nav.nearest_free(5.5, 3.0, 0.5).unwrap();
+    let h = Harmonic::solve(&nav, sink, None, 1e-6);
+    assert!(
+        h.residual < 1e-6,
+        "converged: {} after {} cycles",
+        h.residual,
+        h.cycles
+    );
+    let start = nav.nearest_free(1.5, 1.0, 0.5).unwrap();
+    let path = h.path(&nav, start).expect("reachable");
+    assert!(
+        path.iter()
+            .any(|&(x, y)| (3.45..=3.65).contains(&x) && (3.4..=4.4).contains(&y)),
+        "crosses the divider at the door"
+    );
+    let lengths = h.path_lengths(&nav);
+    let straight = ((5.5f64 - 1.5).powi(2) + (3.0f64 - 1.0).powi(2)).sqrt();
+    assert!(lengths[start] > straight && lengths[start].is_finite());
+    // No local minima: every cell connected to the sink descends to it, and
+    // pockets the base cannot reach (behind furniture) are marked unreachable.
+    let connected = nav.connected_to(sink);
+    let mut pockets = 0;
+    for i in 0..nav.len() {
+        if connected[i] {
+            assert!(lengths[i].is_finite(), "cell {i} is stuck");
+        } else if nav.is_free(i) {
+            pockets += 1;
+            assert!(lengths[i].is_infinite() && h.path(&nav, i).is_none());
+        }
+    }
+    assert!(
+        pockets > 0,
+        "the flat has a pocket between the desk and the counter"
+    );
+    // A warm start from a nearby sink converges in fewer cycles.
+    let sink2 = nav.nearest_free(5.6, 3.0, 0.5).unwrap();
+    let warm = Harmonic::solve(&nav, sink2, Some(&h), 1e-6);
+    let cold = Harmonic::solve(&nav, sink2, None, 1e-6);
+    assert!(
+        warm.cycles <= cold.cycles,
+        "warm {} vs cold {}",
+        warm.cycles,
+        cold.cycles
+    );
+}
+
+fn belief_case() -> impl Strategy<Value = (Vec<f64>, Vec<(usize, f64)>)> {
+    (2usize..40).prop_flat_map(|n| {
+        (
+            proptest::collection::vec(0.0f64..1.0, n),
+            proptest::collection::btree_map(0..n, 0.0f64..0.95, 1..n.max(2)),
+        )
+            .prop_map(|(p, field)| (p, field.into_iter().collect()))
+    })
+}
+
+proptest! {
+    #[test]
+    fn the_pdf_stays_normalised_and_a_miss_never_raises_the_field((prior, field) in belief_case(), hit in any::<bool>()) {
+        let visible = vec![true; prior.len()];
+        let Some(mut b) = Belief::new(&prior, &visible) else { return Ok(()); };
+        let before = b.pdf().to_vec();
+        let in_field: std::collections::HashSet<usize> = field.iter().map(|f| f.0).collect();
+        let field_mass = |p: &[f64]| field.iter().map(|(k, _)| p[*k]).sum::<f64>();
+        let residual = b.residual();
+        b.update(&field, if hit { Observation::Hit } else { Observation::Miss }, 0.01);
+        let total: f64 = b.pdf().iter().sum();
+        prop_assert!((total - 1.0).abs() < 1e-9 || total == 0.0, "sum {total}");
+        if !hit {
+            prop_assert!(field_mass(b.pdf()) <= field_mass(&before) + 1e-12);
+            for (k, p) in b.pdf().iter().enumerate() {
+                if !in_field.contains(&k) {
+                    prop_assert!(*p >= before[k] - 1e-12, "outside cell {k} fell");
+                }
+            }
+            prop_assert!(b.residual() <= residual + 1e-15);
+        }
+    }
+
+    #[test]
+    fn with_uniform_detection_no_cell_of_the_field_rises((prior, field) in belief_case(), pd in 0.0f64..0.95) {
+        let visible = vec![true; prior.len()];
+        let Some(mut b) = Belief::new(&prior, &visible) else { return Ok(()); };
+        let before = b.pdf().to_vec();
+        let field: Vec<(usize, f64)> = field.into_iter().map(|(k, _)| (k, pd)).collect();
+        b.update(&field, Observation::Miss, 0.0);
+        for (k, _) in &field {
+            prop_assert!(b.pdf()[*k] <= before[*k] + 1e-12);
+        }
+    }
+}
