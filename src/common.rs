@@ -92,7 +92,8 @@ pub fn parse_time(flag: &str, text: &str, now_ns: u64) -> Result<u64> {
             .parse()
             .with_context(|| format!("{flag} {text}: does not fit in u64 nanoseconds"));
     }
-    let (num, unit) = text.split_at(text.len().saturating_sub(1));
+    let split = text.char_indices().last().map_or(0, |(i, _)| i);
+    let (num, unit) = text.split_at(split);
     let secs: f64 = match (num.parse::<f64>(), unit) {
         (Ok(n), "s") => n,
         (Ok(n), "m") => n * 60.0,
@@ -212,5 +213,9 @@ mod tests {
         assert!(parse_time("--after", "yesterday", now).is_err());
         assert!(parse_time("--after", "-5m", now).is_err());
         assert!(parse_time("--after", "", now).is_err());
+        assert!(
+            parse_time("--after", "5é", now).is_err(),
+            "regression: a multi-byte suffix"
+        );
     }
 }

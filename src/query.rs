@@ -136,7 +136,7 @@ pub async fn get(common: &Common, a: &GetArgs) -> Result<()> {
             Ok((key, bytes)) => {
                 let ctx = homeseek_keyexprs::DecodeCtx::trusting();
                 if a.history {
-                    let h = History::decode(&bytes, &ctx)
+                    let h = History::decode_reply(&bytes, &ctx)
                         .map_err(|error| QueryError::BadReply { key, error })?
                         .msg;
                     println!(
@@ -149,7 +149,7 @@ pub async fn get(common: &Common, a: &GetArgs) -> Result<()> {
                         println!("{}", describe(loc, now));
                     }
                 } else {
-                    let loc = Location::decode(&bytes, &ctx)
+                    let loc = Location::decode_reply(&bytes, &ctx)
                         .map_err(|error| QueryError::BadReply { key, error })?
                         .msg;
                     println!("{}", describe(&loc, now));

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use homeseek_keyexprs::keys::{tool_role, HomeAll, NodeAliveKey, NodesAll};
+use homeseek_keyexprs::keys::{tool_role, NodeAliveKey, NodesAll, EVERYTHING};
 use homeseek_keyexprs::{Id, SystemClock};
 use homeseek_recorder::{read_recording, replay as replay_messages, Recorder, ReplayOptions};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -15,26 +15,34 @@ use zenoh::key_expr::KeyExpr;
 
 use crate::common::Common;
 
-/// Resolves on Ctrl-C or SIGTERM.
-pub async fn wait_for_signal() {
+/// Resolves on Ctrl-C or SIGTERM. The handlers are installed when this is
+/// called, not when the future is first polled, so a signal that arrives in
+/// between is not lost (and does not kill the process unfinished).
+pub fn wait_for_signal() -> impl std::future::Future<Output = ()> {
     #[cfg(unix)]
     {
         use tokio::signal::unix::{signal, SignalKind};
-        match signal(SignalKind::terminate()) {
-            Ok(mut term) => {
-                tokio::select! {
-                    _ = tokio::signal::ctrl_c() => {}
-                    _ = term.recv() => {}
+        let term = signal(SignalKind::terminate()).ok();
+        let int = signal(SignalKind::interrupt()).ok();
+        async move {
+            match (term, int) {
+                (Some(mut term), Some(mut int)) => {
+                    tokio::select! {
+                        _ = term.recv() => {}
+                        _ = int.recv() => {}
+                    }
                 }
-            }
-            Err(_) => {
-                let _ = tokio::signal::ctrl_c().await;
+                _ => {
+                    let _ = tokio::signal::ctrl_c().await;
+                }
             }
         }
     }
     #[cfg(not(unix))]
     {
-        let _ = tokio::signal::ctrl_c().await;
+        async {
+            let _ = tokio::signal::ctrl_c().await;
+        }
     }
 }
 
@@ -44,7 +52,7 @@ pub struct RecordArgs {
     /// The MCAP file to write.
     #[arg(long, value_name = "FILE.mcap")]
     pub out: PathBuf,
-    /// Key expressions to record (default: `homeseek/<home>/**`).
+    /// Key expressions to record (default: `homeseek/**`, every home).
     pub key_exprs: Vec<String>,
     /// Stop by itself after this many seconds.
     #[arg(long)]
@@ -55,18 +63,29 @@ pub struct RecordArgs {
 pub async fn record(common: &Common, a: &RecordArgs) -> Result<()> {
     let home = common.home()?;
     let keys = if a.key_exprs.is_empty() {
-        vec![HomeAll::new(home.clone()).to_string()]
+        vec![EVERYTHING.to_owned()]
     } else {
         a.key_exprs.clone()
     };
     for k in &keys {
         KeyExpr::try_from(k.as_str()).map_err(|e| anyhow::anyhow!("key expression `{k}`: {e}"))?;
     }
-    if let Some(d) = a.duration_s {
-        if !(d.is_finite() && d > 0.0) {
-            bail!("--duration-s {d}: give a positive number of seconds");
-        }
-    }
+    let duration = match a.duration_s {
+        Some(d) => Some(
+            Duration::try_from_secs_f64(d)
+                .ok()
+                .filter(|d| !d.is_zero() && *d <= Duration::from_secs(366 * 86400))
+                .ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "--duration-s {d}: give a positive number of seconds, at most a year"
+                    )
+                })?,
+        ),
+        None => None,
+    };
+    // Listen for the signals before anything that a signal must finish cleanly.
+    let signal = wait_for_signal();
+    tokio::pin!(signal);
     let session = common.open().await?;
     let recorder = Recorder::start(
         &session,
@@ -84,11 +103,7 @@ pub async fn record(common: &Common, a: &RecordArgs) -> Result<()> {
     tracing::info!(file = %a.out.display(), keys = ?keys, "recording; Ctrl-C or SIGTERM to finish");
     let bar = ProgressBar::new_spinner();
     bar.set_style(ProgressStyle::with_template("{spinner} {elapsed} {msg}")?);
-    let deadline = a
-        .duration_s
-        .map(|d| Instant::now() + Duration::from_secs_f64(d));
-    let signal = wait_for_signal();
-    tokio::pin!(signal);
+    let deadline = duration.map(|d| Instant::now() + d);
     loop {
         let (n, bytes) = recorder.progress();
         bar.set_message(format!("{n} messages, {bytes} bytes → {}", a.out.display()));

@@ -50,12 +50,6 @@ fn remote(r: Result<Location, QueryError>) -> ErrorReply {
     }
 }
 
-fn without_id(mut l: Location) -> Location {
-    l.event_id = 0;
-    l.received_ns = 0;
-    l
-}
-
 #[tokio::test(flavor = "multi_thread")]
 async fn events_merge_and_answer_gets() {
     let dir = TempDir::new("merge");
@@ -474,6 +468,8 @@ async fn garbage_on_every_key_leaves_the_store_answering() {
         "homeseek/h3/objects/cup/history?limit=99999",
         "homeseek/h3/objects/cup/history?include_invalid=perhaps",
         "homeseek/h3/objects/cup?after=5;after=6",
+        "homeseek/h3/objects/*/history",
+        "homeseek/h3/objects/*/feedback",
     ] {
         let r = homeseek_zenoh::query_raw(&s, sel, Some(vec![0xff]), T)
             .await
@@ -511,79 +507,92 @@ async fn garbage_on_every_key_leaves_the_store_answering() {
 }
 
 #[tokio::test(flavor = "multi_thread")]
-async fn acknowledged_events_survive_kill_9() {
+async fn what_a_get_returned_survives_kill_9_in_the_middle_of_ingest() {
     let dir = TempDir::new("kill9");
     let mut gw = GatewayProc::start(&dir, "h4", free_port(), &dir.path("store.db"));
     let s = session(&[gw.port]).await;
     wait_for_role(&s, "h4", "gateway", Duration::from_secs(30)).await;
     let t0 = now() - 1_000_000_000_000;
-    let mut n = 0;
-    for i in 0..200u64 {
-        let node = if i % 2 == 0 { "cam-a" } else { "cam-b" };
-        put(
-            &s,
-            "h4",
-            &event(
-                node,
-                i,
-                t0 + i * 1_000_000_000,
-                &[["book", "cup", "keys"][(i % 3) as usize]],
-                Some([(i % 7) as f64, 0.0, 0.0]),
-            ),
-        )
-        .await;
-        n += 1;
-    }
-    wait_stats(&s, "h4", "all stored", |st| st.events == n).await;
-    let mut answers = Vec::new();
-    for t in ["book", "cup", "keys"] {
-        answers.push(latest(&s, "h4", t).await.unwrap());
-    }
-    let history: History = query_one(
-        &s,
-        &format!("{}?limit=1000", ObjectHistoryKey::new(id("h4"), tag("cup"))),
-        None,
-        T,
-    )
-    .await
-    .unwrap();
-    let l = &answers[0];
-    let fb = Feedback {
-        event_id: l.event_id,
-        sighting: l.sightings[0].clone(),
-        verdict: Verdict::Invalid,
-        label: None,
-        other_event_id: None,
-        other_sighting: None,
-        stamp_ns: None,
+    // A publisher streams sightings, one tag each, while this test asks for them.
+    let publisher = {
+        let s = s.clone();
+        tokio::spawn(async move {
+            for i in 0..100_000u64 {
+                let e = event(
+                    "cam-a",
+                    i,
+                    t0 + i * 1_000_000,
+                    &[&format!("t{i:06}")],
+                    Some([1.0, 2.0, 0.5]),
+                );
+                if publish(
+                    &s,
+                    &EdgeEventKey::new(id("h4"), id("cam-a")).to_string(),
+                    &e,
+                )
+                .await
+                .is_err()
+                {
+                    return;
+                }
+            }
+        })
     };
-    let _: FeedbackAck = query_one(
-        &s,
-        &ObjectFeedbackKey::new(id("h4"), tag("book")).to_string(),
-        Some(fb.encode()),
-        T,
-    )
-    .await
-    .unwrap();
-    let book_after = latest(&s, "h4", "book").await.unwrap();
-
-    gw.restart(&dir);
-    wait_for_role(&s, "h4", "gateway", Duration::from_secs(30)).await;
-    // The restarted process must answer; the old token may linger briefly, so wait on an answer.
-    let st = wait_stats(&s, "h4", "reloaded", |st| st.events == n).await;
-    assert_eq!(st.feedback, 1);
-    assert_eq!(latest(&s, "h4", "book").await.unwrap(), book_after);
-    for (t, a) in ["cup", "keys"].iter().zip(&answers[1..]) {
-        assert_eq!(&latest(&s, "h4", t).await.unwrap(), a);
+    let mut returned: Vec<Location> = Vec::new();
+    let mut acked: Option<FeedbackAck> = None;
+    let mut i = 0u64;
+    while returned.len() < 150 {
+        let t = format!("t{i:06}");
+        match latest(&s, "h4", &t).await {
+            Ok(l) => {
+                returned.push(l);
+                i += 1;
+            }
+            Err(QueryError::Remote(e)) if e.error == "unknown_tag" => {
+                tokio::time::sleep(Duration::from_millis(1)).await;
+            }
+            Err(e) => panic!("{t}: {e}"),
+        }
+        if returned.len() == 100 && acked.is_none() {
+            let l = &returned[50];
+            let fb = Feedback {
+                event_id: l.event_id,
+                sighting: l.sightings[0].clone(),
+                verdict: Verdict::Valid,
+                label: None,
+                other_event_id: None,
+                other_sighting: None,
+                stamp_ns: None,
+            };
+            let key = ObjectFeedbackKey::new(id("h4"), l.tag.clone()).to_string();
+            acked = Some(query_one(&s, &key, Some(fb.encode()), T).await.unwrap());
+        }
     }
-    let history2: History = query_one(
-        &s,
-        &format!("{}?limit=1000", ObjectHistoryKey::new(id("h4"), tag("cup"))),
-        None,
-        T,
-    )
-    .await
-    .unwrap();
-    assert_eq!(history2, history);
-    let _ = without_id;
+    // Kill at once, with the publisher still going and batches in flight.
+    gw.proc.kill9();
+    publisher.abort();
+    gw.restart(&dir);
+    wait_stats(&s, "h4", "restarted with what it had", |st| {
+        st.events >= 150
+    })
+    .await;
+    for l in &returned[..50] {
+        assert_eq!(
+            &latest(&s, "h4", l.tag.as_str()).await.unwrap(),
+            l,
+            "{} survived",
+            l.tag
+        );
+    }
+    let confirmed = latest(&s, "h4", returned[50].tag.as_str()).await.unwrap();
+    assert!(confirmed.confirmed, "the acknowledged feedback survived");
+    assert_eq!(acked.unwrap().event_id, confirmed.event_id);
+    for l in &returned[51..] {
+        assert_eq!(
+            &latest(&s, "h4", l.tag.as_str()).await.unwrap(),
+            l,
+            "{} survived",
+            l.tag
+        );
+    }
 }

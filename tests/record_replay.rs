@@ -229,7 +229,7 @@ async fn a_recording_replays_into_a_fresh_store_to_the_same_answers() {
 }
 
 #[test]
-fn the_demo_runs_and_its_recording_replays() {
+fn the_demo_runs_and_records_its_session() {
     let dir = TempDir::new("demo");
     let rec = dir.path("demo.mcap");
     let o = run(

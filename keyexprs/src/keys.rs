@@ -238,6 +238,9 @@ declare_key! {
     HomeAll = "homeseek/{home}/**" { home: Id }
 }
 
+/// Every homeseek key of every home (`homeseek record`'s default).
+pub const EVERYTHING: &str = "homeseek/**";
+
 /// The role under which edge (sensor) nodes declare their liveliness token.
 pub const ROLE_EDGE: &str = "edge";
 /// The role of the gateway (store) process.

@@ -16,8 +16,12 @@ use crate::ids::{Id, Tag};
 
 /// The schema version every message carries in `v`.
 pub const WIRE_VERSION: u32 = 1;
-/// Largest payload any decoder accepts, in bytes.
+/// Largest input payload (events, feedback) a receiver accepts, in bytes.
 pub const MAX_PAYLOAD_BYTES: usize = 64 * 1024;
+/// Largest reply (a History of 1000 events, say) a client accepts, in bytes.
+pub const MAX_REPLY_BYTES: usize = 16 * 1024 * 1024;
+/// Most sightings merged into one event; further reports start a new event.
+pub const MAX_SIGHTINGS_PER_EVENT: usize = 32;
 /// How far in the future a stamp may lie before it is rejected.
 pub const FUTURE_TOLERANCE_NS: u64 = 300 * 1_000_000_000;
 /// Largest number of tags one event may carry.
@@ -177,12 +181,24 @@ pub trait Message: Codec {
     fn encode(&self) -> Vec<u8> {
         cbor::encode(&self.to_value())
     }
-    /// Decodes and validates.
+    /// Decodes and validates an input (at most [`MAX_PAYLOAD_BYTES`]).
     fn decode(bytes: &[u8], ctx: &DecodeCtx) -> Result<Decoded<Self>, WireError> {
-        if bytes.len() > MAX_PAYLOAD_BYTES {
+        Self::decode_limited(bytes, ctx, MAX_PAYLOAD_BYTES)
+    }
+    /// Decodes and validates a reply (at most [`MAX_REPLY_BYTES`]).
+    fn decode_reply(bytes: &[u8], ctx: &DecodeCtx) -> Result<Decoded<Self>, WireError> {
+        Self::decode_limited(bytes, ctx, MAX_REPLY_BYTES)
+    }
+    /// Decodes and validates a payload of at most `max_bytes`.
+    fn decode_limited(
+        bytes: &[u8],
+        ctx: &DecodeCtx,
+        max_bytes: usize,
+    ) -> Result<Decoded<Self>, WireError> {
+        if bytes.len() > max_bytes {
             return Err(WireError::new(
                 Reject::Oversize,
-                format!("{} bytes, at most {MAX_PAYLOAD_BYTES}", bytes.len()),
+                format!("{} bytes, at most {max_bytes}", bytes.len()),
             ));
         }
         let value: Value = ciborium::from_reader(bytes)
@@ -853,7 +869,7 @@ impl Codec for EdgeFeedback {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ErrorReply {
     /// A stable code: `unknown_tag`, `no_location`, `bad_parameter`, `bad_payload`,
-    /// `unknown_event`, `bad_key`, `internal`.
+    /// `unknown_event`, `tag_not_on_event`, `bad_key`, `internal`.
     pub error: String,
     /// The query parameter that was wrong, where one was.
     pub param: Option<String>,

@@ -105,12 +105,19 @@ struct RejectLog {
 impl RejectLog {
     fn reject(&self, key: &str, why: Reject, detail: &dyn std::fmt::Display) {
         self.counters.reject(why);
-        let mut seen = self.seen.lock().unwrap_or_else(|p| p.into_inner());
-        if seen.len() < 10_000 && seen.insert((key.to_owned(), why)) {
+        if self.first(key, why) {
             warn!(key, reason = why.as_str(), "dropped input: {detail}");
         } else {
             debug!(key, reason = why.as_str(), "dropped input: {detail}");
         }
+    }
+
+    /// Whether this (key, reason) is new; keys are remembered shortened and
+    /// at most 10 000 of them, so a flood of distinct keys costs bounded memory.
+    fn first(&self, key: &str, why: Reject) -> bool {
+        let short: String = key.chars().take(160).collect();
+        let mut seen = self.seen.lock().unwrap_or_else(|p| p.into_inner());
+        seen.len() < 10_000 && seen.insert((short, why))
     }
 }
 
@@ -196,7 +203,7 @@ impl Gateway {
             let shared = Arc::clone(&shared);
             let batch_max = cfg.batch_max.max(1);
             std::thread::Builder::new()
-                .name("homeseek-ingest".into())
+                .name(INGEST_THREAD.into())
                 .spawn(move || ingest_loop(store, rx, &shared, batch_max))
                 .map_err(GatewayError::Thread)?
         };
@@ -354,7 +361,17 @@ fn on_event(shared: &Shared, r: Received<ObjectEvent>) {
     }
 }
 
+/// The ingest thread's name: puts it makes itself (the announcement of
+/// acknowledged feedback) come back to this process's subscriber on it.
+const INGEST_THREAD: &str = "homeseek-ingest";
+
 fn on_feedback_put(shared: &Shared, r: Received<Feedback>) {
+    // Our own announcement, delivered inline on the ingest thread: it is
+    // already applied, and queueing it from there could block the only
+    // thread that drains the queue.
+    if std::thread::current().name() == Some(INGEST_THREAD) {
+        return;
+    }
     match r {
         Received::Msg {
             key,
@@ -439,6 +456,16 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
         .collect();
     let params = params.iter().map(|(k, v)| (k.as_str(), v.as_str()));
     if q.key_expr().is_wild() {
+        if key.ends_with("/history") || key.ends_with("/feedback") {
+            return send_error(
+                &q,
+                &err_reply(
+                    "bad_key",
+                    None,
+                    "history and feedback take one tag, not a wildcard; ask objects/* for every latest location",
+                ),
+            );
+        }
         let p = match LatestParams::parse(params) {
             Ok(p) => p,
             Err(e) => return send_error(&q, &param_reply(e)),
@@ -683,7 +710,10 @@ fn handle_feedback(
             };
             match &query {
                 Some(q) => send_error(q, &err_reply(code, None, e.to_string())),
-                None => warn!(key, "feedback refused: {e}"),
+                None if shared.rejects.first(&key, Reject::BadField) => {
+                    warn!(key, "feedback refused: {e}")
+                }
+                None => debug!(key, "feedback refused: {e}"),
             }
         }
         Err(e) => {

@@ -174,7 +174,7 @@ struct Sample {
 
 /// A running recorder.
 pub struct Recorder {
-    tx: Option<mpsc::Sender<Sample>>,
+    tx: Option<mpsc::SyncSender<Sample>>,
     thread: Option<JoinHandle<Result<(), RecordError>>>,
     _subscribers: Vec<Subscriber<()>>,
     count: Arc<AtomicU64>,
@@ -191,7 +191,9 @@ impl Recorder {
         clock: Arc<dyn Clock>,
     ) -> Result<Self, RecordError> {
         let mut sink = McapSink::create(path, home)?;
-        let (tx, rx) = mpsc::channel::<Sample>();
+        // Bounded: a writer that falls behind slows the subscribers (zenoh
+        // backpressure) instead of growing memory without limit.
+        let (tx, rx) = mpsc::sync_channel::<Sample>(65_536);
         let count = Arc::new(AtomicU64::new(0));
         let bytes = Arc::new(AtomicU64::new(0));
         let thread = std::thread::Builder::new()
@@ -351,7 +353,8 @@ pub fn replay(
             }
             if opts.speed > 0.0 {
                 offset_ns = offset_ns.max(m.log_time_ns.saturating_sub(first));
-                let due = Duration::from_secs_f64(offset_ns as f64 / 1e9 / opts.speed);
+                let due = Duration::try_from_secs_f64(offset_ns as f64 / 1e9 / opts.speed)
+                    .unwrap_or(Duration::MAX);
                 while let Some(left) = due.checked_sub(start.elapsed()) {
                     if stop.load(Ordering::Relaxed) {
                         return Ok(published);

@@ -7,6 +7,7 @@
 use std::collections::{BTreeSet, HashMap, HashSet};
 use std::ops::Bound;
 
+use homeseek_keyexprs::wire::MAX_SIGHTINGS_PER_EVENT;
 use homeseek_keyexprs::{
     EdgeFeedback, EventKind, Feedback, Id, Location, Message, ObjectEvent, Sighting, Source, Tag,
     TagScore, Verdict,
@@ -207,8 +208,8 @@ impl Frame {
 /// Why feedback was refused.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum FeedbackError {
-    /// Neither the sighting nor the event id is known here.
-    #[error("no event has sighting ({node}, {local_id}) or id {event_id}")]
+    /// The sighting is not known here.
+    #[error("no event has sighting ({node}, {local_id}) (event {event_id} where it was shown)")]
     UnknownEvent {
         /// Sighting node.
         node: Id,
@@ -240,6 +241,8 @@ pub struct ResolvedFeedback {
     pub tag: Tag,
     /// The feedback, with `stamp_ns` filled in.
     pub feedback: Feedback,
+    /// Whether the sender stamped it (else `stamp_ns` is its reception time).
+    pub stamped: bool,
     /// The event it is about.
     pub event_id: u64,
     /// The other event of a pair.
@@ -261,6 +264,7 @@ pub struct Core {
     by_tag: HashMap<Tag, BTreeSet<(u64, u64)>>,
     merges: u64,
     feedback_seen: HashSet<FeedbackKey>,
+    feedback_applied: usize,
     pairs: Vec<(u64, u64, bool)>,
     /// The encoded Location of each tag's latest answer (no time frame), or
     /// `None` for a miss: gets answer from here, as cheaply as from memory.
@@ -296,7 +300,7 @@ impl Core {
     }
     /// Feedback applied.
     pub fn feedback_count(&self) -> usize {
-        self.feedback_seen.len()
+        self.feedback_applied
     }
     /// User pairs `(a, b, same)`.
     pub fn pairs(&self) -> &[(u64, u64, bool)] {
@@ -388,7 +392,7 @@ impl Core {
     }
 
     fn compatible(&self, g: &Global, e: &ObjectEvent) -> bool {
-        if g.kind != e.kind {
+        if g.kind != e.kind || g.members.len() >= MAX_SIGHTINGS_PER_EVENT {
             return false;
         }
         if !e.tags.iter().any(|t| g.tags.contains(&t.tag)) {
@@ -467,29 +471,28 @@ impl Core {
         };
         self.by_sighting
             .insert((e.node.clone(), e.local_id), applied_id(applied));
-        if e.kind == EventKind::Taken {
+        // A further sighting of the same take (merged) retires nothing more.
+        if e.kind == EventKind::Taken && matches!(applied, Applied::New(_)) {
             self.retire_for(e);
         }
         applied
     }
 
-    /// A `taken` sighting retires the object's current location: the placement
-    /// it names, or else, per tag, the newest answerable placement at or before
-    /// it (at the same place where both positions are known).
+    /// A `taken` sighting retires the object's current location: the
+    /// placement it names, or else the newest answerable placement at or
+    /// before it that carries one of its tags (at the same place where both
+    /// positions are known), preferring the tag it scored highest. One take
+    /// retires one object.
     fn retire_for(&mut self, e: &ObjectEvent) {
-        let mut targets = Vec::new();
-        if let Some(placed) = e.placed_local_id {
-            if let Some(&id) = self.by_sighting.get(&(e.node.clone(), placed)) {
-                targets.push(id);
-            }
-        }
-        if targets.is_empty() {
-            for ts in &e.tags {
-                let Some(set) = self.by_tag.get(&ts.tag) else {
-                    continue;
-                };
-                let found = set
-                    .range(..=(e.stamp_ns, u64::MAX))
+        let named = e
+            .placed_local_id
+            .and_then(|placed| self.by_sighting.get(&(e.node.clone(), placed)).copied());
+        let target = named.or_else(|| {
+            let mut tags: Vec<&TagScore> = e.tags.iter().collect();
+            tags.sort_by(|a, b| b.score.total_cmp(&a.score));
+            tags.into_iter().find_map(|ts| {
+                let set = self.by_tag.get(&ts.tag)?;
+                set.range(..=(e.stamp_ns, u64::MAX))
                     .rev()
                     .find_map(|&(_, id)| {
                         let g = self.event(id)?;
@@ -498,11 +501,10 @@ impl Core {
                             _ => true,
                         };
                         (g.answerable(&ts.tag) && here).then_some(id)
-                    });
-                targets.extend(found);
-            }
-        }
-        for id in targets {
+                    })
+            })
+        });
+        if let Some(id) = target {
             if let Some(g) = self.event_mut(id) {
                 if g.kind == EventKind::Placed && g.retired_ns.is_none() {
                     g.retired_ns = Some(e.stamp_ns);
@@ -570,10 +572,16 @@ impl Core {
         mut fb: Feedback,
         received_ns: u64,
     ) -> Result<ResolvedFeedback, FeedbackError> {
+        // Unstamped feedback is stamped with its reception for the nodes, but
+        // deduplicated without a stamp: the same unstamped verdict sent again
+        // (a replayed recording) is applied once.
+        let stamped = fb.stamp_ns.is_some();
         let stamp_ns = *fb.stamp_ns.get_or_insert(received_ns);
+        let key_stamp = if stamped { stamp_ns } else { 0 };
+        // The sighting decides: `event_id` is the id in the store the user
+        // was shown, which need not be this one.
         let event_id = self
             .event_of(&fb.sighting)
-            .or_else(|| self.event(fb.event_id).map(|g| g.id))
             .ok_or_else(|| FeedbackError::UnknownEvent {
                 node: fb.sighting.node.clone(),
                 local_id: fb.sighting.local_id,
@@ -618,7 +626,7 @@ impl Core {
             fb.verdict.as_str(),
             fb.label.clone(),
             other_event_id,
-            stamp_ns,
+            key_stamp,
         );
         let duplicate = self.feedback_seen.contains(&key);
         let other_sightings: Vec<Sighting> = other_event_id
@@ -628,6 +636,10 @@ impl Core {
         let mut forwards: Vec<(Id, EdgeFeedback)> = Vec::new();
         if !duplicate {
             let mut nodes: Vec<&Id> = g.members.iter().map(|m| &m.node).collect();
+            if let Some(o) = other_event_id.and_then(|id| self.event(id)) {
+                // A must-link or cannot-link concerns the other event's nodes too.
+                nodes.extend(o.members.iter().map(|m| &m.node));
+            }
             nodes.sort();
             nodes.dedup();
             for node in nodes {
@@ -657,6 +669,7 @@ impl Core {
         }
         Ok(ResolvedFeedback {
             tag: tag.clone(),
+            stamped,
             feedback: fb,
             event_id,
             other_event_id,
@@ -671,15 +684,24 @@ impl Core {
             return;
         }
         let fb = &r.feedback;
-        self.feedback_seen.insert((
-            fb.sighting.node.clone(),
-            fb.sighting.local_id,
-            r.tag.clone(),
-            fb.verdict.as_str(),
-            fb.label.clone(),
-            r.other_event_id,
-            fb.stamp_ns.unwrap_or(0),
-        ));
+        let key = |stamp: u64| {
+            (
+                fb.sighting.node.clone(),
+                fb.sighting.local_id,
+                r.tag.clone(),
+                fb.verdict.as_str(),
+                fb.label.clone(),
+                r.other_event_id,
+                stamp,
+            )
+        };
+        // Seen with the stamp it was recorded under, and, when the sender
+        // left it out, also as "unstamped".
+        self.feedback_applied += 1;
+        self.feedback_seen.insert(key(fb.stamp_ns.unwrap_or(0)));
+        if !r.stamped {
+            self.feedback_seen.insert(key(0));
+        }
         let id = r.event_id;
         self.touch(id);
         match fb.verdict {

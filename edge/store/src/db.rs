@@ -18,7 +18,7 @@ const KIND_FEEDBACK: i64 = 2;
 /// One record of the log, decoded.
 pub(crate) enum LogRecord {
     Event(ObjectEvent, u64),
-    Feedback(Tag, Feedback, u64),
+    Feedback(i64, Tag, Feedback, u64),
 }
 
 pub(crate) struct Db {
@@ -30,7 +30,7 @@ fn ns(v: u64) -> i64 {
 }
 
 impl Db {
-    pub fn open(path: &Path) -> Result<Self, StoreError> {
+    pub fn open(path: &Path, merge: &crate::MergeConfig) -> Result<Self, StoreError> {
         let conn = Connection::open(path)?;
         conn.busy_timeout(std::time::Duration::from_secs(5))?;
         let mode: String = conn.query_row("PRAGMA journal_mode=WAL", [], |r| r.get(0))?;
@@ -77,6 +77,34 @@ impl Db {
                 )))
             }
         }
+        // The log is replayed through the merge rules: they are part of the
+        // store's state and must not change under it.
+        let window = i64::try_from(merge.window_ns).unwrap_or(i64::MAX);
+        let radius_um = (merge.radius_m * 1e6).round() as i64;
+        for (key, value, unit) in [
+            ("merge_window_ns", window, "ns"),
+            ("merge_radius_um", radius_um, "µm"),
+        ] {
+            let stored: Option<i64> = conn
+                .query_row("SELECT value FROM meta WHERE key = ?1", [key], |r| r.get(0))
+                .optional()?;
+            match stored {
+                None => {
+                    conn.execute(
+                        "INSERT INTO meta(key, value) VALUES(?1, ?2)",
+                        params![key, value],
+                    )?;
+                }
+                Some(v) if v == value => {}
+                Some(v) => {
+                    return Err(StoreError::Config(format!(
+                    "{} was built with {key} = {v} {unit}; this gateway asks for {value} {unit}. \
+                         Start it with the database's settings, or use a new database",
+                    path.display()
+                )))
+                }
+            }
+        }
         Ok(Self { conn })
     }
 
@@ -110,6 +138,7 @@ impl Db {
                         .map_err(|e| corrupt(format!("tag {e}")))?
                         .ok_or_else(|| corrupt("feedback without tag".into()))?;
                     LogRecord::Feedback(
+                        seq,
                         tag,
                         Feedback::decode(&payload, &ctx)
                             .map_err(|e| corrupt(e.to_string()))?
@@ -176,7 +205,7 @@ impl Db {
         let mut out = Vec::new();
         for row in rows {
             let (id, payload) = row?;
-            let msg = EdgeFeedback::decode(&payload, &DecodeCtx::trusting())
+            let msg = EdgeFeedback::decode_reply(&payload, &DecodeCtx::trusting())
                 .map_err(|e| StoreError::Corrupt {
                     seq: id,
                     detail: format!("outbox: {e}"),

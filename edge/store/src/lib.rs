@@ -113,24 +113,28 @@ pub struct Store {
 impl Store {
     /// Opens (or creates) the store at `path` and replays its log.
     pub fn open(path: &Path, cfg: MergeConfig) -> Result<Self, StoreError> {
-        let db = Db::open(path)?;
+        let db = Db::open(path, &cfg)?;
         let mut core = Core::new(cfg);
         let mut failed = None;
         db.replay(|rec| match rec {
             LogRecord::Event(e, received_ns) => {
                 core.apply_event(&e, received_ns);
             }
-            LogRecord::Feedback(tag, fb, received_ns) => {
+            LogRecord::Feedback(seq, tag, fb, received_ns) => {
                 match core.resolve_feedback(&tag, fb, received_ns) {
                     Ok(r) => core.apply_feedback(&r),
-                    Err(e) => failed = Some(e),
+                    Err(e) => {
+                        if failed.is_none() {
+                            failed = Some((seq, e));
+                        }
+                    }
                 }
             }
         })?;
         core.refresh();
-        if let Some(e) = failed {
+        if let Some((seq, e)) = failed {
             return Err(StoreError::Corrupt {
-                seq: -1,
+                seq,
                 detail: format!("logged feedback no longer resolves: {e}"),
             });
         }
@@ -214,9 +218,15 @@ impl Store {
                 outbox_ids: Vec::new(),
             }));
         }
-        let outbox_ids =
-            self.db
-                .append_feedback(tag, &resolved.feedback, received_ns, &resolved.forwards)?;
+        // Logged as sent: replaying the log re-derives the same stamp from
+        // the logged reception time.
+        let mut logged = resolved.feedback.clone();
+        if !resolved.stamped {
+            logged.stamp_ns = None;
+        }
+        let outbox_ids = self
+            .db
+            .append_feedback(tag, &logged, received_ns, &resolved.forwards)?;
         {
             let mut core = self.write();
             core.apply_feedback(&resolved);

@@ -522,6 +522,171 @@ fn a_corrupt_log_record_is_reported_not_served() {
     }
 }
 
+#[test]
+fn regression_reopening_with_other_merge_settings_is_refused() {
+    let db = TempDb::new("merge-settings");
+    drop(db.open());
+    let other = MergeConfig {
+        window_ns: 1_000_000_000,
+        radius_m: 0.3,
+    };
+    match Store::open(&db.0, other) {
+        Err(StoreError::Config(m)) => assert!(m.contains("merge_window_ns = 5000000000"), "{m}"),
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("reopened under other merge rules"),
+    }
+    assert!(Store::open(&db.0, MergeConfig::default()).is_ok());
+}
+
+#[test]
+fn regression_feedback_with_an_unknown_sighting_does_not_fall_back_to_its_event_id() {
+    let db = TempDb::new("no-fallback");
+    let mut s = db.open();
+    s.ingest(&[
+        ev("a", 1, 100.0, &["cup"], None),
+        ev("a", 2, 200.0, &["cup"], None),
+    ])
+    .unwrap();
+    let l = latest(&s, "cup").unwrap();
+    let mut f = fb(&l, Verdict::Invalid);
+    f.sighting = Sighting {
+        node: id("zz"),
+        local_id: 99,
+    };
+    assert!(matches!(
+        s.feedback(&tag("cup"), f, 1).unwrap(),
+        Err(FeedbackError::UnknownEvent { .. })
+    ));
+    assert_eq!(latest(&s, "cup").unwrap(), l, "nothing was hidden");
+}
+
+#[test]
+fn regression_a_merged_second_sighting_of_a_take_retires_nothing_more() {
+    let db = TempDb::new("take-merge");
+    let mut s = db.open();
+    s.ingest(&[
+        ev("a", 1, 100.0, &["cup"], None),
+        ev("a", 2, 200.0, &["cup"], None),
+        taken("a", 3, 300.0, &["cup"], None),
+        taken("b", 1, 301.0, &["cup"], None),
+    ])
+    .unwrap();
+    let core = s.core();
+    let core = read_core(&core);
+    assert_eq!(
+        core.event(2).unwrap().retired_ns,
+        Some(300 * S),
+        "the newest placement is taken"
+    );
+    assert_eq!(
+        core.event(1).unwrap().retired_ns,
+        None,
+        "the older one is not"
+    );
+    assert_eq!(
+        core.event(3).unwrap().members.len(),
+        2,
+        "the two takes merged"
+    );
+}
+
+#[test]
+fn regression_a_take_with_two_tags_retires_one_object() {
+    let db = TempDb::new("take-two-tags");
+    let mut s = db.open();
+    let mut t = taken("a", 9, 300.0, &["wallet", "purse"], None);
+    t.event.tags[0].score = 0.9;
+    t.event.tags[1].score = 0.4;
+    s.ingest(&[
+        ev("a", 1, 100.0, &["wallet"], None),
+        ev("b", 1, 150.0, &["purse"], None),
+        t,
+    ])
+    .unwrap();
+    assert!(
+        latest(&s, "wallet").is_err(),
+        "the wallet (best score) was taken"
+    );
+    assert!(
+        latest(&s, "purse").is_ok(),
+        "the purse is still where it was"
+    );
+}
+
+#[test]
+fn regression_sightings_per_event_are_capped() {
+    let db = TempDb::new("cap");
+    let mut s = db.open();
+    let batch: Vec<Incoming> = (0..40)
+        .map(|n| ev(&format!("n{n}"), 1, 100.0, &["pen"], None))
+        .collect();
+    s.ingest(&batch).unwrap();
+    let core = s.core();
+    let core = read_core(&core);
+    assert_eq!(
+        core.event(1).unwrap().members.len(),
+        homeseek_keyexprs::wire::MAX_SIGHTINGS_PER_EVENT
+    );
+    assert_eq!(core.event_count(), 2);
+}
+
+#[test]
+fn regression_pair_feedback_reaches_both_events_nodes() {
+    let db = TempDb::new("pair-forwards");
+    let mut s = db.open();
+    s.ingest(&[
+        ev("a", 1, 100.0, &["cup"], None),
+        ev("b", 1, 900.0, &["cup"], None),
+    ])
+    .unwrap();
+    let newest = latest(&s, "cup").unwrap();
+    let mut f = fb(&newest, Verdict::Different);
+    f.other_sighting = Some(Sighting {
+        node: id("a"),
+        local_id: 1,
+    });
+    let out = s.feedback(&tag("cup"), f, 1).unwrap().unwrap();
+    let nodes: Vec<&str> = out
+        .resolved
+        .forwards
+        .iter()
+        .map(|(n, _)| n.as_str())
+        .collect();
+    assert_eq!(nodes, vec!["a", "b"]);
+}
+
+#[test]
+fn regression_unstamped_feedback_replayed_is_applied_once() {
+    let db = TempDb::new("unstamped");
+    let mut s = db.open();
+    s.ingest(&[ev("a", 1, 100.0, &["cup"], None)]).unwrap();
+    let l = latest(&s, "cup").unwrap();
+    let mut f = fb(&l, Verdict::Valid);
+    f.stamp_ns = None;
+    let first = s.feedback(&tag("cup"), f.clone(), 10).unwrap().unwrap();
+    assert!(!first.resolved.duplicate);
+    assert_eq!(
+        first.resolved.feedback.stamp_ns,
+        Some(10),
+        "stamped at reception for the nodes"
+    );
+    let again = s.feedback(&tag("cup"), f.clone(), 20).unwrap().unwrap();
+    assert!(
+        again.resolved.duplicate,
+        "the same unstamped verdict is applied once"
+    );
+    drop(s);
+    let mut s = db.open();
+    assert_eq!(s.stats().unwrap().feedback, 1);
+    assert!(
+        s.feedback(&tag("cup"), f, 30)
+            .unwrap()
+            .unwrap()
+            .resolved
+            .duplicate
+    );
+}
+
 fn arb_events() -> impl Strategy<Value = Vec<Incoming>> {
     proptest::collection::vec(
         (

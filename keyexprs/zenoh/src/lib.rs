@@ -276,7 +276,7 @@ pub async fn query_raw(
                 sample.payload().to_bytes().into_owned(),
             )),
             Err(err) => Err(
-                match ErrorReply::decode(&err.payload().to_bytes(), &DecodeCtx::trusting()) {
+                match ErrorReply::decode_reply(&err.payload().to_bytes(), &DecodeCtx::trusting()) {
                     Ok(d) => QueryError::Remote(d.msg),
                     Err(error) => QueryError::BadReply {
                         key: selector.to_owned(),
@@ -301,7 +301,7 @@ pub async fn query<M: Message>(
         .into_iter()
         .map(|r| {
             r.and_then(|(key, bytes)| {
-                M::decode(&bytes, &DecodeCtx::trusting())
+                M::decode_reply(&bytes, &DecodeCtx::trusting())
                     .map(|d| (key.clone(), d.msg))
                     .map_err(|error| QueryError::BadReply { key, error })
             })
