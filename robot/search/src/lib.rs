@@ -10,4 +10,5 @@ pub mod belief;
 pub mod grid;
 pub mod map;
 pub mod nav;
+pub mod planner;
 pub mod sensor;
