@@ -38,18 +38,18 @@ fn priors_follow_the_map_and_keep_a_uniform_floor() {
     let surfaces = (0..g.len()).filter(|&i| g.is_surface(i)).count() as f64;
     let floor = UNIFORM_FLOOR / surfaces;
     let mut on_shelves = 0.0;
-    for i in 0..g.len() {
+    for (i, &pi) in p.iter().enumerate() {
         if g.is_surface(i) {
             assert!(
-                p[i] >= floor * (1.0 - 1e-9),
+                pi >= floor * (1.0 - 1e-9),
                 "cell {i} below the uniform floor"
             );
         } else {
-            assert_eq!(p[i], 0.0);
+            assert_eq!(pi, 0.0);
         }
         if let Place::On(fi) = g.place(i) {
             if lpr.furniture[usize::from(fi)].kind.as_str() == "shelf" {
-                on_shelves += p[i];
+                on_shelves += pi;
             }
         }
     }
@@ -114,8 +114,8 @@ fn harmonic_paths_go_through_the_door() {
     // pockets the base cannot reach (behind furniture) are marked unreachable.
     let connected = nav.connected_to(sink);
     let mut pockets = 0;
-    for i in 0..nav.len() {
-        if connected[i] {
+    for (i, &reach) in connected.iter().enumerate() {
+        if reach {
             assert!(lengths[i].is_finite(), "cell {i} is stuck");
         } else if nav.is_free(i) {
             pockets += 1;
