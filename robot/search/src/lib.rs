@@ -6,9 +6,11 @@
 
 #![warn(missing_docs)]
 
+pub mod agent;
 pub mod belief;
 pub mod grid;
 pub mod map;
 pub mod nav;
 pub mod planner;
 pub mod sensor;
+pub mod trial;

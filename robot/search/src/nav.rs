@@ -104,6 +104,38 @@ impl NavGrid {
         seen
     }
 
+    /// For every cell, a nearby free cell (breadth-first from all free cells
+    /// at once): where a robot stands to look at what lies there.
+    pub fn nearest_free_table(&self) -> Vec<Option<usize>> {
+        let mut out: Vec<Option<usize>> =
+            (0..self.len()).map(|i| self.free[i].then_some(i)).collect();
+        let mut frontier: std::collections::VecDeque<usize> =
+            (0..self.len()).filter(|&i| self.free[i]).collect();
+        while let Some(i) = frontier.pop_front() {
+            let (x, y) = (i % self.nx, i / self.nx);
+            let src = out[i];
+            let mut visit = |j: usize| {
+                if out[j].is_none() {
+                    out[j] = src;
+                    frontier.push_back(j);
+                }
+            };
+            if x > 0 {
+                visit(i - 1);
+            }
+            if x + 1 < self.nx {
+                visit(i + 1);
+            }
+            if y > 0 {
+                visit(i - self.nx);
+            }
+            if y + 1 < self.ny {
+                visit(i + self.nx);
+            }
+        }
+        out
+    }
+
     /// The free cell nearest to (x, y), within `max_m`.
     pub fn nearest_free(&self, x: f64, y: f64, max_m: f64) -> Option<usize> {
         let c = self.cell_of(x, y);
@@ -192,11 +224,14 @@ impl Level {
             return None;
         }
         let (cx, cy) = (self.nx.div_ceil(2), self.ny.div_ceil(2));
-        let mut fixed = vec![true; cx * cy];
-        for iy in 0..self.ny {
-            for ix in 0..self.nx {
-                if !self.fixed[iy * self.nx + ix] {
-                    fixed[(iy / 2) * cx + ix / 2] = false;
+        // A coarse cell is free only where all its fine cells are: the
+        // coarse problem never sees through a wall the fine one has.
+        let mut fixed = vec![false; cx * cy];
+        for iy in 0..cy * 2 {
+            for ix in 0..cx * 2 {
+                let wall = ix >= self.nx || iy >= self.ny || self.fixed[iy * self.nx + ix];
+                if wall {
+                    fixed[(iy / 2) * cx + ix / 2] = true;
                 }
             }
         }
@@ -227,21 +262,42 @@ fn v_cycle(levels: &mut [Level]) {
             for ix in 0..fine.nx {
                 let c = (iy / 2) * coarse.nx + ix / 2;
                 if !coarse.fixed[c] {
-                    // Sum restriction with constant prolongation: half the
-                    // summed residual keeps the coarse correction Galerkin-consistent.
-                    coarse.f[c] += 0.5 * r[iy * fine.nx + ix];
+                    // h²-scaled operator: the coarse right-hand side is the
+                    // sum of the four fine residuals.
+                    coarse.f[c] += r[iy * fine.nx + ix];
                 }
             }
         }
     }
     v_cycle(rest);
     let coarse = &rest[0];
+    // Bilinear prolongation of the coarse correction (cell-centred: weights
+    // 9/16, 3/16, 3/16, 1/16); fixed coarse cells carry no correction.
+    let e = |x: i64, y: i64| -> f64 {
+        if x < 0 || y < 0 || x >= coarse.nx as i64 || y >= coarse.ny as i64 {
+            return 0.0;
+        }
+        let c = y as usize * coarse.nx + x as usize;
+        if coarse.fixed[c] {
+            0.0
+        } else {
+            coarse.u[c]
+        }
+    };
     for iy in 0..fine.ny {
         for ix in 0..fine.nx {
             let i = iy * fine.nx + ix;
-            if !fine.fixed[i] {
-                fine.u[i] += coarse.u[(iy / 2) * coarse.nx + ix / 2];
+            if fine.fixed[i] {
+                continue;
             }
+            let (cx, cy) = ((ix / 2) as i64, (iy / 2) as i64);
+            let sx = if ix % 2 == 0 { -1 } else { 1 };
+            let sy = if iy % 2 == 0 { -1 } else { 1 };
+            fine.u[i] += (9.0 * e(cx, cy)
+                + 3.0 * e(cx + sx, cy)
+                + 3.0 * e(cx, cy + sy)
+                + e(cx + sx, cy + sy))
+                / 16.0;
         }
     }
     fine.smooth(3);

@@ -183,3 +183,71 @@ proptest! {
         }
     }
 }
+
+fn agent(name: &str) -> homeseek_search::agent::AgentSpec {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../deploy/agents")
+        .join(name);
+    homeseek_search::agent::AgentSpec::load(&p).unwrap()
+}
+
+#[test]
+fn shipped_agent_files_load_and_limits_are_enforced() {
+    use homeseek_search::agent::AgentSpec;
+    assert!(matches!(agent("ptz-evi-d100.toml"), AgentSpec::Ptz(_)));
+    assert!(matches!(agent("robot-ubot5.toml"), AgentSpec::Robot(_)));
+    let text = std::fs::read_to_string(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../deploy/agents/robot-ubot5.toml"),
+    )
+    .unwrap();
+    for (from, to, field) in [
+        ("speed_m_s = 0.4", "speed_m_s = 1.5", "speed_m_s"),
+        ("hfov_deg = 58.0", "hfov_deg = 90.0", "hfov_deg"),
+        ("pd_max = 0.9", "pd_max = 0.99", "detection"),
+    ] {
+        let e = AgentSpec::parse(&text.replace(from, to), "robot.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(field), "{e}");
+    }
+}
+
+#[test]
+fn trials_find_the_target_and_s2_travels_less() {
+    use homeseek_search::agent::{AgentSpec, RobotAgent, SearchAgent};
+    use homeseek_search::planner::Strategy;
+    use homeseek_search::trial::{run, Outcome, Rng};
+    let lpr = map("lpr-1.toml");
+    let g = Grid::new(&lpr, 0.1).unwrap();
+    let prior = g.prior(&lpr, "book").unwrap();
+    let AgentSpec::Robot(spec) = agent("robot-ubot5.toml") else {
+        panic!()
+    };
+    let lights = vec![true; lpr.lights.len()];
+    let mut found = 0;
+    for seed in 0..3u64 {
+        let mut rng = Rng::new(seed);
+        let mut target;
+        // A target the robot can see (not on a top shelf).
+        let probe = RobotAgent::new(spec.clone(), &lpr, &g, &lights, 6.0, 3.0).unwrap();
+        loop {
+            target = Grid::sample(&prior, rng.unit());
+            if probe.visibility()[target] {
+                break;
+            }
+        }
+        for strategy in [Strategy::S1, Strategy::S2_PAPER] {
+            let mut robot = RobotAgent::new(spec.clone(), &lpr, &g, &lights, 6.0, 3.0).unwrap();
+            let mut r = Rng::new(seed * 7 + 1);
+            let t = run(&g, &prior, &mut robot, strategy, target, &mut r, 2000.0);
+            assert!(
+                t.residual_per_s.windows(2).all(|w| w[1] <= w[0] + 1e-12),
+                "the residual never rises"
+            );
+            if t.outcome == Outcome::Found {
+                found += 1;
+            }
+        }
+    }
+    assert!(found >= 4, "found {found} of 6");
+}

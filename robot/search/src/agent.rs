@@ -1,0 +1,566 @@
+//! The two kinds of search agent as action models (section 5.2): a PTZ
+//! camera on a fixed mount, and a mobile robot driven by harmonic-function
+//! navigation. Their parameters come from one documented file per kind in
+//! `deploy/agents/`, with realistic limits enforced on load.
+
+use std::f64::consts::PI;
+use std::path::Path;
+
+use serde::Deserialize;
+use thiserror::Error;
+
+use crate::grid::Grid;
+use crate::map::{CameraMount, HomeMap};
+use crate::nav::{Harmonic, NavGrid};
+use crate::planner::ActionModel;
+use crate::sensor::{light_levels, DetectionModel, Occluders};
+
+/// Fastest robot accepted, m/s.
+pub const MAX_SPEED_M_S: f64 = 1.0;
+/// Widest horizontal field of view accepted, degrees.
+pub const MAX_HFOV_DEG: f64 = 60.0;
+
+/// A refused agent file.
+#[derive(Debug, Error)]
+pub enum AgentError {
+    /// Unreadable.
+    #[error("{path}: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// Not valid TOML for an agent.
+    #[error("{path}: {detail}")]
+    Syntax {
+        /// The file.
+        path: String,
+        /// Parser message.
+        detail: String,
+    },
+    /// A parameter outside its limits.
+    #[error("{path}: {field}: {reason}")]
+    Limit {
+        /// The file.
+        path: String,
+        /// The parameter.
+        field: String,
+        /// Why.
+        reason: String,
+    },
+    /// The agent cannot work in this home.
+    #[error("{0}")]
+    Unusable(String),
+}
+
+/// A PTZ head (Sony EVI-D100 class).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PtzSpec {
+    /// Name.
+    pub name: String,
+    /// Pan range either side of the mount's heading, degrees.
+    pub pan_limit_deg: f64,
+    /// Tilt range around the bracket's pitch, degrees.
+    pub tilt_limits_deg: [f64; 2],
+    /// The bracket's downward pitch, degrees (negative looks down).
+    pub base_pitch_deg: f64,
+    /// Pan speed, degrees per second.
+    pub pan_rate_deg_s: f64,
+    /// Tilt speed, degrees per second.
+    pub tilt_rate_deg_s: f64,
+    /// Seconds from widest to tightest zoom.
+    pub zoom_time_s: f64,
+    /// Horizontal field of view at the widest zoom, degrees (≤ 60).
+    pub hfov_wide_deg: f64,
+    /// ... and at the tightest.
+    pub hfov_tele_deg: f64,
+    /// Width of floor the zoom keeps in view at any distance, metres (section 5.2.2).
+    pub footprint_m: f64,
+    /// Seconds one look takes.
+    pub observe_time_s: f64,
+    /// Detection model.
+    pub detection: DetectionModel,
+}
+
+/// A mobile robot (uBot-5 like).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    /// Name.
+    pub name: String,
+    /// Top speed, m/s (≤ 1).
+    pub speed_m_s: f64,
+    /// Turn rate, degrees per second.
+    pub turn_rate_deg_s: f64,
+    /// Base radius, metres.
+    pub radius_m: f64,
+    /// Camera height, metres (on a tilting head: it sees under tables).
+    pub camera_height_m: f64,
+    /// Horizontal field of view, degrees (≤ 60).
+    pub hfov_deg: f64,
+    /// Highest surface it can see, metres (not the top shelf).
+    pub max_reach_height_m: f64,
+    /// Farthest it looks at a cell from, metres.
+    pub view_range_m: f64,
+    /// Width of the square it observes in one look, metres.
+    pub field_m: f64,
+    /// Seconds one look takes.
+    pub observe_time_s: f64,
+    /// Detection model.
+    pub detection: DetectionModel,
+}
+
+/// An agent file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum AgentSpec {
+    /// A PTZ camera.
+    Ptz(PtzSpec),
+    /// A mobile robot.
+    Robot(RobotSpec),
+}
+
+fn limit(path: &str, field: &str, ok: bool, reason: impl Into<String>) -> Result<(), AgentError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(AgentError::Limit {
+            path: path.into(),
+            field: field.into(),
+            reason: reason.into(),
+        })
+    }
+}
+
+impl AgentSpec {
+    /// Reads and validates an agent file.
+    pub fn load(path: &Path) -> Result<Self, AgentError> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| AgentError::Read {
+            path: p.clone(),
+            source,
+        })?;
+        Self::parse(&text, &p)
+    }
+
+    /// Parses and validates agent text; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Self, AgentError> {
+        let spec: AgentSpec = toml::from_str(text).map_err(|e| AgentError::Syntax {
+            path: origin.into(),
+            detail: e.to_string(),
+        })?;
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        match &spec {
+            AgentSpec::Ptz(s) => {
+                limit(
+                    origin,
+                    "pan_limit_deg",
+                    s.pan_limit_deg > 0.0 && s.pan_limit_deg <= 180.0,
+                    "give (0, 180]",
+                )?;
+                limit(
+                    origin,
+                    "tilt_limits_deg",
+                    s.tilt_limits_deg[0] < s.tilt_limits_deg[1],
+                    "the first must be below the second",
+                )?;
+                limit(
+                    origin,
+                    "pan_rate_deg_s",
+                    pos(s.pan_rate_deg_s),
+                    "must be positive",
+                )?;
+                limit(
+                    origin,
+                    "tilt_rate_deg_s",
+                    pos(s.tilt_rate_deg_s),
+                    "must be positive",
+                )?;
+                limit(
+                    origin,
+                    "zoom_time_s",
+                    s.zoom_time_s.is_finite() && s.zoom_time_s >= 0.0,
+                    "must not be negative",
+                )?;
+                limit(
+                    origin,
+                    "hfov_wide_deg",
+                    pos(s.hfov_wide_deg) && s.hfov_wide_deg <= MAX_HFOV_DEG,
+                    format!("give (0, {MAX_HFOV_DEG}]"),
+                )?;
+                limit(
+                    origin,
+                    "hfov_tele_deg",
+                    pos(s.hfov_tele_deg) && s.hfov_tele_deg <= s.hfov_wide_deg,
+                    "give (0, hfov_wide_deg]",
+                )?;
+                limit(
+                    origin,
+                    "footprint_m",
+                    pos(s.footprint_m),
+                    "must be positive",
+                )?;
+                limit(
+                    origin,
+                    "observe_time_s",
+                    pos(s.observe_time_s),
+                    "must be positive",
+                )?;
+                s.detection.validate().map_err(|r| AgentError::Limit {
+                    path: origin.into(),
+                    field: "detection".into(),
+                    reason: r,
+                })?;
+            }
+            AgentSpec::Robot(s) => {
+                limit(
+                    origin,
+                    "speed_m_s",
+                    pos(s.speed_m_s) && s.speed_m_s <= MAX_SPEED_M_S,
+                    format!("give (0, {MAX_SPEED_M_S}] m/s"),
+                )?;
+                limit(
+                    origin,
+                    "turn_rate_deg_s",
+                    pos(s.turn_rate_deg_s),
+                    "must be positive",
+                )?;
+                limit(
+                    origin,
+                    "radius_m",
+                    pos(s.radius_m) && s.radius_m < 1.0,
+                    "give (0, 1) m",
+                )?;
+                limit(
+                    origin,
+                    "camera_height_m",
+                    pos(s.camera_height_m),
+                    "must be positive",
+                )?;
+                limit(
+                    origin,
+                    "hfov_deg",
+                    pos(s.hfov_deg) && s.hfov_deg <= MAX_HFOV_DEG,
+                    format!("give (0, {MAX_HFOV_DEG}]"),
+                )?;
+                limit(
+                    origin,
+                    "max_reach_height_m",
+                    pos(s.max_reach_height_m),
+                    "must be positive",
+                )?;
+                limit(
+                    origin,
+                    "view_range_m",
+                    pos(s.view_range_m),
+                    "must be positive",
+                )?;
+                limit(origin, "field_m", pos(s.field_m), "must be positive")?;
+                limit(
+                    origin,
+                    "observe_time_s",
+                    pos(s.observe_time_s),
+                    "must be positive",
+                )?;
+                s.detection.validate().map_err(|r| AgentError::Limit {
+                    path: origin.into(),
+                    field: "detection".into(),
+                    reason: r,
+                })?;
+            }
+        }
+        Ok(spec)
+    }
+}
+
+/// A search agent as the planner and the simulated trials use it.
+pub trait SearchAgent: ActionModel {
+    /// Moves to look at `cell`; returns the seconds that took (travel and the look).
+    fn visit(&mut self, cell: usize) -> f64;
+    /// The per-cell light factor of its detection model.
+    fn light(&self) -> &[f32];
+    /// The false-alarm rate.
+    fn false_alarm(&self) -> f64;
+    /// Seconds one look takes (a confirming second look costs this).
+    fn observe_time_s(&self) -> f64;
+    /// Its visibility map `M_c`.
+    fn visibility(&self) -> &[bool];
+}
+
+fn light_factor(grid: &Grid, map: &HomeMap, lights_on: &[bool], d: &DetectionModel) -> Vec<f32> {
+    light_levels(grid, map, lights_on)
+        .into_iter()
+        .map(|l| (d.dark_factor + (1.0 - d.dark_factor) * f64::from(l)) as f32)
+        .collect()
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + PI).rem_euclid(2.0 * PI) - PI
+}
+
+/// A PTZ camera agent on one mount.
+pub struct PtzAgent {
+    spec: PtzSpec,
+    eye: [f64; 3],
+    yaw: f64,
+    grid_points: Vec<[f64; 3]>,
+    visible: Vec<bool>,
+    light: Vec<f32>,
+    half_cells: usize,
+    pan: f64,
+    tilt: f64,
+    zoom01: f64,
+}
+
+impl PtzAgent {
+    /// Places the head on `mount`, facing the room's centre.
+    pub fn new(
+        spec: PtzSpec,
+        mount: &CameraMount,
+        map: &HomeMap,
+        grid: &Grid,
+        lights_on: &[bool],
+    ) -> Self {
+        let eye = [mount.x_m, mount.y_m, mount.z_m];
+        let yaw = (map.room.depth_m / 2.0 - eye[1]).atan2(map.room.width_m / 2.0 - eye[0]);
+        let occ = Occluders::new(map);
+        let grid_points: Vec<[f64; 3]> = (0..grid.len()).map(|i| grid.point(i)).collect();
+        let mut agent = Self {
+            half_cells: ((spec.footprint_m / 2.0) / grid.res_m).round() as usize,
+            light: light_factor(grid, map, lights_on, &spec.detection),
+            spec,
+            eye,
+            yaw,
+            visible: vec![false; grid.len()],
+            grid_points,
+            pan: 0.0,
+            tilt: 0.0,
+            zoom01: 0.0,
+        };
+        for i in 0..grid.len() {
+            if !grid.is_surface(i) {
+                continue;
+            }
+            let p = agent.grid_points[i];
+            let (pan, tilt, dist) = agent.angles(p);
+            let in_limits = pan.abs() <= agent.spec.pan_limit_deg.to_radians()
+                && tilt >= agent.spec.tilt_limits_deg[0].to_radians()
+                && tilt <= agent.spec.tilt_limits_deg[1].to_radians()
+                && dist < agent.spec.detection.zero_range_m;
+            agent.visible[i] = in_limits && occ.visible(eye, p, grid.place(i));
+        }
+        agent
+    }
+
+    fn angles(&self, p: [f64; 3]) -> (f64, f64, f64) {
+        let (dx, dy, dz) = (p[0] - self.eye[0], p[1] - self.eye[1], p[2] - self.eye[2]);
+        let horiz = (dx * dx + dy * dy).sqrt();
+        let pan = wrap(dy.atan2(dx) - self.yaw);
+        let tilt = dz.atan2(horiz) - self.spec.base_pitch_deg.to_radians();
+        (pan, tilt, (horiz * horiz + dz * dz).sqrt())
+    }
+
+    /// Pan, tilt (relative to the bracket) and zoom (0 wide … 1 tele) to centre on cell `i` (section 5.2.2).
+    pub fn ptz_for(&self, i: usize) -> (f64, f64, f64) {
+        let (pan, tilt, dist) = self.angles(self.grid_points[i]);
+        (pan, tilt, self.zoom_for(dist))
+    }
+
+    fn zoom_for(&self, dist: f64) -> f64 {
+        // Zoom proportional to distance: keep `footprint_m` in view.
+        let need = 2.0 * (self.spec.footprint_m / 2.0 / dist.max(1e-6)).atan();
+        let (wide, tele) = (
+            self.spec.hfov_wide_deg.to_radians(),
+            self.spec.hfov_tele_deg.to_radians(),
+        );
+        if wide <= tele {
+            return 0.0;
+        }
+        ((wide - need.clamp(tele, wide)) / (wide - tele)).clamp(0.0, 1.0)
+    }
+}
+
+impl ActionModel for PtzAgent {
+    fn can_visit(&self, i: usize) -> bool {
+        self.visible[i]
+    }
+    fn field_half_cells(&self) -> usize {
+        self.half_cells
+    }
+    fn pd_factor(&self, i: usize) -> f64 {
+        let (_, _, dist) = self.angles(self.grid_points[i]);
+        self.spec.detection.pd(dist, self.zoom_for(dist), 1.0)
+    }
+    fn cost(&self, i: usize) -> f64 {
+        let (pan, tilt, zoom) = self.ptz_for(i);
+        ((pan - self.pan).abs().to_degrees() / self.spec.pan_rate_deg_s)
+            .max((tilt - self.tilt).abs().to_degrees() / self.spec.tilt_rate_deg_s)
+            .max((zoom - self.zoom01).abs() * self.spec.zoom_time_s)
+    }
+    fn sees(&self, k: usize) -> bool {
+        self.visible[k]
+    }
+}
+
+impl SearchAgent for PtzAgent {
+    fn visit(&mut self, cell: usize) -> f64 {
+        let t = self.cost(cell);
+        (self.pan, self.tilt, self.zoom01) = self.ptz_for(cell);
+        t + self.spec.observe_time_s
+    }
+    fn light(&self) -> &[f32] {
+        &self.light
+    }
+    fn false_alarm(&self) -> f64 {
+        self.spec.detection.false_alarm
+    }
+    fn observe_time_s(&self) -> f64 {
+        self.spec.observe_time_s
+    }
+    fn visibility(&self) -> &[bool] {
+        &self.visible
+    }
+}
+
+/// A mobile robot agent.
+pub struct RobotAgent {
+    spec: RobotSpec,
+    nav: NavGrid,
+    grid_points: Vec<[f64; 3]>,
+    /// Per grid cell: the nav cell it is looked at from.
+    standoff: Vec<Option<usize>>,
+    visible: Vec<bool>,
+    light: Vec<f32>,
+    half_cells: usize,
+    at: usize,
+    field_potential: Harmonic,
+    lengths: Vec<f64>,
+    /// Harmonic solve tolerance (relative).
+    pub tol: f64,
+}
+
+impl RobotAgent {
+    /// Puts the robot at (x, y) in `map`.
+    pub fn new(
+        spec: RobotSpec,
+        map: &HomeMap,
+        grid: &Grid,
+        lights_on: &[bool],
+        x: f64,
+        y: f64,
+    ) -> Result<Self, AgentError> {
+        let nav = NavGrid::new(map, 0.05, spec.radius_m);
+        let at = nav.nearest_free(x, y, 1.0).ok_or_else(|| {
+            AgentError::Unusable(format!(
+                "no free place for the robot near ({x:.2}, {y:.2}) m"
+            ))
+        })?;
+        let nearest = nav.nearest_free_table();
+        let grid_points: Vec<[f64; 3]> = (0..grid.len()).map(|i| grid.point(i)).collect();
+        let mut standoff = vec![None; grid.len()];
+        let mut visible = vec![false; grid.len()];
+        for i in 0..grid.len() {
+            if !grid.is_surface(i) {
+                continue;
+            }
+            let p = grid_points[i];
+            if p[2] > spec.max_reach_height_m {
+                continue;
+            }
+            let Some(s) = nearest[nav.cell_of(p[0], p[1])] else {
+                continue;
+            };
+            let (sx, sy) = nav.center(s);
+            let d =
+                ((sx - p[0]).powi(2) + (sy - p[1]).powi(2) + (spec.camera_height_m - p[2]).powi(2))
+                    .sqrt();
+            if d <= spec.view_range_m {
+                standoff[i] = Some(s);
+                visible[i] = true;
+            }
+        }
+        let tol = 1e-6;
+        let field_potential = Harmonic::solve(&nav, at, None, tol);
+        let lengths = field_potential.path_lengths(&nav);
+        Ok(Self {
+            half_cells: ((spec.field_m / 2.0) / grid.res_m).round() as usize,
+            light: light_factor(grid, map, lights_on, &spec.detection),
+            spec,
+            nav,
+            grid_points,
+            standoff,
+            visible,
+            at,
+            field_potential,
+            lengths,
+            tol,
+        })
+    }
+
+    /// Where the robot is, metres.
+    pub fn position(&self) -> (f64, f64) {
+        self.nav.center(self.at)
+    }
+
+    /// Its navigation grid.
+    pub fn nav(&self) -> &NavGrid {
+        &self.nav
+    }
+}
+
+impl ActionModel for RobotAgent {
+    fn can_visit(&self, i: usize) -> bool {
+        self.visible[i] && self.standoff[i].is_some_and(|s| self.lengths[s].is_finite())
+    }
+    fn field_half_cells(&self) -> usize {
+        self.half_cells
+    }
+    fn pd_factor(&self, i: usize) -> f64 {
+        let Some(s) = self.standoff[i] else {
+            return 0.0;
+        };
+        let (sx, sy) = self.nav.center(s);
+        let p = self.grid_points[i];
+        let d = ((sx - p[0]).powi(2)
+            + (sy - p[1]).powi(2)
+            + (self.spec.camera_height_m - p[2]).powi(2))
+        .sqrt();
+        self.spec.detection.pd(d, 0.0, 1.0)
+    }
+    fn cost(&self, i: usize) -> f64 {
+        self.standoff[i].map_or(f64::INFINITY, |s| self.lengths[s])
+    }
+    fn sees(&self, k: usize) -> bool {
+        self.visible[k]
+    }
+}
+
+impl SearchAgent for RobotAgent {
+    fn visit(&mut self, cell: usize) -> f64 {
+        let Some(s) = self.standoff[cell] else {
+            return self.spec.observe_time_s;
+        };
+        let travel = self.lengths[s];
+        if !travel.is_finite() {
+            return self.spec.observe_time_s;
+        }
+        self.at = s;
+        self.field_potential = Harmonic::solve(&self.nav, s, Some(&self.field_potential), self.tol);
+        self.lengths = self.field_potential.path_lengths(&self.nav);
+        travel / self.spec.speed_m_s + self.spec.observe_time_s
+    }
+    fn light(&self) -> &[f32] {
+        &self.light
+    }
+    fn false_alarm(&self) -> f64 {
+        self.spec.detection.false_alarm
+    }
+    fn observe_time_s(&self) -> f64 {
+        self.spec.observe_time_s
+    }
+    fn visibility(&self) -> &[bool] {
+        &self.visible
+    }
+}
