@@ -31,6 +31,8 @@ use crate::common::{now_ns, Common};
 pub enum Experiments {
     /// Store get latency/throughput against a bare queryable, and ingest rate.
     StoreBench(StoreBenchArgs),
+    /// Single-agent active search: S1 against S2 in a simulated home.
+    SingleAgent(crate::single_agent::SingleAgentArgs),
     /// (Used by store-bench) a bare queryable answering from memory.
     #[command(hide = true)]
     BareQueryable(BareArgs),
@@ -78,6 +80,10 @@ pub async fn run(common: &Common, e: &Experiments) -> Result<()> {
     match e {
         Experiments::StoreBench(a) => store_bench(common, a).await,
         Experiments::BareQueryable(a) => bare(common, a).await,
+        Experiments::SingleAgent(a) => {
+            let a = SingleAgentArgsRef(a);
+            tokio::task::block_in_place(|| crate::single_agent::run(a.0))
+        }
     }
 }
 
@@ -106,6 +112,8 @@ async fn bare(common: &Common, a: &BareArgs) -> Result<()> {
     crate::record::wait_for_signal().await;
     Ok(())
 }
+
+struct SingleAgentArgsRef<'a>(&'a crate::single_agent::SingleAgentArgs);
 
 /// A small deterministic generator (SplitMix64), so runs are reproducible.
 struct Rng(u64);

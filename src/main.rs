@@ -9,6 +9,7 @@ mod common;
 mod demo;
 mod query;
 mod record;
+mod single_agent;
 
 use std::path::PathBuf;
 use std::sync::Arc;

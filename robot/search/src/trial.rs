@@ -56,7 +56,7 @@ pub struct TrialResult {
     pub outcome: Outcome,
     /// Looks taken.
     pub looks: usize,
-    /// The target's cell.
+    /// The target's cell (`usize::MAX` in a coverage run).
     pub target: usize,
 }
 
@@ -73,23 +73,28 @@ fn record(curve: &mut Vec<f64>, until_s: f64, residual: f64) {
     }
 }
 
-/// Runs one trial with the target in `target`.
+#[allow(clippy::too_many_arguments)]
+/// Runs one trial with the target in `target`; with `None` the target is
+/// nowhere (a coverage run, for the residual curve), and the run stops once
+/// the residual falls to `stop_below`.
 pub fn run(
     grid: &Grid,
     prior: &[f64],
     agent: &mut dyn SearchAgent,
     strategy: Strategy,
-    target: usize,
+    target: Option<usize>,
     rng: &mut Rng,
     limit_s: f64,
+    stop_below: f64,
 ) -> TrialResult {
+    let target_cell = target.unwrap_or(usize::MAX);
     let Some(mut belief) = Belief::new(prior, agent.visibility()) else {
         return TrialResult {
             residual_per_s: vec![1.0],
             elapsed_s: 0.0,
             outcome: Outcome::NothingVisible,
             looks: 0,
-            target,
+            target: target_cell,
         };
     };
     let mut curve = vec![1.0];
@@ -99,6 +104,9 @@ pub fn run(
     let outcome = loop {
         if t >= limit_s {
             break Outcome::TimedOut;
+        }
+        if belief.residual() <= stop_below {
+            break Outcome::Exhausted;
         }
         let Some(choice) = plan(grid, &belief, agent.light(), &Model(agent), strategy) else {
             break Outcome::Exhausted;
@@ -110,7 +118,7 @@ pub fn run(
         record(&mut curve, t.min(limit_s), before);
         let pd_at_target = obs
             .iter()
-            .find(|(k, _)| *k == target)
+            .find(|(k, _)| *k == target_cell)
             .map_or(0.0, |(_, pd)| *pd);
         let look = |rng: &mut Rng| rng.unit() < pd_at_target || rng.unit() < alpha;
         if look(rng) {
@@ -133,7 +141,7 @@ pub fn run(
         elapsed_s: t,
         outcome,
         looks,
-        target,
+        target: target_cell,
     }
 }
 

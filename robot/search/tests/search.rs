@@ -239,7 +239,16 @@ fn trials_find_the_target_and_s2_travels_less() {
         for strategy in [Strategy::S1, Strategy::S2_PAPER] {
             let mut robot = RobotAgent::new(spec.clone(), &lpr, &g, &lights, 6.0, 3.0).unwrap();
             let mut r = Rng::new(seed * 7 + 1);
-            let t = run(&g, &prior, &mut robot, strategy, target, &mut r, 2000.0);
+            let t = run(
+                &g,
+                &prior,
+                &mut robot,
+                strategy,
+                Some(target),
+                &mut r,
+                2000.0,
+                0.0,
+            );
             assert!(
                 t.residual_per_s.windows(2).all(|w| w[1] <= w[0] + 1e-12),
                 "the residual never rises"

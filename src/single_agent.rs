@@ -1,0 +1,228 @@
+//! `homeseek experiments single-agent`: S1 against S2 (Figure 5.6) for one
+//! agent, map and object, over seeded trials that vary the agent's start
+//! and the object's placement. A step is one second of simulated time; the
+//! residual uncertainty is the probability that the target is still unfound
+//! given every observation so far.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use homeseek_search::agent::{AgentSpec, PtzAgent, RobotAgent, SearchAgent};
+use homeseek_search::grid::Grid;
+use homeseek_search::map::HomeMap;
+use homeseek_search::planner::Strategy;
+use homeseek_search::trial::{run as run_trial, Outcome, Rng, TrialResult};
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// `homeseek experiments single-agent`
+#[derive(Debug, Args)]
+pub struct SingleAgentArgs {
+    /// Home map.
+    #[arg(long, default_value = "deploy/maps/lpr-1.toml")]
+    pub map: PathBuf,
+    /// Object class (a prior of the map).
+    #[arg(long, default_value = "book")]
+    pub object: String,
+    /// Agent file.
+    #[arg(long, default_value = "deploy/agents/robot-ubot5.toml")]
+    pub agent: PathBuf,
+    /// Trials (each runs S1 and S2 from the same start, for the same placement).
+    #[arg(long, default_value_t = 50)]
+    pub trials: u32,
+    /// Seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Probability grid resolution, metres.
+    #[arg(long, default_value_t = 0.05)]
+    pub res_m: f64,
+    /// Give up after this many simulated seconds.
+    #[arg(long, default_value_t = 1800.0)]
+    pub limit_s: f64,
+    /// Where to write residual.csv, trials.csv and summary.json.
+    #[arg(long, default_value = "single-agent-out")]
+    pub out: PathBuf,
+}
+
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    })
+}
+
+fn make_agent(
+    spec: &AgentSpec,
+    map: &HomeMap,
+    grid: &Grid,
+    rng: &mut Rng,
+) -> Result<Box<dyn SearchAgent>> {
+    let lights = vec![true; map.lights.len()];
+    Ok(match spec {
+        AgentSpec::Ptz(s) => {
+            if map.camera_mounts.is_empty() {
+                bail!("{} has no camera mount for a PTZ agent", map.name);
+            }
+            let m = &map.camera_mounts[(rng.next_u64() % map.camera_mounts.len() as u64) as usize];
+            Box::new(PtzAgent::new(s.clone(), m, map, grid, &lights))
+        }
+        AgentSpec::Robot(s) => {
+            // A random free start: try random points until one is free.
+            let mut tries = 0;
+            loop {
+                let (x, y) = (rng.unit() * map.room.width_m, rng.unit() * map.room.depth_m);
+                if !map.blocks_base(x, y, s.radius_m) {
+                    break Box::new(RobotAgent::new(s.clone(), map, grid, &lights, x, y)?);
+                }
+                tries += 1;
+                if tries > 10_000 {
+                    bail!("{} has no free place for the robot", map.name);
+                }
+            }
+        }
+    })
+}
+
+/// Runs the experiment.
+pub fn run(a: &SingleAgentArgs) -> Result<()> {
+    if a.trials == 0 {
+        bail!("--trials must be at least 1");
+    }
+    if !(a.limit_s.is_finite() && a.limit_s > 0.0) {
+        bail!("--limit-s {}: give a positive number of seconds", a.limit_s);
+    }
+    let map = HomeMap::load(&a.map)?;
+    let spec = AgentSpec::load(&a.agent)?;
+    let grid = Grid::new(&map, a.res_m)?;
+    let prior = grid.prior(&map, &a.object)?;
+    let agent_name = match &spec {
+        AgentSpec::Ptz(s) => s.name.clone(),
+        AgentSpec::Robot(s) => s.name.clone(),
+    };
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let bar = ProgressBar::new(u64::from(a.trials));
+    bar.set_style(ProgressStyle::with_template(
+        "trials {bar:40} {pos}/{len} {elapsed}",
+    )?);
+    let mut results: [Vec<(TrialResult, TrialResult)>; 2] = [Vec::new(), Vec::new()];
+    let strategies = [Strategy::S1, Strategy::S2_PAPER];
+    let mut rows = String::from("trial,strategy,target,outcome,looks,time_s,seconds_to_0_1\n");
+    for t in 0..a.trials {
+        let mut setup = Rng::new(a.seed.wrapping_mul(0x9E37_79B9).wrapping_add(u64::from(t)));
+        let target = Grid::sample(&prior, setup.unit());
+        let agent_seed = setup.next_u64();
+        let look_seed = setup.next_u64();
+        for (s, strategy) in strategies.iter().enumerate() {
+            let mut agent = make_agent(&spec, &map, &grid, &mut Rng::new(agent_seed))?;
+            let mut looks = Rng::new(look_seed);
+            let found = run_trial(
+                &grid,
+                &prior,
+                agent.as_mut(),
+                *strategy,
+                Some(target),
+                &mut looks,
+                a.limit_s,
+                0.0,
+            );
+            // The residual curve: the same search, continued as if the object
+            // were nowhere, until 0.1 of the probability is left (Figure 5.6).
+            let mut agent = make_agent(&spec, &map, &grid, &mut Rng::new(agent_seed))?;
+            let coverage = run_trial(
+                &grid,
+                &prior,
+                agent.as_mut(),
+                *strategy,
+                None,
+                &mut Rng::new(look_seed),
+                a.limit_s,
+                0.1,
+            );
+            rows.push_str(&format!(
+                "{t},{},{target},{:?},{},{:.1},{}\n",
+                ["S1", "S2"][s],
+                found.outcome,
+                found.looks,
+                found.elapsed_s,
+                coverage
+                    .seconds_to(0.1)
+                    .map_or(String::new(), |v| v.to_string())
+            ));
+            results[s].push((found, coverage));
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let longest = results
+        .iter()
+        .flatten()
+        .map(|r| r.1.residual_per_s.len())
+        .max()
+        .unwrap_or(1);
+    let mut csv = String::from("step_s,s1_mean_residual,s2_mean_residual\n");
+    for step in 0..longest {
+        let mean = |rs: &[(TrialResult, TrialResult)]| {
+            rs.iter()
+                .map(|(_, r)| {
+                    *r.residual_per_s
+                        .get(step)
+                        .or(r.residual_per_s.last())
+                        .unwrap_or(&1.0)
+                })
+                .sum::<f64>()
+                / rs.len() as f64
+        };
+        csv.push_str(&format!(
+            "{step},{:.6},{:.6}\n",
+            mean(&results[0]),
+            mean(&results[1])
+        ));
+    }
+    std::fs::write(a.out.join("residual.csv"), csv)?;
+    std::fs::write(a.out.join("trials.csv"), rows)?;
+    let side = |rs: &[(TrialResult, TrialResult)]| {
+        let steps: Vec<f64> = rs
+            .iter()
+            .filter_map(|(_, c)| c.seconds_to(0.1))
+            .map(|v| v as f64)
+            .collect();
+        let times: Vec<f64> = rs
+            .iter()
+            .filter(|(f, _)| f.outcome == Outcome::Found)
+            .map(|(f, _)| f.elapsed_s)
+            .collect();
+        serde_json::json!({
+            "median_steps_to_0_1": median(steps),
+            "median_time_to_find_s": median(times),
+            "found": rs.iter().filter(|(f, _)| f.outcome == Outcome::Found).count(),
+        })
+    };
+    let summary = serde_json::json!({
+        "map": map.name, "object": a.object, "agent": agent_name, "trials": a.trials,
+        "seed": a.seed, "res_m": a.res_m,
+        "S1": side(&results[0]), "S2": side(&results[1]),
+    });
+    std::fs::write(
+        a.out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    println!(
+        "single-agent: {} / {} / {}, {} trials at {} m",
+        map.name, a.object, agent_name, a.trials, a.res_m
+    );
+    for (name, s) in [("S1", &summary["S1"]), ("S2", &summary["S2"])] {
+        println!(
+            "  {name}: median steps to 0.1 residual {}, median time to find {} s, found {}/{}",
+            s["median_steps_to_0_1"], s["median_time_to_find_s"], s["found"], a.trials
+        );
+    }
+    println!("  (paper, Figure 5.6: S2 22 steps, S1 37; real robot 193.7 s for the BOOK)");
+    println!("  wrote {}", a.out.display());
+    Ok(())
+}
