@@ -2,7 +2,7 @@
 //! that one declaration both formats and parses it.
 //!
 //! A declaration is a pattern such as `homeseek/{home}/objects/{tag}` plus a
-//! typed field per `{placeholder}`. `Display` writes the key; `parse` reads a
+//! typed field per `{slot}`. `Display` writes the key; `parse` reads a
 //! concrete key back into its fields, validating each. Nothing outside this
 //! module assembles key strings by hand.
 
@@ -28,7 +28,7 @@ pub enum KeyError {
     Chunk {
         /// The key that was given.
         key: String,
-        /// The placeholder name.
+        /// The slot name.
         field: &'static str,
         /// What was wrong with it.
         source: IdError,
@@ -76,7 +76,7 @@ impl KeyChunk for u64 {
 }
 
 /// Splits `key` along `pattern`, returning the chunks that stand where the
-/// pattern has `{placeholders}`, in order.
+/// pattern has `{slots}`, in order.
 #[doc(hidden)]
 pub fn capture<'k>(pattern: &'static str, key: &'k str) -> Result<Vec<&'k str>, KeyError> {
     let shape = || KeyError::Shape {
@@ -99,7 +99,7 @@ pub fn capture<'k>(pattern: &'static str, key: &'k str) -> Result<Vec<&'k str>, 
     Ok(out)
 }
 
-/// Writes `pattern` with its placeholders replaced by `values`, in order.
+/// Writes `pattern` with its slots replaced by `values`, in order.
 #[doc(hidden)]
 pub fn write_pattern(
     f: &mut fmt::Formatter<'_>,
