@@ -7,6 +7,7 @@
 mod bench;
 mod common;
 mod demo;
+mod plot;
 mod query;
 mod record;
 mod single_agent;

@@ -185,6 +185,42 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
         ));
     }
     std::fs::write(a.out.join("residual.csv"), csv)?;
+    let curve = |rs: &[(TrialResult, TrialResult)]| -> Vec<(f64, f64)> {
+        (0..longest)
+            .map(|step| {
+                let m = rs
+                    .iter()
+                    .map(|(_, r)| {
+                        *r.residual_per_s
+                            .get(step)
+                            .or(r.residual_per_s.last())
+                            .unwrap_or(&1.0)
+                    })
+                    .sum::<f64>()
+                    / rs.len() as f64;
+                (step as f64, m)
+            })
+            .collect()
+    };
+    crate::plot::line_plot(
+        &a.out.join("residual.png"),
+        &format!("{} {} {}", map.name, a.object, agent_name),
+        "steps (s)",
+        "residual",
+        &[
+            crate::plot::Series {
+                name: "S1",
+                rgb: [200, 40, 40],
+                points: curve(&results[0]),
+            },
+            crate::plot::Series {
+                name: "S2",
+                rgb: [30, 80, 200],
+                points: curve(&results[1]),
+            },
+        ],
+        0.1,
+    )?;
     std::fs::write(a.out.join("trials.csv"), rows)?;
     let side = |rs: &[(TrialResult, TrialResult)]| {
         let steps: Vec<f64> = rs
