@@ -20,22 +20,22 @@ pub const TYPE_CONTROL: u16 = 0x0200;
 /// Payload type of a control reply.
 pub const TYPE_CONTROL_REPLY: u16 = 0x0201;
 
-/// A transport failure.
+/// A transport failure (VISCA over IP or serial).
 #[derive(Debug, Error)]
-pub enum IpError {
-    /// Socket I/O.
-    #[error("VISCA/IP {peer}: {source}")]
+pub enum LinkError {
+    /// Socket or port I/O.
+    #[error("VISCA {peer}: {source}")]
     Io {
-        /// The camera.
-        peer: SocketAddr,
+        /// The camera (address or device path).
+        peer: String,
         /// Cause.
         source: std::io::Error,
     },
     /// No (complete) answer in time.
-    #[error("VISCA/IP {peer}: no {what} within {timeout:?}")]
+    #[error("VISCA {peer}: no {what} within {timeout:?}")]
     Timeout {
         /// The camera.
-        peer: SocketAddr,
+        peer: String,
         /// What was awaited.
         what: &'static str,
         /// How long.
@@ -44,6 +44,14 @@ pub enum IpError {
     /// A VISCA-level problem.
     #[error(transparent)]
     Visca(#[from] ViscaError),
+}
+
+/// A VISCA link: sends commands (waiting for completion) and inquiries.
+pub trait Link {
+    /// Sends a command and waits for its acknowledgement and completion.
+    fn command(&mut self, c: &Command) -> Result<(), LinkError>;
+    /// Sends an inquiry and returns its data.
+    fn inquire(&mut self, q: Inquiry) -> Result<Vec<u8>, LinkError>;
 }
 
 /// Frames a payload.
@@ -78,19 +86,22 @@ pub struct ViscaIp {
 
 impl ViscaIp {
     /// Binds a local socket and resets the camera's sequence counter.
-    pub fn connect(peer: SocketAddr, timeout: Duration) -> Result<Self, IpError> {
+    pub fn connect(peer: SocketAddr, timeout: Duration) -> Result<Self, LinkError> {
         let bind: SocketAddr = if peer.is_ipv4() {
             "0.0.0.0:0"
         } else {
             "[::]:0"
         }
         .parse()
-        .map_err(|_| IpError::Timeout {
-            peer,
+        .map_err(|_| LinkError::Timeout {
+            peer: peer.to_string(),
             what: "bind",
             timeout,
         })?;
-        let socket = UdpSocket::bind(bind).map_err(|source| IpError::Io { peer, source })?;
+        let socket = UdpSocket::bind(bind).map_err(|source| LinkError::Io {
+            peer: peer.to_string(),
+            source,
+        })?;
         let mut me = Self {
             socket,
             peer,
@@ -102,13 +113,13 @@ impl ViscaIp {
         Ok(me)
     }
 
-    fn send(&mut self, kind: u16, payload: &[u8]) -> Result<(), IpError> {
+    fn send(&mut self, kind: u16, payload: &[u8]) -> Result<(), LinkError> {
         self.seq = self.seq.wrapping_add(1);
         self.socket
             .send_to(&frame(kind, self.seq, payload), self.peer)
             .map(|_| ())
-            .map_err(|source| IpError::Io {
-                peer: self.peer,
+            .map_err(|source| LinkError::Io {
+                peer: self.peer.to_string(),
                 source,
             })
     }
@@ -118,22 +129,22 @@ impl ViscaIp {
         &self,
         what: &'static str,
         mut accept: impl FnMut(u16, &[u8]) -> bool,
-    ) -> Result<Vec<u8>, IpError> {
+    ) -> Result<Vec<u8>, LinkError> {
         let until = Instant::now() + self.timeout;
         let mut buf = [0u8; 64];
         loop {
             let left = until.saturating_duration_since(Instant::now());
             if left.is_zero() {
-                return Err(IpError::Timeout {
-                    peer: self.peer,
+                return Err(LinkError::Timeout {
+                    peer: self.peer.to_string(),
                     what,
                     timeout: self.timeout,
                 });
             }
             self.socket
                 .set_read_timeout(Some(left))
-                .map_err(|source| IpError::Io {
-                    peer: self.peer,
+                .map_err(|source| LinkError::Io {
+                    peer: self.peer.to_string(),
                     source,
                 })?;
             match self.socket.recv_from(&mut buf) {
@@ -151,8 +162,8 @@ impl ViscaIp {
                         std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
                     ) => {}
                 Err(source) => {
-                    return Err(IpError::Io {
-                        peer: self.peer,
+                    return Err(LinkError::Io {
+                        peer: self.peer.to_string(),
                         source,
                     })
                 }
@@ -161,7 +172,7 @@ impl ViscaIp {
     }
 
     /// The next reply; a camera error becomes [`ViscaError::Camera`].
-    fn reply(&self, what: &'static str) -> Result<Reply, IpError> {
+    fn reply(&self, what: &'static str) -> Result<Reply, LinkError> {
         let p = self.await_reply(what, |k, _| k == TYPE_REPLY)?;
         match Reply::parse(&p)? {
             Reply::Error { socket, code } => Err(ViscaError::Camera {
@@ -173,9 +184,10 @@ impl ViscaIp {
             r => Ok(r),
         }
     }
+}
 
-    /// Sends a command and waits for its acknowledgement and completion.
-    pub fn command(&mut self, c: &Command) -> Result<(), IpError> {
+impl Link for ViscaIp {
+    fn command(&mut self, c: &Command) -> Result<(), LinkError> {
         let p = c.encode(ADDRESS)?;
         self.send(TYPE_COMMAND, &p)?;
         // An acknowledgement first, then the completion.
@@ -183,8 +195,7 @@ impl ViscaIp {
         Ok(())
     }
 
-    /// Sends an inquiry and returns its data.
-    pub fn inquire(&mut self, q: Inquiry) -> Result<Vec<u8>, IpError> {
+    fn inquire(&mut self, q: Inquiry) -> Result<Vec<u8>, LinkError> {
         self.send(TYPE_INQUIRY, &q.encode(ADDRESS))?;
         match self.reply("inquiry reply")? {
             Reply::Completion { data, .. } => Ok(data),

@@ -1,5 +1,6 @@
 //! PTZ heads for the homeseek search agents: the VISCA protocol for Sony
-//! EVI-D100-class cameras ([`visca`]), its VISCA-over-IP transport ([`ip`]),
+//! EVI-D100-class cameras ([`visca`]), its VISCA-over-IP ([`ip`]) and serial
+//! ([`serial`]) transports,
 //! a high-level [`ViscaHead`] that moves in degrees and zoom fractions, and a
 //! simulated device ([`sim`]) that the driver is tested against and that
 //! simulated agents drive through the same code path.
@@ -7,10 +8,11 @@
 #![warn(missing_docs)]
 
 pub mod ip;
+pub mod serial;
 pub mod sim;
 pub mod visca;
 
-use crate::ip::{IpError, ViscaIp};
+use crate::ip::{Link, LinkError};
 use crate::visca::{
     counts_deg, decode_pan_tilt, decode_zoom, pan_counts, speed_code, tilt_counts, Command,
     Inquiry, PAN_SPEEDS_DEG_S, TILT_SPEEDS_DEG_S, ZOOM_TELE,
@@ -26,31 +28,31 @@ pub trait PtzHead {
         tilt_deg: f64,
         zoom01: f64,
         rate_deg_s: f64,
-    ) -> Result<(), IpError>;
+    ) -> Result<(), LinkError>;
     /// Where it is: pan and tilt in degrees, zoom as a fraction.
-    fn position(&mut self) -> Result<(f64, f64, f64), IpError>;
+    fn position(&mut self) -> Result<(f64, f64, f64), LinkError>;
 }
 
-/// An EVI-D100 over VISCA/IP.
-pub struct ViscaHead {
-    link: ViscaIp,
+/// An EVI-D100 over a VISCA link (IP or serial).
+pub struct ViscaHead<L: Link> {
+    link: L,
 }
 
-impl ViscaHead {
+impl<L: Link> ViscaHead<L> {
     /// Wraps a connected link.
-    pub fn new(link: ViscaIp) -> Self {
+    pub fn new(link: L) -> Self {
         Self { link }
     }
 }
 
-impl PtzHead for ViscaHead {
+impl<L: Link> PtzHead for ViscaHead<L> {
     fn move_to(
         &mut self,
         pan_deg: f64,
         tilt_deg: f64,
         zoom01: f64,
         rate_deg_s: f64,
-    ) -> Result<(), IpError> {
+    ) -> Result<(), LinkError> {
         let pan = pan_counts(pan_deg)?;
         let tilt = tilt_counts(tilt_deg)?;
         if !(0.0..=1.0).contains(&zoom01) {
@@ -73,7 +75,7 @@ impl PtzHead for ViscaHead {
         })
     }
 
-    fn position(&mut self) -> Result<(f64, f64, f64), IpError> {
+    fn position(&mut self) -> Result<(f64, f64, f64), LinkError> {
         let (p, t) = decode_pan_tilt(&self.link.inquire(Inquiry::PanTiltPosition)?)?;
         let z = decode_zoom(&self.link.inquire(Inquiry::ZoomPosition)?)?;
         Ok((

@@ -83,6 +83,72 @@ impl Drop for SimVisca {
     }
 }
 
+/// What the simulated head answers to one VISCA packet.
+fn handle(st: &mut HeadState, payload: &[u8], is_inquiry: bool) -> Vec<Reply> {
+    match (is_inquiry, parse_incoming(payload)) {
+        (false, Some(Incoming::Command(c))) => {
+            let ok = match c {
+                Command::PanTiltAbsolute {
+                    pan_speed,
+                    tilt_speed,
+                    pan,
+                    tilt,
+                } => {
+                    let fine = (1..=0x18).contains(&pan_speed)
+                        && (1..=0x14).contains(&tilt_speed)
+                        && (-0x05A0..=0x05A0).contains(&pan)
+                        && (-0x0168..=0x0168).contains(&tilt);
+                    if fine {
+                        (st.pan, st.tilt) = (pan, tilt);
+                    }
+                    fine
+                }
+                Command::PanTiltHome => {
+                    (st.pan, st.tilt) = (0, 0);
+                    true
+                }
+                Command::ZoomDirect { position } => {
+                    let fine = position <= ZOOM_TELE;
+                    if fine {
+                        st.zoom = position;
+                    }
+                    fine
+                }
+            };
+            if ok {
+                st.commands += 1;
+                vec![
+                    Reply::Ack(1),
+                    Reply::Completion {
+                        socket: 1,
+                        data: vec![],
+                    },
+                ]
+            } else {
+                st.errors += 1;
+                vec![Reply::Error {
+                    socket: 1,
+                    code: 0x41,
+                }]
+            }
+        }
+        (true, Some(Incoming::Inquiry(q))) => {
+            let data = match q {
+                Inquiry::PanTiltPosition => encode_pan_tilt(st.pan, st.tilt),
+                Inquiry::ZoomPosition => encode_zoom(st.zoom),
+            };
+            vec![Reply::Completion { socket: 0, data }]
+        }
+        _ => {
+            st.errors += 1;
+            vec![Reply::Error {
+                socket: 0,
+                code: 0x02,
+            }]
+        }
+    }
+}
+
 fn serve(socket: &UdpSocket, state: &Mutex<HeadState>, stop: &AtomicBool) {
     let mut buf = [0u8; 128];
     while !stop.load(Ordering::Relaxed) {
@@ -96,68 +162,85 @@ fn serve(socket: &UdpSocket, state: &Mutex<HeadState>, stop: &AtomicBool) {
         let send = |kind: u16, p: &[u8]| {
             let _ = socket.send_to(&frame(kind, seq, p), from);
         };
-        let reply = |r: Reply| send(TYPE_REPLY, &r.encode(ADDRESS));
+        if kind == TYPE_CONTROL && payload == [0x01] {
+            send(TYPE_CONTROL_REPLY, &[0x01]);
+            continue;
+        }
         let mut st = state.lock().unwrap_or_else(|p| p.into_inner());
-        match (kind, parse_incoming(payload)) {
-            (TYPE_CONTROL, _) if payload == [0x01] => send(TYPE_CONTROL_REPLY, &[0x01]),
-            (TYPE_COMMAND, Some(Incoming::Command(c))) => {
-                let ok = match c {
-                    Command::PanTiltAbsolute {
-                        pan_speed,
-                        tilt_speed,
-                        pan,
-                        tilt,
-                    } => {
-                        let fine = (1..=0x18).contains(&pan_speed)
-                            && (1..=0x14).contains(&tilt_speed)
-                            && (-0x05A0..=0x05A0).contains(&pan)
-                            && (-0x0168..=0x0168).contains(&tilt);
-                        if fine {
-                            (st.pan, st.tilt) = (pan, tilt);
-                        }
-                        fine
-                    }
-                    Command::PanTiltHome => {
-                        (st.pan, st.tilt) = (0, 0);
-                        true
-                    }
-                    Command::ZoomDirect { position } => {
-                        let fine = position <= ZOOM_TELE;
-                        if fine {
-                            st.zoom = position;
-                        }
-                        fine
-                    }
-                };
-                if ok {
-                    reply(Reply::Ack(1));
-                    st.commands += 1;
-                    reply(Reply::Completion {
-                        socket: 1,
-                        data: vec![],
-                    });
-                } else {
-                    st.errors += 1;
-                    reply(Reply::Error {
-                        socket: 1,
-                        code: 0x41,
-                    });
-                }
-            }
-            (TYPE_INQUIRY, Some(Incoming::Inquiry(q))) => {
-                let data = match q {
-                    Inquiry::PanTiltPosition => encode_pan_tilt(st.pan, st.tilt),
-                    Inquiry::ZoomPosition => encode_zoom(st.zoom),
-                };
-                reply(Reply::Completion { socket: 0, data });
-            }
+        let replies = match kind {
+            TYPE_COMMAND | TYPE_INQUIRY => handle(&mut st, payload, kind == TYPE_INQUIRY),
             _ => {
                 st.errors += 1;
-                reply(Reply::Error {
+                vec![Reply::Error {
                     socket: 0,
                     code: 0x02,
-                });
+                }]
             }
+        };
+        for r in replies {
+            send(TYPE_REPLY, &r.encode(ADDRESS));
+        }
+    }
+}
+
+/// A simulated EVI-D100 on the device side of a serial port (a
+/// pseudo-terminal in tests): same behaviour as the UDP device.
+pub struct SimViscaSerial {
+    state: Arc<Mutex<HeadState>>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl SimViscaSerial {
+    /// Serves on `port` until dropped.
+    pub fn start(mut port: Box<dyn serialport::SerialPort>) -> std::io::Result<Self> {
+        let state = Arc::new(Mutex::new(HeadState::default()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread = {
+            let (state, stop) = (Arc::clone(&state), Arc::clone(&stop));
+            std::thread::Builder::new()
+                .name("sim-visca-serial".into())
+                .spawn(move || {
+                    while !stop.load(Ordering::Relaxed) {
+                        let Ok(p) = crate::serial::read_packet(
+                            &mut port,
+                            "sim",
+                            "command",
+                            Duration::from_millis(100),
+                        ) else {
+                            continue;
+                        };
+                        // Serial carries no type header: 8x 09 … is an inquiry.
+                        let is_inquiry = p.get(1) == Some(&0x09);
+                        let replies = handle(
+                            &mut state.lock().unwrap_or_else(|e| e.into_inner()),
+                            &p,
+                            is_inquiry,
+                        );
+                        for r in replies {
+                            let _ = std::io::Write::write_all(&mut port, &r.encode(ADDRESS));
+                        }
+                    }
+                })?
+        };
+        Ok(Self {
+            state,
+            stop,
+            thread: Some(thread),
+        })
+    }
+
+    /// Its state now.
+    pub fn state(&self) -> HeadState {
+        *self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+}
+
+impl Drop for SimViscaSerial {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
         }
     }
 }

@@ -3,12 +3,12 @@
 use std::net::UdpSocket;
 use std::time::Duration;
 
-use homeseek_ptz::ip::{frame, unframe, IpError, ViscaIp, TYPE_COMMAND, TYPE_REPLY};
+use homeseek_ptz::ip::{frame, unframe, LinkError, ViscaIp, TYPE_COMMAND, TYPE_REPLY};
 use homeseek_ptz::sim::SimVisca;
 use homeseek_ptz::visca::ViscaError;
 use homeseek_ptz::{PtzHead, ViscaHead};
 
-fn head(sim: &SimVisca) -> ViscaHead {
+fn head(sim: &SimVisca) -> ViscaHead<ViscaIp> {
     ViscaHead::new(ViscaIp::connect(sim.addr(), Duration::from_secs(2)).unwrap())
 }
 
@@ -30,7 +30,7 @@ fn out_of_range_moves_are_refused_before_sending() {
     let sim = SimVisca::start("127.0.0.1:0").unwrap();
     let mut h = head(&sim);
     match h.move_to(140.0, 0.0, 0.0, 100.0) {
-        Err(IpError::Visca(ViscaError::Range { field, .. })) => assert_eq!(field, "pan_deg"),
+        Err(LinkError::Visca(ViscaError::Range { field, .. })) => assert_eq!(field, "pan_deg"),
         other => panic!("{other:?}"),
     }
     assert!(h.move_to(0.0, 0.0, 1.5, 100.0).is_err());
@@ -72,8 +72,32 @@ fn the_device_answers_garbage_with_camera_errors() {
 fn a_silent_camera_times_out_with_a_clear_error() {
     let mute = UdpSocket::bind("127.0.0.1:0").unwrap();
     match ViscaIp::connect(mute.local_addr().unwrap(), Duration::from_millis(200)) {
-        Err(IpError::Timeout { what, .. }) => assert_eq!(what, "sequence reset"),
+        Err(LinkError::Timeout { what, .. }) => assert_eq!(what, "sequence reset"),
         Err(e) => panic!("{e}"),
         Ok(_) => panic!("connected to nothing"),
     }
+}
+
+#[test]
+fn the_driver_works_over_a_serial_line_too() {
+    use homeseek_ptz::serial::ViscaSerial;
+    use homeseek_ptz::sim::SimViscaSerial;
+    let (host, device) = serialport::TTYPort::pair().expect("a pseudo-terminal pair");
+    let sim = SimViscaSerial::start(Box::new(device)).unwrap();
+    let mut h = ViscaHead::new(ViscaSerial::from_port(
+        Box::new(host),
+        "pty",
+        Duration::from_secs(2),
+    ));
+    h.move_to(-30.0, 10.0, 0.25, 100.0).unwrap();
+    let (p, t, z) = h.position().unwrap();
+    assert!(
+        (p + 30.0).abs() < 0.1 && (t - 10.0).abs() < 0.1 && (z - 0.25).abs() < 1e-3,
+        "{p} {t} {z}"
+    );
+    assert_eq!(sim.state().commands, 2);
+    assert!(matches!(
+        h.move_to(0.0, 40.0, 0.0, 100.0),
+        Err(LinkError::Visca(_))
+    ));
 }
