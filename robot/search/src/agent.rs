@@ -306,6 +306,8 @@ pub struct PtzAgent {
     eye: [f64; 3],
     yaw: f64,
     grid_points: Vec<[f64; 3]>,
+    /// Per cell: pan, tilt (rad) and zoom to centre on it, and its detection factor.
+    aim: Vec<[f32; 4]>,
     visible: Vec<bool>,
     light: Vec<f32>,
     half_cells: usize,
@@ -334,6 +336,7 @@ impl PtzAgent {
             eye,
             yaw,
             visible: vec![false; grid.len()],
+            aim: vec![[0.0; 4]; grid.len()],
             grid_points,
             pan: 0.0,
             tilt: 0.0,
@@ -350,6 +353,11 @@ impl PtzAgent {
                 && tilt <= agent.spec.tilt_limits_deg[1].to_radians()
                 && dist < agent.spec.detection.zero_range_m;
             agent.visible[i] = in_limits && occ.visible(eye, p, grid.place(i));
+            if agent.visible[i] {
+                let zoom = agent.zoom_for(dist);
+                let pd = agent.spec.detection.pd(dist, zoom, 1.0);
+                agent.aim[i] = [pan as f32, tilt as f32, zoom as f32, pd as f32];
+            }
         }
         agent
     }
@@ -390,11 +398,10 @@ impl ActionModel for PtzAgent {
         self.half_cells
     }
     fn pd_factor(&self, i: usize) -> f64 {
-        let (_, _, dist) = self.angles(self.grid_points[i]);
-        self.spec.detection.pd(dist, self.zoom_for(dist), 1.0)
+        f64::from(self.aim[i][3])
     }
     fn cost(&self, i: usize) -> f64 {
-        let (pan, tilt, zoom) = self.ptz_for(i);
+        let [pan, tilt, zoom, _] = self.aim[i].map(f64::from);
         ((pan - self.pan).abs().to_degrees() / self.spec.pan_rate_deg_s)
             .max((tilt - self.tilt).abs().to_degrees() / self.spec.tilt_rate_deg_s)
             .max((zoom - self.zoom01).abs() * self.spec.zoom_time_s)
@@ -428,9 +435,10 @@ impl SearchAgent for PtzAgent {
 pub struct RobotAgent {
     spec: RobotSpec,
     nav: NavGrid,
-    grid_points: Vec<[f64; 3]>,
     /// Per grid cell: the nav cell it is looked at from.
     standoff: Vec<Option<usize>>,
+    /// Per grid cell: the detection factor from its standoff.
+    pd: Vec<f32>,
     visible: Vec<bool>,
     light: Vec<f32>,
     half_cells: usize,
@@ -461,6 +469,7 @@ impl RobotAgent {
         let grid_points: Vec<[f64; 3]> = (0..grid.len()).map(|i| grid.point(i)).collect();
         let mut standoff = vec![None; grid.len()];
         let mut visible = vec![false; grid.len()];
+        let mut pd = vec![0.0f32; grid.len()];
         for i in 0..grid.len() {
             if !grid.is_surface(i) {
                 continue;
@@ -479,6 +488,7 @@ impl RobotAgent {
             if d <= spec.view_range_m {
                 standoff[i] = Some(s);
                 visible[i] = true;
+                pd[i] = spec.detection.pd(d, 0.0, 1.0) as f32;
             }
         }
         let tol = 1e-6;
@@ -489,8 +499,8 @@ impl RobotAgent {
             light: light_factor(grid, map, lights_on, &spec.detection),
             spec,
             nav,
-            grid_points,
             standoff,
+            pd,
             visible,
             at,
             field_potential,
@@ -518,16 +528,7 @@ impl ActionModel for RobotAgent {
         self.half_cells
     }
     fn pd_factor(&self, i: usize) -> f64 {
-        let Some(s) = self.standoff[i] else {
-            return 0.0;
-        };
-        let (sx, sy) = self.nav.center(s);
-        let p = self.grid_points[i];
-        let d = ((sx - p[0]).powi(2)
-            + (sy - p[1]).powi(2)
-            + (self.spec.camera_height_m - p[2]).powi(2))
-        .sqrt();
-        self.spec.detection.pd(d, 0.0, 1.0)
+        f64::from(self.pd[i])
     }
     fn cost(&self, i: usize) -> f64 {
         self.standoff[i].map_or(f64::INFINITY, |s| self.lengths[s])

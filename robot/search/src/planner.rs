@@ -53,7 +53,10 @@ pub struct Choice {
     pub utility: f64,
 }
 
-/// Summed-area tables of `p · M_c · light` per layer.
+/// A summed-area table of the column sums `Σ_layers p · M_c · light`: the
+/// observation field spans every layer of its square, so one 2-D table
+/// answers every candidate's field sum with four lookups.
+#[derive(Debug, Default)]
 pub struct FieldSums {
     nx: usize,
     ny: usize,
@@ -61,46 +64,139 @@ pub struct FieldSums {
 }
 
 impl FieldSums {
-    /// One pass over the grid.
-    pub fn new(grid: &Grid, belief: &Belief, light: &[f32], model: &impl ActionModel) -> Self {
+    /// Rebuilds the table in one pass over the grid, reusing its memory.
+    pub fn rebuild(
+        &mut self,
+        grid: &Grid,
+        belief: &Belief,
+        light: &[f32],
+        model: &impl ActionModel,
+    ) {
         let (nx, ny) = (grid.nx, grid.ny);
-        let stride = (nx + 1) * (ny + 1);
-        let mut sat = vec![0.0; stride * grid.layers];
+        let w = nx + 1;
+        self.nx = nx;
+        self.ny = ny;
+        self.sat.clear();
+        self.sat.resize(w * (ny + 1), 0.0);
         let p = belief.pdf();
-        for l in 0..grid.layers {
-            let base = l * stride;
-            for iy in 0..ny {
-                let mut row = 0.0;
-                for ix in 0..nx {
-                    let k = grid.index(l, ix, iy);
-                    if p[k] > 0.0 && model.sees(k) {
-                        row += p[k] * f64::from(light[k]);
+        let per = nx * ny;
+        for iy in 0..ny {
+            let mut row = 0.0;
+            for ix in 0..nx {
+                let col = iy * nx + ix;
+                for l in 0..grid.layers {
+                    let k = l * per + col;
+                    let pk = p[k];
+                    if pk > 0.0 && model.sees(k) {
+                        row += pk * f64::from(light[k]);
                     }
-                    let above = sat[base + iy * (nx + 1) + ix + 1];
-                    sat[base + (iy + 1) * (nx + 1) + ix + 1] = above + row;
                 }
+                self.sat[(iy + 1) * w + ix + 1] = self.sat[iy * w + ix + 1] + row;
             }
         }
-        Self { nx, ny, sat }
     }
 
-    /// Sum over the square of half-side `h` around column `(ix, iy)` on every layer.
+    /// Sum over the square of half-side `h` around column `(ix, iy)`.
     pub fn window(&self, ix: usize, iy: usize, h: usize) -> f64 {
         let (x0, y0) = (ix.saturating_sub(h), iy.saturating_sub(h));
         let (x1, y1) = ((ix + h + 1).min(self.nx), (iy + h + 1).min(self.ny));
-        let stride = (self.nx + 1) * (self.ny + 1);
         let w = self.nx + 1;
-        let mut total = 0.0;
-        for base in (0..self.sat.len()).step_by(stride) {
-            let s = &self.sat[base..base + stride];
-            total += s[y1 * w + x1] - s[y0 * w + x1] - s[y1 * w + x0] + s[y0 * w + x0];
-        }
-        total
+        let s = &self.sat;
+        s[y1 * w + x1] - s[y0 * w + x1] - s[y1 * w + x0] + s[y0 * w + x0]
     }
 }
 
-/// Chooses the next cell to visit; `None` when no visitable cell has any
-/// probability left to find (the action space is exhausted).
+/// A planner that keeps its working memory between steps.
+#[derive(Debug, Default)]
+pub struct Planner {
+    sums: FieldSums,
+    cands: Vec<Choice>,
+}
+
+impl Planner {
+    /// Chooses the next cell to visit; `None` when no visitable cell has
+    /// any probability left to find (the action space is exhausted).
+    pub fn plan(
+        &mut self,
+        grid: &Grid,
+        belief: &Belief,
+        light: &[f32],
+        model: &impl ActionModel,
+        strategy: Strategy,
+    ) -> Option<Choice> {
+        self.sums.rebuild(grid, belief, light, model);
+        let h = model.field_half_cells();
+        self.cands.clear();
+        let mut max_info = 0.0f64;
+        let mut max_cost = 0.0f64;
+        let per = grid.nx * grid.ny;
+        for iy in 0..grid.ny {
+            for ix in 0..grid.nx {
+                let col = iy * grid.nx + ix;
+                let mut window = None;
+                for l in 0..grid.layers {
+                    let i = l * per + col;
+                    if !grid.is_surface(i) || !model.can_visit(i) {
+                        continue;
+                    }
+                    let sum = *window.get_or_insert_with(|| self.sums.window(ix, iy, h));
+                    if sum <= 1e-15 {
+                        break;
+                    }
+                    let u_info = model.pd_factor(i) * sum;
+                    if u_info <= 1e-15 {
+                        continue;
+                    }
+                    let cost = match strategy {
+                        Strategy::S1 => 0.0,
+                        Strategy::S2 { .. } => model.cost(i),
+                    };
+                    if !cost.is_finite() {
+                        continue;
+                    }
+                    max_info = max_info.max(u_info);
+                    max_cost = max_cost.max(cost);
+                    self.cands.push(Choice {
+                        cell: i,
+                        u_info,
+                        cost,
+                        utility: 0.0,
+                    });
+                }
+            }
+        }
+        let mut best: Option<Choice> = None;
+        for c in &mut self.cands {
+            c.utility = match strategy {
+                Strategy::S1 => c.u_info,
+                Strategy::S2 { w } => {
+                    let info = c.u_info / max_info;
+                    let near = if max_cost > 0.0 {
+                        1.0 - c.cost / max_cost
+                    } else {
+                        1.0
+                    };
+                    w * info + (1.0 - w) * near
+                }
+            };
+            // Ties go to the lower cost, then the lower index: deterministic.
+            let better = match &best {
+                None => true,
+                Some(b) => {
+                    c.utility > b.utility + 1e-15
+                        || ((c.utility - b.utility).abs() <= 1e-15
+                            && (c.cost < b.cost || (c.cost == b.cost && c.cell < b.cell)))
+                }
+            };
+            if better {
+                best = Some(*c);
+            }
+        }
+        best
+    }
+}
+
+/// One planning step with fresh working memory (see [`Planner`] to reuse it).
 pub fn plan(
     grid: &Grid,
     belief: &Belief,
@@ -108,65 +204,7 @@ pub fn plan(
     model: &impl ActionModel,
     strategy: Strategy,
 ) -> Option<Choice> {
-    let sums = FieldSums::new(grid, belief, light, model);
-    let h = model.field_half_cells();
-    let mut cands: Vec<Choice> = Vec::new();
-    let mut max_info = 0.0f64;
-    let mut max_cost = 0.0f64;
-    let per_layer = grid.nx * grid.ny;
-    for i in 0..grid.len() {
-        if !grid.is_surface(i) || !model.can_visit(i) {
-            continue;
-        }
-        let col = i % per_layer;
-        let (ix, iy) = (col % grid.nx, col / grid.nx);
-        let u_info = model.pd_factor(i) * sums.window(ix, iy, h);
-        if u_info <= 1e-15 {
-            continue;
-        }
-        let cost = match strategy {
-            Strategy::S1 => 0.0,
-            Strategy::S2 { .. } => model.cost(i),
-        };
-        if !cost.is_finite() {
-            continue;
-        }
-        max_info = max_info.max(u_info);
-        max_cost = max_cost.max(cost);
-        cands.push(Choice {
-            cell: i,
-            u_info,
-            cost,
-            utility: 0.0,
-        });
-    }
-    let mut best: Option<Choice> = None;
-    for mut c in cands {
-        c.utility = match strategy {
-            Strategy::S1 => c.u_info,
-            Strategy::S2 { w } => {
-                let info = c.u_info / max_info;
-                let near = if max_cost > 0.0 {
-                    1.0 - c.cost / max_cost
-                } else {
-                    1.0
-                };
-                w * info + (1.0 - w) * near
-            }
-        };
-        // Ties go to the lower cost, then the lower index: deterministic.
-        let better = match &best {
-            None => true,
-            Some(b) => {
-                c.utility > b.utility + 1e-15
-                    || ((c.utility - b.utility).abs() <= 1e-15 && c.cost < b.cost)
-            }
-        };
-        if better {
-            best = Some(c);
-        }
-    }
-    best
+    Planner::default().plan(grid, belief, light, model, strategy)
 }
 
 /// The observed field of visiting `i`: every cell the agent sees in the

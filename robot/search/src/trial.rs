@@ -7,7 +7,7 @@
 use crate::agent::SearchAgent;
 use crate::belief::{Belief, Observation};
 use crate::grid::Grid;
-use crate::planner::{field, plan, Strategy};
+use crate::planner::{field, Planner, Strategy};
 
 /// A small deterministic generator (SplitMix64): seeds replay runs exactly.
 #[derive(Debug, Clone)]
@@ -101,6 +101,7 @@ pub fn run(
     let mut t = 0.0;
     let mut looks = 0;
     let alpha = agent.false_alarm();
+    let mut planner = Planner::default();
     let outcome = loop {
         if t >= limit_s {
             break Outcome::TimedOut;
@@ -108,7 +109,8 @@ pub fn run(
         if belief.residual() <= stop_below {
             break Outcome::Exhausted;
         }
-        let Some(choice) = plan(grid, &belief, agent.light(), &Model(agent), strategy) else {
+        let Some(choice) = planner.plan(grid, &belief, agent.light(), &Model(agent), strategy)
+        else {
             break Outcome::Exhausted;
         };
         let obs = field(grid, agent.light(), &Model(agent), choice.cell);
