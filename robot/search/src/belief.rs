@@ -1,11 +1,17 @@
 //! The agent's local PDF (eq. 5.3) and its Bayes update (eq. 5.1–5.2).
+//!
+//! The weights are kept unnormalised with their running total, so a miss
+//! costs a pass over the observed field only, not over the whole grid: the
+//! normalisation of eq. 5.2 is applied when the PDF is read.
 
 /// A local PDF over the grid's cells, and the residual probability that the
 /// target is still unfound given every observation so far.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Belief {
-    p: Vec<f64>,
+    q: Vec<f64>,
+    total: f64,
     residual: f64,
+    updates: u32,
 }
 
 /// What a look reported.
@@ -21,7 +27,7 @@ impl Belief {
     /// `p_c = N · p · M_c` (eq. 5.3): the prior restricted to what the agent
     /// can see, renormalised. `None` when the agent can see none of the mass.
     pub fn new(prior: &[f64], visible: &[bool]) -> Option<Self> {
-        let mut p: Vec<f64> = prior
+        let mut q: Vec<f64> = prior
             .iter()
             .zip(visible)
             .map(|(p, v)| {
@@ -32,22 +38,46 @@ impl Belief {
                 }
             })
             .collect();
-        let total: f64 = p.iter().sum();
+        let total: f64 = q.iter().sum();
         if total <= 0.0 || !total.is_finite() {
             return None;
         }
-        p.iter_mut().for_each(|x| *x /= total);
-        Some(Self { p, residual: 1.0 })
+        q.iter_mut().for_each(|x| *x /= total);
+        Some(Self {
+            q,
+            total: 1.0,
+            residual: 1.0,
+            updates: 0,
+        })
     }
 
-    /// The normalised PDF.
-    pub fn pdf(&self) -> &[f64] {
-        &self.p
+    /// The normalised PDF (a copy).
+    pub fn pdf(&self) -> Vec<f64> {
+        self.q.iter().map(|x| x / self.total).collect()
+    }
+
+    /// The unnormalised weights (proportional to the PDF) and their total.
+    pub fn weights(&self) -> (&[f64], f64) {
+        (&self.q, self.total)
     }
 
     /// Probability the target is still unfound (1 at the start).
     pub fn residual(&self) -> f64 {
         self.residual
+    }
+
+    fn settle(&mut self) {
+        // Keep the running total honest and the weights away from underflow.
+        self.updates += 1;
+        if self.updates % 64 == 0 || self.total < 1e-200 {
+            let exact: f64 = self.q.iter().sum();
+            if exact > 0.0 {
+                self.q.iter_mut().for_each(|x| *x /= exact);
+                self.total = 1.0;
+            } else {
+                self.total = 0.0;
+            }
+        }
     }
 
     /// Updates after a look at `field` (cells with their detection
@@ -57,43 +87,37 @@ impl Belief {
             Observation::Miss => {
                 // p(miss | x_k) = 1 - P_d(k) inside the field; outside it
                 // (1 - alpha) everywhere, which normalisation removes.
-                let mut detected_mass = 0.0;
+                let before = self.total;
+                let mut detected = 0.0;
                 for &(k, pd) in field {
-                    let pd = pd.clamp(0.0, 1.0);
-                    detected_mass += self.p[k] * pd;
-                    self.p[k] *= 1.0 - pd;
+                    let d = self.q[k] * pd.clamp(0.0, 1.0);
+                    detected += d;
+                    self.q[k] -= d;
                 }
-                let z_norm = 1.0 - detected_mass;
-                self.residual *= z_norm.max(0.0);
-                if z_norm > 0.0 {
-                    self.p.iter_mut().for_each(|x| *x /= z_norm);
+                self.total = (before - detected).max(0.0);
+                if before > 0.0 {
+                    self.residual *= self.total / before;
                 }
             }
             Observation::Hit => {
                 let alpha = false_alarm.clamp(0.0, 1.0);
-                let mut likelihood_in: Vec<(usize, f64)> = Vec::with_capacity(field.len());
-                for &(k, pd) in field {
-                    let pd = pd.clamp(0.0, 1.0);
-                    likelihood_in.push((k, pd + (1.0 - pd) * alpha));
-                }
-                // Outside the field a hit can only be a false alarm.
-                let mut in_field = vec![false; self.p.len()];
-                for &(k, _) in &likelihood_in {
+                let mut in_field = vec![false; self.q.len()];
+                for &(k, _) in field {
                     in_field[k] = true;
                 }
-                for (k, x) in self.p.iter_mut().enumerate() {
+                // Outside the field a hit can only be a false alarm.
+                for (k, x) in self.q.iter_mut().enumerate() {
                     if !in_field[k] {
                         *x *= alpha;
                     }
                 }
-                for (k, l) in likelihood_in {
-                    self.p[k] *= l;
+                for &(k, pd) in field {
+                    let pd = pd.clamp(0.0, 1.0);
+                    self.q[k] *= pd + (1.0 - pd) * alpha;
                 }
-                let total: f64 = self.p.iter().sum();
-                if total > 0.0 {
-                    self.p.iter_mut().for_each(|x| *x /= total);
-                }
+                self.total = self.q.iter().sum();
             }
         }
+        self.settle();
     }
 }

@@ -78,7 +78,8 @@ impl FieldSums {
         self.ny = ny;
         self.sat.clear();
         self.sat.resize(w * (ny + 1), 0.0);
-        let p = belief.pdf();
+        let (q, total) = belief.weights();
+        let norm = if total > 0.0 { 1.0 / total } else { 0.0 };
         let per = nx * ny;
         for iy in 0..ny {
             let mut row = 0.0;
@@ -86,9 +87,9 @@ impl FieldSums {
                 let col = iy * nx + ix;
                 for l in 0..grid.layers {
                     let k = l * per + col;
-                    let pk = p[k];
-                    if pk > 0.0 && model.sees(k) {
-                        row += pk * f64::from(light[k]);
+                    let qk = q[k];
+                    if qk > 0.0 && model.sees(k) {
+                        row += qk * norm * f64::from(light[k]);
                     }
                 }
                 self.sat[(iy + 1) * w + ix + 1] = self.sat[iy * w + ix + 1] + row;

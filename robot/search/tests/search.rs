@@ -161,7 +161,7 @@ proptest! {
         let total: f64 = b.pdf().iter().sum();
         prop_assert!((total - 1.0).abs() < 1e-9 || total == 0.0, "sum {total}");
         if !hit {
-            prop_assert!(field_mass(b.pdf()) <= field_mass(&before) + 1e-12);
+            prop_assert!(field_mass(&b.pdf()) <= field_mass(&before) + 1e-12);
             for (k, p) in b.pdf().iter().enumerate() {
                 if !in_field.contains(&k) {
                     prop_assert!(*p >= before[k] - 1e-12, "outside cell {k} fell");
