@@ -44,6 +44,10 @@ pub struct SingleAgentArgs {
     pub out: PathBuf,
 }
 
+/// A search ends as exhausted once this little of the probability the agent
+/// can see is left: the object is not where this agent can look.
+const EXHAUSTED_BELOW: f64 = 1e-3;
+
 fn median(mut v: Vec<f64>) -> Option<f64> {
     if v.is_empty() {
         return None;
@@ -129,7 +133,7 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
                 Some(target),
                 &mut looks,
                 a.limit_s,
-                0.0,
+                EXHAUSTED_BELOW,
             );
             // The residual curve: the same search, continued as if the object
             // were nowhere, until 0.1 of the probability is left (Figure 5.6).
