@@ -69,7 +69,7 @@ fn tv_len(t: u16) -> Option<usize> {
     match t {
         param::ANTENNA_ID => Some(2),
         param::FIRST_SEEN_UTC => Some(8),
-        3 | 4 | 5 => Some(8), // first/last seen uptime, last seen UTC
+        3..=5 => Some(8), // first/last seen uptime, last seen UTC
         param::PEAK_RSSI => Some(1),
         7 => Some(2),  // ChannelIndex
         8 => Some(2),  // TagSeenCount

@@ -21,7 +21,7 @@ fn main() {
         let t = Instant::now();
         let grid = Grid::new(&map, res).unwrap();
         let prior = grid.prior(&map, "book").unwrap();
-        let robot = RobotAgent::new(spec.clone(), &map, &grid, &vec![true; 3], 6.0, 3.0).unwrap();
+        let robot = RobotAgent::new(spec.clone(), &map, &grid, &[true; 3], 6.0, 3.0).unwrap();
         let mut b = Belief::new(&prior, robot.visibility()).unwrap();
         println!(
             "res {res}: {} cells ({}×{}×{}), setup {:?}",
