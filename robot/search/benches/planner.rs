@@ -1,0 +1,89 @@
+//! Planner benchmarks (issue 3): one planning step (Bayes update, utilities
+//! over all candidates, choice) on LPR-1 at 2 cm and 1 cm, the harmonic
+//! solve excluded; the harmonic potential on the 5 cm navigation grid, cold
+//! and warm-started; and a whole warm S2 step with the robot's re-solve.
+
+use std::path::PathBuf;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use homeseek_search::agent::{AgentSpec, RobotAgent, SearchAgent};
+use homeseek_search::belief::{Belief, Observation};
+use homeseek_search::grid::Grid;
+use homeseek_search::map::HomeMap;
+use homeseek_search::nav::{Harmonic, NavGrid};
+use homeseek_search::planner::{field, Planner, Strategy};
+
+fn setup(res_m: f64) -> (HomeMap, Grid, Vec<f64>, RobotAgent) {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let map = HomeMap::load(&root.join("deploy/maps/lpr-1.toml")).expect("map");
+    let AgentSpec::Robot(spec) =
+        AgentSpec::load(&root.join("deploy/agents/robot-ubot5.toml")).expect("agent")
+    else {
+        panic!("robot-ubot5.toml is a robot");
+    };
+    let grid = Grid::new(&map, res_m).expect("grid");
+    let prior = grid.prior(&map, "book").expect("prior");
+    let lights = vec![true; map.lights.len()];
+    let robot = RobotAgent::new(spec, &map, &grid, &lights, 6.0, 3.0).expect("robot");
+    (map, grid, prior, robot)
+}
+
+fn planning_step(c: &mut Criterion) {
+    let mut g = c.benchmark_group("planning step (update + utilities + choice)");
+    g.sample_size(10);
+    for (name, res) in [("lpr-1 2 cm", 0.02), ("lpr-1 1 cm", 0.01)] {
+        let (_, grid, prior, robot) = setup(res);
+        let mut belief = Belief::new(&prior, robot.visibility()).expect("belief");
+        let mut planner = Planner::default();
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let choice = planner
+                    .plan(&grid, &belief, robot.light(), &robot, Strategy::S2_PAPER)
+                    .expect("a choice");
+                let obs = field(&grid, robot.light(), &robot, choice.cell);
+                belief.update(&obs, Observation::Miss, 0.01);
+            })
+        });
+    }
+    g.finish();
+}
+
+fn harmonic(c: &mut Criterion) {
+    let (map, ..) = setup(0.1);
+    let nav = NavGrid::new(&map, 0.05, 0.25);
+    let a = nav.nearest_free(6.0, 3.0, 1.0).expect("free");
+    let b = nav.nearest_free(7.0, 3.5, 1.0).expect("free");
+    let warm = Harmonic::solve(&nav, a, None, 1e-6);
+    let mut g = c.benchmark_group("harmonic potential, 5 cm");
+    g.sample_size(10);
+    g.bench_function("cold", |bch| {
+        bch.iter(|| Harmonic::solve(&nav, b, None, 1e-6))
+    });
+    g.bench_function("warm", |bch| {
+        bch.iter(|| Harmonic::solve(&nav, b, Some(&warm), 1e-6))
+    });
+    g.bench_function("path lengths", |bch| bch.iter(|| warm.path_lengths(&nav)));
+    g.finish();
+}
+
+fn warm_s2_step(c: &mut Criterion) {
+    let (_, grid, prior, mut robot) = setup(0.02);
+    let mut belief = Belief::new(&prior, robot.visibility()).expect("belief");
+    let mut planner = Planner::default();
+    let mut g = c.benchmark_group("whole S2 step, robot, 2 cm");
+    g.sample_size(10);
+    g.bench_function("plan + move (warm harmonic) + update", |b| {
+        b.iter(|| {
+            let choice = planner
+                .plan(&grid, &belief, robot.light(), &robot, Strategy::S2_PAPER)
+                .expect("a choice");
+            let obs = field(&grid, robot.light(), &robot, choice.cell);
+            robot.visit(choice.cell);
+            belief.update(&obs, Observation::Miss, 0.01);
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, planning_step, harmonic, warm_s2_step);
+criterion_main!(benches);
