@@ -46,12 +46,45 @@ pub enum LinkError {
     Visca(#[from] ViscaError),
 }
 
-/// A VISCA link: sends commands (waiting for completion) and inquiries.
+/// A VISCA link. A transport sends packets and receives replies; the
+/// command and inquiry exchanges are the same over every transport.
 pub trait Link {
+    /// Sends one VISCA packet (`inquiry` tells the IP transport's header).
+    fn send_packet(&mut self, packet: &[u8], inquiry: bool) -> Result<(), LinkError>;
+    /// Receives the next reply packet.
+    fn receive_reply(&mut self, what: &'static str) -> Result<Vec<u8>, LinkError>;
+
+    /// The next reply; a camera error becomes [`ViscaError::Camera`].
+    fn reply(&mut self, what: &'static str) -> Result<Reply, LinkError> {
+        let p = self.receive_reply(what)?;
+        match Reply::parse(&p)? {
+            Reply::Error { socket, code } => Err(ViscaError::Camera {
+                code,
+                meaning: error_meaning(code),
+                socket,
+            }
+            .into()),
+            r => Ok(r),
+        }
+    }
+
     /// Sends a command and waits for its acknowledgement and completion.
-    fn command(&mut self, c: &Command) -> Result<(), LinkError>;
+    fn command(&mut self, c: &Command) -> Result<(), LinkError> {
+        let p = c.encode(ADDRESS)?;
+        self.send_packet(&p, false)?;
+        // An acknowledgement first, then the completion.
+        while let Reply::Ack(_) = self.reply("command reply")? {}
+        Ok(())
+    }
+
     /// Sends an inquiry and returns its data.
-    fn inquire(&mut self, q: Inquiry) -> Result<Vec<u8>, LinkError>;
+    fn inquire(&mut self, q: Inquiry) -> Result<Vec<u8>, LinkError> {
+        self.send_packet(&q.encode(ADDRESS), true)?;
+        match self.reply("inquiry reply")? {
+            Reply::Completion { data, .. } => Ok(data),
+            other => Err(ViscaError::Malformed(other.encode(ADDRESS)).into()),
+        }
+    }
 }
 
 /// Frames a payload.
@@ -170,36 +203,14 @@ impl ViscaIp {
             }
         }
     }
-
-    /// The next reply; a camera error becomes [`ViscaError::Camera`].
-    fn reply(&self, what: &'static str) -> Result<Reply, LinkError> {
-        let p = self.await_reply(what, |k, _| k == TYPE_REPLY)?;
-        match Reply::parse(&p)? {
-            Reply::Error { socket, code } => Err(ViscaError::Camera {
-                code,
-                meaning: error_meaning(code),
-                socket,
-            }
-            .into()),
-            r => Ok(r),
-        }
-    }
 }
 
 impl Link for ViscaIp {
-    fn command(&mut self, c: &Command) -> Result<(), LinkError> {
-        let p = c.encode(ADDRESS)?;
-        self.send(TYPE_COMMAND, &p)?;
-        // An acknowledgement first, then the completion.
-        while let Reply::Ack(_) = self.reply("command reply")? {}
-        Ok(())
+    fn send_packet(&mut self, packet: &[u8], inquiry: bool) -> Result<(), LinkError> {
+        self.send(if inquiry { TYPE_INQUIRY } else { TYPE_COMMAND }, packet)
     }
 
-    fn inquire(&mut self, q: Inquiry) -> Result<Vec<u8>, LinkError> {
-        self.send(TYPE_INQUIRY, &q.encode(ADDRESS))?;
-        match self.reply("inquiry reply")? {
-            Reply::Completion { data, .. } => Ok(data),
-            other => Err(ViscaError::Malformed(other.encode(ADDRESS)).into()),
-        }
+    fn receive_reply(&mut self, what: &'static str) -> Result<Vec<u8>, LinkError> {
+        self.await_reply(what, |k, _| k == TYPE_REPLY)
     }
 }

@@ -4,7 +4,6 @@ use std::io::{Read, Write};
 use std::time::{Duration, Instant};
 
 use crate::ip::{Link, LinkError};
-use crate::visca::{error_meaning, Command, Inquiry, Reply, ViscaError, ADDRESS};
 
 /// Longest VISCA packet.
 const MAX_PACKET: usize = 16;
@@ -92,34 +91,14 @@ impl ViscaSerial {
             source,
         })
     }
-
-    fn reply(&mut self, what: &'static str) -> Result<Reply, LinkError> {
-        let p = read_packet(&mut self.port, &self.name, what, self.timeout)?;
-        match Reply::parse(&p)? {
-            Reply::Error { socket, code } => Err(ViscaError::Camera {
-                code,
-                meaning: error_meaning(code),
-                socket,
-            }
-            .into()),
-            r => Ok(r),
-        }
-    }
 }
 
 impl Link for ViscaSerial {
-    fn command(&mut self, c: &Command) -> Result<(), LinkError> {
-        let p = c.encode(ADDRESS)?;
-        self.send(&p)?;
-        while let Reply::Ack(_) = self.reply("command reply")? {}
-        Ok(())
+    fn send_packet(&mut self, packet: &[u8], _inquiry: bool) -> Result<(), LinkError> {
+        self.send(packet)
     }
 
-    fn inquire(&mut self, q: Inquiry) -> Result<Vec<u8>, LinkError> {
-        self.send(&q.encode(ADDRESS))?;
-        match self.reply("inquiry reply")? {
-            Reply::Completion { data, .. } => Ok(data),
-            other => Err(ViscaError::Malformed(other.encode(ADDRESS)).into()),
-        }
+    fn receive_reply(&mut self, what: &'static str) -> Result<Vec<u8>, LinkError> {
+        read_packet(&mut self.port, &self.name, what, self.timeout)
     }
 }
