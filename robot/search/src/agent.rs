@@ -152,6 +152,19 @@ impl AgentSpec {
             detail: e.to_string(),
         })?;
         let pos = |v: f64| v.is_finite() && v > 0.0;
+        let positive = |fields: &[(&str, f64)]| -> Result<(), AgentError> {
+            for (field, v) in fields {
+                limit(origin, field, pos(*v), "must be positive")?;
+            }
+            Ok(())
+        };
+        let detection = |d: &DetectionModel| {
+            d.validate().map_err(|reason| AgentError::Limit {
+                path: origin.into(),
+                field: "detection".into(),
+                reason,
+            })
+        };
         match &spec {
             AgentSpec::Ptz(s) => {
                 limit(
@@ -165,18 +178,6 @@ impl AgentSpec {
                     "tilt_limits_deg",
                     s.tilt_limits_deg[0] < s.tilt_limits_deg[1],
                     "the first must be below the second",
-                )?;
-                limit(
-                    origin,
-                    "pan_rate_deg_s",
-                    pos(s.pan_rate_deg_s),
-                    "must be positive",
-                )?;
-                limit(
-                    origin,
-                    "tilt_rate_deg_s",
-                    pos(s.tilt_rate_deg_s),
-                    "must be positive",
                 )?;
                 limit(
                     origin,
@@ -196,23 +197,13 @@ impl AgentSpec {
                     pos(s.hfov_tele_deg) && s.hfov_tele_deg <= s.hfov_wide_deg,
                     "give (0, hfov_wide_deg]",
                 )?;
-                limit(
-                    origin,
-                    "footprint_m",
-                    pos(s.footprint_m),
-                    "must be positive",
-                )?;
-                limit(
-                    origin,
-                    "observe_time_s",
-                    pos(s.observe_time_s),
-                    "must be positive",
-                )?;
-                s.detection.validate().map_err(|r| AgentError::Limit {
-                    path: origin.into(),
-                    field: "detection".into(),
-                    reason: r,
-                })?;
+                positive(&[
+                    ("pan_rate_deg_s", s.pan_rate_deg_s),
+                    ("tilt_rate_deg_s", s.tilt_rate_deg_s),
+                    ("footprint_m", s.footprint_m),
+                    ("observe_time_s", s.observe_time_s),
+                ])?;
+                detection(&s.detection)?;
             }
             AgentSpec::Robot(s) => {
                 limit(
@@ -223,21 +214,9 @@ impl AgentSpec {
                 )?;
                 limit(
                     origin,
-                    "turn_rate_deg_s",
-                    pos(s.turn_rate_deg_s),
-                    "must be positive",
-                )?;
-                limit(
-                    origin,
                     "radius_m",
                     pos(s.radius_m) && s.radius_m < 1.0,
                     "give (0, 1) m",
-                )?;
-                limit(
-                    origin,
-                    "camera_height_m",
-                    pos(s.camera_height_m),
-                    "must be positive",
                 )?;
                 limit(
                     origin,
@@ -245,30 +224,15 @@ impl AgentSpec {
                     pos(s.hfov_deg) && s.hfov_deg <= MAX_HFOV_DEG,
                     format!("give (0, {MAX_HFOV_DEG}]"),
                 )?;
-                limit(
-                    origin,
-                    "max_reach_height_m",
-                    pos(s.max_reach_height_m),
-                    "must be positive",
-                )?;
-                limit(
-                    origin,
-                    "view_range_m",
-                    pos(s.view_range_m),
-                    "must be positive",
-                )?;
-                limit(origin, "field_m", pos(s.field_m), "must be positive")?;
-                limit(
-                    origin,
-                    "observe_time_s",
-                    pos(s.observe_time_s),
-                    "must be positive",
-                )?;
-                s.detection.validate().map_err(|r| AgentError::Limit {
-                    path: origin.into(),
-                    field: "detection".into(),
-                    reason: r,
-                })?;
+                positive(&[
+                    ("turn_rate_deg_s", s.turn_rate_deg_s),
+                    ("camera_height_m", s.camera_height_m),
+                    ("max_reach_height_m", s.max_reach_height_m),
+                    ("view_range_m", s.view_range_m),
+                    ("field_m", s.field_m),
+                    ("observe_time_s", s.observe_time_s),
+                ])?;
+                detection(&s.detection)?;
             }
         }
         Ok(spec)
@@ -305,9 +269,9 @@ pub struct PtzAgent {
     spec: PtzSpec,
     eye: [f64; 3],
     yaw: f64,
-    grid_points: Vec<[f64; 3]>,
-    /// Per cell: pan, tilt (rad) and zoom to centre on it, and its detection factor.
-    aim: Vec<[f32; 4]>,
+    /// Per surface cell: pan, tilt (rad) and zoom to centre on it, and (where
+    /// visible) its detection factor.
+    aim: Vec<[f64; 4]>,
     visible: Vec<bool>,
     light: Vec<f32>,
     half_cells: usize,
@@ -328,7 +292,6 @@ impl PtzAgent {
         let eye = [mount.x_m, mount.y_m, mount.z_m];
         let yaw = (map.room.depth_m / 2.0 - eye[1]).atan2(map.room.width_m / 2.0 - eye[0]);
         let occ = Occluders::new(map);
-        let grid_points: Vec<[f64; 3]> = (0..grid.len()).map(|i| grid.point(i)).collect();
         let mut agent = Self {
             half_cells: ((spec.footprint_m / 2.0) / grid.res_m).round() as usize,
             light: light_factor(grid, map, lights_on, &spec.detection),
@@ -337,7 +300,6 @@ impl PtzAgent {
             yaw,
             visible: vec![false; grid.len()],
             aim: vec![[0.0; 4]; grid.len()],
-            grid_points,
             pan: 0.0,
             tilt: 0.0,
             zoom01: 0.0,
@@ -346,18 +308,20 @@ impl PtzAgent {
             if !grid.is_surface(i) {
                 continue;
             }
-            let p = agent.grid_points[i];
+            let p = grid.point(i);
             let (pan, tilt, dist) = agent.angles(p);
             let in_limits = pan.abs() <= agent.spec.pan_limit_deg.to_radians()
                 && tilt >= agent.spec.tilt_limits_deg[0].to_radians()
                 && tilt <= agent.spec.tilt_limits_deg[1].to_radians()
                 && dist < agent.spec.detection.zero_range_m;
             agent.visible[i] = in_limits && occ.visible(eye, p, grid.place(i));
-            if agent.visible[i] {
-                let zoom = agent.zoom_for(dist);
-                let pd = agent.spec.detection.pd(dist, zoom, 1.0);
-                agent.aim[i] = [pan as f32, tilt as f32, zoom as f32, pd as f32];
-            }
+            let zoom = agent.zoom_for(dist);
+            let pd = if agent.visible[i] {
+                agent.spec.detection.pd(dist, zoom, 1.0)
+            } else {
+                0.0
+            };
+            agent.aim[i] = [pan, tilt, zoom, pd];
         }
         agent
     }
@@ -372,8 +336,8 @@ impl PtzAgent {
 
     /// Pan, tilt (relative to the bracket) and zoom (0 wide … 1 tele) to centre on cell `i` (section 5.2.2).
     pub fn ptz_for(&self, i: usize) -> (f64, f64, f64) {
-        let (pan, tilt, dist) = self.angles(self.grid_points[i]);
-        (pan, tilt, self.zoom_for(dist))
+        let [pan, tilt, zoom, _] = self.aim[i];
+        (pan, tilt, zoom)
     }
 
     fn zoom_for(&self, dist: f64) -> f64 {
@@ -398,10 +362,10 @@ impl ActionModel for PtzAgent {
         self.half_cells
     }
     fn pd_factor(&self, i: usize) -> f64 {
-        f64::from(self.aim[i][3])
+        self.aim[i][3]
     }
     fn cost(&self, i: usize) -> f64 {
-        let [pan, tilt, zoom, _] = self.aim[i].map(f64::from);
+        let [pan, tilt, zoom, _] = self.aim[i];
         ((pan - self.pan).abs().to_degrees() / self.spec.pan_rate_deg_s)
             .max((tilt - self.tilt).abs().to_degrees() / self.spec.tilt_rate_deg_s)
             .max((zoom - self.zoom01).abs() * self.spec.zoom_time_s)
@@ -466,7 +430,6 @@ impl RobotAgent {
             ))
         })?;
         let nearest = nav.nearest_free_table();
-        let grid_points: Vec<[f64; 3]> = (0..grid.len()).map(|i| grid.point(i)).collect();
         let mut standoff = vec![None; grid.len()];
         let mut visible = vec![false; grid.len()];
         let mut pd = vec![0.0f32; grid.len()];
@@ -474,7 +437,7 @@ impl RobotAgent {
             if !grid.is_surface(i) {
                 continue;
             }
-            let p = grid_points[i];
+            let p = grid.point(i);
             if p[2] > spec.max_reach_height_m {
                 continue;
             }
