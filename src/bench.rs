@@ -20,11 +20,12 @@ use homeseek_keyexprs::keys::{
 use homeseek_keyexprs::{
     EventKind, Id, Message, ObjectEvent, Roo, Source, StoreStats, Tag, TagScore,
 };
+use homeseek_search::trial::Rng;
 use homeseek_zenoh::{query_one, query_raw, SessionOptions};
 use indicatif::{ProgressBar, ProgressStyle};
 use zenoh::qos::CongestionControl;
 
-use crate::common::{now_ns, Common};
+use crate::common::{now_ns, remove_db_files, Common};
 
 /// Experiments.
 #[derive(Debug, Subcommand)]
@@ -78,12 +79,9 @@ pub struct BareArgs {
 /// Runs an experiment.
 pub async fn run(common: &Common, e: &Experiments) -> Result<()> {
     match e {
-        Experiments::StoreBench(a) => store_bench(common, a).await,
+        Experiments::StoreBench(a) => store_bench(a).await,
         Experiments::BareQueryable(a) => bare(common, a).await,
-        Experiments::SingleAgent(a) => {
-            let a = SingleAgentArgsRef(a);
-            tokio::task::block_in_place(|| crate::single_agent::run(a.0))
-        }
+        Experiments::SingleAgent(a) => tokio::task::block_in_place(|| crate::single_agent::run(a)),
     }
 }
 
@@ -111,23 +109,6 @@ async fn bare(common: &Common, a: &BareArgs) -> Result<()> {
     .await?;
     crate::record::wait_for_signal().await;
     Ok(())
-}
-
-struct SingleAgentArgsRef<'a>(&'a crate::single_agent::SingleAgentArgs);
-
-/// A small deterministic generator (SplitMix64), so runs are reproducible.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
 }
 
 fn free_port() -> Result<u16> {
@@ -214,7 +195,7 @@ async fn concurrent(
     Ok((per * clients) as f64 / start.elapsed().as_secs_f64())
 }
 
-async fn store_bench(common: &Common, a: &StoreBenchArgs) -> Result<()> {
+async fn store_bench(a: &StoreBenchArgs) -> Result<()> {
     if a.events == 0 || a.tags == 0 || a.nodes == 0 || a.queries == 0 || a.clients == 0 {
         bail!("--events, --tags, --nodes, --queries and --clients must be positive");
     }
@@ -224,12 +205,8 @@ async fn store_bench(common: &Common, a: &StoreBenchArgs) -> Result<()> {
     let ep = |p: u16| format!("tcp/127.0.0.1:{p}");
     let temp = std::env::temp_dir().join(format!("homeseek-bench-{}.db", std::process::id()));
     let db = a.db.clone().unwrap_or_else(|| temp.clone());
-    for suffix in ["", "-wal", "-shm"] {
-        let mut p = db.clone().into_os_string();
-        p.push(suffix);
-        let _ = std::fs::remove_file(PathBuf::from(p));
-    }
-    let _gw = spawn(&[
+    remove_db_files(&db);
+    let gw = spawn(&[
         "--home".into(),
         store_home.to_string(),
         "--listen".into(),
@@ -243,10 +220,9 @@ async fn store_bench(common: &Common, a: &StoreBenchArgs) -> Result<()> {
         .open()
         .await?;
     wait_alive(&session, &store_home, Duration::from_secs(30)).await?;
-    let _ = common;
 
     // Ingest.
-    let mut rng = Rng(a.seed);
+    let mut rng = Rng::new(a.seed);
     let tags: Vec<Tag> = (0..a.tags)
         .map(|i| Tag::new(&format!("tag{i:05}")))
         .collect::<Result<_, _>>()?;
@@ -279,7 +255,7 @@ async fn store_bench(common: &Common, a: &StoreBenchArgs) -> Result<()> {
             kind: EventKind::Placed,
             stamp_ns: base + i * 2_000_000,
             tags: vec![TagScore {
-                tag: tags[(rng.next() % a.tags) as usize].clone(),
+                tag: tags[(rng.next_u64() % a.tags) as usize].clone(),
                 score: 0.5 + rng.unit() / 2.0,
             }],
             roo: Roo {
@@ -353,7 +329,7 @@ async fn store_bench(common: &Common, a: &StoreBenchArgs) -> Result<()> {
 
     // Sequential latency, interleaved.
     let order: Vec<usize> = (0..a.queries)
-        .map(|_| (rng.next() % a.tags) as usize)
+        .map(|_| (rng.next_u64() % a.tags) as usize)
         .collect();
     for &i in order.iter().take(200) {
         one_get(&session, &store_keys[i]).await?;
@@ -460,13 +436,9 @@ async fn store_bench(common: &Common, a: &StoreBenchArgs) -> Result<()> {
             .with_context(|| format!("writing {}", p.display()))?;
     }
     session.close().await.ok();
-    drop(_gw);
+    drop(gw); // stop the gateway before removing its database
     if a.db.is_none() {
-        for suffix in ["", "-wal", "-shm"] {
-            let mut p = temp.clone().into_os_string();
-            p.push(suffix);
-            let _ = std::fs::remove_file(PathBuf::from(p));
-        }
+        remove_db_files(&temp);
     }
     if stored < a.events {
         bail!(

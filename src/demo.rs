@@ -24,7 +24,7 @@ use homeseek_recorder::Recorder;
 use homeseek_store::MergeConfig;
 use homeseek_zenoh::{publish, query_one, QueryError};
 
-use crate::common::{ago, now_ns, Common};
+use crate::common::{ago, now_ns, remove_db_files, Common};
 
 /// `homeseek demo`
 #[derive(Debug, Args)]
@@ -341,11 +341,7 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
     }
     session.close().await.ok();
     if a.db.is_none() {
-        for suffix in ["", "-wal", "-shm"] {
-            let mut p = temp.clone().into_os_string();
-            p.push(suffix);
-            let _ = std::fs::remove_file(PathBuf::from(p));
-        }
+        remove_db_files(&temp);
     }
     Ok(())
 }
