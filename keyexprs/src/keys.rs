@@ -277,18 +277,28 @@ pub enum ObjectsRequest {
 
 impl ObjectsRequest {
     /// Parses a concrete (wildcard-free) key below `objects/`.
+    /// When no shape fits, the error names a bad chunk if a shape fitted
+    /// but for that chunk, and otherwise the shape of `objects/<tag>`.
     pub fn parse(key: &str) -> Result<Self, KeyError> {
-        if let Ok(k) = ObjectKey::parse(key) {
-            return Ok(Self::Latest(k.tag));
+        let attempts = [
+            ObjectKey::parse(key).map(|k| Self::Latest(k.tag)),
+            ObjectHistoryKey::parse(key).map(|k| Self::History(k.tag)),
+            ObjectFeedbackKey::parse(key).map(|k| Self::Feedback(k.tag)),
+        ];
+        let mut first_err = None;
+        for a in attempts {
+            match a {
+                Ok(r) => return Ok(r),
+                Err(e @ KeyError::Chunk { .. }) => return Err(e),
+                Err(e) => {
+                    first_err.get_or_insert(e);
+                }
+            }
         }
-        if let Ok(k) = ObjectHistoryKey::parse(key) {
-            return Ok(Self::History(k.tag));
-        }
-        match ObjectFeedbackKey::parse(key) {
-            Ok(k) => Ok(Self::Feedback(k.tag)),
-            Err(e @ KeyError::Chunk { .. }) => Err(e),
-            Err(_) => ObjectKey::parse(key).map(|k| Self::Latest(k.tag)),
-        }
+        Err(first_err.unwrap_or(KeyError::Shape {
+            key: key.to_owned(),
+            pattern: ObjectKey::PATTERN,
+        }))
     }
 }
 

@@ -191,11 +191,7 @@ impl Gateway {
                 seen: Mutex::default(),
                 counters: store.counters(),
             },
-            pending_feedback: store
-                .stats()
-                .map(|s| s.pending_feedback)
-                .unwrap_or(0)
-                .into(),
+            pending_feedback: store.pending_count().unwrap_or(0).into(),
             online: Mutex::default(),
             tx,
         });
@@ -729,10 +725,10 @@ fn handle_feedback(
 }
 
 fn refresh_pending(store: &Store, shared: &Shared) {
-    if let Ok(s) = store.stats() {
+    if let Ok(n) = store.pending_count() {
         shared
             .pending_feedback
-            .store(s.pending_feedback, std::sync::atomic::Ordering::Relaxed);
+            .store(n, std::sync::atomic::Ordering::Relaxed);
     }
 }
 

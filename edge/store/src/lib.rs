@@ -251,10 +251,18 @@ impl Store {
         self.db.mark_delivered(ids)
     }
 
+    /// Forwarded feedback not yet delivered, to every node.
+    pub fn pending_count(&self) -> Result<u64, StoreError> {
+        self.db.pending_count()
+    }
+
     /// The counters, as the `store/stats` message.
     pub fn stats(&self) -> Result<StoreStats, StoreError> {
-        let pending = self.db.pending_count()?;
-        Ok(stats_of(&self.read(), &self.counters, pending))
+        Ok(stats_of(
+            &self.read(),
+            &self.counters,
+            self.pending_count()?,
+        ))
     }
 }
 
