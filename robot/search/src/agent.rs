@@ -251,6 +251,21 @@ pub trait SearchAgent: ActionModel {
     fn observe_time_s(&self) -> f64;
     /// Its visibility map `M_c`.
     fn visibility(&self) -> &[bool];
+    /// Where its camera is and how wide it sees when centred on `target_m`
+    /// from its current state (after [`SearchAgent::visit`]).
+    fn aim(&self, target_m: [f64; 3]) -> Aim;
+}
+
+/// A camera pose for one look: the eye, the point it centres on and the
+/// horizontal field of view.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Aim {
+    /// Optical centre, metres.
+    pub eye_m: [f64; 3],
+    /// The point in the centre of the image, metres.
+    pub target_m: [f64; 3],
+    /// Horizontal field of view, radians.
+    pub hfov_rad: f64,
 }
 
 fn light_factor(grid: &Grid, map: &HomeMap, lights_on: &[bool], d: &DetectionModel) -> Vec<f32> {
@@ -393,6 +408,16 @@ impl SearchAgent for PtzAgent {
     fn visibility(&self) -> &[bool] {
         &self.visible
     }
+    fn aim(&self, target_m: [f64; 3]) -> Aim {
+        let (_, _, dist) = self.angles(target_m);
+        let zoom = self.zoom_for(dist);
+        let (wide, tele) = (self.spec.hfov_wide_deg, self.spec.hfov_tele_deg);
+        Aim {
+            eye_m: self.eye,
+            target_m,
+            hfov_rad: (wide - zoom * (wide - tele)).to_radians(),
+        }
+    }
 }
 
 /// A mobile robot agent.
@@ -430,9 +455,21 @@ impl RobotAgent {
             ))
         })?;
         let nearest = nav.nearest_free_table();
+        let reachable = nav.connected_to(at);
+        let occ = Occluders::new(map);
         let mut standoff = vec![None; grid.len()];
         let mut visible = vec![false; grid.len()];
         let mut pd = vec![0.0f32; grid.len()];
+        let eye_h = spec.camera_height_m;
+        // Where the robot can stand to see point `p`: the nearest free cell
+        // if it has a line of sight, else the nearest of a ring of places
+        // around `p` that has (a shelf's levels are seen from its open side).
+        let sees_from = |s: usize, p: [f64; 3], place| {
+            let (sx, sy) = nav.center(s);
+            let d = ((sx - p[0]).powi(2) + (sy - p[1]).powi(2) + (eye_h - p[2]).powi(2)).sqrt();
+            (d <= spec.view_range_m && reachable[s] && occ.visible([sx, sy, eye_h], p, place))
+                .then_some(d)
+        };
         for i in 0..grid.len() {
             if !grid.is_surface(i) {
                 continue;
@@ -441,14 +478,30 @@ impl RobotAgent {
             if p[2] > spec.max_reach_height_m {
                 continue;
             }
-            let Some(s) = nearest[nav.cell_of(p[0], p[1])] else {
-                continue;
-            };
-            let (sx, sy) = nav.center(s);
-            let d =
-                ((sx - p[0]).powi(2) + (sy - p[1]).powi(2) + (spec.camera_height_m - p[2]).powi(2))
-                    .sqrt();
-            if d <= spec.view_range_m {
+            let place = grid.place(i);
+            let mut best = nearest[nav.cell_of(p[0], p[1])]
+                .and_then(|s| sees_from(s, p, place).map(|d| (s, d)));
+            if best.is_none() {
+                'ring: for step in 1..=((spec.view_range_m / 0.25) as usize) {
+                    let r = step as f64 * 0.25;
+                    for a in 0..16 {
+                        let th = f64::from(a) * std::f64::consts::PI / 8.0;
+                        let (x, y) = (p[0] + r * th.cos(), p[1] + r * th.sin());
+                        if x < 0.0 || y < 0.0 || x >= map.room.width_m || y >= map.room.depth_m {
+                            continue;
+                        }
+                        let s = nav.cell_of(x, y);
+                        if !nav.is_free(s) {
+                            continue;
+                        }
+                        if let Some(d) = sees_from(s, p, place) {
+                            best = Some((s, d));
+                            break 'ring;
+                        }
+                    }
+                }
+            }
+            if let Some((s, d)) = best {
                 standoff[i] = Some(s);
                 visible[i] = true;
                 pd[i] = spec.detection.pd(d, 0.0, 1.0) as f32;
@@ -526,5 +579,13 @@ impl SearchAgent for RobotAgent {
     }
     fn visibility(&self) -> &[bool] {
         &self.visible
+    }
+    fn aim(&self, target_m: [f64; 3]) -> Aim {
+        let (x, y) = self.nav.center(self.at);
+        Aim {
+            eye_m: [x, y, self.spec.camera_height_m],
+            target_m,
+            hfov_rad: self.spec.hfov_deg.to_radians(),
+        }
     }
 }

@@ -17,14 +17,26 @@ pub fn along_ray(eye_m: [f64; 3], dir: [f64; 3], range_m: f64) -> Option<[f64; 3
     })
 }
 
+/// How far past a surface's edge a ray may meet its height and still count
+/// (an object overhanging a shelf board, a centroid on an object's side).
+pub const EDGE_MARGIN_M: f64 = 0.12;
+
 /// Whether (x, y) at height `z` lies on one of the map's surfaces: the open
-/// floor (z = 0, not under closed furniture), a furniture top or a shelf level.
+/// floor (z = 0, not under closed furniture), a furniture top or a shelf
+/// level (within [`EDGE_MARGIN_M`] of its edge).
 fn is_surface(map: &HomeMap, x: f64, y: f64, z: f64, tol: f64) -> bool {
     if x < 0.0 || y < 0.0 || x > map.room.width_m || y > map.room.depth_m {
         return false;
     }
     let mut over_floor = true;
-    for f in map.furniture.iter().filter(|f| f.contains(x, y)) {
+    let m = EDGE_MARGIN_M;
+    for f in map.furniture.iter().filter(|f| {
+        x >= f.x_m - m && x < f.x_m + f.w_m + m && y >= f.y_m - m && y < f.y_m + f.d_m + m
+    }) {
+        if !f.contains(x, y) && z.abs() <= tol {
+            // Beside it, on the floor.
+            continue;
+        }
         if (f.height_m - z).abs() <= tol || f.levels_m.iter().any(|l| (l - z).abs() <= tol) {
             return true;
         }

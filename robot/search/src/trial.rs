@@ -1,12 +1,18 @@
-//! One simulated search trial: PLAN, MOVE, OBSERVE, LOCALIZE against a
-//! target placed by the map's prior, with every look answered by the
-//! agent's own detection model (and false alarms), a hit confirmed by a
-//! second look, and the residual uncertainty recorded once per simulated
-//! second ("a step is one second", Figure 5.6).
+//! The search loop of one agent (section 5.2): PLAN, MOVE, OBSERVE,
+//! LOCALIZE, until the target is localised or the agent's action space is
+//! exhausted, recording the residual uncertainty once per simulated second
+//! ("a step is one second", Figure 5.6).
+//!
+//! OBSERVE goes through the [`Observer`] seam: a camera agent's observer
+//! renders or grabs a frame and detects the target in it (`homeseek-sim`,
+//! `homeseek-vision`); [`ModelSensor`] draws looks from the agent's own
+//! detection model instead, for the pure crate's tests and for quick
+//! statistical runs. A hit is confirmed by a second look before it counts.
 
 use crate::agent::SearchAgent;
 use crate::belief::{Belief, Observation};
 use crate::grid::Grid;
+use crate::planner::Choice;
 use crate::planner::{field, Planner, Strategy};
 
 /// A small deterministic generator (SplitMix64): seeds replay runs exactly.
@@ -32,10 +38,10 @@ impl Rng {
     }
 }
 
-/// How a trial ended.
+/// How a search ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Outcome {
-    /// Found and confirmed.
+    /// Found, confirmed by a second look, and localised.
     Found,
     /// Every visitable cell has nothing left to find.
     Exhausted,
@@ -45,7 +51,102 @@ pub enum Outcome {
     NothingVisible,
 }
 
-/// The record of one trial.
+impl Outcome {
+    /// As in reports.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Outcome::Found => "found",
+            Outcome::Exhausted => "exhausted",
+            Outcome::TimedOut => "timed_out",
+            Outcome::NothingVisible => "nothing_visible",
+        }
+    }
+}
+
+/// What one look saw.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Look {
+    /// Not the target.
+    Miss,
+    /// Something that matches the target, and where it seems to be.
+    Detected {
+        /// Where the look places it (LOCALIZE), if it could.
+        position_m: Option<[f64; 3]>,
+    },
+}
+
+/// OBSERVE and LOCALIZE for one agent.
+pub trait Observer {
+    /// One look centred on `cell` (its centre `point_m`), after the agent
+    /// moved there; `field` is what the planner expects it to observe, with
+    /// each cell's detection probability.
+    fn look(
+        &mut self,
+        agent: &dyn SearchAgent,
+        cell: usize,
+        point_m: [f64; 3],
+        field: &[(usize, f64)],
+    ) -> Look;
+    /// The confirming second look, centred on `at_m` (where the first look
+    /// placed the target). The localised position if the detection holds.
+    fn confirm(&mut self, agent: &dyn SearchAgent, cell: usize, at_m: [f64; 3])
+        -> Option<[f64; 3]>;
+}
+
+/// Looks drawn from the agent's detection model against a known target
+/// cell (statistical simulation; no pixels).
+#[derive(Debug, Clone)]
+pub struct ModelSensor {
+    target: Option<(usize, [f64; 3])>,
+    pd_at_target: f64,
+    false_alarm: f64,
+    rng: Rng,
+}
+
+impl ModelSensor {
+    /// A sensor for a target at `target` (cell and its point), or nowhere.
+    pub fn new(target: Option<(usize, [f64; 3])>, false_alarm: f64, rng: Rng) -> Self {
+        Self {
+            target,
+            pd_at_target: 0.0,
+            false_alarm,
+            rng,
+        }
+    }
+}
+
+impl Observer for ModelSensor {
+    fn look(
+        &mut self,
+        _: &dyn SearchAgent,
+        _: usize,
+        point_m: [f64; 3],
+        field: &[(usize, f64)],
+    ) -> Look {
+        self.pd_at_target = self.target.map_or(0.0, |(t, _)| {
+            field
+                .iter()
+                .find(|(k, _)| *k == t)
+                .map_or(0.0, |(_, pd)| *pd)
+        });
+        if self.rng.unit() < self.pd_at_target {
+            return Look::Detected {
+                position_m: self.target.map(|(_, p)| p),
+            };
+        }
+        if self.rng.unit() < self.false_alarm {
+            return Look::Detected {
+                position_m: Some(point_m),
+            };
+        }
+        Look::Miss
+    }
+    fn confirm(&mut self, _: &dyn SearchAgent, _: usize, at_m: [f64; 3]) -> Option<[f64; 3]> {
+        (self.rng.unit() < self.pd_at_target).then_some(at_m)
+    }
+}
+
+/// The record of one search.
 #[derive(Debug, Clone)]
 pub struct TrialResult {
     /// Residual uncertainty at each whole second (index = seconds).
@@ -54,10 +155,10 @@ pub struct TrialResult {
     pub elapsed_s: f64,
     /// How it ended.
     pub outcome: Outcome,
-    /// Looks taken.
+    /// Looks taken (confirming looks included).
     pub looks: usize,
-    /// The target's cell (`usize::MAX` in a coverage run).
-    pub target: usize,
+    /// Where the target was localised, for [`Outcome::Found`].
+    pub found_at_m: Option<[f64; 3]>,
 }
 
 impl TrialResult {
@@ -73,10 +174,177 @@ fn record(curve: &mut Vec<f64>, until_s: f64, residual: f64) {
     }
 }
 
+/// One step of a running search, as progress reports show it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// The planned action.
+    pub choice: Choice,
+    /// The cell's centre.
+    pub point_m: [f64; 3],
+    /// Simulated seconds the step took (move, look, any second look).
+    pub duration_s: f64,
+    /// Seconds since the search began.
+    pub elapsed_s: f64,
+    /// Residual uncertainty after the step.
+    pub residual: f64,
+    /// Whether the first look detected something.
+    pub detected: bool,
+}
+
+/// A search in progress: the belief, the planner's memory and the clock.
+pub struct Search<'g> {
+    grid: &'g Grid,
+    belief: Option<Belief>,
+    planner: Planner,
+    strategy: Strategy,
+    curve: Vec<f64>,
+    t: f64,
+    looks: usize,
+    stop_below: f64,
+    limit_s: f64,
+    ended: Option<(Outcome, Option<[f64; 3]>)>,
+}
+
+impl<'g> Search<'g> {
+    /// Starts a search with `prior` for `agent`; it ends when the residual
+    /// falls to `stop_below`, or after `limit_s` simulated seconds.
+    pub fn new(
+        grid: &'g Grid,
+        prior: &[f64],
+        agent: &dyn SearchAgent,
+        strategy: Strategy,
+        limit_s: f64,
+        stop_below: f64,
+    ) -> Self {
+        let belief = Belief::new(prior, agent.visibility());
+        let ended = belief.is_none().then_some((Outcome::NothingVisible, None));
+        Self {
+            grid,
+            belief,
+            planner: Planner::default(),
+            strategy,
+            curve: vec![1.0],
+            t: 0.0,
+            looks: 0,
+            stop_below,
+            limit_s,
+            ended,
+        }
+    }
+
+    /// The residual uncertainty now.
+    pub fn residual(&self) -> f64 {
+        self.belief.as_ref().map_or(1.0, Belief::residual)
+    }
+
+    /// Simulated seconds so far.
+    pub fn elapsed_s(&self) -> f64 {
+        self.t
+    }
+
+    /// How it ended, once it has.
+    pub fn outcome(&self) -> Option<Outcome> {
+        self.ended.map(|(o, _)| o)
+    }
+
+    /// Runs one PLAN, MOVE, OBSERVE (and LOCALIZE) step; `None` once ended.
+    pub fn step(
+        &mut self,
+        agent: &mut dyn SearchAgent,
+        observer: &mut dyn Observer,
+    ) -> Option<Step> {
+        if self.ended.is_some() {
+            return None;
+        }
+        let belief = self.belief.as_mut()?;
+        if self.t >= self.limit_s {
+            self.ended = Some((Outcome::TimedOut, None));
+            return None;
+        }
+        if belief.residual() <= self.stop_below {
+            self.ended = Some((Outcome::Exhausted, None));
+            return None;
+        }
+        let Some(choice) = self.planner.plan(
+            self.grid,
+            belief,
+            agent.light(),
+            &Model(agent),
+            self.strategy,
+        ) else {
+            self.ended = Some((Outcome::Exhausted, None));
+            return None;
+        };
+        let obs = field(self.grid, agent.light(), &Model(agent), choice.cell);
+        let before = belief.residual();
+        let start = self.t;
+        self.t += agent.visit(choice.cell);
+        self.looks += 1;
+        record(&mut self.curve, self.t.min(self.limit_s), before);
+        let point_m = self.grid.point(choice.cell);
+        let look = observer.look(agent, choice.cell, point_m, &obs);
+        let detected = matches!(look, Look::Detected { .. });
+        if let Look::Detected { position_m } = look {
+            // A second look confirms before reporting (OBSERVE, then LOCALIZE).
+            self.t += agent.observe_time_s();
+            self.looks += 1;
+            if let Some(at) = observer.confirm(agent, choice.cell, position_m.unwrap_or(point_m)) {
+                record(&mut self.curve, self.t.min(self.limit_s), belief.residual());
+                self.ended = Some((Outcome::Found, Some(at)));
+                return Some(Step {
+                    choice,
+                    point_m,
+                    duration_s: self.t - start,
+                    elapsed_s: self.t,
+                    residual: belief.residual(),
+                    detected,
+                });
+            }
+        }
+        belief.update(&obs, Observation::Miss, agent.false_alarm());
+        if let Some(last) = self.curve.last_mut() {
+            *last = belief.residual();
+        }
+        Some(Step {
+            choice,
+            point_m,
+            duration_s: self.t - start,
+            elapsed_s: self.t,
+            residual: belief.residual(),
+            detected,
+        })
+    }
+
+    /// Steps until the search ends.
+    pub fn run_to_end(
+        mut self,
+        agent: &mut dyn SearchAgent,
+        observer: &mut dyn Observer,
+    ) -> TrialResult {
+        while self.step(agent, observer).is_some() {}
+        self.finish()
+    }
+
+    /// The record of the search so far (ending it).
+    pub fn finish(mut self) -> TrialResult {
+        let (outcome, found_at_m) = self.ended.unwrap_or((Outcome::TimedOut, None));
+        let residual = self.residual();
+        record(&mut self.curve, self.t.min(self.limit_s), residual);
+        TrialResult {
+            residual_per_s: self.curve,
+            elapsed_s: self.t,
+            outcome,
+            looks: self.looks,
+            found_at_m,
+        }
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
-/// Runs one trial with the target in `target`; with `None` the target is
-/// nowhere (a coverage run, for the residual curve), and the run stops once
-/// the residual falls to `stop_below`.
+/// Runs one statistical trial with the target in `target`, every look drawn
+/// by [`ModelSensor`]; with `None` the target is nowhere (a coverage run,
+/// for the residual curve), and the run stops once the residual falls to
+/// `stop_below`.
 pub fn run(
     grid: &Grid,
     prior: &[f64],
@@ -87,64 +355,12 @@ pub fn run(
     limit_s: f64,
     stop_below: f64,
 ) -> TrialResult {
-    let target_cell = target.unwrap_or(usize::MAX);
-    let Some(mut belief) = Belief::new(prior, agent.visibility()) else {
-        return TrialResult {
-            residual_per_s: vec![1.0],
-            elapsed_s: 0.0,
-            outcome: Outcome::NothingVisible,
-            looks: 0,
-            target: target_cell,
-        };
-    };
-    let mut curve = vec![1.0];
-    let mut t = 0.0;
-    let mut looks = 0;
-    let alpha = agent.false_alarm();
-    let mut planner = Planner::default();
-    let outcome = loop {
-        if t >= limit_s {
-            break Outcome::TimedOut;
-        }
-        if belief.residual() <= stop_below {
-            break Outcome::Exhausted;
-        }
-        let Some(choice) = planner.plan(grid, &belief, agent.light(), &Model(agent), strategy)
-        else {
-            break Outcome::Exhausted;
-        };
-        let obs = field(grid, agent.light(), &Model(agent), choice.cell);
-        let before = belief.residual();
-        t += agent.visit(choice.cell);
-        looks += 1;
-        record(&mut curve, t.min(limit_s), before);
-        let pd_at_target = obs
-            .iter()
-            .find(|(k, _)| *k == target_cell)
-            .map_or(0.0, |(_, pd)| *pd);
-        let look = |rng: &mut Rng| rng.unit() < pd_at_target || rng.unit() < alpha;
-        if look(rng) {
-            // A second look confirms before reporting (OBSERVE, then LOCALIZE).
-            t += agent.observe_time_s();
-            looks += 1;
-            if rng.unit() < pd_at_target {
-                record(&mut curve, t.min(limit_s), belief.residual());
-                break Outcome::Found;
-            }
-        }
-        belief.update(&obs, Observation::Miss, alpha);
-        if let Some(last) = curve.last_mut() {
-            *last = belief.residual();
-        }
-    };
-    record(&mut curve, t.min(limit_s), belief.residual());
-    TrialResult {
-        residual_per_s: curve,
-        elapsed_s: t,
-        outcome,
-        looks,
-        target: target_cell,
-    }
+    let mut sensor = ModelSensor::new(
+        target.map(|c| (c, grid.point(c))),
+        agent.false_alarm(),
+        Rng::new(rng.next_u64()),
+    );
+    Search::new(grid, prior, agent, strategy, limit_s, stop_below).run_to_end(agent, &mut sensor)
 }
 
 /// Lets a `&mut dyn SearchAgent` serve as the planner's action model.
