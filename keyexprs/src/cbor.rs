@@ -157,6 +157,30 @@ impl MapReader {
         let field = self.field(name);
         self.take(name).map(|v| as_u64(&field, v)).transpose()
     }
+    pub fn f64(&mut self, name: &str) -> Result<f64, WireError> {
+        let v = self.req(name)?;
+        as_f64(&self.field(name), v)
+    }
+    pub fn opt_f64(&mut self, name: &str) -> Result<Option<f64>, WireError> {
+        let field = self.field(name);
+        self.take(name).map(|v| as_f64(&field, v)).transpose()
+    }
+    pub fn bytes(&mut self, name: &str) -> Result<Vec<u8>, WireError> {
+        let field = self.field(name);
+        match self.req(name)? {
+            Value::Bytes(b) => Ok(b),
+            other => Err(err(
+                Reject::BadField,
+                &field,
+                format!("expected bytes, found {}", type_name(&other)),
+            )),
+        }
+    }
+    pub fn bool(&mut self, name: &str) -> Result<bool, WireError> {
+        let field = self.field(name);
+        self.opt_bool(name)?
+            .ok_or_else(|| err(Reject::MissingField, &field, "is required"))
+    }
     pub fn text(&mut self, name: &str) -> Result<String, WireError> {
         let v = self.req(name)?;
         as_text(&self.field(name), v)

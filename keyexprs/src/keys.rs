@@ -234,6 +234,46 @@ declare_key! {
     NodesAll = "homeseek/{home}/nodes/**" { home: Id }
 }
 declare_key! {
+    /// Liveliness token of a search agent.
+    AgentAliveKey = "homeseek/{home}/agents/{agent}" { home: Id, agent: Id }
+}
+declare_key! {
+    /// Liveliness expression for every search agent of a home.
+    AgentsAll = "homeseek/{home}/agents/*" { home: Id }
+}
+declare_key! {
+    /// `qbl` the agent: its AgentCaps.
+    AgentCapsKey = "homeseek/{home}/agents/{agent}/caps" { home: Id, agent: Id }
+}
+declare_key! {
+    /// `qbl` the agent: `get` with a SearchRequest, replied with SearchAccepted.
+    AgentSearchKey = "homeseek/{home}/agents/{agent}/search" { home: Id, agent: Id }
+}
+declare_key! {
+    /// `pub` the agent: SearchProgress after each step and at the end.
+    AgentProgressKey = "homeseek/{home}/agents/{agent}/progress" { home: Id, agent: Id }
+}
+declare_key! {
+    /// `pub` an RFID reader: TagReads of one inventory round.
+    AgentRfidKey = "homeseek/{home}/agents/{agent}/rfid" { home: Id, agent: Id }
+}
+declare_key! {
+    /// `qbl` the tier manager: find a tag (Tier 1, then Tier 2); the final reply is a Notice.
+    SearchTagKey = "homeseek/{home}/search/{tag}" { home: Id, tag: Tag }
+}
+declare_key! {
+    /// `qbl` expression the tier manager serves.
+    SearchAll = "homeseek/{home}/search/*" { home: Id }
+}
+declare_key! {
+    /// `pub` the tier manager: SearchProgress of a running search for a tag.
+    SearchProgressKey = "homeseek/{home}/search/{tag}/progress" { home: Id, tag: Tag }
+}
+declare_key! {
+    /// `pub` Notice for the person: what was found, where, by whom.
+    NotifyKey = "homeseek/{home}/notify" { home: Id }
+}
+declare_key! {
     /// Everything of one home (the recorder's default).
     HomeAll = "homeseek/{home}/**" { home: Id }
 }
@@ -259,6 +299,14 @@ pub fn gateway_role() -> Id {
 /// The role id of other command-line processes (recorder, replay, demo).
 pub fn tool_role() -> Id {
     Id::from_trusted(ROLE_TOOL)
+}
+
+/// The role of search agent processes (`homeseek sim`, real agents).
+pub const ROLE_AGENT: &str = "agent";
+
+/// The role id of search agent processes.
+pub fn agent_role() -> Id {
+    Id::from_trusted(ROLE_AGENT)
 }
 
 /// The role of other homeseek processes (recorder, replay, demo).

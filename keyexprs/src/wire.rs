@@ -146,7 +146,7 @@ impl DecodeCtx {
     pub fn trusting() -> Self {
         Self { now_ns: None }
     }
-    fn check_stamp(&self, field: &str, stamp_ns: u64) -> Result<(), WireError> {
+    pub(crate) fn check_stamp(&self, field: &str, stamp_ns: u64) -> Result<(), WireError> {
         if let Some(now) = self.now_ns {
             if stamp_ns > now.saturating_add(FUTURE_TOLERANCE_NS) {
                 return Err(WireError {
@@ -233,7 +233,7 @@ fn check_version(map: &mut MapReader) -> Result<(), WireError> {
     Ok(())
 }
 
-fn nested<T>(
+pub(crate) fn nested<T>(
     parent: &mut MapReader,
     path: String,
     v: Value,
@@ -340,13 +340,13 @@ pub struct Sighting {
 }
 
 impl Sighting {
-    fn to_value(&self) -> Value {
+    pub(crate) fn to_value(&self) -> Value {
         MapBuilder::new()
             .put("node", t(self.node.as_str()))
             .put("local_id", u(self.local_id))
             .build()
     }
-    fn read(parent: &mut MapReader, path: String, v: Value) -> Result<Self, WireError> {
+    pub(crate) fn read(parent: &mut MapReader, path: String, v: Value) -> Result<Self, WireError> {
         nested(parent, path, v, |m| {
             Ok(Sighting {
                 node: m.id("node")?,
