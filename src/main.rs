@@ -10,6 +10,8 @@ mod demo;
 mod plot;
 mod query;
 mod record;
+mod search;
+mod sim;
 mod single_agent;
 
 use std::path::PathBuf;
@@ -48,6 +50,10 @@ enum Command {
     Record(record::RecordArgs),
     /// Publish a recording back on its keys.
     Replay(record::ReplayArgs),
+    /// Find an object: the store first, then active search by the best live agent.
+    Search(search::SearchArgs),
+    /// Run the simulated home with its search agents (PTZ cameras, a robot).
+    Sim(sim::SimArgs),
     /// The whole system in one process on an embedded zenoh peer, with a scripted home session.
     Demo(demo::DemoArgs),
     /// Benchmarks and experiments.
@@ -114,7 +120,10 @@ async fn gateway(common: &Common, args: &GatewayArgs) -> Result<()> {
         Arc::new(SystemClock),
     )
     .await?;
-    tracing::info!(home = %home, db = %db.display(), zid = %session.zid(), "gateway running; Ctrl-C to stop");
+    let mut tiers = homeseek_manager::TierConfig::new(home.clone());
+    tiers.query_timeout = common.timeout()?;
+    let _search = homeseek_manager::serve(&session, tiers).await?;
+    tracing::info!(home = %home, db = %db.display(), zid = %session.zid(), "gateway running (store, and the tier manager on search/*); Ctrl-C to stop");
     record::wait_for_signal().await;
     tracing::info!("stopping: writing what is queued");
     gw.stop();
@@ -157,7 +166,7 @@ fn init_tracing(default: &str) {
 async fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let level = match cli.command {
-        Command::Gateway(_) | Command::Record(_) | Command::Replay(_) => "info",
+        Command::Gateway(_) | Command::Record(_) | Command::Replay(_) | Command::Sim(_) => "info",
         _ => "warn",
     };
     init_tracing(&format!("{level},zenoh=warn"));
@@ -169,6 +178,8 @@ async fn main() -> std::process::ExitCode {
         Command::Record(a) => record::record(&cli.common, a).await,
         Command::Replay(a) => record::replay(&cli.common, a).await,
         Command::Demo(a) => demo::run(&cli.common, a).await,
+        Command::Search(a) => search::run(&cli.common, a).await,
+        Command::Sim(a) => sim::run(&cli.common, a).await,
         Command::Experiments(e) => bench::run(&cli.common, e).await,
     };
     match result {

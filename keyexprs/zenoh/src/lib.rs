@@ -40,7 +40,8 @@ pub enum Error {
     Zenoh(String),
 }
 
-fn zerr(e: impl std::fmt::Display) -> Error {
+/// Wraps any zenoh failure.
+pub fn zerr(e: impl std::fmt::Display) -> Error {
     Error::Zenoh(e.to_string())
 }
 

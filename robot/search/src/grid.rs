@@ -21,6 +21,24 @@ pub enum Place {
 /// The uniform share mixed into every prior (priors never fall below it).
 pub const UNIFORM_FLOOR: f64 = 0.05;
 
+/// How past sightings shape the prior ([`Grid::prior_with_history`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HistoryKernelParams {
+    /// Kernel width, metres.
+    pub sigma_m: f64,
+    /// Age at which a sighting's weight falls to 1/e, seconds.
+    pub tau_s: f64,
+}
+
+impl Default for HistoryKernelParams {
+    fn default() -> Self {
+        Self {
+            sigma_m: 0.3,
+            tau_s: 86_400.0,
+        }
+    }
+}
+
 /// A layered grid over a home map.
 #[derive(Debug, Clone)]
 pub struct Grid {
@@ -172,6 +190,81 @@ impl Grid {
             }
         }
         Ok(w)
+    }
+
+    /// The prior with the tag's detection history (section 1.2): a
+    /// Gaussian kernel of `params.sigma_m` at each past sighting, weighted
+    /// `exp(−age/τ)`, mixed with the class prior `base` by the history's
+    /// total weight `W` as `W/(1+W)`, and the [`UNIFORM_FLOOR`] kept under
+    /// every surface cell. Sightings off every surface add nothing.
+    pub fn prior_with_history(
+        &self,
+        base: &[f64],
+        history: &[([f64; 3], f64)],
+        params: HistoryKernelParams,
+    ) -> Vec<f64> {
+        let surfaces = self
+            .place
+            .iter()
+            .filter(|p| **p != Place::None)
+            .count()
+            .max(1) as f64;
+        let mut kernels = vec![0.0f64; self.len()];
+        let mut weight_total = 0.0;
+        let reach = (3.0 * params.sigma_m / self.res_m).ceil() as isize;
+        for (pos, age_s) in history {
+            let w = (-age_s.max(0.0) / params.tau_s).exp();
+            if w.is_nan() || w <= 0.0 {
+                continue;
+            }
+            let (cx, cy) = self.column_of(pos[0], pos[1]);
+            let mut mass = Vec::new();
+            for l in 0..self.layers {
+                for dy in -reach..=reach {
+                    for dx in -reach..=reach {
+                        let (x, y) = (cx as isize + dx, cy as isize + dy);
+                        if x < 0 || y < 0 || x >= self.nx as isize || y >= self.ny as isize {
+                            continue;
+                        }
+                        let i = self.index(l, x as usize, y as usize);
+                        if !self.is_surface(i) {
+                            continue;
+                        }
+                        let p = self.point(i);
+                        let d2 = (p[0] - pos[0]).powi(2)
+                            + (p[1] - pos[1]).powi(2)
+                            + (p[2] - pos[2]).powi(2);
+                        mass.push((i, (-d2 / (2.0 * params.sigma_m.powi(2))).exp()));
+                    }
+                }
+            }
+            let sum: f64 = mass.iter().map(|(_, m)| m).sum();
+            if sum <= 0.0 {
+                continue;
+            }
+            for (i, m) in mass {
+                kernels[i] += w * m / sum;
+            }
+            weight_total += w;
+        }
+        let base_total: f64 = base.iter().sum::<f64>().max(f64::MIN_POSITIVE);
+        let h = weight_total / (1.0 + weight_total);
+        self.place
+            .iter()
+            .enumerate()
+            .map(|(i, pl)| {
+                if *pl == Place::None {
+                    return 0.0;
+                }
+                let k = if weight_total > 0.0 {
+                    kernels[i] / weight_total
+                } else {
+                    0.0
+                };
+                let mixed = (1.0 - h) * base[i] / base_total + h * k;
+                (1.0 - UNIFORM_FLOOR) * mixed + UNIFORM_FLOOR / surfaces
+            })
+            .collect()
     }
 
     /// Samples a surface cell from `pdf` with a uniform number `u` in [0, 1).

@@ -489,6 +489,40 @@ impl HomeMap {
         })
     }
 
+    /// Where `p_m` is, in words: the piece of furniture whose top or shelf
+    /// level it lies on, the floor under one, or the floor.
+    pub fn describe(&self, p_m: [f64; 3]) -> String {
+        let near = |a: f64, b: f64| (a - b).abs() <= 0.12;
+        let m = crate::localize::EDGE_MARGIN_M;
+        let over = |f: &&Furniture| {
+            p_m[0] >= f.x_m - m
+                && p_m[0] < f.x_m + f.w_m + m
+                && p_m[1] >= f.y_m - m
+                && p_m[1] < f.y_m + f.d_m + m
+        };
+        for f in self.furniture.iter().filter(over) {
+            if near(p_m[2], f.height_m) {
+                return format!("on top of the {} {}", f.kind.as_str(), f.name);
+            }
+            if let Some(l) = f.levels_m.iter().position(|h| near(p_m[2], *h)) {
+                return format!(
+                    "on shelf {} of the {} {} ({:.2} m up)",
+                    l + 1,
+                    f.kind.as_str(),
+                    f.name,
+                    f.levels_m[l]
+                );
+            }
+        }
+        if p_m[2] < 0.12 {
+            if let Some(f) = self.furniture.iter().find(|f| f.contains(p_m[0], p_m[1])) {
+                return format!("on the floor under the {} {}", f.kind.as_str(), f.name);
+            }
+            return format!("on the floor at ({:.1}, {:.1}) m", p_m[0], p_m[1]);
+        }
+        format!("at ({:.2}, {:.2}, {:.2}) m", p_m[0], p_m[1], p_m[2])
+    }
+
     /// Whether a vertical line at (x, y) is blocked for a body on the floor
     /// (furniture that is not open below, or an obstacle).
     pub fn blocks_floor(&self, x: f64, y: f64) -> bool {

@@ -269,13 +269,13 @@ impl<'g> Search<'g> {
             self.grid,
             belief,
             agent.light(),
-            &Model(agent),
+            &AgentModel(agent),
             self.strategy,
         ) else {
             self.ended = Some((Outcome::Exhausted, None));
             return None;
         };
-        let obs = field(self.grid, agent.light(), &Model(agent), choice.cell);
+        let obs = field(self.grid, agent.light(), &AgentModel(agent), choice.cell);
         let before = belief.residual();
         let start = self.t;
         self.t += agent.visit(choice.cell);
@@ -363,10 +363,10 @@ pub fn run(
     Search::new(grid, prior, agent, strategy, limit_s, stop_below).run_to_end(agent, &mut sensor)
 }
 
-/// Lets a `&mut dyn SearchAgent` serve as the planner's action model.
-struct Model<'a>(&'a dyn SearchAgent);
+/// Lets a `&dyn SearchAgent` serve as the planner's action model.
+pub struct AgentModel<'a>(pub &'a dyn SearchAgent);
 
-impl crate::planner::ActionModel for Model<'_> {
+impl crate::planner::ActionModel for AgentModel<'_> {
     fn can_visit(&self, i: usize) -> bool {
         self.0.can_visit(i)
     }

@@ -260,3 +260,32 @@ fn trials_find_the_target_and_s2_travels_less() {
     }
     assert!(found >= 4, "found {found} of 6");
 }
+
+#[test]
+fn history_kernels_raise_the_prior_near_past_sightings_and_fade_with_age() {
+    use homeseek_search::grid::{HistoryKernelParams, UNIFORM_FLOOR};
+    let lpr = map("lpr-1.toml");
+    let g = Grid::new(&lpr, 0.1).unwrap();
+    let base = g.prior(&lpr, "book").unwrap();
+    let at = (0..g.len())
+        .find(|i| g.is_surface(*i) && g.point(*i)[2] == 0.0 && base[*i] < 1e-4)
+        .unwrap();
+    let p = g.point(at);
+    let fresh = g.prior_with_history(&base, &[(p, 0.0)], HistoryKernelParams::default());
+    let old = g.prior_with_history(
+        &base,
+        &[(p, 30.0 * 86_400.0)],
+        HistoryKernelParams::default(),
+    );
+    let none = g.prior_with_history(&base, &[], HistoryKernelParams::default());
+    for pdf in [&fresh, &old, &none] {
+        assert!((pdf.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+    }
+    assert!(fresh[at] > 50.0 * base[at], "{} vs {}", fresh[at], base[at]);
+    assert!(old[at] < fresh[at] / 10.0);
+    // No surface falls below the uniform floor.
+    let surfaces = (0..g.len()).filter(|i| g.is_surface(*i)).count() as f64;
+    assert!((0..g.len())
+        .filter(|i| g.is_surface(*i))
+        .all(|i| fresh[i] >= UNIFORM_FLOOR / surfaces - 1e-15));
+}

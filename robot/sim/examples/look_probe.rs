@@ -53,7 +53,7 @@ fn main() {
     });
     let aim = agent.aim(look_at.unwrap_or(p));
     println!("cell {cell} point {p:?} aim {aim:?}");
-    let mut cam = SimCamera::new(&home, 320, 240, 1);
+    let mut cam = SimCamera::new(std::sync::Arc::new(home), 320, 240, 1);
     let f = cam.grab(&aim);
     let det = Detector::new(
         ColourModel::from_colour([200, 30, 40], HueMask::default()).unwrap(),

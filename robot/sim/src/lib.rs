@@ -12,6 +12,8 @@
 
 #![warn(missing_docs)]
 
+use std::sync::Arc;
+
 use homeseek_search::agent::{Aim, SearchAgent};
 use homeseek_search::grid::{Grid, Place};
 use homeseek_search::localize::{along_ray, ray_to_surface};
@@ -162,8 +164,8 @@ pub trait Camera {
 }
 
 /// A simulated camera: renders the home's scene.
-pub struct SimCamera<'h> {
-    home: &'h SimHome,
+pub struct SimCamera {
+    home: Arc<SimHome>,
     rng: Rng,
     /// Frame width, px.
     pub width: u32,
@@ -171,9 +173,9 @@ pub struct SimCamera<'h> {
     pub height: u32,
 }
 
-impl<'h> SimCamera<'h> {
+impl SimCamera {
     /// A camera of `width` × `height` px in `home`, with seeded noise.
-    pub fn new(home: &'h SimHome, width: u32, height: u32, seed: u64) -> Self {
+    pub fn new(home: Arc<SimHome>, width: u32, height: u32, seed: u64) -> Self {
         Self {
             home,
             rng: Rng::new(seed),
@@ -183,7 +185,7 @@ impl<'h> SimCamera<'h> {
     }
 }
 
-impl Camera for SimCamera<'_> {
+impl Camera for SimCamera {
     fn grab(&mut self, aim: &Aim) -> Frame {
         let view = self.view(aim);
         self.home.scene.render(&view, &mut self.rng)
@@ -231,15 +233,15 @@ pub struct SimRead {
 }
 
 /// A simulated RFID reader: answers each round from where the tags are.
-pub struct SimRfid<'h> {
-    home: &'h SimHome,
+pub struct SimRfid {
+    home: Arc<SimHome>,
     field: RfidField,
     rng: Rng,
 }
 
-impl<'h> SimRfid<'h> {
+impl SimRfid {
     /// A reader in `home` with the given field and seed.
-    pub fn new(home: &'h SimHome, field: RfidField, seed: u64) -> Self {
+    pub fn new(home: Arc<SimHome>, field: RfidField, seed: u64) -> Self {
         Self {
             home,
             field,
@@ -285,7 +287,7 @@ fn norm(a: [f64; 3]) -> f64 {
 }
 
 /// One RFID inventory round with the antenna at a point, pointing at another.
-pub type RfidRound = Box<dyn FnMut([f64; 3], [f64; 3]) -> Vec<SimRead> + 'static>;
+pub type RfidRound = Box<dyn FnMut([f64; 3], [f64; 3]) -> Vec<SimRead> + Send + 'static>;
 
 /// Heights closer than this are taken in by one frame of a tilting head, metres.
 const TILT_BAND_M: f64 = 0.3;
@@ -387,7 +389,7 @@ impl<C: Camera> CameraObserver<C> {
     /// `epc` counts as a detection that the camera must then confirm.
     pub fn with_rfid(
         mut self,
-        read: impl FnMut([f64; 3], [f64; 3]) -> Vec<SimRead> + 'static,
+        read: impl FnMut([f64; 3], [f64; 3]) -> Vec<SimRead> + Send + 'static,
         epc: String,
     ) -> Self {
         self.rfid = Some((Box::new(read), epc));
@@ -519,16 +521,16 @@ mod tests {
 
     #[test]
     fn a_robot_finds_the_book_by_colour_and_localises_it() {
-        let mut h = home("lpr-1.toml");
-        let grid = Grid::new(&h.map, 0.1).unwrap();
+        let h0 = home("lpr-1.toml");
+        let grid = Grid::new(&h0.map, 0.1).unwrap();
         let AgentSpec::Robot(spec) = AgentSpec::load(&deploy("agents/robot-ubot5.toml")).unwrap()
         else {
             panic!()
         };
-        let lights = vec![true; h.map.lights.len()];
+        let lights = vec![true; h0.map.lights.len()];
         let mut found = 0;
         for seed in 0..4u64 {
-            h.clear();
+            let mut h = home("lpr-1.toml");
             let mut rng = Rng::new(seed);
             let mut robot =
                 RobotAgent::new(spec.clone(), &h.map, &grid, &lights, 6.0, 3.0).unwrap();
@@ -543,7 +545,7 @@ mod tests {
             let look = h.catalogue.get("book").unwrap().clone();
             let map = h.map.clone();
             let prior = grid.prior(&map, "book").unwrap();
-            let camera = SimCamera::new(&h, 160, 120, seed);
+            let camera = SimCamera::new(Arc::new(h), 160, 120, seed);
             let mut obs = CameraObserver::new(camera, &look, map, Ranging::Depth)
                 .unwrap()
                 .with_grid(grid.clone());
@@ -577,8 +579,9 @@ mod tests {
         let mut ptz = PtzAgent::new(spec, &h.map.camera_mounts[0], &h.map, &grid, &lights);
         let prior = grid.prior(&h.map, "book").unwrap();
         let look = h.catalogue.get("book").unwrap().clone();
-        let camera = SimCamera::new(&h, 160, 120, 5);
-        let mut obs = CameraObserver::new(camera, &look, h.map.clone(), Ranging::Surface).unwrap();
+        let map = h.map.clone();
+        let camera = SimCamera::new(Arc::new(h), 160, 120, 5);
+        let mut obs = CameraObserver::new(camera, &look, map, Ranging::Surface).unwrap();
         let r = Search::new(&grid, &prior, &ptz, Strategy::S2_PAPER, 600.0, 0.05)
             .run_to_end(&mut ptz, &mut obs);
         assert_ne!(r.outcome, Outcome::Found);
@@ -605,8 +608,9 @@ mod tests {
         let base = grid.point(cell);
         let truth = h.place_at("book", cell, base, false).unwrap();
         let look = h.catalogue.get("book").unwrap().clone();
-        let camera = SimCamera::new(&h, 320, 240, 1);
-        let mut obs = CameraObserver::new(camera, &look, h.map.clone(), Ranging::Surface).unwrap();
+        let map = h.map.clone();
+        let camera = SimCamera::new(Arc::new(h), 320, 240, 1);
+        let mut obs = CameraObserver::new(camera, &look, map, Ranging::Surface).unwrap();
         let r = Search::new(&grid, &prior, &ptz, Strategy::S2_PAPER, 3000.0, 1e-3)
             .run_to_end(&mut ptz, &mut obs);
         assert_eq!(r.outcome, Outcome::Found, "{:?}", obs.counts);
@@ -627,8 +631,8 @@ mod tests {
             miss_probability: 0.0,
             ..RfidField::default()
         };
-        let mut r = SimRfid::new(&h, field, 1);
         let epc = h.catalogue.get("keys").unwrap().epc.clone();
+        let mut r = SimRfid::new(Arc::new(h), field, 1);
         assert_eq!(r.round([1.5, 1.0, 0.3], [1.0, 1.0, 0.0])[0].epc, epc);
         // Pointing away, or out of range: nothing.
         assert!(r.round([1.5, 1.0, 0.3], [3.0, 1.0, 0.0]).is_empty());

@@ -1,0 +1,740 @@
+//! Search agents as zenoh nodes (issue 3, section 3): a thin adapter that
+//! wires one agent of `homeseek-search` (a PTZ camera or a mobile robot),
+//! an observer from a [`Backend`] (the simulated home, or real cameras) and
+//! the key space.
+//!
+//! An agent node declares its liveliness token `agents/<agent>` (and
+//! `nodes/edge/<agent>`, since it reports sightings like an edge node),
+//! answers `agents/<agent>/caps` with its [`AgentCaps`], and takes
+//! [`SearchRequest`]s on `agents/<agent>/search`: a dry run is answered with
+//! its estimate, a real one starts PLAN, MOVE, OBSERVE, LOCALIZE on a thread
+//! of its own, publishing [`SearchProgress`] on `agents/<agent>/progress`
+//! after every step and at the end. A found object becomes an
+//! [`ObjectEvent`] with `source: search` on `edge/<agent>/event`, its
+//! evidence (the frame with the bounding box, and the crop) served on
+//! `edge/<agent>/image/<id>` and `edge/<agent>/roo/<id>`.
+
+#![warn(missing_docs)]
+
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use homeseek_keyexprs::agents::{
+    AgentCaps, AgentKind, SearchAccepted, SearchProgress, SearchRequest, SearchState, StrategyName,
+};
+use homeseek_keyexprs::keys::{
+    edge_role, AgentAliveKey, AgentCapsKey, AgentSearchKey, EdgeEventKey, EdgeFeedbackKey,
+    ImageKey, NodeAliveKey, RooKey,
+};
+use homeseek_keyexprs::{
+    Clock, DecodeCtx, EdgeFeedback, ErrorReply, EventKind, Id, Message, ObjectEvent, Roo, Sighting,
+    Source, TagScore,
+};
+use homeseek_search::agent::{AgentSpec, PtzAgent, RobotAgent, SearchAgent};
+use homeseek_search::belief::Belief;
+use homeseek_search::grid::{Grid, HistoryKernelParams};
+use homeseek_search::map::{HomeMap, MapError};
+use homeseek_search::planner::{Planner, Strategy};
+use homeseek_search::trial::{AgentModel, Observer, Outcome, Search};
+use homeseek_sim::{
+    Camera, CameraObserver, Evidence, Ranging, RfidField, SimCamera, SimHome, SimRfid,
+};
+use homeseek_vision::{jpeg_crop, jpeg_with_box, BoxPx, Image};
+use homeseek_zenoh::{hlc_now_ns, publish_wait, reply, reply_error, Received};
+use thiserror::Error;
+use tracing::{info, warn};
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::Subscriber;
+use zenoh::query::{Query, Queryable};
+use zenoh::{Session, Wait};
+
+/// Evidence images kept for `image` and `roo` queries (the oldest go first).
+pub const EVIDENCE_RING: usize = 32;
+/// JPEG quality of evidence.
+const JPEG_QUALITY: u8 = 85;
+
+/// Why an agent node could not start.
+#[derive(Debug, Error)]
+pub enum AgentNodeError {
+    /// The map or the agent file does not fit.
+    #[error(transparent)]
+    Map(#[from] MapError),
+    /// The agent could not be placed.
+    #[error("agent {agent}: {reason}")]
+    Setup {
+        /// The agent.
+        agent: String,
+        /// Why.
+        reason: String,
+    },
+    /// zenoh refused a declaration.
+    #[error(transparent)]
+    Zenoh(#[from] homeseek_zenoh::Error),
+}
+
+/// Where the agent is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pose {
+    /// A PTZ head on the map's camera mount with this index.
+    Mount(usize),
+    /// A robot at (x, y), metres.
+    At(f64, f64),
+}
+
+/// How to run one agent node.
+#[derive(Debug, Clone)]
+pub struct AgentConfig {
+    /// The home.
+    pub home: Id,
+    /// The agent's id.
+    pub agent: Id,
+    /// Its parameters (`deploy/agents/*.toml`).
+    pub spec: AgentSpec,
+    /// The map it searches.
+    pub map: HomeMap,
+    /// Probability grid cell size, metres.
+    pub res_m: f64,
+    /// Where it starts.
+    pub pose: Pose,
+    /// Simulated seconds per wall-clock second (0: as fast as it computes).
+    pub speedup: f64,
+    /// The search ends as exhausted once the residual falls to this.
+    pub stop_below: f64,
+    /// How past sightings shape the prior.
+    pub history: HistoryKernelParams,
+}
+
+/// A confirmed detection as the node reports it.
+pub trait EvidenceObserver: Observer + Send {
+    /// The last confirmed detection.
+    fn evidence(&self) -> Option<&Evidence>;
+}
+
+impl<C: Camera + Send> EvidenceObserver for CameraObserver<C> {
+    fn evidence(&self) -> Option<&Evidence> {
+        self.evidence.as_ref()
+    }
+}
+
+/// Where an agent's observations come from: the simulated home, or real
+/// cameras and readers. The seam between the node and its sensors.
+pub trait Backend: Send + Sync + 'static {
+    /// An observer for a target of `class`, for an agent of `kind`.
+    fn observer(
+        &self,
+        class: &str,
+        kind: AgentKind,
+        grid: &Grid,
+        seed: u64,
+    ) -> Result<Box<dyn EvidenceObserver>, String>;
+}
+
+/// The simulated home as a backend: rendered frames, simulated RFID.
+pub struct SimBackend {
+    /// The home.
+    pub home: Arc<SimHome>,
+    /// Frame size, px.
+    pub frame_px: (u32, u32),
+    /// The robot's RFID reader, if it has one.
+    pub rfid: Option<RfidField>,
+}
+
+impl Backend for SimBackend {
+    fn observer(
+        &self,
+        class: &str,
+        kind: AgentKind,
+        grid: &Grid,
+        seed: u64,
+    ) -> Result<Box<dyn EvidenceObserver>, String> {
+        let look = self
+            .home
+            .catalogue
+            .get(class)
+            .map_err(|e| e.to_string())?
+            .clone();
+        let camera = SimCamera::new(self.home.clone(), self.frame_px.0, self.frame_px.1, seed);
+        let ranging = match kind {
+            AgentKind::Robot => Ranging::Depth,
+            _ => Ranging::Surface,
+        };
+        let mut obs = CameraObserver::new(camera, &look, self.home.map.clone(), ranging)
+            .map_err(|e| e.to_string())?
+            .with_grid(grid.clone());
+        if let (AgentKind::Robot, Some(field)) = (kind, self.rfid) {
+            let mut reader = SimRfid::new(self.home.clone(), field, seed ^ 0x5EED);
+            obs = obs.with_rfid(move |at, toward| reader.round(at, toward), look.epc.clone());
+        }
+        Ok(Box::new(obs))
+    }
+}
+
+struct Stored {
+    local_id: u64,
+    image_jpeg: Vec<u8>,
+    crop_jpeg: Vec<u8>,
+}
+
+struct Shared {
+    cfg: AgentConfig,
+    kind: AgentKind,
+    grid: Grid,
+    agent: Mutex<Box<dyn SearchAgent + Send>>,
+    backend: Arc<dyn Backend>,
+    busy: AtomicBool,
+    stop: AtomicBool,
+    evidence: Mutex<VecDeque<Stored>>,
+    session: Session,
+    clock: Arc<dyn Clock>,
+    seeds: AtomicU64,
+}
+
+/// A running agent node; dropping it stops its search and undeclares it.
+pub struct AgentNode {
+    shared: Arc<Shared>,
+    _alive: LivelinessToken,
+    _edge_alive: LivelinessToken,
+    _queryables: Vec<Queryable<()>>,
+    _feedback: Subscriber<()>,
+}
+
+impl Drop for AgentNode {
+    fn drop(&mut self) {
+        self.shared.stop.store(true, Ordering::SeqCst);
+    }
+}
+
+impl AgentNode {
+    /// Whether a search is running.
+    pub fn busy(&self) -> bool {
+        self.shared.busy.load(Ordering::SeqCst)
+    }
+}
+
+fn make_agent(
+    cfg: &AgentConfig,
+    grid: &Grid,
+) -> Result<Box<dyn SearchAgent + Send>, AgentNodeError> {
+    let lights = vec![true; cfg.map.lights.len()];
+    let setup = |reason: String| AgentNodeError::Setup {
+        agent: cfg.agent.to_string(),
+        reason,
+    };
+    Ok(match (&cfg.spec, cfg.pose) {
+        (AgentSpec::Ptz(s), Pose::Mount(m)) => {
+            let mount = cfg.map.camera_mounts.get(m).ok_or_else(|| {
+                setup(format!(
+                    "map {} has {} camera mounts; there is no mount {m}",
+                    cfg.map.name,
+                    cfg.map.camera_mounts.len()
+                ))
+            })?;
+            Box::new(PtzAgent::new(s.clone(), mount, &cfg.map, grid, &lights))
+        }
+        (AgentSpec::Robot(s), Pose::At(x, y)) => Box::new(
+            RobotAgent::new(s.clone(), &cfg.map, grid, &lights, x, y)
+                .map_err(|e| setup(e.to_string()))?,
+        ),
+        (AgentSpec::Ptz(_), Pose::At(..)) => {
+            return Err(setup(
+                "a PTZ camera stands on a camera mount, not at a point".into(),
+            ))
+        }
+        (AgentSpec::Robot(_), Pose::Mount(_)) => {
+            return Err(setup(
+                "a robot starts at a point, not on a camera mount".into(),
+            ))
+        }
+    })
+}
+
+fn err(code: &str, param: Option<&str>, reason: impl Into<String>) -> ErrorReply {
+    ErrorReply {
+        error: code.into(),
+        param: param.map(Into::into),
+        reason: reason.into(),
+    }
+}
+
+/// Starts an agent node on `session`.
+pub async fn start(
+    session: &Session,
+    cfg: AgentConfig,
+    backend: Arc<dyn Backend>,
+    clock: Arc<dyn Clock>,
+) -> Result<AgentNode, AgentNodeError> {
+    let grid = Grid::new(&cfg.map, cfg.res_m)?;
+    let agent = make_agent(&cfg, &grid)?;
+    let kind = match cfg.spec {
+        AgentSpec::Ptz(_) => AgentKind::Ptz,
+        AgentSpec::Robot(_) => AgentKind::Robot,
+    };
+    let (home, id) = (cfg.home.clone(), cfg.agent.clone());
+    let shared = Arc::new(Shared {
+        kind,
+        grid,
+        agent: Mutex::new(agent),
+        backend,
+        busy: AtomicBool::new(false),
+        stop: AtomicBool::new(false),
+        evidence: Mutex::new(VecDeque::new()),
+        session: session.clone(),
+        clock: clock.clone(),
+        seeds: AtomicU64::new(1),
+        cfg,
+    });
+    let mut queryables = Vec::new();
+    let s = shared.clone();
+    queryables.push(
+        session
+            .declare_queryable(AgentCapsKey::new(home.clone(), id.clone()).to_string())
+            .callback(move |q| {
+                let caps = s.caps();
+                if let Err(e) = reply(&q, q.key_expr().as_str(), &caps) {
+                    warn!("caps reply: {e}");
+                }
+            })
+            .await
+            .map_err(homeseek_zenoh::zerr)?,
+    );
+    let s = shared.clone();
+    queryables.push(
+        session
+            .declare_queryable(AgentSearchKey::new(home.clone(), id.clone()).to_string())
+            .callback(move |q| Shared::on_search(&s, q))
+            .await
+            .map_err(homeseek_zenoh::zerr)?,
+    );
+    for pattern in [
+        format!("homeseek/{home}/edge/{id}/image/*"),
+        format!("homeseek/{home}/edge/{id}/roo/*"),
+    ] {
+        let s = shared.clone();
+        queryables.push(
+            session
+                .declare_queryable(pattern)
+                .callback(move |q| s.on_evidence(&q))
+                .await
+                .map_err(homeseek_zenoh::zerr)?,
+        );
+    }
+    let fb_agent = id.clone();
+    let feedback = homeseek_zenoh::subscribe::<EdgeFeedback, _>(
+        session,
+        &EdgeFeedbackKey::new(home.clone(), id.clone()).to_string(),
+        clock,
+        move |r| match r {
+            Received::Msg { msg, .. } => info!(
+                agent = %fb_agent,
+                "feedback on its sightings {:?}: {:?}",
+                msg.local_ids,
+                msg.verdict
+            ),
+            Received::Bad { key, error } => warn!("bad feedback on {key}: {error}"),
+        },
+    )
+    .await?;
+    let edge_alive = homeseek_zenoh::declare_alive(
+        session,
+        &NodeAliveKey::new(home.clone(), edge_role(), id.clone()).to_string(),
+    )
+    .await?;
+    let alive =
+        homeseek_zenoh::declare_alive(session, &AgentAliveKey::new(home, id).to_string()).await?;
+    info!(agent = %shared.cfg.agent, kind = kind.as_str(), "agent up");
+    Ok(AgentNode {
+        shared,
+        _alive: alive,
+        _edge_alive: edge_alive,
+        _queryables: queryables,
+        _feedback: feedback,
+    })
+}
+
+impl Shared {
+    fn caps(&self) -> AgentCaps {
+        let agent = self.agent.lock().unwrap_or_else(|p| p.into_inner());
+        let (speed_m_s, hfov_deg, sensors) = match &self.cfg.spec {
+            AgentSpec::Ptz(s) => (0.0, s.hfov_wide_deg, vec!["camera".to_string()]),
+            AgentSpec::Robot(s) => (
+                s.speed_m_s,
+                s.hfov_deg,
+                vec!["camera".into(), "depth".into(), "rfid".into()],
+            ),
+        };
+        AgentCaps {
+            agent: self.cfg.agent.clone(),
+            kind: self.kind,
+            sensors,
+            map: self.cfg.map.name.clone(),
+            res_m: self.grid.res_m,
+            nx: self.grid.nx as u64,
+            ny: self.grid.ny as u64,
+            layers: self.grid.layers as u64,
+            visible: AgentCaps::pack(agent.visibility()),
+            speed_m_s,
+            hfov_deg,
+            busy: self.busy.load(Ordering::SeqCst),
+        }
+    }
+
+    fn observe_and_speed(&self) -> (f64, f64) {
+        match &self.cfg.spec {
+            AgentSpec::Ptz(s) => (s.observe_time_s, 0.0),
+            AgentSpec::Robot(s) => (s.observe_time_s, s.speed_m_s),
+        }
+    }
+
+    /// The prior, the visible mass, and the first step's expected
+    /// detection per second: the agent's offer.
+    fn estimate(
+        &self,
+        agent: &dyn SearchAgent,
+        req: &SearchRequest,
+    ) -> Result<(Vec<f64>, f64, f64), ErrorReply> {
+        let base = self
+            .grid
+            .prior(&self.cfg.map, req.class.as_str())
+            .map_err(|e| err("unknown_class", Some("class"), e.to_string()))?;
+        let history: Vec<([f64; 3], f64)> = req
+            .history
+            .iter()
+            .map(|h| (h.position_m, h.age_s))
+            .collect();
+        let prior = self
+            .grid
+            .prior_with_history(&base, &history, self.cfg.history);
+        let visible_mass: f64 = prior
+            .iter()
+            .zip(agent.visibility())
+            .filter(|(_, v)| **v)
+            .map(|(p, _)| p)
+            .sum();
+        let Some(belief) = Belief::new(&prior, agent.visibility()) else {
+            return Ok((prior, 0.0, 0.0));
+        };
+        let strategy = match req.strategy {
+            StrategyName::S1 => Strategy::S1,
+            StrategyName::S2 => Strategy::S2_PAPER,
+        };
+        let choice = Planner::default().plan(
+            &self.grid,
+            &belief,
+            agent.light(),
+            &AgentModel(agent),
+            strategy,
+        );
+        let (observe_s, speed) = self.observe_and_speed();
+        let utility = choice.map_or(0.0, |c| {
+            let travel_s = if speed > 0.0 { c.cost / speed } else { c.cost };
+            c.u_info * visible_mass / (travel_s + observe_s).max(1e-3)
+        });
+        Ok((prior, visible_mass, utility))
+    }
+
+    fn on_search(this: &Arc<Self>, q: Query) {
+        let bytes = q
+            .payload()
+            .map(|p| p.to_bytes().into_owned())
+            .unwrap_or_default();
+        let req = match SearchRequest::decode(&bytes, &DecodeCtx::at(this.clock.now_ns())) {
+            Ok(d) => d.msg,
+            Err(e) => {
+                let _ = reply_error(&q, &err("bad_payload", None, format!("SearchRequest: {e}")));
+                return;
+            }
+        };
+        if this.busy.load(Ordering::SeqCst) {
+            let _ = reply_error(
+                &q,
+                &err(
+                    "busy",
+                    None,
+                    format!("{} is already searching", this.cfg.agent),
+                ),
+            );
+            return;
+        }
+        let agent = this.agent.lock().unwrap_or_else(|p| p.into_inner());
+        let (prior, visible_mass, utility) = match this.estimate(agent.as_ref(), &req) {
+            Ok(e) => e,
+            Err(e) => {
+                let _ = reply_error(&q, &e);
+                return;
+            }
+        };
+        drop(agent);
+        let offer = SearchAccepted {
+            search_id: req.search_id,
+            agent: this.cfg.agent.clone(),
+            started: !req.dry_run && visible_mass > 0.0,
+            visible_mass: visible_mass.clamp(0.0, 1.0),
+            expected_time_s: if utility > 0.0 {
+                visible_mass / utility
+            } else {
+                0.0
+            },
+            utility_per_s: utility,
+        };
+        if !req.dry_run && this.busy.swap(true, Ordering::SeqCst) {
+            let _ = reply_error(&q, &err("busy", None, "another search started first"));
+            return;
+        }
+        if let Err(e) = reply(&q, q.key_expr().as_str(), &offer) {
+            warn!("search reply: {e}");
+        }
+        drop(q);
+        if req.dry_run {
+            return;
+        }
+        let s = this.clone();
+        let spawned = std::thread::Builder::new()
+            .name(format!("search-{}", this.cfg.agent))
+            .spawn(move || {
+                s.run_search(&req, &prior, visible_mass);
+                s.busy.store(false, Ordering::SeqCst);
+            });
+        if let Err(e) = spawned {
+            this.busy.store(false, Ordering::SeqCst);
+            warn!("could not start the search thread: {e}");
+        }
+    }
+
+    /// `visible_mass` turns the agent's local residual (over what it sees)
+    /// into the probability the target is anywhere unfound.
+    fn progress(
+        &self,
+        req: &SearchRequest,
+        state: SearchState,
+        search: Option<&Search<'_>>,
+        looks: u64,
+        visible_mass: f64,
+    ) -> SearchProgress {
+        SearchProgress {
+            search_id: req.search_id,
+            agent: self.cfg.agent.clone(),
+            tag: req.tag.clone(),
+            stamp_ns: hlc_now_ns(&self.session),
+            state,
+            elapsed_s: search.map_or(0.0, |s| s.elapsed_s()),
+            residual: search
+                .map_or(1.0, |s| s.residual() * visible_mass + (1.0 - visible_mass))
+                .clamp(0.0, 1.0),
+            looks,
+            position_m: None,
+            sighting: None,
+            detail: String::new(),
+        }
+    }
+
+    fn publish(&self, p: &SearchProgress) {
+        let key = homeseek_keyexprs::keys::AgentProgressKey::new(
+            self.cfg.home.clone(),
+            self.cfg.agent.clone(),
+        )
+        .to_string();
+        if let Err(e) = publish_wait(&self.session, &key, p) {
+            warn!("progress: {e}");
+        }
+    }
+
+    fn run_search(&self, req: &SearchRequest, prior: &[f64], visible_mass: f64) {
+        let seed = self.seeds.fetch_add(1, Ordering::SeqCst) ^ req.search_id.rotate_left(17);
+        let mut agent = self.agent.lock().unwrap_or_else(|p| p.into_inner());
+        let mut observer =
+            match self
+                .backend
+                .observer(req.class.as_str(), self.kind, &self.grid, seed)
+            {
+                Ok(o) => o,
+                Err(reason) => {
+                    let mut p = self.progress(req, SearchState::Failed, None, 0, 1.0);
+                    p.detail = format!("no observer for class {}: {reason}", req.class);
+                    self.publish(&p);
+                    return;
+                }
+            };
+        let strategy = match req.strategy {
+            StrategyName::S1 => Strategy::S1,
+            StrategyName::S2 => Strategy::S2_PAPER,
+        };
+        let mut search = Search::new(
+            &self.grid,
+            prior,
+            agent.as_ref(),
+            strategy,
+            req.limit_s,
+            self.cfg.stop_below,
+        );
+        let mut looks = 0u64;
+        info!(agent = %self.cfg.agent, tag = %req.tag, "search {} started", req.search_id);
+        while !self.stop.load(Ordering::SeqCst) {
+            let Some(step) = search.step(agent.as_mut(), observer.as_mut()) else {
+                break;
+            };
+            looks += 1;
+            if self.cfg.speedup > 0.0 {
+                std::thread::sleep(Duration::from_secs_f64(
+                    (step.duration_s / self.cfg.speedup).min(60.0),
+                ));
+            }
+            if search.outcome().is_none() {
+                let mut p = self.progress(
+                    req,
+                    SearchState::Running,
+                    Some(&search),
+                    looks,
+                    visible_mass,
+                );
+                p.detail = format!("looked at {}", self.cfg.map.describe(step.point_m));
+                self.publish(&p);
+            }
+        }
+        let outcome = search.outcome();
+        let mut p = self.progress(
+            req,
+            match outcome {
+                Some(Outcome::Found) => SearchState::Found,
+                Some(Outcome::Exhausted) => SearchState::Exhausted,
+                Some(Outcome::TimedOut) => SearchState::TimedOut,
+                Some(Outcome::NothingVisible) => SearchState::NothingVisible,
+                None => SearchState::Failed,
+            },
+            Some(&search),
+            looks,
+            visible_mass,
+        );
+        let result = search.finish();
+        match result.outcome {
+            Outcome::Found => {
+                let position = result.found_at_m;
+                p.position_m = position;
+                p.detail = position.map_or_else(String::new, |x| self.cfg.map.describe(x));
+                if let Some(ev) = observer.evidence() {
+                    p.sighting = self.report(req, ev);
+                }
+            }
+            Outcome::Exhausted => {
+                p.detail = format!(
+                    "looked everywhere it can see ({:.0} % of where it could be); {:.0} % of the probability is left",
+                    visible_mass * 100.0,
+                    p.residual * 100.0
+                )
+            }
+            Outcome::NothingVisible => p.detail = "sees none of the places the object could be".into(),
+            Outcome::TimedOut => p.detail = format!("gave up after {:.0} s", req.limit_s),
+        }
+        if self.stop.load(Ordering::SeqCst) && outcome.is_none() {
+            p.detail = "the agent shut down".into();
+        }
+        info!(agent = %self.cfg.agent, tag = %req.tag, state = p.state.as_str(), "search {} ended: {}", req.search_id, p.detail);
+        self.publish(&p);
+    }
+
+    /// Reports a found object to the store and keeps its evidence.
+    fn report(&self, req: &SearchRequest, ev: &Evidence) -> Option<Sighting> {
+        let stamp_ns = hlc_now_ns(&self.session);
+        let local_id = stamp_ns;
+        let image = Image {
+            width: ev.frame.width,
+            height: ev.frame.height,
+            rgb: &ev.frame.rgb,
+        };
+        let b = ev.detection.bbox;
+        let (image_jpeg, crop_jpeg) = match (
+            jpeg_with_box(image, Some(b), JPEG_QUALITY),
+            jpeg_crop(image, BoxPx { ..b }, JPEG_QUALITY),
+        ) {
+            (Ok(i), Ok(c)) => (i, c),
+            (Err(e), _) | (_, Err(e)) => {
+                warn!("evidence JPEG: {e}");
+                return None;
+            }
+        };
+        {
+            let mut ring = self.evidence.lock().unwrap_or_else(|p| p.into_inner());
+            ring.push_back(Stored {
+                local_id,
+                image_jpeg,
+                crop_jpeg,
+            });
+            while ring.len() > EVIDENCE_RING {
+                ring.pop_front();
+            }
+        }
+        let event = ObjectEvent {
+            node: self.cfg.agent.clone(),
+            local_id,
+            kind: EventKind::Placed,
+            stamp_ns,
+            tags: vec![TagScore {
+                tag: req.tag.clone(),
+                score: ev.detection.score,
+            }],
+            roo: Roo {
+                x: b.x,
+                y: b.y,
+                w: b.w.max(1),
+                h: b.h.max(1),
+            },
+            position_m: Some(ev.position_m),
+            source: Source::Search,
+            placed_local_id: None,
+        };
+        let key = EdgeEventKey::new(self.cfg.home.clone(), self.cfg.agent.clone()).to_string();
+        match publish_wait(&self.session, &key, &event) {
+            Ok(()) => Some(Sighting {
+                node: self.cfg.agent.clone(),
+                local_id,
+            }),
+            Err(e) => {
+                warn!("reporting the sighting: {e}");
+                None
+            }
+        }
+    }
+
+    fn on_evidence(&self, q: &Query) {
+        let key = q.key_expr().as_str().to_owned();
+        let (local_id, crop) = if let Ok(k) = ImageKey::parse(&key) {
+            (k.local_id, false)
+        } else if let Ok(k) = RooKey::parse(&key) {
+            (k.local_id, true)
+        } else {
+            let _ = reply_error(
+                q,
+                &err(
+                    "bad_key",
+                    None,
+                    format!("`{key}`: ask for edge/<agent>/image/<local_id> or roo/<local_id>"),
+                ),
+            );
+            return;
+        };
+        let ring = self.evidence.lock().unwrap_or_else(|p| p.into_inner());
+        match ring.iter().find(|s| s.local_id == local_id) {
+            Some(s) => {
+                let bytes = if crop { &s.crop_jpeg } else { &s.image_jpeg };
+                let _ = q
+                    .reply(q.key_expr().clone(), bytes.clone())
+                    .encoding(zenoh::bytes::Encoding::IMAGE_JPEG)
+                    .wait();
+            }
+            None => {
+                let _ = reply_error(
+                    q,
+                    &err(
+                        "unknown_event",
+                        None,
+                        format!(
+                            "{} keeps no evidence {local_id} (it keeps the last {EVIDENCE_RING})",
+                            self.cfg.agent
+                        ),
+                    ),
+                );
+            }
+        }
+    }
+}

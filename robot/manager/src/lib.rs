@@ -1,0 +1,623 @@
+//! The tier manager (section 3.3.2 of the dissertation), first step: to
+//! find a tag it asks the store (Tier 1); when the store has no location,
+//! or only a stale one, it escalates to active search (Tier 2) with the
+//! live agent of best expected utility per cost, passing it the tag's
+//! detection history for the prior, follows its progress, and tells the
+//! person the result on `homeseek/<home>/notify`.
+//!
+//! Agent selection sits behind one seam, [`AgentSelector`], so that several
+//! agents at once, leases and the human teammate can join later.
+//! [`serve`] offers the same as a request key, `homeseek/<home>/search/<tag>`.
+
+#![warn(missing_docs)]
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use homeseek_keyexprs::agents::{
+    HistoryKernel, Notice, SearchAccepted, SearchProgress, SearchRequest, SearchState,
+    StrategyName, MAX_HISTORY,
+};
+use homeseek_keyexprs::keys::{
+    AgentAliveKey, AgentProgressKey, AgentSearchKey, AgentsAll, NotifyKey, ObjectHistoryKey,
+    ObjectKey, SearchAll, SearchProgressKey, SearchTagKey,
+};
+use homeseek_keyexprs::{
+    Clock, ErrorReply, EventKind, History, Id, Location, Message, SystemClock, Tag,
+};
+use homeseek_zenoh::{hlc_now_ns, publish, query_one, QueryError, Received};
+use thiserror::Error;
+use tracing::{info, warn};
+use zenoh::query::{Query, Queryable};
+use zenoh::Session;
+
+/// How the manager decides and how long it waits.
+#[derive(Debug, Clone)]
+pub struct TierConfig {
+    /// The home.
+    pub home: Id,
+    /// A store answer older than this is stale and escalates, seconds.
+    pub stale_after_s: f64,
+    /// Longest active search, in the agent's (possibly simulated) seconds.
+    pub limit_s: f64,
+    /// Longest wall-clock wait for an agent's search to end.
+    pub wait: Duration,
+    /// Timeout of each query (store, agents).
+    pub query_timeout: Duration,
+    /// The planner agents use.
+    pub strategy: StrategyName,
+}
+
+impl TierConfig {
+    /// Defaults for `home`: stale after a day, searches up to 30 minutes.
+    pub fn new(home: Id) -> Self {
+        Self {
+            home,
+            stale_after_s: 86_400.0,
+            limit_s: 1_800.0,
+            wait: Duration::from_secs(1_800),
+            query_timeout: Duration::from_secs(5),
+            strategy: StrategyName::S2,
+        }
+    }
+}
+
+/// Why the manager could not answer at all.
+#[derive(Debug, Error)]
+pub enum ManagerError {
+    /// zenoh failed.
+    #[error(transparent)]
+    Zenoh(#[from] homeseek_zenoh::Error),
+}
+
+/// Why the store's answer was not enough.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Escalation {
+    /// No store answered.
+    NoStore,
+    /// The store knows no location (never seen, taken, or every candidate rejected).
+    NoLocation(String),
+    /// The last sighting is older than the threshold.
+    Stale {
+        /// Its age, seconds.
+        age_s: f64,
+    },
+}
+
+impl std::fmt::Display for Escalation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Escalation::NoStore => write!(f, "no store answered"),
+            Escalation::NoLocation(why) => write!(f, "the store has no location ({why})"),
+            Escalation::Stale { age_s } => {
+                write!(f, "the store's last sighting is stale ({:.0} s old)", age_s)
+            }
+        }
+    }
+}
+
+/// What the manager reports while it works.
+#[derive(Debug, Clone)]
+pub enum Progress {
+    /// Tier 1 answered.
+    Store(Location),
+    /// Going to Tier 2, and why.
+    Escalating(Escalation),
+    /// The live agents' offers.
+    Offers(Vec<SearchAccepted>),
+    /// This agent is searching.
+    Started(SearchAccepted),
+    /// A step of its search.
+    Step(SearchProgress),
+}
+
+/// Chooses which agent searches, from their offers.
+pub trait AgentSelector: Send + Sync {
+    /// The index of the chosen offer, or `None` when no offer is worth taking.
+    fn choose(&self, offers: &[SearchAccepted]) -> Option<usize>;
+}
+
+/// The offer of best expected utility per cost (detections per second),
+/// among agents that see any of the prior's mass.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct BestUtilityPerCost;
+
+impl AgentSelector for BestUtilityPerCost {
+    fn choose(&self, offers: &[SearchAccepted]) -> Option<usize> {
+        offers
+            .iter()
+            .enumerate()
+            .filter(|(_, o)| o.visible_mass > 0.0 && o.utility_per_s > 0.0)
+            .max_by(|a, b| {
+                a.1.utility_per_s
+                    .total_cmp(&b.1.utility_per_s)
+                    .then(b.1.agent.as_str().cmp(a.1.agent.as_str()))
+            })
+            .map(|(i, _)| i)
+    }
+}
+
+fn words(p: [f64; 3]) -> String {
+    format!("({:.2}, {:.2}, {:.2}) m", p[0], p[1], p[2])
+}
+
+/// Finds `tag` (of object class `class`, the tag itself by default): Tier 1,
+/// then Tier 2. The answer is also published on `notify`.
+pub async fn find(
+    session: &Session,
+    cfg: &TierConfig,
+    tag: &Tag,
+    class: Option<&Tag>,
+    selector: &dyn AgentSelector,
+    on: &mut (dyn FnMut(Progress) + Send),
+) -> Result<Notice, ManagerError> {
+    let now_ns = hlc_now_ns(session);
+    let home = cfg.home.clone();
+    let object_key = ObjectKey::new(home.clone(), tag.clone()).to_string();
+    let escalation =
+        match query_one::<Location>(session, &object_key, None, cfg.query_timeout).await {
+            Ok(loc) => {
+                let age_s = now_ns.saturating_sub(loc.stamp_ns) as f64 / 1e9;
+                if age_s <= cfg.stale_after_s {
+                    on(Progress::Store(loc.clone()));
+                    let where_ = loc.position_m.map(words);
+                    let notice = Notice {
+                        stamp_ns: now_ns,
+                        tag: tag.clone(),
+                        found: true,
+                        tier: 1,
+                        by: "store".into(),
+                        position_m: loc.position_m,
+                        place: where_.clone(),
+                        sighting: loc.sightings.first().cloned(),
+                        residual: None,
+                        text: format!(
+                            "The {tag} was last seen {} ago{}, by {}.",
+                            human_age(age_s),
+                            where_.map_or(String::new(), |w| format!(" at {w}")),
+                            loc.sightings
+                                .iter()
+                                .map(|s| s.node.to_string())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ),
+                    };
+                    notify(session, cfg, &notice).await;
+                    return Ok(notice);
+                }
+                Escalation::Stale { age_s }
+            }
+            Err(QueryError::Remote(e)) => Escalation::NoLocation(e.reason),
+            Err(QueryError::NoReply(_)) => Escalation::NoStore,
+            Err(e) => {
+                warn!("store answer for {tag}: {e}");
+                Escalation::NoStore
+            }
+        };
+    info!(%tag, "escalating to active search: {escalation}");
+    on(Progress::Escalating(escalation.clone()));
+    let history = history_kernels(session, cfg, tag, now_ns).await;
+    let notice = search(
+        session,
+        cfg,
+        tag,
+        class.unwrap_or(tag),
+        history,
+        selector,
+        on,
+    )
+    .await?;
+    notify(session, cfg, &notice).await;
+    Ok(notice)
+}
+
+fn human_age(s: f64) -> String {
+    if s < 120.0 {
+        format!("{s:.0} s")
+    } else if s < 7_200.0 {
+        format!("{:.0} min", s / 60.0)
+    } else if s < 172_800.0 {
+        format!("{:.1} h", s / 3_600.0)
+    } else {
+        format!("{:.1} days", s / 86_400.0)
+    }
+}
+
+async fn notify(session: &Session, cfg: &TierConfig, notice: &Notice) {
+    if let Err(e) = publish(
+        session,
+        &NotifyKey::new(cfg.home.clone()).to_string(),
+        notice,
+    )
+    .await
+    {
+        warn!("notify: {e}");
+    }
+}
+
+/// The tag's past placements (not those the person marked invalid), as kernels.
+async fn history_kernels(
+    session: &Session,
+    cfg: &TierConfig,
+    tag: &Tag,
+    now_ns: u64,
+) -> Vec<HistoryKernel> {
+    let key = format!(
+        "{}?limit={MAX_HISTORY}",
+        ObjectHistoryKey::new(cfg.home.clone(), tag.clone())
+    );
+    match query_one::<History>(session, &key, None, cfg.query_timeout).await {
+        Ok(h) => h
+            .events
+            .iter()
+            .filter(|l| l.kind == EventKind::Placed && !l.invalid)
+            .filter_map(|l| {
+                l.position_m.map(|p| HistoryKernel {
+                    position_m: p,
+                    age_s: now_ns.saturating_sub(l.stamp_ns) as f64 / 1e9,
+                })
+            })
+            .take(MAX_HISTORY)
+            .collect(),
+        Err(e) => {
+            info!("no history for {tag}: {e}");
+            Vec::new()
+        }
+    }
+}
+
+async fn search(
+    session: &Session,
+    cfg: &TierConfig,
+    tag: &Tag,
+    class: &Tag,
+    history: Vec<HistoryKernel>,
+    selector: &dyn AgentSelector,
+    on: &mut (dyn FnMut(Progress) + Send),
+) -> Result<Notice, ManagerError> {
+    let home = cfg.home.clone();
+    let search_id = hlc_now_ns(session);
+    let request = |dry_run: bool| SearchRequest {
+        search_id,
+        tag: tag.clone(),
+        class: class.clone(),
+        history: history.clone(),
+        strategy: cfg.strategy,
+        limit_s: cfg.limit_s,
+        dry_run,
+        stamp_ns: hlc_now_ns(session),
+    };
+    let not_found = |by: &str, residual: Option<f64>, text: String| Notice {
+        stamp_ns: hlc_now_ns(session),
+        tag: tag.clone(),
+        found: false,
+        tier: 2,
+        by: by.into(),
+        position_m: None,
+        place: None,
+        sighting: None,
+        residual,
+        text,
+    };
+    let agents: Vec<Id> = homeseek_zenoh::alive(
+        session,
+        &AgentsAll::new(home.clone()).to_string(),
+        cfg.query_timeout,
+    )
+    .await?
+    .iter()
+    .filter_map(|k| AgentAliveKey::parse(k).ok().map(|a| a.agent))
+    .collect();
+    if agents.is_empty() {
+        return Ok(not_found(
+            "nobody",
+            None,
+            format!("No search agent is online to look for the {tag}."),
+        ));
+    }
+    // Every agent's offer, asked at once.
+    let dry = request(true).encode();
+    let mut asks = tokio::task::JoinSet::new();
+    for a in &agents {
+        let (s, key, payload, t) = (
+            session.clone(),
+            AgentSearchKey::new(home.clone(), a.clone()).to_string(),
+            dry.clone(),
+            cfg.query_timeout,
+        );
+        asks.spawn(async move {
+            (
+                key.clone(),
+                query_one::<SearchAccepted>(&s, &key, Some(payload), t).await,
+            )
+        });
+    }
+    let mut offers = Vec::new();
+    while let Some(joined) = asks.join_next().await {
+        match joined {
+            Ok((_, Ok(offer))) => offers.push(offer),
+            Ok((key, Err(e))) => info!("{key}: no offer: {e}"),
+            Err(e) => warn!("offer task: {e}"),
+        }
+    }
+    offers.sort_by(|a, b| a.agent.as_str().cmp(b.agent.as_str()));
+    on(Progress::Offers(offers.clone()));
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<SearchProgress>();
+    let clock: Arc<dyn Clock> = Arc::new(SystemClock);
+    let mut remaining = offers.clone();
+    let mut failures: Vec<String> = Vec::new();
+    loop {
+        let Some(i) = selector.choose(&remaining) else {
+            let text = if offers.iter().all(|o| o.visible_mass <= 0.0) {
+                format!("No online agent can see any place where the {tag} could be.")
+            } else if !failures.is_empty() {
+                format!("The {tag} was not found. {}.", failures.join("; "))
+            } else {
+                format!("No agent could take the search for the {tag}.")
+            };
+            return Ok(not_found("nobody", None, text));
+        };
+        let chosen = remaining.remove(i);
+        let agent = chosen.agent.clone();
+        // Subscribe before asking, so that no progress is missed.
+        let tx2 = tx.clone();
+        let sub = homeseek_zenoh::subscribe::<SearchProgress, _>(
+            session,
+            &AgentProgressKey::new(home.clone(), agent.clone()).to_string(),
+            clock.clone(),
+            move |r| match r {
+                Received::Msg { msg, .. } if msg.search_id == search_id => {
+                    let _ = tx2.send(msg);
+                }
+                Received::Msg { .. } => {}
+                Received::Bad { key, error } => warn!("bad progress on {key}: {error}"),
+            },
+        )
+        .await?;
+        let key = AgentSearchKey::new(home.clone(), agent.clone()).to_string();
+        match query_one::<SearchAccepted>(
+            session,
+            &key,
+            Some(request(false).encode()),
+            cfg.query_timeout,
+        )
+        .await
+        {
+            Ok(acc) if acc.started => on(Progress::Started(acc)),
+            Ok(_) => {
+                drop(sub);
+                continue;
+            }
+            Err(e) => {
+                info!("{agent} did not take the search: {e}");
+                drop(sub);
+                continue;
+            }
+        }
+        let deadline = tokio::time::Instant::now() + cfg.wait;
+        let alive_key = AgentAliveKey::new(home.clone(), agent.clone()).to_string();
+        let progress_key = SearchProgressKey::new(home.clone(), tag.clone()).to_string();
+        let mut last: Option<SearchProgress> = None;
+        let end = loop {
+            let tick = tokio::time::sleep(Duration::from_secs(2));
+            tokio::select! {
+                msg = rx.recv() => {
+                    let Some(p) = msg else { break None };
+                    if let Err(e) = publish(session, &progress_key, &p).await {
+                        warn!("search progress: {e}");
+                    }
+                    on(Progress::Step(p.clone()));
+                    if p.state.is_final() {
+                        break Some(p);
+                    }
+                    last = Some(p);
+                }
+                _ = tick => {
+                    if tokio::time::Instant::now() > deadline {
+                        break None;
+                    }
+                    let alive = homeseek_zenoh::alive(session, &alive_key, cfg.query_timeout).await.unwrap_or_default();
+                    if alive.is_empty() {
+                        return Ok(not_found(agent.as_str(), last.map(|p| p.residual), format!("{agent} went offline while searching for the {tag}.")));
+                    }
+                }
+            }
+        };
+        drop(sub);
+        let Some(p) = end else {
+            return Ok(not_found(
+                agent.as_str(),
+                last.map(|p| p.residual),
+                format!("{agent} did not finish the search for the {tag} in time."),
+            ));
+        };
+        match p.state {
+            SearchState::Found => {
+                return Ok(Notice {
+                    stamp_ns: hlc_now_ns(session),
+                    tag: tag.clone(),
+                    found: true,
+                    tier: 2,
+                    by: agent.to_string(),
+                    position_m: p.position_m,
+                    place: Some(p.detail.clone()),
+                    sighting: p.sighting.clone(),
+                    residual: None,
+                    text: format!(
+                        "Found the {tag} {} ({} after {:.0} s of search, {} looks).",
+                        p.detail, agent, p.elapsed_s, p.looks
+                    ),
+                })
+            }
+            // It looked everywhere it can see: the next best agent sees other places.
+            SearchState::Exhausted | SearchState::NothingVisible if !remaining.is_empty() => {
+                info!(
+                    "{agent} did not find the {tag} ({}); asking the next agent",
+                    p.detail
+                );
+                failures.push(format!("{agent}: {}", p.detail));
+                continue;
+            }
+            _ => {
+                failures.push(format!("{agent}: {}", p.detail));
+                return Ok(not_found(
+                    agent.as_str(),
+                    Some(p.residual),
+                    format!("The {tag} was not found. {}.", failures.join("; ")),
+                ));
+            }
+        }
+    }
+}
+
+/// Serves `homeseek/<home>/search/<tag>` (parameters: `class`, `stale_s`):
+/// each query runs [`find`] and is answered with its [`Notice`].
+pub async fn serve(session: &Session, cfg: TierConfig) -> Result<Queryable<()>, ManagerError> {
+    let handle = tokio::runtime::Handle::current();
+    let s = session.clone();
+    let cfg = Arc::new(cfg);
+    session
+        .declare_queryable(SearchAll::new(cfg.home.clone()).to_string())
+        .callback(move |q: Query| {
+            let (s, cfg) = (s.clone(), cfg.clone());
+            handle.spawn(async move { answer(&s, &cfg, q).await });
+        })
+        .await
+        .map_err(|e| ManagerError::Zenoh(homeseek_zenoh::zerr(e)))
+}
+
+fn bad(param: Option<&str>, reason: String) -> ErrorReply {
+    ErrorReply {
+        error: if param.is_some() {
+            "bad_parameter"
+        } else {
+            "bad_key"
+        }
+        .into(),
+        param: param.map(Into::into),
+        reason,
+    }
+}
+
+async fn answer(session: &Session, cfg: &TierConfig, q: Query) {
+    let key = q.key_expr().as_str().to_owned();
+    let tag = match SearchTagKey::parse(&key) {
+        Ok(k) => k.tag,
+        Err(e) => {
+            let _ = homeseek_zenoh::reply_error(&q, &bad(None, e.to_string()));
+            return;
+        }
+    };
+    let mut cfg = cfg.clone();
+    let mut class = None;
+    for (name, value) in q.parameters().iter() {
+        match name {
+            "class" => match Tag::new(value) {
+                Ok(t) => class = Some(t),
+                Err(e) => {
+                    let _ = homeseek_zenoh::reply_error(
+                        &q,
+                        &bad(Some("class"), format!("`{value}`: {e}")),
+                    );
+                    return;
+                }
+            },
+            "stale_s" => match value.parse::<f64>() {
+                Ok(v) if v.is_finite() && v >= 0.0 => cfg.stale_after_s = v,
+                _ => {
+                    let _ = homeseek_zenoh::reply_error(
+                        &q,
+                        &bad(
+                            Some("stale_s"),
+                            format!("`{value}`: give seconds, 0 or more"),
+                        ),
+                    );
+                    return;
+                }
+            },
+            other => {
+                let _ = homeseek_zenoh::reply_error(
+                    &q,
+                    &bad(
+                        Some(other),
+                        "unknown parameter; known: class, stale_s".into(),
+                    ),
+                );
+                return;
+            }
+        }
+    }
+    match find(
+        session,
+        &cfg,
+        &tag,
+        class.as_ref(),
+        &BestUtilityPerCost,
+        &mut |_| {},
+    )
+    .await
+    {
+        Ok(notice) => {
+            if let Err(e) = homeseek_zenoh::reply(&q, &key, &notice) {
+                warn!("search reply: {e}");
+            }
+        }
+        Err(e) => {
+            let _ = homeseek_zenoh::reply_error(
+                &q,
+                &ErrorReply {
+                    error: "internal".into(),
+                    param: None,
+                    reason: e.to_string(),
+                },
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn offer(agent: &str, mass: f64, u: f64) -> SearchAccepted {
+        SearchAccepted {
+            search_id: 1,
+            agent: Id::new(agent).unwrap(),
+            started: false,
+            visible_mass: mass,
+            expected_time_s: 1.0,
+            utility_per_s: u,
+        }
+    }
+
+    #[test]
+    fn the_best_utility_per_cost_wins_and_blind_agents_never_do() {
+        let s = BestUtilityPerCost;
+        assert_eq!(
+            s.choose(&[offer("a", 0.5, 0.01), offer("b", 0.4, 0.02)]),
+            Some(1)
+        );
+        assert_eq!(
+            s.choose(&[offer("a", 0.0, 0.0), offer("b", 0.0, 0.0)]),
+            None
+        );
+        assert_eq!(s.choose(&[]), None);
+        // Ties go to the first agent by name, so runs replay.
+        assert_eq!(
+            s.choose(&[offer("b", 0.5, 0.01), offer("a", 0.5, 0.01)]),
+            Some(1)
+        );
+    }
+
+    #[test]
+    fn escalations_say_why() {
+        assert!(Escalation::Stale { age_s: 90_000.0 }
+            .to_string()
+            .contains("stale"));
+        assert!(Escalation::NoLocation("never seen".into())
+            .to_string()
+            .contains("never seen"));
+        assert_eq!(human_age(30.0), "30 s");
+        assert_eq!(human_age(3_600.0), "60 min");
+    }
+}
