@@ -1,0 +1,302 @@
+//! End to end, Tier 2: a `homeseek gateway`, a `homeseek sim` (the simulated
+//! home with its agents) and `homeseek search` as separate processes on
+//! loopback; waits are on liveliness tokens and replies.
+
+mod support;
+
+use std::time::{Duration, Instant};
+
+use homeseek_keyexprs::agents::{
+    AgentCaps, AgentKind, Notice, SearchAccepted, SearchRequest, StrategyName,
+};
+use homeseek_keyexprs::keys::{AgentCapsKey, AgentSearchKey, AgentsAll, ImageKey, SearchTagKey};
+use homeseek_keyexprs::Message;
+use homeseek_zenoh::{query_one, query_raw, QueryError};
+use support::*;
+
+const T: Duration = Duration::from_secs(10);
+
+async fn wait_for_agents(s: &zenoh::Session, home: &str, n: usize) -> Vec<String> {
+    let key = AgentsAll::new(id(home)).to_string();
+    let until = Instant::now() + Duration::from_secs(120);
+    loop {
+        let alive = homeseek_zenoh::alive(s, &key, Duration::from_millis(500))
+            .await
+            .unwrap();
+        if alive.len() >= n {
+            return alive;
+        }
+        assert!(
+            Instant::now() < until,
+            "only {} of {n} agents came up",
+            alive.len()
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+fn sim(dir: &TempDir, gw: &GatewayProc, map: &str, extra: &[&str]) -> Proc {
+    let mut args: Vec<String> = gw.cli_flags();
+    let truth = dir.path(&format!("truth-{map}.json"));
+    args.extend(
+        [
+            "sim",
+            "--map",
+            &format!("deploy/maps/{map}"),
+            "--speedup",
+            "0",
+            "--truth-out",
+            truth.to_str().unwrap(),
+        ]
+        .map(String::from),
+    );
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    spawn(&refs, &dir.path(&format!("sim-{map}.log")))
+}
+
+fn truth(dir: &TempDir, map: &str) -> [f64; 3] {
+    let path = dir.path(&format!("truth-{map}.json"));
+    let until = Instant::now() + Duration::from_secs(60);
+    while !path.exists() {
+        assert!(Instant::now() < until, "no truth file");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let b = &v[0]["base_m"];
+    [
+        b[0].as_f64().unwrap(),
+        b[1].as_f64().unwrap(),
+        b[2].as_f64().unwrap(),
+    ]
+}
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+async fn search_finds_the_book(map: &str, agents: usize) {
+    let dir = TempDir::new(&format!("active-{map}"));
+    let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
+    let s = session(&[gw.port]).await;
+    wait_for_role(&s, "home", "gateway", T).await;
+    let _sim = sim(&dir, &gw, map, &["--seed", "3"]);
+    wait_for_agents(&s, "home", agents).await;
+    let truth = truth(&dir, map);
+    let jpg = dir.path("book.jpg");
+    let mut args = gw.cli_flags();
+    args.extend(
+        [
+            "search",
+            "book",
+            "--json",
+            "--wait-s",
+            "300",
+            "--save-image",
+            jpg.to_str().unwrap(),
+        ]
+        .map(String::from),
+    );
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = run(&refs, None);
+    let text = stdout(&out);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json_end = text.rfind('}').unwrap() + 1;
+    let notice: serde_json::Value = serde_json::from_str(&text[..json_end]).unwrap();
+    assert_eq!(notice["found"], true, "{notice}");
+    assert_eq!(notice["tier"], 2);
+    let p = &notice["position_m"];
+    let at = [
+        p[0].as_f64().unwrap(),
+        p[1].as_f64().unwrap(),
+        p[2].as_f64().unwrap(),
+    ];
+    assert!(dist(at, truth) < 0.35, "found at {at:?}, truth {truth:?}");
+    let jpeg = std::fs::read(&jpg).unwrap();
+    assert_eq!(&jpeg[..3], &[0xFF, 0xD8, 0xFF], "evidence is a JPEG");
+    // The find is now a sighting in the store: the request key answers from Tier 1.
+    let key = SearchTagKey::new(id("home"), tag("book")).to_string();
+    let n: Notice = query_one(&s, &key, None, Duration::from_secs(60))
+        .await
+        .unwrap();
+    assert!(n.found && n.tier == 1 && n.by == "store", "{n:?}");
+    let sighting = n.sighting.unwrap();
+    let image = ImageKey::new(id("home"), sighting.node, sighting.local_id).to_string();
+    let replies = query_raw(&s, &image, None, T).await.unwrap();
+    let (_, bytes) = replies.into_iter().next().unwrap().unwrap();
+    assert_eq!(bytes, jpeg);
+    // A bad parameter on the request key is refused by name.
+    let e = query_one::<Notice>(&s, &format!("{key}?stale_s=-1"), None, T)
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(&e, QueryError::Remote(r) if r.param.as_deref() == Some("stale_s")),
+        "{e}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn search_finds_the_book_in_lpr1_by_active_search_then_the_store_answers() {
+    search_finds_the_book("lpr-1.toml", 5).await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn search_finds_the_book_in_the_two_room_flat() {
+    search_finds_the_book("flat-2room.toml", 2).await;
+}
+
+fn request(dry_run: bool, class: &str) -> SearchRequest {
+    SearchRequest {
+        search_id: 42,
+        tag: tag("book"),
+        class: tag(class),
+        history: Vec::new(),
+        strategy: StrategyName::S2,
+        limit_s: 600.0,
+        dry_run,
+        stamp_ns: homeseek_keyexprs::Clock::now_ns(&homeseek_keyexprs::SystemClock),
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn agents_describe_themselves_and_refuse_bad_requests_by_name() {
+    let dir = TempDir::new("agent-caps");
+    let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
+    let s = session(&[gw.port]).await;
+    wait_for_role(&s, "home", "gateway", T).await;
+    let _sim = sim(
+        &dir,
+        &gw,
+        "flat-2room.toml",
+        &["--agent", "deploy/agents/robot-ubot5.toml@1.0,1.0"],
+    );
+    let alive = wait_for_agents(&s, "home", 1).await;
+    assert_eq!(alive, vec!["homeseek/home/agents/robot-ubot5".to_string()]);
+    let caps: AgentCaps = query_one(
+        &s,
+        &AgentCapsKey::new(id("home"), id("robot-ubot5")).to_string(),
+        None,
+        T,
+    )
+    .await
+    .unwrap();
+    assert_eq!(caps.kind, AgentKind::Robot);
+    assert!(caps.sensors.contains(&"rfid".to_string()));
+    assert!(caps.speed_m_s > 0.0 && caps.speed_m_s <= 1.0);
+    let seen = (0..caps.cells() as usize).filter(|i| caps.sees(*i)).count();
+    assert!(
+        seen > 100 && (seen as u64) < caps.cells(),
+        "{seen} of {}",
+        caps.cells()
+    );
+    let key = AgentSearchKey::new(id("home"), id("robot-ubot5")).to_string();
+    for (payload, code) in [
+        (b"garbage".to_vec(), "bad_payload"),
+        (Vec::new(), "bad_payload"),
+        (request(true, "unicorn").encode(), "unknown_class"),
+    ] {
+        let e = query_one::<SearchAccepted>(&s, &key, Some(payload), T)
+            .await
+            .unwrap_err();
+        assert!(
+            matches!(&e, QueryError::Remote(r) if r.error == code),
+            "{code}: {e}"
+        );
+    }
+    // Still serving, and a dry run is an offer, not a search.
+    let offer: SearchAccepted = query_one(&s, &key, Some(request(true, "book").encode()), T)
+        .await
+        .unwrap();
+    assert!(!offer.started);
+    assert!(
+        offer.visible_mass > 0.1 && offer.visible_mass <= 1.0,
+        "{offer:?}"
+    );
+    assert!(offer.utility_per_s > 0.0);
+    let caps2: AgentCaps = query_one(
+        &s,
+        &AgentCapsKey::new(id("home"), id("robot-ubot5")).to_string(),
+        None,
+        T,
+    )
+    .await
+    .unwrap();
+    assert!(!caps2.busy);
+}
+
+const BLIND: &str = r#"
+name = "blind"
+[room]
+width_m = 4.0
+depth_m = 4.0
+height_m = 2.5
+[[obstacle]]
+name = "pillar"
+x_m = 0.0
+y_m = 0.0
+w_m = 0.6
+d_m = 0.6
+height_m = 2.5
+[[furniture]]
+name = "table"
+kind = "table"
+x_m = 2.0
+y_m = 2.0
+w_m = 1.0
+d_m = 1.0
+height_m = 0.75
+[[camera_mount]]
+name = "inside-the-pillar"
+x_m = 0.3
+y_m = 0.3
+z_m = 2.0
+[prior.book]
+table = 1.0
+"#;
+
+#[tokio::test(flavor = "multi_thread")]
+async fn an_agent_that_sees_nothing_says_so_and_the_search_reports_it() {
+    let dir = TempDir::new("agent-blind");
+    let map = dir.path("blind.toml");
+    std::fs::write(&map, BLIND).unwrap();
+    let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
+    let s = session(&[gw.port]).await;
+    wait_for_role(&s, "home", "gateway", T).await;
+    let mut args = gw.cli_flags();
+    args.extend(
+        [
+            "sim",
+            "--map",
+            map.to_str().unwrap(),
+            "--agent",
+            "deploy/agents/ptz-evi-d100.toml@0",
+            "--speedup",
+            "0",
+        ]
+        .map(String::from),
+    );
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let _sim = spawn(&refs, &dir.path("sim.log"));
+    wait_for_agents(&s, "home", 1).await;
+    let key = AgentSearchKey::new(id("home"), id("ptz-evi-d100")).to_string();
+    let offer: SearchAccepted = query_one(&s, &key, Some(request(false, "book").encode()), T)
+        .await
+        .unwrap();
+    assert_eq!(offer.visible_mass, 0.0);
+    assert!(!offer.started);
+    let mut args = gw.cli_flags();
+    args.extend(["search", "book"].map(String::from));
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = run(&refs, None);
+    assert_eq!(out.status.code(), Some(3), "not found is exit code 3");
+    assert!(
+        stdout(&out).contains("can see any place"),
+        "{}",
+        stdout(&out)
+    );
+}
