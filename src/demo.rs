@@ -5,7 +5,9 @@
 //! real system: the events travel as CBOR puts through zenoh to the store's
 //! subscriber, are durably written to SQLite and merged, and the questions
 //! are real zenoh gets on the objects' keys, answered by the store's
-//! queryable. A later issue replaces the script with simulated sensors.
+//! queryable. Then the simulated home's search agents join the same peer,
+//! and an object the cameras never saw is found by active search (Tier 2).
+//! A later issue replaces the script with simulated dual-camera nodes.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -22,7 +24,7 @@ use homeseek_keyexprs::{
 };
 use homeseek_recorder::Recorder;
 use homeseek_store::MergeConfig;
-use homeseek_zenoh::{publish, query_one, QueryError};
+use homeseek_zenoh::{publish, query_one};
 
 use crate::common::{ago, now_ns, remove_db_files, Common};
 
@@ -35,6 +37,15 @@ pub struct DemoArgs {
     /// Keep the store here instead of a temporary file.
     #[arg(long, value_name = "PATH")]
     pub db: Option<PathBuf>,
+    /// The simulated home the search agents run in.
+    #[arg(long, default_value = "deploy/maps/lpr-1.toml")]
+    pub map: PathBuf,
+    /// Seed of the simulated home.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Simulated seconds per real second in the active search.
+    #[arg(long, default_value_t = 50.0)]
+    pub speedup: f64,
 }
 
 /// One scripted sighting: minutes into the session, node, what, where.
@@ -300,24 +311,86 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
     let keys: Location = query_one(&session, &ask("keys")?, None, timeout).await?;
     say(&keys, now);
 
-    println!("\nWhere is my phone?");
-    match query_one::<Location>(&session, &ask("phone")?, None, timeout).await {
-        Ok(l) => say(&l, now),
-        Err(QueryError::Remote(e)) => println!(
-            "    -> the store cannot say: {}; a later tier would search actively",
-            e.reason
-        ),
-        Err(e) => return Err(e.into()),
+    // Tier 2: the simulated home's agents join the same zenoh peer.
+    println!(
+        "\nThe simulated home {} comes online: a robot and a PTZ camera on every mount.",
+        a.map.display()
+    );
+    let sim = crate::sim::start(
+        &session,
+        home.clone(),
+        &crate::sim::SimArgs {
+            map: a.map.clone(),
+            catalogue: "deploy/objects/catalogue.toml".into(),
+            agents: Vec::new(),
+            place: vec!["screwdriver".into()],
+            seed: a.seed,
+            speedup: a.speedup,
+            res_m: 0.05,
+            stop_below: 0.01,
+            truth_out: None,
+        },
+    )
+    .await?;
+    let mut tiers = homeseek_manager::TierConfig::new(home.clone());
+    tiers.query_timeout = timeout;
+    tiers.wait = std::time::Duration::from_secs(900);
+    for (what, t) in [("my screwdriver", "screwdriver"), ("my wallet", "wallet")] {
+        println!("\nWhere is {what}?");
+        let tag = Tag::new(t)?;
+        let mut steps = 0u64;
+        let mut on = |p: homeseek_manager::Progress| match p {
+            homeseek_manager::Progress::Store(l) => say(&l, now),
+            homeseek_manager::Progress::Escalating(why) => {
+                println!("    tier 1: {why}; escalating to active search")
+            }
+            homeseek_manager::Progress::Offers(offers) => {
+                for o in offers {
+                    println!(
+                        "    offer: {:<15} sees {:>3.0} % of where it could be, {:.4} expected finds/s",
+                        o.agent.as_str(),
+                        o.visible_mass * 100.0,
+                        o.utility_per_s
+                    );
+                }
+            }
+            homeseek_manager::Progress::Started(o) => println!("    tier 2: {} searches", o.agent),
+            homeseek_manager::Progress::Step(p) => {
+                steps += 1;
+                if steps % 10 == 1 || p.state.is_final() {
+                    println!(
+                        "      {:>6.0} s  residual {:.3}  {}",
+                        p.elapsed_s, p.residual, p.detail
+                    );
+                }
+            }
+        };
+        let notice = homeseek_manager::find(
+            &session,
+            &tiers,
+            &tag,
+            None,
+            &homeseek_manager::BestUtilityPerCost,
+            &mut on,
+        )
+        .await?;
+        println!("    -> {}", notice.text);
+        if let Some(s) = &notice.sighting {
+            println!(
+                "       evidence: homeseek/{home}/edge/{}/image/{} (a JPEG with the bounding box)",
+                s.node, s.local_id
+            );
+        }
+        if t == "screwdriver" {
+            if let Some(truth) = sim.truth.first() {
+                println!(
+                    "       (the simulator had put it {})",
+                    sim.map.describe(truth.base_m)
+                );
+            }
+        }
     }
-    println!("\nWhere is my wallet?");
-    match query_one::<Location>(&session, &ask("wallet")?, None, timeout).await {
-        Ok(l) => say(&l, now),
-        Err(QueryError::Remote(e)) => println!(
-            "    -> {} ({}): a later tier would search actively",
-            e.reason, e.error
-        ),
-        Err(e) => return Err(e.into()),
-    }
+    drop(sim);
 
     let stats: StoreStats = query_one(
         &session,

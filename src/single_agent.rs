@@ -11,8 +11,10 @@ use clap::Args;
 use homeseek_search::agent::{AgentSpec, PtzAgent, RobotAgent, SearchAgent};
 use homeseek_search::grid::Grid;
 use homeseek_search::map::HomeMap;
+use homeseek_search::objects::Catalogue;
 use homeseek_search::planner::Strategy;
-use homeseek_search::trial::{run as run_trial, Outcome, Rng, TrialResult};
+use homeseek_search::trial::{ModelSensor, Observer, Outcome, Rng, Search, TrialResult};
+use homeseek_sim::{CameraObserver, Ranging, SimCamera, SimHome};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// `homeseek experiments single-agent`
@@ -42,11 +44,31 @@ pub struct SingleAgentArgs {
     /// Where to write residual.csv, trials.csv and summary.json.
     #[arg(long, default_value = "single-agent-out")]
     pub out: PathBuf,
+    /// How looks are answered: `vision` renders each frame of the simulated
+    /// home and detects the target in it (CamShift); `model` draws each look
+    /// from the agent's detection model (fast, no pixels).
+    #[arg(long, default_value = "vision")]
+    pub sensor: String,
+    /// Width of the rendered frames, px (height is 3/4 of it).
+    #[arg(long, default_value_t = 160)]
+    pub frame_px: u32,
+    /// The object catalogue (what the target looks like).
+    #[arg(long, default_value = "deploy/objects/catalogue.toml")]
+    pub catalogue: PathBuf,
 }
+
+/// A find counts as correct when localised this close to the truth, metres.
+const CORRECT_WITHIN_M: f64 = 0.35;
 
 /// A search ends as exhausted once this little of the probability the agent
 /// can see is left: the object is not where this agent can look.
 const EXHAUSTED_BELOW: f64 = 1e-3;
+
+/// A run and whether its find was the target.
+struct Judged {
+    result: TrialResult,
+    correct: bool,
+}
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
     if v.is_empty() {
@@ -114,9 +136,53 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
     bar.set_style(ProgressStyle::with_template(
         "trials {bar:40} {pos}/{len} {elapsed}",
     )?);
-    let mut results: [Vec<(TrialResult, TrialResult)>; 2] = [Vec::new(), Vec::new()];
+    let mut results: [Vec<(Judged, TrialResult)>; 2] = [Vec::new(), Vec::new()];
     let strategies = [Strategy::S1, Strategy::S2_PAPER];
-    let mut rows = String::from("trial,strategy,target,outcome,looks,time_s,seconds_to_0_1\n");
+    let mut rows =
+        String::from("trial,strategy,target,outcome,correct,looks,time_s,seconds_to_0_1\n");
+    let vision = match a.sensor.as_str() {
+        "vision" => true,
+        "model" => false,
+        other => bail!("--sensor `{other}`: give vision or model"),
+    };
+    if !(32..=1280).contains(&a.frame_px) {
+        bail!("--frame-px {}: give 32 to 1280", a.frame_px);
+    }
+    let catalogue = Catalogue::load(&a.catalogue)?;
+    let look = catalogue.get(&a.object)?.clone();
+    let ranging = match spec {
+        AgentSpec::Ptz(_) => Ranging::Surface,
+        AgentSpec::Robot(_) => Ranging::Depth,
+    };
+    let false_alarm = match &spec {
+        AgentSpec::Ptz(s) => s.detection.false_alarm,
+        AgentSpec::Robot(s) => s.detection.false_alarm,
+    };
+    // The observer of one run: the target rendered where it lies (or
+    // nowhere, for a coverage run) and found in the pixels, or drawn from
+    // the detection model.
+    let make_observer = |target: Option<usize>, seed: u64| -> Result<Box<dyn Observer>> {
+        if !vision {
+            return Ok(Box::new(ModelSensor::new(
+                target.map(|t| (t, grid.point(t))),
+                false_alarm,
+                Rng::new(seed),
+            )));
+        }
+        let mut home = SimHome::new(map.clone(), catalogue.clone());
+        if let Some(t) = target {
+            home.place_at(&a.object, t, grid.point(t), seed % 2 == 1)?;
+        }
+        let camera = SimCamera::new(
+            std::sync::Arc::new(home),
+            a.frame_px,
+            a.frame_px * 3 / 4,
+            seed,
+        );
+        Ok(Box::new(
+            CameraObserver::new(camera, &look, map.clone(), ranging)?.with_grid(grid.clone()),
+        ))
+    };
     for t in 0..a.trials {
         let mut setup = Rng::new(a.seed.wrapping_mul(0x9E37_79B9).wrapping_add(u64::from(t)));
         let target = Grid::sample(&prior, setup.unit());
@@ -124,36 +190,40 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
         let look_seed = setup.next_u64();
         for (s, strategy) in strategies.iter().enumerate() {
             let mut agent = make_agent(&spec, &map, &grid, &mut Rng::new(agent_seed))?;
-            let mut looks = Rng::new(look_seed);
-            let found = run_trial(
+            let mut observer = make_observer(Some(target), look_seed)?;
+            let found = Search::new(
                 &grid,
                 &prior,
-                agent.as_mut(),
+                agent.as_ref(),
                 *strategy,
-                Some(target),
-                &mut looks,
                 a.limit_s,
                 EXHAUSTED_BELOW,
-            );
-            // The residual curve: the same search, continued as if the object
-            // were nowhere, until 0.1 of the probability is left (Figure 5.6).
+            )
+            .run_to_end(agent.as_mut(), observer.as_mut());
             let mut agent = make_agent(&spec, &map, &grid, &mut Rng::new(agent_seed))?;
-            let coverage = run_trial(
-                &grid,
-                &prior,
-                agent.as_mut(),
-                *strategy,
-                None,
-                &mut Rng::new(look_seed),
-                a.limit_s,
-                0.1,
-            );
+            let mut observer = make_observer(None, look_seed)?;
+            let coverage = Search::new(&grid, &prior, agent.as_ref(), *strategy, a.limit_s, 0.1)
+                .run_to_end(agent.as_mut(), observer.as_mut());
+            let truth = grid.point(target);
+            let correct = found.outcome == Outcome::Found
+                && found.found_at_m.is_some_and(|p| {
+                    ((p[0] - truth[0]).powi(2)
+                        + (p[1] - truth[1]).powi(2)
+                        + (p[2] - truth[2]).powi(2))
+                    .sqrt()
+                        <= CORRECT_WITHIN_M
+                });
+            let found = Judged {
+                result: found,
+                correct,
+            };
             rows.push_str(&format!(
-                "{t},{},{target},{:?},{},{:.1},{}\n",
+                "{t},{},{target},{},{},{},{:.1},{}\n",
                 ["S1", "S2"][s],
-                found.outcome,
-                found.looks,
-                found.elapsed_s,
+                found.result.outcome.as_str(),
+                found.correct,
+                found.result.looks,
+                found.result.elapsed_s,
                 coverage
                     .seconds_to(0.1)
                     .map_or(String::new(), |v| v.to_string())
@@ -171,7 +241,7 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
         .unwrap_or(1);
     let mut csv = String::from("step_s,s1_mean_residual,s2_mean_residual\n");
     for step in 0..longest {
-        let mean = |rs: &[(TrialResult, TrialResult)]| {
+        let mean = |rs: &[(Judged, TrialResult)]| {
             rs.iter()
                 .map(|(_, r)| {
                     *r.residual_per_s
@@ -189,7 +259,7 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
         ));
     }
     std::fs::write(a.out.join("residual.csv"), csv)?;
-    let curve = |rs: &[(TrialResult, TrialResult)]| -> Vec<(f64, f64)> {
+    let curve = |rs: &[(Judged, TrialResult)]| -> Vec<(f64, f64)> {
         (0..longest)
             .map(|step| {
                 let m = rs
@@ -226,7 +296,7 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
         0.1,
     )?;
     std::fs::write(a.out.join("trials.csv"), rows)?;
-    let side = |rs: &[(TrialResult, TrialResult)]| {
+    let side = |rs: &[(Judged, TrialResult)]| {
         let steps: Vec<f64> = rs
             .iter()
             .filter_map(|(_, c)| c.seconds_to(0.1))
@@ -234,18 +304,20 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
             .collect();
         let times: Vec<f64> = rs
             .iter()
-            .filter(|(f, _)| f.outcome == Outcome::Found)
-            .map(|(f, _)| f.elapsed_s)
+            .filter(|(f, _)| f.correct)
+            .map(|(f, _)| f.result.elapsed_s)
             .collect();
         serde_json::json!({
             "median_steps_to_0_1": median(steps),
             "median_time_to_find_s": median(times),
-            "found": rs.iter().filter(|(f, _)| f.outcome == Outcome::Found).count(),
+            "found": rs.iter().filter(|(f, _)| f.correct).count(),
+            "false_finds": rs.iter().filter(|(f, _)| f.result.outcome == Outcome::Found && !f.correct).count(),
+            "exhausted": rs.iter().filter(|(f, _)| f.result.outcome == Outcome::Exhausted).count(),
         })
     };
     let summary = serde_json::json!({
         "map": map.name, "object": a.object, "agent": agent_name, "trials": a.trials,
-        "seed": a.seed, "res_m": a.res_m,
+        "seed": a.seed, "res_m": a.res_m, "sensor": a.sensor, "frame_px": a.frame_px,
         "S1": side(&results[0]), "S2": side(&results[1]),
     });
     std::fs::write(

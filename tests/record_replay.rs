@@ -253,6 +253,9 @@ fn the_demo_runs_and_records_its_session() {
         "Where is my cup?",
         "Where are my keys?",
         "2 sighting(s): cam-living #1, cam-shelf #1",
+        "escalating to active search",
+        "Found the screwdriver",
+        "No online agent could take the search for the wallet",
     ] {
         assert!(text.contains(q), "missing `{q}` in:\n{text}");
     }
@@ -262,7 +265,14 @@ fn the_demo_runs_and_records_its_session() {
             .iter()
             .filter(|r| r.key.ends_with("/event"))
             .count(),
-        11,
-        "8 sightings and 3 repeats"
+        12,
+        "8 sightings, 3 repeats and the one the active search found"
     );
+    assert!(
+        recorded.iter().any(|r| r.key == "homeseek/demohome/notify"),
+        "the result was published for the person"
+    );
+    assert!(recorded
+        .iter()
+        .any(|r| r.key.starts_with("homeseek/demohome/agents/") && r.key.ends_with("/progress")));
 }

@@ -333,10 +333,23 @@ async fn search(
         });
     }
     let mut offers = Vec::new();
+    // Refusal reasons, each with the agents that gave it.
+    let mut refusals: Vec<(String, Vec<String>)> = Vec::new();
     while let Some(joined) = asks.join_next().await {
         match joined {
             Ok((_, Ok(offer))) => offers.push(offer),
-            Ok((key, Err(e))) => info!("{key}: no offer: {e}"),
+            Ok((key, Err(e))) => {
+                info!("{key}: no offer: {e}");
+                let who = AgentSearchKey::parse(&key).map_or(key.clone(), |k| k.agent.to_string());
+                let why = match e {
+                    QueryError::Remote(r) => r.reason,
+                    other => other.to_string(),
+                };
+                match refusals.iter_mut().find(|(w, _)| *w == why) {
+                    Some((_, agents)) => agents.push(who),
+                    None => refusals.push((why, vec![who])),
+                }
+            }
             Err(e) => warn!("offer task: {e}"),
         }
     }
@@ -348,7 +361,19 @@ async fn search(
     let mut failures: Vec<String> = Vec::new();
     loop {
         let Some(i) = selector.choose(&remaining) else {
-            let text = if offers.iter().all(|o| o.visible_mass <= 0.0) {
+            let text = if offers.is_empty() {
+                let reasons: Vec<String> = refusals
+                    .iter_mut()
+                    .map(|(why, agents)| {
+                        agents.sort();
+                        format!("{} ({})", why, agents.join(", "))
+                    })
+                    .collect();
+                format!(
+                    "No online agent could take the search for the {tag}: {}.",
+                    reasons.join("; ")
+                )
+            } else if offers.iter().all(|o| o.visible_mass <= 0.0) {
                 format!("No online agent can see any place where the {tag} could be.")
             } else if !failures.is_empty() {
                 format!("The {tag} was not found. {}.", failures.join("; "))

@@ -500,23 +500,30 @@ impl HomeMap {
                 && p_m[1] >= f.y_m - m
                 && p_m[1] < f.y_m + f.d_m + m
         };
+        // "the desk desk-2", but "the toolbox" where the name says what it is.
+        let label = |f: &Furniture| {
+            if f.name.contains(f.kind.as_str()) {
+                f.name.clone()
+            } else {
+                format!("{} {}", f.kind.as_str(), f.name)
+            }
+        };
         for f in self.furniture.iter().filter(over) {
             if near(p_m[2], f.height_m) {
-                return format!("on top of the {} {}", f.kind.as_str(), f.name);
+                return format!("on top of the {}", label(f));
             }
             if let Some(l) = f.levels_m.iter().position(|h| near(p_m[2], *h)) {
                 return format!(
-                    "on shelf {} of the {} {} ({:.2} m up)",
+                    "on shelf {} of the {} ({:.2} m up)",
                     l + 1,
-                    f.kind.as_str(),
-                    f.name,
+                    label(f),
                     f.levels_m[l]
                 );
             }
         }
         if p_m[2] < 0.12 {
             if let Some(f) = self.furniture.iter().find(|f| f.contains(p_m[0], p_m[1])) {
-                return format!("on the floor under the {} {}", f.kind.as_str(), f.name);
+                return format!("on the floor under the {}", label(f));
             }
             return format!("on the floor at ({:.1}, {:.1}) m", p_m[0], p_m[1]);
         }
