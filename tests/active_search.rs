@@ -173,7 +173,7 @@ async fn agents_describe_themselves_and_refuse_bad_requests_by_name() {
         &dir,
         &gw,
         "flat-2room.toml",
-        &["--agent", "deploy/agents/robot-ubot5.toml@1.0,1.0"],
+        &["--agent", "deploy/agents/robot-ubot5.toml@1.5,2.8"],
     );
     let alive = wait_for_agents(&s, "home", 1).await;
     assert_eq!(alive, vec!["homeseek/home/agents/robot-ubot5".to_string()]);
@@ -227,6 +227,32 @@ async fn agents_describe_themselves_and_refuse_bad_requests_by_name() {
     .await
     .unwrap();
     assert!(!caps2.busy);
+    // The robot's RFID reader publishes each round while it searches.
+    let rounds = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let r2 = rounds.clone();
+    let _sub = homeseek_zenoh::subscribe::<homeseek_keyexprs::agents::TagReads, _>(
+        &s,
+        &homeseek_keyexprs::keys::AgentRfidKey::new(id("home"), id("robot-ubot5")).to_string(),
+        std::sync::Arc::new(homeseek_keyexprs::SystemClock),
+        move |r| {
+            if let homeseek_zenoh::Received::Msg { msg, .. } = r {
+                assert_eq!(msg.reader.as_str(), "robot-ubot5");
+                r2.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+            }
+        },
+    )
+    .await
+    .unwrap();
+    let mut args = gw.cli_flags();
+    args.extend(["search", "book", "--wait-s", "300"].map(String::from));
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = run(&refs, None);
+    assert!(out.status.success(), "{}", stdout(&out));
+    assert!(stdout(&out).contains("robot-ubot5"), "{}", stdout(&out));
+    assert!(
+        rounds.load(std::sync::atomic::Ordering::SeqCst) >= 1,
+        "no RFID rounds published"
+    );
 }
 
 const BLIND: &str = r#"

@@ -66,7 +66,7 @@ fn the_single_agent_experiment_runs_small() {
             "--object",
             "book",
             "--trials",
-            "2",
+            "3",
             "--res-m",
             "0.2",
             "--limit-s",
@@ -85,9 +85,11 @@ fn the_single_agent_experiment_runs_small() {
     let j: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path("summary.json")).unwrap()).unwrap();
     assert_eq!(j["map"], "lpr-1");
-    assert_eq!(j["trials"], 2);
+    assert_eq!(j["trials"], 3);
+    assert_eq!(j["sensor"], "vision");
     for s in ["S1", "S2"] {
         assert!(j[s]["found"].as_u64().is_some(), "{s}: {j}");
+        assert!(j[s]["false_finds"].as_u64().is_some(), "{s}: {j}");
     }
     let csv = std::fs::read_to_string(dir.path("residual.csv")).unwrap();
     let rows: Vec<&str> = csv.lines().collect();
@@ -98,6 +100,6 @@ fn the_single_agent_experiment_runs_small() {
             .unwrap()
             .lines()
             .count(),
-        1 + 2 * 2
+        1 + 3 * 2
     );
 }

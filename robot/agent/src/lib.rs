@@ -22,11 +22,12 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use homeseek_keyexprs::agents::{
-    AgentCaps, AgentKind, SearchAccepted, SearchProgress, SearchRequest, SearchState, StrategyName,
+    AgentCaps, AgentKind, Read, SearchAccepted, SearchProgress, SearchRequest, SearchState,
+    StrategyName, TagReads,
 };
 use homeseek_keyexprs::keys::{
-    edge_role, AgentAliveKey, AgentCapsKey, AgentSearchKey, EdgeEventKey, EdgeFeedbackKey,
-    ImageKey, NodeAliveKey, RooKey,
+    edge_role, AgentAliveKey, AgentCapsKey, AgentRfidKey, AgentSearchKey, EdgeEventKey,
+    EdgeFeedbackKey, ImageKey, NodeAliveKey, RooKey,
 };
 use homeseek_keyexprs::{
     Clock, DecodeCtx, EdgeFeedback, ErrorReply, EventKind, Id, Message, ObjectEvent, Roo, Sighting,
@@ -39,7 +40,7 @@ use homeseek_search::map::{HomeMap, MapError};
 use homeseek_search::planner::{Planner, Strategy};
 use homeseek_search::trial::{AgentModel, Observer, Outcome, Search};
 use homeseek_sim::{
-    Camera, CameraObserver, Evidence, Ranging, RfidField, SimCamera, SimHome, SimRfid,
+    Camera, CameraObserver, Evidence, Ranging, RfidField, SimCamera, SimHome, SimRead, SimRfid,
 };
 use homeseek_vision::{jpeg_crop, jpeg_with_box, BoxPx, Image};
 use homeseek_zenoh::{hlc_now_ns, publish_wait, reply, reply_error, Received};
@@ -118,16 +119,21 @@ impl<C: Camera + Send> EvidenceObserver for CameraObserver<C> {
     }
 }
 
+/// Where an RFID reader's reads go (the node publishes them as TagReads).
+pub type RfidSink = Arc<dyn Fn(&[SimRead]) + Send + Sync>;
+
 /// Where an agent's observations come from: the simulated home, or real
 /// cameras and readers. The seam between the node and its sensors.
 pub trait Backend: Send + Sync + 'static {
-    /// An observer for a target of `class`, for an agent of `kind`.
+    /// An observer for a target of `class`, for an agent of `kind`; its
+    /// RFID reader's rounds, if it has one, also go to `reads`.
     fn observer(
         &self,
         class: &str,
         kind: AgentKind,
         grid: &Grid,
         seed: u64,
+        reads: RfidSink,
     ) -> Result<Box<dyn EvidenceObserver>, String>;
 }
 
@@ -148,6 +154,7 @@ impl Backend for SimBackend {
         kind: AgentKind,
         grid: &Grid,
         seed: u64,
+        reads: RfidSink,
     ) -> Result<Box<dyn EvidenceObserver>, String> {
         let look = self
             .home
@@ -165,7 +172,14 @@ impl Backend for SimBackend {
             .with_grid(grid.clone());
         if let (AgentKind::Robot, Some(field)) = (kind, self.rfid) {
             let mut reader = SimRfid::new(self.home.clone(), field, seed ^ 0x5EED);
-            obs = obs.with_rfid(move |at, toward| reader.round(at, toward), look.epc.clone());
+            obs = obs.with_rfid(
+                move |at, toward| {
+                    let r = reader.round(at, toward);
+                    reads(&r);
+                    r
+                },
+                look.epc.clone(),
+            );
         }
         Ok(Box::new(obs))
     }
@@ -543,10 +557,29 @@ impl Shared {
     fn run_search(&self, req: &SearchRequest, prior: &[f64], visible_mass: f64) {
         let seed = self.seeds.fetch_add(1, Ordering::SeqCst) ^ req.search_id.rotate_left(17);
         let mut agent = self.agent.lock().unwrap_or_else(|p| p.into_inner());
+        let (session, reader) = (self.session.clone(), self.cfg.agent.clone());
+        let rfid_key = AgentRfidKey::new(self.cfg.home.clone(), reader.clone()).to_string();
+        let sink: RfidSink = Arc::new(move |reads: &[SimRead]| {
+            let msg = TagReads {
+                reader: reader.clone(),
+                stamp_ns: hlc_now_ns(&session),
+                reads: reads
+                    .iter()
+                    .map(|r| Read {
+                        epc: r.epc.to_ascii_lowercase(),
+                        rssi_dbm: Some(r.rssi_dbm),
+                        antenna: Some(1),
+                    })
+                    .collect(),
+            };
+            if let Err(e) = publish_wait(&session, &rfid_key, &msg) {
+                warn!("rfid reads: {e}");
+            }
+        });
         let mut observer =
             match self
                 .backend
-                .observer(req.class.as_str(), self.kind, &self.grid, seed)
+                .observer(req.class.as_str(), self.kind, &self.grid, seed, sink)
             {
                 Ok(o) => o,
                 Err(reason) => {

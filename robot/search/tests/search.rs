@@ -289,3 +289,26 @@ fn history_kernels_raise_the_prior_near_past_sightings_and_fade_with_age() {
         .filter(|i| g.is_surface(*i))
         .all(|i| fresh[i] >= UNIFORM_FLOOR / surfaces - 1e-15));
 }
+
+/// Regression: the flat's kitchen counter stood so close to the door that a
+/// robot in the living room could never reach the bedroom.
+#[test]
+fn flat_counter_left_the_bedroom_unreachable_through_the_door() {
+    use homeseek_search::agent::{AgentSpec, RobotAgent, SearchAgent};
+    let flat = map("flat-2room.toml");
+    let AgentSpec::Robot(spec) = agent("robot-ubot5.toml") else {
+        panic!()
+    };
+    let g = Grid::new(&flat, 0.05).unwrap();
+    let lights = vec![true; flat.lights.len()];
+    let r = RobotAgent::new(spec, &flat, &g, &lights, 1.5, 2.8).unwrap();
+    let nav = r.nav();
+    let reach = nav.connected_to(nav.cell_of(1.5, 2.8));
+    let free = (0..nav.len()).filter(|i| nav.is_free(*i)).count();
+    let reached = reach.iter().filter(|x| **x).count();
+    assert!(reached as f64 > 0.95 * free as f64, "{reached} of {free}");
+    // The bed, in the other room, is in its visibility map.
+    let bed = flat.furniture.iter().find(|f| f.name == "bed").unwrap();
+    let (ix, iy) = g.column_of(bed.x_m + bed.w_m / 2.0, bed.y_m + 0.3);
+    assert!((0..g.layers).any(|l| r.visibility()[g.index(l, ix, iy)]));
+}
