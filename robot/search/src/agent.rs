@@ -13,6 +13,7 @@ use crate::grid::Grid;
 use crate::map::{CameraMount, HomeMap};
 use crate::nav::{Harmonic, NavGrid};
 use crate::planner::ActionModel;
+use crate::planner::Candidate;
 use crate::sensor::{light_levels, DetectionModel, Occluders};
 
 /// Fastest robot accepted, m/s.
@@ -288,6 +289,8 @@ pub struct PtzAgent {
     /// visible) its detection factor.
     aim: Vec<[f64; 4]>,
     visible: Vec<bool>,
+    /// The cells it can centre on, ascending (the planner's candidates).
+    visitable: Vec<Candidate>,
     light: Vec<f32>,
     half_cells: usize,
     pan: f64,
@@ -314,6 +317,7 @@ impl PtzAgent {
             eye,
             yaw,
             visible: vec![false; grid.len()],
+            visitable: Vec::new(),
             aim: vec![[0.0; 4]; grid.len()],
             pan: 0.0,
             tilt: 0.0,
@@ -338,6 +342,7 @@ impl PtzAgent {
             };
             agent.aim[i] = [pan, tilt, zoom, pd];
         }
+        agent.visitable = Candidate::list(grid, |i| agent.visible[i]);
         agent
     }
 
@@ -372,6 +377,9 @@ impl PtzAgent {
 impl ActionModel for PtzAgent {
     fn can_visit(&self, i: usize) -> bool {
         self.visible[i]
+    }
+    fn candidates(&self) -> Option<&[Candidate]> {
+        Some(&self.visitable)
     }
     fn field_half_cells(&self) -> usize {
         self.half_cells
@@ -420,12 +428,17 @@ impl SearchAgent for PtzAgent {
     }
 }
 
+/// No place to look at a cell from.
+const NO_STANDOFF: u32 = u32::MAX;
+
 /// A mobile robot agent.
 pub struct RobotAgent {
     spec: RobotSpec,
     nav: NavGrid,
     /// Per grid cell: the nav cell it is looked at from.
-    standoff: Vec<Option<usize>>,
+    standoff: Vec<u32>,
+    /// The cells it can look at, ascending (the planner's candidates).
+    visitable: Vec<Candidate>,
     /// Per grid cell: the detection factor from its standoff.
     pd: Vec<f32>,
     visible: Vec<bool>,
@@ -457,7 +470,7 @@ impl RobotAgent {
         let nearest = nav.nearest_free_table();
         let reachable = nav.connected_to(at);
         let occ = Occluders::new(map);
-        let mut standoff = vec![None; grid.len()];
+        let mut standoff = vec![NO_STANDOFF; grid.len()];
         let mut visible = vec![false; grid.len()];
         let mut pd = vec![0.0f32; grid.len()];
         let eye_h = spec.camera_height_m;
@@ -502,7 +515,7 @@ impl RobotAgent {
                 }
             }
             if let Some((s, d)) = best {
-                standoff[i] = Some(s);
+                standoff[i] = s as u32;
                 visible[i] = true;
                 pd[i] = spec.detection.pd(d, 0.0, 1.0) as f32;
             }
@@ -510,11 +523,12 @@ impl RobotAgent {
         let tol = 1e-6;
         let field_potential = Harmonic::solve(&nav, at, None, tol);
         let lengths = field_potential.path_lengths(&nav);
-        Ok(Self {
+        let mut robot = Self {
             half_cells: ((spec.field_m / 2.0) / grid.res_m).round() as usize,
             light: light_factor(grid, map, lights_on, &spec.detection),
             spec,
             nav,
+            visitable: Vec::new(),
             standoff,
             pd,
             visible,
@@ -522,7 +536,15 @@ impl RobotAgent {
             field_potential,
             lengths,
             tol,
-        })
+        };
+        // Reachability does not change as it moves: one list serves every step.
+        robot.visitable = Candidate::list(grid, |i| robot.can_visit(i));
+        Ok(robot)
+    }
+
+    fn standoff(&self, i: usize) -> Option<usize> {
+        let s = self.standoff[i];
+        (s != NO_STANDOFF).then_some(s as usize)
     }
 
     /// Where the robot is, metres.
@@ -538,7 +560,10 @@ impl RobotAgent {
 
 impl ActionModel for RobotAgent {
     fn can_visit(&self, i: usize) -> bool {
-        self.visible[i] && self.standoff[i].is_some_and(|s| self.lengths[s].is_finite())
+        self.visible[i]
+            && self
+                .standoff(i)
+                .is_some_and(|s| self.lengths[s].is_finite())
     }
     fn field_half_cells(&self) -> usize {
         self.half_cells
@@ -547,7 +572,10 @@ impl ActionModel for RobotAgent {
         f64::from(self.pd[i])
     }
     fn cost(&self, i: usize) -> f64 {
-        self.standoff[i].map_or(f64::INFINITY, |s| self.lengths[s])
+        self.standoff(i).map_or(f64::INFINITY, |s| self.lengths[s])
+    }
+    fn candidates(&self) -> Option<&[Candidate]> {
+        Some(&self.visitable)
     }
     fn sees(&self, k: usize) -> bool {
         self.visible[k]
@@ -556,7 +584,7 @@ impl ActionModel for RobotAgent {
 
 impl SearchAgent for RobotAgent {
     fn visit(&mut self, cell: usize) -> f64 {
-        let Some(s) = self.standoff[cell] else {
+        let Some(s) = self.standoff(cell) else {
             return self.spec.observe_time_s;
         };
         let travel = self.lengths[s];

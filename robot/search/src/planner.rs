@@ -38,6 +38,40 @@ pub trait ActionModel {
     fn cost(&self, i: usize) -> f64;
     /// Whether the agent sees cell `k` at all (its visibility map `M_c`).
     fn sees(&self, k: usize) -> bool;
+    /// Every cell it can visit, ascending, where it knows them up front:
+    /// the planner then evaluates only these instead of every cell.
+    fn candidates(&self) -> Option<&[Candidate]> {
+        None
+    }
+}
+
+/// A cell the planner may choose, with its column (so that the planner
+/// finds its field sum without dividing).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Candidate {
+    /// The cell.
+    pub cell: u32,
+    /// Its column, x.
+    pub ix: u16,
+    /// Its column, y.
+    pub iy: u16,
+}
+
+impl Candidate {
+    /// The cells of `grid` for which `keep` holds, ascending.
+    pub fn list(grid: &Grid, keep: impl Fn(usize) -> bool) -> Vec<Candidate> {
+        (0..grid.len())
+            .filter(|i| keep(*i))
+            .map(|i| {
+                let (_, ix, iy) = grid.coords(i);
+                Candidate {
+                    cell: i as u32,
+                    ix: ix as u16,
+                    iy: iy as u16,
+                }
+            })
+            .collect()
+    }
 }
 
 /// A planned action.
@@ -111,7 +145,6 @@ impl FieldSums {
 #[derive(Debug, Default)]
 pub struct Planner {
     sums: FieldSums,
-    cands: Vec<Choice>,
 }
 
 impl Planner {
@@ -127,53 +160,38 @@ impl Planner {
     ) -> Option<Choice> {
         self.sums.rebuild(grid, belief, light, model);
         let h = model.field_half_cells();
-        self.cands.clear();
-        let mut max_info = 0.0f64;
-        let mut max_cost = 0.0f64;
-        let per = grid.nx * grid.ny;
-        for iy in 0..grid.ny {
-            for ix in 0..grid.nx {
-                let col = iy * grid.nx + ix;
-                let mut window = None;
-                for l in 0..grid.layers {
-                    let i = l * per + col;
-                    if !grid.is_surface(i) || !model.can_visit(i) {
-                        continue;
-                    }
-                    let sum = *window.get_or_insert_with(|| self.sums.window(ix, iy, h));
-                    if sum <= 1e-15 {
-                        break;
-                    }
-                    let u_info = model.pd_factor(i) * sum;
-                    if u_info <= 1e-15 {
-                        continue;
-                    }
-                    let cost = match strategy {
-                        Strategy::S1 => 0.0,
-                        Strategy::S2 { .. } => model.cost(i),
-                    };
-                    if !cost.is_finite() {
-                        continue;
-                    }
-                    max_info = max_info.max(u_info);
-                    max_cost = max_cost.max(cost);
-                    self.cands.push(Choice {
-                        cell: i,
-                        u_info,
-                        cost,
-                        utility: 0.0,
-                    });
-                }
+        let sums = &self.sums;
+        let eval = |i: usize, sum: f64| -> Option<(f64, f64)> {
+            let u_info = model.pd_factor(i) * sum;
+            if u_info <= 1e-15 {
+                return None;
             }
-        }
+            let cost = match strategy {
+                Strategy::S1 => 0.0,
+                Strategy::S2 { .. } => model.cost(i),
+            };
+            cost.is_finite().then_some((u_info, cost))
+        };
+        // Two passes and no candidate list: the maxima that normalise S2,
+        // then the best utility.
+        let (mut max_info, mut max_cost) = (0.0f64, 0.0f64);
+        each_candidate(grid, model, sums, h, |i, sum| {
+            if let Some((u, c)) = eval(i, sum) {
+                max_info = max_info.max(u);
+                max_cost = max_cost.max(c);
+            }
+        });
         let mut best: Option<Choice> = None;
-        for c in &mut self.cands {
-            c.utility = match strategy {
-                Strategy::S1 => c.u_info,
+        each_candidate(grid, model, sums, h, |i, sum| {
+            let Some((u_info, cost)) = eval(i, sum) else {
+                return;
+            };
+            let utility = match strategy {
+                Strategy::S1 => u_info,
                 Strategy::S2 { w } => {
-                    let info = c.u_info / max_info;
+                    let info = u_info / max_info;
                     let near = if max_cost > 0.0 {
-                        1.0 - c.cost / max_cost
+                        1.0 - cost / max_cost
                     } else {
                         1.0
                     };
@@ -184,16 +202,59 @@ impl Planner {
             let better = match &best {
                 None => true,
                 Some(b) => {
-                    c.utility > b.utility + 1e-15
-                        || ((c.utility - b.utility).abs() <= 1e-15
-                            && (c.cost < b.cost || (c.cost == b.cost && c.cell < b.cell)))
+                    utility > b.utility + 1e-15
+                        || ((utility - b.utility).abs() <= 1e-15
+                            && (cost < b.cost || (cost == b.cost && i < b.cell)))
                 }
             };
             if better {
-                best = Some(*c);
+                best = Some(Choice {
+                    cell: i,
+                    u_info,
+                    cost,
+                    utility,
+                });
+            }
+        });
+        best
+    }
+}
+
+/// Calls `f` with every candidate and its field sum: the agent's list, or a
+/// scan over every cell.
+fn each_candidate(
+    grid: &Grid,
+    model: &impl ActionModel,
+    sums: &FieldSums,
+    h: usize,
+    mut f: impl FnMut(usize, f64),
+) {
+    if let Some(list) = model.candidates() {
+        for c in list {
+            let sum = sums.window(usize::from(c.ix), usize::from(c.iy), h);
+            if sum > 1e-15 {
+                f(c.cell as usize, sum);
             }
         }
-        best
+        return;
+    }
+    let per = grid.nx * grid.ny;
+    for iy in 0..grid.ny {
+        for ix in 0..grid.nx {
+            let col = iy * grid.nx + ix;
+            let mut window = None;
+            for l in 0..grid.layers {
+                let i = l * per + col;
+                if !grid.is_surface(i) || !model.can_visit(i) {
+                    continue;
+                }
+                let sum = *window.get_or_insert_with(|| sums.window(ix, iy, h));
+                if sum <= 1e-15 {
+                    break;
+                }
+                f(i, sum);
+            }
+        }
     }
 }
 

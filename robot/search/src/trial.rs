@@ -12,8 +12,8 @@
 use crate::agent::SearchAgent;
 use crate::belief::{Belief, Observation};
 use crate::grid::Grid;
-use crate::planner::Choice;
 use crate::planner::{field, Planner, Strategy};
+use crate::planner::{Candidate, Choice};
 
 /// A small deterministic generator (SplitMix64): seeds replay runs exactly.
 #[derive(Debug, Clone)]
@@ -381,5 +381,8 @@ impl crate::planner::ActionModel for AgentModel<'_> {
     }
     fn sees(&self, k: usize) -> bool {
         self.0.sees(k)
+    }
+    fn candidates(&self) -> Option<&[Candidate]> {
+        self.0.candidates()
     }
 }

@@ -312,3 +312,71 @@ fn flat_counter_left_the_bedroom_unreachable_through_the_door() {
     let (ix, iy) = g.column_of(bed.x_m + bed.w_m / 2.0, bed.y_m + 0.3);
     assert!((0..g.layers).any(|l| r.visibility()[g.index(l, ix, iy)]));
 }
+
+/// The planner's candidate list (an agent's visitable cells) chooses exactly
+/// what the scan over every cell chooses.
+#[test]
+fn candidate_lists_choose_what_the_full_scan_chooses() {
+    use homeseek_search::agent::{AgentSpec, PtzAgent, RobotAgent, SearchAgent};
+    use homeseek_search::belief::{Belief, Observation};
+    use homeseek_search::planner::{field, ActionModel, Planner, Strategy};
+    struct NoList<'a>(&'a dyn SearchAgent);
+    impl ActionModel for NoList<'_> {
+        fn can_visit(&self, i: usize) -> bool {
+            self.0.can_visit(i)
+        }
+        fn field_half_cells(&self) -> usize {
+            self.0.field_half_cells()
+        }
+        fn pd_factor(&self, i: usize) -> f64 {
+            self.0.pd_factor(i)
+        }
+        fn cost(&self, i: usize) -> f64 {
+            self.0.cost(i)
+        }
+        fn sees(&self, k: usize) -> bool {
+            self.0.sees(k)
+        }
+    }
+    let lpr = map("lpr-1.toml");
+    let g = Grid::new(&lpr, 0.1).unwrap();
+    let prior = g.prior(&lpr, "book").unwrap();
+    let lights = vec![true; lpr.lights.len()];
+    let AgentSpec::Robot(rs) = agent("robot-ubot5.toml") else {
+        panic!()
+    };
+    let AgentSpec::Ptz(ps) = agent("ptz-evi-d100.toml") else {
+        panic!()
+    };
+    let agents: Vec<Box<dyn SearchAgent>> = vec![
+        Box::new(RobotAgent::new(rs, &lpr, &g, &lights, 6.0, 3.0).unwrap()),
+        Box::new(PtzAgent::new(ps, &lpr.camera_mounts[1], &lpr, &g, &lights)),
+    ];
+    for mut a in agents {
+        assert!(a.candidates().is_some());
+        let mut belief = Belief::new(&prior, a.visibility()).unwrap();
+        for strategy in [Strategy::S1, Strategy::S2_PAPER] {
+            for _ in 0..5 {
+                let listed = Planner::default().plan(
+                    &g,
+                    &belief,
+                    a.light(),
+                    &homeseek_search::trial::AgentModel(a.as_ref()),
+                    strategy,
+                );
+                let scanned =
+                    Planner::default().plan(&g, &belief, a.light(), &NoList(a.as_ref()), strategy);
+                assert_eq!(listed, scanned);
+                let c = listed.unwrap();
+                let obs = field(
+                    &g,
+                    a.light(),
+                    &homeseek_search::trial::AgentModel(a.as_ref()),
+                    c.cell,
+                );
+                a.visit(c.cell);
+                belief.update(&obs, Observation::Miss, 0.01);
+            }
+        }
+    }
+}
