@@ -68,6 +68,8 @@ const EXHAUSTED_BELOW: f64 = 1e-3;
 struct Judged {
     result: TrialResult,
     correct: bool,
+    /// Whether the agent could see the target's cell at all.
+    visible: bool,
 }
 
 fn median(mut v: Vec<f64>) -> Option<f64> {
@@ -138,8 +140,9 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
     )?);
     let mut results: [Vec<(Judged, TrialResult)>; 2] = [Vec::new(), Vec::new()];
     let strategies = [Strategy::S1, Strategy::S2_PAPER];
-    let mut rows =
-        String::from("trial,strategy,target,outcome,correct,looks,time_s,seconds_to_0_1\n");
+    let mut rows = String::from(
+        "trial,strategy,target,target_visible,outcome,correct,looks,time_s,seconds_to_0_1\n",
+    );
     let vision = match a.sensor.as_str() {
         "vision" => true,
         "model" => false,
@@ -190,6 +193,7 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
         let look_seed = setup.next_u64();
         for (s, strategy) in strategies.iter().enumerate() {
             let mut agent = make_agent(&spec, &map, &grid, &mut Rng::new(agent_seed))?;
+            let visible = agent.visibility()[target];
             let mut observer = make_observer(Some(target), look_seed)?;
             let found = Search::new(
                 &grid,
@@ -216,9 +220,10 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
             let found = Judged {
                 result: found,
                 correct,
+                visible,
             };
             rows.push_str(&format!(
-                "{t},{},{target},{},{},{},{:.1},{}\n",
+                "{t},{},{target},{visible},{},{},{},{:.1},{}\n",
                 ["S1", "S2"][s],
                 found.result.outcome.as_str(),
                 found.correct,
@@ -313,6 +318,8 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
             "found": rs.iter().filter(|(f, _)| f.correct).count(),
             "false_finds": rs.iter().filter(|(f, _)| f.result.outcome == Outcome::Found && !f.correct).count(),
             "exhausted": rs.iter().filter(|(f, _)| f.result.outcome == Outcome::Exhausted).count(),
+            "target_visible": rs.iter().filter(|(f, _)| f.visible).count(),
+            "found_of_visible": rs.iter().filter(|(f, _)| f.visible && f.correct).count(),
         })
     };
     let summary = serde_json::json!({
@@ -330,8 +337,9 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
     );
     for (name, s) in [("S1", &summary["S1"]), ("S2", &summary["S2"])] {
         println!(
-            "  {name}: median steps to 0.1 residual {}, median time to find {} s, found {}/{}",
-            s["median_steps_to_0_1"], s["median_time_to_find_s"], s["found"], a.trials
+            "  {name}: median steps to 0.1 residual {}, median time to find {} s, found {}/{} ({} of the {} it could see), {} false finds",
+            s["median_steps_to_0_1"], s["median_time_to_find_s"], s["found"], a.trials,
+            s["found_of_visible"], s["target_visible"], s["false_finds"]
         );
     }
     println!("  (paper, Figure 5.6: S2 22 steps, S1 37; real robot 193.7 s for the BOOK)");
