@@ -328,6 +328,7 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
             speedup: a.speedup,
             res_m: 0.05,
             stop_below: 0.01,
+            visca: true,
             truth_out: None,
         },
     )

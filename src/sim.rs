@@ -49,6 +49,10 @@ pub struct SimArgs {
     /// Agents end a search as exhausted when the residual falls to this.
     #[arg(long, default_value_t = 0.01)]
     pub stop_below: f64,
+    /// Drive each PTZ agent's head over VISCA-over-IP, each head a simulated
+    /// EVI-D100 on a local UDP port (the real driver against a simulated device).
+    #[arg(long)]
+    pub visca: bool,
     /// Write where the objects were placed (the ground truth) here, as JSON.
     #[arg(long, value_name = "FILE.json")]
     pub truth_out: Option<PathBuf>,
@@ -62,6 +66,9 @@ pub struct Sim {
     pub map: HomeMap,
     /// The agents.
     pub nodes: Vec<(Id, AgentNode)>,
+    /// The simulated VISCA devices the PTZ agents drive (with `--visca`),
+    /// kept running as long as the agents.
+    _heads: Vec<homeseek_ptz::sim::SimVisca>,
 }
 
 fn agent_id(name: &str, i: usize, n: usize) -> Result<Id> {
@@ -124,6 +131,7 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
         .map(|(f, pose)| Ok((AgentSpec::load(&f)?, pose)))
         .collect::<Result<_>>()?;
     let mut nodes = Vec::new();
+    let mut heads = Vec::new();
     let mut ptz_seen = 0;
     for (i, (spec, pose)) in specs.iter().enumerate() {
         let (name, same) = match spec {
@@ -197,12 +205,33 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
             stop_below: a.stop_below,
             history: HistoryKernelParams::default(),
         };
-        let node = homeseek_agent::start(session, cfg, backend.clone(), Arc::new(SystemClock))
-            .await
-            .with_context(|| format!("starting agent {agent}"))?;
+        let head: Option<Box<dyn homeseek_ptz::PtzHead + Send>> = match spec {
+            AgentSpec::Ptz(_) if a.visca => {
+                let device = homeseek_ptz::sim::SimVisca::start("127.0.0.1:0")
+                    .context("starting a simulated VISCA device")?;
+                let link = homeseek_ptz::ip::ViscaIp::connect(
+                    device.addr(),
+                    std::time::Duration::from_secs(2),
+                )
+                .with_context(|| format!("VISCA over IP to {}", device.addr()))?;
+                tracing::info!(%agent, "driving a simulated EVI-D100 at {}", device.addr());
+                heads.push(device);
+                Some(Box::new(homeseek_ptz::ViscaHead::new(link)))
+            }
+            _ => None,
+        };
+        let node =
+            homeseek_agent::start(session, cfg, backend.clone(), Arc::new(SystemClock), head)
+                .await
+                .with_context(|| format!("starting agent {agent}"))?;
         nodes.push((agent, node));
     }
-    Ok(Sim { truth, map, nodes })
+    Ok(Sim {
+        truth,
+        map,
+        nodes,
+        _heads: heads,
+    })
 }
 
 /// `homeseek sim`: runs until Ctrl-C or SIGTERM.

@@ -326,3 +326,46 @@ async fn an_agent_that_sees_nothing_says_so_and_the_search_reports_it() {
         stdout(&out)
     );
 }
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_ptz_agent_drives_its_head_over_visca_while_it_searches() {
+    let dir = TempDir::new("agent-visca");
+    let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
+    let s = session(&[gw.port]).await;
+    wait_for_role(&s, "home", "gateway", T).await;
+    let _sim = sim(
+        &dir,
+        &gw,
+        "flat-2room.toml",
+        &["--agent", "deploy/agents/ptz-evi-d100.toml@0", "--visca"],
+    );
+    wait_for_agents(&s, "home", 1).await;
+    let details = std::sync::Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let d2 = details.clone();
+    let _sub = homeseek_zenoh::subscribe::<homeseek_keyexprs::agents::SearchProgress, _>(
+        &s,
+        &homeseek_keyexprs::keys::AgentProgressKey::new(id("home"), id("ptz-evi-d100")).to_string(),
+        std::sync::Arc::new(homeseek_keyexprs::SystemClock),
+        move |r| {
+            if let homeseek_zenoh::Received::Msg { msg, .. } = r {
+                d2.lock().unwrap().push(msg.detail);
+            }
+        },
+    )
+    .await
+    .unwrap();
+    let mut args = gw.cli_flags();
+    args.extend(["search", "book", "--wait-s", "300"].map(String::from));
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = run(&refs, None);
+    assert!(
+        matches!(out.status.code(), Some(0) | Some(3)),
+        "{}",
+        stdout(&out)
+    );
+    let details = details.lock().unwrap();
+    assert!(
+        details.iter().any(|d| d.contains("head at pan")),
+        "no step reported the VISCA head's position: {details:?}"
+    );
+}

@@ -33,6 +33,7 @@ use homeseek_keyexprs::{
     Clock, DecodeCtx, EdgeFeedback, ErrorReply, EventKind, Id, Message, ObjectEvent, Roo, Sighting,
     Source, TagScore,
 };
+use homeseek_ptz::PtzHead;
 use homeseek_search::agent::{AgentSpec, PtzAgent, RobotAgent, SearchAgent};
 use homeseek_search::belief::Belief;
 use homeseek_search::grid::{Grid, HistoryKernelParams};
@@ -203,6 +204,8 @@ struct Shared {
     session: Session,
     clock: Arc<dyn Clock>,
     seeds: AtomicU64,
+    /// A pan-tilt-zoom head the searches command (real, or a simulated device).
+    head: Mutex<Option<Box<dyn PtzHead + Send>>>,
 }
 
 /// A running agent node; dropping it stops its search and undeclares it.
@@ -272,12 +275,14 @@ fn err(code: &str, param: Option<&str>, reason: impl Into<String>) -> ErrorReply
     }
 }
 
-/// Starts an agent node on `session`.
+/// Starts an agent node on `session`. A PTZ agent given a `head` commands
+/// it to every look's pan, tilt and zoom (over VISCA, say).
 pub async fn start(
     session: &Session,
     cfg: AgentConfig,
     backend: Arc<dyn Backend>,
     clock: Arc<dyn Clock>,
+    head: Option<Box<dyn PtzHead + Send>>,
 ) -> Result<AgentNode, AgentNodeError> {
     let grid = Grid::new(&cfg.map, cfg.res_m)?;
     let agent = make_agent(&cfg, &grid)?;
@@ -297,6 +302,7 @@ pub async fn start(
         session: session.clone(),
         clock: clock.clone(),
         seeds: AtomicU64::new(1),
+        head: Mutex::new(head),
         cfg,
     });
     let mut queryables = Vec::new();
@@ -608,6 +614,17 @@ impl Shared {
                 break;
             };
             looks += 1;
+            let moved = match self.command_head(agent.as_ref(), step.choice.cell) {
+                Ok(m) => m,
+                Err(reason) => {
+                    let mut p =
+                        self.progress(req, SearchState::Failed, Some(&search), looks, visible_mass);
+                    p.detail = reason;
+                    warn!(agent = %self.cfg.agent, "search {} failed: {}", req.search_id, p.detail);
+                    self.publish(&p);
+                    return;
+                }
+            };
             if self.cfg.speedup > 0.0 {
                 std::thread::sleep(Duration::from_secs_f64(
                     (step.duration_s / self.cfg.speedup).min(60.0),
@@ -621,7 +638,7 @@ impl Shared {
                     looks,
                     visible_mass,
                 );
-                p.detail = format!("looked at {}", self.cfg.map.describe(step.point_m));
+                p.detail = format!("looked at {}{moved}", self.cfg.map.describe(step.point_m));
                 self.publish(&p);
             }
         }
@@ -664,6 +681,26 @@ impl Shared {
         }
         info!(agent = %self.cfg.agent, tag = %req.tag, state = p.state.as_str(), "search {} ended: {}", req.search_id, p.detail);
         self.publish(&p);
+    }
+
+    /// Commands the PTZ head, if there is one, to centre on `cell`; says
+    /// where the head reports it is.
+    fn command_head(&self, agent: &dyn SearchAgent, cell: usize) -> Result<String, String> {
+        let mut head = self.head.lock().unwrap_or_else(|p| p.into_inner());
+        let (Some(head), Some((pan, tilt, zoom))) = (head.as_mut(), agent.ptz_for_cell(cell))
+        else {
+            return Ok(String::new());
+        };
+        let rate = match &self.cfg.spec {
+            AgentSpec::Ptz(s) => s.pan_rate_deg_s,
+            AgentSpec::Robot(_) => 0.0,
+        };
+        head.move_to(pan.to_degrees(), tilt.to_degrees(), zoom, rate)
+            .map_err(|e| format!("the PTZ head refused the move: {e}"))?;
+        let (p, t, z) = head
+            .position()
+            .map_err(|e| format!("the PTZ head did not report its position: {e}"))?;
+        Ok(format!(" (head at pan {p:.1}°, tilt {t:.1}°, zoom {z:.2})"))
     }
 
     /// Reports a found object to the store and keeps its evidence.

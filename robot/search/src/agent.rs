@@ -255,6 +255,12 @@ pub trait SearchAgent: ActionModel {
     /// Where its camera is and how wide it sees when centred on `target_m`
     /// from its current state (after [`SearchAgent::visit`]).
     fn aim(&self, target_m: [f64; 3]) -> Aim;
+    /// For a pan-tilt-zoom head: the pan and tilt (radians, relative to its
+    /// mount) and zoom (0 wide … 1 tele) that centre it on `cell`, to
+    /// command a real head with.
+    fn ptz_for_cell(&self, _cell: usize) -> Option<(f64, f64, f64)> {
+        None
+    }
 }
 
 /// A camera pose for one look: the eye, the point it centres on and the
@@ -416,6 +422,9 @@ impl SearchAgent for PtzAgent {
     fn visibility(&self) -> &[bool] {
         &self.visible
     }
+    fn ptz_for_cell(&self, cell: usize) -> Option<(f64, f64, f64)> {
+        Some(self.ptz_for(cell))
+    }
     fn aim(&self, target_m: [f64; 3]) -> Aim {
         let (_, _, dist) = self.angles(target_m);
         let zoom = self.zoom_for(dist);
@@ -430,6 +439,9 @@ impl SearchAgent for PtzAgent {
 
 /// No place to look at a cell from.
 const NO_STANDOFF: u32 = u32::MAX;
+
+/// Spacing of the path points whose headings count as turns, metres.
+const TURN_STEP_M: f64 = 0.25;
 
 /// A mobile robot agent.
 pub struct RobotAgent {
@@ -447,6 +459,8 @@ pub struct RobotAgent {
     at: usize,
     field_potential: Harmonic,
     lengths: Vec<f64>,
+    /// Heading of the base, radians from +x.
+    heading_rad: f64,
     /// Harmonic solve tolerance (relative).
     pub tol: f64,
 }
@@ -535,11 +549,35 @@ impl RobotAgent {
             at,
             field_potential,
             lengths,
+            heading_rad: 0.0,
             tol,
         };
         // Reachability does not change as it moves: one list serves every step.
         robot.visitable = Candidate::list(grid, |i| robot.can_visit(i));
         Ok(robot)
+    }
+
+    /// Total turning, radians, to drive `path` from the current heading, its
+    /// points taken every [`TURN_STEP_M`] so grid staircases do not count;
+    /// the heading ends along the path's last leg.
+    fn turning(&mut self, path: impl Iterator<Item = (f64, f64)>) -> f64 {
+        let mut total = 0.0;
+        let mut last: Option<(f64, f64)> = None;
+        for p in path {
+            let Some(q) = last else {
+                last = Some(p);
+                continue;
+            };
+            let (dx, dy) = (p.0 - q.0, p.1 - q.1);
+            if dx.hypot(dy) < TURN_STEP_M {
+                continue;
+            }
+            let heading = dy.atan2(dx);
+            total += wrap(heading - self.heading_rad).abs();
+            self.heading_rad = heading;
+            last = Some(p);
+        }
+        total
     }
 
     fn standoff(&self, i: usize) -> Option<usize> {
@@ -591,10 +629,18 @@ impl SearchAgent for RobotAgent {
         if !travel.is_finite() {
             return self.spec.observe_time_s;
         }
+        // The harmonic path runs downhill from the standoff to the robot;
+        // driven the other way, every change of heading costs turning time.
+        let turn_rad = self
+            .field_potential
+            .path(&self.nav, s)
+            .map_or(0.0, |path| self.turning(path.into_iter().rev()));
         self.at = s;
         self.field_potential = Harmonic::solve(&self.nav, s, Some(&self.field_potential), self.tol);
         self.lengths = self.field_potential.path_lengths(&self.nav);
-        travel / self.spec.speed_m_s + self.spec.observe_time_s
+        travel / self.spec.speed_m_s
+            + turn_rad.to_degrees() / self.spec.turn_rate_deg_s
+            + self.spec.observe_time_s
     }
     fn light(&self) -> &[f32] {
         &self.light

@@ -380,3 +380,30 @@ fn candidate_lists_choose_what_the_full_scan_chooses() {
         }
     }
 }
+
+/// The robot's turn rate limits it: turning at half the rate makes the same
+/// visit take longer by the time its turns take.
+#[test]
+fn robot_visits_pay_for_turning_at_the_turn_rate() {
+    use homeseek_search::agent::{AgentSpec, RobotAgent, SearchAgent};
+    use homeseek_search::planner::ActionModel;
+    let lpr = map("lpr-1.toml");
+    let g = Grid::new(&lpr, 0.1).unwrap();
+    let lights = vec![true; lpr.lights.len()];
+    let AgentSpec::Robot(spec) = agent("robot-ubot5.toml") else {
+        panic!()
+    };
+    let fast = RobotAgent::new(spec.clone(), &lpr, &g, &lights, 6.0, 3.0).unwrap();
+    // A cell behind the robot and across the room: the path turns.
+    let cell = (0..g.len())
+        .find(|i| fast.can_visit(*i) && g.point(*i)[0] < 2.0 && g.point(*i)[1] > 6.0)
+        .unwrap();
+    let mut slow_spec = spec.clone();
+    slow_spec.turn_rate_deg_s /= 2.0;
+    let mut fast = fast;
+    let mut slow = RobotAgent::new(slow_spec, &lpr, &g, &lights, 6.0, 3.0).unwrap();
+    let (tf, ts) = (fast.visit(cell), slow.visit(cell));
+    let straight = fast.cost(cell); // from its new place: 0 m
+    assert!(straight.abs() < 1e-9);
+    assert!(ts > tf + 0.1, "turning at half the rate: {ts} s vs {tf} s");
+}
