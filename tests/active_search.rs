@@ -369,3 +369,66 @@ async fn a_ptz_agent_drives_its_head_over_visca_while_it_searches() {
         "no step reported the VISCA head's position: {details:?}"
     );
 }
+
+/// A stale sighting does not answer, but it shapes the prior: the search
+/// escalates and, with a history kernel where the book really lies, the
+/// agent goes there first.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_stale_sighting_escalates_and_its_history_guides_the_search() {
+    let dir = TempDir::new("active-history");
+    let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
+    let s = session(&[gw.port]).await;
+    wait_for_role(&s, "home", "gateway", T).await;
+    let _sim = sim(
+        &dir,
+        &gw,
+        "lpr-1.toml",
+        &[
+            "--seed",
+            "1",
+            "--agent",
+            "deploy/agents/robot-ubot5.toml@6.0,3.0",
+        ],
+    );
+    wait_for_agents(&s, "home", 1).await;
+    let truth = truth(&dir, "lpr-1.toml");
+    // A camera saw the book there two days ago.
+    let two_days_ns = 2 * 86_400 * 1_000_000_000u64;
+    let old = homeseek_keyexprs::Clock::now_ns(&homeseek_keyexprs::SystemClock) - two_days_ns;
+    let e = sighting(
+        "cam-1",
+        1,
+        old,
+        homeseek_keyexprs::EventKind::Placed,
+        &["book"],
+        Some(truth),
+    );
+    homeseek_zenoh::publish(
+        &s,
+        &homeseek_keyexprs::keys::EdgeEventKey::new(id("home"), id("cam-1")).to_string(),
+        &e,
+    )
+    .await
+    .unwrap();
+    wait_stats(&s, "home", "the old sighting", |st| st.events >= 1).await;
+    let mut args = gw.cli_flags();
+    args.extend(["search", "book", "--stale-s", "3600", "--wait-s", "300"].map(String::from));
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = run(&refs, None);
+    let text = stdout(&out);
+    assert!(out.status.success(), "{text}");
+    assert!(
+        text.contains("tier 2"),
+        "a two-day-old sighting is stale: {text}"
+    );
+    let looks: u64 = text
+        .split(" looks")
+        .next()
+        .and_then(|h| h.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no look count in {text}"));
+    assert!(
+        looks <= 3,
+        "the history kernel should lead it straight there: {text}"
+    );
+}
