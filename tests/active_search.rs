@@ -55,6 +55,55 @@ fn sim(dir: &TempDir, gw: &GatewayProc, map: &str, extra: &[&str]) -> Proc {
     spawn(&refs, &dir.path(&format!("sim-{map}.log")))
 }
 
+/// A gateway, a test session on it, and a `homeseek sim` of `map` with `extra` flags.
+async fn setup(
+    name: &str,
+    map: &str,
+    extra: &[&str],
+    agents: usize,
+) -> (TempDir, GatewayProc, zenoh::Session, Proc) {
+    let dir = TempDir::new(name);
+    let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
+    let s = session(&[gw.port]).await;
+    wait_for_role(&s, "home", "gateway", T).await;
+    let sim = sim(&dir, &gw, map, extra);
+    wait_for_agents(&s, "home", agents).await;
+    (dir, gw, s, sim)
+}
+
+/// Runs `homeseek ARGS` against the gateway.
+fn cli(gw: &GatewayProc, args: &[&str]) -> std::process::Output {
+    let mut all = gw.cli_flags();
+    all.extend(args.iter().map(|a| a.to_string()));
+    let refs: Vec<&str> = all.iter().map(String::as_str).collect();
+    run(&refs, None)
+}
+
+/// Every valid message published on `key`, as they come.
+async fn collect<M: Message + Send + 'static>(
+    s: &zenoh::Session,
+    key: String,
+) -> (
+    zenoh::pubsub::Subscriber<()>,
+    std::sync::Arc<std::sync::Mutex<Vec<M>>>,
+) {
+    let got = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let g2 = got.clone();
+    let sub = homeseek_zenoh::subscribe::<M, _>(
+        s,
+        &key,
+        std::sync::Arc::new(homeseek_keyexprs::SystemClock),
+        move |r| {
+            if let homeseek_zenoh::Received::Msg { msg, .. } = r {
+                g2.lock().unwrap().push(msg);
+            }
+        },
+    )
+    .await
+    .unwrap();
+    (sub, got)
+}
+
 fn truth(dir: &TempDir, map: &str) -> [f64; 3] {
     let path = dir.path(&format!("truth-{map}.json"));
     let until = Instant::now() + Duration::from_secs(60);
@@ -77,17 +126,12 @@ fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
 }
 
 async fn search_finds_the_book(map: &str, agents: usize) {
-    let dir = TempDir::new(&format!("active-{map}"));
-    let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
-    let s = session(&[gw.port]).await;
-    wait_for_role(&s, "home", "gateway", T).await;
-    let _sim = sim(&dir, &gw, map, &["--seed", "3"]);
-    wait_for_agents(&s, "home", agents).await;
+    let (dir, gw, s, _sim) = setup(&format!("active-{map}"), map, &["--seed", "3"], agents).await;
     let truth = truth(&dir, map);
     let jpg = dir.path("book.jpg");
-    let mut args = gw.cli_flags();
-    args.extend(
-        [
+    let out = cli(
+        &gw,
+        &[
             "search",
             "book",
             "--json",
@@ -95,11 +139,8 @@ async fn search_finds_the_book(map: &str, agents: usize) {
             "300",
             "--save-image",
             jpg.to_str().unwrap(),
-        ]
-        .map(String::from),
+        ],
     );
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let out = run(&refs, None);
     let text = stdout(&out);
     assert!(
         out.status.success(),
@@ -165,16 +206,13 @@ fn request(dry_run: bool, class: &str) -> SearchRequest {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn agents_describe_themselves_and_refuse_bad_requests_by_name() {
-    let dir = TempDir::new("agent-caps");
-    let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
-    let s = session(&[gw.port]).await;
-    wait_for_role(&s, "home", "gateway", T).await;
-    let _sim = sim(
-        &dir,
-        &gw,
+    let (_dir, gw, s, _sim) = setup(
+        "agent-caps",
         "flat-2room.toml",
         &["--agent", "deploy/agents/robot-ubot5.toml@1.5,2.8"],
-    );
+        1,
+    )
+    .await;
     let alive = wait_for_agents(&s, "home", 1).await;
     assert_eq!(alive, vec!["homeseek/home/agents/robot-ubot5".to_string()]);
     let caps: AgentCaps = query_one(
@@ -228,31 +266,17 @@ async fn agents_describe_themselves_and_refuse_bad_requests_by_name() {
     .unwrap();
     assert!(!caps2.busy);
     // The robot's RFID reader publishes each round while it searches.
-    let rounds = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
-    let r2 = rounds.clone();
-    let _sub = homeseek_zenoh::subscribe::<homeseek_keyexprs::agents::TagReads, _>(
+    let (_sub, rounds) = collect::<homeseek_keyexprs::agents::TagReads>(
         &s,
-        &homeseek_keyexprs::keys::AgentRfidKey::new(id("home"), id("robot-ubot5")).to_string(),
-        std::sync::Arc::new(homeseek_keyexprs::SystemClock),
-        move |r| {
-            if let homeseek_zenoh::Received::Msg { msg, .. } = r {
-                assert_eq!(msg.reader.as_str(), "robot-ubot5");
-                r2.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-            }
-        },
+        homeseek_keyexprs::keys::AgentRfidKey::new(id("home"), id("robot-ubot5")).to_string(),
     )
-    .await
-    .unwrap();
-    let mut args = gw.cli_flags();
-    args.extend(["search", "book", "--wait-s", "300"].map(String::from));
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let out = run(&refs, None);
+    .await;
+    let out = cli(&gw, &["search", "book", "--wait-s", "300"]);
     assert!(out.status.success(), "{}", stdout(&out));
     assert!(stdout(&out).contains("robot-ubot5"), "{}", stdout(&out));
-    assert!(
-        rounds.load(std::sync::atomic::Ordering::SeqCst) >= 1,
-        "no RFID rounds published"
-    );
+    let rounds = rounds.lock().unwrap();
+    assert!(!rounds.is_empty(), "no RFID rounds published");
+    assert!(rounds.iter().all(|r| r.reader.as_str() == "robot-ubot5"));
 }
 
 const BLIND: &str = r#"
@@ -315,10 +339,7 @@ async fn an_agent_that_sees_nothing_says_so_and_the_search_reports_it() {
         .unwrap();
     assert_eq!(offer.visible_mass, 0.0);
     assert!(!offer.started);
-    let mut args = gw.cli_flags();
-    args.extend(["search", "book"].map(String::from));
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let out = run(&refs, None);
+    let out = cli(&gw, &["search", "book"]);
     assert_eq!(out.status.code(), Some(3), "not found is exit code 3");
     assert!(
         stdout(&out).contains("can see any place"),
@@ -329,41 +350,30 @@ async fn an_agent_that_sees_nothing_says_so_and_the_search_reports_it() {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn a_ptz_agent_drives_its_head_over_visca_while_it_searches() {
-    let dir = TempDir::new("agent-visca");
-    let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
-    let s = session(&[gw.port]).await;
-    wait_for_role(&s, "home", "gateway", T).await;
-    let _sim = sim(
-        &dir,
-        &gw,
+    let (_dir, gw, s, _sim) = setup(
+        "agent-visca",
         "flat-2room.toml",
         &["--agent", "deploy/agents/ptz-evi-d100.toml@0", "--visca"],
-    );
-    wait_for_agents(&s, "home", 1).await;
-    let details = std::sync::Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
-    let d2 = details.clone();
-    let _sub = homeseek_zenoh::subscribe::<homeseek_keyexprs::agents::SearchProgress, _>(
-        &s,
-        &homeseek_keyexprs::keys::AgentProgressKey::new(id("home"), id("ptz-evi-d100")).to_string(),
-        std::sync::Arc::new(homeseek_keyexprs::SystemClock),
-        move |r| {
-            if let homeseek_zenoh::Received::Msg { msg, .. } = r {
-                d2.lock().unwrap().push(msg.detail);
-            }
-        },
+        1,
     )
-    .await
-    .unwrap();
-    let mut args = gw.cli_flags();
-    args.extend(["search", "book", "--wait-s", "300"].map(String::from));
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let out = run(&refs, None);
+    .await;
+    let (_sub, steps) = collect::<homeseek_keyexprs::agents::SearchProgress>(
+        &s,
+        homeseek_keyexprs::keys::AgentProgressKey::new(id("home"), id("ptz-evi-d100")).to_string(),
+    )
+    .await;
+    let out = cli(&gw, &["search", "book", "--wait-s", "300"]);
     assert!(
         matches!(out.status.code(), Some(0) | Some(3)),
         "{}",
         stdout(&out)
     );
-    let details = details.lock().unwrap();
+    let details: Vec<String> = steps
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|p| p.detail.clone())
+        .collect();
     assert!(
         details.iter().any(|d| d.contains("head at pan")),
         "no step reported the VISCA head's position: {details:?}"
@@ -375,13 +385,8 @@ async fn a_ptz_agent_drives_its_head_over_visca_while_it_searches() {
 /// agent goes there first.
 #[tokio::test(flavor = "multi_thread")]
 async fn a_stale_sighting_escalates_and_its_history_guides_the_search() {
-    let dir = TempDir::new("active-history");
-    let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
-    let s = session(&[gw.port]).await;
-    wait_for_role(&s, "home", "gateway", T).await;
-    let _sim = sim(
-        &dir,
-        &gw,
+    let (dir, gw, s, _sim) = setup(
+        "active-history",
         "lpr-1.toml",
         &[
             "--seed",
@@ -389,8 +394,9 @@ async fn a_stale_sighting_escalates_and_its_history_guides_the_search() {
             "--agent",
             "deploy/agents/robot-ubot5.toml@6.0,3.0",
         ],
-    );
-    wait_for_agents(&s, "home", 1).await;
+        1,
+    )
+    .await;
     let truth = truth(&dir, "lpr-1.toml");
     // A camera saw the book there two days ago.
     let two_days_ns = 2 * 86_400 * 1_000_000_000u64;
@@ -411,10 +417,10 @@ async fn a_stale_sighting_escalates_and_its_history_guides_the_search() {
     .await
     .unwrap();
     wait_stats(&s, "home", "the old sighting", |st| st.events >= 1).await;
-    let mut args = gw.cli_flags();
-    args.extend(["search", "book", "--stale-s", "3600", "--wait-s", "300"].map(String::from));
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let out = run(&refs, None);
+    let out = cli(
+        &gw,
+        &["search", "book", "--stale-s", "3600", "--wait-s", "300"],
+    );
     let text = stdout(&out);
     assert!(out.status.success(), "{text}");
     assert!(
