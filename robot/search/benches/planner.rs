@@ -14,8 +14,19 @@ use homeseek_search::nav::{Harmonic, NavGrid};
 use homeseek_search::planner::{field, Planner, Strategy};
 
 fn setup(res_m: f64) -> (HomeMap, Grid, Vec<f64>, RobotAgent) {
+    setup_layers(res_m, true)
+}
+
+/// LPR-1 at `res_m`; without `shelf_levels` its shelves have only their
+/// tops, so the grid has the two layers of the 1280 × 853 × 2 case.
+fn setup_layers(res_m: f64, shelf_levels: bool) -> (HomeMap, Grid, Vec<f64>, RobotAgent) {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let map = HomeMap::load(&root.join("deploy/maps/lpr-1.toml")).expect("map");
+    let mut map = HomeMap::load(&root.join("deploy/maps/lpr-1.toml")).expect("map");
+    if !shelf_levels {
+        for f in &mut map.furniture {
+            f.levels_m.clear();
+        }
+    }
     let AgentSpec::Robot(spec) =
         AgentSpec::load(&root.join("deploy/agents/robot-ubot5.toml")).expect("agent")
     else {
@@ -31,8 +42,12 @@ fn setup(res_m: f64) -> (HomeMap, Grid, Vec<f64>, RobotAgent) {
 fn planning_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("planning step (update + utilities + choice)");
     g.sample_size(10);
-    for (name, res) in [("lpr-1 2 cm", 0.02), ("lpr-1 1 cm", 0.01)] {
-        let (_, grid, prior, robot) = setup(res);
+    for (name, res, levels) in [
+        ("lpr-1 2 cm", 0.02, true),
+        ("lpr-1 1 cm", 0.01, true),
+        ("lpr-1 1 cm, 2 layers", 0.01, false),
+    ] {
+        let (_, grid, prior, robot) = setup_layers(res, levels);
         let mut belief = Belief::new(&prior, robot.visibility()).expect("belief");
         let mut planner = Planner::default();
         g.bench_function(name, |b| {

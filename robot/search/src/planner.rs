@@ -132,6 +132,7 @@ impl FieldSums {
     }
 
     /// Sum over the square of half-side `h` around column `(ix, iy)`.
+    #[inline]
     pub fn window(&self, ix: usize, iy: usize, h: usize) -> f64 {
         let (x0, y0) = (ix.saturating_sub(h), iy.saturating_sub(h));
         let (x1, y1) = ((ix + h + 1).min(self.nx), (iy + h + 1).min(self.ny));
