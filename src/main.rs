@@ -136,17 +136,51 @@ async fn nodes(common: &Common) -> Result<()> {
     let session = common.open().await?;
     let keys = homeseek_zenoh::alive(
         &session,
-        &homeseek_keyexprs::keys::NodesAll::new(home).to_string(),
+        &homeseek_keyexprs::keys::NodesAll::new(home.clone()).to_string(),
         common.timeout()?,
     )
     .await?;
-    if keys.is_empty() {
+    let agents = homeseek_zenoh::alive(
+        &session,
+        &homeseek_keyexprs::keys::AgentsAll::new(home.clone()).to_string(),
+        common.timeout()?,
+    )
+    .await?;
+    if keys.is_empty() && agents.is_empty() {
         println!("no live homeseek nodes");
     }
     for k in keys {
         match homeseek_keyexprs::keys::NodeAliveKey::parse(&k) {
-            Ok(n) => println!("{:<10} {}", n.role, n.node),
+            Ok(n) => println!("{:<10} {}", n.role.as_str(), n.node),
             Err(_) => println!("{k}"),
+        }
+    }
+    // Search agents, with what their capabilities say.
+    for k in agents {
+        let Ok(a) = homeseek_keyexprs::keys::AgentAliveKey::parse(&k) else {
+            println!("{k}");
+            continue;
+        };
+        let caps_key =
+            homeseek_keyexprs::keys::AgentCapsKey::new(home.clone(), a.agent.clone()).to_string();
+        match homeseek_zenoh::query_one::<homeseek_keyexprs::agents::AgentCaps>(
+            &session,
+            &caps_key,
+            None,
+            common.timeout()?,
+        )
+        .await
+        {
+            Ok(c) => println!(
+                "{:<10} {} ({}, {}, map {}, {})",
+                "agent",
+                a.agent,
+                c.kind.as_str(),
+                c.sensors.join("+"),
+                c.map,
+                if c.busy { "searching" } else { "idle" }
+            ),
+            Err(e) => println!("{:<10} {} (no capabilities: {e})", "agent", a.agent),
         }
     }
     session.close().await.ok();

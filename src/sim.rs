@@ -134,30 +134,10 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
     let mut heads = Vec::new();
     let mut ptz_seen = 0;
     for (i, (spec, pose)) in specs.iter().enumerate() {
-        let (name, same) = match spec {
-            AgentSpec::Ptz(s) => (
-                s.name.clone(),
-                specs
-                    .iter()
-                    .filter(|(x, _)| matches!(x, AgentSpec::Ptz(p) if p.name == s.name))
-                    .count(),
-            ),
-            AgentSpec::Robot(s) => (
-                s.name.clone(),
-                specs
-                    .iter()
-                    .filter(|(x, _)| matches!(x, AgentSpec::Robot(r) if r.name == s.name))
-                    .count(),
-            ),
-        };
-        let index_of_kind = specs[..i]
-            .iter()
-            .filter(|(x, _)| match (x, spec) {
-                (AgentSpec::Ptz(p), AgentSpec::Ptz(q)) => p.name == q.name,
-                (AgentSpec::Robot(p), AgentSpec::Robot(q)) => p.name == q.name,
-                _ => false,
-            })
-            .count();
+        // Agents of the same file are numbered: ptz-evi-d100-0, -1, …
+        let name = spec.name();
+        let same = specs.iter().filter(|(x, _)| x.name() == name).count();
+        let index_of_kind = specs[..i].iter().filter(|(x, _)| x.name() == name).count();
         let pose = match (spec, pose) {
             (AgentSpec::Ptz(_), Some(p)) => Pose::Mount(
                 p.parse()
@@ -193,7 +173,7 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
                 Pose::At(x, y)
             }
         };
-        let agent = agent_id(&name, index_of_kind, same)?;
+        let agent = agent_id(name, index_of_kind, same)?;
         let cfg = AgentConfig {
             home: home.clone(),
             agent: agent.clone(),

@@ -129,10 +129,7 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
     let spec = AgentSpec::load(&a.agent)?;
     let grid = Grid::new(&map, a.res_m)?;
     let prior = grid.prior(&map, &a.object)?;
-    let agent_name = match &spec {
-        AgentSpec::Ptz(s) => s.name.clone(),
-        AgentSpec::Robot(s) => s.name.clone(),
-    };
+    let agent_name = spec.name().to_string();
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let bar = ProgressBar::new(u64::from(a.trials));
     bar.set_style(ProgressStyle::with_template(

@@ -265,6 +265,11 @@ async fn agents_describe_themselves_and_refuse_bad_requests_by_name() {
     .await
     .unwrap();
     assert!(!caps2.busy);
+    let nodes = stdout(&cli(&gw, &["nodes"]));
+    assert!(
+        nodes.contains("agent      robot-ubot5 (robot, camera+depth+rfid, map flat-2room, idle)"),
+        "{nodes}"
+    );
     // The robot's RFID reader publishes each round while it searches.
     let (_sub, rounds) = collect::<homeseek_keyexprs::agents::TagReads>(
         &s,

@@ -136,6 +136,14 @@ fn limit(path: &str, field: &str, ok: bool, reason: impl Into<String>) -> Result
 }
 
 impl AgentSpec {
+    /// The agent file's `name`.
+    pub fn name(&self) -> &str {
+        match self {
+            AgentSpec::Ptz(s) => &s.name,
+            AgentSpec::Robot(s) => &s.name,
+        }
+    }
+
     /// Reads and validates an agent file.
     pub fn load(path: &Path) -> Result<Self, AgentError> {
         let p = path.display().to_string();
