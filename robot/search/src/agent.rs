@@ -356,7 +356,7 @@ impl PtzAgent {
             };
             agent.aim[i] = [pan, tilt, zoom, pd];
         }
-        agent.visitable = Candidate::list(grid, |i| agent.visible[i]);
+        agent.visitable = Candidate::list(grid, agent.half_cells, |i| agent.visible[i]);
         agent
     }
 
@@ -561,7 +561,7 @@ impl RobotAgent {
             tol,
         };
         // Reachability does not change as it moves: one list serves every step.
-        robot.visitable = Candidate::list(grid, |i| robot.can_visit(i));
+        robot.visitable = Candidate::list(grid, robot.half_cells, |i| robot.can_visit(i));
         Ok(robot)
     }
 

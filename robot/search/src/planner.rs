@@ -45,29 +45,26 @@ pub trait ActionModel {
     }
 }
 
-/// A cell the planner may choose, with its column (so that the planner
-/// finds its field sum without dividing).
+/// A cell the planner may choose, with the four summed-area-table entries
+/// of its observation field (so that its field sum is four loads).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Candidate {
     /// The cell.
     pub cell: u32,
-    /// Its column, x.
-    pub ix: u16,
-    /// Its column, y.
-    pub iy: u16,
+    corners: [u32; 4],
 }
 
 impl Candidate {
-    /// The cells of `grid` for which `keep` holds, ascending.
-    pub fn list(grid: &Grid, keep: impl Fn(usize) -> bool) -> Vec<Candidate> {
+    /// The cells of `grid` for which `keep` holds, ascending, for an agent
+    /// whose square field has half-side `half_cells`.
+    pub fn list(grid: &Grid, half_cells: usize, keep: impl Fn(usize) -> bool) -> Vec<Candidate> {
         (0..grid.len())
             .filter(|i| keep(*i))
             .map(|i| {
                 let (_, ix, iy) = grid.coords(i);
                 Candidate {
                     cell: i as u32,
-                    ix: ix as u16,
-                    iy: iy as u16,
+                    corners: FieldSums::corners(grid.nx, grid.ny, ix, iy, half_cells),
                 }
             })
             .collect()
@@ -134,11 +131,21 @@ impl FieldSums {
     /// Sum over the square of half-side `h` around column `(ix, iy)`.
     #[inline]
     pub fn window(&self, ix: usize, iy: usize, h: usize) -> f64 {
+        self.at_corners(&Self::corners(self.nx, self.ny, ix, iy, h))
+    }
+
+    /// The table entries whose combination is that window's sum.
+    fn corners(nx: usize, ny: usize, ix: usize, iy: usize, h: usize) -> [u32; 4] {
         let (x0, y0) = (ix.saturating_sub(h), iy.saturating_sub(h));
-        let (x1, y1) = ((ix + h + 1).min(self.nx), (iy + h + 1).min(self.ny));
-        let w = self.nx + 1;
+        let (x1, y1) = ((ix + h + 1).min(nx), (iy + h + 1).min(ny));
+        let w = nx + 1;
+        [y1 * w + x1, y0 * w + x1, y1 * w + x0, y0 * w + x0].map(|k| k as u32)
+    }
+
+    #[inline]
+    fn at_corners(&self, c: &[u32; 4]) -> f64 {
         let s = &self.sat;
-        s[y1 * w + x1] - s[y0 * w + x1] - s[y1 * w + x0] + s[y0 * w + x0]
+        s[c[0] as usize] - s[c[1] as usize] - s[c[2] as usize] + s[c[3] as usize]
     }
 }
 
@@ -146,6 +153,8 @@ impl FieldSums {
 #[derive(Debug, Default)]
 pub struct Planner {
     sums: FieldSums,
+    /// Candidates with something to find: (cell, u_info, cost).
+    scratch: Vec<(u32, f64, f64)>,
 }
 
 impl Planner {
@@ -173,20 +182,21 @@ impl Planner {
             };
             cost.is_finite().then_some((u_info, cost))
         };
-        // Two passes and no candidate list: the maxima that normalise S2,
-        // then the best utility.
+        // One pass collects what each candidate would find and cost, and the
+        // maxima that normalise S2; the second picks the best utility.
         let (mut max_info, mut max_cost) = (0.0f64, 0.0f64);
+        let scratch = &mut self.scratch;
+        scratch.clear();
         each_candidate(grid, model, sums, h, |i, sum| {
             if let Some((u, c)) = eval(i, sum) {
                 max_info = max_info.max(u);
                 max_cost = max_cost.max(c);
+                scratch.push((i as u32, u, c));
             }
         });
         let mut best: Option<Choice> = None;
-        each_candidate(grid, model, sums, h, |i, sum| {
-            let Some((u_info, cost)) = eval(i, sum) else {
-                return;
-            };
+        for &(i, u_info, cost) in scratch.iter() {
+            let i = i as usize;
             let utility = match strategy {
                 Strategy::S1 => u_info,
                 Strategy::S2 { w } => {
@@ -216,7 +226,7 @@ impl Planner {
                     utility,
                 });
             }
-        });
+        }
         best
     }
 }
@@ -232,7 +242,7 @@ fn each_candidate(
 ) {
     if let Some(list) = model.candidates() {
         for c in list {
-            let sum = sums.window(usize::from(c.ix), usize::from(c.iy), h);
+            let sum = sums.at_corners(&c.corners);
             if sum > 1e-15 {
                 f(c.cell as usize, sum);
             }
