@@ -134,13 +134,13 @@ async fn gateway(common: &Common, args: &GatewayArgs) -> Result<()> {
 async fn nodes(common: &Common) -> Result<()> {
     let home = common.home()?;
     let session = common.open().await?;
-    let keys = homeseek_zenoh::alive(
+    let keys = homeseek_zenoh::alive_settled(
         &session,
         &homeseek_keyexprs::keys::NodesAll::new(home.clone()).to_string(),
         common.timeout()?,
     )
     .await?;
-    let agents = homeseek_zenoh::alive(
+    let agents = homeseek_zenoh::alive_settled(
         &session,
         &homeseek_keyexprs::keys::AgentsAll::new(home.clone()).to_string(),
         common.timeout()?,

@@ -382,3 +382,26 @@ pub async fn alive(
     out.dedup();
     Ok(out)
 }
+
+/// Like [`alive`], for a session that may have just opened and not yet
+/// heard of every remote token: asks again every 200 ms until the answer is
+/// not empty and has stopped growing, or `timeout` has passed.
+pub async fn alive_settled(
+    session: &Session,
+    key_expr: &str,
+    timeout: Duration,
+) -> Result<Vec<String>, Error> {
+    let until = tokio::time::Instant::now() + timeout;
+    let mut last = alive(session, key_expr, timeout).await?;
+    loop {
+        if tokio::time::Instant::now() >= until {
+            return Ok(last);
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let now = alive(session, key_expr, timeout).await?;
+        if !now.is_empty() && now == last {
+            return Ok(now);
+        }
+        last = now;
+    }
+}

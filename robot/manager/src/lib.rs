@@ -299,7 +299,8 @@ async fn search(
         residual,
         text,
     };
-    let agents: Vec<Id> = homeseek_zenoh::alive(
+    // A session that has just opened may not have heard of every agent yet.
+    let agents: Vec<Id> = homeseek_zenoh::alive_settled(
         session,
         &AgentsAll::new(home.clone()).to_string(),
         cfg.query_timeout,
