@@ -43,13 +43,15 @@ fn sim(dir: &TempDir, gw: &GatewayProc, map: &str, extra: &[&str]) -> Proc {
             "sim",
             "--map",
             &format!("deploy/maps/{map}"),
-            "--speedup",
-            "0",
             "--truth-out",
             truth.to_str().unwrap(),
         ]
         .map(String::from),
     );
+    // Flat out, unless the test asks for a speed.
+    if !extra.contains(&"--speedup") {
+        args.extend(["--speedup".to_string(), "0".to_string()]);
+    }
     args.extend(extra.iter().map(|s| s.to_string()));
     let refs: Vec<&str> = args.iter().map(String::as_str).collect();
     spawn(&refs, &dir.path(&format!("sim-{map}.log")))
@@ -441,5 +443,47 @@ async fn a_stale_sighting_escalates_and_its_history_guides_the_search() {
     assert!(
         looks <= 3,
         "the history kernel should lead it straight there: {text}"
+    );
+}
+
+/// Regression: the capabilities queryable waited on the agent that a running
+/// search holds, so it did not answer (nor say `busy`) until the search ended.
+#[tokio::test(flavor = "multi_thread")]
+async fn caps_blocked_until_a_running_search_ended() {
+    let (_dir, _gw, s, _sim) = setup(
+        "agent-busy",
+        "flat-2room.toml",
+        &[
+            "--agent",
+            "deploy/agents/robot-ubot5.toml@1.5,2.8",
+            "--speedup",
+            "1",
+            "--place",
+            "cup",
+        ],
+        1,
+    )
+    .await;
+    let key = AgentSearchKey::new(id("home"), id("robot-ubot5")).to_string();
+    // A book that is not there: the search runs for a long while in real time.
+    let offer: SearchAccepted = query_one(&s, &key, Some(request(false, "book").encode()), T)
+        .await
+        .unwrap();
+    assert!(offer.started);
+    let caps: AgentCaps = query_one(
+        &s,
+        &AgentCapsKey::new(id("home"), id("robot-ubot5")).to_string(),
+        None,
+        Duration::from_secs(3),
+    )
+    .await
+    .unwrap();
+    assert!(caps.busy);
+    let e = query_one::<SearchAccepted>(&s, &key, Some(request(true, "book").encode()), T)
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(&e, QueryError::Remote(r) if r.error == "busy"),
+        "{e}"
     );
 }

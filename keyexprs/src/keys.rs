@@ -190,6 +190,14 @@ declare_key! {
     ImageKey = "homeseek/{home}/edge/{node}/image/{local_id}" { home: Id, node: Id, local_id: u64 }
 }
 declare_key! {
+    /// `qbl` expression: every crop a node serves.
+    RooAllOfNode = "homeseek/{home}/edge/{node}/roo/*" { home: Id, node: Id }
+}
+declare_key! {
+    /// `qbl` expression: every full scene a node serves.
+    ImageAllOfNode = "homeseek/{home}/edge/{node}/image/*" { home: Id, node: Id }
+}
+declare_key! {
     /// `sub` on the node: feedback the store forwards (EdgeFeedback).
     EdgeFeedbackKey = "homeseek/{home}/edge/{node}/feedback" { home: Id, node: Id }
 }

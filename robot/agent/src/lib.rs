@@ -27,7 +27,7 @@ use homeseek_keyexprs::agents::{
 };
 use homeseek_keyexprs::keys::{
     edge_role, AgentAliveKey, AgentCapsKey, AgentRfidKey, AgentSearchKey, EdgeEventKey,
-    EdgeFeedbackKey, ImageKey, NodeAliveKey, RooKey,
+    EdgeFeedbackKey, ImageAllOfNode, ImageKey, NodeAliveKey, RooAllOfNode, RooKey,
 };
 use homeseek_keyexprs::{
     Clock, DecodeCtx, EdgeFeedback, ErrorReply, EventKind, Id, Message, ObjectEvent, Roo, Sighting,
@@ -43,7 +43,7 @@ use homeseek_search::trial::{AgentModel, Observer, Outcome, Search};
 use homeseek_sim::{
     Camera, CameraObserver, Evidence, Ranging, RfidField, SimCamera, SimHome, SimRead, SimRfid,
 };
-use homeseek_vision::{jpeg_crop, jpeg_with_box, BoxPx, Image};
+use homeseek_vision::{jpeg_crop, jpeg_with_box, Image};
 use homeseek_zenoh::{hlc_now_ns, publish_wait, reply, reply_error, Received};
 use thiserror::Error;
 use tracing::{info, warn};
@@ -206,6 +206,8 @@ struct Shared {
     seeds: AtomicU64,
     /// A pan-tilt-zoom head the searches command (real, or a simulated device).
     head: Mutex<Option<Box<dyn PtzHead + Send>>>,
+    /// What `caps` answers but `busy`: the agent's visibility map never changes.
+    caps: AgentCaps,
 }
 
 /// A running agent node; dropping it stops its search and undeclares it.
@@ -291,7 +293,30 @@ pub async fn start(
         AgentSpec::Robot(_) => AgentKind::Robot,
     };
     let (home, id) = (cfg.home.clone(), cfg.agent.clone());
+    let (speed_m_s, hfov_deg, sensors) = match &cfg.spec {
+        AgentSpec::Ptz(s) => (0.0, s.hfov_wide_deg, vec!["camera".to_string()]),
+        AgentSpec::Robot(s) => (
+            s.speed_m_s,
+            s.hfov_deg,
+            vec!["camera".into(), "depth".into(), "rfid".into()],
+        ),
+    };
+    let caps = AgentCaps {
+        agent: id.clone(),
+        kind,
+        sensors,
+        map: cfg.map.name.clone(),
+        res_m: grid.res_m,
+        nx: grid.nx as u64,
+        ny: grid.ny as u64,
+        layers: grid.layers as u64,
+        visible: AgentCaps::pack(agent.visibility()),
+        speed_m_s,
+        hfov_deg,
+        busy: false,
+    };
     let shared = Arc::new(Shared {
+        caps,
         kind,
         grid,
         agent: Mutex::new(agent),
@@ -328,8 +353,8 @@ pub async fn start(
             .map_err(homeseek_zenoh::zerr)?,
     );
     for pattern in [
-        format!("homeseek/{home}/edge/{id}/image/*"),
-        format!("homeseek/{home}/edge/{id}/roo/*"),
+        ImageAllOfNode::new(home.clone(), id.clone()).to_string(),
+        RooAllOfNode::new(home.clone(), id.clone()).to_string(),
     ] {
         let s = shared.clone();
         queryables.push(
@@ -374,29 +399,12 @@ pub async fn start(
 }
 
 impl Shared {
+    /// Its capabilities now: the fixed part built at start, and whether it
+    /// is searching (never waiting on the agent a search holds).
     fn caps(&self) -> AgentCaps {
-        let agent = self.agent.lock().unwrap_or_else(|p| p.into_inner());
-        let (speed_m_s, hfov_deg, sensors) = match &self.cfg.spec {
-            AgentSpec::Ptz(s) => (0.0, s.hfov_wide_deg, vec!["camera".to_string()]),
-            AgentSpec::Robot(s) => (
-                s.speed_m_s,
-                s.hfov_deg,
-                vec!["camera".into(), "depth".into(), "rfid".into()],
-            ),
-        };
         AgentCaps {
-            agent: self.cfg.agent.clone(),
-            kind: self.kind,
-            sensors,
-            map: self.cfg.map.name.clone(),
-            res_m: self.grid.res_m,
-            nx: self.grid.nx as u64,
-            ny: self.grid.ny as u64,
-            layers: self.grid.layers as u64,
-            visible: AgentCaps::pack(agent.visibility()),
-            speed_m_s,
-            hfov_deg,
             busy: self.busy.load(Ordering::SeqCst),
+            ..self.caps.clone()
         }
     }
 
@@ -715,7 +723,7 @@ impl Shared {
         let b = ev.detection.bbox;
         let (image_jpeg, crop_jpeg) = match (
             jpeg_with_box(image, Some(b), JPEG_QUALITY),
-            jpeg_crop(image, BoxPx { ..b }, JPEG_QUALITY),
+            jpeg_crop(image, b, JPEG_QUALITY),
         ) {
             (Ok(i), Ok(c)) => (i, c),
             (Err(e), _) | (_, Err(e)) => {

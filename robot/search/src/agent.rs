@@ -483,6 +483,13 @@ impl RobotAgent {
         x: f64,
         y: f64,
     ) -> Result<Self, AgentError> {
+        let inside = |v: f64, extent: f64| v.is_finite() && (0.0..=extent).contains(&v);
+        if !(inside(x, map.room.width_m) && inside(y, map.room.depth_m)) {
+            return Err(AgentError::Unusable(format!(
+                "start ({x}, {y}) m is not inside the {} × {} m room",
+                map.room.width_m, map.room.depth_m
+            )));
+        }
         let nav = NavGrid::new(map, 0.05, spec.radius_m);
         let at = nav.nearest_free(x, y, 1.0).ok_or_else(|| {
             AgentError::Unusable(format!(

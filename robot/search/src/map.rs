@@ -271,6 +271,14 @@ pub struct HomeMap {
     pub priors: BTreeMap<String, ClassPrior>,
 }
 
+/// Reads a text file, the error naming it.
+pub(crate) fn read_text(path: &Path) -> Result<String, MapError> {
+    std::fs::read_to_string(path).map_err(|source| MapError::Read {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
 fn finite_pos(v: f64) -> bool {
     v.is_finite() && v > 0.0
 }
@@ -278,11 +286,7 @@ fn finite_pos(v: f64) -> bool {
 impl HomeMap {
     /// Reads and validates a map file.
     pub fn load(path: &Path) -> Result<Self, MapError> {
-        let text = std::fs::read_to_string(path).map_err(|source| MapError::Read {
-            path: path.display().to_string(),
-            source,
-        })?;
-        Self::parse(&text, &path.display().to_string())
+        Self::parse(&read_text(path)?, &path.display().to_string())
     }
 
     /// Parses and validates map text; `origin` names it in errors.

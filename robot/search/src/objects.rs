@@ -41,11 +41,7 @@ const SIZE_RANGE_M: (f64, f64) = (0.005, 2.0);
 impl Catalogue {
     /// Reads and validates a catalogue file.
     pub fn load(path: &Path) -> Result<Self, MapError> {
-        let text = std::fs::read_to_string(path).map_err(|source| MapError::Read {
-            path: path.display().to_string(),
-            source,
-        })?;
-        Self::parse(&text, &path.display().to_string())
+        Self::parse(&crate::map::read_text(path)?, &path.display().to_string())
     }
 
     /// Parses and validates catalogue text; `origin` names it in errors.

@@ -407,3 +407,26 @@ fn robot_visits_pay_for_turning_at_the_turn_rate() {
     assert!(straight.abs() < 1e-9);
     assert!(ts > tf + 0.1, "turning at half the rate: {ts} s vs {tf} s");
 }
+
+#[test]
+fn a_robot_started_outside_the_room_is_refused_by_name() {
+    use homeseek_search::agent::{AgentSpec, RobotAgent};
+    let lpr = map("lpr-1.toml");
+    let g = Grid::new(&lpr, 0.2).unwrap();
+    let AgentSpec::Robot(spec) = agent("robot-ubot5.toml") else {
+        panic!()
+    };
+    let lights = vec![true; lpr.lights.len()];
+    for (x, y) in [
+        (f64::NAN, 1.0),
+        (1.0, f64::INFINITY),
+        (-0.5, 1.0),
+        (1.0, 99.0),
+    ] {
+        let e = RobotAgent::new(spec.clone(), &lpr, &g, &lights, x, y)
+            .err()
+            .unwrap_or_else(|| panic!("({x}, {y}) was accepted"))
+            .to_string();
+        assert!(e.contains("not inside"), "{e}");
+    }
+}

@@ -551,10 +551,6 @@ mod tests {
                 .with_grid(grid.clone());
             let r = Search::new(&grid, &prior, &robot, Strategy::S2_PAPER, 3000.0, 1e-3)
                 .run_to_end(&mut robot, &mut obs);
-            eprintln!(
-                "{:?} {:?} {:?} truth {:?}",
-                r.outcome, r.elapsed_s, obs.counts, truth.base_m
-            );
             if r.outcome == Outcome::Found {
                 let p = r.found_at_m.unwrap();
                 let err = norm(sub(p, truth.base_m));
