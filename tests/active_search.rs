@@ -181,6 +181,23 @@ async fn search_finds_the_book(map: &str, agents: usize) {
         matches!(&e, QueryError::Remote(r) if r.param.as_deref() == Some("stale_s")),
         "{e}"
     );
+    // As on every queryable: a repeated parameter is refused, zenoh's `_` ones are not.
+    let e = query_one::<Notice>(&s, &format!("{key}?stale_s=1;stale_s=2"), None, T)
+        .await
+        .unwrap_err();
+    assert!(
+        matches!(&e, QueryError::Remote(r) if r.reason.contains("twice")),
+        "{e}"
+    );
+    let n: Notice = query_one(
+        &s,
+        &format!("{key}?_trace=1"),
+        None,
+        Duration::from_secs(60),
+    )
+    .await
+    .unwrap();
+    assert_eq!(n.tier, 1);
 }
 
 #[tokio::test(flavor = "multi_thread")]

@@ -14,6 +14,7 @@ mod cbor;
 pub mod clock;
 pub mod ids;
 pub mod keys;
+pub mod params;
 pub mod wire;
 
 pub use clock::{Clock, ManualClock, SystemClock};

@@ -5,7 +5,8 @@
 //! any other unknown parameter is an error, so a typo is not silently
 //! answered as if it were absent.
 
-use thiserror::Error;
+use homeseek_keyexprs::params::walk;
+pub use homeseek_keyexprs::params::ParamError;
 
 use crate::core::Frame;
 
@@ -14,21 +15,8 @@ pub const DEFAULT_HISTORY_LIMIT: usize = 20;
 /// Largest `limit` of a history query.
 pub const MAX_HISTORY_LIMIT: usize = 1000;
 
-/// A malformed parameter.
-#[derive(Debug, Clone, PartialEq, Eq, Error)]
-#[error("parameter `{param}`: {reason}")]
-pub struct ParamError {
-    /// Its name.
-    pub param: String,
-    /// What was wrong.
-    pub reason: String,
-}
-
 fn bad(param: &str, reason: impl Into<String>) -> ParamError {
-    ParamError {
-        param: param.to_owned(),
-        reason: reason.into(),
-    }
+    ParamError::new(param, reason)
 }
 
 /// Parameters of `objects/<tag>` and `objects/*`.
@@ -74,29 +62,16 @@ fn parse<'a>(
     mut each: impl FnMut(&str, &str) -> Result<(), ParamError>,
 ) -> Result<Frame, ParamError> {
     let mut frame = Frame::default();
-    let mut seen: Vec<&str> = Vec::new();
-    for (k, v) in pairs {
-        if k.starts_with('_') || k.is_empty() {
-            continue;
-        }
-        if seen.contains(&k) {
-            return Err(bad(k, "is given twice"));
-        }
-        seen.push(k);
+    let mut known = vec!["after", "before"];
+    known.extend_from_slice(allowed);
+    walk(pairs, &known, |k, v| {
         match k {
             "after" => frame.after_ns = Some(ns(k, v)?),
             "before" => frame.before_ns = Some(ns(k, v)?),
-            _ if allowed.contains(&k) => each(k, v)?,
-            _ => {
-                let mut known = vec!["after", "before"];
-                known.extend_from_slice(allowed);
-                return Err(bad(
-                    k,
-                    format!("is not a parameter here (known: {})", known.join(", ")),
-                ));
-            }
+            _ => each(k, v)?,
         }
-    }
+        Ok(())
+    })?;
     if let (Some(a), Some(b)) = (frame.after_ns, frame.before_ns) {
         if a >= b {
             return Err(bad("before", format!("{b} is not after `after` ({a})")));

@@ -22,6 +22,7 @@ use homeseek_keyexprs::keys::{
     AgentAliveKey, AgentProgressKey, AgentSearchKey, AgentsAll, NotifyKey, ObjectHistoryKey,
     ObjectKey, SearchAll, SearchProgressKey, SearchTagKey,
 };
+use homeseek_keyexprs::params::{walk, ParamError};
 use homeseek_keyexprs::{
     Clock, ErrorReply, EventKind, History, Id, Location, Message, SystemClock, Tag,
 };
@@ -536,42 +537,32 @@ async fn answer(session: &Session, cfg: &TierConfig, q: Query) {
     };
     let mut cfg = cfg.clone();
     let mut class = None;
-    for (name, value) in q.parameters().iter() {
-        match name {
-            "class" => match Tag::new(value) {
-                Ok(t) => class = Some(t),
-                Err(e) => {
-                    let _ = homeseek_zenoh::reply_error(
-                        &q,
-                        &bad(Some("class"), format!("`{value}`: {e}")),
-                    );
-                    return;
+    let parsed = walk(
+        q.parameters().iter(),
+        &["class", "stale_s"],
+        |name, value| {
+            match name {
+                "class" => {
+                    let t = Tag::new(value)
+                        .map_err(|e| ParamError::new(name, format!("`{value}`: {e}")))?;
+                    class = Some(t);
                 }
-            },
-            "stale_s" => match value.parse::<f64>() {
-                Ok(v) if v.is_finite() && v >= 0.0 => cfg.stale_after_s = v,
-                _ => {
-                    let _ = homeseek_zenoh::reply_error(
-                        &q,
-                        &bad(
-                            Some("stale_s"),
+                _ => match value.parse::<f64>() {
+                    Ok(v) if v.is_finite() && v >= 0.0 => cfg.stale_after_s = v,
+                    _ => {
+                        return Err(ParamError::new(
+                            name,
                             format!("`{value}`: give seconds, 0 or more"),
-                        ),
-                    );
-                    return;
-                }
-            },
-            other => {
-                let _ = homeseek_zenoh::reply_error(
-                    &q,
-                    &bad(
-                        Some(other),
-                        "unknown parameter; known: class, stale_s".into(),
-                    ),
-                );
-                return;
+                        ))
+                    }
+                },
             }
-        }
+            Ok(())
+        },
+    );
+    if let Err(e) = parsed {
+        let _ = homeseek_zenoh::reply_error(&q, &bad(Some(&e.param), e.reason));
+        return;
     }
     match find(
         session,
