@@ -208,6 +208,32 @@ struct Shared {
     head: Mutex<Option<Box<dyn PtzHead + Send>>>,
     /// What `caps` answers but `busy`: the agent's visibility map never changes.
     caps: AgentCaps,
+    /// The last dry run's request and estimate, until a request takes it.
+    offer: Mutex<Option<(SearchRequest, Estimate)>>,
+}
+
+/// An agent's estimate for a request: the prior it would search, the mass
+/// of it that it sees, and its expected finds per second.
+struct Estimate {
+    prior: Vec<f64>,
+    visible_mass: f64,
+    utility: f64,
+}
+
+/// Whether two requests have the same estimate (the same search, class,
+/// history and planner).
+fn same_estimate(a: &SearchRequest, b: &SearchRequest) -> bool {
+    a.search_id == b.search_id
+        && a.class == b.class
+        && a.history == b.history
+        && a.strategy == b.strategy
+}
+
+fn strategy(name: StrategyName) -> Strategy {
+    match name {
+        StrategyName::S1 => Strategy::S1,
+        StrategyName::S2 => Strategy::S2_PAPER,
+    }
 }
 
 /// A running agent node; dropping it stops its search and undeclares it.
@@ -317,6 +343,7 @@ pub async fn start(
     };
     let shared = Arc::new(Shared {
         caps,
+        offer: Mutex::new(None),
         kind,
         grid,
         agent: Mutex::new(agent),
@@ -421,7 +448,7 @@ impl Shared {
         &self,
         agent: &dyn SearchAgent,
         req: &SearchRequest,
-    ) -> Result<(Vec<f64>, f64, f64), ErrorReply> {
+    ) -> Result<Estimate, ErrorReply> {
         let base = self
             .grid
             .prior(&self.cfg.map, req.class.as_str())
@@ -441,25 +468,29 @@ impl Shared {
             .map(|(p, _)| p)
             .sum();
         let Some(belief) = Belief::new(&prior, agent.visibility()) else {
-            return Ok((prior, 0.0, 0.0));
-        };
-        let strategy = match req.strategy {
-            StrategyName::S1 => Strategy::S1,
-            StrategyName::S2 => Strategy::S2_PAPER,
+            return Ok(Estimate {
+                prior,
+                visible_mass: 0.0,
+                utility: 0.0,
+            });
         };
         let choice = Planner::default().plan(
             &self.grid,
             &belief,
             agent.light(),
             &AgentModel(agent),
-            strategy,
+            strategy(req.strategy),
         );
         let (observe_s, speed) = self.observe_and_speed();
         let utility = choice.map_or(0.0, |c| {
             let travel_s = if speed > 0.0 { c.cost / speed } else { c.cost };
             c.u_info * visible_mass / (travel_s + observe_s).max(1e-3)
         });
-        Ok((prior, visible_mass, utility))
+        Ok(Estimate {
+            prior,
+            visible_mass,
+            utility,
+        })
     }
 
     fn on_search(this: &Arc<Self>, q: Query) {
@@ -485,15 +516,28 @@ impl Shared {
             );
             return;
         }
-        let agent = this.agent.lock().unwrap_or_else(|p| p.into_inner());
-        let (prior, visible_mass, utility) = match this.estimate(agent.as_ref(), &req) {
-            Ok(e) => e,
-            Err(e) => {
-                let _ = reply_error(&q, &e);
-                return;
+        // The manager's dry run and then its real request for the same
+        // search share one estimate: the real one takes what the dry run left.
+        let cached = this
+            .offer
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .take()
+            .filter(|(asked, _)| same_estimate(asked, &req));
+        let estimate = match cached {
+            Some((_, e)) => e,
+            None => {
+                let agent = this.agent.lock().unwrap_or_else(|p| p.into_inner());
+                match this.estimate(agent.as_ref(), &req) {
+                    Ok(e) => e,
+                    Err(e) => {
+                        let _ = reply_error(&q, &e);
+                        return;
+                    }
+                }
             }
         };
-        drop(agent);
+        let (visible_mass, utility) = (estimate.visible_mass, estimate.utility);
         let offer = SearchAccepted {
             search_id: req.search_id,
             agent: this.cfg.agent.clone(),
@@ -515,13 +559,14 @@ impl Shared {
         }
         drop(q);
         if req.dry_run {
+            *this.offer.lock().unwrap_or_else(|p| p.into_inner()) = Some((req, estimate));
             return;
         }
         let s = this.clone();
         let spawned = std::thread::Builder::new()
             .name(format!("search-{}", this.cfg.agent))
             .spawn(move || {
-                s.run_search(&req, &prior, visible_mass);
+                s.run_search(&req, &estimate.prior, visible_mass);
                 s.busy.store(false, Ordering::SeqCst);
             });
         if let Err(e) = spawned {
@@ -603,10 +648,7 @@ impl Shared {
                     return;
                 }
             };
-        let strategy = match req.strategy {
-            StrategyName::S1 => Strategy::S1,
-            StrategyName::S2 => Strategy::S2_PAPER,
-        };
+        let strategy = strategy(req.strategy);
         let mut search = Search::new(
             &self.grid,
             prior,
