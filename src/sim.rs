@@ -159,17 +159,9 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
                 Pose::At(xy[0], xy[1])
             }
             (AgentSpec::Robot(s), None) => {
-                let mut r = Rng::new(a.seed ^ 0xB0B);
-                let mut at = None;
-                for _ in 0..10_000 {
-                    let (x, y) = (r.unit() * map.room.width_m, r.unit() * map.room.depth_m);
-                    if !map.blocks_base(x, y, s.radius_m + 0.1) {
-                        at = Some((x, y));
-                        break;
-                    }
-                }
-                let (x, y) =
-                    at.with_context(|| format!("{} has no free place for the robot", map.name))?;
+                let (x, y) = map
+                    .free_spot(s.radius_m + 0.1, &mut Rng::new(a.seed ^ 0xB0B))
+                    .with_context(|| format!("{} has no free place for the robot", map.name))?;
                 Pose::At(x, y)
             }
         };

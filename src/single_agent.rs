@@ -101,18 +101,10 @@ fn make_agent(
             Box::new(PtzAgent::new(s.clone(), m, map, grid, &lights))
         }
         AgentSpec::Robot(s) => {
-            // A random free start: try random points until one is free.
-            let mut tries = 0;
-            loop {
-                let (x, y) = (rng.unit() * map.room.width_m, rng.unit() * map.room.depth_m);
-                if !map.blocks_base(x, y, s.radius_m) {
-                    break Box::new(RobotAgent::new(s.clone(), map, grid, &lights, x, y)?);
-                }
-                tries += 1;
-                if tries > 10_000 {
-                    bail!("{} has no free place for the robot", map.name);
-                }
-            }
+            let Some((x, y)) = map.free_spot(s.radius_m, rng) else {
+                bail!("{} has no free place for the robot", map.name);
+            };
+            Box::new(RobotAgent::new(s.clone(), map, grid, &lights, x, y)?)
         }
     })
 }

@@ -546,6 +546,18 @@ impl HomeMap {
                 .any(|f| f.contains(x, y) && !f.is_open_below())
     }
 
+    /// A random place where a base of radius `radius_m` stands free, drawn
+    /// uniformly over the room (up to 10 000 tries); `None` if none was found.
+    pub fn free_spot(&self, radius_m: f64, rng: &mut crate::trial::Rng) -> Option<(f64, f64)> {
+        (0..10_000).find_map(|_| {
+            let (x, y) = (
+                rng.unit() * self.room.width_m,
+                rng.unit() * self.room.depth_m,
+            );
+            (!self.blocks_base(x, y, radius_m)).then_some((x, y))
+        })
+    }
+
     /// Whether a robot base of radius `r` at (x, y) collides with anything
     /// (tables count: their legs and frames stop a base).
     pub fn blocks_base(&self, x: f64, y: f64, r: f64) -> bool {
