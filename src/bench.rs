@@ -104,7 +104,7 @@ async fn bare(common: &Common, a: &BareArgs) -> Result<()> {
     if a.reply_bytes == 0 || a.reply_bytes > 1 << 20 {
         bail!("--reply-bytes {}: give 1 to 1048576", a.reply_bytes);
     }
-    let session = common.open().await?;
+    let session = common.open_serving(true).await?;
     let payload: Arc<Vec<u8>> = Arc::new((0..a.reply_bytes).map(|i| (i % 251) as u8).collect());
     let _q = session
         .declare_queryable(ObjectsTree::new(home.clone()).to_string())

@@ -45,32 +45,242 @@ pub struct Common {
     pub timeout: f64,
 }
 
+/// Where a process that must listen (a gateway, a router) listens when
+/// `--listen` says nothing: this machine only.
+pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
+
+/// Exit codes, the same for every command (README, `--help`).
+pub const EXIT_UNREACHABLE: u8 = 2;
+/// Looked for, not found (or a search stopped before it found anything).
+pub const EXIT_NOT_FOUND: u8 = 3;
+/// Stopped by Ctrl-C (128 + SIGINT).
+pub const EXIT_INTERRUPTED: u8 = 130;
+
+/// How a command ended when it did not succeed: its exit code and the one
+/// sentence to print (none when the command already said everything).
+#[derive(Debug)]
+pub struct Exit {
+    pub code: u8,
+    pub message: String,
+}
+
+impl Exit {
+    pub fn not_found(message: impl Into<String>) -> Self {
+        Self {
+            code: EXIT_NOT_FOUND,
+            message: message.into(),
+        }
+    }
+    pub fn unreachable(message: impl Into<String>) -> Self {
+        Self {
+            code: EXIT_UNREACHABLE,
+            message: message.into(),
+        }
+    }
+    pub fn interrupted(message: impl Into<String>) -> Self {
+        Self {
+            code: EXIT_INTERRUPTED,
+            message: message.into(),
+        }
+    }
+}
+
+impl std::fmt::Display for Exit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for Exit {}
+
+/// The transports this build speaks.
+const PROTOCOLS: [&str; 2] = ["tcp", "unixsock-stream"];
+
+/// Checks an endpoint flag before zenoh sees it, so that a mistake gets one
+/// sentence naming the flag and the fix. A `--listen` TCP port is also
+/// tried, so that one already in use is said so.
+pub fn check_endpoint(flag: &str, text: &str) -> Result<()> {
+    let listen = flag == "--listen";
+    let Some((proto, rest)) = text.split_once('/') else {
+        bail!("{flag} {text}: an endpoint names its protocol first, e.g. {flag} tcp/{text}");
+    };
+    if !PROTOCOLS.contains(&proto) {
+        bail!(
+            "{flag} {text}: this build speaks {} only (TLS links go through the home's zenohd router, see deploy/README.md)",
+            PROTOCOLS.join(" and ")
+        );
+    }
+    // zenoh's endpoint metadata (`#…`) and configuration (`?…`) may follow.
+    let address = rest.split(['#', '?']).next().unwrap_or_default();
+    if proto == "unixsock-stream" {
+        if address.is_empty() {
+            bail!("{flag} {text}: give the socket's path, e.g. unixsock-stream//run/homeseek.sock");
+        }
+        return Ok(());
+    }
+    let Some((host, port)) = address.rsplit_once(':') else {
+        bail!("{flag} {text}: give host and port, e.g. tcp/127.0.0.1:7447");
+    };
+    let port: u16 = port
+        .parse()
+        .map_err(|_| anyhow::anyhow!("{flag} {text}: `{port}` is not a port (0 to 65535)"))?;
+    if host.is_empty() {
+        bail!("{flag} {text}: give the host, e.g. tcp/127.0.0.1:{port}");
+    }
+    if !listen && port == 0 {
+        bail!(
+            "{flag} {text}: port 0 only means 'any port' for --listen; give the port to connect to"
+        );
+    }
+    let ip = host.trim_start_matches('[').trim_end_matches(']');
+    if let (true, Ok(ip)) = (listen, ip.parse::<std::net::IpAddr>()) {
+        if port != 0 {
+            match std::net::TcpListener::bind((ip, port)) {
+                Ok(_) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::AddrInUse => bail!(
+                    "{flag} {text}: port {port} is already in use (another gateway or router?); stop it or give another port"
+                ),
+                Err(e) if e.kind() == std::io::ErrorKind::AddrNotAvailable => bail!(
+                    "{flag} {text}: this machine has no address {ip}; give one of its own, or 127.0.0.1"
+                ),
+                Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied => bail!(
+                    "{flag} {text}: port {port} needs privileges; give a port above 1023"
+                ),
+                Err(e) => bail!("{flag} {text}: cannot listen there: {e}"),
+            }
+        }
+    }
+    Ok(())
+}
+
 impl Common {
     pub fn home(&self) -> Result<Id> {
         Id::new(&self.home).with_context(|| format!("--home `{}`", self.home))
     }
 
+    /// Session options for a process that only talks (connects out): it
+    /// listens only where `--listen` says.
     pub fn session_options(&self) -> Result<SessionOptions> {
+        self.options(false)
+    }
+
+    /// Session options; a process others connect to (`serves`: the gateway)
+    /// listens where `--listen` says, or on [`DEFAULT_LISTEN`] (this machine
+    /// only) when nothing says.
+    fn options(&self, serves: bool) -> Result<SessionOptions> {
         if let Some(p) = &self.config {
             if !p.is_file() {
                 bail!("--config {}: no such file", p.display());
             }
         }
+        for e in &self.listen {
+            check_endpoint("--listen", e)?;
+        }
+        for e in &self.connect {
+            check_endpoint("--connect", e)?;
+        }
+        let mode = self.mode.map(|m| match m {
+            ModeArg::Peer => Mode::Peer,
+            ModeArg::Client => Mode::Client,
+            ModeArg::Router => Mode::Router,
+        });
+        let mut listen = self.listen.clone();
+        if listen.is_empty() && self.config.is_none() && (serves || mode == Some(Mode::Router)) {
+            check_endpoint("--listen", DEFAULT_LISTEN).with_context(|| {
+                format!("listening on {DEFAULT_LISTEN}, the default (give --listen to choose)")
+            })?;
+            listen.push(DEFAULT_LISTEN.into());
+        }
         Ok(SessionOptions {
             config_file: self.config.clone(),
-            mode: self.mode.map(|m| match m {
-                ModeArg::Peer => Mode::Peer,
-                ModeArg::Client => Mode::Client,
-                ModeArg::Router => Mode::Router,
-            }),
-            listen: self.listen.clone(),
+            mode,
+            listen,
             connect: self.connect.clone(),
             no_multicast: self.no_multicast,
         })
     }
 
+    /// Where this process looks for the home: the `--connect` endpoints,
+    /// or multicast scouting.
+    pub fn where_(&self) -> String {
+        if self.connect.is_empty() {
+            if self.no_multicast {
+                "(no --connect endpoint given, and multicast scouting is off)".into()
+            } else {
+                "on this network (multicast scouting; give --connect to name the gateway)".into()
+            }
+        } else {
+            format!("at {}", self.connect.join(", "))
+        }
+    }
+
+    /// The error of a command that reached nobody.
+    pub fn no_gateway(&self) -> Exit {
+        Exit::unreachable(format!(
+            "no gateway answered {}: is `homeseek gateway` running and reachable there?",
+            self.where_()
+        ))
+    }
+
+    /// Opens a session that talks to the home; a session that reaches no
+    /// other zenoh node is refused with [`Exit`] code 2.
     pub async fn open(&self) -> Result<zenoh::Session> {
-        Ok(self.session_options()?.open().await?)
+        let session = self.open_session(self.session_options()?).await?;
+        if !connected(&session).await {
+            // Multicast scouting may take a moment to find the gateway.
+            if self.connect.is_empty() && !self.no_multicast {
+                tokio::time::sleep(Duration::from_millis(1_500)).await;
+            }
+            if !connected(&session).await {
+                session.close().await.ok();
+                return Err(self.no_gateway().into());
+            }
+        }
+        Ok(session)
+    }
+
+    /// Opens a session whether or not anything is there yet (servers, agents,
+    /// recorders), saying where it listens.
+    pub async fn open_serving(&self, serves: bool) -> Result<zenoh::Session> {
+        let opts = self.options(serves)?;
+        let session = self.open_session(opts.clone()).await?;
+        if opts.listen.is_empty() {
+            match &self.config {
+                Some(p) => tracing::info!("listening where {} says", p.display()),
+                None if opts.mode == Some(Mode::Client) => tracing::info!("not listening (a client)"),
+                None => tracing::info!(
+                    "listening on this machine only (tcp/127.0.0.1, any free port, for local peers); give --listen to be reachable from elsewhere"
+                ),
+            }
+        } else {
+            tracing::info!("listening on {}", opts.listen.join(", "));
+        }
+        Ok(session)
+    }
+
+    async fn open_session(&self, opts: SessionOptions) -> Result<zenoh::Session> {
+        match opts.open().await {
+            Ok(s) => Ok(s),
+            Err(e) => {
+                tracing::debug!("zenoh: {e}");
+                let text = e.to_string();
+                if text.contains("Address already in use") {
+                    bail!(
+                        "--listen {}: the port is already in use (another gateway or router?); stop it or give another port",
+                        opts.listen.join(", ")
+                    );
+                }
+                if !opts.connect.is_empty()
+                    && (text.contains("Unable to connect") || text.contains("connect"))
+                {
+                    return Err(self.no_gateway().into());
+                }
+                bail!(
+                    "could not open the zenoh session (run with -v for zenoh's own words): {}",
+                    first_line(&text)
+                )
+            }
+        }
     }
 
     pub fn timeout(&self) -> Result<Duration> {
@@ -82,6 +292,16 @@ impl Common {
         }
         Ok(Duration::from_secs_f64(self.timeout))
     }
+}
+
+/// Whether the session has a link to any other zenoh node.
+pub async fn connected(session: &zenoh::Session) -> bool {
+    let info = session.info();
+    info.routers_zid().await.next().is_some() || info.peers_zid().await.next().is_some()
+}
+
+fn first_line(text: &str) -> &str {
+    text.lines().next().unwrap_or(text)
 }
 
 /// Parses a time given as UNIX nanoseconds, or as an age such as `90s`,

@@ -406,7 +406,7 @@ async fn dualcam(common: &Common, a: &DualcamArgs) -> Result<()> {
         retry_max_s: a.retry_max_s,
         linger: false,
     };
-    let session = common.open().await?;
+    let session = common.open_serving(false).await?;
     let mut n = homeseek_dualcam_node::start(&session, cfg, source, clock).await?;
     tracing::info!(node = %node, "dual-camera node running; Ctrl-C to stop");
     let stop = n.stop_handle();

@@ -33,10 +33,22 @@ use crate::common::Common;
 
 /// Find misplaced things at home, with whatever sensing the home has.
 #[derive(Debug, Parser)]
-#[command(name = "homeseek", version, about, long_about = None)]
+#[command(
+    name = "homeseek",
+    version,
+    about,
+    long_about = None,
+    after_help = "Exit codes (every command): 0 success (found), 3 not found, 2 nothing reachable \
+(no gateway, no agent), 1 any other error; 130 when Ctrl-C stopped it.\n\
+Logs go to standard error: -v shows more (zenoh's own words with -vv), HOMESEEK_LOG or RUST_LOG \
+take an EnvFilter; colour only on a terminal, never with NO_COLOR."
+)]
 struct Cli {
     #[command(flatten)]
     common: Common,
+    /// Say more on standard error (-v: progress and info, -vv: debug and zenoh's own words).
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
     #[command(subcommand)]
     command: Command,
 }
@@ -143,7 +155,7 @@ async fn gateway(common: &Common, args: &GatewayArgs) -> Result<()> {
     if let Some(dir) = db.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let session = common.open().await?;
+    let session = common.open_serving(true).await?;
     let gw = Gateway::start(
         session.clone(),
         GatewayConfig {
@@ -161,6 +173,17 @@ async fn gateway(common: &Common, args: &GatewayArgs) -> Result<()> {
     .await?;
     let mut tiers = homeseek_manager::TierConfig::new(home.clone());
     tiers.query_timeout = common.timeout()?;
+    // A search asked of the gateway is owned by the gateway: its agents stop
+    // when it goes (and when the get's wait_s runs out).
+    tiers.owner = Some(
+        homeseek_keyexprs::keys::NodeAliveKey::new(
+            home.clone(),
+            homeseek_keyexprs::keys::gateway_role(),
+            Id::new(&args.name)?,
+        )
+        .to_string(),
+    );
+    tiers.owner_name = format!("gateway {}", args.name);
     let _search = homeseek_manager::serve(&session, tiers).await?;
     tracing::info!(home = %home, db = %db.display(), zid = %session.zid(), "gateway running (store, and the tier manager on search/*); Ctrl-C to stop");
     record::wait_for_signal().await;
@@ -179,7 +202,9 @@ async fn nodes(common: &Common) -> Result<()> {
         common.timeout()?,
     )
     .await?;
-    let agents = homeseek_zenoh::alive_settled(
+    // The session has settled on the nodes: the agents are known by now
+    // (an agent also holds a node token).
+    let agents = homeseek_zenoh::alive(
         &session,
         &homeseek_keyexprs::keys::AgentsAll::new(home.clone()).to_string(),
         common.timeout()?,
@@ -241,22 +266,78 @@ async fn nodes(common: &Common) -> Result<()> {
 }
 
 fn init_tracing(default: &str) {
-    let filter =
-        EnvFilter::try_from_env("HOMESEEK_LOG").unwrap_or_else(|_| EnvFilter::new(default));
+    use std::io::IsTerminal;
+    let filter = EnvFilter::try_from_env("HOMESEEK_LOG")
+        .or_else(|_| EnvFilter::try_from_env("RUST_LOG"))
+        .unwrap_or_else(|_| EnvFilter::new(default));
+    let colour = std::io::stderr().is_terminal() && std::env::var_os("NO_COLOR").is_none();
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(colour)
         .with_writer(std::io::stderr)
         .try_init();
 }
 
-#[tokio::main]
-async fn main() -> std::process::ExitCode {
+/// The error's sentence and its causes, each said once (libraries often
+/// repeat their source's text in their own).
+fn error_text(e: &anyhow::Error) -> String {
+    let mut out = String::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if text.is_empty() || out.contains(&text) {
+            continue;
+        }
+        if !out.is_empty() {
+            out.push_str(": ");
+        }
+        out.push_str(&text);
+    }
+    out
+}
+
+/// A command whose output goes to a pipe ends quietly when the reader
+/// closes it (`homeseek nodes | head -2`), as Unix tools do, instead of
+/// panicking in `println!`.
+fn end_quietly_on_closed_pipe() {
+    // SAFETY: restoring the default disposition of SIGPIPE before any
+    // thread is started; nothing else in the process handles it.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
+    // Services keep their sockets' SIGPIPE ignored; commands that print for
+    // a person or a pipe end quietly when the pipe closes.
+    if !matches!(
+        cli.command,
+        Command::Gateway(_) | Command::Sim(_) | Command::Record(_) | Command::Edge(_)
+    ) {
+        end_quietly_on_closed_pipe();
+    }
+    let runtime = match tokio::runtime::Runtime::new() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("homeseek: cannot start: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    runtime.block_on(run(cli))
+}
+
+async fn run(cli: Cli) -> std::process::ExitCode {
     let level = match cli.command {
         Command::Gateway(_) | Command::Record(_) | Command::Replay(_) | Command::Sim(_) => "info",
         _ => "warn",
     };
-    init_tracing(&format!("{level},zenoh=warn"));
+    let filter = match cli.verbose {
+        0 if level == "info" => "info,zenoh=error".to_string(),
+        0 => "warn,zenoh=error".to_string(),
+        1 => "info,zenoh=warn".to_string(),
+        _ => "debug,zenoh=info".to_string(),
+    };
+    init_tracing(&filter);
     let result = match &cli.command {
         Command::Gateway(a) => gateway(&cli.common, a).await,
         Command::Get(a) => query::get(&cli.common, a).await,
@@ -272,9 +353,17 @@ async fn main() -> std::process::ExitCode {
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("homeseek: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
+        Err(e) => match e.downcast_ref::<common::Exit>() {
+            Some(exit) => {
+                if !exit.message.is_empty() {
+                    eprintln!("homeseek: {}", exit.message);
+                }
+                std::process::ExitCode::from(exit.code)
+            }
+            None => {
+                eprintln!("homeseek: {}", error_text(&e));
+                std::process::ExitCode::FAILURE
+            }
+        },
     }
 }

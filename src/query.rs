@@ -126,9 +126,10 @@ pub async fn get(common: &Common, a: &GetArgs) -> Result<()> {
     let replies = query_raw(&session, &sel, None, common.timeout()?).await?;
     session.close().await.ok();
     if replies.is_empty() {
-        bail!("{}", QueryError::NoReply(sel));
+        return Err(common.no_gateway().into());
     }
     let mut failed = None;
+    let mut missing = false;
     let mut json_out = Vec::new();
     for r in replies {
         match r {
@@ -155,10 +156,13 @@ pub async fn get(common: &Common, a: &GetArgs) -> Result<()> {
                     println!("{}", describe(&loc, now));
                 }
             }
-            Err(QueryError::Remote(e)) if a.json => {
-                json_out.push(
-                    serde_json::json!({"error": e.error, "param": e.param, "reason": e.reason}),
-                );
+            Err(QueryError::Remote(e)) => {
+                missing |= is_miss(&e);
+                if a.json {
+                    json_out.push(
+                        serde_json::json!({"error": e.error, "param": e.param, "reason": e.reason}),
+                    );
+                }
                 failed = Some(e.to_string());
             }
             Err(e) => failed = Some(e.to_string()),
@@ -173,9 +177,15 @@ pub async fn get(common: &Common, a: &GetArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&out)?);
     }
     match failed {
+        Some(e) if missing => Err(crate::common::Exit::not_found(format!("{}: {e}", a.tag)).into()),
         Some(e) => bail!("{}: {e}", a.tag),
         None => Ok(()),
     }
+}
+
+/// Whether the store's error says "not found" (exit 3) rather than "wrong".
+fn is_miss(e: &homeseek_keyexprs::ErrorReply) -> bool {
+    matches!(e.error.as_str(), "unknown_tag" | "no_location")
 }
 
 /// `homeseek find`
@@ -310,12 +320,15 @@ pub async fn find(common: &Common, a: &FindArgs) -> Result<()> {
         let now = now_ns();
         let loc = match query_one::<Location>(&session, &key, None, timeout).await {
             Ok(l) => l,
-            Err(QueryError::Remote(e)) => {
-                break Err(anyhow::anyhow!(
+            Err(QueryError::Remote(e)) if is_miss(&e) => {
+                break Err(crate::common::Exit::not_found(format!(
                     "no (more) candidates for {tag}: {}",
                     e.reason
                 ))
+                .into())
             }
+            Err(QueryError::Remote(e)) => break Err(anyhow::anyhow!("{tag}: {}", e.reason)),
+            Err(QueryError::NoReply(_)) => break Err(common.no_gateway().into()),
             Err(e) => break Err(e.into()),
         };
         println!("Candidate: {}", describe(&loc, now));

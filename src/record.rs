@@ -86,7 +86,7 @@ pub async fn record(common: &Common, a: &RecordArgs) -> Result<()> {
     // Listen for the signals before anything that a signal must finish cleanly.
     let signal = wait_for_signal();
     tokio::pin!(signal);
-    let session = common.open().await?;
+    let session = common.open_serving(false).await?;
     let recorder = Recorder::start(
         &session,
         &keys,
@@ -140,6 +140,9 @@ pub struct ReplayArgs {
     /// Wait up to this long for a homeseek node to be listening before publishing.
     #[arg(long, default_value_t = 10.0)]
     pub wait_s: f64,
+    /// Publish even when no homeseek node is there to receive it.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Waits until some homeseek node of `home` has a liveliness token.
@@ -181,10 +184,23 @@ pub async fn replay(common: &Common, a: &ReplayArgs) -> Result<()> {
     let messages = tokio::task::spawn_blocking(move || read_recording(&file))
         .await?
         .with_context(|| format!("reading {}", a.file.display()))?;
-    let session = common.open().await?;
+    let session = if a.force {
+        common.open_serving(false).await?
+    } else {
+        common.open().await?
+    };
     if !wait_for_nodes(&session, &home, Duration::from_secs_f64(a.wait_s)).await? {
+        if !a.force {
+            session.close().await.ok();
+            return Err(crate::common::Exit::unreachable(format!(
+                "no homeseek node answered {} within {} s: nothing would receive the replay (give --force to publish anyway)",
+                common.where_(),
+                a.wait_s
+            ))
+            .into());
+        }
         tracing::warn!(
-            "no homeseek node answered within {} s; publishing anyway",
+            "no homeseek node answered within {} s; publishing anyway (--force)",
             a.wait_s
         );
     }

@@ -2,27 +2,46 @@
 //! store first; when it has no answer, or a stale one, active search by the
 //! live agent of best expected utility per cost, with progress shown; the
 //! result printed with its evidence and published on `notify`.
+//!
+//! The command owns its search: it holds the liveliness token
+//! `search/<search_id>/owner` the agents watch, so Ctrl-C, SIGTERM, its
+//! `--wait-s` running out, or the process vanishing stops every agent of it.
+//! `homeseek search --cancel <search_id|tag>` stops a search from elsewhere.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use homeseek_keyexprs::agents::{Notice, StrategyName};
-use homeseek_keyexprs::keys::ImageKey;
+use homeseek_keyexprs::agents::{Notice, Outcome, StrategyName};
+use homeseek_keyexprs::keys::{ImageKey, SearchOwnerKey};
 use homeseek_keyexprs::Tag;
-use homeseek_manager::{find, BestUtilityPerCost, Progress, TierConfig};
+use homeseek_manager::{
+    cancel, find, new_search_id, BestUtilityPerCost, CancelTarget, Progress, TierConfig,
+    CANCEL_CONFIRM,
+};
 use homeseek_zenoh::query_raw;
 use indicatif::{ProgressBar, ProgressStyle};
 use zenoh::Session;
 
-use crate::common::Common;
+use crate::common::{Common, Exit};
 
 /// `homeseek search`
 #[derive(Debug, Clone, Args)]
+#[command(
+    after_help = "Exit codes: 0 found, 3 not found (or stopped before it was), \
+2 nothing reachable (no gateway, no agent), 1 any other error, 130 stopped by Ctrl-C.\n\
+With --cancel: 0 a search was stopped, 3 none matched, 2 no agent answered."
+)]
 pub struct SearchArgs {
     /// The object's tag (e.g. `book`).
-    pub tag: String,
+    #[arg(required_unless_present = "cancel")]
+    pub tag: Option<String>,
+    /// Stop a running search (by the id `homeseek search` printed, or every
+    /// search for a tag) and say which agents stopped.
+    #[arg(long, value_name = "SEARCH_ID|TAG", conflicts_with = "tag")]
+    pub cancel: Option<String>,
     /// Its object class, for the map's placement prior (the tag by default).
     #[arg(long)]
     pub class: Option<String>,
@@ -32,7 +51,8 @@ pub struct SearchArgs {
     /// Longest active search, in the agent's seconds.
     #[arg(long, default_value_t = 1_800.0)]
     pub limit_s: f64,
-    /// Longest wait, in real seconds, for the search to end.
+    /// Longest wait, in real seconds, for the search to end; then every agent
+    /// of it is stopped.
     #[arg(long, default_value_t = 600.0)]
     pub wait_s: f64,
     /// Planner: s1 (information gain) or s2 (with travel cost).
@@ -73,7 +93,18 @@ pub fn config(common: &Common, a: &SearchArgs) -> Result<TierConfig> {
         "s2" => StrategyName::S2,
         other => bail!("--strategy `{other}`: give s1 or s2"),
     };
+    cfg.owner_name = who();
     Ok(cfg)
+}
+
+/// This process, for people: `homeseek search on laptop (pid 4242)`.
+pub fn who() -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .map(|h| h.trim().to_owned())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "this host".into());
+    format!("homeseek search on {host} (pid {})", std::process::id())
 }
 
 /// Runs one search on `session`, showing progress; returns the notice.
@@ -84,7 +115,10 @@ pub async fn search_on(
     class: Option<&Tag>,
     quiet: bool,
 ) -> Result<Notice> {
-    let bar = if quiet {
+    // A spinner on a terminal; plain lines otherwise, so that a piped or
+    // logged search is not silent for minutes.
+    let terminal = std::io::stderr().is_terminal();
+    let bar = if quiet || !terminal {
         ProgressBar::hidden()
     } else {
         ProgressBar::new_spinner()
@@ -121,8 +155,10 @@ pub async fn search_on(
         };
         if quiet {
             tracing::info!("{msg}");
-        } else {
+        } else if terminal {
             bar.set_message(msg);
+        } else {
+            eprintln!("{msg}");
         }
     };
     let notice = find(session, cfg, tag, class, &BestUtilityPerCost, &mut on).await?;
@@ -141,7 +177,13 @@ pub fn print_notice(n: &Notice, home: &str) {
     } else {
         "active search"
     };
-    println!("  tier {} ({tier}), by {}", n.tier, n.by);
+    match &n.by {
+        Some(by) => println!("  tier {} ({tier}), by {by}", n.tier),
+        None => println!("  tier {} ({tier}): {}", n.tier, n.outcome.as_str()),
+    }
+    if let Some(id) = n.search_id {
+        println!("  search {id}");
+    }
     if let Some(s) = &n.sighting {
         println!(
             "  evidence: homeseek/{home}/edge/{}/image/{} (and roo/{})",
@@ -155,8 +197,12 @@ pub fn print_notice(n: &Notice, home: &str) {
 
 /// `homeseek search`
 pub async fn run(common: &Common, a: &SearchArgs) -> Result<()> {
-    let cfg = config(common, a)?;
-    let tag = Tag::new(&a.tag).with_context(|| format!("tag `{}`", a.tag))?;
+    if let Some(target) = &a.cancel {
+        return cancel_command(common, target).await;
+    }
+    let mut cfg = config(common, a)?;
+    let tag_text = a.tag.as_deref().unwrap_or_default();
+    let tag = Tag::new(tag_text).with_context(|| format!("tag `{tag_text}`"))?;
     let class = a
         .class
         .as_deref()
@@ -164,7 +210,39 @@ pub async fn run(common: &Common, a: &SearchArgs) -> Result<()> {
         .transpose()
         .with_context(|| "--class")?;
     let session = common.open().await?;
-    let notice = search_on(&session, &cfg, &tag, class.as_ref(), a.json).await?;
+    // The search's owner token: while it lives, the agents go on.
+    let search_id = new_search_id(&session);
+    let owner_key = SearchOwnerKey::new(cfg.home.clone(), search_id).to_string();
+    let token = homeseek_zenoh::declare_alive(&session, &owner_key).await?;
+    cfg.search_id = Some(search_id);
+    cfg.owner = Some(owner_key);
+    let stopped_by = tokio::select! {
+        r = search_on(&session, &cfg, &tag, class.as_ref(), a.json) => Ok(r?),
+        sig = signalled() => Err(sig),
+    };
+    let notice = match stopped_by {
+        Ok(n) => n,
+        Err(signal) => {
+            eprintln!("homeseek: {signal}: stopping search {search_id} for the {tag}");
+            let report = cancel(
+                &session,
+                &cfg.home,
+                &CancelTarget::Id(search_id),
+                &cfg.owner_name,
+                &signal,
+                CANCEL_CONFIRM,
+            )
+            .await?;
+            drop(token);
+            println!(
+                "Cancelled the search for the {tag} (search {search_id}) on {signal}. {}",
+                report.summary()
+            );
+            session.close().await.ok();
+            return Err(Exit::interrupted("").into());
+        }
+    };
+    drop(token);
     if a.json {
         println!(
             "{}",
@@ -189,8 +267,79 @@ pub async fn run(common: &Common, a: &SearchArgs) -> Result<()> {
         }
     }
     session.close().await.ok();
-    if !notice.found {
-        std::process::exit(3);
+    match notice.outcome {
+        Outcome::Found => Ok(()),
+        Outcome::NotFound | Outcome::Cancelled => Err(Exit::not_found("").into()),
+        // The notice said why; with no gateway, also where it was looked for.
+        Outcome::Unreachable if notice.text.starts_with("No gateway") => {
+            Err(common.no_gateway().into())
+        }
+        Outcome::Unreachable => Err(Exit::unreachable("").into()),
+    }
+}
+
+/// Waits for Ctrl-C or SIGTERM; says which came.
+async fn signalled() -> String {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        if let (Ok(mut term), Ok(mut int)) = (
+            signal(SignalKind::terminate()),
+            signal(SignalKind::interrupt()),
+        ) {
+            return tokio::select! {
+                _ = term.recv() => "SIGTERM".to_string(),
+                _ = int.recv() => "Ctrl-C".to_string(),
+            };
+        }
+    }
+    let _ = tokio::signal::ctrl_c().await;
+    "Ctrl-C".into()
+}
+
+/// `homeseek search --cancel <search_id|tag>`
+async fn cancel_command(common: &Common, target: &str) -> Result<()> {
+    let home = common.home()?;
+    let target = CancelTarget::parse(target).map_err(|e| anyhow::anyhow!("--cancel {e}"))?;
+    let session = common.open().await?;
+    let report = cancel(
+        &session,
+        &home,
+        &target,
+        &who().replace("homeseek search", "homeseek search --cancel"),
+        "cancelled from the command line",
+        CANCEL_CONFIRM,
+    )
+    .await?;
+    session.close().await.ok();
+    let what = match &target {
+        CancelTarget::Id(id) => format!("search {id}"),
+        CancelTarget::Tag(t) => format!("searches for the {t}"),
+    };
+    if !report.reached {
+        return Err(Exit::unreachable(format!(
+            "no search agent answered {}: nothing to cancel",
+            common.where_()
+        ))
+        .into());
+    }
+    if report.agents.is_empty() {
+        return Err(Exit::not_found(format!("no agent is running {what}")).into());
+    }
+    println!(
+        "Cancelled {what} (search {}). {}",
+        report
+            .search_ids
+            .iter()
+            .map(u64::to_string)
+            .collect::<Vec<_>>()
+            .join(", "),
+        report.summary()
+    );
+    for (agent, said) in &report.agents {
+        if let Some(said) = said {
+            println!("  {agent}: {said}");
+        }
     }
     Ok(())
 }

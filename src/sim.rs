@@ -209,7 +209,7 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
 /// `homeseek sim`: runs until Ctrl-C or SIGTERM.
 pub async fn run(common: &Common, a: &SimArgs) -> Result<()> {
     let home = common.home()?;
-    let session = common.open().await?;
+    let session = common.open_serving(false).await?;
     let sim = start(&session, home.clone(), a).await?;
     for t in &sim.truth {
         eprintln!(

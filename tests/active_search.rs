@@ -167,7 +167,10 @@ async fn search_finds_the_book(map: &str, agents: usize) {
     let n: Notice = query_one(&s, &key, None, Duration::from_secs(60))
         .await
         .unwrap();
-    assert!(n.found && n.tier == 1 && n.by == "store", "{n:?}");
+    assert!(
+        n.found && n.tier == 1 && n.by.as_deref() == Some("store"),
+        "{n:?}"
+    );
     let sighting = n.sighting.unwrap();
     let image = ImageKey::new(id("home"), sighting.node, sighting.local_id).to_string();
     let replies = query_raw(&s, &image, None, T).await.unwrap();
@@ -220,6 +223,8 @@ fn request(dry_run: bool, class: &str) -> SearchRequest {
         limit_s: 600.0,
         dry_run,
         stamp_ns: homeseek_keyexprs::Clock::now_ns(&homeseek_keyexprs::SystemClock),
+        owner: None,
+        wait_s: Some(120.0),
     }
 }
 

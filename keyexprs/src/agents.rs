@@ -122,6 +122,8 @@ pub struct AgentCaps {
     pub hfov_deg: f64,
     /// Whether it is searching now.
     pub busy: bool,
+    /// The search it is running, if any: its id and tag (for `homeseek search --cancel`).
+    pub running: Option<(u64, Tag)>,
 }
 
 impl AgentCaps {
@@ -169,6 +171,8 @@ impl Codec for AgentCaps {
             .put("speed_m_s", f(self.speed_m_s))
             .put("hfov_deg", f(self.hfov_deg))
             .put("busy", b(self.busy))
+            .opt("search_id", self.running.as_ref().map(|r| u(r.0)))
+            .opt("search_tag", self.running.as_ref().map(|r| t(r.1.as_str())))
             .build()
     }
     fn from_map(m: &mut MapReader, _ctx: &DecodeCtx) -> Result<Self, WireError> {
@@ -213,6 +217,13 @@ impl Codec for AgentCaps {
         range(&m.field("speed_m_s"), speed_m_s, 0.0, 1.0)?;
         let hfov_deg = m.f64("hfov_deg")?;
         range(&m.field("hfov_deg"), hfov_deg, 0.1, 60.0)?;
+        let busy = m.bool("busy")?;
+        let running = match (m.opt_u64("search_id")?, m.opt_tag("search_tag")?) {
+            (Some(id), Some(tag)) => Some((id, tag)),
+            (None, None) => None,
+            (Some(_), None) => return Err(cbor::bad("search_tag", "is required with search_id")),
+            (None, Some(_)) => return Err(cbor::bad("search_id", "is required with search_tag")),
+        };
         Ok(AgentCaps {
             agent,
             kind,
@@ -225,7 +236,8 @@ impl Codec for AgentCaps {
             visible,
             speed_m_s,
             hfov_deg,
-            busy: m.bool("busy")?,
+            busy,
+            running,
         })
     }
 }
@@ -278,6 +290,46 @@ pub struct SearchRequest {
     pub dry_run: bool,
     /// When asked, UNIX ns.
     pub stamp_ns: u64,
+    /// The owner's liveliness token (`search/<search_id>/owner`, or the
+    /// asking node's `nodes/<role>/<node>`): when it goes, the search stops.
+    pub owner: Option<String>,
+    /// The search stops this many real seconds after it started (for an
+    /// owner that holds no token), at most [`MAX_SEARCH_S`].
+    pub wait_s: Option<f64>,
+}
+
+impl SearchRequest {
+    /// A real request needs an owner token or a wait: a search nobody waits
+    /// for must end by itself.
+    pub fn is_owned(&self) -> bool {
+        self.owner.is_some() || self.wait_s.is_some()
+    }
+}
+
+/// Longest owner token key a request may name, bytes.
+pub const MAX_OWNER_KEY: usize = 256;
+
+/// Checks that `key` is a liveliness key a search owner may hold: a
+/// concrete `homeseek/<home>/search/<search_id>/owner` or
+/// `homeseek/<home>/nodes/<role>/<node>`.
+pub fn check_owner_key(field: &str, key: &str) -> Result<(), WireError> {
+    if key.len() > MAX_OWNER_KEY {
+        return Err(cbor::bad(
+            field,
+            format!("is {} bytes, at most {MAX_OWNER_KEY}", key.len()),
+        ));
+    }
+    let owner = crate::keys::SearchOwnerKey::parse(key).map(|_| ());
+    let node = crate::keys::NodeAliveKey::parse(key).map(|_| ());
+    if owner.is_ok() || node.is_ok() {
+        return Ok(());
+    }
+    Err(cbor::bad(
+        field,
+        format!(
+            "`{key}` is not an owner token: give homeseek/<home>/search/<search_id>/owner or homeseek/<home>/nodes/<role>/<node>"
+        ),
+    ))
 }
 
 impl Message for SearchRequest {
@@ -304,6 +356,8 @@ impl Codec for SearchRequest {
             .put("limit_s", f(self.limit_s))
             .put("dry_run", b(self.dry_run))
             .put("stamp_ns", u(self.stamp_ns))
+            .opt("owner", self.owner.as_deref().map(t))
+            .opt("wait_s", self.wait_s.map(f))
             .build()
     }
     fn from_map(m: &mut MapReader, ctx: &DecodeCtx) -> Result<Self, WireError> {
@@ -349,7 +403,20 @@ impl Codec for SearchRequest {
         let dry_run = m.opt_bool("dry_run")?.unwrap_or(false);
         let stamp_ns = m.u64("stamp_ns")?;
         ctx.check_stamp("stamp_ns", stamp_ns)?;
-        Ok(SearchRequest {
+        let owner = m.opt_text("owner")?;
+        if let Some(o) = &owner {
+            check_owner_key("owner", o)?;
+        }
+        let wait_s = m.opt_f64("wait_s")?;
+        if let Some(w) = wait_s {
+            if !(w > 0.0 && w <= MAX_SEARCH_S) {
+                return Err(cbor::bad(
+                    "wait_s",
+                    format!("{w}: give more than 0 and at most {MAX_SEARCH_S} s"),
+                ));
+            }
+        }
+        let req = SearchRequest {
             search_id,
             tag,
             class,
@@ -358,7 +425,16 @@ impl Codec for SearchRequest {
             limit_s,
             dry_run,
             stamp_ns,
-        })
+            owner,
+            wait_s,
+        };
+        if !req.dry_run && !req.is_owned() {
+            return Err(cbor::bad(
+                "owner",
+                "a search needs an owner token or wait_s, so that it stops when nobody waits for it",
+            ));
+        }
+        Ok(req)
     }
 }
 
@@ -431,6 +507,8 @@ pub enum SearchState {
     NothingVisible,
     /// Could not go on (a driver failed).
     Failed,
+    /// Stopped because its owner cancelled, went away, or its wait ran out.
+    Cancelled,
 }
 
 impl SearchState {
@@ -443,6 +521,7 @@ impl SearchState {
             SearchState::TimedOut => "timed_out",
             SearchState::NothingVisible => "nothing_visible",
             SearchState::Failed => "failed",
+            SearchState::Cancelled => "cancelled",
         }
     }
     /// Whether the search is over.
@@ -457,6 +536,7 @@ impl SearchState {
             "timed_out" => SearchState::TimedOut,
             "nothing_visible" => SearchState::NothingVisible,
             "failed" => SearchState::Failed,
+            "cancelled" => SearchState::Cancelled,
             other => {
                 return Err(cbor::bad(
                     field,
@@ -543,6 +623,47 @@ impl Codec for SearchProgress {
     }
 }
 
+/// How a search ended, as the person is told.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Outcome {
+    /// Found: the store knew, or an agent found it.
+    Found,
+    /// Looked for and not found.
+    NotFound,
+    /// Nothing could look: no gateway, store or agent answered.
+    Unreachable,
+    /// Stopped by its owner, or its wait ran out.
+    Cancelled,
+}
+
+impl Outcome {
+    /// As on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Outcome::Found => "found",
+            Outcome::NotFound => "not_found",
+            Outcome::Unreachable => "unreachable",
+            Outcome::Cancelled => "cancelled",
+        }
+    }
+    fn parse(field: &str, s: &str) -> Result<Self, WireError> {
+        Ok(match s {
+            "found" => Outcome::Found,
+            "not_found" => Outcome::NotFound,
+            "unreachable" => Outcome::Unreachable,
+            "cancelled" => Outcome::Cancelled,
+            other => {
+                return Err(cbor::bad(
+                    field,
+                    format!(
+                        "is `{other}`; expected `found`, `not_found`, `unreachable` or `cancelled`"
+                    ),
+                ))
+            }
+        })
+    }
+}
+
 /// `homeseek/<home>/notify` (and the reply to `search/<tag>`): what the
 /// home tells the person about a search.
 #[derive(Debug, Clone, PartialEq)]
@@ -551,12 +672,16 @@ pub struct Notice {
     pub stamp_ns: u64,
     /// What was looked for.
     pub tag: Tag,
-    /// Whether it was found.
+    /// Whether it was found (the same as `outcome == Found`).
     pub found: bool,
+    /// How the search ended.
+    pub outcome: Outcome,
+    /// The active search's id, where one ran.
+    pub search_id: Option<u64>,
     /// The tier that answered: 1 the store, 2 an active search.
     pub tier: u8,
-    /// Who: `store` or the agent's id.
-    pub by: String,
+    /// Who answered: `store` or the agent's id; absent when nobody did.
+    pub by: Option<String>,
     /// Where, metres.
     pub position_m: Option<[f64; 3]>,
     /// Where, in words (the piece of furniture).
@@ -580,8 +705,10 @@ impl Codec for Notice {
             .put("stamp_ns", u(self.stamp_ns))
             .put("tag", t(self.tag.as_str()))
             .put("found", b(self.found))
+            .put("outcome", t(self.outcome.as_str()))
+            .opt("search_id", self.search_id.map(u))
             .put("tier", u(self.tier.into()))
-            .put("by", t(&self.by))
+            .opt("by", self.by.as_deref().map(t))
             .put("position_m", opt_pos(&self.position_m))
             .opt("place", self.place.as_deref().map(t))
             .opt("sighting", self.sighting.as_ref().map(Sighting::to_value))
@@ -594,11 +721,23 @@ impl Codec for Notice {
         ctx.check_stamp("stamp_ns", stamp_ns)?;
         let tag = m.tag("tag")?;
         let found = m.bool("found")?;
+        let outcome = match m.opt_text("outcome")? {
+            Some(o) => Outcome::parse(&m.field("outcome"), &o)?,
+            None if found => Outcome::Found,
+            None => Outcome::NotFound,
+        };
+        if found != (outcome == Outcome::Found) {
+            return Err(cbor::bad(
+                "outcome",
+                format!("is `{}` but found is {found}", outcome.as_str()),
+            ));
+        }
+        let search_id = m.opt_u64("search_id")?;
         let tier = m.u64("tier")?;
         if !(1..=3).contains(&tier) {
             return Err(cbor::bad("tier", format!("{tier}: give 1, 2 or 3")));
         }
-        let by = short_text(m, "by", 64)?;
+        let by = opt_short_text(m, "by", 64)?;
         let position_m = m.opt_position("position_m")?;
         let place = opt_short_text(m, "place", 256)?;
         let sighting = opt_sighting(m, "sighting")?;
@@ -610,6 +749,8 @@ impl Codec for Notice {
             stamp_ns,
             tag,
             found,
+            outcome,
+            search_id,
             tier: tier as u8,
             by,
             position_m,
@@ -617,6 +758,50 @@ impl Codec for Notice {
             sighting,
             residual,
             text: short_text(m, "text", 2048)?,
+        })
+    }
+}
+
+/// `put homeseek/<home>/search/<search_id>/cancel`: stop every agent of
+/// the search. Agents answer with a final SearchProgress in state
+/// `cancelled`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SearchCancel {
+    /// The search (equals the key's `<search_id>`).
+    pub search_id: u64,
+    /// Who stopped it, for people (`homeseek search on laptop (pid 4242)`).
+    pub by: String,
+    /// Why, for people (`Ctrl-C`, `its wait of 600 s ran out`).
+    pub reason: String,
+    /// When, UNIX ns.
+    pub stamp_ns: u64,
+}
+
+impl Message for SearchCancel {
+    const NAME: &'static str = "SearchCancel";
+}
+
+impl Codec for SearchCancel {
+    fn to_value(&self) -> Value {
+        MapBuilder::new()
+            .put("v", u(WIRE_VERSION.into()))
+            .put("search_id", u(self.search_id))
+            .put("by", t(&self.by))
+            .put("reason", t(&self.reason))
+            .put("stamp_ns", u(self.stamp_ns))
+            .build()
+    }
+    fn from_map(m: &mut MapReader, ctx: &DecodeCtx) -> Result<Self, WireError> {
+        let search_id = m.u64("search_id")?;
+        let by = short_text(m, "by", 128)?;
+        let reason = short_text(m, "reason", 256)?;
+        let stamp_ns = m.u64("stamp_ns")?;
+        ctx.check_stamp("stamp_ns", stamp_ns)?;
+        Ok(SearchCancel {
+            search_id,
+            by,
+            reason,
+            stamp_ns,
         })
     }
 }
@@ -748,6 +933,8 @@ mod tests {
             limit_s: 600.0,
             dry_run: true,
             stamp_ns: 1,
+            owner: Some("homeseek/home/search/7/owner".into()),
+            wait_s: Some(600.0),
         }
     }
 
@@ -767,10 +954,22 @@ mod tests {
             speed_m_s: 0.4,
             hfov_deg: 58.0,
             busy: false,
+            running: None,
         };
         assert!(caps.sees(0) && !caps.sees(1) && caps.sees(8) && !caps.sees(9));
         roundtrip(&caps);
+        roundtrip(&AgentCaps {
+            busy: true,
+            running: Some((7, tag("book"))),
+            ..caps.clone()
+        });
         roundtrip(&request());
+        roundtrip(&SearchCancel {
+            search_id: 7,
+            by: "homeseek search (pid 42)".into(),
+            reason: "Ctrl-C".into(),
+            stamp_ns: 3,
+        });
         roundtrip(&SearchAccepted {
             search_id: 7,
             agent: id("ptz-1"),
@@ -799,8 +998,10 @@ mod tests {
             stamp_ns: 5,
             tag: tag("book"),
             found: true,
+            outcome: Outcome::Found,
+            search_id: Some(7),
             tier: 2,
-            by: "ptz-1".into(),
+            by: Some("ptz-1".into()),
             position_m: Some([1.0, 2.0, 0.8]),
             place: Some("on desk-1".into()),
             sighting: None,
@@ -842,6 +1043,10 @@ mod tests {
                 "history[0].position_m",
             ),
             ("search_id", t("x"), "search_id"),
+            ("owner", t("homeseek/home/objects/book"), "owner"),
+            ("owner", t("homeseek/home/search/*/owner"), "owner"),
+            ("wait_s", f(0.0), "wait_s"),
+            ("wait_s", f(-3.0), "wait_s"),
         ] {
             let e = SearchRequest::decode(&with(&r, key, v), &DecodeCtx::trusting()).unwrap_err();
             assert!(e.to_string().contains(needle), "{key}: {e}");
@@ -873,6 +1078,67 @@ mod tests {
     }
 
     #[test]
+    fn a_real_search_without_owner_or_wait_is_refused() {
+        let orphan = SearchRequest {
+            dry_run: false,
+            owner: None,
+            wait_s: None,
+            ..request()
+        };
+        let e = SearchRequest::decode(&orphan.encode(), &DecodeCtx::trusting()).unwrap_err();
+        assert!(e.to_string().contains("owner token or wait_s"), "{e}");
+        // A dry run needs neither; either one makes a real request owned.
+        for ok in [
+            SearchRequest {
+                dry_run: true,
+                ..orphan.clone()
+            },
+            SearchRequest {
+                wait_s: Some(30.0),
+                ..orphan.clone()
+            },
+            SearchRequest {
+                owner: Some("homeseek/home/nodes/gateway/gateway".into()),
+                ..orphan.clone()
+            },
+        ] {
+            assert!(SearchRequest::decode(&ok.encode(), &DecodeCtx::trusting()).is_ok());
+        }
+    }
+
+    #[test]
+    fn a_notice_says_its_outcome_and_older_ones_get_it_from_found() {
+        let n = Notice {
+            stamp_ns: 5,
+            tag: tag("book"),
+            found: false,
+            outcome: Outcome::Unreachable,
+            search_id: None,
+            tier: 2,
+            by: None,
+            position_m: None,
+            place: None,
+            sighting: None,
+            residual: None,
+            text: "No gateway answered.".into(),
+        };
+        roundtrip(&n);
+        let Value::Map(mut items) = n.to_value() else {
+            unreachable!()
+        };
+        items.retain(|(k, _)| k.as_text() != Some("outcome"));
+        let old =
+            Notice::decode(&cbor::encode(&Value::Map(items)), &DecodeCtx::trusting()).unwrap();
+        assert_eq!(old.msg.outcome, Outcome::NotFound);
+        let liar = Notice {
+            found: true,
+            ..n.clone()
+        };
+        let e = Notice::decode(&liar.encode(), &DecodeCtx::trusting()).unwrap_err();
+        assert!(e.to_string().contains("outcome"), "{e}");
+    }
+
+    #[test]
     fn caps_with_a_visibility_map_of_the_wrong_size_are_refused() {
         let caps = AgentCaps {
             agent: id("ptz-1"),
@@ -887,6 +1153,7 @@ mod tests {
             speed_m_s: 0.0,
             hfov_deg: 60.0,
             busy: false,
+            running: None,
         };
         let e = AgentCaps::decode(&caps.encode(), &DecodeCtx::trusting()).unwrap_err();
         assert!(e.to_string().contains("2500 are needed"), "{e}");

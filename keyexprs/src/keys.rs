@@ -282,8 +282,30 @@ declare_key! {
     SearchAll = "homeseek/{home}/search/*" { home: Id }
 }
 declare_key! {
-    /// `pub` the tier manager: SearchProgress of a running search for a tag.
-    SearchProgressKey = "homeseek/{home}/search/{tag}/progress" { home: Id, tag: Tag }
+    /// `pub` the tier manager: SearchProgress of one search, by its id (two
+    /// searches for one tag never mix).
+    SearchProgressKey = "homeseek/{home}/search/{search_id}/progress" { home: Id, search_id: u64 }
+}
+declare_key! {
+    /// Liveliness token of a search's owner (the `homeseek search` that asked):
+    /// when it goes, every agent of the search stops.
+    SearchOwnerKey = "homeseek/{home}/search/{search_id}/owner" { home: Id, search_id: u64 }
+}
+declare_key! {
+    /// `put` SearchCancel: stop every agent of this search.
+    SearchCancelKey = "homeseek/{home}/search/{search_id}/cancel" { home: Id, search_id: u64 }
+}
+declare_key! {
+    /// Subscription expression agents watch for cancels of any search.
+    SearchCancelAll = "homeseek/{home}/search/*/cancel" { home: Id }
+}
+declare_key! {
+    /// Subscription expression for every agent's SearchProgress.
+    AgentProgressAll = "homeseek/{home}/agents/*/progress" { home: Id }
+}
+declare_key! {
+    /// Expression for every agent's AgentCaps.
+    AgentCapsAll = "homeseek/{home}/agents/*/caps" { home: Id }
 }
 declare_key! {
     /// `pub` Notice for the person: what was found, where, by whom.

@@ -286,3 +286,49 @@ pub fn sighting(
         placed_local_id: None,
     }
 }
+
+/// Starts `homeseek ARGS`, its stdout into `out` and its stderr into `log`.
+pub fn spawn_with_stdout(args: &[&str], log: &Path, out: &Path) -> Proc {
+    let err = std::fs::File::create(log).unwrap();
+    let so = std::fs::File::create(out).unwrap();
+    let child = Command::new(BIN)
+        .args(args)
+        .env("HOMESEEK_LOG", "info,zenoh=warn")
+        .stdin(Stdio::null())
+        .stdout(so)
+        .stderr(err)
+        .spawn()
+        .unwrap();
+    Proc {
+        child,
+        log: log.to_owned(),
+    }
+}
+
+impl Proc {
+    /// Sends `signal` (`INT`, `TERM`, `STOP`, `CONT`) to the process.
+    pub fn signal(&self, signal: &str) {
+        let pid = self.child.id().to_string();
+        let ok = Command::new("kill")
+            .args([&format!("-{signal}"), &pid])
+            .status()
+            .unwrap();
+        assert!(ok.success(), "kill -{signal} {pid}");
+    }
+    /// Waits up to `within` for the process to end.
+    pub fn wait_exit(&mut self, within: Duration) -> std::process::ExitStatus {
+        let until = Instant::now() + within;
+        loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                return s;
+            }
+            assert!(
+                Instant::now() < until,
+                "process {} still running after {within:?}; log:\n{}",
+                self.child.id(),
+                self.log_text()
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}

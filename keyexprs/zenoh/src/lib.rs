@@ -45,6 +45,9 @@ pub fn zerr(e: impl std::fmt::Display) -> Error {
     Error::Zenoh(e.to_string())
 }
 
+/// Where a peer listens when nothing says: this machine only, any free port.
+const LOOPBACK_ANY_PORT: &str = r#"["tcp/127.0.0.1:0"]"#;
+
 /// The zenoh mode of a session.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Mode {
@@ -74,7 +77,9 @@ pub struct SessionOptions {
     pub config_file: Option<PathBuf>,
     /// Mode; `None` keeps the file's (or zenoh's default, peer).
     pub mode: Option<Mode>,
-    /// Endpoints to listen on (`tcp/127.0.0.1:7447`).
+    /// Endpoints to listen on (`tcp/127.0.0.1:7447`); none, without a
+    /// config file, means loopback only for a peer (any free port) and
+    /// nowhere for a client.
     pub listen: Vec<String>,
     /// Endpoints to connect to.
     pub connect: Vec<String>,
@@ -127,6 +132,16 @@ impl SessionOptions {
         };
         if !self.listen.is_empty() {
             set("listen/endpoints", list(&self.listen)?)?;
+        } else if self.config_file.is_none() {
+            // zenoh's own default listens on every interface (`tcp/[::]:0`
+            // for a peer). A homeseek peer must listen for its neighbours'
+            // mesh links, but only on this machine unless asked; a client
+            // listens nowhere.
+            let local = match self.mode {
+                Some(Mode::Client) => "[]",
+                _ => LOOPBACK_ANY_PORT,
+            };
+            set("listen/endpoints", local.into())?;
         }
         if !self.connect.is_empty() {
             set("connect/endpoints", list(&self.connect)?)?;

@@ -13,21 +13,29 @@
 //! [`ObjectEvent`] with `source: search` on `edge/<agent>/event`, its
 //! evidence (the frame with the bounding box, and the crop) served on
 //! `edge/<agent>/image/<id>` and `edge/<agent>/roo/<id>`.
+//!
+//! A search is stopped — within a step's computation, since every wait
+//! between steps wakes for it — when a [`SearchCancel`] for its id arrives
+//! on `search/<search_id>/cancel`, when its owner's liveliness token goes,
+//! when the request's `wait_s` runs out, or, for a search without an owner
+//! token, when the agent loses every gateway. It then publishes a final
+//! progress in state `cancelled` saying who stopped it.
 
 #![warn(missing_docs)]
 
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
 
 use homeseek_keyexprs::agents::{
-    AgentCaps, AgentKind, Read, SearchAccepted, SearchProgress, SearchRequest, SearchState,
-    StrategyName, TagReads,
+    AgentCaps, AgentKind, Read, SearchAccepted, SearchCancel, SearchProgress, SearchRequest,
+    SearchState, StrategyName, TagReads,
 };
 use homeseek_keyexprs::keys::{
-    edge_role, AgentAliveKey, AgentCapsKey, AgentRfidKey, AgentSearchKey, EdgeEventKey,
-    EdgeFeedbackKey, ImageAllOfNode, ImageKey, NodeAliveKey, RooAllOfNode, RooKey,
+    edge_role, gateway_role, AgentAliveKey, AgentCapsKey, AgentRfidKey, AgentSearchKey,
+    EdgeEventKey, EdgeFeedbackKey, ImageAllOfNode, ImageKey, NodeAliveKey, NodesOfRole,
+    RooAllOfNode, RooKey, SearchCancelAll, SearchCancelKey,
 };
 use homeseek_keyexprs::{
     Clock, DecodeCtx, EdgeFeedback, ErrorReply, EventKind, Id, Message, ObjectEvent, Roo, Sighting,
@@ -50,12 +58,61 @@ use tracing::{info, warn};
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Subscriber;
 use zenoh::query::{Query, Queryable};
+use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
 
 /// Evidence images kept for `image` and `roo` queries (the oldest go first).
 pub const EVIDENCE_RING: usize = 32;
 /// JPEG quality of evidence.
 const JPEG_QUALITY: u8 = 85;
+/// How long a search waits to see its owner's token before it takes the
+/// owner for gone (zenoh's default lease, 10 s, plus margin).
+const OWNER_GRACE: Duration = Duration::from_secs(12);
+
+/// The stop switch of one running search: whoever notices first that the
+/// search must end (a cancel, the owner gone, the wait run out, the node
+/// shutting down) says why, and every wait of the search thread wakes.
+struct RunControl {
+    search_id: u64,
+    tag: homeseek_keyexprs::Tag,
+    why: Mutex<Option<String>>,
+    wake: Condvar,
+}
+
+impl RunControl {
+    fn new(req: &SearchRequest) -> Self {
+        Self {
+            search_id: req.search_id,
+            tag: req.tag.clone(),
+            why: Mutex::new(None),
+            wake: Condvar::new(),
+        }
+    }
+
+    /// Stops the search for `why`; the first reason given stays.
+    fn cancel(&self, why: impl Into<String>) {
+        let mut g = self.why.lock().unwrap_or_else(|p| p.into_inner());
+        if g.is_none() {
+            *g = Some(why.into());
+        }
+        self.wake.notify_all();
+    }
+
+    /// Why the search must stop, once it must.
+    fn stopped(&self) -> Option<String> {
+        self.why.lock().unwrap_or_else(|p| p.into_inner()).clone()
+    }
+
+    /// Waits `d`, or less when the search is stopped meanwhile; says whether it was.
+    fn sleep(&self, d: Duration) -> bool {
+        let g = self.why.lock().unwrap_or_else(|p| p.into_inner());
+        let (g, _) = self
+            .wake
+            .wait_timeout_while(g, d, |why| why.is_none())
+            .unwrap_or_else(|p| p.into_inner());
+        g.is_some()
+    }
+}
 
 /// Why an agent node could not start.
 #[derive(Debug, Error)]
@@ -200,6 +257,8 @@ struct Shared {
     backend: Arc<dyn Backend>,
     busy: AtomicBool,
     stop: AtomicBool,
+    /// The running search's stop switch.
+    running: Mutex<Option<Arc<RunControl>>>,
     evidence: Mutex<VecDeque<Stored>>,
     session: Session,
     clock: Arc<dyn Clock>,
@@ -243,11 +302,15 @@ pub struct AgentNode {
     _edge_alive: LivelinessToken,
     _queryables: Vec<Queryable<()>>,
     _feedback: Subscriber<()>,
+    _cancels: Subscriber<()>,
 }
 
 impl Drop for AgentNode {
     fn drop(&mut self) {
         self.shared.stop.store(true, Ordering::SeqCst);
+        if let Some(run) = self.shared.running() {
+            run.cancel("the agent shut down");
+        }
     }
 }
 
@@ -340,6 +403,7 @@ pub async fn start(
         speed_m_s,
         hfov_deg,
         busy: false,
+        running: None,
     };
     let shared = Arc::new(Shared {
         caps,
@@ -350,6 +414,7 @@ pub async fn start(
         backend,
         busy: AtomicBool::new(false),
         stop: AtomicBool::new(false),
+        running: Mutex::new(None),
         evidence: Mutex::new(VecDeque::new()),
         session: session.clone(),
         clock: clock.clone(),
@@ -408,6 +473,17 @@ pub async fn start(
         },
     )
     .await?;
+    let s = shared.clone();
+    let cancels = homeseek_zenoh::subscribe::<SearchCancel, _>(
+        session,
+        &SearchCancelAll::new(home.clone()).to_string(),
+        shared.clock.clone(),
+        move |r| match r {
+            Received::Msg { key, msg, .. } => s.on_cancel(&key, &msg),
+            Received::Bad { key, error } => warn!("bad cancel on {key}: {error}"),
+        },
+    )
+    .await?;
     let edge_alive = homeseek_zenoh::declare_alive(
         session,
         &NodeAliveKey::new(home.clone(), edge_role(), id.clone()).to_string(),
@@ -422,6 +498,7 @@ pub async fn start(
         _edge_alive: edge_alive,
         _queryables: queryables,
         _feedback: feedback,
+        _cancels: cancels,
     })
 }
 
@@ -431,7 +508,33 @@ impl Shared {
     fn caps(&self) -> AgentCaps {
         AgentCaps {
             busy: self.busy.load(Ordering::SeqCst),
+            running: self.running().map(|r| (r.search_id, r.tag.clone())),
             ..self.caps.clone()
+        }
+    }
+
+    fn running(&self) -> Option<Arc<RunControl>> {
+        self.running
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+
+    /// A SearchCancel: stops the running search if it is the one named.
+    fn on_cancel(&self, key: &str, msg: &SearchCancel) {
+        match SearchCancelKey::parse(key) {
+            Ok(k) if k.search_id == msg.search_id => {}
+            _ => {
+                warn!("cancel on {key} names search {}: ignored", msg.search_id);
+                return;
+            }
+        }
+        match self.running() {
+            Some(run) if run.search_id == msg.search_id => {
+                info!(agent = %self.cfg.agent, "search {} cancelled by {}: {}", msg.search_id, msg.by, msg.reason);
+                run.cancel(format!("cancelled by {}: {}", msg.by, msg.reason));
+            }
+            _ => {}
         }
     }
 
@@ -505,6 +608,20 @@ impl Shared {
                 return;
             }
         };
+        if let Some(owner) = &req.owner {
+            let home_prefix = format!("homeseek/{}/", this.cfg.home);
+            if !owner.starts_with(&home_prefix) {
+                let _ = reply_error(
+                    &q,
+                    &err(
+                        "bad_payload",
+                        Some("owner"),
+                        format!("`{owner}` is not a token of home {}", this.cfg.home),
+                    ),
+                );
+                return;
+            }
+        }
         if this.busy.load(Ordering::SeqCst) {
             let _ = reply_error(
                 &q,
@@ -554,6 +671,14 @@ impl Shared {
             let _ = reply_error(&q, &err("busy", None, "another search started first"));
             return;
         }
+        let run = (!req.dry_run && offer.started).then(|| Arc::new(RunControl::new(&req)));
+        if !req.dry_run && run.is_none() {
+            // It sees nothing of the prior: the offer says so, and it stays free.
+            this.busy.store(false, Ordering::SeqCst);
+        }
+        if let Some(run) = &run {
+            *this.running.lock().unwrap_or_else(|p| p.into_inner()) = Some(run.clone());
+        }
         if let Err(e) = reply(&q, q.key_expr().as_str(), &offer) {
             warn!("search reply: {e}");
         }
@@ -562,16 +687,80 @@ impl Shared {
             *this.offer.lock().unwrap_or_else(|p| p.into_inner()) = Some((req, estimate));
             return;
         }
+        let Some(run) = run else {
+            return;
+        };
         let s = this.clone();
         let spawned = std::thread::Builder::new()
             .name(format!("search-{}", this.cfg.agent))
             .spawn(move || {
-                s.run_search(&req, &estimate.prior, visible_mass);
+                s.run_search(&req, &estimate.prior, visible_mass, &run);
+                *s.running.lock().unwrap_or_else(|p| p.into_inner()) = None;
                 s.busy.store(false, Ordering::SeqCst);
             });
         if let Err(e) = spawned {
+            *this.running.lock().unwrap_or_else(|p| p.into_inner()) = None;
             this.busy.store(false, Ordering::SeqCst);
             warn!("could not start the search thread: {e}");
+        }
+    }
+
+    /// Watches what keeps a search alive: its owner's token, or, for a
+    /// search without one, the gateways. Returns the subscriber to hold for
+    /// the search's length and whether the watched token has been seen.
+    fn watch_owner(
+        &self,
+        req: &SearchRequest,
+        run: &Arc<RunControl>,
+    ) -> (Option<Subscriber<()>>, Arc<AtomicBool>) {
+        let seen = Arc::new(AtomicBool::new(false));
+        let (key, gone) = match &req.owner {
+            Some(owner) => (owner.clone(), format!("its owner went away ({owner})")),
+            None => (
+                NodesOfRole::new(self.cfg.home.clone(), gateway_role()).to_string(),
+                "it lost its gateway, and the search has no owner token".to_string(),
+            ),
+        };
+        let alive = Arc::new(Mutex::new(std::collections::BTreeSet::<String>::new()));
+        let (run2, seen2, owned) = (run.clone(), seen.clone(), req.owner.is_some());
+        let sub = self
+            .session
+            .liveliness()
+            .declare_subscriber(key.as_str())
+            .history(true)
+            .callback(move |sample| {
+                let mut alive = alive.lock().unwrap_or_else(|p| p.into_inner());
+                let k = sample.key_expr().as_str().to_owned();
+                match sample.kind() {
+                    SampleKind::Put => {
+                        alive.insert(k);
+                        seen2.store(true, Ordering::SeqCst);
+                    }
+                    SampleKind::Delete => {
+                        alive.remove(&k);
+                        if alive.is_empty() {
+                            run2.cancel(gone.clone());
+                        }
+                    }
+                }
+            })
+            .wait();
+        match sub {
+            Ok(s) => (
+                Some(s),
+                if owned {
+                    seen
+                } else {
+                    Arc::new(AtomicBool::new(true))
+                },
+            ),
+            Err(e) => {
+                warn!("watching {key}: {e}");
+                if owned {
+                    run.cancel(format!("could not watch its owner's token {key}: {e}"));
+                }
+                (None, Arc::new(AtomicBool::new(true)))
+            }
         }
     }
 
@@ -613,7 +802,34 @@ impl Shared {
         }
     }
 
-    fn run_search(&self, req: &SearchRequest, prior: &[f64], visible_mass: f64) {
+    fn run_search(
+        &self,
+        req: &SearchRequest,
+        prior: &[f64],
+        visible_mass: f64,
+        run: &Arc<RunControl>,
+    ) {
+        let started = Instant::now();
+        let deadline = req.wait_s.map(|w| started + Duration::from_secs_f64(w));
+        let (_watch, owner_seen) = self.watch_owner(req, run);
+        // Whether the search must stop now, and why (also checks the clock).
+        let must_stop = || {
+            if let Some(d) = deadline {
+                if Instant::now() >= d {
+                    run.cancel(format!(
+                        "its wait of {:.0} s ran out",
+                        req.wait_s.unwrap_or_default()
+                    ));
+                }
+            }
+            if !owner_seen.load(Ordering::SeqCst) && started.elapsed() > OWNER_GRACE {
+                run.cancel(format!(
+                    "its owner's token {} was never seen",
+                    req.owner.as_deref().unwrap_or_default()
+                ));
+            }
+            run.stopped().is_some()
+        };
         let seed = self.seeds.fetch_add(1, Ordering::SeqCst) ^ req.search_id.rotate_left(17);
         let mut agent = self.agent.lock().unwrap_or_else(|p| p.into_inner());
         let (session, reader) = (self.session.clone(), self.cfg.agent.clone());
@@ -659,7 +875,7 @@ impl Shared {
         );
         let mut looks = 0u64;
         info!(agent = %self.cfg.agent, tag = %req.tag, "search {} started", req.search_id);
-        while !self.stop.load(Ordering::SeqCst) {
+        while !self.stop.load(Ordering::SeqCst) && !must_stop() {
             let Some(step) = search.step(agent.as_mut(), observer.as_mut()) else {
                 break;
             };
@@ -676,9 +892,17 @@ impl Shared {
                 }
             };
             if self.cfg.speedup > 0.0 {
-                std::thread::sleep(Duration::from_secs_f64(
-                    (step.duration_s / self.cfg.speedup).min(60.0),
-                ));
+                let mut pause =
+                    Duration::from_secs_f64((step.duration_s / self.cfg.speedup).min(60.0));
+                if let Some(d) = deadline {
+                    pause = pause.min(d.saturating_duration_since(Instant::now()));
+                }
+                if run.sleep(pause) {
+                    break;
+                }
+            }
+            if must_stop() {
+                break;
             }
             if search.outcome().is_none() {
                 let mut p = self.progress(
@@ -693,6 +917,7 @@ impl Shared {
             }
         }
         let outcome = search.outcome();
+        let cancelled = run.stopped().filter(|_| outcome.is_none());
         let mut p = self.progress(
             req,
             match outcome {
@@ -700,6 +925,7 @@ impl Shared {
                 Some(Outcome::Exhausted) => SearchState::Exhausted,
                 Some(Outcome::TimedOut) => SearchState::TimedOut,
                 Some(Outcome::NothingVisible) => SearchState::NothingVisible,
+                None if cancelled.is_some() => SearchState::Cancelled,
                 None => SearchState::Failed,
             },
             Some(&search),
@@ -726,7 +952,9 @@ impl Shared {
             Outcome::NothingVisible => p.detail = "sees none of the places the object could be".into(),
             Outcome::TimedOut => p.detail = format!("gave up after {:.0} s", req.limit_s),
         }
-        if self.stop.load(Ordering::SeqCst) && outcome.is_none() {
+        if let Some(why) = cancelled {
+            p.detail = why;
+        } else if self.stop.load(Ordering::SeqCst) && outcome.is_none() {
             p.detail = "the agent shut down".into();
         }
         info!(agent = %self.cfg.agent, tag = %req.tag, state = p.state.as_str(), "search {} ended: {}", req.search_id, p.detail);

@@ -8,6 +8,12 @@
 //! Agent selection sits behind one seam, [`AgentSelector`], so that several
 //! agents at once, leases and the human teammate can join later.
 //! [`serve`] offers the same as a request key, `homeseek/<home>/search/<tag>`.
+//!
+//! Every search has an id, its keys under `search/<search_id>/`, and an
+//! owner: the liveliness token the request names (the CLI's
+//! `search/<search_id>/owner`, or the gateway's own token for a
+//! `search/<tag>` get) and a wait after which it ends. [`cancel`] stops every
+//! agent of a search and reports who stopped.
 
 #![warn(missing_docs)]
 
@@ -15,12 +21,13 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use homeseek_keyexprs::agents::{
-    HistoryKernel, Notice, SearchAccepted, SearchProgress, SearchRequest, SearchState,
-    StrategyName, MAX_HISTORY,
+    check_owner_key, AgentCaps, HistoryKernel, Notice, Outcome, SearchAccepted, SearchCancel,
+    SearchProgress, SearchRequest, SearchState, StrategyName, MAX_HISTORY, MAX_SEARCH_S,
 };
 use homeseek_keyexprs::keys::{
-    AgentAliveKey, AgentProgressKey, AgentSearchKey, AgentsAll, NotifyKey, ObjectHistoryKey,
-    ObjectKey, SearchAll, SearchProgressKey, SearchTagKey,
+    AgentAliveKey, AgentCapsAll, AgentCapsKey, AgentProgressAll, AgentProgressKey, AgentSearchKey,
+    AgentsAll, NotifyKey, ObjectHistoryKey, ObjectKey, SearchAll, SearchCancelKey,
+    SearchProgressKey, SearchTagKey,
 };
 use homeseek_keyexprs::params::{walk, ParamError};
 use homeseek_keyexprs::{
@@ -47,6 +54,12 @@ pub struct TierConfig {
     pub query_timeout: Duration,
     /// The planner agents use.
     pub strategy: StrategyName,
+    /// The search's id; a fresh one (the session's clock) when `None`.
+    pub search_id: Option<u64>,
+    /// The owner's liveliness token the agents watch (see [`SearchRequest::owner`]).
+    pub owner: Option<String>,
+    /// Who owns the search, for people (`homeseek search on laptop (pid 42)`).
+    pub owner_name: String,
 }
 
 impl TierConfig {
@@ -59,9 +72,21 @@ impl TierConfig {
             wait: Duration::from_secs(1_800),
             query_timeout: Duration::from_secs(5),
             strategy: StrategyName::S2,
+            search_id: None,
+            owner: None,
+            owner_name: "the tier manager".into(),
         }
     }
 }
+
+/// A fresh search id: the session's HLC time, unique per session and
+/// increasing.
+pub fn new_search_id(session: &Session) -> u64 {
+    hlc_now_ns(session)
+}
+
+/// How long [`cancel`] waits for agents to confirm that they stopped.
+pub const CANCEL_CONFIRM: Duration = Duration::from_secs(5);
 
 /// Why the manager could not answer at all.
 #[derive(Debug, Error)]
@@ -166,8 +191,10 @@ pub async fn find(
                         stamp_ns: now_ns,
                         tag: tag.clone(),
                         found: true,
+                        outcome: Outcome::Found,
+                        search_id: None,
                         tier: 1,
-                        by: "store".into(),
+                        by: Some("store".into()),
                         position_m: loc.position_m,
                         place: where_.clone(),
                         sighting: loc.sightings.first().cloned(),
@@ -198,6 +225,7 @@ pub async fn find(
     info!(%tag, "escalating to active search: {escalation}");
     on(Progress::Escalating(escalation.clone()));
     let history = history_kernels(session, cfg, tag, now_ns).await;
+    let no_store = escalation == Escalation::NoStore;
     let notice = search(
         session,
         cfg,
@@ -205,6 +233,7 @@ pub async fn find(
         class.unwrap_or(tag),
         history,
         selector,
+        no_store,
         on,
     )
     .await?;
@@ -267,6 +296,7 @@ async fn history_kernels(
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 async fn search(
     session: &Session,
     cfg: &TierConfig,
@@ -274,10 +304,12 @@ async fn search(
     class: &Tag,
     history: Vec<HistoryKernel>,
     selector: &dyn AgentSelector,
+    no_store: bool,
     on: &mut (dyn FnMut(Progress) + Send),
 ) -> Result<Notice, ManagerError> {
     let home = cfg.home.clone();
-    let search_id = hlc_now_ns(session);
+    let search_id = cfg.search_id.unwrap_or_else(|| new_search_id(session));
+    let wait_s = cfg.wait.as_secs_f64().clamp(1e-3, MAX_SEARCH_S);
     let request = |dry_run: bool| SearchRequest {
         search_id,
         tag: tag.clone(),
@@ -287,13 +319,17 @@ async fn search(
         limit_s: cfg.limit_s,
         dry_run,
         stamp_ns: hlc_now_ns(session),
+        owner: cfg.owner.clone(),
+        wait_s: Some(wait_s),
     };
-    let not_found = |by: &str, residual: Option<f64>, text: String| Notice {
+    let ended = |outcome: Outcome, by: Option<&str>, residual: Option<f64>, text: String| Notice {
         stamp_ns: hlc_now_ns(session),
         tag: tag.clone(),
         found: false,
+        outcome,
+        search_id: Some(search_id),
         tier: 2,
-        by: by.into(),
+        by: by.map(Into::into),
         position_m: None,
         place: None,
         sighting: None,
@@ -311,11 +347,23 @@ async fn search(
     .filter_map(|k| AgentAliveKey::parse(k).ok().map(|a| a.agent))
     .collect();
     if agents.is_empty() {
-        return Ok(not_found(
-            "nobody",
-            None,
-            format!("No search agent is online to look for the {tag}."),
-        ));
+        return Ok(if no_store {
+            ended(
+                Outcome::Unreachable,
+                None,
+                None,
+                format!(
+                    "No gateway and no search agent answered: nothing could look for the {tag}."
+                ),
+            )
+        } else {
+            ended(
+                Outcome::Unreachable,
+                None,
+                None,
+                format!("No search agent is online to look for the {tag}."),
+            )
+        });
     }
     // Every agent's offer, asked at once.
     let dry = request(true).encode();
@@ -361,9 +409,11 @@ async fn search(
     let clock: Arc<dyn Clock> = Arc::new(SystemClock);
     let mut remaining = offers.clone();
     let mut failures: Vec<String> = Vec::new();
+    let deadline = tokio::time::Instant::now() + cfg.wait;
+    let progress_key = SearchProgressKey::new(home.clone(), search_id).to_string();
     loop {
         let Some(i) = selector.choose(&remaining) else {
-            let text = if offers.is_empty() {
+            let (outcome, text) = if offers.is_empty() {
                 let reasons: Vec<String> = refusals
                     .iter_mut()
                     .map(|(why, agents)| {
@@ -371,18 +421,30 @@ async fn search(
                         format!("{} ({})", why, agents.join(", "))
                     })
                     .collect();
-                format!(
-                    "No online agent could take the search for the {tag}: {}.",
-                    reasons.join("; ")
+                (
+                    Outcome::Unreachable,
+                    format!(
+                        "No online agent could take the search for the {tag}: {}.",
+                        reasons.join("; ")
+                    ),
                 )
             } else if offers.iter().all(|o| o.visible_mass <= 0.0) {
-                format!("No online agent can see any place where the {tag} could be.")
+                (
+                    Outcome::NotFound,
+                    format!("No online agent can see any place where the {tag} could be."),
+                )
             } else if !failures.is_empty() {
-                format!("The {tag} was not found. {}.", failures.join("; "))
+                (
+                    Outcome::NotFound,
+                    format!("The {tag} was not found. {}.", failures.join("; ")),
+                )
             } else {
-                format!("No agent could take the search for the {tag}.")
+                (
+                    Outcome::Unreachable,
+                    format!("No agent could take the search for the {tag}."),
+                )
             };
-            return Ok(not_found("nobody", None, text));
+            return Ok(ended(outcome, None, None, text));
         };
         let chosen = remaining.remove(i);
         let agent = chosen.agent.clone();
@@ -421,9 +483,7 @@ async fn search(
                 continue;
             }
         }
-        let deadline = tokio::time::Instant::now() + cfg.wait;
         let alive_key = AgentAliveKey::new(home.clone(), agent.clone()).to_string();
-        let progress_key = SearchProgressKey::new(home.clone(), tag.clone()).to_string();
         let mut last: Option<SearchProgress> = None;
         let end = loop {
             let tick = tokio::time::sleep(Duration::from_secs(2));
@@ -439,23 +499,37 @@ async fn search(
                     }
                     last = Some(p);
                 }
+                _ = tokio::time::sleep_until(deadline) => break None,
                 _ = tick => {
-                    if tokio::time::Instant::now() > deadline {
-                        break None;
-                    }
                     let alive = homeseek_zenoh::alive(session, &alive_key, cfg.query_timeout).await.unwrap_or_default();
                     if alive.is_empty() {
-                        return Ok(not_found(agent.as_str(), last.map(|p| p.residual), format!("{agent} went offline while searching for the {tag}.")));
+                        return Ok(ended(Outcome::NotFound, Some(agent.as_str()), last.map(|p| p.residual), format!("{agent} went offline while searching for the {tag}.")));
                     }
                 }
             }
         };
         drop(sub);
         let Some(p) = end else {
-            return Ok(not_found(
-                agent.as_str(),
+            // The wait ran out: stop the agent (it would stop by itself at
+            // its wait_s too) and say so.
+            let why = format!("its wait of {:.0} s ran out", cfg.wait.as_secs_f64());
+            let report = cancel(
+                session,
+                &home,
+                &CancelTarget::Id(search_id),
+                &cfg.owner_name,
+                &why,
+                CANCEL_CONFIRM,
+            )
+            .await?;
+            return Ok(ended(
+                Outcome::Cancelled,
+                Some(agent.as_str()),
                 last.map(|p| p.residual),
-                format!("{agent} did not finish the search for the {tag} in time."),
+                format!(
+                    "The search for the {tag} was stopped: {why}. {}",
+                    report.summary()
+                ),
             ));
         };
         match p.state {
@@ -464,8 +538,10 @@ async fn search(
                     stamp_ns: hlc_now_ns(session),
                     tag: tag.clone(),
                     found: true,
+                    outcome: Outcome::Found,
+                    search_id: Some(search_id),
                     tier: 2,
-                    by: agent.to_string(),
+                    by: Some(agent.to_string()),
                     position_m: p.position_m,
                     place: Some(p.detail.clone()),
                     sighting: p.sighting.clone(),
@@ -475,6 +551,17 @@ async fn search(
                         p.detail, agent, p.elapsed_s, p.looks
                     ),
                 })
+            }
+            SearchState::Cancelled => {
+                return Ok(ended(
+                    Outcome::Cancelled,
+                    Some(agent.as_str()),
+                    Some(p.residual),
+                    format!(
+                        "The search for the {tag} was stopped: {} ({agent} stopped).",
+                        p.detail
+                    ),
+                ))
             }
             // It looked everywhere it can see: the next best agent sees other places.
             SearchState::Exhausted | SearchState::NothingVisible if !remaining.is_empty() => {
@@ -487,8 +574,9 @@ async fn search(
             }
             _ => {
                 failures.push(format!("{agent}: {}", p.detail));
-                return Ok(not_found(
-                    agent.as_str(),
+                return Ok(ended(
+                    Outcome::NotFound,
+                    Some(agent.as_str()),
                     Some(p.residual),
                     format!("The {tag} was not found. {}.", failures.join("; ")),
                 ));
@@ -497,8 +585,196 @@ async fn search(
     }
 }
 
-/// Serves `homeseek/<home>/search/<tag>` (parameters: `class`, `stale_s`):
-/// each query runs [`find`] and is answered with its [`Notice`].
+/// Which search [`cancel`] stops.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CancelTarget {
+    /// The search with this id.
+    Id(u64),
+    /// Every running search for this tag.
+    Tag(Tag),
+}
+
+impl CancelTarget {
+    /// `123` is an id, anything else a tag.
+    pub fn parse(text: &str) -> Result<Self, String> {
+        if !text.is_empty() && text.bytes().all(|b| b.is_ascii_digit()) {
+            return text
+                .parse()
+                .map(CancelTarget::Id)
+                .map_err(|_| format!("`{text}`: too large for a search id"));
+        }
+        Tag::new(text)
+            .map(CancelTarget::Tag)
+            .map_err(|e| format!("`{text}`: neither a search id nor a tag ({e})"))
+    }
+}
+
+/// What [`cancel`] did: the agents that ran the search, and for each what
+/// it said when it stopped (`None`: it did not confirm in time).
+#[derive(Debug, Clone, Default)]
+pub struct CancelReport {
+    /// The searches asked to stop.
+    pub search_ids: Vec<u64>,
+    /// Agents that were running them, with what they said when they stopped.
+    pub agents: Vec<(Id, Option<String>)>,
+    /// Whether any agent answered at all (false: nothing reachable).
+    pub reached: bool,
+}
+
+impl CancelReport {
+    /// One sentence: who stopped, who did not confirm.
+    pub fn summary(&self) -> String {
+        if self.agents.is_empty() {
+            return "No agent was running it.".into();
+        }
+        let stopped: Vec<&str> = self
+            .agents
+            .iter()
+            .filter(|(_, p)| p.is_some())
+            .map(|(a, _)| a.as_str())
+            .collect();
+        let silent: Vec<&str> = self
+            .agents
+            .iter()
+            .filter(|(_, p)| p.is_none())
+            .map(|(a, _)| a.as_str())
+            .collect();
+        let mut out = String::new();
+        if !stopped.is_empty() {
+            out.push_str(&format!("{} stopped.", stopped.join(", ")));
+        }
+        if !silent.is_empty() {
+            if !out.is_empty() {
+                out.push(' ');
+            }
+            out.push_str(&format!(
+                "{} did not confirm within {:.0} s.",
+                silent.join(", "),
+                CANCEL_CONFIRM.as_secs_f64()
+            ));
+        }
+        out
+    }
+}
+
+/// Stops every agent of the search `target` names: puts a [`SearchCancel`]
+/// on `search/<search_id>/cancel` for each matching running search and
+/// waits up to `confirm` for each agent's final progress. `by` and `reason`
+/// are for people (the agents' final progress repeats them).
+pub async fn cancel(
+    session: &Session,
+    home: &Id,
+    target: &CancelTarget,
+    by: &str,
+    reason: &str,
+    confirm: Duration,
+) -> Result<CancelReport, ManagerError> {
+    // A session that has just opened may not have heard of every agent yet.
+    let alive =
+        homeseek_zenoh::alive_settled(session, &AgentsAll::new(home.clone()).to_string(), confirm)
+            .await?;
+    // Which agents run what, from their capabilities.
+    let caps = if alive.is_empty() {
+        Vec::new()
+    } else {
+        homeseek_zenoh::query::<AgentCaps>(
+            session,
+            &AgentCapsAll::new(home.clone()).to_string(),
+            None,
+            confirm,
+        )
+        .await?
+    };
+    let mut report = CancelReport {
+        reached: !alive.is_empty(),
+        ..CancelReport::default()
+    };
+    for c in caps.into_iter().flatten() {
+        let (_, c) = c;
+        let Some((id, t)) = &c.running else { continue };
+        let hit = match target {
+            CancelTarget::Id(want) => id == want,
+            CancelTarget::Tag(want) => t == want,
+        };
+        if hit {
+            if !report.search_ids.contains(id) {
+                report.search_ids.push(*id);
+            }
+            report.agents.push((c.agent.clone(), None));
+        }
+    }
+    if let CancelTarget::Id(id) = target {
+        // Between two agents, or not yet started: cancel it all the same.
+        if !report.search_ids.contains(id) {
+            report.search_ids.push(*id);
+        }
+    }
+    report.agents.sort_by(|a, b| a.0.as_str().cmp(b.0.as_str()));
+    // Listen for the agents' last words before asking them to stop.
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<SearchProgress>();
+    let ids = report.search_ids.clone();
+    let _sub = homeseek_zenoh::subscribe::<SearchProgress, _>(
+        session,
+        &AgentProgressAll::new(home.clone()).to_string(),
+        Arc::new(SystemClock),
+        move |r| {
+            if let Received::Msg { msg, .. } = r {
+                if msg.state.is_final() && ids.contains(&msg.search_id) {
+                    let _ = tx.send(msg);
+                }
+            }
+        },
+    )
+    .await?;
+    for id in &report.search_ids {
+        let msg = SearchCancel {
+            search_id: *id,
+            by: by.chars().take(128).collect(),
+            reason: reason.chars().take(256).collect(),
+            stamp_ns: hlc_now_ns(session),
+        };
+        publish(
+            session,
+            &SearchCancelKey::new(home.clone(), *id).to_string(),
+            &msg,
+        )
+        .await?;
+    }
+    let until = tokio::time::Instant::now() + confirm;
+    while report.agents.iter().any(|(_, p)| p.is_none()) {
+        tokio::select! {
+            msg = rx.recv() => {
+                let Some(p) = msg else { break };
+                if let Some(slot) = report.agents.iter_mut().find(|(a, _)| *a == p.agent) {
+                    slot.1 = Some(format!("{}: {}", p.state.as_str(), p.detail));
+                }
+            }
+            _ = tokio::time::sleep_until(until) => break,
+        }
+    }
+    // An agent that did not answer may have stopped without being heard
+    // (or ended on its own): its capabilities say.
+    for (agent, p) in report.agents.iter_mut().filter(|(_, p)| p.is_none()) {
+        let key = AgentCapsKey::new(home.clone(), agent.clone()).to_string();
+        if let Ok(c) = query_one::<AgentCaps>(session, &key, None, confirm).await {
+            if c.running
+                .is_none_or(|(id, _)| !report.search_ids.contains(&id))
+            {
+                *p = Some("no longer running it".into());
+            }
+        }
+    }
+    Ok(report)
+}
+
+/// How long a `search/<tag>` get's search runs when it gives no `wait_s`, seconds.
+pub const DEFAULT_GET_WAIT_S: f64 = 300.0;
+
+/// Serves `homeseek/<home>/search/<tag>` (parameters: `class`, `stale_s`,
+/// `wait_s`, `owner`): each query runs [`find`] and is answered with its
+/// [`Notice`]. The search is owned by the token `owner` names, or by
+/// `cfg.owner` (the gateway's own token), and ends after `wait_s` seconds
+/// ([`DEFAULT_GET_WAIT_S`] when not given).
 pub async fn serve(session: &Session, cfg: TierConfig) -> Result<Queryable<()>, ManagerError> {
     let handle = tokio::runtime::Handle::current();
     let s = session.clone();
@@ -536,30 +812,56 @@ async fn answer(session: &Session, cfg: &TierConfig, q: Query) {
         }
     };
     let mut cfg = cfg.clone();
+    cfg.wait = Duration::from_secs_f64(DEFAULT_GET_WAIT_S);
+    cfg.search_id = None;
     let mut class = None;
-    let parsed = walk(
-        q.parameters().iter(),
-        &["class", "stale_s"],
-        |name, value| {
-            match name {
-                "class" => {
-                    let t = Tag::new(value)
-                        .map_err(|e| ParamError::new(name, format!("`{value}`: {e}")))?;
-                    class = Some(t);
-                }
-                _ => match value.parse::<f64>() {
-                    Ok(v) if v.is_finite() && v >= 0.0 => cfg.stale_after_s = v,
-                    _ => {
-                        return Err(ParamError::new(
-                            name,
-                            format!("`{value}`: give seconds, 0 or more"),
-                        ))
+    let parsed =
+        walk(
+            q.parameters().iter(),
+            &["class", "stale_s", "wait_s", "owner"],
+            |name, value| {
+                match name {
+                    "class" => {
+                        let t = Tag::new(value)
+                            .map_err(|e| ParamError::new(name, format!("`{value}`: {e}")))?;
+                        class = Some(t);
                     }
-                },
-            }
-            Ok(())
-        },
-    );
+                    "owner" => {
+                        check_owner_key(name, value)
+                            .map_err(|e| ParamError::new(name, e.to_string()))?;
+                        if !value.starts_with(&format!("homeseek/{}/", cfg.home)) {
+                            return Err(ParamError::new(
+                                name,
+                                format!("`{value}` is not a token of home {}", cfg.home),
+                            ));
+                        }
+                        cfg.owner = Some(value.to_owned());
+                        cfg.owner_name = format!("the owner of {value}");
+                    }
+                    "wait_s" => match value.parse::<f64>() {
+                        Ok(v) if v.is_finite() && v > 0.0 && v <= MAX_SEARCH_S => {
+                            cfg.wait = Duration::from_secs_f64(v)
+                        }
+                        _ => return Err(ParamError::new(
+                            name,
+                            format!(
+                                "`{value}`: give seconds, more than 0 and at most {MAX_SEARCH_S}"
+                            ),
+                        )),
+                    },
+                    _ => match value.parse::<f64>() {
+                        Ok(v) if v.is_finite() && v >= 0.0 => cfg.stale_after_s = v,
+                        _ => {
+                            return Err(ParamError::new(
+                                name,
+                                format!("`{value}`: give seconds, 0 or more"),
+                            ))
+                        }
+                    },
+                }
+                Ok(())
+            },
+        );
     if let Err(e) = parsed {
         let _ = homeseek_zenoh::reply_error(&q, &bad(Some(&e.param), e.reason));
         return;
