@@ -146,7 +146,7 @@ pub fn ago(stamp_ns: u64, now_ns: u64) -> String {
 
 /// Removes an SQLite database and its WAL and shared-memory files, if present.
 pub fn remove_db_files(db: &std::path::Path) {
-    for suffix in ["", "-wal", "-shm"] {
+    for suffix in ["", "-wal", "-shm", ".lock"] {
         let mut p = db.as_os_str().to_owned();
         p.push(suffix);
         let _ = std::fs::remove_file(PathBuf::from(p));

@@ -18,6 +18,7 @@ mod record;
 mod search;
 mod sim;
 mod single_agent;
+mod store;
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -67,6 +68,9 @@ enum Command {
     /// Benchmarks and experiments.
     #[command(subcommand)]
     Experiments(bench::Experiments),
+    /// The store's file: check it for damage, salvage a damaged one.
+    #[command(subcommand)]
+    Store(store::StoreCmd),
 }
 
 /// One line about a sensor edge for `homeseek nodes`.
@@ -141,7 +145,13 @@ async fn gateway(common: &Common, args: &GatewayArgs) -> Result<()> {
     }
     let db = args.db.clone().unwrap_or_else(|| default_db(home.as_str()));
     if let Some(dir) = db.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        if let Err(e) = std::fs::create_dir_all(dir) {
+            anyhow::bail!(
+                "cannot open store {}: its directory {} cannot be created ({e}); create it, or give --db a path in a writable directory",
+                db.display(),
+                dir.display()
+            );
+        }
     }
     let session = common.open().await?;
     let gw = Gateway::start(
@@ -269,6 +279,7 @@ async fn main() -> std::process::ExitCode {
         Command::Search(a) => search::run(&cli.common, a).await,
         Command::Sim(a) => sim::run(&cli.common, a).await,
         Command::Experiments(e) => bench::run(&cli.common, e).await,
+        Command::Store(c) => store::run(c),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,10 +1,12 @@
 //! Small helpers to read and write CBOR maps field by field, so that every
 //! decoder validates every field and names the one that was wrong.
 
+use std::collections::HashMap;
+
 use ciborium::value::{Integer, Value};
 
 use crate::ids::{Id, Tag};
-use crate::wire::{Reject, WireError};
+use crate::wire::{Reject, WireError, MAX_MAP_ENTRIES};
 
 /// Conversion between a message and its CBOR map (the sealed half of `Message`).
 pub trait Codec: Sized {
@@ -95,6 +97,8 @@ fn type_name(v: &Value) -> &'static str {
 pub struct MapReader {
     path: String,
     entries: Vec<(String, Option<Value>)>,
+    /// Position of each name in `entries`.
+    index: HashMap<String, usize>,
     unknown: Vec<String>,
 }
 
@@ -107,18 +111,32 @@ impl MapReader {
                 detail: format!("expected a map, found {}", type_name(&value)),
             });
         };
+        if items.len() > MAX_MAP_ENTRIES {
+            return Err(WireError {
+                kind: Reject::BadField,
+                field: (!path.is_empty()).then(|| path.to_owned()),
+                detail: format!(
+                    "a map of {} entries; a message map has at most {MAX_MAP_ENTRIES}",
+                    items.len()
+                ),
+            });
+        }
         let mut entries = Vec::with_capacity(items.len());
         let mut unknown = Vec::new();
+        // Linear in the map's size: an index of the names seen so far (a
+        // scan of `entries` per key made a 12 000-key map cost 0.29 s).
+        let mut index: HashMap<String, usize> = HashMap::with_capacity(items.len());
         for (k, v) in items {
             match k {
                 Value::Text(k) => {
-                    if entries.iter().any(|(name, _)| *name == k) {
+                    if index.contains_key(&k) {
                         return Err(err(
                             Reject::BadField,
                             &join(path, &k),
                             "field appears twice",
                         ));
                     }
+                    index.insert(k.clone(), entries.len());
                     entries.push((k, Some(v)));
                 }
                 other => unknown.push(join(path, &format!("<{} key>", type_name(&other)))),
@@ -127,6 +145,7 @@ impl MapReader {
         Ok(Self {
             path: path.to_owned(),
             entries,
+            index,
             unknown,
         })
     }
@@ -137,7 +156,7 @@ impl MapReader {
 
     /// Takes a field; `None` when absent or null.
     pub fn take(&mut self, name: &str) -> Option<Value> {
-        let slot = self.entries.iter_mut().find(|(k, _)| k == name)?;
+        let slot = self.entries.get_mut(*self.index.get(name)?)?;
         match slot.1.take() {
             Some(Value::Null) | None => None,
             Some(v) => Some(v),

@@ -26,6 +26,12 @@ pub const MAX_SIGHTINGS_PER_EVENT: usize = 32;
 pub const FUTURE_TOLERANCE_NS: u64 = 300 * 1_000_000_000;
 /// Largest number of tags one event may carry.
 pub const MAX_TAGS: usize = 32;
+/// Most entries in one CBOR map of a message (its fields, known and
+/// unknown); a larger map is rejected (`bad_field`) before it is read.
+pub const MAX_MAP_ENTRIES: usize = 256;
+/// Most distinct hard labels (`label` feedback) one global event keeps; a
+/// further label is refused (`too_many_labels`), the ones it has are kept.
+pub const MAX_LABELS_PER_EVENT: usize = 64;
 
 /// Why an input was rejected; the store counts rejections by this reason.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]

@@ -522,3 +522,69 @@ fn feedback_rules() {
         Some("label")
     );
 }
+
+/// An event carrying `n` extra fields named `x0`, `x1`, … (unknown to the decoder).
+fn event_with_extra_fields(n: usize) -> Vec<u8> {
+    let names: Vec<String> = (0..n).map(|i| format!("x{i}")).collect();
+    base_event(names.iter().map(|k| (k.as_str(), int(0))).collect(), &[])
+}
+
+#[test]
+fn regression_a_12000_key_map_is_refused_by_its_size_not_checked_pair_by_pair() {
+    // The duplicate-key check compared every key with every earlier one: a
+    // 12 000-key map cost 0.29 s. Now a map beyond MAX_MAP_ENTRIES is refused
+    // before its keys are read, and one within it is read in linear time.
+    let bytes = event_with_extra_fields(12_000);
+    assert!(
+        bytes.len() <= wire::MAX_PAYLOAD_BYTES,
+        "{} bytes",
+        bytes.len()
+    );
+    let e = reject(&bytes);
+    assert_eq!(e.kind, Reject::BadField);
+    assert!(e.detail.contains("12007 entries"), "{}", e.detail);
+    let most = wire::MAX_MAP_ENTRIES - 7; // the event's own seven fields
+    let d = ObjectEvent::decode(&event_with_extra_fields(most), &DecodeCtx::at(1_000)).unwrap();
+    assert_eq!(d.unknown_fields.len(), most);
+    assert_eq!(
+        reject(&event_with_extra_fields(most + 1)).kind,
+        Reject::BadField
+    );
+}
+
+#[test]
+fn a_field_given_twice_is_refused_wherever_it_is_in_the_map() {
+    let mut fields: Vec<(String, Value)> = (0..200).map(|i| (format!("x{i}"), int(0))).collect();
+    fields.push(("x3".into(), int(1)));
+    let mut m = match ciborium::from_reader::<Value, _>(&base_event(vec![], &[])[..]).unwrap() {
+        Value::Map(m) => m,
+        _ => unreachable!(),
+    };
+    m.extend(fields.into_iter().map(|(k, v)| (text(&k), v)));
+    let e = reject(&encode(&Value::Map(m)));
+    assert_eq!(e.kind, Reject::BadField);
+    assert_eq!(e.field.as_deref(), Some("x3"));
+    assert!(e.detail.contains("twice"), "{}", e.detail);
+}
+
+#[test]
+fn regression_a_feedback_stamped_0_keeps_its_stamp() {
+    let f = Feedback {
+        event_id: 3,
+        sighting: Sighting {
+            node: Id::new("cam-1").unwrap(),
+            local_id: 7,
+        },
+        verdict: Verdict::Valid,
+        label: None,
+        other_event_id: None,
+        other_sighting: None,
+        stamp_ns: Some(0),
+    };
+    let d = Feedback::decode(&f.encode(), &DecodeCtx::at(1_000)).unwrap();
+    assert_eq!(
+        d.msg.stamp_ns,
+        Some(0),
+        "stamp 0 is a stamp, not an absent one"
+    );
+}

@@ -63,14 +63,9 @@ pub struct GatewayConfig {
 /// Why the gateway could not start.
 #[derive(Debug, Error)]
 pub enum GatewayError {
-    /// The store could not be opened.
-    #[error("store {path}: {source}")]
-    Store {
-        /// Database path.
-        path: String,
-        /// Cause.
-        source: StoreError,
-    },
+    /// The store could not be opened (its error names the file and the fix).
+    #[error(transparent)]
+    Store(StoreError),
     /// zenoh refused a declaration.
     #[error(transparent)]
     Zenoh(#[from] homeseek_zenoh::Error),
@@ -166,10 +161,7 @@ impl Gateway {
         cfg: GatewayConfig,
         clock: Arc<dyn Clock>,
     ) -> Result<Self, GatewayError> {
-        let store = Store::open(&cfg.db, cfg.merge).map_err(|source| GatewayError::Store {
-            path: cfg.db.display().to_string(),
-            source,
-        })?;
+        let store = Store::open(&cfg.db, cfg.merge).map_err(GatewayError::Store)?;
         {
             let core = store.core();
             let core = read_core(&core);
@@ -702,6 +694,7 @@ fn handle_feedback(
             let code = match e {
                 FeedbackError::TagNotOnEvent { .. } => "tag_not_on_event",
                 FeedbackError::SameEvent(_) => "bad_payload",
+                FeedbackError::TooManyLabels { .. } => "too_many_labels",
                 _ => "unknown_event",
             };
             match &query {

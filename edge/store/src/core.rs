@@ -7,7 +7,7 @@
 use std::collections::{BTreeSet, HashMap, HashSet};
 use std::ops::Bound;
 
-use homeseek_keyexprs::wire::MAX_SIGHTINGS_PER_EVENT;
+use homeseek_keyexprs::wire::{MAX_LABELS_PER_EVENT, MAX_SIGHTINGS_PER_EVENT};
 use homeseek_keyexprs::{
     EdgeFeedback, EventKind, Feedback, Id, Location, Message, ObjectEvent, Sighting, Source, Tag,
     TagScore, Verdict,
@@ -232,6 +232,17 @@ pub enum FeedbackError {
         /// The tag of the key.
         tag: Tag,
     },
+    /// The event already has the most labels it keeps.
+    #[error(
+        "event {event_id} already has {MAX_LABELS_PER_EVENT} labels, the most one event keeps; \
+         label `{label}` is refused (the event's labels are kept as they are)"
+    )]
+    TooManyLabels {
+        /// The event.
+        event_id: u64,
+        /// The label refused.
+        label: Tag,
+    },
 }
 
 /// Feedback resolved against this store, ready to apply.
@@ -253,7 +264,17 @@ pub struct ResolvedFeedback {
     pub forwards: Vec<(Id, EdgeFeedback)>,
 }
 
-type FeedbackKey = (Id, u64, Tag, &'static str, Option<Tag>, Option<u64>, u64);
+/// What makes two feedbacks identical: sighting, tag, verdict, label, other
+/// event, and the stamp (`None`: sent unstamped; `Some(0)` is a stamp).
+type FeedbackKey = (
+    Id,
+    u64,
+    Tag,
+    &'static str,
+    Option<Tag>,
+    Option<u64>,
+    Option<u64>,
+);
 
 /// The store's state.
 #[derive(Debug, Default)]
@@ -577,7 +598,7 @@ impl Core {
         // (a replayed recording) is applied once.
         let stamped = fb.stamp_ns.is_some();
         let stamp_ns = *fb.stamp_ns.get_or_insert(received_ns);
-        let key_stamp = if stamped { stamp_ns } else { 0 };
+        let key_stamp = stamped.then_some(stamp_ns);
         // The sighting decides: `event_id` is the id in the store the user
         // was shown, which need not be this one.
         let event_id = self
@@ -629,6 +650,14 @@ impl Core {
             key_stamp,
         );
         let duplicate = self.feedback_seen.contains(&key);
+        if let (false, Verdict::Label, Some(label)) = (duplicate, fb.verdict, &fb.label) {
+            if !g.labels.contains(label) && g.labels.len() >= MAX_LABELS_PER_EVENT {
+                return Err(FeedbackError::TooManyLabels {
+                    event_id,
+                    label: label.clone(),
+                });
+            }
+        }
         let other_sightings: Vec<Sighting> = other_event_id
             .and_then(|id| self.event(id))
             .map(|o| o.location(tag).sightings)
@@ -684,7 +713,7 @@ impl Core {
             return;
         }
         let fb = &r.feedback;
-        let key = |stamp: u64| {
+        let key = |stamp: Option<u64>| {
             (
                 fb.sighting.node.clone(),
                 fb.sighting.local_id,
@@ -698,9 +727,9 @@ impl Core {
         // Seen with the stamp it was recorded under, and, when the sender
         // left it out, also as "unstamped".
         self.feedback_applied += 1;
-        self.feedback_seen.insert(key(fb.stamp_ns.unwrap_or(0)));
+        self.feedback_seen.insert(key(fb.stamp_ns));
         if !r.stamped {
-            self.feedback_seen.insert(key(0));
+            self.feedback_seen.insert(key(None));
         }
         let id = r.event_id;
         self.touch(id);
@@ -719,13 +748,25 @@ impl Core {
             }
             Verdict::Label => {
                 if let Some(label) = &fb.label {
-                    self.unindex(id);
-                    if let Some(g) = self.event_mut(id) {
-                        g.labels.insert(label.clone());
-                        g.confirmed.insert(label.clone());
-                        g.invalid.remove(label);
+                    // Incremental: only the label joins the tag index (the
+                    // event's stamp and its other tags are unchanged); the
+                    // event's other tags were marked for refresh above, as
+                    // their answers list the labels. At most
+                    // MAX_LABELS_PER_EVENT labels (resolve_feedback refuses
+                    // more), so this work is bounded per input.
+                    let Some(g) = self.event_mut(id) else { return };
+                    let stamp = g.stamp_ns;
+                    let new = !g.carries(label);
+                    g.labels.insert(label.clone());
+                    g.confirmed.insert(label.clone());
+                    g.invalid.remove(label);
+                    if new {
+                        self.by_tag
+                            .entry(label.clone())
+                            .or_default()
+                            .insert((stamp, id));
                     }
-                    self.index(id);
+                    self.dirty.insert(label.clone());
                 }
             }
             Verdict::Same | Verdict::Different => {

@@ -11,28 +11,81 @@
 
 #![warn(missing_docs)]
 
+pub mod check;
 pub mod core;
 mod db;
+mod lock;
 pub mod params;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, RwLock, RwLockReadGuard, RwLockWriteGuard};
 
-use homeseek_keyexprs::{EdgeFeedback, Feedback, Id, ObjectEvent, Reject, StoreStats, Tag};
+use homeseek_keyexprs::{
+    EdgeFeedback, Feedback, Id, ObjectEvent, Reject, Sighting, StoreStats, Tag,
+};
 use thiserror::Error;
 
 pub use crate::core::{
     Applied, Core, FeedbackError, Frame, Global, MergeConfig, Miss, ResolvedFeedback,
 };
-use crate::db::{Db, LogRecord};
+use crate::db::{Db, LogRecord, Scanned};
+pub use crate::db::{Place, Problem};
+pub use crate::lock::lock_path;
+use crate::lock::DbLock;
 
 /// A store failure (not a bad input: those are [`FeedbackError`]s or wire errors).
+///
+/// The errors of opening a store are whole sentences that name the file
+/// and say what to do.
 #[derive(Debug, Error)]
 pub enum StoreError {
     /// SQLite failed.
     #[error("database: {0}")]
     Db(#[from] rusqlite::Error),
+    /// The store's file is damaged, empty or not SQLite: refused, never
+    /// answered from.
+    #[error(
+        "store {} is damaged ({problem}); run `homeseek store check --db {0}`, then \
+         `homeseek store salvage --db {0} --out NEW` and start the gateway on NEW",
+        .path.display()
+    )]
+    Damaged {
+        /// The database file.
+        path: PathBuf,
+        /// The first problem found.
+        problem: Problem,
+    },
+    /// Another process holds the store's lock.
+    #[error(
+        "store {} is in use by another process ({}, holding {}); stop that one, or start this one with another --db",
+        .path.display(),
+        .pid.map_or_else(|| "pid unknown".to_owned(), |p| format!("pid {p}")),
+        lock_path(.path).display()
+    )]
+    Locked {
+        /// The database file.
+        path: PathBuf,
+        /// The holder's pid, as its lock file says.
+        pid: Option<u32>,
+    },
+    /// The disk refused the store's files (full, read-only, missing or
+    /// unwritable directory).
+    #[error("cannot open store {}: {problem}", .path.display())]
+    Disk {
+        /// The database file.
+        path: PathBuf,
+        /// Why, and the fix.
+        problem: String,
+    },
+    /// SQLite refused to open the store for another reason.
+    #[error("cannot open store {}: {source}", .path.display())]
+    Open {
+        /// The database file.
+        path: PathBuf,
+        /// SQLite's error.
+        source: rusqlite::Error,
+    },
     /// A log record could not be read back.
     #[error("database record {seq} is corrupt: {detail}")]
     Corrupt {
@@ -53,6 +106,7 @@ pub struct Counters {
     duplicates: AtomicU64,
     unknown_fields: AtomicU64,
     feedback_refused: AtomicU64,
+    too_many_labels: AtomicU64,
 }
 
 impl Counters {
@@ -68,6 +122,10 @@ impl Counters {
     /// Counts one feedback refused by the store (unknown event, wrong tag).
     pub fn feedback_refused(&self) {
         self.feedback_refused.fetch_add(1, Ordering::Relaxed);
+    }
+    /// Counts one label refused because its event has the most it keeps.
+    pub fn too_many_labels(&self) {
+        self.too_many_labels.fetch_add(1, Ordering::Relaxed);
     }
     fn duplicate(&self, n: u64) {
         self.duplicates.fetch_add(n, Ordering::Relaxed);
@@ -108,41 +166,96 @@ pub struct Store {
     db: Db,
     core: Arc<RwLock<Core>>,
     counters: Arc<Counters>,
+    _lock: DbLock,
+}
+
+/// Applies one checked log record to `core`: `Err` says why it cannot be
+/// (feedback that no longer resolves), `Ok(Some(_))` why it was ignored.
+fn replay_record(core: &mut Core, rec: &LogRecord) -> Result<Option<String>, String> {
+    match rec {
+        LogRecord::Event(e, received_ns) => Ok(match core.apply_event(e, *received_ns) {
+            Applied::Duplicate => Some(format!(
+                "repeats sighting ({}, {}) of an earlier record; ignored",
+                e.node, e.local_id
+            )),
+            _ => None,
+        }),
+        LogRecord::Feedback(tag, fb, received_ns) => {
+            match core.resolve_feedback(tag, fb.clone(), *received_ns) {
+                Ok(r) => {
+                    core.apply_feedback(&r);
+                    Ok(None)
+                }
+                // Logged before labels were bounded: kept in the log, not applied.
+                Err(e @ FeedbackError::TooManyLabels { .. }) => Ok(Some(format!("{e}; ignored"))),
+                Err(e) => Err(format!("its feedback no longer resolves: {e}")),
+            }
+        }
+    }
 }
 
 impl Store {
     /// Opens (or creates) the store at `path` and replays its log.
+    ///
+    /// Takes the store's lock first (one process per database), then checks
+    /// the file, SQLite's structure, the settings and every record (its
+    /// checksum, its decoding, no gaps); any damage refuses the store
+    /// ([`StoreError::Damaged`]) rather than answering from it. A schema-1
+    /// store (no checksums) that replays cleanly is migrated.
     pub fn open(path: &Path, cfg: MergeConfig) -> Result<Self, StoreError> {
-        let db = Db::open(path, &cfg)?;
+        let lock = DbLock::acquire(path)?;
+        let mut db = Db::open(path, &cfg)?;
         let mut core = Core::new(cfg);
-        let mut failed = None;
-        db.replay(|rec| match rec {
-            LogRecord::Event(e, received_ns) => {
-                core.apply_event(&e, received_ns);
-            }
-            LogRecord::Feedback(seq, tag, fb, received_ns) => {
-                match core.resolve_feedback(&tag, fb, received_ns) {
-                    Ok(r) => core.apply_feedback(&r),
-                    Err(e) => {
-                        if failed.is_none() {
-                            failed = Some((seq, e));
-                        }
-                    }
+        let mut ignored = 0u64;
+        let mut problems = db::scan_log(db.conn(), db.checked(), |item| match item {
+            Scanned::Record(_, rec) => match replay_record(&mut core, &rec) {
+                Ok(None) => Ok(()),
+                Ok(Some(_)) => {
+                    ignored += 1;
+                    Ok(())
                 }
-            }
-        })?;
-        core.refresh();
-        if let Some((seq, e)) = failed {
-            return Err(StoreError::Corrupt {
-                seq,
-                detail: format!("logged feedback no longer resolves: {e}"),
+                Err(why) => Err(why),
+            },
+            Scanned::Bad => Ok(()),
+        });
+        if problems.is_empty() {
+            problems = db::scan_outbox(db.conn(), db.checked(), |_, _| {});
+        }
+        if let Some(problem) = problems.into_iter().next() {
+            return Err(StoreError::Damaged {
+                path: path.to_owned(),
+                problem,
             });
         }
+        if ignored > 0 {
+            tracing::warn!(
+                db = %path.display(),
+                ignored,
+                "log records ignored on replay (labels beyond an event's {} or repeated sightings); `homeseek store check` lists them",
+                homeseek_keyexprs::wire::MAX_LABELS_PER_EVENT
+            );
+        }
+        if !db.checked() {
+            let n = db.migrate(&cfg)?;
+            tracing::info!(db = %path.display(), records = n, "store migrated to schema 2: every log record now carries a checksum");
+        }
+        core.refresh();
         Ok(Self {
             db,
             core: Arc::new(RwLock::new(core)),
             counters: Arc::default(),
+            _lock: lock,
         })
+    }
+
+    /// Goes away as a killed process would, for tests of crash recovery:
+    /// the database is left unclosed (no checkpoint, the WAL stays), and only
+    /// the lock is released, as the kernel releases it when a process dies.
+    #[doc(hidden)]
+    pub fn abandon(self) {
+        let Store { db, _lock, .. } = self;
+        std::mem::forget(db);
+        drop(_lock);
     }
 
     /// The shared state, for queries.
@@ -207,7 +320,10 @@ impl Store {
         let resolved = match self.read().resolve_feedback(tag, fb, received_ns) {
             Ok(r) => r,
             Err(e) => {
-                self.counters.feedback_refused();
+                match e {
+                    FeedbackError::TooManyLabels { .. } => self.counters.too_many_labels(),
+                    _ => self.counters.feedback_refused(),
+                }
                 return Ok(Err(e));
             }
         };
@@ -223,6 +339,16 @@ impl Store {
         let mut logged = resolved.feedback.clone();
         if !resolved.stamped {
             logged.stamp_ns = None;
+        }
+        // A pair names its other event by a sighting too, so the log
+        // resolves it in a store whose event ids differ (a salvaged one).
+        if logged.other_sighting.is_none() {
+            logged.other_sighting = resolved.other_event_id.and_then(|id| {
+                self.read().event(id)?.members.first().map(|m| Sighting {
+                    node: m.node.clone(),
+                    local_id: m.local_id,
+                })
+            });
         }
         let outbox_ids = self
             .db
@@ -284,6 +410,10 @@ pub fn stats_of(core: &Core, counters: &Counters, pending_feedback: u64) -> Stor
     rejected.insert(
         "feedback_refused".to_owned(),
         counters.feedback_refused.load(Ordering::Relaxed),
+    );
+    rejected.insert(
+        "too_many_labels".to_owned(),
+        counters.too_many_labels.load(Ordering::Relaxed),
     );
     StoreStats {
         events: core.sighting_count() as u64,

@@ -28,7 +28,7 @@ impl TempDb {
 }
 impl Drop for TempDb {
     fn drop(&mut self) {
-        for s in ["", "-wal", "-shm"] {
+        for s in ["", "-wal", "-shm", ".lock"] {
             let mut p = self.0.clone().into_os_string();
             p.push(s);
             let _ = std::fs::remove_file(PathBuf::from(p));
@@ -448,7 +448,7 @@ fn a_reopened_store_answers_exactly_as_before() {
             .unwrap();
         let snap = snapshot(&s);
         // No clean shutdown: the process just goes away.
-        std::mem::forget(s);
+        s.abandon();
         snap
     };
     let s = db.open();
@@ -516,7 +516,7 @@ fn a_corrupt_log_record_is_reported_not_served() {
         .unwrap();
     drop(conn);
     match Store::open(&db.0, MergeConfig::default()) {
-        Err(StoreError::Corrupt { seq, .. }) => assert_eq!(seq, 1),
+        Err(StoreError::Damaged { problem, .. }) => assert_eq!(problem.seq(), Some(1)),
         Err(e) => panic!("{e}"),
         Ok(_) => panic!("served a corrupt log"),
     }
