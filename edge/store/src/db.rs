@@ -634,13 +634,19 @@ pub(crate) fn open_read_only(path: &Path, full_check: bool) -> Result<ReadOnly, 
             })
         }
     }
-    let conn = Connection::open_with_flags(
-        path,
-        OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
-    )
-    .map_err(|e| open_error(path, e))?;
-    let mut problems = match sqlite_check(&conn, full_check) {
-        Ok(p) => p,
+    let flags = OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX;
+    let first = Connection::open_with_flags(path, flags)
+        .and_then(|conn| sqlite_check(&conn, full_check).map(|p| (conn, p)));
+    let (conn, mut problems) = match first {
+        Ok(found) => found,
+        // A WAL database needs its shared-memory index, which a read-only
+        // disk cannot hold: with no write-ahead log left to read (the last
+        // writer closed cleanly), the file alone is the whole store.
+        Err(e) if e.sqlite_error_code() == Some(ErrorCode::CannotOpen) && !has_wal(path) => {
+            Connection::open_with_flags(immutable_uri(path), flags | OpenFlags::SQLITE_OPEN_URI)
+                .and_then(|conn| sqlite_check(&conn, full_check).map(|p| (conn, p)))
+                .map_err(|e| open_error(path, e))?
+        }
         Err(e) => return Err(open_error(path, e)),
     };
     let rows = match read_meta(&conn) {
@@ -655,6 +661,29 @@ pub(crate) fn open_read_only(path: &Path, full_check: bool) -> Result<ReadOnly, 
         settings,
         problems,
     })
+}
+
+/// Whether `path` has a write-ahead log with something in it.
+fn has_wal(path: &Path) -> bool {
+    let mut wal = path.as_os_str().to_owned();
+    wal.push("-wal");
+    std::fs::metadata(PathBuf::from(wal)).is_ok_and(|m| m.len() > 0)
+}
+
+/// `file:PATH?immutable=1`: SQLite reads the file without locks or a
+/// shared-memory index (nothing else may write it meanwhile).
+fn immutable_uri(path: &Path) -> String {
+    let mut uri = String::from("file:");
+    for c in path.to_string_lossy().chars() {
+        match c {
+            '?' => uri.push_str("%3f"),
+            '#' => uri.push_str("%23"),
+            '%' => uri.push_str("%25"),
+            c => uri.push(c),
+        }
+    }
+    uri.push_str("?immutable=1");
+    uri
 }
 
 fn not_a_store(path: &Path) -> StoreError {
