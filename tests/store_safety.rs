@@ -8,9 +8,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, ExitStatus};
 use std::time::{Duration, Instant};
 
-use homeseek_keyexprs::keys::{EdgeEventKey, ObjectHistoryKey, ObjectKey};
+use homeseek_keyexprs::keys::{
+    EdgeEventKey, ObjectFeedbackKey, ObjectHistoryKey, ObjectKey, ObjectsAll,
+};
 use homeseek_keyexprs::*;
-use homeseek_zenoh::{publish, query_one, QueryError};
+use homeseek_zenoh::{publish, query, query_one, QueryError};
 use support::*;
 
 const T: Duration = Duration::from_secs(10);
@@ -330,4 +332,60 @@ async fn regression_starting_on_a_full_or_read_only_disk_says_which_file_and_wha
     // The store on it can still be checked.
     let check = run(&["store", "check", "--db", db.to_str().unwrap()], None);
     assert!(check.status.success(), "{}", stdout(&check));
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn regression_label_feedback_on_one_event_is_bounded_with_a_reason() {
+    let dir = TempDir::new("labels");
+    let gw = GatewayProc::start(&dir, "sf5", free_port(), &dir.path("store.db"));
+    let s = session(&[gw.port]).await;
+    wait_for_role(&s, "sf5", "gateway", Duration::from_secs(30)).await;
+    let e = sighting(
+        "cam-a",
+        1,
+        now() - 1_000_000_000,
+        EventKind::Placed,
+        &["cup"],
+        None,
+    );
+    put(&s, "sf5", &e).await;
+    wait_stats(&s, "sf5", "the sighting stored", |st| st.events == 1).await;
+    let l = latest(&s, "sf5", "cup").await.unwrap();
+    let key = ObjectFeedbackKey::new(id("sf5"), tag("cup")).to_string();
+    let extra = 6;
+    let mut refused = Vec::new();
+    for i in 0..wire::MAX_LABELS_PER_EVENT + extra {
+        let fb = Feedback {
+            event_id: l.event_id,
+            sighting: l.sightings[0].clone(),
+            verdict: Verdict::Label,
+            label: Some(tag(&format!("label-{i:03}"))),
+            other_event_id: None,
+            other_sighting: None,
+            stamp_ns: Some(now() - 1000 + i as u64),
+        };
+        match query_one::<FeedbackAck>(&s, &key, Some(fb.encode()), T).await {
+            Ok(ack) => assert!(!ack.duplicate),
+            Err(QueryError::Remote(e)) => refused.push(e),
+            Err(e) => panic!("{e}"),
+        }
+    }
+    assert_eq!(refused.len(), extra);
+    for e in &refused {
+        assert_eq!(e.error, "too_many_labels");
+        assert!(e.reason.contains("64 labels"), "{}", e.reason);
+    }
+    let st = stats(&s, "sf5").await;
+    assert_eq!(st.rejected["too_many_labels"], extra as u64);
+    // Every tag's answer lists the event's tags: bounded, not growing with
+    // what was sent.
+    let all = query::<Location>(&s, &ObjectsAll::new(id("sf5")).to_string(), None, T)
+        .await
+        .unwrap();
+    assert_eq!(all.len(), 1 + wire::MAX_LABELS_PER_EVENT);
+    let bytes: usize = all
+        .iter()
+        .map(|r| r.as_ref().unwrap().1.encode().len())
+        .sum();
+    assert!(bytes < 256 * 1024, "objects/* is {bytes} bytes");
 }

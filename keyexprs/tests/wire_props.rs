@@ -525,8 +525,13 @@ fn feedback_rules() {
 
 /// An event carrying `n` extra fields named `x0`, `x1`, … (unknown to the decoder).
 fn event_with_extra_fields(n: usize) -> Vec<u8> {
-    let names: Vec<String> = (0..n).map(|i| format!("x{i}")).collect();
-    base_event(names.iter().map(|k| (k.as_str(), int(0))).collect(), &[])
+    let Value::Map(mut m) =
+        ciborium::from_reader::<Value, _>(&base_event(vec![], &[])[..]).unwrap()
+    else {
+        unreachable!()
+    };
+    m.extend((0..n).map(|i| (text(&format!("x{i}")), int(0))));
+    encode(&Value::Map(m))
 }
 
 #[test]
@@ -534,13 +539,9 @@ fn regression_a_12000_key_map_is_refused_by_its_size_not_checked_pair_by_pair() 
     // The duplicate-key check compared every key with every earlier one: a
     // 12 000-key map cost 0.29 s. Now a map beyond MAX_MAP_ENTRIES is refused
     // before its keys are read, and one within it is read in linear time.
+    // (85 kB: too large for an input, so as a reply, where 16 MiB are allowed.)
     let bytes = event_with_extra_fields(12_000);
-    assert!(
-        bytes.len() <= wire::MAX_PAYLOAD_BYTES,
-        "{} bytes",
-        bytes.len()
-    );
-    let e = reject(&bytes);
+    let e = ObjectEvent::decode_reply(&bytes, &DecodeCtx::at(1_000)).unwrap_err();
     assert_eq!(e.kind, Reject::BadField);
     assert!(e.detail.contains("12007 entries"), "{}", e.detail);
     let most = wire::MAX_MAP_ENTRIES - 7; // the event's own seven fields
