@@ -711,6 +711,11 @@ impl Db {
             path: path.to_owned(),
             problem,
         };
+        if let Err(e) = std::fs::metadata(path) {
+            if e.kind() != std::io::ErrorKind::NotFound {
+                return Err(disk_error(path, path, &e));
+            }
+        }
         match inspect_file(path).map_err(damaged)? {
             FileState::Absent => create(path, merge)?,
             FileState::Present => {}
@@ -860,21 +865,7 @@ impl Db {
     /// Appends log records (kind, tag, received_ns, payload) in one
     /// transaction, durable on return.
     fn append(&mut self, records: &[(i64, Option<&str>, u64, Vec<u8>)]) -> Result<(), StoreError> {
-        let tx = self.conn.transaction()?;
-        {
-            let mut stmt = tx.prepare_cached(
-                "INSERT INTO log(seq, kind, tag, received_ns, payload, crc) VALUES(?1, ?2, ?3, ?4, ?5, ?6)",
-            )?;
-            for (i, (kind, tag, received_ns, payload)) in records.iter().enumerate() {
-                let seq = self.next_seq + i as i64;
-                let received_ns = ns(*received_ns);
-                let crc = log_crc(seq, *kind, *tag, received_ns, payload);
-                stmt.execute(params![seq, kind, tag, received_ns, payload, crc])?;
-            }
-        }
-        tx.commit()?;
-        self.next_seq += records.len() as i64;
-        Ok(())
+        self.append_with_outbox(records, &[]).map(|_| ())
     }
 
     /// Appends sightings in one transaction, durable on return.
