@@ -165,8 +165,16 @@ async fn gateway(common: &Common, args: &GatewayArgs) -> Result<()> {
     tracing::info!(home = %home, db = %db.display(), zid = %session.zid(), "gateway running (store, and the tier manager on search/*); Ctrl-C to stop");
     record::wait_for_signal().await;
     tracing::info!("stopping: writing what is queued");
-    gw.stop();
-    session.close().await.ok();
+    // Bounded in every state (a full disk, a consumer that reads nothing):
+    // the gateway gives up on what it cannot write within a few seconds.
+    tokio::task::spawn_blocking(move || gw.stop()).await.ok();
+    drop(_search);
+    if tokio::time::timeout(std::time::Duration::from_secs(2), session.close())
+        .await
+        .is_err()
+    {
+        tracing::warn!("closing the zenoh session took over 2 s; exiting anyway");
+    }
     Ok(())
 }
 

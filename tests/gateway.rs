@@ -43,6 +43,23 @@ fn now() -> u64 {
     SystemClock.now_ns()
 }
 
+/// What a node does with a forward it has applied: acknowledges it, so the
+/// store stops sending it.
+async fn ack_forward(s: &zenoh::Session, home: &str, node: &str, fwd: &EdgeFeedback) {
+    let ack = EdgeFeedbackAck {
+        node: id(node),
+        forward_id: fwd.forward_id.expect("the store numbers its forwards"),
+        stamp_ns: now(),
+    };
+    publish(
+        s,
+        &homeseek_keyexprs::keys::EdgeFeedbackAckKey::new(id(home), id(node)).to_string(),
+        &ack,
+    )
+    .await
+    .unwrap();
+}
+
 fn remote(r: Result<Location, QueryError>) -> ErrorReply {
     match r {
         Err(QueryError::Remote(e)) => e,
@@ -262,6 +279,7 @@ async fn feedback_hides_forwards_and_waits_for_offline_nodes() {
     assert_eq!(fwd.verdict, Verdict::Invalid);
     assert_eq!(fwd.local_ids, vec![2]);
     assert_eq!(fwd.event_id, newest.event_id);
+    ack_forward(&s, "h2", "cam-a", &fwd).await;
     assert_eq!(
         wait_stats(&s, "h2", "one pending", |st| st.pending_feedback == 1)
             .await
@@ -294,6 +312,7 @@ async fn feedback_hides_forwards_and_waits_for_offline_nodes() {
         .recv_timeout(Duration::from_secs(10))
         .expect("cam-b got the held feedback");
     assert_eq!(fwd_b.local_ids, vec![7]);
+    ack_forward(&s, "h2", "cam-b", &fwd_b).await;
     wait_stats(&s, "h2", "nothing pending", |st| st.pending_feedback == 0).await;
 
     // Feedback as a put works too, and bad feedback gets are refused with reasons.

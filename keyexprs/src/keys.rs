@@ -238,6 +238,19 @@ declare_key! {
     StoreStatsKey = "homeseek/{home}/store/stats" { home: Id }
 }
 declare_key! {
+    /// `pub` by the store: StoreAck, the `local_id`s of one node's events it
+    /// has durably committed (the node re-sends the others).
+    StoreAckKey = "homeseek/{home}/store/ack/{node}" { home: Id, node: Id }
+}
+declare_key! {
+    /// `pub` by a node: EdgeFeedbackAck, it has applied a forwarded EdgeFeedback.
+    EdgeFeedbackAckKey = "homeseek/{home}/edge/{node}/feedback/ack" { home: Id, node: Id }
+}
+declare_key! {
+    /// Expression for every node's EdgeFeedbackAck (the store's subscriber).
+    EdgeFeedbackAckAll = "homeseek/{home}/edge/*/feedback/ack" { home: Id }
+}
+declare_key! {
     /// Liveliness token every homeseek node process declares: its role and name.
     NodeAliveKey = "homeseek/{home}/nodes/{role}/{node}" { home: Id, role: Id, node: Id }
 }

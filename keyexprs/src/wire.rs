@@ -815,6 +815,9 @@ pub struct EdgeFeedback {
     pub other_sightings: Vec<Sighting>,
     /// When the user said it, UNIX ns.
     pub stamp_ns: u64,
+    /// The store's outbox id of this forward: the node acknowledges it
+    /// with an EdgeFeedbackAck (absent from stores that predate acks).
+    pub forward_id: Option<u64>,
 }
 
 impl Message for EdgeFeedback {
@@ -836,6 +839,7 @@ impl Codec for EdgeFeedback {
                 arr(&self.other_sightings, Sighting::to_value),
             )
             .put("stamp_ns", u(self.stamp_ns))
+            .opt("forward_id", self.forward_id.map(u))
             .build()
     }
     fn from_map(m: &mut MapReader, _ctx: &DecodeCtx) -> Result<Self, WireError> {
@@ -861,6 +865,7 @@ impl Codec for EdgeFeedback {
             other_event_id,
             other_sightings,
             stamp_ns: m.u64("stamp_ns")?,
+            forward_id: m.opt_u64("forward_id")?,
         })
     }
 }
@@ -929,6 +934,12 @@ pub struct StoreStats {
     pub unknown_fields: u64,
     /// Rejected inputs by reason.
     pub rejected: BTreeMap<String, u64>,
+    /// Valid inputs the store could not take, by reason (`queue_full`: its
+    /// ingest queue was full, as while it cannot write). A node re-sends
+    /// the events it has no StoreAck for.
+    pub shed: BTreeMap<String, u64>,
+    /// Why the store cannot write its database now (`None` while it can).
+    pub write_error: Option<String>,
 }
 
 impl Message for StoreStats {
@@ -951,6 +962,11 @@ impl Codec for StoreStats {
                 "rejected",
                 Value::Map(self.rejected.iter().map(|(k, v)| (t(k), u(*v))).collect()),
             )
+            .put(
+                "shed",
+                Value::Map(self.shed.iter().map(|(k, v)| (t(k), u(*v))).collect()),
+            )
+            .opt("write_error", self.write_error.as_deref().map(t))
             .build()
     }
     fn from_map(m: &mut MapReader, _ctx: &DecodeCtx) -> Result<Self, WireError> {
@@ -964,6 +980,8 @@ impl Codec for StoreStats {
             pending_feedback: m.u64("pending_feedback")?,
             unknown_fields: m.u64("unknown_fields")?,
             rejected: BTreeMap::new(),
+            shed: BTreeMap::new(),
+            write_error: None,
         };
         if let Some(Value::Map(items)) = m.take("rejected") {
             for (k, v) in items {
@@ -972,6 +990,108 @@ impl Codec for StoreStats {
                 s.rejected.insert(k, n);
             }
         }
+        if let Some(Value::Map(items)) = m.take("shed") {
+            for (k, v) in items {
+                let k = cbor::as_text("shed", k)?;
+                let n = cbor::as_u64(&format!("shed.{k}"), v)?;
+                s.shed.insert(k, n);
+            }
+        }
+        s.write_error = m.opt_text("write_error")?;
         Ok(s)
+    }
+}
+
+/// Most `local_id`s one StoreAck carries (one ingest batch).
+pub const MAX_ACK_IDS: usize = 4096;
+
+/// `homeseek/<home>/store/ack/<node>`: the store has durably committed these
+/// events of `node` (new or already known), so the node may forget them.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StoreAck {
+    /// The node whose events these are.
+    pub node: Id,
+    /// Its `local_id`s, committed; 1 to [`MAX_ACK_IDS`].
+    pub local_ids: Vec<u64>,
+    /// When the store committed them, UNIX ns (its HLC).
+    pub stamp_ns: u64,
+}
+
+impl Message for StoreAck {
+    const NAME: &'static str = "StoreAck";
+}
+
+impl Codec for StoreAck {
+    fn to_value(&self) -> Value {
+        MapBuilder::new()
+            .put("v", u(WIRE_VERSION.into()))
+            .put("node", t(self.node.as_str()))
+            .put("local_ids", arr(&self.local_ids, |x| u(*x)))
+            .put("stamp_ns", u(self.stamp_ns))
+            .build()
+    }
+    fn from_map(m: &mut MapReader, ctx: &DecodeCtx) -> Result<Self, WireError> {
+        let node = m.id("node")?;
+        let items = m.array("local_ids")?;
+        if items.is_empty() || items.len() > MAX_ACK_IDS {
+            return Err(WireError {
+                kind: Reject::BadField,
+                field: Some(m.field("local_ids")),
+                detail: format!(
+                    "{} entries; give 1 to {MAX_ACK_IDS}",
+                    items.len()
+                ),
+            });
+        }
+        let mut local_ids = Vec::with_capacity(items.len());
+        for (i, v) in items.into_iter().enumerate() {
+            local_ids.push(cbor::as_u64(&format!("local_ids[{i}]"), v)?);
+        }
+        let stamp_ns = m.u64("stamp_ns")?;
+        ctx.check_stamp(&m.field("stamp_ns"), stamp_ns)?;
+        Ok(StoreAck {
+            node,
+            local_ids,
+            stamp_ns,
+        })
+    }
+}
+
+/// `homeseek/<home>/edge/<node>/feedback/ack`: a node has applied the
+/// EdgeFeedback the store forwarded as `forward_id`; until this arrives the
+/// store keeps the forward in its outbox and sends it again.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct EdgeFeedbackAck {
+    /// The node acknowledging (must equal the key's `<node>`).
+    pub node: Id,
+    /// The forwarded EdgeFeedback's `forward_id`.
+    pub forward_id: u64,
+    /// When the node applied it, UNIX ns.
+    pub stamp_ns: u64,
+}
+
+impl Message for EdgeFeedbackAck {
+    const NAME: &'static str = "EdgeFeedbackAck";
+}
+
+impl Codec for EdgeFeedbackAck {
+    fn to_value(&self) -> Value {
+        MapBuilder::new()
+            .put("v", u(WIRE_VERSION.into()))
+            .put("node", t(self.node.as_str()))
+            .put("forward_id", u(self.forward_id))
+            .put("stamp_ns", u(self.stamp_ns))
+            .build()
+    }
+    fn from_map(m: &mut MapReader, ctx: &DecodeCtx) -> Result<Self, WireError> {
+        let node = m.id("node")?;
+        let forward_id = m.u64("forward_id")?;
+        let stamp_ns = m.u64("stamp_ns")?;
+        ctx.check_stamp(&m.field("stamp_ns"), stamp_ns)?;
+        Ok(EdgeFeedbackAck {
+            node,
+            forward_id,
+            stamp_ns,
+        })
     }
 }

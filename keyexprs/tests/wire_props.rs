@@ -164,17 +164,19 @@ proptest! {
     fn edge_feedback_round_trips(
         tag in tag(), event_id in any::<u64>(), local_ids in proptest::collection::vec(any::<u64>(), 0..4),
         verdict in verdict(), label in proptest::option::of(tag()), other in proptest::option::of(any::<u64>()),
-        other_sightings in proptest::collection::vec(sighting(), 0..3), stamp_ns in any::<u64>()
+        other_sightings in proptest::collection::vec(sighting(), 0..3), stamp_ns in any::<u64>(),
+        forward_id in proptest::option::of(any::<u64>())
     ) {
-        round_trip(&EdgeFeedback { tag, event_id, local_ids, verdict, label, other_event_id: other, other_sightings, stamp_ns });
+        round_trip(&EdgeFeedback { tag, event_id, local_ids, verdict, label, other_event_id: other, other_sightings, stamp_ns, forward_id });
     }
 
     #[test]
     fn error_and_stats_round_trip(error in "[a-z_]{1,20}", param in proptest::option::of("[a-z_]{1,10}"), reason in ".{0,80}",
                                   counts in proptest::collection::btree_map("[a-z_]{1,12}", any::<u64>(), 0..6), n in any::<u64>()) {
-        round_trip(&ErrorReply { error, param, reason });
+        round_trip(&ErrorReply { error, param: param.clone(), reason });
         round_trip(&StoreStats { events: n, global_events: n / 2, tags: 3, merges: 1, duplicates: 0, feedback: 2,
-                                  pending_feedback: 1, unknown_fields: 4, rejected: counts });
+                                  pending_feedback: 1, unknown_fields: 4, rejected: counts.clone(), shed: counts,
+                                  write_error: param.map(|p| format!("disk full: {p}")) });
     }
 
     #[test]
@@ -520,5 +522,56 @@ fn feedback_rules() {
             .field
             .as_deref(),
         Some("label")
+    );
+}
+
+#[test]
+fn acks_round_trip_and_refuse_bad_fields() {
+    let ack = StoreAck {
+        node: Id::new("cam-a").unwrap(),
+        local_ids: vec![1, 2, 7],
+        stamp_ns: 5,
+    };
+    round_trip(&ack);
+    let mut empty = ack.clone();
+    empty.local_ids.clear();
+    let e = StoreAck::decode(&empty.encode(), &DecodeCtx::trusting()).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("local_ids"));
+    let mut future = ack.clone();
+    future.stamp_ns = 1_000_000_000_000_000;
+    assert_eq!(
+        StoreAck::decode(&future.encode(), &DecodeCtx::at(1_000))
+            .unwrap_err()
+            .kind,
+        Reject::FutureStamp
+    );
+    let fa = EdgeFeedbackAck {
+        node: Id::new("cam-a").unwrap(),
+        forward_id: 9,
+        stamp_ns: 5,
+    };
+    round_trip(&fa);
+    let mut bad = fa.encode();
+    // `forward_id` as text: refused, naming the field.
+    let v: Value = ciborium::from_reader(bad.as_slice()).unwrap();
+    let Value::Map(items) = v else { panic!() };
+    let items: Vec<(Value, Value)> = items
+        .into_iter()
+        .map(|(k, v)| {
+            if k == Value::Text("forward_id".into()) {
+                (k, Value::Text("nine".into()))
+            } else {
+                (k, v)
+            }
+        })
+        .collect();
+    bad.clear();
+    ciborium::into_writer(&Value::Map(items), &mut bad).unwrap();
+    assert_eq!(
+        EdgeFeedbackAck::decode(&bad, &DecodeCtx::trusting())
+            .unwrap_err()
+            .field
+            .as_deref(),
+        Some("forward_id")
     );
 }

@@ -2,18 +2,22 @@
 //! the zenoh side around it.
 //!
 //! - publishes each `ObjectEvent` (placed and taken) on `edge/<node>/event`
-//!   after its crop and scene are safely in the ring;
+//!   after its crop and scene are safely in the ring, and keeps it on disk
+//!   until the store acknowledges it (`store/ack/<node>`), sending it again
+//!   when the store's liveliness token returns and every few seconds;
 //! - serves `edge/<node>/roo/<local_id>` and `edge/<node>/image/<local_id>`
 //!   as JPEG from the ring (a query wakes the high-power part, which the
 //!   energy meter charges, with the radio bytes);
-//! - applies feedback from `edge/<node>/feedback` to its clusters and keeps
-//!   the refined model in its state directory;
+//! - applies feedback from `edge/<node>/feedback` to its clusters, keeps
+//!   the refined model in its state directory, and acknowledges each
+//!   forward (`edge/<node>/feedback/ack`);
 //! - declares its liveliness token `nodes/edge/<node>` while its camera
 //!   delivers, and withdraws it when the camera fails; `edge/<node>/status`
 //!   (put on change and served) says which, with the energy spent.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::collections::{HashSet, VecDeque};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -27,22 +31,35 @@ use homeseek_dualcam::source::Frame;
 use homeseek_dualcam::DualcamError;
 use homeseek_keyexprs::edge::{EdgeStatus, StateEnergy};
 use homeseek_keyexprs::keys::{
-    edge_role, EdgeEventKey, EdgeFeedbackKey, EdgeStatusKey, ImageAllOfNode, ImageKey,
-    NodeAliveKey, RooAllOfNode, RooKey,
+    edge_role, gateway_role, EdgeEventKey, EdgeFeedbackAckKey, EdgeFeedbackKey, EdgeStatusKey,
+    ImageAllOfNode, ImageKey, NodeAliveKey, NodesOfRole, RooAllOfNode, RooKey, StoreAckKey,
 };
 use homeseek_keyexprs::{
-    Clock, EdgeFeedback, ErrorReply, EventKind, Id, ObjectEvent, Roo, Source, Tag, TagScore,
-    Verdict,
+    Clock, EdgeFeedback, EdgeFeedbackAck, ErrorReply, EventKind, Id, ObjectEvent, Roo, Source,
+    StoreAck, Tag, TagScore, Verdict,
 };
 use homeseek_zenoh::{publish_wait, reply, reply_error, Received};
 use tracing::{info, warn};
 use zenoh::liveliness::LivelinessToken;
 use zenoh::query::Query;
+use zenoh::sample::SampleKind;
 use zenoh::Session;
 use zenoh::Wait;
 
 use crate::ring::{EntryMeta, Ring, RingError};
 use crate::sources::NodeSource;
+use crate::unacked::Unacked;
+
+/// An unacknowledged event is sent again after this long.
+const RESEND_AFTER: Duration = Duration::from_secs(3);
+/// Most events sent again per round.
+const RESEND_MAX: usize = 1024;
+/// When the source ends, how long the node waits for the store to
+/// acknowledge what it sent (while a store is alive); the rest stays on
+/// disk and is sent at the next start.
+const ACK_WAIT: Duration = Duration::from_secs(30);
+/// Forward ids remembered to apply each forward once.
+const FORWARDS_REMEMBERED: usize = 4096;
 
 /// Why a node could not start or stopped.
 #[derive(Debug, thiserror::Error)]
@@ -109,6 +126,19 @@ struct Shared {
     cmds: Mutex<mpsc::Sender<Cmd>>,
     stop: AtomicBool,
     ended: AtomicBool,
+    unacked: Mutex<Unacked>,
+    /// Live store (gateway) tokens.
+    gateways: AtomicUsize,
+    /// A store's token (re)appeared: send everything unacknowledged.
+    gateway_back: AtomicBool,
+    /// The node is being dropped: the resend thread ends.
+    closing: AtomicBool,
+}
+
+impl Shared {
+    fn unacked(&self) -> std::sync::MutexGuard<'_, Unacked> {
+        self.unacked.lock().unwrap_or_else(|p| p.into_inner())
+    }
 }
 
 impl Shared {
@@ -124,6 +154,14 @@ pub struct DualcamNode {
     thread: Option<std::thread::JoinHandle<Result<(), NodeError>>>,
     _queryables: Vec<zenoh::query::Queryable<()>>,
     _feedback: zenoh::pubsub::Subscriber<()>,
+    _acks: zenoh::pubsub::Subscriber<()>,
+    _gateways: zenoh::pubsub::Subscriber<()>,
+}
+
+impl Drop for DualcamNode {
+    fn drop(&mut self) {
+        self.shared.closing.store(true, Ordering::SeqCst);
+    }
 }
 
 /// Stops a node from elsewhere (a signal handler).
@@ -146,6 +184,11 @@ impl DualcamNode {
     /// Asks the node to stop.
     pub fn stop(&self) {
         self.shared.stop.store(true, Ordering::SeqCst);
+    }
+
+    /// How many published events the store has not acknowledged yet.
+    pub fn unacknowledged(&self) -> usize {
+        self.shared.unacked().len()
     }
 
     /// Whether its file or scenario has played out.
@@ -199,6 +242,13 @@ pub async fn start(
     if ring.damaged > 0 {
         warn!(node = %cfg.node, "removed {} half-written entries from the ring", ring.damaged);
     }
+    let unacked = Unacked::open(&cfg.state_dir.join("unacked"))?;
+    if unacked.damaged > 0 {
+        warn!(node = %cfg.node, "removed {} unreadable unacknowledged events", unacked.damaged);
+    }
+    if !unacked.is_empty() {
+        info!(node = %cfg.node, "{} events the store has not acknowledged are sent again", unacked.len());
+    }
     // The refined model in the state directory wins over an older --model.
     let refined = model_file(&cfg.state_dir);
     if refined.is_file() {
@@ -229,7 +279,13 @@ pub async fn start(
             }
         }
     }
-    let first_id = ring.last_id().map_or(1, |i| i + 1);
+    // Unacknowledged events may outlive their ring entries: never reuse their ids.
+    let first_id = ring
+        .last_id()
+        .into_iter()
+        .chain(unacked.last_id())
+        .max()
+        .map_or(1, |i| i + 1);
     let mut pipeline = Pipeline::new(
         cfg.params,
         cfg.calib.clone(),
@@ -270,6 +326,10 @@ pub async fn start(
         cmds: Mutex::new(tx),
         stop: AtomicBool::new(false),
         ended: AtomicBool::new(false),
+        unacked: Mutex::new(unacked),
+        gateways: AtomicUsize::new(0),
+        gateway_back: AtomicBool::new(false),
+        closing: AtomicBool::new(false),
     });
     let (home, node) = (cfg.home.clone(), cfg.node.clone());
     let mut queryables = Vec::new();
@@ -315,6 +375,52 @@ pub async fn start(
         },
     )
     .await?;
+    let s = shared.clone();
+    let ack_node = node.clone();
+    let acks = homeseek_zenoh::subscribe::<StoreAck, _>(
+        session,
+        &StoreAckKey::new(home.clone(), node.clone()).to_string(),
+        clock.clone(),
+        move |r| match r {
+            Received::Msg { msg, .. } if msg.node == ack_node => {
+                s.unacked().acknowledge(&msg.local_ids);
+            }
+            Received::Msg { key, msg, .. } => {
+                warn!(node = %ack_node, "ignoring a StoreAck on {key} naming node {}", msg.node)
+            }
+            Received::Bad { key, error } => {
+                warn!(node = %ack_node, "bad StoreAck on {key}: {error}")
+            }
+        },
+    )
+    .await?;
+    let s = shared.clone();
+    let gateways = session
+        .liveliness()
+        .declare_subscriber(NodesOfRole::new(home.clone(), gateway_role()).to_string())
+        .history(true)
+        .callback(move |sample| match sample.kind() {
+            SampleKind::Put => {
+                s.gateways.fetch_add(1, Ordering::SeqCst);
+                s.gateway_back.store(true, Ordering::SeqCst);
+            }
+            SampleKind::Delete => {
+                let _ = s
+                    .gateways
+                    .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |n| n.checked_sub(1));
+            }
+        })
+        .await
+        .map_err(homeseek_zenoh::zerr)?;
+    {
+        let s = shared.clone();
+        let session = session.clone();
+        let key = EdgeEventKey::new(home.clone(), node.clone()).to_string();
+        std::thread::Builder::new()
+            .name("dualcam-resend".into())
+            .spawn(move || resend_loop(&s, &session, &key))
+            .map_err(|e| NodeError::Source(e.to_string()))?;
+    }
     let sensing = Sensing {
         session: session.clone(),
         cfg,
@@ -328,6 +434,8 @@ pub async fn start(
         status_key,
         placed: 0,
         taken: 0,
+        applied_forwards: HashSet::new(),
+        forward_order: VecDeque::new(),
     };
     let thread = std::thread::Builder::new()
         .name("dualcam-sensing".into())
@@ -338,7 +446,33 @@ pub async fn start(
         thread: Some(thread),
         _queryables: queryables,
         _feedback: feedback,
+        _acks: acks,
+        _gateways: gateways,
     })
+}
+
+/// Sends again what the store has not acknowledged: everything when a
+/// store's token (re)appears, else what has waited [`RESEND_AFTER`], while
+/// a store is alive.
+fn resend_loop(s: &Shared, session: &Session, key: &str) {
+    while !s.closing.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(200));
+        let all = s.gateway_back.swap(false, Ordering::SeqCst);
+        if !all && s.gateways.load(Ordering::SeqCst) == 0 {
+            continue;
+        }
+        let due = s.unacked().due(all, RESEND_AFTER, RESEND_MAX);
+        if due.is_empty() {
+            continue;
+        }
+        info!(key, events = due.len(), "sending again what the store has not acknowledged");
+        for e in &due {
+            if let Err(err) = publish_wait(session, key, e) {
+                warn!(key, "sending event {} again: {err}", e.local_id);
+                break;
+            }
+        }
+    }
 }
 
 fn on_picture(s: &Shared, node: &Id, q: &Query) {
@@ -403,6 +537,10 @@ struct Sensing {
     status_key: String,
     placed: u64,
     taken: u64,
+    /// Forwards already applied (a forward is sent until acknowledged, so
+    /// it may come twice).
+    applied_forwards: HashSet<u64>,
+    forward_order: VecDeque<u64>,
 }
 
 struct Cam<'a>(&'a mut dyn NodeSource);
@@ -477,6 +615,7 @@ impl Sensing {
                         self.handle(r);
                     }
                     self.drain_commands();
+                    self.wait_for_acks();
                     self.token = None;
                     self.shared.ended.store(true, Ordering::SeqCst);
                     self.publish_status(Some("the source ended".into()));
@@ -531,7 +670,60 @@ impl Sensing {
         }
     }
 
+    /// Waits (bounded, while a store is alive) until the store has
+    /// acknowledged every event sent; what is left stays on disk.
+    fn wait_for_acks(&mut self) {
+        let until = std::time::Instant::now() + ACK_WAIT;
+        loop {
+            let left = self.shared.unacked().len();
+            if left == 0 {
+                return;
+            }
+            let alive = self.shared.gateways.load(Ordering::SeqCst) > 0;
+            if !alive || std::time::Instant::now() >= until || self.shared.stop.load(Ordering::SeqCst)
+            {
+                warn!(node = %self.cfg.node, "{left} events the store has not acknowledged stay on disk; they are sent again at the next start");
+                return;
+            }
+            self.drain_commands();
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+
+    fn acknowledge_forward(&self, forward_id: u64) {
+        let key =
+            EdgeFeedbackAckKey::new(self.cfg.home.clone(), self.cfg.node.clone()).to_string();
+        let ack = EdgeFeedbackAck {
+            node: self.cfg.node.clone(),
+            forward_id,
+            stamp_ns: self.clock.now_ns(),
+        };
+        if let Err(e) = publish_wait(&self.session, &key, &ack) {
+            warn!(node = %self.cfg.node, "acknowledging feedback {forward_id}: {e} (the store sends it again)");
+        }
+    }
+
     fn apply(&mut self, fb: EdgeFeedback) {
+        if let Some(f) = fb.forward_id {
+            if self.applied_forwards.contains(&f) {
+                return self.acknowledge_forward(f);
+            }
+        }
+        self.apply_once(&fb);
+        if let Some(f) = fb.forward_id {
+            info!(node = %self.cfg.node, forward_id = f, event_id = fb.event_id, "feedback applied");
+            self.applied_forwards.insert(f);
+            self.forward_order.push_back(f);
+            while self.forward_order.len() > FORWARDS_REMEMBERED {
+                if let Some(old) = self.forward_order.pop_front() {
+                    self.applied_forwards.remove(&old);
+                }
+            }
+            self.acknowledge_forward(f);
+        }
+    }
+
+    fn apply_once(&mut self, fb: &EdgeFeedback) {
         let mut items = Vec::new();
         for &l in &fb.local_ids {
             match fb.verdict {
@@ -604,9 +796,16 @@ impl Sensing {
             let Some(event) = self.event(&r) else {
                 continue;
             };
+            // On disk before it is sent: kept until the store acknowledges it.
+            match self.shared.unacked().keep(&event) {
+                Ok(0) => {}
+                Ok(n) => warn!(node = %self.cfg.node, "{n} of the oldest unacknowledged events forgotten (the store has been away long)"),
+                Err(e) => warn!(node = %self.cfg.node, "keeping event {} until acknowledged: {e}", r.local_id),
+            }
             let key = EdgeEventKey::new(self.cfg.home.clone(), self.cfg.node.clone()).to_string();
             match publish_wait(&self.session, &key, &event) {
                 Ok(()) => {
+                    self.shared.unacked().sent(event.local_id);
                     self.pipeline
                         .charge_radio_tx(homeseek_keyexprs::Message::encode(&event).len());
                     if r.placed {

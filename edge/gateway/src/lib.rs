@@ -7,43 +7,67 @@
 //! delivering when its liveliness token reappears), and declares its own
 //! liveliness token. All writes go through one ingest thread, which drains
 //! its queue into batches: one SQLite transaction per batch (group commit),
-//! applied only once committed.
+//! applied only once committed, then acknowledged to each node (StoreAck).
+//!
+//! Reads never wait on ingest: a full queue (as while the database cannot be
+//! written) sheds new input, counted in `store/stats`; replies are built
+//! under the index's read lock and sent after it is released; what the
+//! gateway publishes itself (acks, forwards, announcements) is droppable, as
+//! each is repeated until acknowledged or only observers read it, so no slow
+//! consumer can stall the ingest thread. Forwards stay in the outbox until
+//! the node acknowledges them.
 
 #![warn(missing_docs)]
 
-use std::collections::HashSet;
+use std::collections::{BTreeMap, HashSet};
 use std::path::PathBuf;
-use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex, RwLock};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 use homeseek_keyexprs::keys::{
-    edge_role, gateway_role, EdgeEventKey, EdgeEventsAll, EdgeFeedbackKey, NodeAliveKey,
-    NodesOfRole, ObjectFeedbackAll, ObjectFeedbackKey, ObjectKey, ObjectsRequest, ObjectsTree,
-    StoreStatsKey,
+    edge_role, gateway_role, EdgeEventKey, EdgeEventsAll, EdgeFeedbackAckAll, EdgeFeedbackAckKey,
+    EdgeFeedbackKey, NodeAliveKey, NodesOfRole, ObjectFeedbackAll, ObjectFeedbackKey, ObjectKey,
+    ObjectsRequest, ObjectsTree, StoreAckKey, StoreStatsKey,
 };
+use homeseek_keyexprs::wire::MAX_ACK_IDS;
 use homeseek_keyexprs::{
-    Clock, DecodeCtx, ErrorReply, Feedback, FeedbackAck, History, Id, Message, ObjectEvent, Reject,
-    Tag,
+    Clock, DecodeCtx, EdgeFeedback, EdgeFeedbackAck, ErrorReply, Feedback, FeedbackAck, History,
+    Id, Message, ObjectEvent, Reject, StoreAck, Tag,
 };
 use homeseek_store::params::{HistoryParams, LatestParams, ParamError};
 use homeseek_store::{
     read_core, stats_of, Core, Counters, FeedbackError, Frame, Incoming, MergeConfig, Miss, Store,
     StoreError,
 };
-use homeseek_zenoh::{hlc_now_ns, publish_wait, reply, reply_error, Received};
+use homeseek_zenoh::{cbor_encoding, hlc_now_ns, reply, reply_error, Received};
 use thiserror::Error;
 use tracing::{debug, error, info, warn};
 use zenoh::key_expr::KeyExpr;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Subscriber;
+use zenoh::qos::CongestionControl;
 use zenoh::query::{Query, Queryable};
 use zenoh::sample::SampleKind;
-use zenoh::Session;
+use zenoh::{Session, Wait};
 
 /// Largest number of sightings written in one transaction.
 pub const DEFAULT_BATCH_MAX: usize = 4096;
 const QUEUE_DEPTH: usize = 65_536;
+/// How often forwards a node has not acknowledged are sent again.
+const RESEND_PERIOD: Duration = Duration::from_secs(2);
+/// Most forwards sent to one node per round.
+const RESEND_MAX: usize = 256;
+/// Longest wait between two attempts to write a batch.
+const RETRY_MAX: Duration = Duration::from_secs(2);
+/// How long shutdown keeps writing what is queued before it gives up on it.
+const DRAIN_LIMIT: Duration = Duration::from_secs(4);
+/// How long [`Gateway::stop`] waits for the ingest thread in all.
+const STOP_LIMIT: Duration = Duration::from_secs(7);
+/// Feedback acknowledgements waiting for the reply thread.
+const REPLY_DEPTH: usize = 1024;
 
 /// How to run the gateway.
 #[derive(Debug, Clone)]
@@ -74,9 +98,28 @@ pub enum GatewayError {
     /// zenoh refused a declaration.
     #[error(transparent)]
     Zenoh(#[from] homeseek_zenoh::Error),
-    /// The ingest thread could not start.
+    /// The ingest or reply thread could not start.
     #[error("ingest thread: {0}")]
     Thread(std::io::Error),
+}
+
+/// Why valid input was not taken (the `shed` counts of `store/stats`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Shed {
+    /// The ingest queue was full (the database cannot keep up or cannot be written).
+    QueueFull,
+    /// The gateway is shutting down.
+    Stopping,
+}
+
+impl Shed {
+    const ALL: [Shed; 2] = [Shed::QueueFull, Shed::Stopping];
+    fn as_str(self) -> &'static str {
+        match self {
+            Shed::QueueFull => "queue_full",
+            Shed::Stopping => "stopping",
+        }
+    }
 }
 
 fn zerr(e: impl std::fmt::Display) -> homeseek_zenoh::Error {
@@ -92,8 +135,19 @@ enum Input {
         query: Option<Query>,
     },
     NodeUp(Id),
+    FeedbackAcked {
+        node: Id,
+        forward_id: i64,
+    },
     Flush(mpsc::Sender<()>),
     Stop,
+}
+
+/// A reply the ingest thread leaves to the reply thread, so that an asker
+/// who does not read its replies cannot stall ingest.
+enum Outgoing {
+    Ack(Query, String, FeedbackAck),
+    Error(Query, ErrorReply),
 }
 
 /// Logs each (key, reason) of rejected input once at warn, later ones at debug.
@@ -123,28 +177,101 @@ impl RejectLog {
 
 struct Shared {
     home: Id,
+    db: PathBuf,
     session: Session,
     core: Arc<RwLock<Core>>,
     counters: Arc<Counters>,
     rejects: RejectLog,
-    pending_feedback: std::sync::atomic::AtomicU64,
+    pending_feedback: AtomicU64,
     online: Mutex<HashSet<Id>>,
     tx: SyncSender<Input>,
+    replies: SyncSender<Outgoing>,
+    shed: [AtomicU64; Shed::ALL.len()],
+    /// Whether shedding has been logged since the queue last had room.
+    shed_logged: AtomicBool,
+    /// Why the database cannot be written now.
+    write_error: Mutex<Option<String>>,
+    stopping: AtomicBool,
 }
 
 impl Shared {
-    fn send(&self, input: Input) {
+    /// Queues input for the ingest thread without ever waiting: a full
+    /// queue sheds it (counted, logged once per episode) and hands it back.
+    fn send(&self, input: Input) -> Result<(), Input> {
+        if self.stopping.load(Ordering::SeqCst) {
+            self.count_shed(Shed::Stopping);
+            return Err(input);
+        }
         match self.tx.try_send(input) {
-            Ok(()) => {}
-            // A full queue blocks the sender (backpressure onto zenoh), never drops.
+            Ok(()) => Ok(()),
             Err(TrySendError::Full(input)) => {
-                if self.tx.send(input).is_err() {
-                    error!("ingest thread has stopped; input dropped");
+                self.count_shed(Shed::QueueFull);
+                if !self.shed_logged.swap(true, Ordering::SeqCst) {
+                    let why = self
+                        .write_error
+                        .lock()
+                        .unwrap_or_else(|p| p.into_inner())
+                        .clone()
+                        .unwrap_or_else(|| "the database is not keeping up".into());
+                    warn!(
+                        "the ingest queue is full ({QUEUE_DEPTH} inputs): new input is shed \
+                         (counted in store/stats) until it has room; {why}"
+                    );
                 }
+                Err(input)
             }
-            Err(TrySendError::Disconnected(_)) => {
-                error!("ingest thread has stopped; input dropped")
+            Err(TrySendError::Disconnected(input)) => {
+                self.count_shed(Shed::Stopping);
+                debug!("ingest thread has stopped; input dropped");
+                Err(input)
             }
+        }
+    }
+
+    fn count_shed(&self, why: Shed) {
+        let i = Shed::ALL.iter().position(|s| *s == why).unwrap_or(0);
+        self.shed[i].fetch_add(1, Ordering::Relaxed);
+    }
+
+    fn set_write_error(&self, e: Option<String>) -> Option<String> {
+        let mut w = self.write_error.lock().unwrap_or_else(|p| p.into_inner());
+        std::mem::replace(&mut *w, e)
+    }
+
+    fn stats(&self) -> homeseek_keyexprs::StoreStats {
+        let core = read_core(&self.core);
+        let pending = self.pending_feedback.load(Ordering::Relaxed);
+        let mut s = stats_of(&core, &self.counters, pending);
+        drop(core);
+        s.shed = Shed::ALL
+            .iter()
+            .enumerate()
+            .map(|(i, r)| (r.as_str().to_owned(), self.shed[i].load(Ordering::Relaxed)))
+            .collect();
+        s.write_error = self
+            .write_error
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone();
+        s
+    }
+
+    /// Puts what is repeated until acknowledged, or read only by observers:
+    /// dropped rather than waited for when the link is congested.
+    fn put_droppable<M: Message>(&self, key: &str, msg: &M) -> Result<(), homeseek_zenoh::Error> {
+        self.session
+            .put(key, msg.encode())
+            .encoding(cbor_encoding())
+            .congestion_control(CongestionControl::Drop)
+            .wait()
+            .map_err(zerr)
+    }
+
+    fn reply_later(&self, out: Outgoing) {
+        if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) =
+            self.replies.try_send(out)
+        {
+            warn!("too many feedback replies waiting: one is dropped (its asker times out and may ask again)");
         }
     }
 }
@@ -153,6 +280,7 @@ impl Shared {
 pub struct Gateway {
     shared: Arc<Shared>,
     ingest: Option<JoinHandle<()>>,
+    _replier: JoinHandle<()>,
     _subscribers: Vec<Subscriber<()>>,
     _queryables: Vec<Queryable<()>>,
     _liveliness: Subscriber<()>,
@@ -182,8 +310,10 @@ impl Gateway {
             );
         }
         let (tx, rx) = mpsc::sync_channel(QUEUE_DEPTH);
+        let (reply_tx, reply_rx) = mpsc::sync_channel(REPLY_DEPTH);
         let shared = Arc::new(Shared {
             home: cfg.home.clone(),
+            db: cfg.db.clone(),
             session: session.clone(),
             core: store.core(),
             counters: store.counters(),
@@ -194,7 +324,16 @@ impl Gateway {
             pending_feedback: store.pending_count().unwrap_or(0).into(),
             online: Mutex::default(),
             tx,
+            replies: reply_tx,
+            shed: Default::default(),
+            shed_logged: AtomicBool::new(false),
+            write_error: Mutex::new(None),
+            stopping: AtomicBool::new(false),
         });
+        let replier = std::thread::Builder::new()
+            .name("homeseek-replies".into())
+            .spawn(move || reply_loop(reply_rx))
+            .map_err(GatewayError::Thread)?;
         let ingest = {
             let shared = Arc::clone(&shared);
             let batch_max = cfg.batch_max.max(1);
@@ -240,12 +379,7 @@ impl Gateway {
             session
                 .declare_queryable(key)
                 .callback(move |q| {
-                    let core = read_core(&shared.core);
-                    let pending = shared
-                        .pending_feedback
-                        .load(std::sync::atomic::Ordering::Relaxed);
-                    let s = stats_of(&core, &shared.counters, pending);
-                    drop(core);
+                    let s = shared.stats();
                     if let Err(e) = reply(&q, &reply_key, &s) {
                         warn!("stats reply failed: {e}");
                     }
@@ -270,7 +404,8 @@ impl Gateway {
                         SampleKind::Put => {
                             online.insert(k.node.clone());
                             drop(online);
-                            shared.send(Input::NodeUp(k.node));
+                            // Shed, it is repeated by the periodic resend.
+                            let _ = shared.send(Input::NodeUp(k.node));
                         }
                         SampleKind::Delete => {
                             online.remove(&k.node);
@@ -280,6 +415,16 @@ impl Gateway {
                 .await
                 .map_err(zerr)?
         };
+        let feedback_acks = {
+            let shared = Arc::clone(&shared);
+            homeseek_zenoh::subscribe::<EdgeFeedbackAck, _>(
+                &session,
+                &EdgeFeedbackAckAll::new(cfg.home.clone()).to_string(),
+                Arc::clone(&clock),
+                move |r| on_feedback_ack(&shared, r),
+            )
+            .await?
+        };
         let token = homeseek_zenoh::declare_alive(
             &session,
             &NodeAliveKey::new(cfg.home.clone(), gateway_role(), cfg.node.clone()).to_string(),
@@ -288,29 +433,48 @@ impl Gateway {
         Ok(Self {
             shared,
             ingest: Some(ingest),
-            _subscribers: vec![events, feedback],
+            _replier: replier,
+            _subscribers: vec![events, feedback, feedback_acks],
             _queryables: vec![objects, stats],
             _liveliness: liveliness,
             _token: token,
         })
     }
 
-    /// Waits until every input received so far is durably written and applied.
+    /// Waits until every input received so far is durably written and
+    /// applied (or shed, where the queue was full).
     pub fn flush(&self) {
         let (done_tx, done_rx) = mpsc::channel::<()>();
-        self.shared.send(Input::Flush(done_tx));
-        let _ = done_rx.recv();
+        // This caller may wait; zenoh's callbacks never do.
+        if self.shared.tx.send(Input::Flush(done_tx)).is_ok() {
+            let _ = done_rx.recv();
+        }
     }
 
-    /// Stops the ingest thread after it has written everything queued.
+    /// Stops the ingest thread after it has written what it can of what is
+    /// queued: within a few seconds in every state (a database that cannot
+    /// be written included), logging how many queued inputs it could not.
     pub fn stop(mut self) {
         self.shutdown();
     }
 
     fn shutdown(&mut self) {
         if let Some(h) = self.ingest.take() {
-            self.shared.send(Input::Stop);
-            let _ = h.join();
+            self.shared.stopping.store(true, Ordering::SeqCst);
+            // With a full queue the ingest thread sees `stopping` instead.
+            let _ = self.shared.tx.try_send(Input::Stop);
+            let until = Instant::now() + STOP_LIMIT;
+            while !h.is_finished() && Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            if h.is_finished() {
+                let _ = h.join();
+            } else {
+                error!(
+                    "the ingest thread did not stop within {} s; leaving it",
+                    STOP_LIMIT.as_secs()
+                );
+            }
         }
     }
 }
@@ -348,7 +512,9 @@ fn on_event(shared: &Shared, r: Received<ObjectEvent>) {
                 debug!(key, ?unknown_fields, "ignored unknown fields");
             }
             let received_ns = hlc_now_ns(&shared.session);
-            shared.send(Input::Event(Incoming {
+            // Shed (and counted) when the queue is full: the node re-sends
+            // what the store has not acknowledged.
+            let _ = shared.send(Input::Event(Incoming {
                 event: msg,
                 received_ns,
             }));
@@ -383,11 +549,45 @@ fn on_feedback_put(shared: &Shared, r: Received<Feedback>) {
                 shared.counters.unknown_fields();
             }
             let received_ns = hlc_now_ns(&shared.session);
-            shared.send(Input::Feedback {
+            let _ = shared.send(Input::Feedback {
                 tag,
                 fb: msg,
                 received_ns,
                 query: None,
+            });
+        }
+        Received::Bad { key, error } => shared.rejects.reject(&key, error.kind, &error),
+    }
+}
+
+fn on_feedback_ack(shared: &Shared, r: Received<EdgeFeedbackAck>) {
+    match r {
+        Received::Msg { key, msg, .. } => {
+            let k = match EdgeFeedbackAckKey::parse(&key) {
+                Ok(k) => k,
+                Err(e) => return shared.rejects.reject(&key, Reject::BadKey, &e),
+            };
+            if k.node != msg.node {
+                return shared.rejects.reject(
+                    &key,
+                    Reject::NodeMismatch,
+                    &format!(
+                        "payload names node `{}` but the key names `{}`",
+                        msg.node, k.node
+                    ),
+                );
+            }
+            let Ok(forward_id) = i64::try_from(msg.forward_id) else {
+                return shared.rejects.reject(
+                    &key,
+                    Reject::BadField,
+                    &format!("forward_id {} is no outbox id", msg.forward_id),
+                );
+            };
+            // Shed when full: the forward is sent again and acknowledged again.
+            let _ = shared.send(Input::FeedbackAcked {
+                node: msg.node,
+                forward_id,
             });
         }
         Received::Bad { key, error } => shared.rejects.reject(&key, error.kind, &error),
@@ -466,18 +666,26 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
             Ok(p) => p,
             Err(e) => return send_error(&q, &param_reply(e)),
         };
-        let core = read_core(&shared.core);
-        for tag in core.tags() {
-            let reply_key = ObjectKey::new(shared.home.clone(), tag.clone()).to_string();
-            let Ok(ke) = KeyExpr::try_from(reply_key.as_str()) else {
-                continue;
-            };
-            if !ke.intersects(q.key_expr()) {
-                continue;
+        // Built under the read lock, sent after it is released: an asker
+        // that does not read its replies must not hold up ingest.
+        let mut out = Vec::new();
+        {
+            let core = read_core(&shared.core);
+            for tag in core.tags() {
+                let reply_key = ObjectKey::new(shared.home.clone(), tag.clone()).to_string();
+                let Ok(ke) = KeyExpr::try_from(reply_key.as_str()) else {
+                    continue;
+                };
+                if !ke.intersects(q.key_expr()) {
+                    continue;
+                }
+                if let Ok(g) = core.latest(tag, p.frame) {
+                    out.push((reply_key, g.location(tag)));
+                }
             }
-            if let Ok(g) = core.latest(tag, p.frame) {
-                send_reply(&q, &reply_key, &g.location(tag));
-            }
+        }
+        for (reply_key, loc) in &out {
+            send_reply(&q, reply_key, loc);
         }
         return;
     }
@@ -556,12 +764,29 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
                         shared.counters.unknown_fields();
                     }
                     let received_ns = hlc_now_ns(&shared.session);
-                    shared.send(Input::Feedback {
-                        tag,
-                        fb: d.msg,
-                        received_ns,
-                        query: Some(q),
-                    });
+                    if let Err(Input::Feedback { query: Some(q), .. }) =
+                        shared.send(Input::Feedback {
+                            tag,
+                            fb: d.msg,
+                            received_ns,
+                            query: Some(q),
+                        })
+                    {
+                        let why = shared
+                            .write_error
+                            .lock()
+                            .unwrap_or_else(|p| p.into_inner())
+                            .clone()
+                            .unwrap_or_else(|| "its queue is full".into());
+                        send_error(
+                            &q,
+                            &err_reply(
+                                "unavailable",
+                                None,
+                                format!("the store cannot take feedback now ({why}); send it again later"),
+                            ),
+                        );
+                    }
                 }
                 Err(e) => {
                     shared.rejects.reject(&key, e.kind, &e);
@@ -572,15 +797,59 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
     }
 }
 
+fn reply_loop(rx: Receiver<Outgoing>) {
+    while let Ok(out) = rx.recv() {
+        match out {
+            Outgoing::Ack(q, key, ack) => send_reply(&q, &key, &ack),
+            Outgoing::Error(q, e) => send_error(&q, &e),
+        }
+    }
+}
+
+/// Where shutdown stands: when it began, and whether it has given up writing.
+struct Stopping {
+    since: Instant,
+}
+
+impl Stopping {
+    fn overdue(&self) -> bool {
+        self.since.elapsed() >= DRAIN_LIMIT
+    }
+}
+
 fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max: usize) {
     let mut batch: Vec<Incoming> = Vec::with_capacity(batch_max);
     let mut next: Option<Input> = None;
+    let mut last_resend = Instant::now();
+    let mut stopping: Option<Stopping> = None;
     loop {
+        if stopping.is_none() && shared.stopping.load(Ordering::SeqCst) {
+            stopping = Some(Stopping {
+                since: Instant::now(),
+            });
+        }
+        if let Some(st) = &stopping {
+            if st.overdue() {
+                return give_up(shared, &rx, batch.len() + usize::from(next.is_some()));
+            }
+        }
         let input = match next.take() {
             Some(i) => i,
-            None => match rx.recv() {
+            None if stopping.is_some() => match rx.try_recv() {
                 Ok(i) => i,
-                Err(_) => return,
+                Err(_) => {
+                    info!("stopped: everything queued is written");
+                    return;
+                }
+            },
+            None => match rx.recv_timeout(RESEND_PERIOD) {
+                Ok(i) => i,
+                Err(RecvTimeoutError::Timeout) => {
+                    resend_unacknowledged(&mut store, shared);
+                    last_resend = Instant::now();
+                    continue;
+                }
+                Err(RecvTimeoutError::Disconnected) => return,
             },
         };
         match input {
@@ -596,7 +865,10 @@ fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max
                         Err(_) => break,
                     }
                 }
-                write_batch(&mut store, &mut batch);
+                if !write_batch(&mut store, &mut batch, shared) {
+                    // Shutdown came while the database could not be written.
+                    return give_up(shared, &rx, batch.len() + usize::from(next.is_some()));
+                }
             }
             Input::Feedback {
                 tag,
@@ -605,18 +877,72 @@ fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max
                 query,
             } => handle_feedback(&mut store, shared, tag, fb, received_ns, query),
             Input::NodeUp(node) => deliver_pending(&mut store, shared, &node),
+            Input::FeedbackAcked { node, forward_id } => {
+                let mut ids = vec![forward_id];
+                while ids.len() < 4096 {
+                    match rx.try_recv() {
+                        Ok(Input::FeedbackAcked { node: n, forward_id }) if n == node => {
+                            ids.push(forward_id)
+                        }
+                        Ok(other) => {
+                            next = Some(other);
+                            break;
+                        }
+                        Err(_) => break,
+                    }
+                }
+                match store.acknowledge(&node, &ids) {
+                    Ok(n) => debug!(node = %node, acknowledged = n, "feedback acknowledged"),
+                    Err(e) => warn!(
+                        node = %node,
+                        "recording feedback acknowledgements failed (the forwards are sent again): {e}"
+                    ),
+                }
+                refresh_pending(&store, shared);
+            }
             Input::Flush(done) => {
                 let _ = done.send(());
             }
-            Input::Stop => return,
+            Input::Stop => {
+                if stopping.is_none() {
+                    stopping = Some(Stopping {
+                        since: Instant::now(),
+                    });
+                }
+            }
+        }
+        if stopping.is_none() && last_resend.elapsed() >= RESEND_PERIOD {
+            resend_unacknowledged(&mut store, shared);
+            last_resend = Instant::now();
         }
     }
 }
 
-fn write_batch(store: &mut Store, batch: &mut Vec<Incoming>) {
-    // A failed write keeps the batch and retries: nothing received is dropped
-    // while the disk is briefly unavailable.
-    let mut delay = std::time::Duration::from_millis(50);
+/// Shutdown could not write everything in time: says how much is lost.
+fn give_up(shared: &Shared, rx: &Receiver<Input>, held: usize) {
+    let mut lost = held;
+    while let Ok(i) = rx.try_recv() {
+        if matches!(i, Input::Event(_) | Input::Feedback { .. }) {
+            lost += 1;
+        }
+    }
+    let why = shared
+        .write_error
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .clone()
+        .unwrap_or_else(|| "time ran out".into());
+    error!(
+        "stopping: {lost} queued inputs could not be written ({why}); \
+         nodes send again what the store has not acknowledged"
+    );
+}
+
+/// Writes a batch, retrying with backoff while the database cannot be
+/// written (reads go on meanwhile; new input is shed once the queue is
+/// full). Returns false, with the batch kept, when shutdown came first.
+fn write_batch(store: &mut Store, batch: &mut Vec<Incoming>, shared: &Shared) -> bool {
+    let mut delay = Duration::from_millis(50);
     loop {
         match store.ingest(batch) {
             Ok(r) => {
@@ -626,13 +952,61 @@ fn write_batch(store: &mut Store, batch: &mut Vec<Incoming>) {
                     duplicates = r.duplicates,
                     "batch committed"
                 );
+                if shared.set_write_error(None).is_some() {
+                    shared.shed_logged.store(false, Ordering::SeqCst);
+                    info!(db = %shared.db.display(), "the database can be written again; catching up");
+                }
+                acknowledge_events(shared, batch);
                 batch.clear();
-                return;
+                return true;
             }
             Err(e) => {
-                error!("writing {} sightings failed, retrying: {e}", batch.len());
-                std::thread::sleep(delay);
-                delay = (delay * 2).min(std::time::Duration::from_secs(5));
+                let why = format!(
+                    "cannot write {}: {e}; free space on its file system (or fix its permissions): the store retries by itself",
+                    shared.db.display()
+                );
+                if shared.set_write_error(Some(why.clone())).as_deref() != Some(why.as_str()) {
+                    error!(
+                        held = batch.len(),
+                        "{why}; reads go on, new input is shed once {QUEUE_DEPTH} inputs wait"
+                    );
+                }
+                let until = Instant::now() + delay;
+                while Instant::now() < until {
+                    if shared.stopping.load(Ordering::SeqCst) {
+                        // One last try, then shutdown decides.
+                        return store.ingest(batch).map(|_| batch.clear()).is_ok();
+                    }
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                delay = (delay * 2).min(RETRY_MAX);
+            }
+        }
+    }
+}
+
+/// Tells each node which of its events are now durably committed.
+fn acknowledge_events(shared: &Shared, batch: &[Incoming]) {
+    let mut by_node: BTreeMap<&Id, Vec<u64>> = BTreeMap::new();
+    for inc in batch {
+        by_node
+            .entry(&inc.event.node)
+            .or_default()
+            .push(inc.event.local_id);
+    }
+    let stamp_ns = hlc_now_ns(&shared.session);
+    for (node, mut ids) in by_node {
+        ids.sort_unstable();
+        ids.dedup();
+        let key = StoreAckKey::new(shared.home.clone(), node.clone()).to_string();
+        for chunk in ids.chunks(MAX_ACK_IDS) {
+            let ack = StoreAck {
+                node: node.clone(),
+                local_ids: chunk.to_vec(),
+                stamp_ns,
+            };
+            if let Err(e) = shared.put_droppable(&key, &ack) {
+                debug!(key, "acknowledging events failed (the node sends them again): {e}");
             }
         }
     }
@@ -650,22 +1024,22 @@ fn handle_feedback(
     match store.feedback(&tag, fb, received_ns) {
         Ok(Ok(outcome)) => {
             let r = &outcome.resolved;
-            if let Some(q) = &query {
-                send_reply(
+            if let Some(q) = query {
+                shared.reply_later(Outgoing::Ack(
                     q,
-                    &key,
-                    &FeedbackAck {
+                    key.clone(),
+                    FeedbackAck {
                         tag: tag.clone(),
                         event_id: r.event_id,
                         verdict: r.feedback.verdict,
                         stamp_ns: r.feedback.stamp_ns.unwrap_or(received_ns),
                         duplicate: r.duplicate,
                     },
-                );
+                ));
                 if !r.duplicate {
                     // Announce acknowledged feedback as a put too, so recorders
                     // capture it; this store sees it again as a duplicate.
-                    if let Err(e) = publish_wait(&shared.session, &key, &r.feedback) {
+                    if let Err(e) = shared.put_droppable(&key, &r.feedback) {
                         warn!(key, "announcing feedback failed: {e}");
                     }
                 }
@@ -682,18 +1056,10 @@ fn handle_feedback(
                     .lock()
                     .unwrap_or_else(|p| p.into_inner())
                     .clone();
-                let mut delivered = Vec::new();
                 for ((node, msg), id) in r.forwards.iter().zip(&outcome.outbox_ids) {
                     if online.contains(node) {
-                        let k = EdgeFeedbackKey::new(shared.home.clone(), node.clone()).to_string();
-                        match publish_wait(&shared.session, &k, msg) {
-                            Ok(()) => delivered.push(*id),
-                            Err(e) => warn!(key = k, "forwarding feedback failed: {e}"),
-                        }
+                        forward(shared, node, *id, msg);
                     }
-                }
-                if let Err(e) = store.mark_delivered(&delivered) {
-                    warn!("marking feedback delivered failed (it will be sent again): {e}");
                 }
                 refresh_pending(store, shared);
             }
@@ -704,8 +1070,10 @@ fn handle_feedback(
                 FeedbackError::SameEvent(_) => "bad_payload",
                 _ => "unknown_event",
             };
-            match &query {
-                Some(q) => send_error(q, &err_reply(code, None, e.to_string())),
+            match query {
+                Some(q) => {
+                    shared.reply_later(Outgoing::Error(q, err_reply(code, None, e.to_string())))
+                }
                 None if shared.rejects.first(&key, Reject::BadField) => {
                     warn!(key, "feedback refused: {e}")
                 }
@@ -714,21 +1082,50 @@ fn handle_feedback(
         }
         Err(e) => {
             error!(key, "feedback could not be written: {e}");
-            if let Some(q) = &query {
-                send_error(
+            if let Some(q) = query {
+                shared.reply_later(Outgoing::Error(
                     q,
-                    &err_reply("internal", None, format!("feedback not recorded: {e}")),
-                );
+                    err_reply("internal", None, format!("feedback not recorded: {e}")),
+                ));
             }
+        }
+    }
+}
+
+/// Sends one forward; it stays in the outbox until the node acknowledges it.
+fn forward(shared: &Shared, node: &Id, outbox_id: i64, msg: &EdgeFeedback) -> bool {
+    let k = EdgeFeedbackKey::new(shared.home.clone(), node.clone()).to_string();
+    let mut msg = msg.clone();
+    msg.forward_id = u64::try_from(outbox_id).ok();
+    match shared.put_droppable(&k, &msg) {
+        Ok(()) => true,
+        Err(e) => {
+            warn!(key = k, "forwarding feedback failed (it is sent again): {e}");
+            false
         }
     }
 }
 
 fn refresh_pending(store: &Store, shared: &Shared) {
     if let Ok(n) = store.pending_count() {
-        shared
-            .pending_feedback
-            .store(n, std::sync::atomic::Ordering::Relaxed);
+        shared.pending_feedback.store(n, Ordering::Relaxed);
+    }
+}
+
+/// Sends again what online nodes have not acknowledged.
+fn resend_unacknowledged(store: &mut Store, shared: &Shared) {
+    if shared.pending_feedback.load(Ordering::Relaxed) == 0 {
+        return;
+    }
+    let online: Vec<Id> = shared
+        .online
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .iter()
+        .cloned()
+        .collect();
+    for node in online {
+        deliver_pending(store, shared, &node);
     }
 }
 
@@ -740,21 +1137,14 @@ fn deliver_pending(store: &mut Store, shared: &Shared, node: &Id) {
     if pending.is_empty() {
         return;
     }
-    let k = EdgeFeedbackKey::new(shared.home.clone(), node.clone()).to_string();
-    let mut delivered = Vec::new();
-    for (id, msg) in &pending {
-        match publish_wait(&shared.session, &k, msg) {
-            Ok(()) => delivered.push(*id),
-            Err(e) => {
-                warn!(key = k, "delivering pending feedback failed: {e}");
-                break;
-            }
+    let mut sent = 0;
+    for (id, msg) in pending.iter().take(RESEND_MAX) {
+        if !forward(shared, node, *id, msg) {
+            break;
         }
+        sent += 1;
     }
-    info!(node = %node, delivered = delivered.len(), "delivered feedback held while the node was away");
-    if let Err(e) = store.mark_delivered(&delivered) {
-        warn!("marking feedback delivered failed (it will be sent again): {e}");
-    }
+    debug!(node = %node, sent, "sent the feedback the node has not acknowledged");
     refresh_pending(store, shared);
 }
 

@@ -659,6 +659,7 @@ impl Core {
                         other_event_id,
                         other_sightings: other_sightings.clone(),
                         stamp_ns,
+                        forward_id: None,
                     },
                 ));
             }

@@ -236,4 +236,20 @@ impl Db {
         tx.commit()?;
         Ok(())
     }
+
+    /// Marks `node`'s outbox entries among `ids` delivered (acknowledged).
+    pub fn acknowledge(&mut self, node: &Id, ids: &[i64]) -> Result<u64, StoreError> {
+        let tx = self.conn.transaction()?;
+        let mut n = 0;
+        {
+            let mut stmt = tx.prepare_cached(
+                "UPDATE outbox SET delivered = 1 WHERE id = ?1 AND node = ?2 AND delivered = 0",
+            )?;
+            for id in ids {
+                n += stmt.execute(params![id, node.as_str()])? as u64;
+            }
+        }
+        tx.commit()?;
+        Ok(n)
+    }
 }

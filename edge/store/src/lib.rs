@@ -243,6 +243,16 @@ impl Store {
         self.db.pending_for(node)
     }
 
+    /// Marks outbox entries `node` has acknowledged as delivered; ids that
+    /// are not that node's, or already acknowledged, are ignored. Returns
+    /// how many were newly marked.
+    pub fn acknowledge(&mut self, node: &Id, ids: &[i64]) -> Result<u64, StoreError> {
+        if ids.is_empty() {
+            return Ok(0);
+        }
+        self.db.acknowledge(node, ids)
+    }
+
     /// Marks outbox entries delivered.
     pub fn mark_delivered(&mut self, ids: &[i64]) -> Result<(), StoreError> {
         if ids.is_empty() {
@@ -295,5 +305,7 @@ pub fn stats_of(core: &Core, counters: &Counters, pending_feedback: u64) -> Stor
         pending_feedback,
         unknown_fields: counters.unknown_fields.load(Ordering::Relaxed),
         rejected,
+        shed: std::collections::BTreeMap::new(),
+        write_error: None,
     }
 }

@@ -490,6 +490,32 @@ fn the_outbox_survives_reopen_until_delivered() {
 }
 
 #[test]
+fn a_forward_is_acknowledged_only_by_its_own_node() {
+    let db = TempDb::new("ack");
+    let mut s = db.open();
+    s.ingest(&[
+        ev("a", 1, 100.0, &["cup"], None),
+        ev("b", 4, 101.0, &["cup"], None),
+    ])
+    .unwrap();
+    let l = latest(&s, "cup").unwrap();
+    let out = s
+        .feedback(&tag("cup"), fb(&l, Verdict::Valid), 1)
+        .unwrap()
+        .unwrap();
+    let (for_a, for_b) = (out.outbox_ids[0], out.outbox_ids[1]);
+    assert_eq!(s.acknowledge(&id("a"), &[for_b]).unwrap(), 0, "a cannot acknowledge b's");
+    assert_eq!(s.acknowledge(&id("a"), &[for_a, for_a]).unwrap(), 1);
+    assert_eq!(s.acknowledge(&id("a"), &[for_a]).unwrap(), 0, "already acknowledged");
+    assert_eq!(s.stats().unwrap().pending_feedback, 1);
+    drop(s);
+    let mut s = db.open();
+    assert!(s.pending_for(&id("a")).unwrap().is_empty());
+    assert_eq!(s.acknowledge(&id("b"), &[for_b]).unwrap(), 1);
+    assert_eq!(s.stats().unwrap().pending_feedback, 0);
+}
+
+#[test]
 fn a_database_of_another_schema_is_refused() {
     let db = TempDb::new("schema");
     drop(db.open());
