@@ -123,13 +123,13 @@ impl Drop for Tmpfs {
     }
 }
 
-/// Publishes `n` sightings of `node` (one tag) starting at `first`, as fast
-/// as the link takes them.
+/// Publishes `n` sightings of `node` (one tag, 10 s apart, so none merge)
+/// starting at `first`, as fast as the link takes them.
 async fn flood(s: &zenoh::Session, home: &str, node: &str, first: u64, n: u64) {
-    let t0 = now() - 3_600_000_000_000;
+    let t0 = now() - 30 * 86_400_000_000_000;
     let key = EdgeEventKey::new(id(home), id(node)).to_string();
     for i in first..first + n {
-        publish(s, &key, &placed(node, i, t0 + i * 1_000, "flood"))
+        publish(s, &key, &placed(node, i, t0 + i * 10_000_000_000, "flood"))
             .await
             .unwrap();
     }
@@ -299,7 +299,7 @@ async fn one_slow_consumer_freezes_the_gateway_for_everyone() {
     wait_for_role(&s, "sc", "gateway", Duration::from_secs(30)).await;
     // Many tags, so that one objects/* answer is large.
     const TAGS: u64 = 3_000;
-    let t0 = now() - 7_200_000_000_000;
+    let t0 = now() - 30 * 86_400_000_000_000;
     for i in 0..TAGS {
         put(&s, "sc", &placed("cam-a", i, t0 + i * 10_000_000_000, &format!("t{i:05}"))).await;
     }
@@ -345,9 +345,17 @@ async fn one_slow_consumer_freezes_the_gateway_for_everyone() {
     cfg.insert_json5("listen/endpoints", "[]").unwrap();
     cfg.insert_json5("scouting/gossip/enabled", "false").unwrap();
     let slow = zenoh::open(cfg).await.unwrap();
+    // Until it has heard of the gateway's queryables, its gets reach nobody.
+    until("the slow session to reach the store", Duration::from_secs(30), &log, || async {
+        try_stats(&slow, "sc").await.ok()
+    })
+    .await;
+    let blocked = Arc::new(std::sync::atomic::AtomicU64::new(0));
     let block = {
         let release = release.clone();
+        let blocked = blocked.clone();
         move || {
+            blocked.fetch_add(1, Ordering::SeqCst);
             while !release.load(Ordering::SeqCst) {
                 std::thread::sleep(Duration::from_millis(20));
             }
@@ -359,7 +367,7 @@ async fn one_slow_consumer_freezes_the_gateway_for_everyone() {
         .callback(move |_| b())
         .await
         .unwrap();
-    for _ in 0..20 {
+    for _ in 0..100 {
         let b = block.clone();
         slow.get(ObjectsAll::new(id("sc")).to_string())
             .callback(move |_| b())
@@ -382,6 +390,10 @@ async fn one_slow_consumer_freezes_the_gateway_for_everyone() {
     let ack: FeedbackAck = query_one(&s, &key, Some(fb.encode()), T).await.unwrap();
     assert_eq!(ack.event_id, l.event_id);
 
+    until("the slow consumer to block", Duration::from_secs(30), &log, || async {
+        (blocked.load(Ordering::SeqCst) > 0).then_some(())
+    })
+    .await;
     let with_slow = median(get_ms(&s, 40).await);
     let slow_event = answerable_ms(&s, 2, "during").await;
     eprintln!(

@@ -806,32 +806,23 @@ fn reply_loop(rx: Receiver<Outgoing>) {
     }
 }
 
-/// Where shutdown stands: when it began, and whether it has given up writing.
-struct Stopping {
-    since: Instant,
-}
-
-impl Stopping {
-    fn overdue(&self) -> bool {
-        self.since.elapsed() >= DRAIN_LIMIT
-    }
+/// Whether shutdown, begun at `since`, has run out of time to write.
+fn overdue(since: Option<Instant>) -> bool {
+    since.is_some_and(|t| t.elapsed() >= DRAIN_LIMIT)
 }
 
 fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max: usize) {
     let mut batch: Vec<Incoming> = Vec::with_capacity(batch_max);
     let mut next: Option<Input> = None;
     let mut last_resend = Instant::now();
-    let mut stopping: Option<Stopping> = None;
+    // When shutdown began, as this thread saw it.
+    let mut stopping: Option<Instant> = None;
     loop {
         if stopping.is_none() && shared.stopping.load(Ordering::SeqCst) {
-            stopping = Some(Stopping {
-                since: Instant::now(),
-            });
+            stopping = Some(Instant::now());
         }
-        if let Some(st) = &stopping {
-            if st.overdue() {
-                return give_up(shared, &rx, batch.len() + usize::from(next.is_some()));
-            }
+        if overdue(stopping) {
+            return give_up(shared, &rx, batch.len() + usize::from(next.is_some()));
         }
         let input = match next.take() {
             Some(i) => i,
@@ -865,7 +856,7 @@ fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max
                         Err(_) => break,
                     }
                 }
-                if !write_batch(&mut store, &mut batch, shared) {
+                if !write_batch(&mut store, &mut batch, shared, &mut stopping) {
                     // Shutdown came while the database could not be written.
                     return give_up(shared, &rx, batch.len() + usize::from(next.is_some()));
                 }
@@ -904,11 +895,7 @@ fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max
                 let _ = done.send(());
             }
             Input::Stop => {
-                if stopping.is_none() {
-                    stopping = Some(Stopping {
-                        since: Instant::now(),
-                    });
-                }
+                stopping.get_or_insert_with(Instant::now);
             }
         }
         if stopping.is_none() && last_resend.elapsed() >= RESEND_PERIOD {
@@ -940,8 +927,14 @@ fn give_up(shared: &Shared, rx: &Receiver<Input>, held: usize) {
 
 /// Writes a batch, retrying with backoff while the database cannot be
 /// written (reads go on meanwhile; new input is shed once the queue is
-/// full). Returns false, with the batch kept, when shutdown came first.
-fn write_batch(store: &mut Store, batch: &mut Vec<Incoming>, shared: &Shared) -> bool {
+/// full). Once shutdown has begun (`stopping`) it keeps trying only until
+/// [`DRAIN_LIMIT`]; then it returns false, with the batch kept.
+fn write_batch(
+    store: &mut Store,
+    batch: &mut Vec<Incoming>,
+    shared: &Shared,
+    stopping: &mut Option<Instant>,
+) -> bool {
     let mut delay = Duration::from_millis(50);
     loop {
         match store.ingest(batch) {
@@ -971,12 +964,17 @@ fn write_batch(store: &mut Store, batch: &mut Vec<Incoming>, shared: &Shared) ->
                         "{why}; reads go on, new input is shed once {QUEUE_DEPTH} inputs wait"
                     );
                 }
-                let until = Instant::now() + delay;
-                while Instant::now() < until {
-                    if shared.stopping.load(Ordering::SeqCst) {
-                        // One last try, then shutdown decides.
-                        return store.ingest(batch).map(|_| batch.clear()).is_ok();
+                if shared.stopping.load(Ordering::SeqCst) {
+                    // Shutdown: retry every 100 ms, for a bounded time.
+                    stopping.get_or_insert_with(Instant::now);
+                    if overdue(*stopping) {
+                        return false;
                     }
+                    std::thread::sleep(Duration::from_millis(100));
+                    continue;
+                }
+                let until = Instant::now() + delay;
+                while Instant::now() < until && !shared.stopping.load(Ordering::SeqCst) {
                     std::thread::sleep(Duration::from_millis(10));
                 }
                 delay = (delay * 2).min(RETRY_MAX);
