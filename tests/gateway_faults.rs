@@ -332,8 +332,28 @@ async fn one_slow_consumer_freezes_the_gateway_for_everyone() {
             tokio::time::sleep(Duration::from_millis(5)).await;
         }
     }
-    let normal = median(get_ms(&s, 40).await);
-    let normal_event = answerable_ms(&s, 1, "before").await;
+    /// Gets and events made answerable for `window`: the get latencies
+    /// and the event latencies, ms.
+    async fn measure(s: &zenoh::Session, window: Duration, first_id: u64) -> (Vec<f64>, Vec<f64>) {
+        let (mut gets, mut events) = (Vec::new(), Vec::new());
+        let start = Instant::now();
+        let mut i = first_id;
+        while start.elapsed() < window {
+            gets.extend(get_ms(s, 5).await);
+            events.push(answerable_ms(s, i, &format!("e{i:06}")).await);
+            i += 1;
+        }
+        (gets, events)
+    }
+    fn max(v: &[f64]) -> f64 {
+        v.iter().copied().fold(0.0, f64::max)
+    }
+    // zenoh gives up on a link it cannot push to after 5 s: a stall of the
+    // kind this test is about lasts that long, so each window is longer.
+    const WINDOW: Duration = Duration::from_secs(8);
+    let (gets, events) = measure(&s, WINDOW, 1).await;
+    let (normal, normal_max) = (median(gets.clone()), max(&gets));
+    let normal_event = max(&events);
 
     // The slow consumer: a session of its own that nobody can connect to
     // (it hears only what the gateway itself sends), with a subscriber on
@@ -367,13 +387,22 @@ async fn one_slow_consumer_freezes_the_gateway_for_everyone() {
         .callback(move |_| b())
         .await
         .unwrap();
-    for _ in 0..100 {
-        let b = block.clone();
-        slow.get(ObjectsAll::new(id("sc")).to_string())
-            .callback(move |_| b())
-            .await
-            .unwrap();
-    }
+    // It keeps asking, whatever it has not read.
+    let asking = {
+        let slow = slow.clone();
+        let block = block.clone();
+        let release = release.clone();
+        tokio::spawn(async move {
+            while !release.load(Ordering::SeqCst) {
+                let b = block.clone();
+                let _ = slow
+                    .get(ObjectsAll::new(id("sc")).to_string())
+                    .callback(move |_| b())
+                    .await;
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        })
+    };
     // Feedback makes the gateway announce it (a put the slow subscriber
     // matches), and every batch is acknowledged to its node (another).
     let l = latest(&s, "sc", "t00010").await.unwrap();
@@ -394,25 +423,33 @@ async fn one_slow_consumer_freezes_the_gateway_for_everyone() {
         (blocked.load(Ordering::SeqCst) > 0).then_some(())
     })
     .await;
-    let with_slow = median(get_ms(&s, 40).await);
-    let slow_event = answerable_ms(&s, 2, "during").await;
+    let (gets, events) = measure(&s, WINDOW, 100_000).await;
+    let (with_slow, with_slow_max) = (median(gets.clone()), max(&gets));
+    let slow_event = max(&events);
     eprintln!(
-        "get median {normal:.1} ms alone, {with_slow:.1} ms with the slow consumer; \
-         an event answerable after {normal_event:.0} ms alone, {slow_event:.0} ms with it"
+        "gets: median {normal:.1} ms, slowest {normal_max:.0} ms alone; median {with_slow:.1} ms, \
+         slowest {with_slow_max:.0} ms with the slow consumer; an event answerable within \
+         {normal_event:.0} ms alone, {slow_event:.0} ms with it"
     );
-    // Margins for a loaded machine; a frozen gateway takes seconds per get.
+    // Margins for a loaded machine; a frozen gateway takes seconds.
     assert!(
         with_slow <= 2.0 * normal + 20.0,
-        "gets slowed from {normal:.1} to {with_slow:.1} ms\n{}",
+        "gets slowed from a median of {normal:.1} to {with_slow:.1} ms\n{}",
+        log()
+    );
+    assert!(
+        with_slow_max <= 2.0 * normal_max + 1_000.0,
+        "a get took {with_slow_max:.0} ms (alone at most {normal_max:.0} ms)\n{}",
         log()
     );
     assert!(
         slow_event <= 2.0 * normal_event + 1_000.0,
-        "an event took {slow_event:.0} ms to become answerable (alone {normal_event:.0} ms)\n{}",
+        "an event took {slow_event:.0} ms to become answerable (alone at most {normal_event:.0} ms)\n{}",
         log()
     );
     assert!(latest(&s, "sc", "t00010").await.unwrap().confirmed);
     release.store(true, Ordering::SeqCst);
+    asking.await.unwrap();
 }
 
 /// Labelled training crops cut from the photos the simulated objects wear.

@@ -48,7 +48,7 @@ use tracing::{debug, error, info, warn};
 use zenoh::key_expr::KeyExpr;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Subscriber;
-use zenoh::qos::CongestionControl;
+use zenoh::qos::{CongestionControl, Priority};
 use zenoh::query::{Query, Queryable};
 use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
@@ -68,6 +68,8 @@ const DRAIN_LIMIT: Duration = Duration::from_secs(4);
 const STOP_LIMIT: Duration = Duration::from_secs(7);
 /// Feedback acknowledgements waiting for the reply thread.
 const REPLY_DEPTH: usize = 1024;
+/// Droppable puts waiting for the publishing thread.
+const PUT_DEPTH: usize = 4096;
 
 /// How to run the gateway.
 #[derive(Debug, Clone)]
@@ -186,6 +188,7 @@ struct Shared {
     online: Mutex<HashSet<Id>>,
     tx: SyncSender<Input>,
     replies: SyncSender<Outgoing>,
+    puts: SyncSender<(String, Vec<u8>)>,
     shed: [AtomicU64; Shed::ALL.len()],
     /// Whether shedding has been logged since the queue last had room.
     shed_logged: AtomicBool,
@@ -256,15 +259,14 @@ impl Shared {
         s
     }
 
-    /// Puts what is repeated until acknowledged, or read only by observers:
-    /// dropped rather than waited for when the link is congested.
+    /// Puts what is repeated until acknowledged, or read only by observers,
+    /// from the publishing thread: the caller never waits (zenoh may hold a
+    /// congested link's queue while a blocking reply waits on it), and a
+    /// full hand-over queue drops the put.
     fn put_droppable<M: Message>(&self, key: &str, msg: &M) -> Result<(), homeseek_zenoh::Error> {
-        self.session
-            .put(key, msg.encode())
-            .encoding(cbor_encoding())
-            .congestion_control(CongestionControl::Drop)
-            .wait()
-            .map_err(zerr)
+        self.puts
+            .try_send((key.to_owned(), msg.encode()))
+            .map_err(|_| homeseek_zenoh::Error::Zenoh("the publishing queue is full".into()))
     }
 
     fn reply_later(&self, out: Outgoing) {
@@ -281,6 +283,7 @@ pub struct Gateway {
     shared: Arc<Shared>,
     ingest: Option<JoinHandle<()>>,
     _replier: JoinHandle<()>,
+    _publisher: JoinHandle<()>,
     _subscribers: Vec<Subscriber<()>>,
     _queryables: Vec<Queryable<()>>,
     _liveliness: Subscriber<()>,
@@ -311,6 +314,7 @@ impl Gateway {
         }
         let (tx, rx) = mpsc::sync_channel(QUEUE_DEPTH);
         let (reply_tx, reply_rx) = mpsc::sync_channel(REPLY_DEPTH);
+        let (put_tx, put_rx) = mpsc::sync_channel(PUT_DEPTH);
         let shared = Arc::new(Shared {
             home: cfg.home.clone(),
             db: cfg.db.clone(),
@@ -325,6 +329,7 @@ impl Gateway {
             online: Mutex::default(),
             tx,
             replies: reply_tx,
+            puts: put_tx,
             shed: Default::default(),
             shed_logged: AtomicBool::new(false),
             write_error: Mutex::new(None),
@@ -334,6 +339,13 @@ impl Gateway {
             .name("homeseek-replies".into())
             .spawn(move || reply_loop(reply_rx))
             .map_err(GatewayError::Thread)?;
+        let publisher = {
+            let session = session.clone();
+            std::thread::Builder::new()
+                .name(PUBLISH_THREAD.into())
+                .spawn(move || publish_loop(&session, put_rx))
+                .map_err(GatewayError::Thread)?
+        };
         let ingest = {
             let shared = Arc::clone(&shared);
             let batch_max = cfg.batch_max.max(1);
@@ -434,6 +446,7 @@ impl Gateway {
             shared,
             ingest: Some(ingest),
             _replier: replier,
+            _publisher: publisher,
             _subscribers: vec![events, feedback, feedback_acks],
             _queryables: vec![objects, stats],
             _liveliness: liveliness,
@@ -523,15 +536,16 @@ fn on_event(shared: &Shared, r: Received<ObjectEvent>) {
     }
 }
 
-/// The ingest thread's name: puts it makes itself (the announcement of
-/// acknowledged feedback) come back to this process's subscriber on it.
+/// The ingest thread's name.
 const INGEST_THREAD: &str = "homeseek-ingest";
+/// The publishing thread's name: puts it makes (the announcement of
+/// acknowledged feedback) come back to this process's subscriber on it.
+const PUBLISH_THREAD: &str = "homeseek-publish";
 
 fn on_feedback_put(shared: &Shared, r: Received<Feedback>) {
-    // Our own announcement, delivered inline on the ingest thread: it is
-    // already applied, and queueing it from there could block the only
-    // thread that drains the queue.
-    if std::thread::current().name() == Some(INGEST_THREAD) {
+    // Our own announcement, delivered inline on the publishing thread: it
+    // is already applied.
+    if std::thread::current().name() == Some(PUBLISH_THREAD) {
         return;
     }
     match r {
@@ -793,6 +807,22 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
                     send_error(&q, &err_reply("bad_payload", None, e.to_string()));
                 }
             }
+        }
+    }
+}
+
+fn publish_loop(session: &Session, rx: Receiver<(String, Vec<u8>)>) {
+    while let Ok((key, payload)) = rx.recv() {
+        // Low priority, droppable: its own queue in zenoh, apart from the
+        // replies (which take their query's blocking congestion control).
+        if let Err(e) = session
+            .put(&key, payload)
+            .encoding(cbor_encoding())
+            .congestion_control(CongestionControl::Drop)
+            .priority(Priority::DataLow)
+            .wait()
+        {
+            debug!(key, "put failed (it is repeated or only observed): {e}");
         }
     }
 }
