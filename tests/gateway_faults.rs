@@ -167,11 +167,16 @@ async fn a_full_disk_freezes_every_read() {
     }
     flooding.await.unwrap();
     assert!(answered > 0);
-    let st = until("store/stats to say it sheds and why", Duration::from_secs(30), &log, || async {
-        try_stats(&s, "fd").await.ok().filter(|st| {
-            st.write_error.is_some() && st.shed.get("queue_full").copied().unwrap_or(0) > 0
-        })
-    })
+    let st = until(
+        "store/stats to say it sheds and why",
+        Duration::from_secs(30),
+        &log,
+        || async {
+            try_stats(&s, "fd").await.ok().filter(|st| {
+                st.write_error.is_some() && st.shed.get("queue_full").copied().unwrap_or(0) > 0
+            })
+        },
+    )
     .await;
     let why = st.write_error.clone().unwrap();
     assert!(why.contains("store.db"), "{why}");
@@ -183,11 +188,16 @@ async fn a_full_disk_freezes_every_read() {
 
     // Space returns: the store catches up by itself and takes new input.
     std::fs::remove_file(&filler).unwrap();
-    let st = until("the store to catch up", Duration::from_secs(120), &log, || async {
-        let st = try_stats(&s, "fd").await.ok()?;
-        let shed = st.shed.get("queue_full").copied().unwrap_or(0);
-        (st.write_error.is_none() && st.events + shed >= 10 + FLOOD).then_some(st)
-    })
+    let st = until(
+        "the store to catch up",
+        Duration::from_secs(120),
+        &log,
+        || async {
+            let st = try_stats(&s, "fd").await.ok()?;
+            let shed = st.shed.get("queue_full").copied().unwrap_or(0);
+            (st.write_error.is_none() && st.events + shed >= 10 + FLOOD).then_some(st)
+        },
+    )
     .await;
     let shed = st.shed["queue_full"];
     assert_eq!(
@@ -196,10 +206,18 @@ async fn a_full_disk_freezes_every_read() {
         "every flooded sighting was stored or counted shed: {st:?}"
     );
     assert!(log().contains("written again"), "{}", log());
-    put(&s, "fd", &placed("cam-c", 1, now() - 1_000_000_000, "after")).await;
-    let after = until("the event sent after recovery", Duration::from_secs(30), &log, || async {
-        latest(&s, "fd", "after").await.ok()
-    })
+    put(
+        &s,
+        "fd",
+        &placed("cam-c", 1, now() - 1_000_000_000, "after"),
+    )
+    .await;
+    let after = until(
+        "the event sent after recovery",
+        Duration::from_secs(30),
+        &log,
+        || async { latest(&s, "fd", "after").await.ok() },
+    )
     .await;
     assert_eq!(after.sightings[0].node, id("cam-c"));
     drop(gw);
@@ -259,7 +277,11 @@ async fn sigterm_hangs_while_the_disk_is_full() {
         // What it acknowledged before stopping is on disk.
         gw.restart(&dir);
         let st = wait_stats(&s, "tn", "the reopened store", |_| true).await;
-        assert!(st.events >= acked.len() as u64, "{st:?}, {} acknowledged", acked.len());
+        assert!(
+            st.events >= acked.len() as u64,
+            "{st:?}, {} acknowledged",
+            acked.len()
+        );
     }
 
     let Some(disk) = Tmpfs::mount(&dir, "64m") else {
@@ -273,9 +295,17 @@ async fn sigterm_hangs_while_the_disk_is_full() {
     let filler = disk.fill();
     flood(&s, "tf", "cam-a", 101, 10_000).await;
     let log = || gw.proc.log_text();
-    until("the write error in store/stats", Duration::from_secs(30), &log, || async {
-        try_stats(&s, "tf").await.ok().filter(|st| st.write_error.is_some())
-    })
+    until(
+        "the write error in store/stats",
+        Duration::from_secs(30),
+        &log,
+        || async {
+            try_stats(&s, "tf")
+                .await
+                .ok()
+                .filter(|st| st.write_error.is_some())
+        },
+    )
     .await;
     let (_, took) = term_within(&mut gw.proc, BOUND);
     let text = gw.proc.log_text();
@@ -301,7 +331,12 @@ async fn one_slow_consumer_freezes_the_gateway_for_everyone() {
     const TAGS: u64 = 3_000;
     let t0 = now() - 30 * 86_400_000_000_000;
     for i in 0..TAGS {
-        put(&s, "sc", &placed("cam-a", i, t0 + i * 10_000_000_000, &format!("t{i:05}"))).await;
+        put(
+            &s,
+            "sc",
+            &placed("cam-a", i, t0 + i * 10_000_000_000, &format!("t{i:05}")),
+        )
+        .await;
     }
     wait_stats(&s, "sc", "every tag", |st| st.tags == TAGS).await;
     let log = || gw.proc.log_text();
@@ -322,7 +357,12 @@ async fn one_slow_consumer_freezes_the_gateway_for_everyone() {
     }
     async fn answerable_ms(s: &zenoh::Session, local_id: u64, t: &str) -> f64 {
         let start = Instant::now();
-        put(s, "sc", &placed("cam-b", local_id, now() - 1_000_000_000, t)).await;
+        put(
+            s,
+            "sc",
+            &placed("cam-b", local_id, now() - 1_000_000_000, t),
+        )
+        .await;
         let deadline = Instant::now() + Duration::from_secs(60);
         loop {
             if latest(s, "sc", t).await.is_ok() {
@@ -363,12 +403,16 @@ async fn one_slow_consumer_freezes_the_gateway_for_everyone() {
         .config()
         .unwrap();
     cfg.insert_json5("listen/endpoints", "[]").unwrap();
-    cfg.insert_json5("scouting/gossip/enabled", "false").unwrap();
+    cfg.insert_json5("scouting/gossip/enabled", "false")
+        .unwrap();
     let slow = zenoh::open(cfg).await.unwrap();
     // Until it has heard of the gateway's queryables, its gets reach nobody.
-    until("the slow session to reach the store", Duration::from_secs(30), &log, || async {
-        try_stats(&slow, "sc").await.ok()
-    })
+    until(
+        "the slow session to reach the store",
+        Duration::from_secs(30),
+        &log,
+        || async { try_stats(&slow, "sc").await.ok() },
+    )
     .await;
     let blocked = Arc::new(std::sync::atomic::AtomicU64::new(0));
     let block = {
@@ -419,9 +463,12 @@ async fn one_slow_consumer_freezes_the_gateway_for_everyone() {
     let ack: FeedbackAck = query_one(&s, &key, Some(fb.encode()), T).await.unwrap();
     assert_eq!(ack.event_id, l.event_id);
 
-    until("the slow consumer to block", Duration::from_secs(30), &log, || async {
-        (blocked.load(Ordering::SeqCst) > 0).then_some(())
-    })
+    until(
+        "the slow consumer to block",
+        Duration::from_secs(30),
+        &log,
+        || async { (blocked.load(Ordering::SeqCst) > 0).then_some(()) },
+    )
     .await;
     let (gets, events) = measure(&s, WINDOW, 100_000).await;
     let (with_slow, with_slow_max) = (median(gets.clone()), max(&gets));
@@ -477,7 +524,11 @@ fn train_model(dir: &TempDir) -> PathBuf {
         ],
         None,
     );
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     model
 }
 
@@ -619,15 +670,21 @@ async fn what_a_node_publishes_reaches_the_store_even_across_a_gateway_restart()
     let nlog = || std::fs::read_to_string(&node_log).unwrap_or_default();
 
     // The first event is in the store; then the gateway dies at once.
-    until("the book in the store", Duration::from_secs(90), &nlog, || async {
-        latest(&s, "nd", "book").await.ok()
-    })
+    until(
+        "the book in the store",
+        Duration::from_secs(90),
+        &nlog,
+        || async { latest(&s, "nd", "book").await.ok() },
+    )
     .await;
     gw.proc.kill9();
     // The node goes on and publishes while no store hears it.
-    let before = until("an event published while the store is down", Duration::from_secs(90), &nlog, || async {
-        node_status(&s).await.filter(|st| st.placed + st.taken >= 2)
-    })
+    let before = until(
+        "an event published while the store is down",
+        Duration::from_secs(90),
+        &nlog,
+        || async { node_status(&s).await.filter(|st| st.placed + st.taken >= 2) },
+    )
     .await;
     gw.restart(&dir);
     // The node plays its scenario out and waits for every acknowledgement.
@@ -636,7 +693,11 @@ async fn what_a_node_publishes_reaches_the_store_even_across_a_gateway_restart()
         if let Some(st) = node.child.try_wait().unwrap() {
             break st;
         }
-        assert!(Instant::now() < deadline, "the node never ended:\n{}", nlog());
+        assert!(
+            Instant::now() < deadline,
+            "the node never ended:\n{}",
+            nlog()
+        );
         tokio::time::sleep(Duration::from_millis(100)).await;
     };
     let text = node.log_text();
@@ -670,15 +731,22 @@ async fn feedback_forwarded_to_a_node_that_died_with_its_connection_open_is_lost
     let args = node_args(&[gw.port], &scen, &model, &state);
     let refs: Vec<&str> = args.iter().map(String::as_str).collect();
     let mut node = spawn(&refs, &dir.path("node-1.log"));
-    let book = until("the book in the store", Duration::from_secs(90), &|| node.log_text(), || async {
-        latest(&s, "nd", "book").await.ok()
-    })
+    let book = until(
+        "the book in the store",
+        Duration::from_secs(90),
+        &|| node.log_text(),
+        || async { latest(&s, "nd", "book").await.ok() },
+    )
     .await;
     assert_eq!(book.sightings[0].node, id("cam1"));
 
     // The node freezes: its connection stays open, its token lingers.
     let pid = node.child.id().to_string();
-    assert!(Command::new("kill").args(["-STOP", &pid]).status().unwrap().success());
+    assert!(Command::new("kill")
+        .args(["-STOP", &pid])
+        .status()
+        .unwrap()
+        .success());
     let alive_key = NodeAliveKey::new(id("nd"), id("edge"), id("cam1")).to_string();
     let key = ObjectFeedbackKey::new(id("nd"), tag("book")).to_string();
     const N: u64 = 5;
@@ -704,14 +772,25 @@ async fn feedback_forwarded_to_a_node_that_died_with_its_connection_open_is_lost
         "the frozen node's token should still linger while the forwards go out"
     );
     // No forward counts as delivered.
-    wait_stats(&s, "nd", "every forward pending", |st| st.pending_feedback == N).await;
+    wait_stats(&s, "nd", "every forward pending", |st| {
+        st.pending_feedback == N
+    })
+    .await;
     // It dies for good; a new process takes its place.
     node.kill9();
     let mut node = spawn(&refs, &dir.path("node-2.log"));
     let log = || node.log_text();
-    let st = until("every forward acknowledged", Duration::from_secs(90), &log, || async {
-        try_stats(&s, "nd").await.ok().filter(|st| st.pending_feedback == 0)
-    })
+    let st = until(
+        "every forward acknowledged",
+        Duration::from_secs(90),
+        &log,
+        || async {
+            try_stats(&s, "nd")
+                .await
+                .ok()
+                .filter(|st| st.pending_feedback == 0)
+        },
+    )
     .await;
     assert_eq!(st.feedback, N);
     let text = plain(&node.log_text());
@@ -720,6 +799,10 @@ async fn feedback_forwarded_to_a_node_that_died_with_its_connection_open_is_lost
         .filter(|l| l.contains("feedback applied"))
         .filter_map(|l| l.split("forward_id=").nth(1)?.split_whitespace().next())
         .collect();
-    assert_eq!(applied.len() as u64, N, "the new node got every forward: {text}");
+    assert_eq!(
+        applied.len() as u64,
+        N,
+        "the new node got every forward: {text}"
+    );
     node.kill9();
 }

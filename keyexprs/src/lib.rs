@@ -22,7 +22,7 @@ pub use clock::{Clock, ManualClock, SystemClock};
 pub use ids::{Id, IdError, Tag};
 pub use keys::KeyError;
 pub use wire::{
-    DecodeCtx, Decoded, EdgeFeedback, EdgeFeedbackAck, ErrorReply, EventKind, Feedback, FeedbackAck, History,
-    Location, Message, ObjectEvent, Reject, Roo, Sighting, Source, StoreAck, StoreStats, TagScore, Verdict,
-    WireError, WIRE_VERSION,
+    DecodeCtx, Decoded, EdgeFeedback, EdgeFeedbackAck, ErrorReply, EventKind, Feedback,
+    FeedbackAck, History, Location, Message, ObjectEvent, Reject, Roo, Sighting, Source, StoreAck,
+    StoreStats, TagScore, Verdict, WireError, WIRE_VERSION,
 };

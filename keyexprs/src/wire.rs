@@ -1037,10 +1037,7 @@ impl Codec for StoreAck {
             return Err(WireError {
                 kind: Reject::BadField,
                 field: Some(m.field("local_ids")),
-                detail: format!(
-                    "{} entries; give 1 to {MAX_ACK_IDS}",
-                    items.len()
-                ),
+                detail: format!("{} entries; give 1 to {MAX_ACK_IDS}", items.len()),
             });
         }
         let mut local_ids = Vec::with_capacity(items.len());

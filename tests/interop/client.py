@@ -579,6 +579,21 @@ class Interop:
                     ok and efb.get("other_sightings") == [], short(efb))
             t.check("EdgeFeedback: stamp_ns == the ack's", ok and efb.get("stamp_ns") == ack.get("stamp_ns"),
                     short(efb))
+            t.check("EdgeFeedback: forward_id (the store's outbox id)", ok and is_u(efb.get("forward_id")),
+                    short(efb))
+            if ok and is_u(efb.get("forward_id")):
+                # WIRE.md: a node acknowledges each forward it has applied.
+                before = self.wait_stats(lambda s: is_u(s.get("pending_feedback"))
+                                         and s["pending_feedback"] >= 1)
+                owed = before.get("pending_feedback", 0) if isinstance(before, dict) else 0
+                self.session.put(f"{P}/edge/{CAM_A}/feedback/ack",
+                                 enc_min({"v": 1, "node": CAM_A, "forward_id": efb["forward_id"],
+                                          "stamp_ns": time.time_ns()}),
+                                 encoding=CBOR)
+                st = self.wait_stats(lambda s: s.get("pending_feedback") == owed - 1)
+                t.check("EdgeFeedbackAck: the forward leaves the outbox",
+                        owed >= 1 and isinstance(st, dict) and st.get("pending_feedback") == owed - 1,
+                        short(st))
 
         section("identical feedback is applied once")
         fb2 = dict(fb, stamp_ns=ack.get("stamp_ns"))

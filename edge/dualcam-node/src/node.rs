@@ -15,8 +15,8 @@
 //!   delivers, and withdraws it when the camera fails; `edge/<node>/status`
 //!   (put on change and served) says which, with the energy spent.
 
-use std::path::{Path, PathBuf};
 use std::collections::{HashSet, VecDeque};
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
@@ -465,7 +465,11 @@ fn resend_loop(s: &Shared, session: &Session, key: &str) {
         if due.is_empty() {
             continue;
         }
-        info!(key, events = due.len(), "sending again what the store has not acknowledged");
+        info!(
+            key,
+            events = due.len(),
+            "sending again what the store has not acknowledged"
+        );
         for e in &due {
             if let Err(err) = publish_wait(session, key, e) {
                 warn!(key, "sending event {} again: {err}", e.local_id);
@@ -680,7 +684,9 @@ impl Sensing {
                 return;
             }
             let alive = self.shared.gateways.load(Ordering::SeqCst) > 0;
-            if !alive || std::time::Instant::now() >= until || self.shared.stop.load(Ordering::SeqCst)
+            if !alive
+                || std::time::Instant::now() >= until
+                || self.shared.stop.load(Ordering::SeqCst)
             {
                 warn!(node = %self.cfg.node, "{left} events the store has not acknowledged stay on disk; they are sent again at the next start");
                 return;
@@ -691,8 +697,7 @@ impl Sensing {
     }
 
     fn acknowledge_forward(&self, forward_id: u64) {
-        let key =
-            EdgeFeedbackAckKey::new(self.cfg.home.clone(), self.cfg.node.clone()).to_string();
+        let key = EdgeFeedbackAckKey::new(self.cfg.home.clone(), self.cfg.node.clone()).to_string();
         let ack = EdgeFeedbackAck {
             node: self.cfg.node.clone(),
             forward_id,
@@ -799,8 +804,12 @@ impl Sensing {
             // On disk before it is sent: kept until the store acknowledges it.
             match self.shared.unacked().keep(&event) {
                 Ok(0) => {}
-                Ok(n) => warn!(node = %self.cfg.node, "{n} of the oldest unacknowledged events forgotten (the store has been away long)"),
-                Err(e) => warn!(node = %self.cfg.node, "keeping event {} until acknowledged: {e}", r.local_id),
+                Ok(n) => {
+                    warn!(node = %self.cfg.node, "{n} of the oldest unacknowledged events forgotten (the store has been away long)")
+                }
+                Err(e) => {
+                    warn!(node = %self.cfg.node, "keeping event {} until acknowledged: {e}", r.local_id)
+                }
             }
             let key = EdgeEventKey::new(self.cfg.home.clone(), self.cfg.node.clone()).to_string();
             match publish_wait(&self.session, &key, &event) {

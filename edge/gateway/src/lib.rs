@@ -200,13 +200,14 @@ struct Shared {
 impl Shared {
     /// Queues input for the ingest thread without ever waiting: a full
     /// queue sheds it (counted, logged once per episode) and hands it back.
-    fn send(&self, input: Input) -> Result<(), Input> {
+    #[must_use = "shed input is handed back"]
+    fn send(&self, input: Input) -> Option<Input> {
         if self.stopping.load(Ordering::SeqCst) {
             self.count_shed(Shed::Stopping);
-            return Err(input);
+            return Some(input);
         }
         match self.tx.try_send(input) {
-            Ok(()) => Ok(()),
+            Ok(()) => None,
             Err(TrySendError::Full(input)) => {
                 self.count_shed(Shed::QueueFull);
                 if !self.shed_logged.swap(true, Ordering::SeqCst) {
@@ -221,12 +222,12 @@ impl Shared {
                          (counted in store/stats) until it has room; {why}"
                     );
                 }
-                Err(input)
+                Some(input)
             }
             Err(TrySendError::Disconnected(input)) => {
                 self.count_shed(Shed::Stopping);
                 debug!("ingest thread has stopped; input dropped");
-                Err(input)
+                Some(input)
             }
         }
     }
@@ -778,7 +779,7 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
                         shared.counters.unknown_fields();
                     }
                     let received_ns = hlc_now_ns(&shared.session);
-                    if let Err(Input::Feedback { query: Some(q), .. }) =
+                    if let Some(Input::Feedback { query: Some(q), .. }) =
                         shared.send(Input::Feedback {
                             tag,
                             fb: d.msg,
@@ -902,9 +903,10 @@ fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max
                 let mut ids = vec![forward_id];
                 while ids.len() < 4096 {
                     match rx.try_recv() {
-                        Ok(Input::FeedbackAcked { node: n, forward_id }) if n == node => {
-                            ids.push(forward_id)
-                        }
+                        Ok(Input::FeedbackAcked {
+                            node: n,
+                            forward_id,
+                        }) if n == node => ids.push(forward_id),
                         Ok(other) => {
                             next = Some(other);
                             break;
@@ -1034,7 +1036,10 @@ fn acknowledge_events(shared: &Shared, batch: &[Incoming]) {
                 stamp_ns,
             };
             if let Err(e) = shared.put_droppable(&key, &ack) {
-                debug!(key, "acknowledging events failed (the node sends them again): {e}");
+                debug!(
+                    key,
+                    "acknowledging events failed (the node sends them again): {e}"
+                );
             }
         }
     }
@@ -1128,7 +1133,10 @@ fn forward(shared: &Shared, node: &Id, outbox_id: i64, msg: &EdgeFeedback) -> bo
     match shared.put_droppable(&k, &msg) {
         Ok(()) => true,
         Err(e) => {
-            warn!(key = k, "forwarding feedback failed (it is sent again): {e}");
+            warn!(
+                key = k,
+                "forwarding feedback failed (it is sent again): {e}"
+            );
             false
         }
     }

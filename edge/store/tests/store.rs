@@ -504,9 +504,17 @@ fn a_forward_is_acknowledged_only_by_its_own_node() {
         .unwrap()
         .unwrap();
     let (for_a, for_b) = (out.outbox_ids[0], out.outbox_ids[1]);
-    assert_eq!(s.acknowledge(&id("a"), &[for_b]).unwrap(), 0, "a cannot acknowledge b's");
+    assert_eq!(
+        s.acknowledge(&id("a"), &[for_b]).unwrap(),
+        0,
+        "a cannot acknowledge b's"
+    );
     assert_eq!(s.acknowledge(&id("a"), &[for_a, for_a]).unwrap(), 1);
-    assert_eq!(s.acknowledge(&id("a"), &[for_a]).unwrap(), 0, "already acknowledged");
+    assert_eq!(
+        s.acknowledge(&id("a"), &[for_a]).unwrap(),
+        0,
+        "already acknowledged"
+    );
     assert_eq!(s.stats().unwrap().pending_feedback, 1);
     drop(s);
     let mut s = db.open();
