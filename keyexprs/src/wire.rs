@@ -874,7 +874,7 @@ impl Codec for EdgeFeedback {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ErrorReply {
     /// A stable code: `unknown_tag`, `no_location`, `bad_parameter`, `bad_payload`,
-    /// `unknown_event`, `tag_not_on_event`, `bad_key`, `internal`.
+    /// `unknown_event`, `tag_not_on_event`, `bad_key`, `internal`, `unavailable`.
     pub error: String,
     /// The query parameter that was wrong, where one was.
     pub param: Option<String>,

@@ -139,9 +139,7 @@ impl Shared {
     fn unacked(&self) -> std::sync::MutexGuard<'_, Unacked> {
         self.unacked.lock().unwrap_or_else(|p| p.into_inner())
     }
-}
 
-impl Shared {
     fn send(&self, c: Cmd) {
         let tx = self.cmds.lock().unwrap_or_else(|p| p.into_inner());
         let _ = tx.send(c);

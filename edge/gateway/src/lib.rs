@@ -853,7 +853,7 @@ fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max
             stopping = Some(Instant::now());
         }
         if overdue(stopping) {
-            return give_up(shared, &rx, batch.len() + usize::from(next.is_some()));
+            return give_up(shared, &rx, batch.len() + usize::from(holds_input(&next)));
         }
         let input = match next.take() {
             Some(i) => i,
@@ -889,7 +889,7 @@ fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max
                 }
                 if !write_batch(&mut store, &mut batch, shared, &mut stopping) {
                     // Shutdown came while the database could not be written.
-                    return give_up(shared, &rx, batch.len() + usize::from(next.is_some()));
+                    return give_up(shared, &rx, batch.len() + usize::from(holds_input(&next)));
                 }
             }
             Input::Feedback {
@@ -935,6 +935,11 @@ fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max
             last_resend = Instant::now();
         }
     }
+}
+
+/// Whether `next` is input to write (not a control message).
+fn holds_input(next: &Option<Input>) -> bool {
+    matches!(next, Some(Input::Event(_) | Input::Feedback { .. }))
 }
 
 /// Shutdown could not write everything in time: says how much is lost.
