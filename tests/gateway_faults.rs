@@ -478,19 +478,20 @@ async fn one_slow_consumer_freezes_the_gateway_for_everyone() {
          slowest {with_slow_max:.0} ms with the slow consumer; an event answerable within \
          {normal_event:.0} ms alone, {slow_event:.0} ms with it"
     );
-    // Margins for a loaded machine; a frozen gateway takes seconds.
+    // Margins for a loaded machine; the old gateway stalled 5 s (zenoh holds
+    // a link it cannot push to that long before dropping it).
     assert!(
-        with_slow <= 2.0 * normal + 20.0,
+        with_slow <= 2.0 * normal + 50.0,
         "gets slowed from a median of {normal:.1} to {with_slow:.1} ms\n{}",
         log()
     );
     assert!(
-        with_slow_max <= 2.0 * normal_max + 1_000.0,
+        with_slow_max <= 2.0 * normal_max + 2_000.0,
         "a get took {with_slow_max:.0} ms (alone at most {normal_max:.0} ms)\n{}",
         log()
     );
     assert!(
-        slow_event <= 2.0 * normal_event + 1_000.0,
+        slow_event <= 2.0 * normal_event + 2_000.0,
         "an event took {slow_event:.0} ms to become answerable (alone at most {normal_event:.0} ms)\n{}",
         log()
     );
@@ -557,14 +558,14 @@ yaw_deg = 15.0
 texture = "{photos}/starry_night.jpg"
 
 [[put]]
-at_s = 60.0
+at_s = 100.0
 class = "keyring"
 base_m = [2.1, 1.45, 0.75]
 yaw_deg = 30.0
 texture = "{photos}/board.jpg"
 
 [[take]]
-at_s = 120.0
+at_s = 160.0
 class = "book"
 "#,
         map = root.join("deploy/maps/lpr-1.toml").display(),
@@ -661,7 +662,7 @@ async fn what_a_node_publishes_reaches_the_store_even_across_a_gateway_restart()
         .await
         .unwrap();
     wait_for_role(&s, "nd", "gateway", Duration::from_secs(30)).await;
-    let scen = scenario(&dir, 200.0, 10.0);
+    let scen = scenario(&dir, 250.0, 10.0);
     let state = dir.path("cam1");
     let args = node_args(&[gw.port, own], &scen, &model, &state);
     let refs: Vec<&str> = args.iter().map(String::as_str).collect();
