@@ -374,3 +374,37 @@ async fn a_search_whose_owner_falls_silent_stops_the_robot_within_the_lease() {
     );
     h.free_after(id).await;
 }
+
+/// A search asked of the gateway (a plain get) is owned by the gateway: a
+/// robot that loses it does not finish a search nobody waits for.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_robot_that_loses_its_gateway_stops_searching() {
+    let mut h = home("cancel-gateway").await;
+    let key = SearchTagKey::new(id("home"), tag("book")).to_string();
+    let s = h.s.clone();
+    // The get waits on the gateway, which will not answer: it is killed.
+    let asked = tokio::spawn(async move {
+        let _ = query_one::<Notice>(&s, &format!("{key}?wait_s=600"), None, Duration::from_secs(60)).await;
+    });
+    let until = Instant::now() + Duration::from_secs(90);
+    let id = loop {
+        if let Some((id, _)) = h.caps().await.running {
+            break id;
+        }
+        assert!(Instant::now() < until, "the robot never started the search");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    let sent = Instant::now();
+    h.gw.proc.kill9();
+    let (at, end) = h.stopped(id, AFTER_VANISH).await;
+    let took = at.duration_since(sent);
+    eprintln!("gateway kill -9 to the robot's cancelled progress: {took:?}");
+    assert_eq!(end.state, SearchState::Cancelled, "{end:?}");
+    assert!(
+        end.detail.contains("owner went away") && end.detail.contains("nodes/gateway"),
+        "{}",
+        end.detail
+    );
+    assert!(took <= AFTER_VANISH, "the robot stopped {took:?} after losing its gateway");
+    asked.abort();
+}
