@@ -384,7 +384,13 @@ async fn a_robot_that_loses_its_gateway_stops_searching() {
     let s = h.s.clone();
     // The get waits on the gateway, which will not answer: it is killed.
     let asked = tokio::spawn(async move {
-        let _ = query_one::<Notice>(&s, &format!("{key}?wait_s=600"), None, Duration::from_secs(60)).await;
+        let _ = query_one::<Notice>(
+            &s,
+            &format!("{key}?wait_s=600"),
+            None,
+            Duration::from_secs(60),
+        )
+        .await;
     });
     let until = Instant::now() + Duration::from_secs(90);
     let id = loop {
@@ -405,6 +411,9 @@ async fn a_robot_that_loses_its_gateway_stops_searching() {
         "{}",
         end.detail
     );
-    assert!(took <= AFTER_VANISH, "the robot stopped {took:?} after losing its gateway");
+    assert!(
+        took <= AFTER_VANISH,
+        "the robot stopped {took:?} after losing its gateway"
+    );
     asked.abort();
 }

@@ -815,53 +815,54 @@ async fn answer(session: &Session, cfg: &TierConfig, q: Query) {
     cfg.wait = Duration::from_secs_f64(DEFAULT_GET_WAIT_S);
     cfg.search_id = None;
     let mut class = None;
-    let parsed =
-        walk(
-            q.parameters().iter(),
-            &["class", "stale_s", "wait_s", "owner"],
-            |name, value| {
-                match name {
-                    "class" => {
-                        let t = Tag::new(value)
-                            .map_err(|e| ParamError::new(name, format!("`{value}`: {e}")))?;
-                        class = Some(t);
+    let parsed = walk(
+        q.parameters().iter(),
+        &["class", "stale_s", "wait_s", "owner"],
+        |name, value| {
+            match name {
+                "class" => {
+                    let t = Tag::new(value)
+                        .map_err(|e| ParamError::new(name, format!("`{value}`: {e}")))?;
+                    class = Some(t);
+                }
+                "owner" => {
+                    check_owner_key(name, value)
+                        .map_err(|e| ParamError::new(name, e.to_string()))?;
+                    if !value.starts_with(&format!("homeseek/{}/", cfg.home)) {
+                        return Err(ParamError::new(
+                            name,
+                            format!("`{value}` is not a token of home {}", cfg.home),
+                        ));
                     }
-                    "owner" => {
-                        check_owner_key(name, value)
-                            .map_err(|e| ParamError::new(name, e.to_string()))?;
-                        if !value.starts_with(&format!("homeseek/{}/", cfg.home)) {
-                            return Err(ParamError::new(
-                                name,
-                                format!("`{value}` is not a token of home {}", cfg.home),
-                            ));
-                        }
-                        cfg.owner = Some(value.to_owned());
-                        cfg.owner_name = format!("the owner of {value}");
+                    cfg.owner = Some(value.to_owned());
+                    cfg.owner_name = format!("the owner of {value}");
+                }
+                "wait_s" => match value.parse::<f64>() {
+                    Ok(v) if v.is_finite() && v > 0.0 && v <= MAX_SEARCH_S => {
+                        cfg.wait = Duration::from_secs_f64(v)
                     }
-                    "wait_s" => match value.parse::<f64>() {
-                        Ok(v) if v.is_finite() && v > 0.0 && v <= MAX_SEARCH_S => {
-                            cfg.wait = Duration::from_secs_f64(v)
-                        }
-                        _ => return Err(ParamError::new(
+                    _ => {
+                        return Err(ParamError::new(
                             name,
                             format!(
                                 "`{value}`: give seconds, more than 0 and at most {MAX_SEARCH_S}"
                             ),
-                        )),
-                    },
-                    _ => match value.parse::<f64>() {
-                        Ok(v) if v.is_finite() && v >= 0.0 => cfg.stale_after_s = v,
-                        _ => {
-                            return Err(ParamError::new(
-                                name,
-                                format!("`{value}`: give seconds, 0 or more"),
-                            ))
-                        }
-                    },
-                }
-                Ok(())
-            },
-        );
+                        ))
+                    }
+                },
+                _ => match value.parse::<f64>() {
+                    Ok(v) if v.is_finite() && v >= 0.0 => cfg.stale_after_s = v,
+                    _ => {
+                        return Err(ParamError::new(
+                            name,
+                            format!("`{value}`: give seconds, 0 or more"),
+                        ))
+                    }
+                },
+            }
+            Ok(())
+        },
+    );
     if let Err(e) = parsed {
         let _ = homeseek_zenoh::reply_error(&q, &bad(Some(&e.param), e.reason));
         return;
