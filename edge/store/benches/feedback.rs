@@ -95,6 +95,58 @@ fn bench(c: &mut Criterion) {
         });
     }
     g.finish();
+    // One more sighting of a tag from a node that has sent `n` of it within
+    // the merge window: flat in `n` (it was a scan of all `n`).
+    let mut g = c.benchmark_group("flood_ingest");
+    let sighting = |local_id: u64, stamp_ns: u64| ObjectEvent {
+        node: Id::new("cam-a").unwrap(),
+        local_id,
+        kind: EventKind::Placed,
+        stamp_ns,
+        tags: vec![TagScore {
+            tag: Tag::new("book").unwrap(),
+            score: 0.9,
+        }],
+        roo: Roo {
+            x: 0,
+            y: 0,
+            w: 10,
+            h: 10,
+        },
+        position_m: None,
+        source: Source::Tracking,
+        placed_local_id: None,
+    };
+    for n in [100u64, 1_000, 10_000] {
+        let flooded = || {
+            let mut core = Core::new(MergeConfig::default());
+            for i in 0..n {
+                core.apply_event(&sighting(i + 1, 1_000_000_000 + i * 100_000), 1);
+            }
+            core
+        };
+        // One iteration is one more sighting; each fresh flooded core takes
+        // at most 64 more, so the flood stays at about `n`.
+        g.bench_function(format!("one_more_after_{n}"), |b| {
+            b.iter_custom(|iters| {
+                let mut total = std::time::Duration::ZERO;
+                let mut left = iters;
+                while left > 0 {
+                    let mut core = flooded();
+                    let k = left.min(64);
+                    let start = std::time::Instant::now();
+                    for j in 0..k {
+                        let i = n + j;
+                        core.apply_event(&sighting(i + 1, 1_000_000_000 + i * 100_000), 1);
+                    }
+                    total += start.elapsed();
+                    left -= k;
+                }
+                total
+            })
+        });
+    }
+    g.finish();
 }
 
 criterion_group!(benches, bench);

@@ -8,6 +8,11 @@ use std::collections::{BTreeSet, HashMap, HashSet};
 use std::ops::Bound;
 
 use homeseek_keyexprs::wire::{MAX_LABELS_PER_EVENT, MAX_SIGHTINGS_PER_EVENT};
+
+/// Most same-tag events a new sighting is compared with for merging,
+/// nearest in time first: bounded work per sighting however many a node
+/// reports within the merge window.
+pub const MAX_MERGE_CANDIDATES: usize = 64;
 use homeseek_keyexprs::{
     EdgeFeedback, EventKind, Feedback, Id, Location, Message, ObjectEvent, Sighting, Source, Tag,
     TagScore, Verdict,
@@ -441,13 +446,38 @@ impl Core {
             let Some(set) = self.by_tag.get(&ts.tag) else {
                 continue;
             };
-            for &(stamp, id) in set.range((lo, 0)..=(hi, u64::MAX)) {
-                let Some(g) = self.event(id) else { continue };
-                if !self.compatible(g, e) {
-                    continue;
-                }
+            // Nearest in time first, outwards both ways, so that the first
+            // compatible event is this tag's best and the scan stops there;
+            // at most MAX_MERGE_CANDIDATES are looked at, so a node flooding
+            // one tag costs bounded work per sighting (issue 9), not a pass
+            // over every sighting in the window.
+            let mut before = set.range((lo, 0)..(e.stamp_ns, 0)).rev().peekable();
+            let mut after = set.range((e.stamp_ns, 0)..=(hi, u64::MAX)).peekable();
+            for _ in 0..MAX_MERGE_CANDIDATES {
+                let next = match (before.peek(), after.peek()) {
+                    (Some(&&(b, bi)), Some(&&(a, ai))) => {
+                        if (e.stamp_ns - b, bi) <= (a - e.stamp_ns, ai) {
+                            before.next()
+                        } else {
+                            after.next()
+                        }
+                    }
+                    (Some(_), None) => before.next(),
+                    (None, Some(_)) => after.next(),
+                    (None, None) => None,
+                };
+                let Some(&(stamp, id)) = next else { break };
                 let key = (stamp.abs_diff(e.stamp_ns), id);
-                if best.is_none_or(|b| key < b) {
+                match best {
+                    // Farther than the best: nothing after it is nearer.
+                    Some(b) if key.0 > b.0 => break,
+                    // As near, but the best has the smaller id (ties go to
+                    // the oldest event, as they always have).
+                    Some(b) if key >= b => continue,
+                    _ => {}
+                }
+                let Some(g) = self.event(id) else { continue };
+                if self.compatible(g, e) {
                     best = Some(key);
                 }
             }

@@ -997,43 +997,33 @@ impl Db {
         Ok(u64::try_from(n).unwrap_or(0))
     }
 
-    pub fn mark_delivered(&mut self, ids: &[i64]) -> Result<(), StoreError> {
+    /// Marks `node`'s outbox entries among `ids` delivered (acknowledged),
+    /// keeping each entry's checksum true; ids that are not that node's, or
+    /// already delivered, are ignored. Returns how many were newly marked.
+    pub fn acknowledge(&mut self, node: &Id, ids: &[i64]) -> Result<u64, StoreError> {
         let tx = self.conn.transaction()?;
+        let mut n = 0;
         {
-            let mut read = tx
-                .prepare_cached("SELECT node, payload, delivered, crc FROM outbox WHERE id = ?1")?;
+            let mut read = tx.prepare_cached(
+                "SELECT payload, crc FROM outbox WHERE id = ?1 AND node = ?2 AND delivered = 0",
+            )?;
             let mut write =
                 tx.prepare_cached("UPDATE outbox SET delivered = 1, crc = ?1 WHERE id = ?2")?;
             for &id in ids {
-                let row: Option<(String, Vec<u8>, i64, i64)> = read
-                    .query_row([id], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?, r.get(3)?)))
+                let row: Option<(Vec<u8>, i64)> = read
+                    .query_row(params![id, node.as_str()], |r| Ok((r.get(0)?, r.get(1)?)))
                     .optional()?;
-                let Some((node, payload, delivered, crc)) = row else {
+                let Some((payload, crc)) = row else {
                     continue;
                 };
-                if crc != outbox_crc(id, &node, &payload, delivered) {
+                if crc != outbox_crc(id, node.as_str(), &payload, 0) {
                     return Err(StoreError::Corrupt {
                         seq: id,
                         detail: "outbox entry fails its checksum".into(),
                     });
                 }
-                write.execute(params![outbox_crc(id, &node, &payload, 1), id])?;
-            }
-        }
-        tx.commit()?;
-        Ok(())
-    }
-
-    /// Marks `node`'s outbox entries among `ids` delivered (acknowledged).
-    pub fn acknowledge(&mut self, node: &Id, ids: &[i64]) -> Result<u64, StoreError> {
-        let tx = self.conn.transaction()?;
-        let mut n = 0;
-        {
-            let mut stmt = tx.prepare_cached(
-                "UPDATE outbox SET delivered = 1 WHERE id = ?1 AND node = ?2 AND delivered = 0",
-            )?;
-            for id in ids {
-                n += stmt.execute(params![id, node.as_str()])? as u64;
+                write.execute(params![outbox_crc(id, node.as_str(), &payload, 1), id])?;
+                n += 1;
             }
         }
         tx.commit()?;

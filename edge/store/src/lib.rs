@@ -379,14 +379,6 @@ impl Store {
         self.db.acknowledge(node, ids)
     }
 
-    /// Marks outbox entries delivered.
-    pub fn mark_delivered(&mut self, ids: &[i64]) -> Result<(), StoreError> {
-        if ids.is_empty() {
-            return Ok(());
-        }
-        self.db.mark_delivered(ids)
-    }
-
     /// Forwarded feedback not yet delivered, to every node.
     pub fn pending_count(&self) -> Result<u64, StoreError> {
         self.db.pending_count()

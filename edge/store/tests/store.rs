@@ -462,7 +462,7 @@ fn a_reopened_store_answers_exactly_as_before() {
 }
 
 #[test]
-fn the_outbox_survives_reopen_until_delivered() {
+fn the_outbox_survives_reopen_until_acknowledged() {
     let db = TempDb::new("outbox");
     {
         let mut s = db.open();
@@ -477,7 +477,7 @@ fn the_outbox_survives_reopen_until_delivered() {
             .unwrap()
             .unwrap();
         assert_eq!(out.outbox_ids.len(), 2, "one forward per reporting node");
-        s.mark_delivered(&out.outbox_ids[..1]).unwrap();
+        assert_eq!(s.acknowledge(&id("a"), &out.outbox_ids[..1]).unwrap(), 1);
     }
     let mut s = db.open();
     assert!(s.pending_for(&id("a")).unwrap().is_empty());
@@ -485,7 +485,7 @@ fn the_outbox_survives_reopen_until_delivered() {
     assert_eq!(pending.len(), 1);
     assert_eq!(pending[0].1.local_ids, vec![4]);
     assert_eq!(pending[0].1.verdict, Verdict::Valid);
-    s.mark_delivered(&[pending[0].0]).unwrap();
+    assert_eq!(s.acknowledge(&id("b"), &[pending[0].0]).unwrap(), 1);
     assert_eq!(s.stats().unwrap().pending_feedback, 0);
 }
 
@@ -807,4 +807,34 @@ proptest! {
         for e in &events { uniq.insert((e.event.node.clone(), e.event.local_id)); }
         prop_assert_eq!(core.sighting_count(), uniq.len());
     }
+}
+
+/// Regression (issue 9): a node sending many sightings of one tag within the
+/// merge window made every new one scan all of them (quadratic ingest, reads
+/// stalled meanwhile). The scan now goes nearest in time first and stops;
+/// what merges is unchanged: another node's sighting joins the nearest
+/// compatible event, ties to the oldest.
+#[test]
+fn a_node_flooding_one_tag_within_the_window_still_merges_the_nearest() {
+    let db = TempDb::new("flood");
+    let mut s = db.open();
+    // 3000 sightings of the book from one node within 3 s: none merge.
+    let flood: Vec<Incoming> = (0..3000)
+        .map(|i| ev("a", i + 1, 100.0 + i as f64 * 0.001, &["book"], None))
+        .collect();
+    let r = s.ingest(&flood).unwrap();
+    assert_eq!((r.created, r.merged), (3000, 0));
+    // Node b at 101.2004 s lies between a's sightings at 101.200 s
+    // (local_id 1201) and 101.201 s: it joins the nearer.
+    let r = s.ingest(&[ev("b", 1, 101.2004, &["book"], None)]).unwrap();
+    assert_eq!(r.merged, 1);
+    let core = s.core();
+    let core = read_core(&core);
+    let (hist, _) = core
+        .history(&tag("book"), Frame::default(), 5000, true)
+        .unwrap();
+    let merged: Vec<_> = hist.iter().filter(|g| g.members.len() == 2).collect();
+    assert_eq!(merged.len(), 1);
+    let locals: Vec<u64> = merged[0].members.iter().map(|m| m.local_id).collect();
+    assert!(locals.contains(&1201), "{locals:?}");
 }
