@@ -156,6 +156,13 @@ async fn gateway(common: &Common, args: &GatewayArgs) -> Result<()> {
         );
     }
     let db = args.db.clone().unwrap_or_else(|| default_db(home.as_str()));
+    if db.is_dir() {
+        anyhow::bail!(
+            "--db {} is a directory; give the database file's path, e.g. {}",
+            db.display(),
+            db.join(format!("{home}.db")).display()
+        );
+    }
     if let Some(dir) = db.parent().filter(|d| !d.as_os_str().is_empty()) {
         if let Err(e) = std::fs::create_dir_all(dir) {
             anyhow::bail!(

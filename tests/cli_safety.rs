@@ -967,3 +967,29 @@ fn a_corrupt_database_repeated_sqlite_errors() {
         );
     }
 }
+
+#[test]
+fn a_directory_given_as_db_was_called_damaged() {
+    let dir = TempDir::new("db-dir");
+    let out = run_plain(&[
+        "--listen",
+        &endpoint(free_port()),
+        "--no-multicast",
+        "gateway",
+        "--db",
+        dir.0.to_str().unwrap(),
+    ]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    let said = lines(&err);
+    assert_eq!(
+        said.len(),
+        1,
+        "one sentence, before any start-up line:\n{err}"
+    );
+    assert!(
+        said[0].contains("is a directory") && !said[0].contains("damaged"),
+        "{err}"
+    );
+    assert_no_internals(&err);
+}
