@@ -282,24 +282,29 @@ async fn recording(dir: &TempDir) -> std::path::PathBuf {
         &dir.path("record.log"),
     );
     wait_for_role(&s, "rec", "tool", T).await;
-    let e = sighting(
-        "cam-a",
-        1,
-        SystemClock.now_ns(),
-        EventKind::Placed,
-        &["book"],
-        Some([1.0, 1.0, 1.0]),
-    );
     let key = EdgeEventKey::new(id("rec"), id("cam-a")).to_string();
-    publish(&s, &key, &e).await.unwrap();
-    // The file is readable while it is written: wait for the sighting in it.
+    // The file is readable while it is written: publish (again, each second)
+    // until a sighting is in it.
     let until = Instant::now() + T;
+    let mut n = 0;
     while !homeseek_recorder::read_recording(&rec)
         .unwrap_or_default()
         .iter()
         .any(|r| r.key == key)
     {
         assert!(Instant::now() < until, "the sighting never reached {rec:?}");
+        if n % 10 == 0 {
+            let e = sighting(
+                "cam-a",
+                1 + n / 10,
+                SystemClock.now_ns(),
+                EventKind::Placed,
+                &["book"],
+                Some([1.0, 1.0, 1.0]),
+            );
+            publish(&s, &key, &e).await.unwrap();
+        }
+        n += 1;
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     assert!(recorder.term().success(), "{}", recorder.log_text());
@@ -559,7 +564,13 @@ async fn replay_into_nothing_published_anyway_and_exited_0() {
         let out = at(p, &["replay", file, "--wait-s", "1", "--force"]);
         let err = stderr(&out);
         assert_eq!(out.status.code(), Some(0), "--force publishes:\n{err}");
-        assert!(err.contains("replayed 1 messages"), "{err}");
+        let replayed: u64 = err
+            .split("replayed ")
+            .nth(1)
+            .and_then(|t| t.split(' ').next())
+            .and_then(|n| n.parse().ok())
+            .unwrap_or_else(|| panic!("no `replayed N messages`:\n{err}"));
+        assert!(replayed >= 1, "{err}");
     }
 }
 
@@ -636,6 +647,33 @@ fn a_gateway_on_a_port_in_use_printed_zenoh_internals() {
         "{err}"
     );
     assert_no_internals(&err);
+    // A host name is not tried before zenoh: zenoh's failure is translated,
+    // and its own words are kept for -vv.
+    let by_name = format!("tcp/localhost:{port}");
+    // `localhost` may also name ::1: hold the port there too, where there is one.
+    let taken6 = std::net::TcpListener::bind(("::1", port)).ok();
+    let gateway = ["--no-multicast", "gateway", "--db", db.to_str().unwrap()];
+    let mut args = vec!["--listen", &by_name];
+    args.extend_from_slice(&gateway);
+    let out = run_plain(&args);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    let said = lines(&err);
+    assert_eq!(said.len(), 1, "one sentence:\n{err}");
+    assert!(
+        said[0].contains("already in use") && said[0].contains(&by_name),
+        "{err}"
+    );
+    assert_no_internals(&err);
+    args.insert(0, "-vv");
+    let out = run_plain(&args);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("zenoh: ") && lines(&err).len() > 1,
+        "-vv keeps zenoh's own words:\n{err}"
+    );
+    drop((taken, taken6));
 }
 
 #[test]
