@@ -1031,3 +1031,26 @@ fn a_directory_given_as_db_was_called_damaged() {
     );
     assert_no_internals(&err);
 }
+
+/// Regression: a --db in a directory that exists but takes no files
+/// (`/proc`) was said to be in a directory that "does not exist".
+#[test]
+fn a_db_in_proc_was_called_a_missing_directory() {
+    let out = run_plain(&[
+        "--listen",
+        &endpoint(free_port()),
+        "--no-multicast",
+        "gateway",
+        "--db",
+        "/proc/homeseek-test.db",
+    ]);
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    let said: Vec<&str> = err.lines().filter(|l| l.starts_with("homeseek:")).collect();
+    assert_eq!(said.len(), 1, "one sentence:\n{err}");
+    assert!(
+        said[0].contains("files cannot be created in /proc") && !said[0].contains("does not exist"),
+        "{err}"
+    );
+    assert_no_internals(&err);
+}

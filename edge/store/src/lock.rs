@@ -72,8 +72,13 @@ pub(crate) fn dir_of(file: &Path) -> PathBuf {
 /// the operating system says so: an I/O error kind of full, read-only,
 /// missing or permission.
 pub(crate) fn explain_io(dir: &Path, e: &std::io::Error) -> Option<String> {
+    let exists = dir.is_dir();
     let dir = dir.display();
     Some(match e.kind() {
+        // A directory that is there but takes no files (`/proc`).
+        ErrorKind::NotFound if exists => format!(
+            "files cannot be created in {dir}; give --db a path on a writable disk"
+        ),
         ErrorKind::StorageFull | ErrorKind::QuotaExceeded => format!(
             "the disk holding {dir} is full; free space there, or start with --db on another disk"
         ),
