@@ -25,24 +25,6 @@ fn event(
 
 const T: Duration = Duration::from_secs(5);
 
-async fn put(s: &zenoh::Session, home: &str, e: &ObjectEvent) {
-    publish(
-        s,
-        &EdgeEventKey::new(id(home), e.node.clone()).to_string(),
-        e,
-    )
-    .await
-    .unwrap();
-}
-
-async fn latest(s: &zenoh::Session, home: &str, t: &str) -> Result<Location, QueryError> {
-    query_one(s, &ObjectKey::new(id(home), tag(t)).to_string(), None, T).await
-}
-
-fn now() -> u64 {
-    SystemClock.now_ns()
-}
-
 /// What a node does with a forward it has applied: acknowledges it, so the
 /// store stops sending it.
 async fn ack_forward(s: &zenoh::Session, home: &str, node: &str, fwd: &EdgeFeedback) {

@@ -14,32 +14,14 @@ use std::time::{Duration, Instant};
 use homeseek_dualcam_node::objects::{household_objects, photo_crops, OPENCV_SAMPLES};
 use homeseek_keyexprs::edge::EdgeStatus;
 use homeseek_keyexprs::keys::{
-    EdgeEventKey, EdgeStatusKey, NodeAliveKey, ObjectFeedbackKey, ObjectKey, ObjectsAll,
+    EdgeEventKey, EdgeStatusKey, NodeAliveKey, ObjectFeedbackKey, ObjectsAll,
 };
 use homeseek_keyexprs::*;
-use homeseek_zenoh::{publish, query_one, QueryError};
+use homeseek_zenoh::{publish, query_one};
 use support::*;
 
 const T: Duration = Duration::from_secs(5);
 const PHOTOS: &str = "/usr/share/doc/opencv-doc/examples/data";
-
-fn now() -> u64 {
-    SystemClock.now_ns()
-}
-
-async fn put(s: &zenoh::Session, home: &str, e: &ObjectEvent) {
-    publish(
-        s,
-        &EdgeEventKey::new(id(home), e.node.clone()).to_string(),
-        e,
-    )
-    .await
-    .unwrap();
-}
-
-async fn latest(s: &zenoh::Session, home: &str, t: &str) -> Result<Location, QueryError> {
-    query_one(s, &ObjectKey::new(id(home), tag(t)).to_string(), None, T).await
-}
 
 fn placed(node: &str, local_id: u64, stamp_ns: u64, t: &str) -> ObjectEvent {
     sighting(node, local_id, stamp_ns, EventKind::Placed, &[t], None)
@@ -65,64 +47,6 @@ where
     }
 }
 
-fn is_root() -> bool {
-    Command::new("id")
-        .arg("-u")
-        .output()
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
-        .unwrap_or(false)
-}
-
-/// A small tmpfs mounted for one test, unmounted on drop.
-struct Tmpfs(PathBuf);
-
-impl Tmpfs {
-    /// `None` (with the reason printed) where this process may not mount.
-    fn mount(dir: &TempDir, size: &str) -> Option<Self> {
-        if !is_root() {
-            eprintln!("skipped: mounting a tmpfs to fill needs root");
-            return None;
-        }
-        let p = dir.path("disk");
-        std::fs::create_dir_all(&p).unwrap();
-        let st = Command::new("mount")
-            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
-            .arg(&p)
-            .status()
-            .unwrap();
-        assert!(st.success(), "mount -t tmpfs failed");
-        Some(Self(p))
-    }
-
-    /// Fills the file system with one file; returns its path.
-    fn fill(&self) -> PathBuf {
-        use std::io::Write;
-        let p = self.0.join("filler");
-        let mut f = std::fs::File::create(&p).unwrap();
-        let chunk = vec![0u8; 64 * 1024];
-        loop {
-            match f.write(&chunk) {
-                Ok(0) => break,
-                Ok(_) => {}
-                Err(e) => {
-                    assert_eq!(e.raw_os_error(), Some(28), "filling: {e}");
-                    break;
-                }
-            }
-        }
-        // Small writes too, until not a byte fits.
-        while f.write(&[0u8; 512]).map(|n| n > 0).unwrap_or(false) {}
-        let _ = f.sync_all();
-        p
-    }
-}
-
-impl Drop for Tmpfs {
-    fn drop(&mut self) {
-        let _ = Command::new("umount").arg("-l").arg(&self.0).status();
-    }
-}
-
 /// Publishes `n` sightings of `node` (one tag, 10 s apart, so none merge)
 /// starting at `first`, as fast as the link takes them.
 async fn flood(s: &zenoh::Session, home: &str, node: &str, first: u64, n: u64) {
@@ -138,7 +62,7 @@ async fn flood(s: &zenoh::Session, home: &str, node: &str, first: u64, n: u64) {
 #[tokio::test(flavor = "multi_thread")]
 async fn a_full_disk_freezes_every_read() {
     let dir = TempDir::new("fulldisk");
-    let Some(disk) = Tmpfs::mount(&dir, "160m") else {
+    let Some(disk) = Tmpfs::mount(dir.path("disk"), "160m") else {
         return;
     };
     let gw = GatewayProc::start(&dir, "fd", free_port(), &disk.0.join("store.db"));
@@ -284,7 +208,7 @@ async fn sigterm_hangs_while_the_disk_is_full() {
         );
     }
 
-    let Some(disk) = Tmpfs::mount(&dir, "64m") else {
+    let Some(disk) = Tmpfs::mount(dir.path("disk"), "64m") else {
         return;
     };
     let mut gw = GatewayProc::start(&dir, "tf", free_port(), &disk.0.join("store.db"));

@@ -4,57 +4,20 @@
 
 mod support;
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, ExitStatus};
-use std::time::{Duration, Instant};
+use std::path::Path;
+use std::time::Duration;
 
-use homeseek_keyexprs::keys::{
-    EdgeEventKey, ObjectFeedbackKey, ObjectHistoryKey, ObjectKey, ObjectsAll,
-};
+use homeseek_keyexprs::keys::{ObjectFeedbackKey, ObjectHistoryKey, ObjectsAll};
 use homeseek_keyexprs::*;
-use homeseek_zenoh::{publish, query, query_one, QueryError};
+use homeseek_zenoh::{query, query_one, QueryError};
 use support::*;
 
 const T: Duration = Duration::from_secs(10);
 
-fn now() -> u64 {
-    SystemClock.now_ns()
-}
-
-async fn put(s: &zenoh::Session, home: &str, e: &ObjectEvent) {
-    publish(
-        s,
-        &EdgeEventKey::new(id(home), e.node.clone()).to_string(),
-        e,
-    )
-    .await
-    .unwrap();
-}
-
-async fn latest(s: &zenoh::Session, home: &str, t: &str) -> Result<Location, QueryError> {
-    query_one(s, &ObjectKey::new(id(home), tag(t)).to_string(), None, T).await
-}
-
-/// Waits for a process that is expected to exit by itself.
-fn wait_exit(p: &mut Proc) -> ExitStatus {
-    let until = Instant::now() + Duration::from_secs(60);
-    loop {
-        if let Some(s) = p.child.try_wait().unwrap() {
-            return s;
-        }
-        assert!(
-            Instant::now() < until,
-            "process kept running; log:\n{}",
-            p.log_text()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 /// Starts a gateway that must refuse to start: its exit status and stderr.
 fn refused_gateway(dir: &TempDir, home: &str, db: &Path) -> String {
     let mut gw = GatewayProc::start(dir, home, free_port(), db);
-    let status = wait_exit(&mut gw.proc);
+    let status = gw.proc.wait_exit(Duration::from_secs(60));
     let log = gw.proc.log_text();
     assert_eq!(status.code(), Some(1), "exit 1, not a panic; log:\n{log}");
     assert!(!log.contains("panicked"), "{log}");
@@ -244,44 +207,6 @@ async fn regression_two_gateways_on_one_database_refuse_the_second_naming_the_ho
     assert_eq!(h.events.len(), 1, "written once: {h:?}");
 }
 
-/// A tmpfs mounted for a test, unmounted on drop.
-struct Mount(PathBuf);
-impl Mount {
-    fn tmpfs(at: PathBuf, size: &str) -> Self {
-        std::fs::create_dir_all(&at).unwrap();
-        let ok = Command::new("mount")
-            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
-            .arg(&at)
-            .status()
-            .unwrap()
-            .success();
-        assert!(ok, "mount tmpfs at {}", at.display());
-        Self(at)
-    }
-    fn remount_ro(&self) {
-        let ok = Command::new("mount")
-            .args(["-o", "remount,ro"])
-            .arg(&self.0)
-            .status()
-            .unwrap()
-            .success();
-        assert!(ok, "remount {} read-only", self.0.display());
-    }
-}
-impl Drop for Mount {
-    fn drop(&mut self) {
-        let _ = Command::new("umount").arg(&self.0).status();
-    }
-}
-
-fn is_root() -> bool {
-    Command::new("id")
-        .arg("-u")
-        .output()
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
-        .unwrap_or(false)
-}
-
 #[tokio::test(flavor = "multi_thread")]
 async fn regression_starting_on_a_full_or_read_only_disk_says_which_file_and_what_to_do() {
     if !is_root() {
@@ -292,7 +217,7 @@ async fn regression_starting_on_a_full_or_read_only_disk_says_which_file_and_wha
     let dir = TempDir::new("disk");
 
     // A full disk: a 64 KiB tmpfs filled by one file.
-    let full = Mount::tmpfs(dir.path("full"), "64k");
+    let full = Tmpfs::mount(dir.path("full"), "64k").expect("root checked above");
     {
         use std::io::Write;
         let mut f = std::fs::File::create(full.0.join("filler")).unwrap();
@@ -312,7 +237,7 @@ async fn regression_starting_on_a_full_or_read_only_disk_says_which_file_and_wha
     assert!(!log.contains("disk I/O error"), "{log}");
 
     // A read-only disk holding a store.
-    let ro = Mount::tmpfs(dir.path("ro"), "4m");
+    let ro = Tmpfs::mount(dir.path("ro"), "4m").expect("root checked above");
     let db = ro.0.join("store.db");
     store_with_sightings(&dir, "sf4", &db, 1).await;
     ro.remount_ro();

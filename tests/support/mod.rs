@@ -8,8 +8,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use homeseek_keyexprs::keys::{NodesOfRole, StoreStatsKey};
-use homeseek_keyexprs::{EventKind, Id, ObjectEvent, Roo, Source, StoreStats, Tag, TagScore};
+use homeseek_keyexprs::keys::{EdgeEventKey, NodesOfRole, ObjectKey, StoreStatsKey};
+use homeseek_keyexprs::{
+    Clock, EventKind, Id, Location, ObjectEvent, Roo, Source, StoreStats, SystemClock, Tag,
+    TagScore,
+};
 use homeseek_zenoh::SessionOptions;
 
 pub const BIN: &str = env!("CARGO_BIN_EXE_homeseek");
@@ -330,5 +333,107 @@ impl Proc {
             );
             std::thread::sleep(Duration::from_millis(20));
         }
+    }
+}
+
+/// Now, UNIX ns.
+pub fn now() -> u64 {
+    SystemClock.now_ns()
+}
+
+/// Publishes a sighting on its node's event key, as a node does.
+pub async fn put(s: &zenoh::Session, home: &str, e: &ObjectEvent) {
+    homeseek_zenoh::publish(
+        s,
+        &EdgeEventKey::new(id(home), e.node.clone()).to_string(),
+        e,
+    )
+    .await
+    .unwrap();
+}
+
+/// The store's answer for `t`.
+pub async fn latest(
+    s: &zenoh::Session,
+    home: &str,
+    t: &str,
+) -> Result<Location, homeseek_zenoh::QueryError> {
+    homeseek_zenoh::query_one(
+        s,
+        &ObjectKey::new(id(home), tag(t)).to_string(),
+        None,
+        Duration::from_secs(10),
+    )
+    .await
+}
+
+/// Whether the tests run as root (they may mount a tmpfs).
+pub fn is_root() -> bool {
+    Command::new("id")
+        .arg("-u")
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
+        .unwrap_or(false)
+}
+
+/// A small tmpfs mounted for one test (a disk to fill or make read-only),
+/// unmounted on drop.
+pub struct Tmpfs(pub PathBuf);
+
+impl Tmpfs {
+    /// Mounts a tmpfs of `size` (`64k`, `160m`) at `at`; `None`, with the
+    /// reason printed, where this process may not mount.
+    pub fn mount(at: PathBuf, size: &str) -> Option<Self> {
+        if !is_root() {
+            eprintln!("skipped: mounting a tmpfs needs root");
+            return None;
+        }
+        std::fs::create_dir_all(&at).unwrap();
+        let ok = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+            .arg(&at)
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok, "mount -t tmpfs at {}", at.display());
+        Some(Self(at))
+    }
+
+    /// Fills the file system with one file until not a byte fits; its path.
+    pub fn fill(&self) -> PathBuf {
+        use std::io::Write;
+        let p = self.0.join("filler");
+        let mut f = std::fs::File::create(&p).unwrap();
+        let chunk = vec![0u8; 64 * 1024];
+        loop {
+            match f.write(&chunk) {
+                Ok(0) => break,
+                Ok(_) => {}
+                Err(e) => {
+                    assert_eq!(e.raw_os_error(), Some(28), "filling: {e}");
+                    break;
+                }
+            }
+        }
+        while f.write(&[0u8; 512]).map(|n| n > 0).unwrap_or(false) {}
+        let _ = f.sync_all();
+        p
+    }
+
+    /// Makes it read-only.
+    pub fn remount_ro(&self) {
+        let ok = Command::new("mount")
+            .args(["-o", "remount,ro"])
+            .arg(&self.0)
+            .status()
+            .unwrap()
+            .success();
+        assert!(ok, "remount {} read-only", self.0.display());
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg("-l").arg(&self.0).status();
     }
 }

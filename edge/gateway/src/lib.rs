@@ -503,15 +503,8 @@ fn on_event(shared: &Shared, r: Received<ObjectEvent>) {
                 Ok(k) => k,
                 Err(e) => return shared.rejects.reject(&key, Reject::BadKey, &e),
             };
-            if k.node != msg.node {
-                return shared.rejects.reject(
-                    &key,
-                    Reject::NodeMismatch,
-                    &format!(
-                        "payload names node `{}` but the key names `{}`",
-                        msg.node, k.node
-                    ),
-                );
+            if !same_node(shared, &key, &k.node, &msg.node) {
+                return;
             }
             if !unknown_fields.is_empty() {
                 shared.counters.unknown_fields();
@@ -567,6 +560,20 @@ fn on_feedback_put(shared: &Shared, r: Received<Feedback>) {
     }
 }
 
+/// Whether the payload names the node its key names; a mismatch is
+/// rejected (counted and logged once) as `node_mismatch`.
+fn same_node(shared: &Shared, key: &str, key_node: &Id, payload_node: &Id) -> bool {
+    if key_node == payload_node {
+        return true;
+    }
+    shared.rejects.reject(
+        key,
+        Reject::NodeMismatch,
+        &format!("payload names node `{payload_node}` but the key names `{key_node}`"),
+    );
+    false
+}
+
 fn on_feedback_ack(shared: &Shared, r: Received<EdgeFeedbackAck>) {
     match r {
         Received::Msg { key, msg, .. } => {
@@ -574,15 +581,8 @@ fn on_feedback_ack(shared: &Shared, r: Received<EdgeFeedbackAck>) {
                 Ok(k) => k,
                 Err(e) => return shared.rejects.reject(&key, Reject::BadKey, &e),
             };
-            if k.node != msg.node {
-                return shared.rejects.reject(
-                    &key,
-                    Reject::NodeMismatch,
-                    &format!(
-                        "payload names node `{}` but the key names `{}`",
-                        msg.node, k.node
-                    ),
-                );
+            if !same_node(shared, &key, &k.node, &msg.node) {
+                return;
             }
             let Ok(forward_id) = i64::try_from(msg.forward_id) else {
                 return shared.rejects.reject(
