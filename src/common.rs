@@ -270,9 +270,7 @@ impl Common {
                         opts.listen.join(", ")
                     );
                 }
-                if !opts.connect.is_empty()
-                    && (text.contains("Unable to connect") || text.contains("connect"))
-                {
+                if !opts.connect.is_empty() && text.contains("Unable to connect") {
                     return Err(self.no_gateway().into());
                 }
                 bail!(

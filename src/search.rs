@@ -223,16 +223,29 @@ pub async fn run(common: &Common, a: &SearchArgs) -> Result<()> {
     let notice = match stopped_by {
         Ok(n) => n,
         Err(signal) => {
-            eprintln!("homeseek: {signal}: stopping search {search_id} for the {tag}");
-            let report = cancel(
+            eprintln!("homeseek: {signal}: stopping search {search_id} for the {tag} (again to quit at once)");
+            let target = CancelTarget::Id(search_id);
+            let stopping = cancel(
                 &session,
                 &cfg.home,
-                &CancelTarget::Id(search_id),
+                &target,
                 &cfg.owner_name,
                 &signal,
                 CANCEL_CONFIRM,
-            )
-            .await?;
+            );
+            let report = tokio::select! {
+                r = stopping => r?,
+                // A second signal: leave now; dropping the owner token
+                // stops the agents all the same.
+                again = signalled() => {
+                    drop(token);
+                    session.close().await.ok();
+                    return Err(Exit::interrupted(format!(
+                        "{again} again: left without waiting; the agents stop as the owner token goes"
+                    ))
+                    .into());
+                }
+            };
             drop(token);
             println!(
                 "Cancelled the search for the {tag} (search {search_id}) on {signal}. {}",

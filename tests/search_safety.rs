@@ -417,3 +417,55 @@ async fn a_robot_that_loses_its_gateway_stops_searching() {
     );
     asked.abort();
 }
+
+/// Regression (issue 9 review): a cancel that came while no agent ran the
+/// search (between the offers, or between two agents) reached nobody, and
+/// the manager then started the next agent all the same. Agents remember
+/// cancelled searches and refuse them.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_cancel_between_two_agents_was_lost() {
+    use homeseek_keyexprs::agents::{SearchCancel, SearchRequest, StrategyName};
+    use homeseek_keyexprs::keys::{AgentSearchKey, SearchCancelKey};
+    use homeseek_keyexprs::Message;
+    let h = home("cancel-between").await;
+    let search_id = 4242;
+    let now = homeseek_keyexprs::Clock::now_ns(&homeseek_keyexprs::SystemClock);
+    homeseek_zenoh::publish(
+        &h.s,
+        &SearchCancelKey::new(id("home"), search_id).to_string(),
+        &SearchCancel {
+            search_id,
+            by: "the test".into(),
+            reason: "between agents".into(),
+            stamp_ns: now,
+        },
+    )
+    .await
+    .unwrap();
+    let request = SearchRequest {
+        search_id,
+        tag: tag("book"),
+        class: tag("book"),
+        history: Vec::new(),
+        strategy: StrategyName::S2,
+        limit_s: 600.0,
+        dry_run: false,
+        stamp_ns: now,
+        owner: None,
+        wait_s: Some(60.0),
+    };
+    // The cancel and the request travel one link in order.
+    let e = query_one::<homeseek_keyexprs::agents::SearchAccepted>(
+        &h.s,
+        &AgentSearchKey::new(id("home"), id(ROBOT)).to_string(),
+        Some(request.encode()),
+        T,
+    )
+    .await
+    .unwrap_err();
+    assert!(
+        matches!(&e, homeseek_zenoh::QueryError::Remote(r) if r.error == "cancelled"),
+        "{e}"
+    );
+    assert!(!h.caps().await.busy);
+}

@@ -791,12 +791,13 @@ impl Codec for SearchCancel {
             .put("stamp_ns", u(self.stamp_ns))
             .build()
     }
-    fn from_map(m: &mut MapReader, ctx: &DecodeCtx) -> Result<Self, WireError> {
+    fn from_map(m: &mut MapReader, _ctx: &DecodeCtx) -> Result<Self, WireError> {
         let search_id = m.u64("search_id")?;
         let by = short_text(m, "by", 128)?;
         let reason = short_text(m, "reason", 256)?;
+        // Informational only: a cancel from a host whose clock is off must
+        // still stop the search.
         let stamp_ns = m.u64("stamp_ns")?;
-        ctx.check_stamp("stamp_ns", stamp_ns)?;
         Ok(SearchCancel {
             search_id,
             by,

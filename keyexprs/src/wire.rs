@@ -1036,7 +1036,7 @@ impl Codec for StoreAck {
             .put("stamp_ns", u(self.stamp_ns))
             .build()
     }
-    fn from_map(m: &mut MapReader, ctx: &DecodeCtx) -> Result<Self, WireError> {
+    fn from_map(m: &mut MapReader, _ctx: &DecodeCtx) -> Result<Self, WireError> {
         let node = m.id("node")?;
         let items = m.array("local_ids")?;
         if items.is_empty() || items.len() > MAX_ACK_IDS {
@@ -1050,8 +1050,9 @@ impl Codec for StoreAck {
         for (i, v) in items.into_iter().enumerate() {
             local_ids.push(cbor::as_u64(&format!("local_ids[{i}]"), v)?);
         }
+        // Informational only: an acknowledgement from a host whose clock
+        // is off must still count (refusing it would re-send forever).
         let stamp_ns = m.u64("stamp_ns")?;
-        ctx.check_stamp(&m.field("stamp_ns"), stamp_ns)?;
         Ok(StoreAck {
             node,
             local_ids,
@@ -1086,11 +1087,12 @@ impl Codec for EdgeFeedbackAck {
             .put("stamp_ns", u(self.stamp_ns))
             .build()
     }
-    fn from_map(m: &mut MapReader, ctx: &DecodeCtx) -> Result<Self, WireError> {
+    fn from_map(m: &mut MapReader, _ctx: &DecodeCtx) -> Result<Self, WireError> {
         let node = m.id("node")?;
         let forward_id = m.u64("forward_id")?;
+        // Informational only: an acknowledgement from a host whose clock
+        // is off must still count (refusing it would re-send forever).
         let stamp_ns = m.u64("stamp_ns")?;
-        ctx.check_stamp(&m.field("stamp_ns"), stamp_ns)?;
         Ok(EdgeFeedbackAck {
             node,
             forward_id,

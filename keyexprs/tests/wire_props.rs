@@ -604,14 +604,35 @@ fn acks_round_trip_and_refuse_bad_fields() {
     empty.local_ids.clear();
     let e = StoreAck::decode(&empty.encode(), &DecodeCtx::trusting()).unwrap_err();
     assert_eq!(e.field.as_deref(), Some("local_ids"));
+    // Regression (issue 9 review): an acknowledgement from a host whose
+    // clock runs ahead was refused as from the future, so the node re-sent
+    // forever and at last dropped events never committed. Its stamp is
+    // informational: it counts whatever the clocks say.
     let mut future = ack.clone();
     future.stamp_ns = 1_000_000_000_000_000;
     assert_eq!(
         StoreAck::decode(&future.encode(), &DecodeCtx::at(1_000))
-            .unwrap_err()
-            .kind,
-        Reject::FutureStamp
+            .unwrap()
+            .msg,
+        future
     );
+    let skewed = EdgeFeedbackAck {
+        node: Id::new("cam-a").unwrap(),
+        forward_id: 9,
+        stamp_ns: 1_000_000_000_000_000,
+    };
+    assert!(EdgeFeedbackAck::decode(&skewed.encode(), &DecodeCtx::at(1_000)).is_ok());
+    let cancel = homeseek_keyexprs::agents::SearchCancel {
+        search_id: 7,
+        by: "homeseek search on a skewed host".into(),
+        reason: "Ctrl-C".into(),
+        stamp_ns: 1_000_000_000_000_000,
+    };
+    assert!(homeseek_keyexprs::agents::SearchCancel::decode(
+        &cancel.encode(),
+        &DecodeCtx::at(1_000)
+    )
+    .is_ok());
     let fa = EdgeFeedbackAck {
         node: Id::new("cam-a").unwrap(),
         forward_id: 9,

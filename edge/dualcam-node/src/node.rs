@@ -15,9 +15,9 @@
 //!   delivers, and withdraws it when the camera fails; `edge/<node>/status`
 //!   (put on change and served) says which, with the energy spent.
 
-use std::collections::{HashSet, VecDeque};
+use std::collections::{HashMap, VecDeque};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -128,7 +128,9 @@ struct Shared {
     ended: AtomicBool,
     unacked: Mutex<Unacked>,
     /// Live store (gateway) tokens.
-    gateways: AtomicUsize,
+    /// The gateway tokens alive now (a set: the history reply and the live
+    /// declaration may both deliver one token).
+    gateways: Mutex<std::collections::BTreeSet<String>>,
     /// A store's token (re)appeared: send everything unacknowledged.
     gateway_back: AtomicBool,
     /// The node is being dropped: the resend thread ends.
@@ -136,6 +138,15 @@ struct Shared {
 }
 
 impl Shared {
+    /// Whether any gateway's token is alive.
+    fn gateway_alive(&self) -> bool {
+        !self
+            .gateways
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .is_empty()
+    }
+
     fn unacked(&self) -> std::sync::MutexGuard<'_, Unacked> {
         self.unacked.lock().unwrap_or_else(|p| p.into_inner())
     }
@@ -325,7 +336,7 @@ pub async fn start(
         stop: AtomicBool::new(false),
         ended: AtomicBool::new(false),
         unacked: Mutex::new(unacked),
-        gateways: AtomicUsize::new(0),
+        gateways: Mutex::new(std::collections::BTreeSet::new()),
         gateway_back: AtomicBool::new(false),
         closing: AtomicBool::new(false),
     });
@@ -397,15 +408,17 @@ pub async fn start(
         .liveliness()
         .declare_subscriber(NodesOfRole::new(home.clone(), gateway_role()).to_string())
         .history(true)
-        .callback(move |sample| match sample.kind() {
-            SampleKind::Put => {
-                s.gateways.fetch_add(1, Ordering::SeqCst);
-                s.gateway_back.store(true, Ordering::SeqCst);
-            }
-            SampleKind::Delete => {
-                let _ = s
-                    .gateways
-                    .fetch_update(Ordering::SeqCst, Ordering::SeqCst, |n| n.checked_sub(1));
+        .callback(move |sample| {
+            let key = sample.key_expr().as_str().to_owned();
+            let mut alive = s.gateways.lock().unwrap_or_else(|p| p.into_inner());
+            match sample.kind() {
+                SampleKind::Put => {
+                    alive.insert(key);
+                    s.gateway_back.store(true, Ordering::SeqCst);
+                }
+                SampleKind::Delete => {
+                    alive.remove(&key);
+                }
             }
         })
         .await
@@ -432,7 +445,7 @@ pub async fn start(
         status_key,
         placed: 0,
         taken: 0,
-        applied_forwards: HashSet::new(),
+        applied_forwards: HashMap::new(),
         forward_order: VecDeque::new(),
     };
     let thread = std::thread::Builder::new()
@@ -456,7 +469,7 @@ fn resend_loop(s: &Shared, session: &Session, key: &str) {
     while !s.closing.load(Ordering::SeqCst) {
         std::thread::sleep(Duration::from_millis(200));
         let all = s.gateway_back.swap(false, Ordering::SeqCst);
-        if !all && s.gateways.load(Ordering::SeqCst) == 0 {
+        if !all && !s.gateway_alive() {
             continue;
         }
         let due = s.unacked().due(all, RESEND_AFTER, RESEND_MAX);
@@ -541,7 +554,10 @@ struct Sensing {
     taken: u64,
     /// Forwards already applied (a forward is sent until acknowledged, so
     /// it may come twice).
-    applied_forwards: HashSet<u64>,
+    /// Forwards applied, by id, with what they said: a store restarted on
+    /// a new or salvaged database numbers its forwards anew, so an id seen
+    /// before with other content is new feedback.
+    applied_forwards: HashMap<u64, EdgeFeedback>,
     forward_order: VecDeque<u64>,
 }
 
@@ -681,7 +697,7 @@ impl Sensing {
             if left == 0 {
                 return;
             }
-            let alive = self.shared.gateways.load(Ordering::SeqCst) > 0;
+            let alive = self.shared.gateway_alive();
             if !alive
                 || std::time::Instant::now() >= until
                 || self.shared.stop.load(Ordering::SeqCst)
@@ -708,15 +724,16 @@ impl Sensing {
 
     fn apply(&mut self, fb: EdgeFeedback) {
         if let Some(f) = fb.forward_id {
-            if self.applied_forwards.contains(&f) {
+            if self.applied_forwards.get(&f) == Some(&fb) {
                 return self.acknowledge_forward(f);
             }
         }
         self.apply_once(&fb);
         if let Some(f) = fb.forward_id {
             info!(node = %self.cfg.node, forward_id = f, event_id = fb.event_id, "feedback applied");
-            self.applied_forwards.insert(f);
-            self.forward_order.push_back(f);
+            if self.applied_forwards.insert(f, fb.clone()).is_none() {
+                self.forward_order.push_back(f);
+            }
             while self.forward_order.len() > FORWARDS_REMEMBERED {
                 if let Some(old) = self.forward_order.pop_front() {
                     self.applied_forwards.remove(&old);

@@ -141,6 +141,9 @@ pub fn salvage(src: &Path, out: &Path) -> Result<SalvageReport, StoreError> {
         }
     };
     let _lock = DbLock::acquire(out)?;
+    // A salvage that fails part way (a full disk, say) leaves no store that
+    // opens cleanly with only part of the records: it removes what it wrote.
+    let mut partial = Partial(Some(out.to_owned()));
     let mut db = Db::open(out, &merge)?;
     let mut core = Core::new(merge);
     let mut batch: Vec<LogRecord> = Vec::new();
@@ -198,10 +201,26 @@ pub fn salvage(src: &Path, out: &Path) -> Result<SalvageReport, StoreError> {
         Place::Log(s) => (2, s),
         Place::Outbox(i) => (3, i),
     });
+    partial.0 = None;
     Ok(SalvageReport {
         out: out.to_owned(),
         records: written,
         outbox: entries.len() as u64,
         skipped,
     })
+}
+
+/// The store a salvage is writing, removed (with its WAL and shared-memory
+/// files) if the salvage does not finish.
+struct Partial(Option<std::path::PathBuf>);
+
+impl Drop for Partial {
+    fn drop(&mut self) {
+        let Some(out) = self.0.take() else { return };
+        for suffix in ["", "-wal", "-shm"] {
+            let mut p = out.clone().into_os_string();
+            p.push(suffix);
+            let _ = std::fs::remove_file(std::path::PathBuf::from(p));
+        }
+    }
 }

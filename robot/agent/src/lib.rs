@@ -68,6 +68,8 @@ const JPEG_QUALITY: u8 = 85;
 /// How long a search waits to see its owner's token before it takes the
 /// owner for gone (zenoh's default lease, 10 s, plus margin).
 const OWNER_GRACE: Duration = Duration::from_secs(12);
+/// How many cancelled search ids an agent remembers.
+const CANCELS_REMEMBERED: usize = 256;
 
 /// The stop switch of one running search: whoever notices first that the
 /// search must end (a cancel, the owner gone, the wait run out, the node
@@ -259,6 +261,9 @@ struct Shared {
     stop: AtomicBool,
     /// The running search's stop switch.
     running: Mutex<Option<Arc<RunControl>>>,
+    /// Searches cancelled lately (a cancel may come between two agents of
+    /// a search): a later request for one is refused.
+    cancelled: Mutex<VecDeque<u64>>,
     evidence: Mutex<VecDeque<Stored>>,
     session: Session,
     clock: Arc<dyn Clock>,
@@ -415,6 +420,7 @@ pub async fn start(
         busy: AtomicBool::new(false),
         stop: AtomicBool::new(false),
         running: Mutex::new(None),
+        cancelled: Mutex::new(VecDeque::new()),
         evidence: Mutex::new(VecDeque::new()),
         session: session.clone(),
         clock: clock.clone(),
@@ -529,6 +535,15 @@ impl Shared {
                 return;
             }
         }
+        {
+            let mut gone = self.cancelled.lock().unwrap_or_else(|p| p.into_inner());
+            if !gone.contains(&msg.search_id) {
+                gone.push_back(msg.search_id);
+                while gone.len() > CANCELS_REMEMBERED {
+                    gone.pop_front();
+                }
+            }
+        }
         match self.running() {
             Some(run) if run.search_id == msg.search_id => {
                 info!(agent = %self.cfg.agent, "search {} cancelled by {}: {}", msg.search_id, msg.by, msg.reason);
@@ -621,6 +636,23 @@ impl Shared {
                 );
                 return;
             }
+        }
+        if !req.dry_run
+            && this
+                .cancelled
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .contains(&req.search_id)
+        {
+            let _ = reply_error(
+                &q,
+                &err(
+                    "cancelled",
+                    None,
+                    format!("search {} was cancelled", req.search_id),
+                ),
+            );
+            return;
         }
         if this.busy.load(Ordering::SeqCst) {
             let _ = reply_error(

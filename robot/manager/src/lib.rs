@@ -411,7 +411,33 @@ async fn search(
     let mut failures: Vec<String> = Vec::new();
     let deadline = tokio::time::Instant::now() + cfg.wait;
     let progress_key = SearchProgressKey::new(home.clone(), search_id).to_string();
+    // A cancel may come while no agent runs the search (between offers, or
+    // between two agents): the manager hears it too and starts no other.
+    let cancelled: Arc<std::sync::Mutex<Option<String>>> = Arc::default();
+    let c2 = cancelled.clone();
+    let _cancels = homeseek_zenoh::subscribe::<SearchCancel, _>(
+        session,
+        &SearchCancelKey::new(home.clone(), search_id).to_string(),
+        clock.clone(),
+        move |r| {
+            if let Received::Msg { msg, .. } = r {
+                if msg.search_id == search_id {
+                    let mut g = c2.lock().unwrap_or_else(|p| p.into_inner());
+                    g.get_or_insert(format!("cancelled by {}: {}", msg.by, msg.reason));
+                }
+            }
+        },
+    )
+    .await?;
     loop {
+        if let Some(why) = cancelled.lock().unwrap_or_else(|p| p.into_inner()).clone() {
+            return Ok(ended(
+                Outcome::Cancelled,
+                None,
+                None,
+                format!("The search for the {tag} was stopped: {why}."),
+            ));
+        }
         let Some(i) = selector.choose(&remaining) else {
             let (outcome, text) = if offers.is_empty() {
                 let reasons: Vec<String> = refusals
