@@ -633,9 +633,9 @@ fn a_salvage_that_fails_part_way_leaves_no_partial_store() {
     }
     let _unmount = Unmount(disk.clone());
     let out = disk.join("new.db");
-    let e = salvage(&src, &out)
-        .err()
-        .expect("a full disk fails the salvage");
+    let Err(e) = salvage(&src, &out) else {
+        panic!("a full disk must fail the salvage");
+    };
     eprintln!("salvage onto a full disk: {e}");
     assert!(
         !out.exists(),
