@@ -308,41 +308,13 @@ async fn agents_describe_themselves_and_refuse_bad_requests_by_name() {
     assert!(rounds.iter().all(|r| r.reader.as_str() == "robot-ubot5"));
 }
 
-const BLIND: &str = r#"
-name = "blind"
-[room]
-width_m = 4.0
-depth_m = 4.0
-height_m = 2.5
-[[obstacle]]
-name = "pillar"
-x_m = 0.0
-y_m = 0.0
-w_m = 0.6
-d_m = 0.6
-height_m = 2.5
-[[furniture]]
-name = "table"
-kind = "table"
-x_m = 2.0
-y_m = 2.0
-w_m = 1.0
-d_m = 1.0
-height_m = 0.75
-[[camera_mount]]
-name = "inside-the-pillar"
-x_m = 0.3
-y_m = 0.3
-z_m = 2.0
-[prior.book]
-table = 1.0
-"#;
+/// A map whose one camera mount is inside a pillar: its agent sees nothing.
+const BLIND_MAP: &str = "tests/data/blind-map.toml";
 
 #[tokio::test(flavor = "multi_thread")]
 async fn an_agent_that_sees_nothing_says_so_and_the_search_reports_it() {
     let dir = TempDir::new("agent-blind");
-    let map = dir.path("blind.toml");
-    std::fs::write(&map, BLIND).unwrap();
+    let map = std::path::Path::new(BLIND_MAP);
     let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
     let s = session(&[gw.port]).await;
     wait_for_role(&s, "home", "gateway", T).await;

@@ -459,41 +459,12 @@ async fn search_with_no_agent_said_found_by_nobody() {
 }
 
 /// A map whose one camera mount is inside a pillar: its agent sees nothing.
-const BLIND: &str = r#"
-name = "blind"
-[room]
-width_m = 4.0
-depth_m = 4.0
-height_m = 2.5
-[[obstacle]]
-name = "pillar"
-x_m = 0.0
-y_m = 0.0
-w_m = 0.6
-d_m = 0.6
-height_m = 2.5
-[[furniture]]
-name = "table"
-kind = "table"
-x_m = 2.0
-y_m = 2.0
-w_m = 1.0
-d_m = 1.0
-height_m = 0.75
-[[camera_mount]]
-name = "inside-the-pillar"
-x_m = 0.3
-y_m = 0.3
-z_m = 2.0
-[prior.book]
-table = 1.0
-"#;
+const BLIND_MAP: &str = "tests/data/blind-map.toml";
 
 /// A gateway and a sim of the blind map with its one PTZ agent, up.
 async fn blind_home(name: &str) -> (TempDir, GatewayProc, zenoh::Session, Proc) {
     let dir = TempDir::new(name);
-    let map = dir.path("blind.toml");
-    std::fs::write(&map, BLIND).unwrap();
+    let map = std::path::Path::new(BLIND_MAP);
     let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
     let s = session(&[gw.port]).await;
     wait_for_role(&s, "home", "gateway", T).await;
