@@ -9,31 +9,12 @@ use std::time::{Duration, Instant};
 use homeseek_keyexprs::agents::{
     AgentCaps, AgentKind, Notice, SearchAccepted, SearchRequest, StrategyName,
 };
-use homeseek_keyexprs::keys::{AgentCapsKey, AgentSearchKey, AgentsAll, ImageKey, SearchTagKey};
+use homeseek_keyexprs::keys::{AgentCapsKey, AgentSearchKey, ImageKey, SearchTagKey};
 use homeseek_keyexprs::Message;
 use homeseek_zenoh::{query_one, query_raw, QueryError};
 use support::*;
 
 const T: Duration = Duration::from_secs(10);
-
-async fn wait_for_agents(s: &zenoh::Session, home: &str, n: usize) -> Vec<String> {
-    let key = AgentsAll::new(id(home)).to_string();
-    let until = Instant::now() + Duration::from_secs(120);
-    loop {
-        let alive = homeseek_zenoh::alive(s, &key, Duration::from_millis(500))
-            .await
-            .unwrap();
-        if alive.len() >= n {
-            return alive;
-        }
-        assert!(
-            Instant::now() < until,
-            "only {} of {n} agents came up",
-            alive.len()
-        );
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-}
 
 fn sim(dir: &TempDir, gw: &GatewayProc, map: &str, extra: &[&str]) -> Proc {
     let mut args: Vec<String> = gw.cli_flags();
@@ -314,25 +295,21 @@ const BLIND_MAP: &str = "tests/data/blind-map.toml";
 #[tokio::test(flavor = "multi_thread")]
 async fn an_agent_that_sees_nothing_says_so_and_the_search_reports_it() {
     let dir = TempDir::new("agent-blind");
-    let map = std::path::Path::new(BLIND_MAP);
     let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
     let s = session(&[gw.port]).await;
     wait_for_role(&s, "home", "gateway", T).await;
-    let mut args = gw.cli_flags();
-    args.extend(
-        [
-            "sim",
+    let _sim = spawn_sim(
+        &dir,
+        &gw,
+        &[
             "--map",
-            map.to_str().unwrap(),
+            BLIND_MAP,
             "--agent",
             "deploy/agents/ptz-evi-d100.toml@0",
             "--speedup",
             "0",
-        ]
-        .map(String::from),
+        ],
     );
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let _sim = spawn(&refs, &dir.path("sim.log"));
     wait_for_agents(&s, "home", 1).await;
     let key = AgentSearchKey::new(id("home"), id("ptz-evi-d100")).to_string();
     let offer: SearchAccepted = query_one(&s, &key, Some(request(false, "book").encode()), T)

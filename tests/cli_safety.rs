@@ -12,7 +12,7 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use homeseek_keyexprs::keys::{AgentsAll, EdgeEventKey};
+use homeseek_keyexprs::keys::EdgeEventKey;
 use homeseek_keyexprs::{Clock, EventKind, SystemClock};
 use homeseek_zenoh::publish;
 use support::*;
@@ -166,21 +166,18 @@ async fn a_sim_given_only_connect_listened_on_every_interface() {
     let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
     let s = session(&[gw.port]).await;
     wait_for_role(&s, "home", "gateway", T).await;
-    let mut args = gw.cli_flags();
-    args.extend(
-        [
-            "sim",
+    let mut sim = spawn_sim(
+        &dir,
+        &gw,
+        &[
             "--map",
             "deploy/maps/flat-2room.toml",
             "--agent",
             "deploy/agents/ptz-evi-d100.toml@0",
             "--speedup",
             "0",
-        ]
-        .map(String::from),
+        ],
     );
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let mut sim = spawn(&refs, &dir.path("sim.log"));
     let log = wait_for_log(&mut sim, "agents up", T);
     let addrs = listening(sim.child.id());
     assert!(
@@ -463,37 +460,19 @@ const BLIND_MAP: &str = "tests/data/blind-map.toml";
 
 /// A gateway and a sim of the blind map with its one PTZ agent, up.
 async fn blind_home(name: &str) -> (TempDir, GatewayProc, zenoh::Session, Proc) {
-    let dir = TempDir::new(name);
-    let map = std::path::Path::new(BLIND_MAP);
-    let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
-    let s = session(&[gw.port]).await;
-    wait_for_role(&s, "home", "gateway", T).await;
-    let mut args = gw.cli_flags();
-    args.extend(
-        [
-            "sim",
+    gateway_and_sim(
+        name,
+        &[
             "--map",
-            map.to_str().unwrap(),
+            BLIND_MAP,
             "--agent",
             "deploy/agents/ptz-evi-d100.toml@0",
             "--speedup",
             "0",
-        ]
-        .map(String::from),
-    );
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let sim = spawn(&refs, &dir.path("sim.log"));
-    let key = AgentsAll::new(id("home")).to_string();
-    let until = Instant::now() + Duration::from_secs(120);
-    while homeseek_zenoh::alive(&s, &key, Duration::from_millis(500))
-        .await
-        .unwrap()
-        .is_empty()
-    {
-        assert!(Instant::now() < until, "the blind agent never came up");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    (dir, gw, s, sim)
+        ],
+        1,
+    )
+    .await
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -796,10 +775,11 @@ async fn busy_home(name: &str) -> (TempDir, GatewayProc, zenoh::Session, Proc, u
     let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
     let s = session(&[gw.port]).await;
     wait_for_role(&s, "home", "gateway", T).await;
-    let mut args = gw.cli_flags();
-    args.extend(["sim", "--map", "deploy/maps/lpr-1.toml", "--speedup", "0"].map(String::from));
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let mut sim = spawn(&refs, &dir.path("sim.log"));
+    let mut sim = spawn_sim(
+        &dir,
+        &gw,
+        &["--map", "deploy/maps/lpr-1.toml", "--speedup", "0"],
+    );
     let log = wait_for_log(&mut sim, "agents up", Duration::from_secs(120));
     let n = log
         .lines()
@@ -807,17 +787,7 @@ async fn busy_home(name: &str) -> (TempDir, GatewayProc, zenoh::Session, Proc, u
         .and_then(|l| l.split_once(": "))
         .map_or(0, |(_, names)| names.split(", ").count());
     assert!(n >= 2, "several agents:\n{log}");
-    let key = AgentsAll::new(id("home")).to_string();
-    let until = Instant::now() + Duration::from_secs(120);
-    while homeseek_zenoh::alive(&s, &key, Duration::from_millis(500))
-        .await
-        .unwrap()
-        .len()
-        < n
-    {
-        assert!(Instant::now() < until, "the agents never came up");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    wait_for_agents(&s, "home", n).await;
     (dir, gw, s, sim, n)
 }
 

@@ -232,15 +232,7 @@ async fn feedback_hides_forwards_and_waits_for_offline_nodes() {
     let newest = latest(&s, "h2", "keys").await.unwrap();
     assert_eq!(newest.sightings.len(), 2);
 
-    let fb = Feedback {
-        event_id: newest.event_id,
-        sighting: newest.sightings[0].clone(),
-        verdict: Verdict::Invalid,
-        label: None,
-        other_event_id: None,
-        other_sighting: None,
-        stamp_ns: None,
-    };
+    let fb = verdict_on(&newest, Verdict::Invalid);
     let key = ObjectFeedbackKey::new(id("h2"), tag("keys")).to_string();
     let ack: FeedbackAck = query_one(&s, &key, Some(fb.encode()), T).await.unwrap();
     assert_eq!(ack.event_id, newest.event_id);
@@ -556,15 +548,7 @@ async fn what_a_get_returned_survives_kill_9_in_the_middle_of_ingest() {
         }
         if returned.len() == 100 && acked.is_none() {
             let l = &returned[50];
-            let fb = Feedback {
-                event_id: l.event_id,
-                sighting: l.sightings[0].clone(),
-                verdict: Verdict::Valid,
-                label: None,
-                other_event_id: None,
-                other_sighting: None,
-                stamp_ns: None,
-            };
+            let fb = verdict_on(l, Verdict::Valid);
             let key = ObjectFeedbackKey::new(id("h4"), l.tag.clone()).to_string();
             acked = Some(query_one(&s, &key, Some(fb.encode()), T).await.unwrap());
         }

@@ -374,15 +374,7 @@ async fn one_slow_consumer_freezes_the_gateway_for_everyone() {
     // Feedback makes the gateway announce it (a put the slow subscriber
     // matches), and every batch is acknowledged to its node (another).
     let l = latest(&s, "sc", "t00010").await.unwrap();
-    let fb = Feedback {
-        event_id: l.event_id,
-        sighting: l.sightings[0].clone(),
-        verdict: Verdict::Valid,
-        label: None,
-        other_event_id: None,
-        other_sighting: None,
-        stamp_ns: None,
-    };
+    let fb = verdict_on(&l, Verdict::Valid);
     let key = ObjectFeedbackKey::new(id("sc"), tag("t00010")).to_string();
     let ack: FeedbackAck = query_one(&s, &key, Some(fb.encode()), T).await.unwrap();
     assert_eq!(ack.event_id, l.event_id);
@@ -678,13 +670,8 @@ async fn feedback_forwarded_to_a_node_that_died_with_its_connection_open_is_lost
     let t0 = now() - 60_000_000_000;
     for i in 0..N {
         let fb = Feedback {
-            event_id: book.event_id,
-            sighting: book.sightings[0].clone(),
-            verdict: Verdict::Valid,
-            label: None,
-            other_event_id: None,
-            other_sighting: None,
             stamp_ns: Some(t0 + i),
+            ..verdict_on(&book, Verdict::Valid)
         };
         let ack: FeedbackAck = query_one(&s, &key, Some(fb.encode()), T).await.unwrap();
         assert!(!ack.duplicate);

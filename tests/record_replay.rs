@@ -137,15 +137,7 @@ async fn a_recording_replays_into_a_fresh_store_to_the_same_answers() {
     )
     .await
     .unwrap();
-    let fb = Feedback {
-        event_id: keys.event_id,
-        sighting: keys.sightings[0].clone(),
-        verdict: Verdict::Invalid,
-        label: None,
-        other_event_id: None,
-        other_sighting: None,
-        stamp_ns: None,
-    };
+    let fb = verdict_on(&keys, Verdict::Invalid);
     let _: FeedbackAck = query_one(
         &s,
         &ObjectFeedbackKey::new(id("hr"), tag("keys")).to_string(),

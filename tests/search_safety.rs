@@ -16,7 +16,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use homeseek_keyexprs::agents::{AgentCaps, Notice, Outcome, SearchProgress, SearchState};
-use homeseek_keyexprs::keys::{AgentCapsKey, AgentProgressKey, AgentsAll, SearchTagKey};
+use homeseek_keyexprs::keys::{AgentCapsKey, AgentProgressKey, SearchTagKey};
 use homeseek_zenoh::query_one;
 use support::*;
 
@@ -41,14 +41,9 @@ struct Home {
 /// A gateway and a simulated flat whose robot searches in real time for a
 /// book that is not there.
 async fn home(name: &str) -> Home {
-    let dir = TempDir::new(name);
-    let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
-    let s = session(&[gw.port]).await;
-    wait_for_role(&s, "home", "gateway", T).await;
-    let mut args = gw.cli_flags();
-    args.extend(
-        [
-            "sim",
+    let (dir, gw, s, sim) = gateway_and_sim(
+        name,
+        &[
             "--map",
             "deploy/maps/flat-2room.toml",
             "--agent",
@@ -57,21 +52,10 @@ async fn home(name: &str) -> Home {
             "1",
             "--place",
             "cup",
-        ]
-        .map(String::from),
-    );
-    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let sim = spawn(&refs, &dir.path("sim.log"));
-    let key = AgentsAll::new(id("home")).to_string();
-    let until = Instant::now() + Duration::from_secs(120);
-    while homeseek_zenoh::alive(&s, &key, Duration::from_millis(500))
-        .await
-        .unwrap()
-        .is_empty()
-    {
-        assert!(Instant::now() < until, "the robot never came up");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+        ],
+        1,
+    )
+    .await;
     let seen: Seen = Arc::default();
     let s2 = seen.clone();
     let sub = homeseek_zenoh::subscribe::<SearchProgress, _>(

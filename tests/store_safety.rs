@@ -281,13 +281,9 @@ async fn regression_label_feedback_on_one_event_is_bounded_with_a_reason() {
     let mut refused = Vec::new();
     for i in 0..wire::MAX_LABELS_PER_EVENT + extra {
         let fb = Feedback {
-            event_id: l.event_id,
-            sighting: l.sightings[0].clone(),
-            verdict: Verdict::Label,
             label: Some(tag(&format!("label-{i:03}"))),
-            other_event_id: None,
-            other_sighting: None,
             stamp_ns: Some(now() - 1000 + i as u64),
+            ..verdict_on(&l, Verdict::Label)
         };
         match query_one::<FeedbackAck>(&s, &key, Some(fb.encode()), T).await {
             Ok(ack) => assert!(!ack.duplicate),

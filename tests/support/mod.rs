@@ -437,3 +437,65 @@ impl Drop for Tmpfs {
         let _ = Command::new("umount").arg("-l").arg(&self.0).status();
     }
 }
+
+/// Waits (up to 2 minutes) until at least `n` search agents' tokens are
+/// alive under `home`; their keys.
+pub async fn wait_for_agents(s: &zenoh::Session, home: &str, n: usize) -> Vec<String> {
+    let key = homeseek_keyexprs::keys::AgentsAll::new(id(home)).to_string();
+    let until = Instant::now() + Duration::from_secs(120);
+    loop {
+        let alive = homeseek_zenoh::alive(s, &key, Duration::from_millis(500))
+            .await
+            .unwrap();
+        if alive.len() >= n {
+            return alive;
+        }
+        assert!(
+            Instant::now() < until,
+            "only {} of {n} agents came up",
+            alive.len()
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// Starts `homeseek sim ARGS` talking to `gw`, its log in `dir/sim.log`.
+pub fn spawn_sim(dir: &TempDir, gw: &GatewayProc, args: &[&str]) -> Proc {
+    let mut all = gw.cli_flags();
+    all.push("sim".into());
+    all.extend(args.iter().map(|a| a.to_string()));
+    let refs: Vec<&str> = all.iter().map(String::as_str).collect();
+    spawn(&refs, &dir.path("sim.log"))
+}
+
+/// A gateway, a test session on it, and `homeseek sim ARGS` with at least
+/// `agents` agents up.
+pub async fn gateway_and_sim(
+    name: &str,
+    sim_args: &[&str],
+    agents: usize,
+) -> (TempDir, GatewayProc, zenoh::Session, Proc) {
+    let dir = TempDir::new(name);
+    let gw = GatewayProc::start(&dir, "home", free_port(), &dir.path("g.db"));
+    let s = session(&[gw.port]).await;
+    wait_for_role(&s, "home", "gateway", Duration::from_secs(10)).await;
+    let sim = spawn_sim(&dir, &gw, sim_args);
+    wait_for_agents(&s, "home", agents).await;
+    (dir, gw, s, sim)
+}
+
+/// A user's verdict on the location's first sighting, unstamped.
+pub fn verdict_on(
+    loc: &Location,
+    verdict: homeseek_keyexprs::Verdict,
+) -> homeseek_keyexprs::Feedback {
+    homeseek_keyexprs::Feedback {
+        event_id: loc.event_id,
+        sighting: loc.sightings[0].clone(),
+        verdict,
+        label: None,
+        other_event_id: None,
+        other_sighting: None,
+        stamp_ns: None,
+    }
+}
