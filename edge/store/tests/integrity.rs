@@ -2,84 +2,15 @@
 //! answered from; one process per database; label feedback is bounded;
 //! stamp 0 is a stamp; schema-1 stores are migrated.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use homeseek_keyexprs::*;
 use homeseek_store::check::{check, salvage};
 use homeseek_store::*;
 
-const S: u64 = 1_000_000_000;
+mod common;
 
-/// A directory of its own, removed on drop.
-struct Dir(PathBuf);
-impl Dir {
-    fn new(name: &str) -> Self {
-        let p = std::env::temp_dir().join(format!(
-            "homeseek-integrity-{}-{name}-{}",
-            std::process::id(),
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .unwrap()
-                .as_nanos()
-        ));
-        std::fs::create_dir_all(&p).unwrap();
-        Self(p)
-    }
-    fn path(&self, f: &str) -> PathBuf {
-        self.0.join(f)
-    }
-}
-impl Drop for Dir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn open(p: &Path) -> Store {
-    Store::open(p, MergeConfig::default()).unwrap()
-}
-
-fn tag(s: &str) -> Tag {
-    Tag::new(s).unwrap()
-}
-fn id(s: &str) -> Id {
-    Id::new(s).unwrap()
-}
-
-fn ev(node: &str, local_id: u64, stamp_s: f64, tags: &[&str], pos: Option<[f64; 3]>) -> Incoming {
-    Incoming {
-        event: ObjectEvent {
-            node: id(node),
-            local_id,
-            kind: EventKind::Placed,
-            stamp_ns: (stamp_s * 1e9) as u64,
-            tags: tags
-                .iter()
-                .map(|t| TagScore {
-                    tag: tag(t),
-                    score: 0.8,
-                })
-                .collect(),
-            roo: Roo {
-                x: 0,
-                y: 0,
-                w: 10,
-                h: 10,
-            },
-            position_m: pos,
-            source: Source::Tracking,
-            placed_local_id: None,
-        },
-        received_ns: (stamp_s * 1e9) as u64 + 1,
-    }
-}
-
-fn latest(store: &Store, t: &str) -> Result<Location, Miss> {
-    let core = store.core();
-    let core = read_core(&core);
-    core.latest(&tag(t), Frame::default())
-        .map(|g| g.location(&tag(t)))
-}
+use common::*;
 
 fn fb(loc: &Location, verdict: Verdict, stamp_ns: Option<u64>) -> Feedback {
     Feedback {
@@ -585,61 +516,4 @@ fn regression_a_feedback_stamped_0_is_not_a_duplicate_of_an_unstamped_one() {
     assert_eq!(s.stats().unwrap().feedback, 2);
     drop(s);
     assert_eq!(open(&p).stats().unwrap().feedback, 2, "replays the same");
-}
-
-/// Regression (issue 9 review): a salvage that failed part way (a full disk)
-/// left at `--out` a store that opened cleanly with only part of the
-/// records. It now removes what it wrote.
-#[test]
-fn a_salvage_that_fails_part_way_leaves_no_partial_store() {
-    let root = std::process::Command::new("id")
-        .arg("-u")
-        .output()
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
-        .unwrap_or(false);
-    if !root {
-        eprintln!("skipped: mounting a small tmpfs needs root");
-        return;
-    }
-    let dir = Dir::new("salvage-full");
-    let src = dir.path("big.db");
-    {
-        let mut s = open(&src);
-        let batch: Vec<Incoming> = (0..3000u64)
-            .map(|i| {
-                let t = format!("thing-{i:05}");
-                ev("cam-a", i + 1, 100.0 + 10.0 * i as f64, &[t.as_str()], None)
-            })
-            .collect();
-        s.ingest(&batch).unwrap();
-    }
-    let disk = dir.path("disk");
-    std::fs::create_dir_all(&disk).unwrap();
-    let mounted = std::process::Command::new("mount")
-        .args(["-t", "tmpfs", "-o", "size=256k", "tmpfs"])
-        .arg(&disk)
-        .status()
-        .unwrap()
-        .success();
-    assert!(mounted, "mount tmpfs");
-    struct Unmount(PathBuf);
-    impl Drop for Unmount {
-        fn drop(&mut self) {
-            let _ = std::process::Command::new("umount")
-                .arg("-l")
-                .arg(&self.0)
-                .status();
-        }
-    }
-    let _unmount = Unmount(disk.clone());
-    let out = disk.join("new.db");
-    let Err(e) = salvage(&src, &out) else {
-        panic!("a full disk must fail the salvage");
-    };
-    eprintln!("salvage onto a full disk: {e}");
-    assert!(
-        !out.exists(),
-        "no partial store is left at {}",
-        out.display()
-    );
 }

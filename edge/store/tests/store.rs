@@ -7,7 +7,9 @@ use homeseek_keyexprs::*;
 use homeseek_store::*;
 use proptest::prelude::*;
 
-const S: u64 = 1_000_000_000;
+mod common;
+
+use common::*;
 
 struct TempDb(PathBuf);
 impl TempDb {
@@ -36,41 +38,6 @@ impl Drop for TempDb {
     }
 }
 
-fn tag(s: &str) -> Tag {
-    Tag::new(s).unwrap()
-}
-fn id(s: &str) -> Id {
-    Id::new(s).unwrap()
-}
-
-fn ev(node: &str, local_id: u64, stamp_s: f64, tags: &[&str], pos: Option<[f64; 3]>) -> Incoming {
-    Incoming {
-        event: ObjectEvent {
-            node: id(node),
-            local_id,
-            kind: EventKind::Placed,
-            stamp_ns: (stamp_s * 1e9) as u64,
-            tags: tags
-                .iter()
-                .map(|t| TagScore {
-                    tag: tag(t),
-                    score: 0.8,
-                })
-                .collect(),
-            roo: Roo {
-                x: 0,
-                y: 0,
-                w: 10,
-                h: 10,
-            },
-            position_m: pos,
-            source: Source::Tracking,
-            placed_local_id: None,
-        },
-        received_ns: (stamp_s * 1e9) as u64 + 1,
-    }
-}
-
 fn taken(
     node: &str,
     local_id: u64,
@@ -81,13 +48,6 @@ fn taken(
     let mut i = ev(node, local_id, stamp_s, tags, pos);
     i.event.kind = EventKind::Taken;
     i
-}
-
-fn latest(store: &Store, t: &str) -> Result<Location, Miss> {
-    let core = store.core();
-    let core = read_core(&core);
-    core.latest(&tag(t), Frame::default())
-        .map(|g| g.location(&tag(t)))
 }
 
 fn fb(loc: &Location, verdict: Verdict) -> Feedback {
