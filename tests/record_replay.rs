@@ -269,9 +269,32 @@ fn the_demo_runs_and_records_its_session() {
     assert!(recorded
         .iter()
         .any(|r| r.key.ends_with("/status") && r.key.contains("cam-desk-a")));
-    assert!(
-        recorded.iter().any(|r| r.key == "homeseek/demohome/notify"),
-        "the result was published for the person"
+    // The demo's notices, as the binary before the restructure gave them
+    // (tests/fixtures/demo-notices.txt): tag, found, tier, by, place.
+    let notices: Vec<String> = recorded
+        .iter()
+        .filter(|r| r.key == "homeseek/demohome/notify")
+        .map(|r| {
+            let n = homeseek_keyexprs::agents::Notice::decode(&r.data, &DecodeCtx::trusting()).unwrap().msg;
+            format!(
+                "{} found={} tier={} by={} place={}",
+                n.tag,
+                n.found,
+                n.tier,
+                n.by.as_deref().unwrap_or("-"),
+                n.place.as_deref().unwrap_or("-")
+            )
+        })
+        .collect();
+    let want = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/demo-notices.txt"
+    ))
+    .unwrap();
+    assert_eq!(
+        want.lines().collect::<Vec<_>>(),
+        notices,
+        "the demo's notices changed"
     );
     assert!(recorded
         .iter()
