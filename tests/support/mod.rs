@@ -26,28 +26,18 @@ pub fn endpoint(port: u16) -> String {
     format!("tcp/127.0.0.1:{port}")
 }
 
-/// A temporary directory removed on drop.
-pub struct TempDir(pub PathBuf);
+/// A temporary directory removed on drop (a `tempfile` directory; `.0` is its path).
+pub struct TempDir(pub PathBuf, tempfile::TempDir);
 impl TempDir {
     pub fn new(name: &str) -> Self {
-        let p = std::env::temp_dir().join(format!(
-            "homeseek-e2e-{name}-{}-{}",
-            std::process::id(),
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .unwrap()
-                .as_nanos()
-        ));
-        std::fs::create_dir_all(&p).unwrap();
-        Self(p)
+        let d = tempfile::Builder::new()
+            .prefix(&format!("homeseek-e2e-{name}-"))
+            .tempdir()
+            .unwrap();
+        Self(d.path().to_owned(), d)
     }
     pub fn path(&self, f: &str) -> PathBuf {
         self.0.join(f)
-    }
-}
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
     }
 }
 

@@ -11,30 +11,16 @@ mod common;
 
 use common::*;
 
-struct TempDb(PathBuf);
+/// A store file in a directory of its own (removed on drop with its
+/// `-wal`, `-shm` and `.lock` companions).
+struct TempDb(PathBuf, #[allow(dead_code)] Dir);
 impl TempDb {
     fn new(name: &str) -> Self {
-        let p = std::env::temp_dir().join(format!(
-            "homeseek-store-test-{}-{name}-{}.db",
-            std::process::id(),
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .unwrap()
-                .as_nanos()
-        ));
-        Self(p)
+        let d = Dir::new(name);
+        Self(d.path("store.db"), d)
     }
     fn open(&self) -> Store {
         Store::open(&self.0, MergeConfig::default()).unwrap()
-    }
-}
-impl Drop for TempDb {
-    fn drop(&mut self) {
-        for s in ["", "-wal", "-shm", ".lock"] {
-            let mut p = self.0.clone().into_os_string();
-            p.push(s);
-            let _ = std::fs::remove_file(PathBuf::from(p));
-        }
     }
 }
 

@@ -59,28 +59,18 @@ pub fn latest(store: &Store, t: &str) -> Result<Location, Miss> {
         .map(|g| g.location(&tag(t)))
 }
 
-/// A directory of its own, removed on drop.
-pub struct Dir(pub PathBuf);
+/// A directory of its own, removed on drop (a `tempfile` directory; `.0` is its path).
+pub struct Dir(pub PathBuf, tempfile::TempDir);
 impl Dir {
     pub fn new(name: &str) -> Self {
-        let p = std::env::temp_dir().join(format!(
-            "homeseek-integrity-{}-{name}-{}",
-            std::process::id(),
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .unwrap()
-                .as_nanos()
-        ));
-        std::fs::create_dir_all(&p).unwrap();
-        Self(p)
+        let d = tempfile::Builder::new()
+            .prefix(&format!("homeseek-store-{name}-"))
+            .tempdir()
+            .unwrap();
+        Self(d.path().to_owned(), d)
     }
     pub fn path(&self, f: &str) -> PathBuf {
         self.0.join(f)
-    }
-}
-impl Drop for Dir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
     }
 }
 
