@@ -275,7 +275,9 @@ fn the_demo_runs_and_records_its_session() {
         .iter()
         .filter(|r| r.key == "homeseek/demohome/notify")
         .map(|r| {
-            let n = homeseek_keyexprs::agents::Notice::decode(&r.data, &DecodeCtx::trusting()).unwrap().msg;
+            let n = homeseek_keyexprs::agents::Notice::decode(&r.data, &DecodeCtx::trusting())
+                .unwrap()
+                .msg;
             format!(
                 "{} found={} tier={} by={} place={}",
                 n.tag,
