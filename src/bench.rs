@@ -20,7 +20,7 @@ use homeseek_keyexprs::keys::{
 use homeseek_keyexprs::{
     EventKind, Id, Message, ObjectEvent, Roo, Source, StoreStats, Tag, TagScore,
 };
-use homeseek_search::trial::Rng;
+use homeseek_search::rng::Rng;
 use homeseek_zenoh::{query_one, query_raw, SessionOptions};
 use indicatif::{ProgressBar, ProgressStyle};
 use zenoh::qos::CongestionControl;

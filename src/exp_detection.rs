@@ -26,11 +26,12 @@ use homeseek_dualcam::features::{Sift, SiftParams};
 use homeseek_dualcam::image::{bgr_from_rgb, PxRect};
 use homeseek_dualcam_node::objects::{household_objects, OPENCV_SAMPLES};
 use homeseek_dualcam_node::sources::texture_from_file;
+use homeseek_search::camera::Frame;
 use homeseek_search::map::HomeMap;
-use homeseek_search::render::{Frame, PlacedObject, Scene};
-use homeseek_search::trial::Rng;
+use homeseek_search::rng::Rng;
 use homeseek_sim::dualcam::{truth_box, DualCamRig, SimRoom};
 use homeseek_sim::people::Walker;
+use homeseek_sim::render::{PlacedObject, Scene};
 use indicatif::{ProgressBar, ProgressStyle};
 use opencv::core::Mat;
 

@@ -43,7 +43,7 @@ use homeseek_dualcam::image::{bgr_from_rgb, resized};
 use homeseek_dualcam::pipeline::{HighCamera, Pipeline, PipelineParams};
 use homeseek_dualcam::source::Frame;
 use homeseek_dualcam::wake::WakeParams;
-use homeseek_search::trial::Rng;
+use homeseek_search::rng::Rng;
 
 use crate::plot::{line_plot_range, Series};
 

@@ -39,11 +39,12 @@ use homeseek_dualcam::recognize::RecognizeParams;
 use homeseek_dualcam::source::Frame as CvFrame;
 use homeseek_dualcam_node::objects::{household_objects, ObjectKind, OPENCV_SAMPLES};
 use homeseek_keyexprs::{EventKind, Feedback, Id, ObjectEvent, Sighting, Tag, Verdict};
+use homeseek_search::camera::{Frame as RgbFrame, View};
 use homeseek_search::map::HomeMap;
-use homeseek_search::render::{Frame as RgbFrame, Scene, View};
-use homeseek_search::trial::Rng;
+use homeseek_search::rng::Rng;
 use homeseek_sim::dualcam::{truth_box, DualCamRig, SimRoom};
 use homeseek_sim::people::Walker;
+use homeseek_sim::render::Scene;
 use homeseek_store::{Core, Frame as StoreFrame, MergeConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 

@@ -14,7 +14,7 @@ use homeseek_search::agent::AgentSpec;
 use homeseek_search::grid::{Grid, HistoryKernelParams};
 use homeseek_search::map::HomeMap;
 use homeseek_search::objects::Catalogue;
-use homeseek_search::trial::Rng;
+use homeseek_search::rng::Rng;
 use homeseek_sim::{RfidField, SimHome};
 use zenoh::Session;
 

@@ -13,7 +13,8 @@ use homeseek_search::grid::Grid;
 use homeseek_search::map::HomeMap;
 use homeseek_search::objects::Catalogue;
 use homeseek_search::planner::Strategy;
-use homeseek_search::trial::{ModelSensor, Observer, Outcome, Rng, Search, TrialResult};
+use homeseek_search::rng::Rng;
+use homeseek_search::session::{ModelSensor, Observer, Search, SearchEnd, TrialResult};
 use homeseek_sim::{CameraObserver, Ranging, SimCamera, SimHome};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -198,7 +199,7 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
             let coverage = Search::new(&grid, &prior, agent.as_ref(), *strategy, a.limit_s, 0.1)
                 .run_to_end(agent.as_mut(), observer.as_mut());
             let truth = grid.point(target);
-            let correct = found.outcome == Outcome::Found
+            let correct = found.outcome == SearchEnd::Found
                 && found.found_at_m.is_some_and(|p| {
                     ((p[0] - truth[0]).powi(2)
                         + (p[1] - truth[1]).powi(2)
@@ -305,8 +306,8 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
             "median_steps_to_0_1": median(steps),
             "median_time_to_find_s": median(times),
             "found": rs.iter().filter(|(f, _)| f.correct).count(),
-            "false_finds": rs.iter().filter(|(f, _)| f.result.outcome == Outcome::Found && !f.correct).count(),
-            "exhausted": rs.iter().filter(|(f, _)| f.result.outcome == Outcome::Exhausted).count(),
+            "false_finds": rs.iter().filter(|(f, _)| f.result.outcome == SearchEnd::Found && !f.correct).count(),
+            "exhausted": rs.iter().filter(|(f, _)| f.result.outcome == SearchEnd::Exhausted).count(),
             "target_visible": rs.iter().filter(|(f, _)| f.visible).count(),
             "found_of_visible": rs.iter().filter(|(f, _)| f.visible && f.correct).count(),
         })

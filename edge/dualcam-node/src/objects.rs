@@ -11,8 +11,8 @@ use homeseek_dualcam::features::{hue_histogram, HueMask, Sift, SiftParams};
 use homeseek_dualcam::image::{crop, read, resized, scaled_levels, size_px, PxRect};
 use homeseek_dualcam::model::{LabelledSample, Model};
 use homeseek_dualcam::recognize::RecognizeParams;
-use homeseek_search::render::{PlacedObject, Texture};
-use homeseek_search::trial::Rng;
+use homeseek_search::rng::Rng;
+use homeseek_sim::render::{PlacedObject, Texture};
 use opencv::core::Mat;
 
 use crate::sources::texture_from_file;

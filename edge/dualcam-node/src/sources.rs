@@ -11,9 +11,9 @@ use homeseek_dualcam::source::{
 };
 use homeseek_search::map::HomeMap;
 use homeseek_search::objects::Catalogue;
-use homeseek_search::render::{PlacedObject, Scene, Texture};
 use homeseek_sim::dualcam::{truth_box, DualCamRig, SimRoom};
 use homeseek_sim::people::Walker;
+use homeseek_sim::render::{PlacedObject, Scene, Texture};
 use opencv::core::Mat;
 use opencv::prelude::*;
 use serde::Deserialize;
@@ -652,7 +652,7 @@ impl SimNode {
         self.start_ns + (self.t_s * 1e9) as u64
     }
 
-    fn to_frame(&self, f: homeseek_search::render::Frame) -> Result<Frame, SourceError> {
+    fn to_frame(&self, f: homeseek_search::camera::Frame) -> Result<Frame, SourceError> {
         let bgr = bgr_from_rgb(f.width, f.height, &f.rgb)
             .map_err(|e| SourceError::Spec(e.to_string()))?;
         Ok(Frame {

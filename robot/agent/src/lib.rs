@@ -47,7 +47,7 @@ use homeseek_search::belief::Belief;
 use homeseek_search::grid::{Grid, HistoryKernelParams};
 use homeseek_search::map::{HomeMap, MapError};
 use homeseek_search::planner::{Planner, Strategy};
-use homeseek_search::trial::{AgentModel, Observer, Outcome, Search};
+use homeseek_search::session::{AgentModel, Observer, Search, SearchEnd};
 use homeseek_sim::{
     Camera, CameraObserver, Evidence, Ranging, RfidField, SimCamera, SimHome, SimRead, SimRfid,
 };
@@ -953,10 +953,10 @@ impl Shared {
         let mut p = self.progress(
             req,
             match outcome {
-                Some(Outcome::Found) => SearchState::Found,
-                Some(Outcome::Exhausted) => SearchState::Exhausted,
-                Some(Outcome::TimedOut) => SearchState::TimedOut,
-                Some(Outcome::NothingVisible) => SearchState::NothingVisible,
+                Some(SearchEnd::Found) => SearchState::Found,
+                Some(SearchEnd::Exhausted) => SearchState::Exhausted,
+                Some(SearchEnd::TimedOut) => SearchState::TimedOut,
+                Some(SearchEnd::NothingVisible) => SearchState::NothingVisible,
                 None if cancelled.is_some() => SearchState::Cancelled,
                 None => SearchState::Failed,
             },
@@ -966,7 +966,7 @@ impl Shared {
         );
         let result = search.finish();
         match result.outcome {
-            Outcome::Found => {
+            SearchEnd::Found => {
                 let position = result.found_at_m;
                 p.position_m = position;
                 p.detail = position.map_or_else(String::new, |x| self.cfg.map.describe(x));
@@ -974,15 +974,15 @@ impl Shared {
                     p.sighting = self.report(req, ev);
                 }
             }
-            Outcome::Exhausted => {
+            SearchEnd::Exhausted => {
                 p.detail = format!(
                     "looked everywhere it can see ({:.0} % of where it could be); {:.0} % of the probability is left",
                     visible_mass * 100.0,
                     p.residual * 100.0
                 )
             }
-            Outcome::NothingVisible => p.detail = "sees none of the places the object could be".into(),
-            Outcome::TimedOut => p.detail = format!("gave up after {:.0} s", req.limit_s),
+            SearchEnd::NothingVisible => p.detail = "sees none of the places the object could be".into(),
+            SearchEnd::TimedOut => p.detail = format!("gave up after {:.0} s", req.limit_s),
         }
         if let Some(why) = cancelled {
             p.detail = why;

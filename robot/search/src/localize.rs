@@ -4,7 +4,7 @@
 //! ([`triangulate`]), or a ray and the range the robot's depth sensor
 //! measured along it ([`along_ray`]).
 
-use crate::map::HomeMap;
+use crate::map::{HomeMap, EDGE_MARGIN_M};
 
 /// The point `range_m` along the unit ray `dir` from `eye_m`.
 pub fn along_ray(eye_m: [f64; 3], dir: [f64; 3], range_m: f64) -> Option<[f64; 3]> {
@@ -16,10 +16,6 @@ pub fn along_ray(eye_m: [f64; 3], dir: [f64; 3], range_m: f64) -> Option<[f64; 3
         ]
     })
 }
-
-/// How far past a surface's edge a ray may meet its height and still count
-/// (an object overhanging a shelf board, a centroid on an object's side).
-pub const EDGE_MARGIN_M: f64 = 0.12;
 
 /// Whether (x, y) at height `z` lies on one of the map's surfaces: the open
 /// floor (z = 0, not under closed furniture), a furniture top or a shelf

@@ -18,6 +18,12 @@ use std::path::Path;
 use serde::Deserialize;
 use thiserror::Error;
 
+use crate::rng::Rng;
+
+/// How far past a surface's edge a ray may meet its height and still count
+/// (an object overhanging a shelf board, a centroid on an object's side).
+pub const EDGE_MARGIN_M: f64 = 0.12;
+
 /// A refused map.
 #[derive(Debug, Error)]
 pub enum MapError {
@@ -497,7 +503,7 @@ impl HomeMap {
     /// level it lies on, the floor under one, or the floor.
     pub fn describe(&self, p_m: [f64; 3]) -> String {
         let near = |a: f64, b: f64| (a - b).abs() <= 0.12;
-        let m = crate::localize::EDGE_MARGIN_M;
+        let m = EDGE_MARGIN_M;
         let over = |f: &&Furniture| {
             p_m[0] >= f.x_m - m
                 && p_m[0] < f.x_m + f.w_m + m
@@ -548,7 +554,7 @@ impl HomeMap {
 
     /// A random place where a base of radius `radius_m` stands free, drawn
     /// uniformly over the room (up to 10 000 tries); `None` if none was found.
-    pub fn free_spot(&self, radius_m: f64, rng: &mut crate::trial::Rng) -> Option<(f64, f64)> {
+    pub fn free_spot(&self, radius_m: f64, rng: &mut Rng) -> Option<(f64, f64)> {
         (0..10_000).find_map(|_| {
             let (x, y) = (
                 rng.unit() * self.room.width_m,

@@ -216,7 +216,8 @@ fn shipped_agent_files_load_and_limits_are_enforced() {
 fn trials_find_the_target_and_s2_travels_less() {
     use homeseek_search::agent::{AgentSpec, RobotAgent, SearchAgent};
     use homeseek_search::planner::Strategy;
-    use homeseek_search::trial::{run, Outcome, Rng};
+    use homeseek_search::rng::Rng;
+    use homeseek_search::session::{run, SearchEnd};
     let lpr = map("lpr-1.toml");
     let g = Grid::new(&lpr, 0.1).unwrap();
     let prior = g.prior(&lpr, "book").unwrap();
@@ -253,7 +254,7 @@ fn trials_find_the_target_and_s2_travels_less() {
                 t.residual_per_s.windows(2).all(|w| w[1] <= w[0] + 1e-12),
                 "the residual never rises"
             );
-            if t.outcome == Outcome::Found {
+            if t.outcome == SearchEnd::Found {
                 found += 1;
             }
         }
@@ -361,7 +362,7 @@ fn candidate_lists_choose_what_the_full_scan_chooses() {
                     &g,
                     &belief,
                     a.light(),
-                    &homeseek_search::trial::AgentModel(a.as_ref()),
+                    &homeseek_search::session::AgentModel(a.as_ref()),
                     strategy,
                 );
                 let scanned =
@@ -371,7 +372,7 @@ fn candidate_lists_choose_what_the_full_scan_chooses() {
                 let obs = field(
                     &g,
                     a.light(),
-                    &homeseek_search::trial::AgentModel(a.as_ref()),
+                    &homeseek_search::session::AgentModel(a.as_ref()),
                     c.cell,
                 );
                 a.visit(c.cell);

@@ -9,8 +9,9 @@
 //! rendered from the scene; the ground truth (where each object's box falls
 //! in each image) is only for scoring.
 
-use homeseek_search::render::{Frame, PlacedObject, Scene, View};
-use homeseek_search::trial::Rng;
+use crate::render::{PlacedObject, Scene};
+use homeseek_search::camera::{Frame, View};
+use homeseek_search::rng::Rng;
 
 use crate::people::Walker;
 

@@ -14,16 +14,20 @@
 
 pub mod dualcam;
 pub mod people;
+pub mod render;
 
 use std::sync::Arc;
 
 use homeseek_search::agent::{Aim, SearchAgent};
+use homeseek_search::camera::{Frame, View};
 use homeseek_search::grid::{Grid, Place};
 use homeseek_search::localize::{along_ray, ray_to_surface};
 use homeseek_search::map::{HomeMap, MapError};
 use homeseek_search::objects::{Appearance, Catalogue};
-use homeseek_search::render::{Frame, PlacedObject, Scene, View};
-use homeseek_search::trial::{Look, Observer, Rng};
+use homeseek_search::rng::Rng;
+use homeseek_search::session::{Look, Observer};
+
+use crate::render::{PlacedObject, Scene};
 use homeseek_vision::{
     ColourModel, Detection, Detector, DetectorParams, HueMask, Image, VisionError,
 };
@@ -508,7 +512,7 @@ mod tests {
     use super::*;
     use homeseek_search::agent::{AgentSpec, PtzAgent, RobotAgent};
     use homeseek_search::planner::Strategy;
-    use homeseek_search::trial::{Outcome, Search};
+    use homeseek_search::session::{Search, SearchEnd};
     use std::path::Path;
 
     fn deploy(rel: &str) -> std::path::PathBuf {
@@ -556,7 +560,7 @@ mod tests {
                 .with_grid(grid.clone());
             let r = Search::new(&grid, &prior, &robot, Strategy::S2_PAPER, 3000.0, 1e-3)
                 .run_to_end(&mut robot, &mut obs);
-            if r.outcome == Outcome::Found {
+            if r.outcome == SearchEnd::Found {
                 let p = r.found_at_m.unwrap();
                 let err = norm(sub(p, truth.base_m));
                 assert!(err < 0.3, "localised {p:?}, truth {:?}", truth.base_m);
@@ -585,7 +589,7 @@ mod tests {
         let mut obs = CameraObserver::new(camera, &look, map, Ranging::Surface).unwrap();
         let r = Search::new(&grid, &prior, &ptz, Strategy::S2_PAPER, 600.0, 0.05)
             .run_to_end(&mut ptz, &mut obs);
-        assert_ne!(r.outcome, Outcome::Found);
+        assert_ne!(r.outcome, SearchEnd::Found);
         assert_eq!(obs.counts.confirmed, 0);
         assert!(obs.counts.frames > 5);
     }
@@ -614,7 +618,7 @@ mod tests {
         let mut obs = CameraObserver::new(camera, &look, map, Ranging::Surface).unwrap();
         let r = Search::new(&grid, &prior, &ptz, Strategy::S2_PAPER, 3000.0, 1e-3)
             .run_to_end(&mut ptz, &mut obs);
-        assert_eq!(r.outcome, Outcome::Found, "{:?}", obs.counts);
+        assert_eq!(r.outcome, SearchEnd::Found, "{:?}", obs.counts);
         let p = r.found_at_m.unwrap();
         assert!(
             norm(sub(p, truth.base_m)) < 0.3,

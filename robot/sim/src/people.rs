@@ -6,8 +6,8 @@
 //! Pure: no clocks. Time is seconds on whatever timeline the caller keeps,
 //! and a walker is deterministic for its seed.
 
-use homeseek_search::render::PlacedObject;
-use homeseek_search::trial::Rng;
+use crate::render::PlacedObject;
+use homeseek_search::rng::Rng;
 use thiserror::Error;
 
 /// A person's body as a box: depth along its local x (the way it faces and
@@ -298,8 +298,9 @@ fn body(xy: [f64; 2], heading: f64, rgb: [u8; 3]) -> PlacedObject {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::render::Scene;
+    use homeseek_search::camera::View;
     use homeseek_search::map::HomeMap;
-    use homeseek_search::render::{Scene, View};
     use std::f64::consts::FRAC_PI_2;
 
     /// Across the room along x, then up along y.

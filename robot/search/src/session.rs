@@ -4,8 +4,8 @@
 //! ("a step is one second", Figure 5.6).
 //!
 //! OBSERVE goes through the [`Observer`] seam: a camera agent's observer
-//! renders or grabs a frame and detects the target in it (`homeseek-sim`,
-//! `homeseek-vision`); [`ModelSensor`] draws looks from the agent's own
+//! grabs a frame (rendered by `homeseek-sim`, or a real camera's) and
+//! detects the target in it (`homeseek-vision`); [`ModelSensor`] draws looks from the agent's own
 //! detection model instead, for the pure crate's tests and for quick
 //! statistical runs. A hit is confirmed by a second look before it counts.
 
@@ -14,33 +14,11 @@ use crate::belief::{Belief, Observation};
 use crate::grid::Grid;
 use crate::planner::{field, Planner, Strategy};
 use crate::planner::{Candidate, Choice};
-
-/// A small deterministic generator (SplitMix64): seeds replay runs exactly.
-#[derive(Debug, Clone)]
-pub struct Rng(u64);
-
-impl Rng {
-    /// Seeded.
-    pub fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-    /// Next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1).
-    pub fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+use crate::rng::Rng;
 
 /// How a search ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Outcome {
+pub enum SearchEnd {
     /// Found, confirmed by a second look, and localised.
     Found,
     /// Every visitable cell has nothing left to find.
@@ -51,14 +29,14 @@ pub enum Outcome {
     NothingVisible,
 }
 
-impl Outcome {
+impl SearchEnd {
     /// As in reports.
     pub fn as_str(self) -> &'static str {
         match self {
-            Outcome::Found => "found",
-            Outcome::Exhausted => "exhausted",
-            Outcome::TimedOut => "timed_out",
-            Outcome::NothingVisible => "nothing_visible",
+            SearchEnd::Found => "found",
+            SearchEnd::Exhausted => "exhausted",
+            SearchEnd::TimedOut => "timed_out",
+            SearchEnd::NothingVisible => "nothing_visible",
         }
     }
 }
@@ -154,10 +132,10 @@ pub struct TrialResult {
     /// Simulated seconds until found (or until the end).
     pub elapsed_s: f64,
     /// How it ended.
-    pub outcome: Outcome,
+    pub outcome: SearchEnd,
     /// Looks taken (confirming looks included).
     pub looks: usize,
-    /// Where the target was localised, for [`Outcome::Found`].
+    /// Where the target was localised, for [`SearchEnd::Found`].
     pub found_at_m: Option<[f64; 3]>,
 }
 
@@ -202,7 +180,7 @@ pub struct Search<'g> {
     looks: usize,
     stop_below: f64,
     limit_s: f64,
-    ended: Option<(Outcome, Option<[f64; 3]>)>,
+    ended: Option<(SearchEnd, Option<[f64; 3]>)>,
 }
 
 impl<'g> Search<'g> {
@@ -217,7 +195,9 @@ impl<'g> Search<'g> {
         stop_below: f64,
     ) -> Self {
         let belief = Belief::new(prior, agent.visibility());
-        let ended = belief.is_none().then_some((Outcome::NothingVisible, None));
+        let ended = belief
+            .is_none()
+            .then_some((SearchEnd::NothingVisible, None));
         Self {
             grid,
             belief,
@@ -243,7 +223,7 @@ impl<'g> Search<'g> {
     }
 
     /// How it ended, once it has.
-    pub fn outcome(&self) -> Option<Outcome> {
+    pub fn outcome(&self) -> Option<SearchEnd> {
         self.ended.map(|(o, _)| o)
     }
 
@@ -258,11 +238,11 @@ impl<'g> Search<'g> {
         }
         let belief = self.belief.as_mut()?;
         if self.t >= self.limit_s {
-            self.ended = Some((Outcome::TimedOut, None));
+            self.ended = Some((SearchEnd::TimedOut, None));
             return None;
         }
         if belief.residual() <= self.stop_below {
-            self.ended = Some((Outcome::Exhausted, None));
+            self.ended = Some((SearchEnd::Exhausted, None));
             return None;
         }
         let Some(choice) = self.planner.plan(
@@ -272,7 +252,7 @@ impl<'g> Search<'g> {
             &AgentModel(agent),
             self.strategy,
         ) else {
-            self.ended = Some((Outcome::Exhausted, None));
+            self.ended = Some((SearchEnd::Exhausted, None));
             return None;
         };
         let obs = field(self.grid, agent.light(), &AgentModel(agent), choice.cell);
@@ -290,7 +270,7 @@ impl<'g> Search<'g> {
             self.looks += 1;
             if let Some(at) = observer.confirm(agent, choice.cell, position_m.unwrap_or(point_m)) {
                 record(&mut self.curve, self.t.min(self.limit_s), belief.residual());
-                self.ended = Some((Outcome::Found, Some(at)));
+                self.ended = Some((SearchEnd::Found, Some(at)));
                 return Some(Step {
                     choice,
                     point_m,
@@ -327,7 +307,7 @@ impl<'g> Search<'g> {
 
     /// The record of the search so far (ending it).
     pub fn finish(mut self) -> TrialResult {
-        let (outcome, found_at_m) = self.ended.unwrap_or((Outcome::TimedOut, None));
+        let (outcome, found_at_m) = self.ended.unwrap_or((SearchEnd::TimedOut, None));
         let residual = self.residual();
         record(&mut self.curve, self.t.min(self.limit_s), residual);
         TrialResult {
