@@ -8,14 +8,17 @@ use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use homeseek_agent::{AgentConfig, AgentNode, Pose, SimBackend};
+use homeseek_agent::{AgentConfig, AgentNode, Pose};
 use homeseek_keyexprs::{Id, SystemClock};
 use homeseek_search::agent::AgentSpec;
 use homeseek_search::grid::{Grid, HistoryKernelParams};
 use homeseek_search::map::HomeMap;
 use homeseek_search::objects::Catalogue;
 use homeseek_search::rng::Rng;
+use homeseek_sim::backend::SimBackend;
+use homeseek_sim::devices::ptz::SimVisca;
 use homeseek_sim::{RfidField, SimHome};
+use homeseek_vision::backend::Backend;
 use zenoh::Session;
 
 use crate::common::Common;
@@ -68,7 +71,7 @@ pub struct Sim {
     pub nodes: Vec<(Id, AgentNode)>,
     /// The simulated VISCA devices the PTZ agents drive (with `--visca`),
     /// kept running as long as the agents.
-    _heads: Vec<homeseek_ptz::sim::SimVisca>,
+    _heads: Vec<SimVisca>,
 }
 
 fn agent_id(name: &str, i: usize, n: usize) -> Result<Id> {
@@ -106,7 +109,7 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
         );
         truth.push(t);
     }
-    let backend = Arc::new(SimBackend {
+    let backend: Arc<dyn Backend> = Arc::new(SimBackend {
         home: Arc::new(sim_home),
         frame_px: (320, 240),
         rfid: Some(RfidField::default()),
@@ -179,8 +182,8 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
         };
         let head: Option<Box<dyn homeseek_ptz::PtzHead + Send>> = match spec {
             AgentSpec::Ptz(_) if a.visca => {
-                let device = homeseek_ptz::sim::SimVisca::start("127.0.0.1:0")
-                    .context("starting a simulated VISCA device")?;
+                let device =
+                    SimVisca::start("127.0.0.1:0").context("starting a simulated VISCA device")?;
                 let link = homeseek_ptz::ip::ViscaIp::connect(
                     device.addr(),
                     std::time::Duration::from_secs(2),

@@ -15,7 +15,8 @@ use homeseek_search::objects::Catalogue;
 use homeseek_search::planner::Strategy;
 use homeseek_search::rng::Rng;
 use homeseek_search::session::{ModelSensor, Observer, Search, SearchEnd, TrialResult};
-use homeseek_sim::{CameraObserver, Ranging, SimCamera, SimHome};
+use homeseek_sim::{SimCamera, SimHome};
+use homeseek_vision::observe::{CameraObserver, Ranging};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// `homeseek experiments single-agent`

@@ -1,15 +1,14 @@
 //! PTZ heads for the homeseek search agents: the VISCA protocol for Sony
 //! EVI-D100-class cameras ([`visca`]), its VISCA-over-IP ([`ip`]) and serial
-//! ([`serial`]) transports,
-//! a high-level [`ViscaHead`] that moves in degrees and zoom fractions, and a
-//! simulated device ([`sim`]) that the driver is tested against and that
-//! simulated agents drive through the same code path.
+//! ([`serial`]) transports, and a high-level [`ViscaHead`] that moves in
+//! degrees and zoom fractions. The simulated device the driver is tested
+//! against, and that simulated agents drive through the same code path,
+//! lives in `homeseek-sim` (`devices::ptz`).
 
 #![warn(missing_docs)]
 
 pub mod ip;
 pub mod serial;
-pub mod sim;
 pub mod visca;
 
 use crate::ip::{Link, LinkError};

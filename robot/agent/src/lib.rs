@@ -1,7 +1,7 @@
-//! Search agents as zenoh nodes (issue 3, section 3): a thin adapter that
-//! wires one agent of `homeseek-search` (a PTZ camera or a mobile robot),
-//! an observer from a [`Backend`] (the simulated home, or real cameras) and
-//! the key space.
+//! Search agents as zenoh nodes: a thin adapter that wires one agent of
+//! `homeseek-search` (a PTZ camera or a mobile robot), an observer from a
+//! [`Backend`] (`homeseek-vision`'s seam: the simulated home, or real
+//! cameras) and the key space.
 //!
 //! An agent node declares its liveliness token `agents/<agent>` (and
 //! `nodes/edge/<agent>`, since it reports sightings like an edge node),
@@ -47,10 +47,9 @@ use homeseek_search::belief::Belief;
 use homeseek_search::grid::{Grid, HistoryKernelParams};
 use homeseek_search::map::{HomeMap, MapError};
 use homeseek_search::planner::{Planner, Strategy};
-use homeseek_search::session::{AgentModel, Observer, Search, SearchEnd};
-use homeseek_sim::{
-    Camera, CameraObserver, Evidence, Ranging, RfidField, SimCamera, SimHome, SimRead, SimRfid,
-};
+use homeseek_search::session::{AgentModel, Search, SearchEnd};
+use homeseek_vision::backend::{Backend, RfidSink};
+use homeseek_vision::observe::{Evidence, RfidRead};
 use homeseek_vision::{jpeg_crop, jpeg_with_box, Image};
 use homeseek_zenoh::{hlc_now_ns, publish_wait, reply, reply_error, Received};
 use thiserror::Error;
@@ -165,84 +164,6 @@ pub struct AgentConfig {
     pub stop_below: f64,
     /// How past sightings shape the prior.
     pub history: HistoryKernelParams,
-}
-
-/// A confirmed detection as the node reports it.
-pub trait EvidenceObserver: Observer + Send {
-    /// The last confirmed detection.
-    fn evidence(&self) -> Option<&Evidence>;
-}
-
-impl<C: Camera + Send> EvidenceObserver for CameraObserver<C> {
-    fn evidence(&self) -> Option<&Evidence> {
-        self.evidence.as_ref()
-    }
-}
-
-/// Where an RFID reader's reads go (the node publishes them as TagReads).
-pub type RfidSink = Arc<dyn Fn(&[SimRead]) + Send + Sync>;
-
-/// Where an agent's observations come from: the simulated home, or real
-/// cameras and readers. The seam between the node and its sensors.
-pub trait Backend: Send + Sync + 'static {
-    /// An observer for a target of `class`, for an agent of `kind`; its
-    /// RFID reader's rounds, if it has one, also go to `reads`.
-    fn observer(
-        &self,
-        class: &str,
-        kind: AgentKind,
-        grid: &Grid,
-        seed: u64,
-        reads: RfidSink,
-    ) -> Result<Box<dyn EvidenceObserver>, String>;
-}
-
-/// The simulated home as a backend: rendered frames, simulated RFID.
-pub struct SimBackend {
-    /// The home.
-    pub home: Arc<SimHome>,
-    /// Frame size, px.
-    pub frame_px: (u32, u32),
-    /// The robot's RFID reader, if it has one.
-    pub rfid: Option<RfidField>,
-}
-
-impl Backend for SimBackend {
-    fn observer(
-        &self,
-        class: &str,
-        kind: AgentKind,
-        grid: &Grid,
-        seed: u64,
-        reads: RfidSink,
-    ) -> Result<Box<dyn EvidenceObserver>, String> {
-        let look = self
-            .home
-            .catalogue
-            .get(class)
-            .map_err(|e| e.to_string())?
-            .clone();
-        let camera = SimCamera::new(self.home.clone(), self.frame_px.0, self.frame_px.1, seed);
-        let ranging = match kind {
-            AgentKind::Robot => Ranging::Depth,
-            _ => Ranging::Surface,
-        };
-        let mut obs = CameraObserver::new(camera, &look, self.home.map.clone(), ranging)
-            .map_err(|e| e.to_string())?
-            .with_grid(grid.clone());
-        if let (AgentKind::Robot, Some(field)) = (kind, self.rfid) {
-            let mut reader = SimRfid::new(self.home.clone(), field, seed ^ 0x5EED);
-            obs = obs.with_rfid(
-                move |at, toward| {
-                    let r = reader.round(at, toward);
-                    reads(&r);
-                    r
-                },
-                look.epc.clone(),
-            );
-        }
-        Ok(Box::new(obs))
-    }
 }
 
 struct Stored {
@@ -866,7 +787,7 @@ impl Shared {
         let mut agent = self.agent.lock().unwrap_or_else(|p| p.into_inner());
         let (session, reader) = (self.session.clone(), self.cfg.agent.clone());
         let rfid_key = AgentRfidKey::new(self.cfg.home.clone(), reader.clone()).to_string();
-        let sink: RfidSink = Arc::new(move |reads: &[SimRead]| {
+        let sink: RfidSink = Arc::new(move |reads: &[RfidRead]| {
             let msg = TagReads {
                 reader: reader.clone(),
                 stamp_ns: hlc_now_ns(&session),

@@ -4,7 +4,8 @@ use homeseek_search::agent::{AgentSpec, PtzAgent, RobotAgent, SearchAgent};
 use homeseek_search::grid::Grid;
 use homeseek_search::map::HomeMap;
 use homeseek_search::objects::Catalogue;
-use homeseek_sim::{Camera, SimCamera, SimHome};
+use homeseek_sim::{SimCamera, SimHome};
+use homeseek_vision::observe::Camera;
 use homeseek_vision::{jpeg_with_box, ColourModel, Detector, DetectorParams, HueMask, Image};
 use std::path::Path;
 

@@ -13,6 +13,9 @@
 
 #![warn(missing_docs)]
 
+pub mod backend;
+pub mod observe;
+
 use opencv::core::{self, Mat, Rect, Scalar, TermCriteria, Vector};
 use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc, video};

@@ -10,10 +10,10 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use crate::ip::{
+use homeseek_ptz::ip::{
     frame, unframe, TYPE_COMMAND, TYPE_CONTROL, TYPE_CONTROL_REPLY, TYPE_INQUIRY, TYPE_REPLY,
 };
-use crate::visca::{
+use homeseek_ptz::visca::{
     encode_pan_tilt, encode_zoom, parse_incoming, Command, Incoming, Inquiry, Reply, ADDRESS,
     ZOOM_TELE,
 };
@@ -202,7 +202,7 @@ impl SimViscaSerial {
                 .name("sim-visca-serial".into())
                 .spawn(move || {
                     while !stop.load(Ordering::Relaxed) {
-                        let Ok(p) = crate::serial::read_packet(
+                        let Ok(p) = homeseek_ptz::serial::read_packet(
                             &mut port,
                             "sim",
                             "command",

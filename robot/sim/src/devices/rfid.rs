@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use crate::llrp::{msg, param, params, status_param, tag_report, tlv, Message, TagRead};
+use homeseek_rfid::llrp::{msg, param, params, status_param, tag_report, tlv, Message, TagRead};
 
 /// A tag the simulation has put in the reader's field.
 #[derive(Debug, Clone, PartialEq, Eq)]

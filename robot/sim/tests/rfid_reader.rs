@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use homeseek_rfid::client::{LlrpClient, RfidError};
 use homeseek_rfid::llrp::{msg, status, LlrpError, Message};
-use homeseek_rfid::sim::{SimReader, SimTag};
+use homeseek_sim::devices::rfid::{SimReader, SimTag};
 
 const T: Duration = Duration::from_secs(3);
 

@@ -4,9 +4,9 @@ use std::net::UdpSocket;
 use std::time::Duration;
 
 use homeseek_ptz::ip::{frame, unframe, LinkError, ViscaIp, TYPE_COMMAND, TYPE_REPLY};
-use homeseek_ptz::sim::SimVisca;
 use homeseek_ptz::visca::ViscaError;
 use homeseek_ptz::{PtzHead, ViscaHead};
+use homeseek_sim::devices::ptz::SimVisca;
 
 fn head(sim: &SimVisca) -> ViscaHead<ViscaIp> {
     ViscaHead::new(ViscaIp::connect(sim.addr(), Duration::from_secs(2)).unwrap())
@@ -81,7 +81,7 @@ fn a_silent_camera_times_out_with_a_clear_error() {
 #[test]
 fn the_driver_works_over_a_serial_line_too() {
     use homeseek_ptz::serial::ViscaSerial;
-    use homeseek_ptz::sim::SimViscaSerial;
+    use homeseek_sim::devices::ptz::SimViscaSerial;
     let (host, device) = serialport::TTYPort::pair().expect("a pseudo-terminal pair");
     let sim = SimViscaSerial::start(Box::new(device)).unwrap();
     let mut h = ViscaHead::new(ViscaSerial::from_port(

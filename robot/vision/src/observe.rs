@@ -1,0 +1,254 @@
+//! OBSERVE and LOCALIZE through a camera, and optionally an RFID reader:
+//! the [`Camera`] and [`RfidReader`] seams a real or a simulated sensor
+//! implements, and the [`CameraObserver`] that serves the search loop
+//! (`homeseek_search::session::Observer`) through them. A detection is
+//! decided from the pixels alone, confirmed by a second look, and localised
+//! from the image: the depth image (the robot's range sensor) or the known
+//! height of the surface the camera's ray meets ([`Ranging`]).
+
+use homeseek_search::agent::{Aim, SearchAgent};
+use homeseek_search::camera::{Frame, View};
+use homeseek_search::grid::Grid;
+use homeseek_search::localize::{along_ray, ray_to_surface};
+use homeseek_search::map::HomeMap;
+use homeseek_search::objects::Appearance;
+use homeseek_search::session::{Look, Observer};
+use homeseek_search::vec3::{norm, sub};
+
+use crate::{ColourModel, Detection, Detector, DetectorParams, HueMask, Image, VisionError};
+
+/// A camera that can be aimed and grabs frames.
+pub trait Camera {
+    /// Aims (pan, tilt, zoom, or turns the robot's head) and grabs a frame.
+    fn grab(&mut self, aim: &Aim) -> Frame;
+    /// The view a frame of `aim` was taken with (pixel to ray).
+    fn view(&self, aim: &Aim) -> View;
+}
+
+/// One tag read by an RFID reader.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RfidRead {
+    /// The EPC, 24 hex digits.
+    pub epc: String,
+    /// Signal strength, dBm (falls with range).
+    pub rssi_dbm: i8,
+}
+
+/// An RFID reader on the agent: one inventory round with the antenna at a
+/// point, pointing at another.
+pub trait RfidReader {
+    /// The tags read in one round with the antenna at `at_m` pointing at `toward_m`.
+    fn round(&mut self, at_m: [f64; 3], toward_m: [f64; 3]) -> Vec<RfidRead>;
+}
+
+impl<F: FnMut([f64; 3], [f64; 3]) -> Vec<RfidRead>> RfidReader for F {
+    fn round(&mut self, at_m: [f64; 3], toward_m: [f64; 3]) -> Vec<RfidRead> {
+        self(at_m, toward_m)
+    }
+}
+
+/// Heights closer than this are taken in by one frame of a tilting head, metres.
+const TILT_BAND_M: f64 = 0.3;
+
+/// The evidence of a detection: the frame, where in it, and where in the home.
+#[derive(Debug, Clone)]
+pub struct Evidence {
+    /// The frame of the confirming look.
+    pub frame: Frame,
+    /// The detection in it.
+    pub detection: Detection,
+    /// The camera pose it was taken from.
+    pub aim: Aim,
+    /// The localised position, metres.
+    pub position_m: [f64; 3],
+}
+
+/// How a camera localises what it detects.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ranging {
+    /// From the depth image (the robot's range sensor).
+    Depth,
+    /// The camera's ray meeting the known surface height (one PTZ camera).
+    Surface,
+}
+
+/// OBSERVE and LOCALIZE through a camera (and optionally an RFID reader):
+/// colour detection with CamShift, a confirming second look, and the
+/// position from the image.
+pub struct CameraObserver<C: Camera> {
+    camera: C,
+    detector: Detector,
+    map: HomeMap,
+    ranging: Ranging,
+    /// Half the target's height: the detected point's lift above its surface.
+    lift_m: f64,
+    /// Field of view of the confirming look, metres across at the target.
+    confirm_width_m: f64,
+    /// Two looks agree when their positions are this close, metres.
+    agree_m: f64,
+    rfid: Option<(Box<dyn RfidReader + Send>, String)>,
+    /// The grid the planner's fields index (for the heights a look spans).
+    grid: Option<Grid>,
+    /// The last confirmed detection.
+    pub evidence: Option<Evidence>,
+    /// The first look's detection, until it is confirmed or refuted.
+    first: Option<Detection>,
+    /// Looks taken and detections made (for reports).
+    pub counts: ObserveCounts,
+}
+
+/// What the observer has done.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ObserveCounts {
+    /// Frames grabbed.
+    pub frames: u64,
+    /// First looks that detected something.
+    pub detections: u64,
+    /// Second looks that confirmed.
+    pub confirmed: u64,
+    /// RFID reads of the target.
+    pub rfid_hits: u64,
+}
+
+impl<C: Camera> CameraObserver<C> {
+    /// An observer for a target that looks like `target` (its colour model
+    /// and height), through `camera`, localising by `ranging` in `map`.
+    pub fn new(
+        camera: C,
+        target: &Appearance,
+        map: HomeMap,
+        ranging: Ranging,
+    ) -> Result<Self, VisionError> {
+        let model = ColourModel::from_colour(target.rgb, HueMask::default())?;
+        Ok(Self {
+            camera,
+            detector: Detector::new(model, DetectorParams::default()),
+            map,
+            ranging,
+            lift_m: target.size_m[2] / 2.0,
+            confirm_width_m: 0.6,
+            agree_m: 0.3,
+            rfid: None,
+            grid: None,
+            evidence: None,
+            first: None,
+            counts: ObserveCounts::default(),
+        })
+    }
+
+    /// Gives the grid the planner's fields index, so that a robot's look
+    /// tilts over every height its field spans.
+    pub fn with_grid(mut self, grid: Grid) -> Self {
+        self.grid = Some(grid);
+        self
+    }
+
+    /// Adds an RFID reader: each of its rounds ([`RfidReader::round`]) that
+    /// reads `epc` counts as a detection that the camera must then confirm.
+    pub fn with_rfid(mut self, reader: impl RfidReader + Send + 'static, epc: String) -> Self {
+        self.rfid = Some((Box::new(reader), epc));
+        self
+    }
+
+    fn localise(&self, aim: &Aim, frame: &Frame, d: &Detection) -> Option<[f64; 3]> {
+        let view = self.camera.view(aim);
+        let ray = view.ray(d.centre_px.0, d.centre_px.1);
+        match self.ranging {
+            Ranging::Depth => {
+                let (u, v) = (d.centre_px.0 as u32, d.centre_px.1 as u32);
+                let range = frame
+                    .depth_m
+                    .get((v.min(frame.height - 1) * frame.width + u.min(frame.width - 1)) as usize)
+                    .copied()
+                    .map(f64::from)?;
+                along_ray(aim.eye_m, ray, range)
+            }
+            Ranging::Surface => ray_to_surface(&self.map, aim.eye_m, ray, self.lift_m),
+        }
+    }
+
+    fn detect(&mut self, aim: &Aim) -> Option<(Frame, Detection, [f64; 3])> {
+        let frame = self.camera.grab(aim);
+        self.counts.frames += 1;
+        let image = Image {
+            width: frame.width,
+            height: frame.height,
+            rgb: &frame.rgb,
+        };
+        let d = self.detector.detect(image).ok()??;
+        let p = self.localise(aim, &frame, &d)?;
+        Some((frame, d, p))
+    }
+}
+
+impl<C: Camera> Observer for CameraObserver<C> {
+    fn look(
+        &mut self,
+        agent: &dyn SearchAgent,
+        _: usize,
+        point_m: [f64; 3],
+        field: &[(usize, f64)],
+    ) -> Look {
+        // A camera from above takes in the field in one frame; the robot's
+        // head tilts over the heights the field spans (floor, shelf levels).
+        let mut heights = vec![point_m[2]];
+        if self.ranging == Ranging::Depth {
+            if let Some(grid) = &self.grid {
+                let mut zs: Vec<f64> = field.iter().map(|(k, _)| grid.point(*k)[2]).collect();
+                zs.sort_by(f64::total_cmp);
+                heights.clear();
+                for z in zs {
+                    if heights.last().is_none_or(|h| z - h > TILT_BAND_M) {
+                        heights.push(z);
+                    }
+                }
+            }
+        }
+        let mut aim = agent.aim(point_m);
+        for h in heights {
+            aim = agent.aim([point_m[0], point_m[1], h]);
+            if let Some((_, d, p)) = self.detect(&aim) {
+                self.counts.detections += 1;
+                self.first = Some(d);
+                return Look::Detected {
+                    position_m: Some(p),
+                };
+            }
+        }
+        if let Some((reader, epc)) = self.rfid.as_mut() {
+            if reader
+                .round(aim.eye_m, point_m)
+                .iter()
+                .any(|r| r.epc.eq_ignore_ascii_case(epc))
+            {
+                self.counts.rfid_hits += 1;
+                return Look::Detected { position_m: None };
+            }
+        }
+        Look::Miss
+    }
+
+    fn confirm(&mut self, agent: &dyn SearchAgent, _: usize, at_m: [f64; 3]) -> Option<[f64; 3]> {
+        // The second look centres on the detection, zoomed in where the
+        // camera can (a PTZ head narrows its view; the robot's stays).
+        let mut aim = agent.aim(at_m);
+        let dist = norm(sub(at_m, aim.eye_m)).max(0.1);
+        let tight = 2.0 * (self.confirm_width_m / 2.0 / dist).atan();
+        if self.ranging == Ranging::Surface {
+            aim.hfov_rad = aim.hfov_rad.min(tight).max(3f64.to_radians());
+        }
+        let first = self.first.take();
+        let (frame, d, p) = self.detect(&aim)?;
+        if first.is_some() && norm(sub(p, at_m)) > self.agree_m {
+            return None;
+        }
+        self.counts.confirmed += 1;
+        self.evidence = Some(Evidence {
+            frame,
+            detection: d,
+            aim,
+            position_m: p,
+        });
+        Some(p)
+    }
+}
