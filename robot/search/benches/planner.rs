@@ -1,4 +1,4 @@
-//! Planner benchmarks (issue 3): one planning step (Bayes update, utilities
+//! Planner benchmarks: one planning step (Bayes update, utilities
 //! over all candidates, choice) on LPR-1 at 2 cm and 1 cm, the harmonic
 //! solve excluded; the harmonic potential on the 5 cm navigation grid, cold
 //! and warm-started; and a whole warm S2 step with the robot's re-solve.
@@ -18,7 +18,7 @@ fn setup(res_m: f64) -> (HomeMap, Grid, Vec<f64>, RobotAgent) {
 }
 
 /// LPR-1 at `res_m`; without `shelf_levels` its shelves have only their
-/// tops, so the grid has the two layers of the issue's 1280 × 853 × 2 case.
+/// tops, so the grid has two layers: the 1280 × 853 × 2 case at 1 cm.
 fn setup_layers(res_m: f64, shelf_levels: bool) -> (HomeMap, Grid, Vec<f64>, RobotAgent) {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let mut map = HomeMap::load(&root.join("deploy/maps/lpr-1.toml")).expect("map");
