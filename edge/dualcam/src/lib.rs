@@ -15,6 +15,8 @@
 //! - [`recognize`]: Algorithm 1, colour first and SIFT for the ambiguous.
 //! - [`cluster`]: k-means and Algorithm 2, the constrained k-means.
 //! - [`model`]: a node's clusters and samples, and its versioned file.
+//! - [`node_source`]: the seam a node reads its frames through (real
+//!   cameras or a simulated room).
 //! - [`pipeline`]: one node's sensing from frames to reports.
 //! - [`source`]: frame sources (OpenCV `VideoCapture`: V4L2, files, RTSP).
 //! - [`image`]: conversions, crops and JPEG.
@@ -29,6 +31,7 @@ pub mod energy;
 pub mod features;
 pub mod image;
 pub mod model;
+pub mod node_source;
 pub mod pipeline;
 pub mod plane;
 pub mod recognize;
