@@ -18,10 +18,6 @@ use anyhow::Result;
 use clap::Args;
 use homeseek_dualcam::energy::PowerProfile;
 use homeseek_dualcam::pipeline::PipelineParams;
-use homeseek_dualcam_node::objects::{
-    household_objects, model_from_photos, ObjectKind, OPENCV_SAMPLES,
-};
-use homeseek_dualcam_node::sources::{PutSpec, RigSpec, Scenario, SimNode, TakeSpec, WalkSpec};
 use homeseek_dualcam_node::NodeConfig;
 use homeseek_gateway::{Gateway, GatewayConfig, DEFAULT_BATCH_MAX};
 use homeseek_keyexprs::keys::{ObjectFeedbackKey, ObjectKey, StoreStatsKey};
@@ -30,6 +26,8 @@ use homeseek_keyexprs::{
     SystemClock, Tag, Verdict,
 };
 use homeseek_recorder::Recorder;
+use homeseek_sim::household::{household_objects, model_from_photos, ObjectKind, OPENCV_SAMPLES};
+use homeseek_sim::scenario::{PutSpec, RigSpec, Scenario, SimNode, TakeSpec, WalkSpec};
 use homeseek_store::MergeConfig;
 use homeseek_zenoh::query_one;
 
@@ -205,8 +203,8 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
     println!("store: {} (SQLite, WAL, synchronous=FULL)\n", db.display());
 
     // Tier 1: two simulated dual-camera nodes on the same peer.
-    let kinds = household_objects(Path::new(OPENCV_SAMPLES)).map_err(anyhow::Error::msg)?;
-    let model = model_from_photos(&kinds, 10, a.seed).map_err(anyhow::Error::msg)?;
+    let kinds = household_objects(Path::new(OPENCV_SAMPLES))?;
+    let model = model_from_photos(&kinds, 10, a.seed)?;
     println!(
         "A recogniser trained on {} labelled crops of {} objects ({} clusters).",
         model.samples().len(),
@@ -255,10 +253,8 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
             target_m: cam.target_m,
             hfov_deg: 60.0,
         };
-        let mut sim = SimNode::new(cam.name, &sc, now).map_err(anyhow::Error::msg)?;
-        let calib = sim
-            .calibrate_with_sample_sheet()
-            .map_err(anyhow::Error::msg)?;
+        let mut sim = SimNode::new(cam.name, &sc, now)?;
+        let calib = sim.calibrate_with_sample_sheet()?;
         println!(
             "{}: calibrated low → high from {} SIFT inliers (residual {:.2} px); {} surfaces marked",
             cam.name,

@@ -16,12 +16,14 @@ use homeseek_dualcam::calib::{fit_affine, Calibration};
 use homeseek_dualcam::energy::{Design, PowerProfile};
 use homeseek_dualcam::features::{hue_histogram, Sift, SiftParams};
 use homeseek_dualcam::model::{LabelledSample, Model};
+use homeseek_dualcam::node_source::NodeSource;
 use homeseek_dualcam::pipeline::PipelineParams;
 use homeseek_dualcam::plane::{Plane, PlanePoints};
 use homeseek_dualcam::recognize::RecognizeParams;
 use homeseek_dualcam::source::SourceSpec;
-use homeseek_dualcam_node::sources::{CaptureNode, NodeSource, Scenario, SimNode};
+use homeseek_dualcam_node::capture::CaptureNode;
 use homeseek_dualcam_node::{NodeConfig, NodeError};
+use homeseek_sim::scenario::{Scenario, SimNode};
 
 use homeseek_keyexprs::{Clock, Id, SystemClock};
 
@@ -375,9 +377,7 @@ async fn dualcam(common: &Common, a: &DualcamArgs) -> Result<()> {
             let mut sim = SimNode::new(node.as_str(), &sc, clock.now_ns())?;
             let calib = match a.calib {
                 Some(_) => Calibration::identity([0, 0]),
-                None => sim
-                    .calibrate_with_sample_sheet()
-                    .map_err(anyhow::Error::msg)?,
+                None => sim.calibrate_with_sample_sheet()?,
             };
             (Box::new(sim), calib)
         }

@@ -24,13 +24,13 @@ use homeseek_dualcam::calib::{fit_affine, Affine};
 use homeseek_dualcam::detect::{DetectParams, Detection, StillDetector};
 use homeseek_dualcam::features::{Sift, SiftParams};
 use homeseek_dualcam::image::{bgr_from_rgb, PxRect};
-use homeseek_dualcam_node::objects::{household_objects, OPENCV_SAMPLES};
-use homeseek_dualcam_node::sources::texture_from_file;
 use homeseek_search::map::HomeMap;
 use homeseek_search::render::{Frame, PlacedObject, Scene};
 use homeseek_search::trial::Rng;
 use homeseek_sim::dualcam::{truth_box, DualCamRig, SimRoom};
+use homeseek_sim::household::{household_objects, OPENCV_SAMPLES};
 use homeseek_sim::people::Walker;
+use homeseek_sim::photo::texture_from_file;
 use indicatif::{ProgressBar, ProgressStyle};
 use opencv::core::Mat;
 

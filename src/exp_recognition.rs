@@ -37,11 +37,11 @@ use homeseek_dualcam::features::{hue_histogram, HueMask, Sift, SiftParams};
 use homeseek_dualcam::image::{bgr_from_rgb, crop, PxRect};
 use homeseek_dualcam::model::{Descriptors, LabelledSample, Model};
 use homeseek_dualcam::recognize::{Method, Outcome, Recognition, RecognizeParams};
-use homeseek_dualcam_node::objects::{household_objects, ObjectKind, OPENCV_SAMPLES};
 use homeseek_search::map::{FurnitureKind, HomeMap};
 use homeseek_search::render::{Scene, View};
 use homeseek_search::trial::Rng;
 use homeseek_sim::dualcam::truth_box;
+use homeseek_sim::household::{household_objects, ObjectKind, OPENCV_SAMPLES};
 use indicatif::{ProgressBar, ProgressStyle};
 use opencv::core::Mat;
 

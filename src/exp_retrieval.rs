@@ -37,12 +37,12 @@ use homeseek_dualcam::pipeline::{
 use homeseek_dualcam::plane::{Mark, Plane, PlanePoints};
 use homeseek_dualcam::recognize::RecognizeParams;
 use homeseek_dualcam::source::Frame as CvFrame;
-use homeseek_dualcam_node::objects::{household_objects, ObjectKind, OPENCV_SAMPLES};
 use homeseek_keyexprs::{EventKind, Feedback, Id, ObjectEvent, Sighting, Tag, Verdict};
 use homeseek_search::map::HomeMap;
 use homeseek_search::render::{Frame as RgbFrame, Scene, View};
 use homeseek_search::trial::Rng;
 use homeseek_sim::dualcam::{truth_box, DualCamRig, SimRoom};
+use homeseek_sim::household::{household_objects, ObjectKind, OPENCV_SAMPLES};
 use homeseek_sim::people::Walker;
 use homeseek_store::{Core, Frame as StoreFrame, MergeConfig};
 use indicatif::{ProgressBar, ProgressStyle};

@@ -12,10 +12,10 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use homeseek_dualcam::model::Model;
-use homeseek_dualcam_node::objects::{household_objects, photo_crops, OPENCV_SAMPLES};
 use homeseek_keyexprs::edge::EdgeStatus;
 use homeseek_keyexprs::keys::{EdgeStatusKey, NodeAliveKey, ObjectKey, RooKey};
 use homeseek_keyexprs::Location;
+use homeseek_sim::household::{household_objects, photo_crops, OPENCV_SAMPLES};
 use homeseek_zenoh::{query_one, query_raw};
 use support::*;
 

@@ -11,12 +11,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use homeseek_dualcam_node::objects::{household_objects, photo_crops, OPENCV_SAMPLES};
 use homeseek_keyexprs::edge::EdgeStatus;
 use homeseek_keyexprs::keys::{
     EdgeEventKey, EdgeStatusKey, NodeAliveKey, ObjectFeedbackKey, ObjectsAll,
 };
 use homeseek_keyexprs::*;
+use homeseek_sim::household::{household_objects, photo_crops, OPENCV_SAMPLES};
 use homeseek_zenoh::{publish, query_one};
 use support::*;
 

@@ -25,7 +25,8 @@ use std::time::Duration;
 use homeseek_dualcam::calib::Calibration;
 use homeseek_dualcam::cluster::SampleId;
 use homeseek_dualcam::energy::PowerProfile;
-use homeseek_dualcam::model::Model;
+use homeseek_dualcam::model::{Model, ModelError};
+use homeseek_dualcam::node_source::NodeSource;
 use homeseek_dualcam::pipeline::{Feedback, HighCamera, Pipeline, PipelineParams, Report};
 use homeseek_dualcam::source::Frame;
 use homeseek_dualcam::DualcamError;
@@ -47,7 +48,6 @@ use zenoh::Session;
 use zenoh::Wait;
 
 use crate::ring::{EntryMeta, Ring, RingError};
-use crate::sources::NodeSource;
 use crate::unacked::Unacked;
 
 /// An unacknowledged event is sent again after this long.
@@ -942,11 +942,33 @@ pub fn report_event(node: &Id, r: &Report) -> (Option<ObjectEvent>, Vec<String>)
     (Some(event), refused)
 }
 
-fn save_model(state_dir: &Path, m: &Model) -> Result<(), String> {
-    let bytes = m.to_bytes().map_err(|e| e.to_string())?;
-    std::fs::create_dir_all(state_dir).map_err(|e| e.to_string())?;
+/// Why the refined model could not be kept in the state directory.
+#[derive(Debug, thiserror::Error)]
+enum SaveModelError {
+    /// The model could not be encoded.
+    #[error(transparent)]
+    Encode(#[from] ModelError),
+    /// The state directory could not be made.
+    #[error(transparent)]
+    Dir(std::io::Error),
+    /// A file could not be written or put in place.
+    #[error("{}: {source}", path.display())]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+fn save_model(state_dir: &Path, m: &Model) -> Result<(), SaveModelError> {
+    let bytes = m.to_bytes()?;
+    std::fs::create_dir_all(state_dir).map_err(SaveModelError::Dir)?;
     let path = model_file(state_dir);
     let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).map_err(|e| format!("{}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, &path).map_err(|e| format!("{}: {e}", path.display()))
+    std::fs::write(&tmp, bytes).map_err(|source| SaveModelError::File {
+        path: tmp.clone(),
+        source,
+    })?;
+    std::fs::rename(&tmp, &path).map_err(|source| SaveModelError::File { path, source })
 }

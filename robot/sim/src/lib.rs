@@ -13,7 +13,10 @@
 #![warn(missing_docs)]
 
 pub mod dualcam;
+pub mod household;
 pub mod people;
+pub mod photo;
+pub mod scenario;
 
 use std::sync::Arc;
 

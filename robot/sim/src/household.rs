@@ -9,13 +9,15 @@ use std::sync::Arc;
 
 use homeseek_dualcam::features::{hue_histogram, HueMask, Sift, SiftParams};
 use homeseek_dualcam::image::{crop, read, resized, scaled_levels, size_px, PxRect};
-use homeseek_dualcam::model::{LabelledSample, Model};
+use homeseek_dualcam::model::{LabelledSample, Model, ModelError};
 use homeseek_dualcam::recognize::RecognizeParams;
+use homeseek_dualcam::DualcamError;
 use homeseek_search::render::{PlacedObject, Texture};
 use homeseek_search::trial::Rng;
 use opencv::core::Mat;
+use thiserror::Error;
 
-use crate::sources::texture_from_file;
+use crate::photo::{texture_from_file, PhotoError};
 
 /// Where Debian's `opencv-doc` puts its sample photos and videos.
 pub const OPENCV_SAMPLES: &str = "/usr/share/doc/opencv-doc/examples/data";
@@ -23,6 +25,27 @@ pub const OPENCV_SAMPLES: &str = "/usr/share/doc/opencv-doc/examples/data";
 /// The sample photo a simulated installer prints as the calibration sheet
 /// (a plain simulated room gives SIFT nothing to match).
 pub const CALIBRATION_SHEET: &str = "graf1.png";
+
+/// Why the household objects could not be made: a photo is missing or
+/// unreadable.
+#[derive(Debug, Error)]
+#[error("{source} (install Debian's opencv-doc, or give the folder of its sample data)")]
+pub struct HouseholdError {
+    /// The photo's failure.
+    #[from]
+    source: PhotoError,
+}
+
+/// Why a model could not be trained from the photos.
+#[derive(Debug, Error)]
+pub enum PhotoModelError {
+    /// A crop or its features could not be made.
+    #[error(transparent)]
+    Features(#[from] DualcamError),
+    /// Training refused the samples.
+    #[error(transparent)]
+    Train(#[from] ModelError),
+}
 
 /// One kind of object.
 #[derive(Debug, Clone)]
@@ -62,14 +85,12 @@ const KINDS: [(&str, [f64; 3], &str); 5] = [
 
 /// The five objects, their photos read from `dir` (normally
 /// [`OPENCV_SAMPLES`]); an error names a missing photo.
-pub fn household_objects(dir: &Path) -> Result<Vec<ObjectKind>, String> {
+pub fn household_objects(dir: &Path) -> Result<Vec<ObjectKind>, HouseholdError> {
     KINDS
         .iter()
         .map(|(tag, size_m, file)| {
             let photo = dir.join(file);
-            let texture = texture_from_file(&photo).map_err(|e| {
-                format!("{e} (install Debian's opencv-doc, or give the folder of its sample data)")
-            })?;
+            let texture = texture_from_file(&photo)?;
             Ok(ObjectKind {
                 tag,
                 size_m: *size_m,
@@ -87,11 +108,11 @@ pub fn photo_crops(
     kinds: &[ObjectKind],
     per_kind: usize,
     seed: u64,
-) -> Result<Vec<(String, Mat)>, String> {
+) -> Result<Vec<(String, Mat)>, DualcamError> {
     let mut rng = Rng::new(seed);
     let mut out = Vec::new();
     for k in kinds {
-        let img = read(&k.photo).map_err(|e| e.to_string())?;
+        let img = read(&k.photo)?;
         let [w, h] = size_px(&img);
         for _ in 0..per_kind {
             let f = 0.5 + 0.4 * rng.unit();
@@ -101,15 +122,14 @@ pub fn photo_crops(
                 w: f64::from(w) * f,
                 h: f64::from(h) * f,
             };
-            let c = crop(&img, &r).map_err(|e| e.to_string())?;
+            let c = crop(&img, &r)?;
             let side = 48 + (rng.unit() * 64.0) as i32;
             let small = resized(
                 &c,
                 side,
                 (f64::from(side) * r.h / r.w).round().max(8.0) as i32,
-            )
-            .map_err(|e| e.to_string())?;
-            let lit = scaled_levels(&small, 0.55 + 0.5 * rng.unit()).map_err(|e| e.to_string())?;
+            )?;
+            let lit = scaled_levels(&small, 0.55 + 0.5 * rng.unit())?;
             out.push((k.tag.to_string(), lit));
         }
     }
@@ -122,12 +142,12 @@ pub fn model_from_photos(
     kinds: &[ObjectKind],
     per_kind: usize,
     seed: u64,
-) -> Result<Model, String> {
-    let mut sift = Sift::new(SiftParams::default()).map_err(|e| e.to_string())?;
+) -> Result<Model, PhotoModelError> {
+    let mut sift = Sift::new(SiftParams::default())?;
     let mut samples = Vec::new();
     for (i, (tag, m)) in photo_crops(kinds, per_kind, seed)?.into_iter().enumerate() {
-        let hist = hue_histogram(&m, HueMask::default()).map_err(|e| e.to_string())?;
-        let d = sift.describe(&m).map_err(|e| e.to_string())?;
+        let hist = hue_histogram(&m, HueMask::default())?;
+        let d = sift.describe(&m)?;
         samples.push(LabelledSample {
             tag,
             hist,
@@ -135,9 +155,7 @@ pub fn model_from_photos(
             stamp_ns: i as u64,
         });
     }
-    Model::train(samples, None, seed, RecognizeParams::default())
-        .map(|(m, _)| m)
-        .map_err(|e| e.to_string())
+    Ok(Model::train(samples, None, seed, RecognizeParams::default()).map(|(m, _)| m)?)
 }
 
 #[cfg(test)]
@@ -149,7 +167,9 @@ mod tests {
         let kinds = household_objects(Path::new(OPENCV_SAMPLES)).unwrap();
         assert_eq!(kinds.len(), 5);
         assert!(kinds.iter().all(|k| k.texture.width > 100));
-        let e = household_objects(Path::new("/nonexistent")).unwrap_err();
+        let e = household_objects(Path::new("/nonexistent"))
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("opencv-doc"), "{e}");
     }
 }

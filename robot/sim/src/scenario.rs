@@ -1,187 +1,26 @@
-//! Where a node's two parts get their frames: real cameras (one source
-//! downscaled for the low-power part, or two sources), or a simulated room
-//! played from a scenario.
+//! A simulated dual-camera node playing a scenario file: a room, a rig
+//! and what happens when (objects put down and taken away, lights
+//! switched, people walking through, camera outages), delivered to a node
+//! through [`NodeSource`] as a real camera's frames would be.
 
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use homeseek_dualcam::image::{bgr_from_rgb, resized};
-use homeseek_dualcam::source::{
-    CaptureSource, Clock, Frame, FrameSource, SourceError, SourceSpec, SourceStats,
-};
+use homeseek_dualcam::image::bgr_from_rgb;
+use homeseek_dualcam::node_source::NodeSource;
+use homeseek_dualcam::source::{Frame, SourceError, SourceStats};
+use homeseek_dualcam::DualcamError;
 use homeseek_search::map::HomeMap;
 use homeseek_search::objects::Catalogue;
 use homeseek_search::render::{PlacedObject, Scene, Texture};
-use homeseek_sim::dualcam::{truth_box, DualCamRig, SimRoom};
-use homeseek_sim::people::Walker;
 use opencv::core::Mat;
-use opencv::prelude::*;
 use serde::Deserialize;
+use thiserror::Error;
 
-/// A node's frames: low-power samples, and the high-power image on demand.
-pub trait NodeSource: Send {
-    /// The next low-power sample (paced as the source is); `None` at the
-    /// end of a file or scenario.
-    fn next_low(&mut self) -> Result<Option<Frame>, SourceError>;
-    /// The high-power image now.
-    fn capture_high(&mut self) -> Result<Frame, SourceError>;
-    /// Reopens a live source after it was lost.
-    fn reopen(&mut self) -> Result<(), SourceError>;
-    /// Counters of the underlying sources.
-    fn stats(&self) -> SourceStats;
-    /// What it is.
-    fn describe(&self) -> String;
-    /// Whether it is live (a camera that may fail and come back).
-    fn is_live(&self) -> bool;
-}
-
-/// Real cameras through OpenCV.
-pub struct CaptureNode {
-    high: CaptureSource,
-    low: Option<CaptureSource>,
-    low_px: [u32; 2],
-    sampling_ns: u64,
-    last_sample_ns: Option<u64>,
-    latest_high: Option<Frame>,
-    describe: String,
-    live: bool,
-}
-
-impl std::fmt::Debug for CaptureNode {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.describe)
-    }
-}
-
-impl CaptureNode {
-    /// The high-power part reads `high`; the low-power part reads `low`,
-    /// or `high` downscaled to `low_px` when there is no `low`. A sample is
-    /// taken every `sampling_s` of the source's time.
-    pub fn open(
-        high: SourceSpec,
-        low: Option<SourceSpec>,
-        low_px: [u32; 2],
-        sampling_s: f64,
-        clock: impl Fn() -> u64 + Send + Clone + 'static,
-    ) -> Result<Self, SourceError> {
-        if !(sampling_s.is_finite() && sampling_s >= 0.0) {
-            return Err(SourceError::Spec(format!(
-                "sampling interval {sampling_s} s is not ≥ 0"
-            )));
-        }
-        let describe = match &low {
-            Some(l) => format!("high {high}, low {l}"),
-            None => format!(
-                "{high} (low-power part downscaled to {}x{})",
-                low_px[0], low_px[1]
-            ),
-        };
-        let live = high.is_live();
-        let c: Clock = Box::new(clock.clone());
-        let high = CaptureSource::open(high, c)?;
-        let low = match low {
-            Some(l) => Some(CaptureSource::open(l, Box::new(clock))?),
-            None => None,
-        };
-        Ok(Self {
-            high,
-            low,
-            low_px,
-            sampling_ns: (sampling_s * 1e9) as u64,
-            last_sample_ns: None,
-            latest_high: None,
-            describe,
-            live,
-        })
-    }
-
-    fn due(&mut self, stamp_ns: u64) -> bool {
-        match self.last_sample_ns {
-            Some(t) if stamp_ns < t.saturating_add(self.sampling_ns) => false,
-            _ => {
-                self.last_sample_ns = Some(stamp_ns);
-                true
-            }
-        }
-    }
-}
-
-impl NodeSource for CaptureNode {
-    fn next_low(&mut self) -> Result<Option<Frame>, SourceError> {
-        loop {
-            match &mut self.low {
-                Some(low) => {
-                    let Some(f) = low.next()? else {
-                        return Ok(None);
-                    };
-                    if self.due(f.stamp_ns) {
-                        let m = resized(&f.bgr, self.low_px[0] as i32, self.low_px[1] as i32)
-                            .map_err(|e| SourceError::Spec(e.to_string()))?;
-                        return Ok(Some(Frame {
-                            bgr: m,
-                            stamp_ns: f.stamp_ns,
-                        }));
-                    }
-                }
-                None => {
-                    let Some(f) = self.high.next()? else {
-                        return Ok(None);
-                    };
-                    if self.due(f.stamp_ns) {
-                        let m = resized(&f.bgr, self.low_px[0] as i32, self.low_px[1] as i32)
-                            .map_err(|e| SourceError::Spec(e.to_string()))?;
-                        let stamp_ns = f.stamp_ns;
-                        self.latest_high = Some(f);
-                        return Ok(Some(Frame { bgr: m, stamp_ns }));
-                    }
-                }
-            }
-        }
-    }
-
-    fn capture_high(&mut self) -> Result<Frame, SourceError> {
-        if self.low.is_none() {
-            if let Some(f) = &self.latest_high {
-                return Ok(Frame {
-                    bgr: f.bgr.try_clone()?,
-                    stamp_ns: f.stamp_ns,
-                });
-            }
-        }
-        self.high
-            .next()?
-            .ok_or_else(|| SourceError::Lost(self.high.describe()))
-    }
-
-    fn reopen(&mut self) -> Result<(), SourceError> {
-        self.high.reopen()?;
-        if let Some(l) = &mut self.low {
-            l.reopen()?;
-        }
-        self.last_sample_ns = None;
-        Ok(())
-    }
-
-    fn stats(&self) -> SourceStats {
-        let mut s = self.high.stats();
-        if let Some(l) = &self.low {
-            let o = l.stats();
-            s.frames += o.frames;
-            s.corrupt += o.corrupt;
-            s.resized += o.resized;
-            s.opens += o.opens;
-        }
-        s
-    }
-
-    fn describe(&self) -> String {
-        self.describe.clone()
-    }
-
-    fn is_live(&self) -> bool {
-        self.live
-    }
-}
+use crate::dualcam::{truth_box, DualCamRig, SimRoom};
+use crate::household::{CALIBRATION_SHEET, OPENCV_SAMPLES};
+use crate::people::Walker;
+use crate::photo::{texture_from_file, PhotoError};
 
 /// A simulated scenario: a room, a rig and what happens when.
 #[derive(Debug, Clone, Deserialize)]
@@ -376,19 +215,18 @@ impl std::fmt::Debug for SimNode {
     }
 }
 
-/// Reads a photo as a texture (RGB).
-pub fn texture_from_file(path: &Path) -> Result<Texture, String> {
-    let bgr = homeseek_dualcam::image::read(path).map_err(|e| e.to_string())?;
-    texture_from_mat(&bgr).map_err(|e| format!("{}: {e}", path.display()))
-}
-
-/// A BGR image as a texture.
-pub fn texture_from_mat(bgr: &Mat) -> Result<Texture, String> {
-    let mut rgb = Mat::default();
-    opencv::imgproc::cvt_color_def(bgr, &mut rgb, opencv::imgproc::COLOR_BGR2RGB)
-        .map_err(|e| e.to_string())?;
-    let bytes = rgb.data_bytes().map_err(|e| e.to_string())?.to_vec();
-    Texture::new(rgb.cols() as u32, rgb.rows() as u32, bytes).map_err(|e| e.to_string())
+/// Why a simulated node could not calibrate itself.
+#[derive(Debug, Error)]
+pub enum CalibrationError {
+    /// The calibration sheet's photo did not make a texture.
+    #[error(transparent)]
+    Sheet(#[from] PhotoError),
+    /// The pair of images could not be rendered.
+    #[error(transparent)]
+    Render(#[from] SourceError),
+    /// The low-to-high mapping could not be fitted.
+    #[error(transparent)]
+    Fit(#[from] DualcamError),
 }
 
 impl SimNode {
@@ -542,12 +380,11 @@ impl SimNode {
     }
 
     /// [`SimNode::deployment_calibration`] with the sheet printed from
-    /// Debian's `opencv-doc` sample [`crate::objects::CALIBRATION_SHEET`].
+    /// Debian's `opencv-doc` sample [`CALIBRATION_SHEET`].
     pub fn calibrate_with_sample_sheet(
         &mut self,
-    ) -> Result<homeseek_dualcam::calib::Calibration, String> {
-        let photo =
-            Path::new(crate::objects::OPENCV_SAMPLES).join(crate::objects::CALIBRATION_SHEET);
+    ) -> Result<homeseek_dualcam::calib::Calibration, CalibrationError> {
+        let photo = Path::new(OPENCV_SAMPLES).join(CALIBRATION_SHEET);
         let poster = std::sync::Arc::new(texture_from_file(&photo)?);
         self.deployment_calibration(poster)
     }
@@ -561,17 +398,15 @@ impl SimNode {
     pub fn deployment_calibration(
         &mut self,
         poster: std::sync::Arc<Texture>,
-    ) -> Result<homeseek_dualcam::calib::Calibration, String> {
+    ) -> Result<homeseek_dualcam::calib::Calibration, CalibrationError> {
         use homeseek_dualcam::plane::{Mark, Plane, PlanePoints};
-        let (low, high) = self.calibration_pair(poster).map_err(|e| e.to_string())?;
+        let (low, high) = self.calibration_pair(poster)?;
         let mut sift =
             homeseek_dualcam::features::Sift::new(homeseek_dualcam::features::SiftParams {
                 max_features: 0,
                 ..Default::default()
-            })
-            .map_err(|e| e.to_string())?;
-        let (affine, fit) = homeseek_dualcam::calib::fit_affine(&low, &high, &mut sift)
-            .map_err(|e| e.to_string())?;
+            })?;
+        let (affine, fit) = homeseek_dualcam::calib::fit_affine(&low, &high, &mut sift)?;
         let view = self.rig.high_view();
         let (w, h) = (
             f64::from(self.rig.high_px[0]),
