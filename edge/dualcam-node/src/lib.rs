@@ -5,14 +5,20 @@
 //! it (the simulator's rooms, through the command line).
 //!
 //! - [`capture`]: OpenCV cameras, files and streams;
+//! - [`config`]: a node's settings and its errors;
 //! - [`node`]: the node (events out, crops and scenes served, feedback in,
-//!   liveliness and status with energy);
+//!   liveliness and status with energy), around its sensing thread;
 //! - [`ring`]: the bounded on-disk ring of crops and scenes;
 //! - [`unacked`]: the events the store has not acknowledged yet, on disk.
 
 pub mod capture;
+pub mod config;
 pub mod node;
 pub mod ring;
+mod sensing;
+mod shared;
 pub mod unacked;
 
-pub use node::{report_event, start, DualcamNode, NodeConfig, NodeError, StopHandle};
+pub use config::{NodeConfig, NodeError};
+pub use node::{start, DualcamNode, StopHandle};
+pub use sensing::report_event;
