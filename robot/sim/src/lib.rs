@@ -16,8 +16,11 @@
 pub mod backend;
 pub mod devices;
 pub mod dualcam;
+pub mod household;
 pub mod people;
+pub mod photo;
 pub mod render;
+pub mod scenario;
 
 use std::sync::Arc;
 
