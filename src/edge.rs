@@ -18,7 +18,7 @@ use homeseek_dualcam::features::{hue_histogram, Sift, SiftParams};
 use homeseek_dualcam::model::{LabelledSample, Model};
 use homeseek_dualcam::pipeline::PipelineParams;
 use homeseek_dualcam::plane::{Plane, PlanePoints};
-use homeseek_dualcam::recognize::RecognizeParams;
+use homeseek_dualcam::recognise::RecogniseParams;
 use homeseek_dualcam::source::SourceSpec;
 use homeseek_dualcam_node::sources::{CaptureNode, NodeSource, Scenario, SimNode};
 use homeseek_dualcam_node::{NodeConfig, NodeError};
@@ -297,7 +297,7 @@ fn train(a: &TrainArgs) -> Result<()> {
             stamp_ns: i as u64,
         });
     }
-    let params = RecognizeParams {
+    let params = RecogniseParams {
         q: a.q,
         t_r: a.t_r,
         t_r_low: a.t_r_low,

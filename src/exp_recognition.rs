@@ -36,7 +36,7 @@ use homeseek_dualcam::cluster::SampleId;
 use homeseek_dualcam::features::{hue_histogram, HueMask, Sift, SiftParams};
 use homeseek_dualcam::image::{bgr_from_rgb, crop, PxRect};
 use homeseek_dualcam::model::{Descriptors, LabelledSample, Model};
-use homeseek_dualcam::recognize::{Method, Outcome, Recognition, RecognizeParams};
+use homeseek_dualcam::recognise::{Method, Outcome, RecogniseParams, Recognition};
 use homeseek_dualcam_node::objects::{household_objects, ObjectKind, OPENCV_SAMPLES};
 use homeseek_search::map::{FurnitureKind, HomeMap};
 use homeseek_search::render::{Scene, View};
@@ -501,7 +501,7 @@ fn train(sift: &mut Sift, kinds: &[ObjectKind], set: &SampleSet, seed: u64) -> R
             })
         })
         .collect::<Result<Vec<_>>>()?;
-    let (model, report) = Model::train(labelled, Some(K), seed, RecognizeParams::default())?;
+    let (model, report) = Model::train(labelled, Some(K), seed, RecogniseParams::default())?;
     if !report.missing_tags.is_empty() {
         println!(
             "  (k-means left tags without a cluster: {:?})",

@@ -35,7 +35,7 @@ use homeseek_dualcam::pipeline::{
     Feedback as NodeFeedback, HighCamera, Pipeline, PipelineParams, Report,
 };
 use homeseek_dualcam::plane::{Mark, Plane, PlanePoints};
-use homeseek_dualcam::recognize::RecognizeParams;
+use homeseek_dualcam::recognise::RecogniseParams;
 use homeseek_dualcam::source::Frame as CvFrame;
 use homeseek_dualcam_node::objects::{household_objects, ObjectKind, OPENCV_SAMPLES};
 use homeseek_keyexprs::{EventKind, Feedback, Id, ObjectEvent, Sighting, Tag, Verdict};
@@ -411,9 +411,9 @@ fn train_model(
         labelled,
         None,
         seed,
-        RecognizeParams {
+        RecogniseParams {
             th_tag,
-            ..RecognizeParams::default()
+            ..RecogniseParams::default()
         },
     )
     .map_err(|e| anyhow::anyhow!("training: {e}"))?;
@@ -799,7 +799,7 @@ pub fn run(a: &RetrievalArgs) -> Result<()> {
         for &th in &ths {
             let mut model = base_model.clone();
             model
-                .set_params(RecognizeParams {
+                .set_params(RecogniseParams {
                     th_tag: th,
                     ..*base_model.params()
                 })

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use homeseek_dualcam::features::{hue_histogram, HueMask, Sift, SiftParams};
 use homeseek_dualcam::image::{crop, read, resized, scaled_levels, size_px, PxRect};
 use homeseek_dualcam::model::{LabelledSample, Model};
-use homeseek_dualcam::recognize::RecognizeParams;
+use homeseek_dualcam::recognise::RecogniseParams;
 use homeseek_search::render::{PlacedObject, Texture};
 use homeseek_search::trial::Rng;
 use opencv::core::Mat;
@@ -135,7 +135,7 @@ pub fn model_from_photos(
             stamp_ns: i as u64,
         });
     }
-    Model::train(samples, None, seed, RecognizeParams::default())
+    Model::train(samples, None, seed, RecogniseParams::default())
         .map(|(m, _)| m)
         .map_err(|e| e.to_string())
 }

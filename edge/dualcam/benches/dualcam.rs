@@ -19,7 +19,7 @@ use homeseek_dualcam::detect::{DetectParams, StillDetector};
 use homeseek_dualcam::features::{hue_histogram, HueMask, Sift, SiftParams};
 use homeseek_dualcam::image::{bgr_from_rgb, crop, read, resized, PxRect};
 use homeseek_dualcam::model::{Descriptors, LabelledSample, Model};
-use homeseek_dualcam::recognize::{Method, RecognizeParams};
+use homeseek_dualcam::recognise::{Method, RecogniseParams};
 use opencv::core::Mat;
 
 /// Debian's `opencv-doc` sample photos.
@@ -179,7 +179,7 @@ fn trained(sift: &mut Sift) -> (Model, Vec<Query>) {
             }
         }
     }
-    let (model, _) = Model::train(labelled, None, 7, RecognizeParams::default()).expect("training");
+    let (model, _) = Model::train(labelled, None, 7, RecogniseParams::default()).expect("training");
     (model, queries)
 }
 

@@ -12,7 +12,7 @@
 //!   plane, for `position_m`.
 //! - [`features`]: the 32-bin hue histogram and SIFT descriptors
 //!   (section 4.3.1).
-//! - [`recognize`]: Algorithm 1, colour first and SIFT for the ambiguous.
+//! - [`recognise`]: Algorithm 1, colour first and SIFT for the ambiguous.
 //! - [`cluster`]: k-means and Algorithm 2, the constrained k-means.
 //! - [`model`]: a node's clusters and samples, and its versioned file.
 //! - [`pipeline`]: one node's sensing from frames to reports.
@@ -31,7 +31,7 @@ pub mod image;
 pub mod model;
 pub mod pipeline;
 pub mod plane;
-pub mod recognize;
+pub mod recognise;
 pub mod source;
 pub mod wake;
 
