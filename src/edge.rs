@@ -14,7 +14,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use homeseek_dualcam::calib::{fit_affine, Calibration};
 use homeseek_dualcam::energy::{Design, PowerProfile};
-use homeseek_dualcam::features::{hue_histogram, Sift, SiftParams};
+use homeseek_dualcam::features::{hue_histogram, Sift, SiftParams, RECOGNITION_HUE_MASK};
 use homeseek_dualcam::model::{LabelledSample, Model};
 use homeseek_dualcam::pipeline::PipelineParams;
 use homeseek_dualcam::plane::{Plane, PlanePoints};
@@ -288,7 +288,7 @@ fn train(a: &TrainArgs) -> Result<()> {
     let mut samples = Vec::new();
     for (i, (tag, path)) in crops.iter().enumerate() {
         let img = homeseek_dualcam::image::read(path)?;
-        let hist = hue_histogram(&img, Default::default())?;
+        let hist = hue_histogram(&img, RECOGNITION_HUE_MASK)?;
         let desc = sift.describe(&img)?;
         samples.push(LabelledSample {
             tag: tag.clone(),

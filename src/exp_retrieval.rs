@@ -28,7 +28,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use homeseek_dualcam::calib::{Affine, Calibration};
 use homeseek_dualcam::energy::PowerProfile;
-use homeseek_dualcam::features::{hue_histogram, HueMask, Sift, SiftParams};
+use homeseek_dualcam::features::{hue_histogram, Sift, SiftParams, RECOGNITION_HUE_MASK};
 use homeseek_dualcam::image::{bgr_from_rgb, crop, PxRect};
 use homeseek_dualcam::model::{LabelledSample, Model};
 use homeseek_dualcam::pipeline::{
@@ -398,7 +398,7 @@ fn train_model(
         room.take(id);
         let bgr = bgr_from_rgb(f.width, f.height, &f.rgb)?;
         let region = crop(&bgr, &rect(b))?;
-        let hist = hue_histogram(&region, HueMask::default())?;
+        let hist = hue_histogram(&region, RECOGNITION_HUE_MASK)?;
         let desc = sift.describe(&region)?;
         labelled.push(LabelledSample {
             tag: kinds[k].tag.to_string(),

@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use homeseek_dualcam::features::{hue_histogram, HueMask, Sift, SiftParams};
+use homeseek_dualcam::features::{hue_histogram, Sift, SiftParams, RECOGNITION_HUE_MASK};
 use homeseek_dualcam::image::{crop, read, resized, scaled_levels, size_px, PxRect};
 use homeseek_dualcam::model::{LabelledSample, Model};
 use homeseek_dualcam::recognise::RecogniseParams;
@@ -126,7 +126,7 @@ pub fn model_from_photos(
     let mut sift = Sift::new(SiftParams::default()).map_err(|e| e.to_string())?;
     let mut samples = Vec::new();
     for (i, (tag, m)) in photo_crops(kinds, per_kind, seed)?.into_iter().enumerate() {
-        let hist = hue_histogram(&m, HueMask::default()).map_err(|e| e.to_string())?;
+        let hist = hue_histogram(&m, RECOGNITION_HUE_MASK).map_err(|e| e.to_string())?;
         let d = sift.describe(&m).map_err(|e| e.to_string())?;
         samples.push(LabelledSample {
             tag,

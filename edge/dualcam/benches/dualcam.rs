@@ -16,7 +16,7 @@ use std::path::Path;
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use homeseek_dualcam::cluster::SampleId;
 use homeseek_dualcam::detect::{DetectParams, StillDetector};
-use homeseek_dualcam::features::{hue_histogram, HueMask, Sift, SiftParams};
+use homeseek_dualcam::features::{hue_histogram, Sift, SiftParams, RECOGNITION_HUE_MASK};
 use homeseek_dualcam::image::{bgr_from_rgb, crop, read, resized, PxRect};
 use homeseek_dualcam::model::{Descriptors, LabelledSample, Model};
 use homeseek_dualcam::recognise::{Method, RecogniseParams};
@@ -169,7 +169,7 @@ fn trained(sift: &mut Sift) -> (Model, Vec<Query>) {
             if i < TRAIN_PER_OBJECT {
                 labelled.push(LabelledSample {
                     tag: tag.to_string(),
-                    hist: hue_histogram(&region, HueMask::default()).expect("hist"),
+                    hist: hue_histogram(&region, RECOGNITION_HUE_MASK).expect("hist"),
                     sift: Some(sift.describe(&region).expect("sift")),
                     stamp_ns,
                 });
@@ -190,7 +190,7 @@ fn recognise_region(
     method: Method,
     region: &Mat,
 ) -> (Option<String>, usize) {
-    let hist = hue_histogram(region, HueMask::default()).expect("hist");
+    let hist = hue_histogram(region, RECOGNITION_HUE_MASK).expect("hist");
     // The region's descriptors, computed on the first SIFT comparison.
     let mut desc: Option<Descriptors> = None;
     let samples = model.samples();

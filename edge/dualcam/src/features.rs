@@ -2,7 +2,8 @@
 //! (global colour), and SIFT descriptors (local texture), with the match
 //! count that scores two regions' similarity.
 
-use opencv::core::{self, DMatch, KeyPoint, Mat, Scalar, Vector};
+use homeseek_vision::{hsv_and_mask, ChannelOrder};
+use opencv::core::{self, DMatch, KeyPoint, Mat, Vector};
 use opencv::features2d::{BFMatcher, SIFT};
 use opencv::imgproc;
 use opencv::prelude::*;
@@ -16,43 +17,21 @@ pub const HUE_BINS: usize = 32;
 /// Columns of a SIFT descriptor.
 pub const SIFT_DIM: usize = 128;
 
-/// Pixels whose hue means nothing: too grey or too dark.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct HueMask {
-    /// Least saturation, 0..255.
-    pub min_saturation: u8,
-    /// Least value (brightness), 0..255.
-    pub min_value: u8,
-}
+pub use homeseek_vision::HueMask;
 
-impl Default for HueMask {
-    fn default() -> Self {
-        Self {
-            min_saturation: 50,
-            min_value: 40,
-        }
-    }
-}
+/// The thresholds the recogniser's hue histograms are taken with: a pixel
+/// counts when its saturation is at least 50 and its value at least 40.
+pub const RECOGNITION_HUE_MASK: HueMask = HueMask {
+    min_saturation: 50,
+    min_value: 40,
+};
 
 /// The region's 32-bin hue histogram, L1-normalised, over the pixels the
 /// mask keeps. All zeros when no pixel has a meaningful hue (a grey or
 /// black region), which recognition then treats as far from every cluster.
 pub fn hue_histogram(bgr: &Mat, mask: HueMask) -> Result<Vec<f32>> {
     check_bgr(bgr, "region")?;
-    let mut hsv = Mat::default();
-    imgproc::cvt_color_def(bgr, &mut hsv, imgproc::COLOR_BGR2HSV)?;
-    let mut valid = Mat::default();
-    core::in_range(
-        &hsv,
-        &Scalar::new(
-            0.0,
-            f64::from(mask.min_saturation),
-            f64::from(mask.min_value),
-            0.0,
-        ),
-        &Scalar::new(180.0, 255.0, 255.0, 0.0),
-        &mut valid,
-    )?;
+    let (hsv, valid) = hsv_and_mask(bgr, ChannelOrder::Bgr, mask)?;
     let mut hist = Mat::default();
     let images: Vector<Mat> = Vector::from_iter([hsv]);
     imgproc::calc_hist(

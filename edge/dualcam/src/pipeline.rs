@@ -23,7 +23,7 @@ use crate::energy::governor::TagThresholdGovernor;
 use crate::energy::meter::{EnergyMeter, EnergyReport};
 use crate::energy::model::{Design, PowerProfile, Workload};
 use crate::energy::state::{State, Transition};
-use crate::features::{hue_histogram, HueMask, Sift, SiftParams};
+use crate::features::{hue_histogram, HueMask, Sift, SiftParams, RECOGNITION_HUE_MASK};
 use crate::image::{crop, jpeg, resized, PxRect};
 use crate::model::{Model, UpdateReport};
 use crate::recognise::{Method, Outcome};
@@ -71,7 +71,7 @@ impl Default for PipelineParams {
         Self {
             detect: DetectParams::default(),
             wake: WakeParams::default(),
-            hue_mask: HueMask::default(),
+            hue_mask: RECOGNITION_HUE_MASK,
             sift: SiftParams::default(),
             method: Method::Cascade,
             design: Design::DutyCycled,

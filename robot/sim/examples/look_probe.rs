@@ -5,7 +5,9 @@ use homeseek_search::grid::Grid;
 use homeseek_search::map::HomeMap;
 use homeseek_search::objects::Catalogue;
 use homeseek_sim::{Camera, SimCamera, SimHome};
-use homeseek_vision::{jpeg_with_box, ColourModel, Detector, DetectorParams, HueMask, Image};
+use homeseek_vision::{
+    jpeg_with_box, ColourModel, Detector, DetectorParams, Image, CAMSHIFT_HUE_MASK,
+};
 use std::path::Path;
 
 fn main() {
@@ -56,7 +58,7 @@ fn main() {
     let mut cam = SimCamera::new(std::sync::Arc::new(home), 320, 240, 1);
     let f = cam.grab(&aim);
     let det = Detector::new(
-        ColourModel::from_colour([200, 30, 40], HueMask::default()).unwrap(),
+        ColourModel::from_colour([200, 30, 40], CAMSHIFT_HUE_MASK).unwrap(),
         DetectorParams::default(),
     );
     let img = Image {

@@ -25,7 +25,7 @@ use homeseek_search::objects::{Appearance, Catalogue};
 use homeseek_search::render::{Frame, PlacedObject, Scene, View};
 use homeseek_search::trial::{Look, Observer, Rng};
 use homeseek_vision::{
-    ColourModel, Detection, Detector, DetectorParams, HueMask, Image, VisionError,
+    ColourModel, Detection, Detector, DetectorParams, Image, VisionError, CAMSHIFT_HUE_MASK,
 };
 use thiserror::Error;
 
@@ -366,7 +366,7 @@ impl<C: Camera> CameraObserver<C> {
         map: HomeMap,
         ranging: Ranging,
     ) -> Result<Self, SimError> {
-        let model = ColourModel::from_colour(target.rgb, HueMask::default())?;
+        let model = ColourModel::from_colour(target.rgb, CAMSHIFT_HUE_MASK)?;
         Ok(Self {
             camera,
             detector: Detector::new(model, DetectorParams::default()),

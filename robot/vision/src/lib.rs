@@ -16,6 +16,7 @@
 use opencv::core::{self, Mat, Rect, Scalar, TermCriteria, Vector};
 use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc, video};
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// Hue bins of a colour model (OpenCV hue runs 0..180).
@@ -72,8 +73,10 @@ impl Image<'_> {
     }
 }
 
-/// The masking thresholds: below these, a pixel's hue is noise.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// The masking thresholds: below these, a pixel's hue is noise (too grey or
+/// too dark). There is no default: each caller names its own thresholds
+/// (camera agents use [`CAMSHIFT_HUE_MASK`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct HueMask {
     /// Least saturation, 0..255.
     pub min_saturation: u8,
@@ -81,18 +84,36 @@ pub struct HueMask {
     pub min_value: u8,
 }
 
-impl Default for HueMask {
-    fn default() -> Self {
-        Self {
-            min_saturation: 80,
-            min_value: 45,
-        }
-    }
+/// The thresholds a camera agent's target is tracked with (CamShift on
+/// frames a robot's or a room's camera sees).
+pub const CAMSHIFT_HUE_MASK: HueMask = HueMask {
+    min_saturation: 80,
+    min_value: 45,
+};
+
+/// How the channels of a colour image are ordered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ChannelOrder {
+    /// Red, green, blue (this crate's frames).
+    Rgb,
+    /// Blue, green, red (OpenCV's own order).
+    Bgr,
 }
 
-fn hsv_and_mask(rgb: &Mat, mask: HueMask) -> Result<(Mat, Mat), VisionError> {
+/// The image in OpenCV HSV (hue 0..180), and the mask of its pixels whose
+/// hue means something: saturation and value at least `mask`'s thresholds
+/// (inclusive), any hue.
+pub fn hsv_and_mask(
+    image: &Mat,
+    order: ChannelOrder,
+    mask: HueMask,
+) -> Result<(Mat, Mat), opencv::Error> {
+    let code = match order {
+        ChannelOrder::Rgb => imgproc::COLOR_RGB2HSV,
+        ChannelOrder::Bgr => imgproc::COLOR_BGR2HSV,
+    };
     let mut hsv = Mat::default();
-    imgproc::cvt_color_def(rgb, &mut hsv, imgproc::COLOR_RGB2HSV)?;
+    imgproc::cvt_color_def(image, &mut hsv, code)?;
     let mut valid = Mat::default();
     core::in_range(
         &hsv,
@@ -119,7 +140,7 @@ impl ColourModel {
     /// The hue histogram of the meaningful pixels of a sample image of the
     /// target (a crop of it, or a rendered patch).
     pub fn from_sample(sample: Image<'_>, mask: HueMask) -> Result<Self, VisionError> {
-        let (hsv, valid) = hsv_and_mask(&sample.to_mat()?, mask)?;
+        let (hsv, valid) = hsv_and_mask(&sample.to_mat()?, ChannelOrder::Rgb, mask)?;
         if core::count_non_zero(&valid)? == 0 {
             return Err(VisionError::Model(
                 "no pixel of the sample is bright and saturated enough to have a hue".into(),
@@ -247,7 +268,7 @@ impl Detector {
 
     /// Back projection of the model onto the frame, masked (0..255 per pixel).
     fn back_projection(&self, frame: Image<'_>) -> Result<Mat, VisionError> {
-        let (hsv, valid) = hsv_and_mask(&frame.to_mat()?, self.model.mask)?;
+        let (hsv, valid) = hsv_and_mask(&frame.to_mat()?, ChannelOrder::Rgb, self.model.mask)?;
         let images: Vector<Mat> = Vector::from_iter([hsv]);
         let mut bp = Mat::default();
         imgproc::calc_back_project(
@@ -436,7 +457,7 @@ mod tests {
 
     fn red() -> Detector {
         Detector::new(
-            ColourModel::from_colour([200, 30, 40], HueMask::default()).unwrap(),
+            ColourModel::from_colour([200, 30, 40], CAMSHIFT_HUE_MASK).unwrap(),
             DetectorParams::default(),
         )
     }
@@ -519,7 +540,7 @@ mod tests {
             })
             .unwrap_err();
         assert!(e.to_string().contains("needs 300 RGB bytes, got 10"), "{e}");
-        let e = ColourModel::from_colour([128, 128, 128], HueMask::default()).unwrap_err();
+        let e = ColourModel::from_colour([128, 128, 128], CAMSHIFT_HUE_MASK).unwrap_err();
         assert!(e.to_string().contains("hue"), "{e}");
     }
 

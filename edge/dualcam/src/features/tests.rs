@@ -1,3 +1,5 @@
+use opencv::core::Scalar;
+
 use super::*;
 use crate::image::read;
 
@@ -9,13 +11,13 @@ fn solid(b: f64, g: f64, r: f64) -> Mat {
 
 #[test]
 fn hue_histograms_put_colours_in_their_bins_and_ignore_grey() {
-    let red = hue_histogram(&solid(20.0, 20.0, 220.0), HueMask::default()).unwrap();
+    let red = hue_histogram(&solid(20.0, 20.0, 220.0), RECOGNITION_HUE_MASK).unwrap();
     assert_eq!(red.len(), HUE_BINS);
     assert!((red[0] - 1.0).abs() < 1e-6, "{red:?}");
-    let blue = hue_histogram(&solid(220.0, 20.0, 20.0), HueMask::default()).unwrap();
+    let blue = hue_histogram(&solid(220.0, 20.0, 20.0), RECOGNITION_HUE_MASK).unwrap();
     // OpenCV hue of blue is 120 of 180: bin 120 / (180 / 32) = 21.
     assert!((blue[21] - 1.0).abs() < 1e-6, "{blue:?}");
-    let grey = hue_histogram(&solid(128.0, 128.0, 128.0), HueMask::default()).unwrap();
+    let grey = hue_histogram(&solid(128.0, 128.0, 128.0), RECOGNITION_HUE_MASK).unwrap();
     assert!(grey.iter().all(|v| *v == 0.0));
 }
 
