@@ -449,7 +449,7 @@ impl Core {
             // Nearest in time first, outwards both ways, so that the first
             // compatible event is this tag's best and the scan stops there;
             // at most MAX_MERGE_CANDIDATES are looked at, so a node flooding
-            // one tag costs bounded work per sighting (issue 9), not a pass
+            // one tag costs bounded work per sighting, not a pass
             // over every sighting in the window.
             let mut before = set.range((lo, 0)..(e.stamp_ns, 0)).rev().peekable();
             let mut after = set.range((e.stamp_ns, 0)..=(hi, u64::MAX)).peekable();

@@ -12,7 +12,7 @@ mod common;
 
 use common::*;
 
-/// Regression (issue 9 review): a salvage that failed part way (a full disk)
+/// Regression: a salvage that failed part way (a full disk)
 /// left at `--out` a store that opened cleanly with only part of the
 /// records. It now removes what it wrote.
 #[test]

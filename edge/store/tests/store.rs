@@ -769,7 +769,7 @@ proptest! {
     }
 }
 
-/// Regression (issue 9): a node sending many sightings of one tag within the
+/// Regression: a node sending many sightings of one tag within the
 /// merge window made every new one scan all of them (quadratic ingest, reads
 /// stalled meanwhile). The scan now goes nearest in time first and stops;
 /// what merges is unchanged: another node's sighting joins the nearest

@@ -31,7 +31,7 @@ use homeseek_keyexprs::keys::{
 };
 use homeseek_keyexprs::params::{walk, ParamError};
 use homeseek_keyexprs::{
-    Clock, ErrorReply, EventKind, History, Id, Location, Message, SystemClock, Tag,
+    Clock, ErrorReply, EventKind, History, Id, IdError, Location, Message, SystemClock, Tag,
 };
 use homeseek_zenoh::{hlc_now_ns, publish, query_one, QueryError, Received};
 use thiserror::Error;
@@ -620,18 +620,40 @@ pub enum CancelTarget {
     Tag(Tag),
 }
 
+/// Why [`CancelTarget::parse`] refused a text.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum CancelTargetError {
+    /// All digits, but more than a search id holds.
+    #[error("`{text}`: too large for a search id")]
+    IdTooLarge {
+        /// The text given.
+        text: String,
+    },
+    /// Not a search id, and not a valid tag either.
+    #[error("`{text}`: neither a search id nor a tag ({reason})")]
+    Neither {
+        /// The text given.
+        text: String,
+        /// Why it is not a tag.
+        reason: IdError,
+    },
+}
+
 impl CancelTarget {
     /// `123` is an id, anything else a tag.
-    pub fn parse(text: &str) -> Result<Self, String> {
+    pub fn parse(text: &str) -> Result<Self, CancelTargetError> {
         if !text.is_empty() && text.bytes().all(|b| b.is_ascii_digit()) {
             return text
                 .parse()
                 .map(CancelTarget::Id)
-                .map_err(|_| format!("`{text}`: too large for a search id"));
+                .map_err(|_| CancelTargetError::IdTooLarge { text: text.into() });
         }
         Tag::new(text)
             .map(CancelTarget::Tag)
-            .map_err(|e| format!("`{text}`: neither a search id nor a tag ({e})"))
+            .map_err(|reason| CancelTargetError::Neither {
+                text: text.into(),
+                reason,
+            })
     }
 }
 

@@ -3,7 +3,7 @@ use opencv::core::Scalar;
 use super::*;
 use crate::image::read;
 
-use crate::testdata as data;
+use crate::testdata;
 
 fn solid(b: f64, g: f64, r: f64) -> Mat {
     Mat::new_rows_cols_with_default(20, 30, core::CV_8UC3, Scalar::new(b, g, r, 0.0)).unwrap()
@@ -23,9 +23,9 @@ fn hue_histograms_put_colours_in_their_bins_and_ignore_grey() {
 
 #[test]
 fn sift_finds_the_box_in_the_scene() {
-    let boxed = read(&data("box.png")).unwrap();
-    let scene = read(&data("box_in_scene.png")).unwrap();
-    let other = read(&data("graf1.png")).unwrap();
+    let boxed = read(&testdata("box.png")).unwrap();
+    let scene = read(&testdata("box_in_scene.png")).unwrap();
+    let other = read(&testdata("graf1.png")).unwrap();
     let mut sift = Sift::new(SiftParams {
         max_features: 0,
         ..SiftParams::default()
