@@ -14,12 +14,12 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use homeseek_dualcam::calib::{fit_affine, Calibration};
 use homeseek_dualcam::energy::{Design, PowerProfile};
-use homeseek_dualcam::features::{hue_histogram, Sift, SiftParams};
+use homeseek_dualcam::features::{hue_histogram, Sift, SiftParams, RECOGNITION_HUE_MASK};
 use homeseek_dualcam::model::{LabelledSample, Model};
 use homeseek_dualcam::node_source::NodeSource;
 use homeseek_dualcam::pipeline::PipelineParams;
 use homeseek_dualcam::plane::{Plane, PlanePoints};
-use homeseek_dualcam::recognize::RecognizeParams;
+use homeseek_dualcam::recognise::RecogniseParams;
 use homeseek_dualcam::source::SourceSpec;
 use homeseek_dualcam_node::capture::CaptureNode;
 use homeseek_dualcam_node::{NodeConfig, NodeError};
@@ -290,7 +290,7 @@ fn train(a: &TrainArgs) -> Result<()> {
     let mut samples = Vec::new();
     for (i, (tag, path)) in crops.iter().enumerate() {
         let img = homeseek_dualcam::image::read(path)?;
-        let hist = hue_histogram(&img, Default::default())?;
+        let hist = hue_histogram(&img, RECOGNITION_HUE_MASK)?;
         let desc = sift.describe(&img)?;
         samples.push(LabelledSample {
             tag: tag.clone(),
@@ -299,7 +299,7 @@ fn train(a: &TrainArgs) -> Result<()> {
             stamp_ns: i as u64,
         });
     }
-    let params = RecognizeParams {
+    let params = RecogniseParams {
         q: a.q,
         t_r: a.t_r,
         t_r_low: a.t_r_low,

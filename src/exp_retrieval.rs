@@ -28,14 +28,14 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use homeseek_dualcam::calib::{Affine, Calibration};
 use homeseek_dualcam::energy::PowerProfile;
-use homeseek_dualcam::features::{hue_histogram, HueMask, Sift, SiftParams};
+use homeseek_dualcam::features::{hue_histogram, Sift, SiftParams, RECOGNITION_HUE_MASK};
 use homeseek_dualcam::image::{bgr_from_rgb, crop, PxRect};
 use homeseek_dualcam::model::{LabelledSample, Model};
 use homeseek_dualcam::pipeline::{
     Feedback as NodeFeedback, HighCamera, Pipeline, PipelineParams, Report,
 };
 use homeseek_dualcam::plane::{Mark, Plane, PlanePoints};
-use homeseek_dualcam::recognize::RecognizeParams;
+use homeseek_dualcam::recognise::RecogniseParams;
 use homeseek_dualcam::source::Frame as CvFrame;
 use homeseek_keyexprs::{EventKind, Feedback, Id, ObjectEvent, Sighting, Tag, Verdict};
 use homeseek_search::camera::{Frame as RgbFrame, View};
@@ -399,7 +399,7 @@ fn train_model(
         room.take(id);
         let bgr = bgr_from_rgb(f.width, f.height, &f.rgb)?;
         let region = crop(&bgr, &rect(b))?;
-        let hist = hue_histogram(&region, HueMask::default())?;
+        let hist = hue_histogram(&region, RECOGNITION_HUE_MASK)?;
         let desc = sift.describe(&region)?;
         labelled.push(LabelledSample {
             tag: kinds[k].tag.to_string(),
@@ -412,9 +412,9 @@ fn train_model(
         labelled,
         None,
         seed,
-        RecognizeParams {
+        RecogniseParams {
             th_tag,
-            ..RecognizeParams::default()
+            ..RecogniseParams::default()
         },
     )
     .map_err(|e| anyhow::anyhow!("training: {e}"))?;
@@ -800,7 +800,7 @@ pub fn run(a: &RetrievalArgs) -> Result<()> {
         for &th in &ths {
             let mut model = base_model.clone();
             model
-                .set_params(RecognizeParams {
+                .set_params(RecogniseParams {
                     th_tag: th,
                     ..*base_model.params()
                 })

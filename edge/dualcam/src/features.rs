@@ -2,7 +2,8 @@
 //! (global colour), and SIFT descriptors (local texture), with the match
 //! count that scores two regions' similarity.
 
-use opencv::core::{self, DMatch, KeyPoint, Mat, Scalar, Vector};
+use homeseek_vision::{hsv_and_mask, ChannelOrder};
+use opencv::core::{self, DMatch, KeyPoint, Mat, Vector};
 use opencv::features2d::{BFMatcher, SIFT};
 use opencv::imgproc;
 use opencv::prelude::*;
@@ -16,43 +17,21 @@ pub const HUE_BINS: usize = 32;
 /// Columns of a SIFT descriptor.
 pub const SIFT_DIM: usize = 128;
 
-/// Pixels whose hue means nothing: too grey or too dark.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct HueMask {
-    /// Least saturation, 0..255.
-    pub min_saturation: u8,
-    /// Least value (brightness), 0..255.
-    pub min_value: u8,
-}
+pub use homeseek_vision::HueMask;
 
-impl Default for HueMask {
-    fn default() -> Self {
-        Self {
-            min_saturation: 50,
-            min_value: 40,
-        }
-    }
-}
+/// The thresholds the recogniser's hue histograms are taken with: a pixel
+/// counts when its saturation is at least 50 and its value at least 40.
+pub const RECOGNITION_HUE_MASK: HueMask = HueMask {
+    min_saturation: 50,
+    min_value: 40,
+};
 
 /// The region's 32-bin hue histogram, L1-normalised, over the pixels the
 /// mask keeps. All zeros when no pixel has a meaningful hue (a grey or
 /// black region), which recognition then treats as far from every cluster.
 pub fn hue_histogram(bgr: &Mat, mask: HueMask) -> Result<Vec<f32>> {
     check_bgr(bgr, "region")?;
-    let mut hsv = Mat::default();
-    imgproc::cvt_color_def(bgr, &mut hsv, imgproc::COLOR_BGR2HSV)?;
-    let mut valid = Mat::default();
-    core::in_range(
-        &hsv,
-        &Scalar::new(
-            0.0,
-            f64::from(mask.min_saturation),
-            f64::from(mask.min_value),
-            0.0,
-        ),
-        &Scalar::new(180.0, 255.0, 255.0, 0.0),
-        &mut valid,
-    )?;
+    let (hsv, valid) = hsv_and_mask(bgr, ChannelOrder::Bgr, mask)?;
     let mut hist = Mat::default();
     let images: Vector<Mat> = Vector::from_iter([hsv]);
     imgproc::calc_hist(
@@ -230,58 +209,4 @@ pub fn grey(img: &Mat) -> Result<Mat> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::image::read;
-
-    use crate::testdata as data;
-
-    fn solid(b: f64, g: f64, r: f64) -> Mat {
-        Mat::new_rows_cols_with_default(20, 30, core::CV_8UC3, Scalar::new(b, g, r, 0.0)).unwrap()
-    }
-
-    #[test]
-    fn hue_histograms_put_colours_in_their_bins_and_ignore_grey() {
-        let red = hue_histogram(&solid(20.0, 20.0, 220.0), HueMask::default()).unwrap();
-        assert_eq!(red.len(), HUE_BINS);
-        assert!((red[0] - 1.0).abs() < 1e-6, "{red:?}");
-        let blue = hue_histogram(&solid(220.0, 20.0, 20.0), HueMask::default()).unwrap();
-        // OpenCV hue of blue is 120 of 180: bin 120 / (180 / 32) = 21.
-        assert!((blue[21] - 1.0).abs() < 1e-6, "{blue:?}");
-        let grey = hue_histogram(&solid(128.0, 128.0, 128.0), HueMask::default()).unwrap();
-        assert!(grey.iter().all(|v| *v == 0.0));
-    }
-
-    #[test]
-    fn sift_finds_the_box_in_the_scene() {
-        let boxed = read(&data("box.png")).unwrap();
-        let scene = read(&data("box_in_scene.png")).unwrap();
-        let other = read(&data("graf1.png")).unwrap();
-        let mut sift = Sift::new(SiftParams {
-            max_features: 0,
-            ..SiftParams::default()
-        })
-        .unwrap();
-        let b = sift.describe(&boxed).unwrap();
-        let s = sift.describe(&scene).unwrap();
-        let o = sift.describe(&other).unwrap();
-        let with_scene = sift.match_count(&b, &s).unwrap();
-        let with_other = sift.match_count(&b, &o).unwrap();
-        assert!(with_scene >= 40, "{with_scene}");
-        assert!(
-            with_scene > 4 * with_other.max(1),
-            "{with_scene} vs {with_other}"
-        );
-        assert_eq!(
-            sift.match_count(
-                &b,
-                &Descriptors {
-                    rows: 0,
-                    data: Vec::new()
-                }
-            )
-            .unwrap(),
-            0
-        );
-    }
-}
+mod tests;

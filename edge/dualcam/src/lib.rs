@@ -12,7 +12,7 @@
 //!   plane, for `position_m`.
 //! - [`features`]: the 32-bin hue histogram and SIFT descriptors
 //!   (section 4.3.1).
-//! - [`recognize`]: Algorithm 1, colour first and SIFT for the ambiguous.
+//! - [`recognise`]: Algorithm 1, colour first and SIFT for the ambiguous.
 //! - [`cluster`]: k-means and Algorithm 2, the constrained k-means.
 //! - [`model`]: a node's clusters and samples, and its versioned file.
 //! - [`node_source`]: the seam a node reads its frames through (real
@@ -34,7 +34,7 @@ pub mod model;
 pub mod node_source;
 pub mod pipeline;
 pub mod plane;
-pub mod recognize;
+pub mod recognise;
 pub mod source;
 pub mod wake;
 

@@ -7,10 +7,10 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use homeseek_dualcam::features::{hue_histogram, HueMask, Sift, SiftParams};
+use homeseek_dualcam::features::{hue_histogram, Sift, SiftParams, RECOGNITION_HUE_MASK};
 use homeseek_dualcam::image::{crop, read, resized, scaled_levels, size_px, PxRect};
 use homeseek_dualcam::model::{LabelledSample, Model, ModelError};
-use homeseek_dualcam::recognize::RecognizeParams;
+use homeseek_dualcam::recognise::RecogniseParams;
 use homeseek_dualcam::DualcamError;
 use homeseek_search::rng::Rng;
 
@@ -147,7 +147,7 @@ pub fn model_from_photos(
     let mut sift = Sift::new(SiftParams::default())?;
     let mut samples = Vec::new();
     for (i, (tag, m)) in photo_crops(kinds, per_kind, seed)?.into_iter().enumerate() {
-        let hist = hue_histogram(&m, HueMask::default())?;
+        let hist = hue_histogram(&m, RECOGNITION_HUE_MASK)?;
         let d = sift.describe(&m)?;
         samples.push(LabelledSample {
             tag,
@@ -156,7 +156,7 @@ pub fn model_from_photos(
             stamp_ns: i as u64,
         });
     }
-    Ok(Model::train(samples, None, seed, RecognizeParams::default()).map(|(m, _)| m)?)
+    Ok(Model::train(samples, None, seed, RecogniseParams::default()).map(|(m, _)| m)?)
 }
 
 #[cfg(test)]

@@ -15,7 +15,9 @@ use homeseek_search::objects::Appearance;
 use homeseek_search::session::{Look, Observer};
 use homeseek_search::vec3::{norm, sub};
 
-use crate::{ColourModel, Detection, Detector, DetectorParams, HueMask, Image, VisionError};
+use crate::{
+    ColourModel, Detection, Detector, DetectorParams, Image, VisionError, CAMSHIFT_HUE_MASK,
+};
 
 /// A camera that can be aimed and grabs frames.
 pub trait Camera {
@@ -119,7 +121,7 @@ impl<C: Camera> CameraObserver<C> {
         map: HomeMap,
         ranging: Ranging,
     ) -> Result<Self, VisionError> {
-        let model = ColourModel::from_colour(target.rgb, HueMask::default())?;
+        let model = ColourModel::from_colour(target.rgb, CAMSHIFT_HUE_MASK)?;
         Ok(Self {
             camera,
             detector: Detector::new(model, DetectorParams::default()),
