@@ -9,10 +9,14 @@
 //! Every decoder validates ranges and sizes and names the field at fault.
 
 use ciborium::value::Value;
+use serde::{Deserialize, Serialize};
 
-use crate::cbor::{self, arr, b, f, opt_pos, t, u, Codec, MapBuilder, MapReader};
+use crate::codec::{
+    self, bad, messages, or_default, present, range, short, tag_or_placeholder, Checks, Wire,
+};
+use crate::error::WireError;
 use crate::ids::{Id, Tag};
-use crate::wire::{nested, DecodeCtx, Message, Sighting, WireError, WIRE_VERSION};
+use crate::wire::Sighting;
 
 /// Most history kernels a request may carry.
 pub const MAX_HISTORY: usize = 64;
@@ -22,48 +26,22 @@ pub const MAX_READS: usize = 256;
 pub const MAX_CELLS: u64 = 64 * 1024 * 1024;
 /// Longest search a request may ask for, seconds.
 pub const MAX_SEARCH_S: f64 = 86_400.0;
+/// Longest owner token key a request may name, bytes.
+pub const MAX_OWNER_KEY: usize = 256;
 
-pub(crate) fn range(field: &str, x: f64, lo: f64, hi: f64) -> Result<f64, WireError> {
-    if x < lo || x > hi {
-        return Err(cbor::bad(field, format!("{x} is outside {lo} ..= {hi}")));
-    }
-    Ok(x)
-}
-
-pub(crate) fn short_text(m: &mut MapReader, name: &str, max: usize) -> Result<String, WireError> {
-    let s = m.text(name)?;
-    if s.len() > max {
-        return Err(cbor::bad(
-            &m.field(name),
-            format!("is {} bytes, at most {max}", s.len()),
-        ));
-    }
-    Ok(s)
-}
-
-pub(crate) fn opt_short_text(
-    m: &mut MapReader,
-    name: &str,
-    max: usize,
-) -> Result<Option<String>, WireError> {
-    match m.opt_text(name)? {
-        Some(s) if s.len() > max => Err(cbor::bad(
-            &m.field(name),
-            format!("is {} bytes, at most {max}", s.len()),
-        )),
-        other => Ok(other),
-    }
-}
-
-fn opt_sighting(m: &mut MapReader, name: &str) -> Result<Option<Sighting>, WireError> {
-    match m.take(name) {
-        Some(v) => Ok(Some(Sighting::read(m, m.field(name), v)?)),
-        None => Ok(None),
-    }
-}
+messages!(
+    AgentCaps,
+    SearchRequest,
+    SearchAccepted,
+    SearchProgress,
+    Notice,
+    SearchCancel,
+    TagReads,
+);
 
 /// What kind of agent.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum AgentKind {
     /// A ceiling PTZ camera.
     Ptz,
@@ -82,21 +60,10 @@ impl AgentKind {
             AgentKind::Rfid => "rfid",
         }
     }
-    fn parse(field: &str, s: &str) -> Result<Self, WireError> {
-        match s {
-            "ptz" => Ok(AgentKind::Ptz),
-            "robot" => Ok(AgentKind::Robot),
-            "rfid" => Ok(AgentKind::Rfid),
-            other => Err(cbor::bad(
-                field,
-                format!("is `{other}`; expected `ptz`, `robot` or `rfid`"),
-            )),
-        }
-    }
 }
 
 /// `homeseek/<home>/agents/<agent>/caps`: what an agent is and can see.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AgentCaps {
     /// The agent (equals the key's `<agent>`).
     pub agent: Id,
@@ -115,6 +82,7 @@ pub struct AgentCaps {
     /// Layers.
     pub layers: u64,
     /// Its visibility map `M_c`: one bit per cell, cell `i` at bit `i % 8` of byte `i / 8`.
+    #[serde(with = "codec::bytes")]
     pub visible: Vec<u8>,
     /// Top speed, m/s (0 for a fixed camera).
     pub speed_m_s: f64,
@@ -122,7 +90,10 @@ pub struct AgentCaps {
     pub hfov_deg: f64,
     /// Whether it is searching now.
     pub busy: bool,
-    /// The search it is running, if any: its id and tag (for `homeseek search --cancel`).
+    /// The search it is running, if any: its id and tag (for `homeseek
+    /// search --cancel`). On the wire the two fields `search_id` and
+    /// `search_tag`, both or neither.
+    #[serde(skip)]
     pub running: Option<(u64, Tag)>,
 }
 
@@ -149,114 +120,73 @@ impl AgentCaps {
     }
 }
 
-impl Message for AgentCaps {
-    const NAME: &'static str = "AgentCaps";
-}
-
 const SENSORS: [&str; 3] = ["camera", "depth", "rfid"];
 
-impl Codec for AgentCaps {
-    fn to_value(&self) -> Value {
-        MapBuilder::new()
-            .put("v", u(WIRE_VERSION.into()))
-            .put("agent", t(self.agent.as_str()))
-            .put("kind", t(self.kind.as_str()))
-            .put("sensors", arr(&self.sensors, |s| t(s)))
-            .put("map", t(&self.map))
-            .put("res_m", f(self.res_m))
-            .put("nx", u(self.nx))
-            .put("ny", u(self.ny))
-            .put("layers", u(self.layers))
-            .put("visible", Value::Bytes(self.visible.clone()))
-            .put("speed_m_s", f(self.speed_m_s))
-            .put("hfov_deg", f(self.hfov_deg))
-            .put("busy", b(self.busy))
-            .opt("search_id", self.running.as_ref().map(|r| u(r.0)))
-            .opt("search_tag", self.running.as_ref().map(|r| t(r.1.as_str())))
-            .build()
-    }
-    fn from_map(m: &mut MapReader, _ctx: &DecodeCtx) -> Result<Self, WireError> {
-        let agent = m.id("agent")?;
-        let kind_s = m.text("kind")?;
-        let kind = AgentKind::parse(&m.field("kind"), &kind_s)?;
-        let mut sensors = Vec::new();
-        for (i, v) in m.array("sensors")?.into_iter().enumerate() {
-            let field = format!("sensors[{i}]");
-            let s = cbor::as_text(&field, v)?;
+impl Wire for AgentCaps {
+    fn validate(&mut self, c: &mut Checks<'_>) -> Result<(), WireError> {
+        for (i, s) in self.sensors.iter().enumerate() {
             if !SENSORS.contains(&s.as_str()) {
-                return Err(cbor::bad(
-                    &field,
-                    format!("is `{s}`; expected one of {}", SENSORS.join(", ")),
-                ));
+                let detail = format!("is `{s}`; expected one of {}", SENSORS.join(", "));
+                return Err(bad(format!("sensors[{i}]"), detail));
             }
-            sensors.push(s);
         }
-        let map = short_text(m, "map", 128)?;
-        let res_m = m.f64("res_m")?;
-        range(&m.field("res_m"), res_m, 0.005, 1.0)?;
-        let (nx, ny, layers) = (m.u64("nx")?, m.u64("ny")?, m.u64("layers")?);
+        short("map", &self.map, 128)?;
+        range("res_m", self.res_m, 0.005, 1.0)?;
+        let (nx, ny, layers) = (self.nx, self.ny, self.layers);
         let cells = nx.checked_mul(ny).and_then(|c| c.checked_mul(layers));
         if !cells.is_some_and(|c| c > 0 && c <= MAX_CELLS) {
-            return Err(cbor::bad(
-                "nx",
-                format!("{nx} × {ny} × {layers} cells: give 1 to {MAX_CELLS}"),
-            ));
+            let detail = format!("{nx} × {ny} × {layers} cells: give 1 to {MAX_CELLS}");
+            return Err(bad("nx", detail));
         }
-        let visible = m.bytes("visible")?;
         let need = cells.unwrap_or(0).div_ceil(8) as usize;
-        if visible.len() != need {
-            return Err(cbor::bad(
-                "visible",
-                format!(
-                    "has {} bytes; {need} are needed for the grid",
-                    visible.len()
-                ),
-            ));
+        if self.visible.len() != need {
+            let detail = format!(
+                "has {} bytes; {need} are needed for the grid",
+                self.visible.len()
+            );
+            return Err(bad("visible", detail));
         }
-        let speed_m_s = m.f64("speed_m_s")?;
-        range(&m.field("speed_m_s"), speed_m_s, 0.0, 1.0)?;
-        let hfov_deg = m.f64("hfov_deg")?;
-        range(&m.field("hfov_deg"), hfov_deg, 0.1, 60.0)?;
-        let busy = m.bool("busy")?;
-        let running = match (m.opt_u64("search_id")?, m.opt_tag("search_tag")?) {
+        range("speed_m_s", self.speed_m_s, 0.0, 1.0)?;
+        range("hfov_deg", self.hfov_deg, 0.1, 60.0)?;
+        let id = c.take::<Option<u64>>("search_id")?;
+        let tag = c.take::<Option<Tag>>("search_tag")?;
+        self.running = match (id, tag) {
             (Some(id), Some(tag)) => Some((id, tag)),
             (None, None) => None,
-            (Some(_), None) => return Err(cbor::bad("search_tag", "is required with search_id")),
-            (None, Some(_)) => return Err(cbor::bad("search_id", "is required with search_tag")),
+            (Some(_), None) => return Err(bad("search_tag", "is required with search_id")),
+            (None, Some(_)) => return Err(bad("search_id", "is required with search_tag")),
         };
-        Ok(AgentCaps {
-            agent,
-            kind,
-            sensors,
-            map,
-            res_m,
-            nx,
-            ny,
-            layers,
-            visible,
-            speed_m_s,
-            hfov_deg,
-            busy,
-            running,
-        })
+        Ok(())
+    }
+    fn extra_fields(&self) -> Vec<(&'static str, Value)> {
+        match &self.running {
+            Some((id, tag)) => vec![
+                ("search_id", Value::Integer((*id).into())),
+                ("search_tag", Value::Text(tag.as_str().to_owned())),
+            ],
+            None => Vec::new(),
+        }
     }
 }
 
 /// A past sighting of the tag, for the prior's history kernels.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct HistoryKernel {
     /// Where it was seen, metres.
+    #[serde(deserialize_with = "present")]
     pub position_m: [f64; 3],
     /// How long ago, seconds.
     pub age_s: f64,
 }
 
 /// Which planner.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum StrategyName {
     /// Information gain only.
     S1,
-    /// Information gain and travel cost.
+    /// Information gain and travel cost (the default).
+    #[default]
     S2,
 }
 
@@ -272,29 +202,35 @@ impl StrategyName {
 
 /// `get homeseek/<home>/agents/<agent>/search` with this payload: search
 /// for a tag (or, with `dry_run`, only say how well it could).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SearchRequest {
     /// The requester's id of the search (progress carries it).
     pub search_id: u64,
     /// What to look for.
     pub tag: Tag,
     /// Its object class, for the map's placement prior (the tag itself by default).
+    #[serde(deserialize_with = "tag_or_placeholder")]
     pub class: Tag,
     /// Past sightings (at most [`MAX_HISTORY`]).
+    #[serde(deserialize_with = "or_default")]
     pub history: Vec<HistoryKernel>,
     /// Planner.
+    #[serde(deserialize_with = "or_default")]
     pub strategy: StrategyName,
     /// Give up after this many simulated seconds (at most [`MAX_SEARCH_S`]).
     pub limit_s: f64,
     /// Only estimate; do not move.
+    #[serde(deserialize_with = "or_default")]
     pub dry_run: bool,
     /// When asked, UNIX ns.
     pub stamp_ns: u64,
     /// The owner's liveliness token (`search/<search_id>/owner`, or the
     /// asking node's `nodes/<role>/<node>`): when it goes, the search stops.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub owner: Option<String>,
     /// The search stops this many real seconds after it started (for an
     /// owner that holds no token), at most [`MAX_SEARCH_S`].
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub wait_s: Option<f64>,
 }
 
@@ -306,25 +242,17 @@ impl SearchRequest {
     }
 }
 
-/// Longest owner token key a request may name, bytes.
-pub const MAX_OWNER_KEY: usize = 256;
-
 /// Checks that `key` is a liveliness key a search owner may hold: a
 /// concrete `homeseek/<home>/search/<search_id>/owner` or
 /// `homeseek/<home>/nodes/<role>/<node>`.
 pub fn check_owner_key(field: &str, key: &str) -> Result<(), WireError> {
-    if key.len() > MAX_OWNER_KEY {
-        return Err(cbor::bad(
-            field,
-            format!("is {} bytes, at most {MAX_OWNER_KEY}", key.len()),
-        ));
-    }
+    short(field, key, MAX_OWNER_KEY)?;
     let owner = crate::keys::SearchOwnerKey::parse(key).map(|_| ());
     let node = crate::keys::NodeAliveKey::parse(key).map(|_| ());
     if owner.is_ok() || node.is_ok() {
         return Ok(());
     }
-    Err(cbor::bad(
+    Err(bad(
         field,
         format!(
             "`{key}` is not an owner token: give homeseek/<home>/search/<search_id>/owner or homeseek/<home>/nodes/<role>/<node>"
@@ -332,114 +260,46 @@ pub fn check_owner_key(field: &str, key: &str) -> Result<(), WireError> {
     ))
 }
 
-impl Message for SearchRequest {
-    const NAME: &'static str = "SearchRequest";
+/// A search of more than 0 and at most [`MAX_SEARCH_S`] seconds.
+fn search_seconds(field: &str, s: f64) -> Result<(), WireError> {
+    if !(s > 0.0 && s <= MAX_SEARCH_S) {
+        let detail = format!("{s}: give more than 0 and at most {MAX_SEARCH_S} s");
+        return Err(bad(field, detail));
+    }
+    Ok(())
 }
 
-impl Codec for SearchRequest {
-    fn to_value(&self) -> Value {
-        MapBuilder::new()
-            .put("v", u(WIRE_VERSION.into()))
-            .put("search_id", u(self.search_id))
-            .put("tag", t(self.tag.as_str()))
-            .put("class", t(self.class.as_str()))
-            .put(
-                "history",
-                arr(&self.history, |h| {
-                    MapBuilder::new()
-                        .put("position_m", opt_pos(&Some(h.position_m)))
-                        .put("age_s", f(h.age_s))
-                        .build()
-                }),
-            )
-            .put("strategy", t(self.strategy.as_str()))
-            .put("limit_s", f(self.limit_s))
-            .put("dry_run", b(self.dry_run))
-            .put("stamp_ns", u(self.stamp_ns))
-            .opt("owner", self.owner.as_deref().map(t))
-            .opt("wait_s", self.wait_s.map(f))
-            .build()
-    }
-    fn from_map(m: &mut MapReader, ctx: &DecodeCtx) -> Result<Self, WireError> {
-        let search_id = m.u64("search_id")?;
-        let tag = m.tag("tag")?;
-        let class = m.opt_tag("class")?.unwrap_or_else(|| tag.clone());
-        let raw = m.opt_array("history")?;
-        if raw.len() > MAX_HISTORY {
-            return Err(cbor::bad(
-                "history",
-                format!("has {} entries, at most {MAX_HISTORY}", raw.len()),
-            ));
+impl Wire for SearchRequest {
+    fn validate(&mut self, c: &mut Checks<'_>) -> Result<(), WireError> {
+        if self.class.as_str().is_empty() {
+            self.class = self.tag.clone();
         }
-        let mut history = Vec::with_capacity(raw.len());
-        for (i, v) in raw.into_iter().enumerate() {
-            history.push(nested(m, format!("history[{i}]"), v, |h| {
-                let field = h.field("position_m");
-                let position_m = h
-                    .opt_position("position_m")?
-                    .ok_or_else(|| cbor::bad(&field, "is required"))?;
-                let age_s = h.f64("age_s")?;
-                range(&h.field("age_s"), age_s, 0.0, 1e10)?;
-                Ok(HistoryKernel { position_m, age_s })
-            })?);
+        codec::at_most("history", self.history.len(), MAX_HISTORY)?;
+        for (i, h) in self.history.iter().enumerate() {
+            let at = format!("history[{i}]");
+            codec::position(&format!("{at}.position_m"), Some(&h.position_m))?;
+            range(format!("{at}.age_s"), h.age_s, 0.0, 1e10)?;
         }
-        let strategy = match m.opt_text("strategy")?.as_deref() {
-            None | Some("s2") => StrategyName::S2,
-            Some("s1") => StrategyName::S1,
-            Some(other) => {
-                return Err(cbor::bad(
-                    &m.field("strategy"),
-                    format!("is `{other}`; expected `s1` or `s2`"),
-                ))
-            }
-        };
-        let limit_s = m.f64("limit_s")?;
-        if !(limit_s > 0.0 && limit_s <= MAX_SEARCH_S) {
-            return Err(cbor::bad(
-                "limit_s",
-                format!("{limit_s}: give more than 0 and at most {MAX_SEARCH_S} s"),
-            ));
-        }
-        let dry_run = m.opt_bool("dry_run")?.unwrap_or(false);
-        let stamp_ns = m.u64("stamp_ns")?;
-        ctx.check_stamp("stamp_ns", stamp_ns)?;
-        let owner = m.opt_text("owner")?;
-        if let Some(o) = &owner {
+        search_seconds("limit_s", self.limit_s)?;
+        c.stamp("stamp_ns", self.stamp_ns)?;
+        if let Some(o) = &self.owner {
             check_owner_key("owner", o)?;
         }
-        let wait_s = m.opt_f64("wait_s")?;
-        if let Some(w) = wait_s {
-            if !(w > 0.0 && w <= MAX_SEARCH_S) {
-                return Err(cbor::bad(
-                    "wait_s",
-                    format!("{w}: give more than 0 and at most {MAX_SEARCH_S} s"),
-                ));
-            }
+        if let Some(w) = self.wait_s {
+            search_seconds("wait_s", w)?;
         }
-        let req = SearchRequest {
-            search_id,
-            tag,
-            class,
-            history,
-            strategy,
-            limit_s,
-            dry_run,
-            stamp_ns,
-            owner,
-            wait_s,
-        };
-        if !req.dry_run && !req.is_owned() {
-            return Err(cbor::bad(
+        if !self.dry_run && !self.is_owned() {
+            return Err(bad(
                 "owner",
                 "a search needs an owner token or wait_s, so that it stops when nobody waits for it",
             ));
         }
-        Ok(req)
+        Ok(())
     }
 }
 
 /// The agent's reply to a [`SearchRequest`].
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SearchAccepted {
     /// The request's id.
     pub search_id: u64,
@@ -455,45 +315,17 @@ pub struct SearchAccepted {
     pub utility_per_s: f64,
 }
 
-impl Message for SearchAccepted {
-    const NAME: &'static str = "SearchAccepted";
-}
-
-impl Codec for SearchAccepted {
-    fn to_value(&self) -> Value {
-        MapBuilder::new()
-            .put("v", u(WIRE_VERSION.into()))
-            .put("search_id", u(self.search_id))
-            .put("agent", t(self.agent.as_str()))
-            .put("started", b(self.started))
-            .put("visible_mass", f(self.visible_mass))
-            .put("expected_time_s", f(self.expected_time_s))
-            .put("utility_per_s", f(self.utility_per_s))
-            .build()
-    }
-    fn from_map(m: &mut MapReader, _ctx: &DecodeCtx) -> Result<Self, WireError> {
-        let search_id = m.u64("search_id")?;
-        let agent = m.id("agent")?;
-        let started = m.bool("started")?;
-        let visible_mass = m.f64("visible_mass")?;
-        range("visible_mass", visible_mass, 0.0, 1.0 + 1e-9)?;
-        let expected_time_s = m.f64("expected_time_s")?;
-        range("expected_time_s", expected_time_s, 0.0, 1e12)?;
-        let utility_per_s = m.f64("utility_per_s")?;
-        range("utility_per_s", utility_per_s, 0.0, 1e12)?;
-        Ok(SearchAccepted {
-            search_id,
-            agent,
-            started,
-            visible_mass,
-            expected_time_s,
-            utility_per_s,
-        })
+impl Wire for SearchAccepted {
+    fn validate(&mut self, _c: &mut Checks<'_>) -> Result<(), WireError> {
+        range("visible_mass", self.visible_mass, 0.0, 1.0 + 1e-9)?;
+        range("expected_time_s", self.expected_time_s, 0.0, 1e12)?;
+        range("utility_per_s", self.utility_per_s, 0.0, 1e12)
     }
 }
 
 /// Where a search stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum SearchState {
     /// Still looking.
     Running,
@@ -528,27 +360,10 @@ impl SearchState {
     pub fn is_final(self) -> bool {
         self != SearchState::Running
     }
-    fn parse(field: &str, s: &str) -> Result<Self, WireError> {
-        Ok(match s {
-            "running" => SearchState::Running,
-            "found" => SearchState::Found,
-            "exhausted" => SearchState::Exhausted,
-            "timed_out" => SearchState::TimedOut,
-            "nothing_visible" => SearchState::NothingVisible,
-            "failed" => SearchState::Failed,
-            "cancelled" => SearchState::Cancelled,
-            other => {
-                return Err(cbor::bad(
-                    field,
-                    format!("is `{other}`: not a search state"),
-                ))
-            }
-        })
-    }
 }
 
 /// `homeseek/<home>/agents/<agent>/progress`: a search's state after a step, and its end.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SearchProgress {
     /// The request's id.
     pub search_id: u64,
@@ -569,62 +384,25 @@ pub struct SearchProgress {
     /// Where it was found, metres.
     pub position_m: Option<[f64; 3]>,
     /// The sighting it reported to the store (its image is served under it).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub sighting: Option<Sighting>,
     /// For people: what happened.
     pub detail: String,
 }
 
-impl Message for SearchProgress {
-    const NAME: &'static str = "SearchProgress";
-}
-
-impl Codec for SearchProgress {
-    fn to_value(&self) -> Value {
-        MapBuilder::new()
-            .put("v", u(WIRE_VERSION.into()))
-            .put("search_id", u(self.search_id))
-            .put("agent", t(self.agent.as_str()))
-            .put("tag", t(self.tag.as_str()))
-            .put("stamp_ns", u(self.stamp_ns))
-            .put("state", t(self.state.as_str()))
-            .put("elapsed_s", f(self.elapsed_s))
-            .put("residual", f(self.residual))
-            .put("looks", u(self.looks))
-            .put("position_m", opt_pos(&self.position_m))
-            .opt("sighting", self.sighting.as_ref().map(Sighting::to_value))
-            .put("detail", t(&self.detail))
-            .build()
-    }
-    fn from_map(m: &mut MapReader, ctx: &DecodeCtx) -> Result<Self, WireError> {
-        let search_id = m.u64("search_id")?;
-        let agent = m.id("agent")?;
-        let tag = m.tag("tag")?;
-        let stamp_ns = m.u64("stamp_ns")?;
-        ctx.check_stamp("stamp_ns", stamp_ns)?;
-        let state_s = m.text("state")?;
-        let state = SearchState::parse(&m.field("state"), &state_s)?;
-        let elapsed_s = m.f64("elapsed_s")?;
-        range("elapsed_s", elapsed_s, 0.0, 1e9)?;
-        let residual = m.f64("residual")?;
-        range("residual", residual, 0.0, 1.0 + 1e-9)?;
-        Ok(SearchProgress {
-            search_id,
-            agent,
-            tag,
-            stamp_ns,
-            state,
-            elapsed_s,
-            residual,
-            looks: m.u64("looks")?,
-            position_m: m.opt_position("position_m")?,
-            sighting: opt_sighting(m, "sighting")?,
-            detail: short_text(m, "detail", 1024)?,
-        })
+impl Wire for SearchProgress {
+    fn validate(&mut self, c: &mut Checks<'_>) -> Result<(), WireError> {
+        c.stamp("stamp_ns", self.stamp_ns)?;
+        range("elapsed_s", self.elapsed_s, 0.0, 1e9)?;
+        range("residual", self.residual, 0.0, 1.0 + 1e-9)?;
+        codec::position("position_m", self.position_m.as_ref())?;
+        short("detail", &self.detail, 1024)
     }
 }
 
 /// How a search ended, as the person is told.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Outcome {
     /// Found: the store knew, or an agent found it.
     Found,
@@ -646,27 +424,16 @@ impl Outcome {
             Outcome::Cancelled => "cancelled",
         }
     }
-    fn parse(field: &str, s: &str) -> Result<Self, WireError> {
-        Ok(match s {
-            "found" => Outcome::Found,
-            "not_found" => Outcome::NotFound,
-            "unreachable" => Outcome::Unreachable,
-            "cancelled" => Outcome::Cancelled,
-            other => {
-                return Err(cbor::bad(
-                    field,
-                    format!(
-                        "is `{other}`; expected `found`, `not_found`, `unreachable` or `cancelled`"
-                    ),
-                ))
-            }
-        })
-    }
+}
+
+/// Until [`Notice`]'s validation reads `outcome` (it depends on `found`).
+fn not_found() -> Outcome {
+    Outcome::NotFound
 }
 
 /// `homeseek/<home>/notify` (and the reply to `search/<tag>`): what the
 /// home tells the person about a search.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Notice {
     /// When, UNIX ns.
     pub stamp_ns: u64,
@@ -674,98 +441,66 @@ pub struct Notice {
     pub tag: Tag,
     /// Whether it was found (the same as `outcome == Found`).
     pub found: bool,
-    /// How the search ended.
+    /// How the search ended (older senders leave it out: then `found`
+    /// says found or not found).
+    #[serde(skip_deserializing, default = "not_found")]
     pub outcome: Outcome,
     /// The active search's id, where one ran.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub search_id: Option<u64>,
     /// The tier that answered: 1 the store, 2 an active search.
     pub tier: u8,
     /// Who answered: `store` or the agent's id; absent when nobody did.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub by: Option<String>,
     /// Where, metres.
     pub position_m: Option<[f64; 3]>,
     /// Where, in words (the piece of furniture).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub place: Option<String>,
     /// The sighting behind it (its crop and image are served under it).
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub sighting: Option<Sighting>,
     /// Residual probability it is somewhere unsearched, for a search that failed.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub residual: Option<f64>,
     /// The message for the person.
     pub text: String,
 }
 
-impl Message for Notice {
-    const NAME: &'static str = "Notice";
-}
-
-impl Codec for Notice {
-    fn to_value(&self) -> Value {
-        MapBuilder::new()
-            .put("v", u(WIRE_VERSION.into()))
-            .put("stamp_ns", u(self.stamp_ns))
-            .put("tag", t(self.tag.as_str()))
-            .put("found", b(self.found))
-            .put("outcome", t(self.outcome.as_str()))
-            .opt("search_id", self.search_id.map(u))
-            .put("tier", u(self.tier.into()))
-            .opt("by", self.by.as_deref().map(t))
-            .put("position_m", opt_pos(&self.position_m))
-            .opt("place", self.place.as_deref().map(t))
-            .opt("sighting", self.sighting.as_ref().map(Sighting::to_value))
-            .opt("residual", self.residual.map(f))
-            .put("text", t(&self.text))
-            .build()
-    }
-    fn from_map(m: &mut MapReader, ctx: &DecodeCtx) -> Result<Self, WireError> {
-        let stamp_ns = m.u64("stamp_ns")?;
-        ctx.check_stamp("stamp_ns", stamp_ns)?;
-        let tag = m.tag("tag")?;
-        let found = m.bool("found")?;
-        let outcome = match m.opt_text("outcome")? {
-            Some(o) => Outcome::parse(&m.field("outcome"), &o)?,
-            None if found => Outcome::Found,
+impl Wire for Notice {
+    fn validate(&mut self, c: &mut Checks<'_>) -> Result<(), WireError> {
+        c.stamp("stamp_ns", self.stamp_ns)?;
+        self.outcome = match c.take::<Option<Outcome>>("outcome")? {
+            Some(o) => o,
+            None if self.found => Outcome::Found,
             None => Outcome::NotFound,
         };
-        if found != (outcome == Outcome::Found) {
-            return Err(cbor::bad(
-                "outcome",
-                format!("is `{}` but found is {found}", outcome.as_str()),
-            ));
+        if self.found != (self.outcome == Outcome::Found) {
+            let detail = format!("is `{}` but found is {}", self.outcome.as_str(), self.found);
+            return Err(bad("outcome", detail));
         }
-        let search_id = m.opt_u64("search_id")?;
-        let tier = m.u64("tier")?;
-        if !(1..=3).contains(&tier) {
-            return Err(cbor::bad("tier", format!("{tier}: give 1, 2 or 3")));
+        if !(1..=3).contains(&self.tier) {
+            return Err(bad("tier", format!("{}: give 1, 2 or 3", self.tier)));
         }
-        let by = opt_short_text(m, "by", 64)?;
-        let position_m = m.opt_position("position_m")?;
-        let place = opt_short_text(m, "place", 256)?;
-        let sighting = opt_sighting(m, "sighting")?;
-        let residual = m.opt_f64("residual")?;
-        if let Some(r) = residual {
+        if let Some(by) = &self.by {
+            short("by", by, 64)?;
+        }
+        codec::position("position_m", self.position_m.as_ref())?;
+        if let Some(place) = &self.place {
+            short("place", place, 256)?;
+        }
+        if let Some(r) = self.residual {
             range("residual", r, 0.0, 1.0 + 1e-9)?;
         }
-        Ok(Notice {
-            stamp_ns,
-            tag,
-            found,
-            outcome,
-            search_id,
-            tier: tier as u8,
-            by,
-            position_m,
-            place,
-            sighting,
-            residual,
-            text: short_text(m, "text", 2048)?,
-        })
+        short("text", &self.text, 2048)
     }
 }
 
 /// `put homeseek/<home>/search/<search_id>/cancel`: stop every agent of
 /// the search. Agents answer with a final SearchProgress in state
 /// `cancelled`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SearchCancel {
     /// The search (equals the key's `<search_id>`).
     pub search_id: u64,
@@ -773,53 +508,33 @@ pub struct SearchCancel {
     pub by: String,
     /// Why, for people (`Ctrl-C`, `its wait of 600 s ran out`).
     pub reason: String,
-    /// When, UNIX ns.
+    /// When, UNIX ns. Informational only: a cancel from a host whose clock
+    /// is off must still stop the search, so no future-stamp rule.
     pub stamp_ns: u64,
 }
 
-impl Message for SearchCancel {
-    const NAME: &'static str = "SearchCancel";
-}
-
-impl Codec for SearchCancel {
-    fn to_value(&self) -> Value {
-        MapBuilder::new()
-            .put("v", u(WIRE_VERSION.into()))
-            .put("search_id", u(self.search_id))
-            .put("by", t(&self.by))
-            .put("reason", t(&self.reason))
-            .put("stamp_ns", u(self.stamp_ns))
-            .build()
-    }
-    fn from_map(m: &mut MapReader, _ctx: &DecodeCtx) -> Result<Self, WireError> {
-        let search_id = m.u64("search_id")?;
-        let by = short_text(m, "by", 128)?;
-        let reason = short_text(m, "reason", 256)?;
-        // Informational only: a cancel from a host whose clock is off must
-        // still stop the search.
-        let stamp_ns = m.u64("stamp_ns")?;
-        Ok(SearchCancel {
-            search_id,
-            by,
-            reason,
-            stamp_ns,
-        })
+impl Wire for SearchCancel {
+    fn validate(&mut self, _c: &mut Checks<'_>) -> Result<(), WireError> {
+        short("by", &self.by, 128)?;
+        short("reason", &self.reason, 256)
     }
 }
 
 /// One RFID tag read.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Read {
     /// The EPC, lower-case hex (8 to 62 digits, even).
     pub epc: String,
     /// Peak signal strength, dBm.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub rssi_dbm: Option<i8>,
     /// The antenna that read it.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub antenna: Option<u16>,
 }
 
 /// `homeseek/<home>/agents/<agent>/rfid`: one inventory round's reads.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct TagReads {
     /// The reader.
     pub reader: Id,
@@ -829,84 +544,69 @@ pub struct TagReads {
     pub reads: Vec<Read>,
 }
 
-impl Message for TagReads {
-    const NAME: &'static str = "TagReads";
-}
-
-impl Codec for TagReads {
-    fn to_value(&self) -> Value {
-        MapBuilder::new()
-            .put("v", u(WIRE_VERSION.into()))
-            .put("reader", t(self.reader.as_str()))
-            .put("stamp_ns", u(self.stamp_ns))
-            .put(
-                "reads",
-                arr(&self.reads, |r| {
-                    MapBuilder::new()
-                        .put("epc", t(&r.epc))
-                        .opt("rssi_dbm", r.rssi_dbm.map(|x| Value::Integer(x.into())))
-                        .opt("antenna", r.antenna.map(|a| u(a.into())))
-                        .build()
-                }),
-            )
-            .build()
-    }
-    fn from_map(m: &mut MapReader, ctx: &DecodeCtx) -> Result<Self, WireError> {
-        let reader = m.id("reader")?;
-        let stamp_ns = m.u64("stamp_ns")?;
-        ctx.check_stamp("stamp_ns", stamp_ns)?;
-        let raw = m.array("reads")?;
-        if raw.len() > MAX_READS {
-            return Err(cbor::bad(
-                "reads",
-                format!("has {} entries, at most {MAX_READS}", raw.len()),
-            ));
+impl Wire for TagReads {
+    fn validate(&mut self, c: &mut Checks<'_>) -> Result<(), WireError> {
+        c.stamp("stamp_ns", self.stamp_ns)?;
+        codec::at_most("reads", self.reads.len(), MAX_READS)?;
+        for (i, r) in self.reads.iter_mut().enumerate() {
+            r.epc.make_ascii_lowercase();
+            let epc = &r.epc;
+            if !(8..=62).contains(&epc.len())
+                || epc.len() % 2 != 0
+                || !epc.bytes().all(|c| c.is_ascii_hexdigit())
+            {
+                let detail = format!("`{epc}` is not an EPC (8 to 62 hex digits, even)");
+                return Err(bad(format!("reads[{i}].epc"), detail));
+            }
         }
-        let mut reads = Vec::with_capacity(raw.len());
-        for (i, v) in raw.into_iter().enumerate() {
-            reads.push(nested(m, format!("reads[{i}]"), v, |r| {
-                let epc = r.text("epc")?.to_ascii_lowercase();
-                if !(8..=62).contains(&epc.len())
-                    || epc.len() % 2 != 0
-                    || !epc.bytes().all(|c| c.is_ascii_hexdigit())
-                {
-                    return Err(cbor::bad(
-                        &r.field("epc"),
-                        format!("`{epc}` is not an EPC (8 to 62 hex digits, even)"),
-                    ));
-                }
-                let rssi_dbm = match r.take("rssi_dbm") {
-                    None => None,
-                    Some(Value::Integer(x)) => Some(i8::try_from(i128::from(x)).map_err(|_| {
-                        cbor::bad(&r.field("rssi_dbm"), "is outside -128 ..= 127 dBm")
-                    })?),
-                    Some(_) => return Err(cbor::bad(&r.field("rssi_dbm"), "expected integer dBm")),
-                };
-                let antenna =
-                    match r.opt_u64("antenna")? {
-                        Some(a) => Some(u16::try_from(a).map_err(|_| {
-                            cbor::bad(&r.field("antenna"), format!("{a} exceeds u16"))
-                        })?),
-                        None => None,
-                    };
-                Ok(Read {
-                    epc,
-                    rssi_dbm,
-                    antenna,
-                })
-            })?);
-        }
-        Ok(TagReads {
-            reader,
-            stamp_ns,
-            reads,
-        })
+        Ok(())
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::wire::{DecodeCtx, Message};
+
+    // Builders of raw CBOR values, to break messages field by field.
+    fn f(x: f64) -> Value {
+        Value::Float(x)
+    }
+    fn t(s: &str) -> Value {
+        Value::Text(s.into())
+    }
+    fn opt_pos(p: &Option<[f64; 3]>) -> Value {
+        p.map_or(Value::Null, |p| Value::Array(p.map(f).to_vec()))
+    }
+    #[derive(Default)]
+    struct MapBuilder(Vec<(Value, Value)>);
+    impl MapBuilder {
+        fn new() -> Self {
+            Self::default()
+        }
+        fn put(mut self, key: &str, value: Value) -> Self {
+            self.0.push((t(key), value));
+            self
+        }
+        fn build(self) -> Value {
+            Value::Map(self.0)
+        }
+    }
+    trait ToValue {
+        fn to_value(&self) -> Value;
+    }
+    impl<M: Message> ToValue for M {
+        fn to_value(&self) -> Value {
+            ciborium::from_reader(&self.encode()[..]).unwrap()
+        }
+    }
+    mod cbor {
+        pub fn encode(v: &ciborium::value::Value) -> Vec<u8> {
+            let mut out = Vec::new();
+            ciborium::into_writer(v, &mut out).unwrap();
+            out
+        }
+    }
 
     fn id(s: &str) -> Id {
         Id::new(s).unwrap()

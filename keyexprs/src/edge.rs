@@ -6,18 +6,19 @@
 //!
 //! Every decoder validates ranges and sizes and names the field at fault.
 
-use ciborium::value::Value;
+use serde::{Deserialize, Serialize};
 
-use crate::agents::{opt_short_text, range, short_text};
-use crate::cbor::{self, arr, b, f, t, u, Codec, MapBuilder, MapReader};
+use crate::codec::{self, messages, range, short, Checks, Wire};
+use crate::error::WireError;
 use crate::ids::Id;
-use crate::wire::{nested, DecodeCtx, Message, WireError, WIRE_VERSION};
 
 /// Most energy states an [`EdgeStatus`] may list.
 pub const MAX_ENERGY_STATES: usize = 32;
 
+messages!(EdgeStatus);
+
 /// Energy one state of a node's parts has used.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StateEnergy {
     /// The state (`cyclops_sleep`, `imote2_recognise`, ...).
     pub state: String,
@@ -26,7 +27,7 @@ pub struct StateEnergy {
 }
 
 /// `homeseek/<home>/edge/<node>/status`: a sensor edge's health and energy.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EdgeStatus {
     /// The node (must equal the key's `<node>`).
     pub node: Id,
@@ -37,6 +38,7 @@ pub struct EdgeStatus {
     /// Its frame source, as configured.
     pub source: String,
     /// Why it is unavailable, when it is.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
     /// Low-power frames processed.
     pub frames: u64,
@@ -63,109 +65,38 @@ pub struct EdgeStatus {
     /// Average power since start, mW.
     pub average_mw: f64,
     /// Battery left, 0..1, when a budget is set.
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub remaining: Option<f64>,
     /// Energy by state.
     pub by_state: Vec<StateEnergy>,
 }
 
-impl Message for EdgeStatus {
-    const NAME: &'static str = "EdgeStatus";
-}
-
-impl Codec for EdgeStatus {
-    fn to_value(&self) -> Value {
-        MapBuilder::new()
-            .put("v", u(WIRE_VERSION.into()))
-            .put("node", t(self.node.as_str()))
-            .put("stamp_ns", u(self.stamp_ns))
-            .put("available", b(self.available))
-            .put("source", t(&self.source))
-            .opt("reason", self.reason.as_deref().map(t))
-            .put("frames", u(self.frames))
-            .put("skipped", u(self.skipped))
-            .put("reopens", u(self.reopens))
-            .put("placed", u(self.placed))
-            .put("taken", u(self.taken))
-            .put("pending", u(self.pending))
-            .put("wakes", u(self.wakes))
-            .put("stored", u(self.stored))
-            .put("clusters", u(self.clusters))
-            .put("th_tag", f(self.th_tag))
-            .put("energy_mj", f(self.energy_mj))
-            .put("average_mw", f(self.average_mw))
-            .opt("remaining", self.remaining.map(f))
-            .put(
-                "by_state",
-                arr(&self.by_state, |s| {
-                    MapBuilder::new()
-                        .put("state", t(&s.state))
-                        .put("mj", f(s.mj))
-                        .build()
-                }),
-            )
-            .build()
-    }
-
-    fn from_map(m: &mut MapReader, ctx: &DecodeCtx) -> Result<Self, WireError> {
-        let node = m.id("node")?;
-        let stamp_ns = m.u64("stamp_ns")?;
-        ctx.check_stamp("stamp_ns", stamp_ns)?;
-        let available = m.bool("available")?;
-        let source = short_text(m, "source", 512)?;
-        let reason = opt_short_text(m, "reason", 1024)?;
-        let (frames, skipped, reopens) = (m.u64("frames")?, m.u64("skipped")?, m.u64("reopens")?);
-        let (placed, taken, pending) = (m.u64("placed")?, m.u64("taken")?, m.u64("pending")?);
-        let (wakes, stored, clusters) = (m.u64("wakes")?, m.u64("stored")?, m.u64("clusters")?);
-        let th_tag = range("th_tag", m.f64("th_tag")?, 0.0, 10.0)?;
-        let energy_mj = range("energy_mj", m.f64("energy_mj")?, 0.0, f64::MAX)?;
-        let average_mw = range("average_mw", m.f64("average_mw")?, 0.0, f64::MAX)?;
-        let remaining = match m.opt_f64("remaining")? {
-            Some(r) => Some(range("remaining", r, 0.0, 1.0)?),
-            None => None,
-        };
-        let raw = m.array("by_state")?;
-        if raw.len() > MAX_ENERGY_STATES {
-            return Err(cbor::bad(
-                "by_state",
-                format!("has {} entries, at most {MAX_ENERGY_STATES}", raw.len()),
-            ));
+impl Wire for EdgeStatus {
+    fn validate(&mut self, c: &mut Checks<'_>) -> Result<(), WireError> {
+        c.stamp("stamp_ns", self.stamp_ns)?;
+        short("source", &self.source, 512)?;
+        if let Some(reason) = &self.reason {
+            short("reason", reason, 1024)?;
         }
-        let mut by_state = Vec::with_capacity(raw.len());
-        for (i, v) in raw.into_iter().enumerate() {
-            let path = format!("by_state[{i}]");
-            by_state.push(nested(m, path.clone(), v, |sm| {
-                let state = short_text(sm, "state", 64)?;
-                let mj = range(&format!("{path}.mj"), sm.f64("mj")?, 0.0, f64::MAX)?;
-                Ok(StateEnergy { state, mj })
-            })?);
+        range("th_tag", self.th_tag, 0.0, 10.0)?;
+        range("energy_mj", self.energy_mj, 0.0, f64::MAX)?;
+        range("average_mw", self.average_mw, 0.0, f64::MAX)?;
+        if let Some(r) = self.remaining {
+            range("remaining", r, 0.0, 1.0)?;
         }
-        Ok(EdgeStatus {
-            node,
-            stamp_ns,
-            available,
-            source,
-            reason,
-            frames,
-            skipped,
-            reopens,
-            placed,
-            taken,
-            pending,
-            wakes,
-            stored,
-            clusters,
-            th_tag,
-            energy_mj,
-            average_mw,
-            remaining,
-            by_state,
-        })
+        codec::at_most("by_state", self.by_state.len(), MAX_ENERGY_STATES)?;
+        for (i, s) in self.by_state.iter().enumerate() {
+            short(&format!("by_state[{i}].state"), &s.state, 64)?;
+            range(format!("by_state[{i}].mj"), s.mj, 0.0, f64::MAX)?;
+        }
+        Ok(())
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::wire::{DecodeCtx, Message};
 
     fn status() -> EdgeStatus {
         EdgeStatus {

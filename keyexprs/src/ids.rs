@@ -2,7 +2,8 @@
 
 use std::fmt;
 
-use serde::{Serialize, Serializer};
+use serde::de::{self, Visitor};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
 use thiserror::Error;
 
 /// Longest id or tag accepted, in bytes.
@@ -92,6 +93,40 @@ impl Tag {
     /// The tag as text.
     pub fn as_str(&self) -> &str {
         &self.0
+    }
+
+    /// An empty tag, which [`Tag::new`] never makes: it stands in for a
+    /// field a decoder fills in from another one.
+    pub(crate) fn placeholder() -> Self {
+        Self(String::new())
+    }
+}
+
+/// The newtype name a [`Tag`] deserializes as, so that the wire codec can
+/// count an invalid one as `bad_tag` rather than `bad_field`.
+pub(crate) const TAG_NEWTYPE: &str = "homeseek::Tag";
+
+impl<'de> Deserialize<'de> for Id {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let text = String::deserialize(d)?;
+        Id::new(&text).map_err(de::Error::custom)
+    }
+}
+
+impl<'de> Deserialize<'de> for Tag {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct TagVisitor;
+        impl<'de> Visitor<'de> for TagVisitor {
+            type Value = Tag;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a tag")
+            }
+            fn visit_newtype_struct<D: Deserializer<'de>>(self, d: D) -> Result<Tag, D::Error> {
+                let text = String::deserialize(d)?;
+                Tag::new(&text).map_err(|e| de::Error::custom(format_args!("tag {e}")))
+            }
+        }
+        d.deserialize_newtype_struct(TAG_NEWTYPE, TagVisitor)
     }
 }
 

@@ -2,17 +2,20 @@
 //!
 //! This crate has no I/O and no runtime: it declares every key expression once
 //! ([`keys`]), the validated names that appear in them ([`ids`]), and the CBOR
-//! wire messages with their decoders ([`wire`], and [`agents`] for active search). The contract for clients in
-//! other languages is in `WIRE.md` beside this crate. The typed zenoh layer
+//! wire messages ([`wire`], [`agents`] for active search, [`edge`] for a
+//! sensor edge's status): serde-derived structs with a validation pass each,
+//! read and written by one codec. The contract for clients in other
+//! languages is in `WIRE.md` beside this crate. The typed zenoh layer
 //! lives in `homeseek-zenoh`, so that depending on the messages never drags in
 //! a runtime.
 
 #![warn(missing_docs)]
 
 pub mod agents;
-mod cbor;
 pub mod clock;
+mod codec;
 pub mod edge;
+mod error;
 pub mod ids;
 pub mod keys;
 pub mod params;
