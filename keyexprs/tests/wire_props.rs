@@ -604,7 +604,7 @@ fn acks_round_trip_and_refuse_bad_fields() {
     empty.local_ids.clear();
     let e = StoreAck::decode(&empty.encode(), &DecodeCtx::trusting()).unwrap_err();
     assert_eq!(e.field.as_deref(), Some("local_ids"));
-    // Regression (issue 9 review): an acknowledgement from a host whose
+    // Regression: an acknowledgement from a host whose
     // clock runs ahead was refused as from the future, so the node re-sent
     // forever and at last dropped events never committed. Its stamp is
     // informational: it counts whatever the clocks say.
