@@ -1,4 +1,4 @@
-//! End to end, the command line's safety (issue 9, sections 4 to 6): where
+//! End to end, the command line's safety: where
 //! processes listen, "unreachable" told apart from "not found" by exit code
 //! and `--json`, and errors a person can read. Real `homeseek` processes on
 //! loopback; waits are on log lines, liveliness and replies.

@@ -1,4 +1,4 @@
-//! End to end, issue 9 part 1: a stopped search stops its robot. A
+//! End to end: a stopped search stops its robot. A
 //! `homeseek gateway`, a `homeseek sim` whose robot searches for a book that
 //! is not there (so the search would run for many minutes), and `homeseek
 //! search` as separate processes on loopback. Each way of stopping — Ctrl-C,
@@ -402,7 +402,7 @@ async fn a_robot_that_loses_its_gateway_stops_searching() {
     asked.abort();
 }
 
-/// Regression (issue 9 review): a cancel that came while no agent ran the
+/// Regression: a cancel that came while no agent ran the
 /// search (between the offers, or between two agents) reached nobody, and
 /// the manager then started the next agent all the same. Agents remember
 /// cancelled searches and refuse them.
