@@ -362,6 +362,78 @@ pub fn ago(stamp_ns: u64, now_ns: u64) -> String {
     }
 }
 
+/// Resolves on Ctrl-C or SIGTERM. The handlers are installed when this is
+/// called, not when the future is first polled, so a signal that arrives in
+/// between is not lost (and does not kill the process unfinished).
+pub fn wait_for_signal() -> impl std::future::Future<Output = ()> {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        let term = signal(SignalKind::terminate()).ok();
+        let int = signal(SignalKind::interrupt()).ok();
+        async move {
+            match (term, int) {
+                (Some(mut term), Some(mut int)) => {
+                    tokio::select! {
+                        _ = term.recv() => {}
+                        _ = int.recv() => {}
+                    }
+                }
+                _ => {
+                    let _ = tokio::signal::ctrl_c().await;
+                }
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        async {
+            let _ = tokio::signal::ctrl_c().await;
+        }
+    }
+}
+
+/// Where a home's store lives when `--db` says nothing:
+/// `$XDG_DATA_HOME/homeseek/HOME.db` (or `~/.local/share/…`).
+pub fn default_db(home: &str) -> PathBuf {
+    let base = std::env::var_os("XDG_DATA_HOME")
+        .map(PathBuf::from)
+        .or_else(|| std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".local/share")))
+        .unwrap_or_else(|| PathBuf::from("."));
+    base.join("homeseek").join(format!("{home}.db"))
+}
+
+/// One line about a sensor edge for `homeseek nodes` (and the demo).
+pub fn edge_status_line(st: &homeseek_keyexprs::edge::EdgeStatus) -> String {
+    let state = if st.available {
+        "camera ok".to_string()
+    } else {
+        format!(
+            "CAMERA UNAVAILABLE ({})",
+            st.reason.as_deref().unwrap_or("no reason given")
+        )
+    };
+    let battery = st
+        .remaining
+        .map(|r| format!(", battery {:.0} %", r * 100.0))
+        .unwrap_or_default();
+    format!(
+        "{:<10} {} ({state}; {} frames, {} skipped, {} placed, {} taken, {} waiting, {} wakes; {} clusters, TH_tag {:.2}; {:.1} J, {:.2} mW average{battery})",
+        "edge-cam",
+        st.node,
+        st.frames,
+        st.skipped,
+        st.placed,
+        st.taken,
+        st.pending,
+        st.wakes,
+        st.clusters,
+        st.th_tag,
+        st.energy_mj / 1000.0,
+        st.average_mw,
+    )
+}
+
 /// Removes an SQLite database and its WAL and shared-memory files, if present.
 pub fn remove_db_files(db: &std::path::Path) {
     for suffix in ["", "-wal", "-shm", ".lock"] {

@@ -13,38 +13,7 @@ use homeseek_recorder::{read_recording, replay as replay_messages, Recorder, Rep
 use indicatif::{ProgressBar, ProgressStyle};
 use zenoh::key_expr::KeyExpr;
 
-use crate::common::Common;
-
-/// Resolves on Ctrl-C or SIGTERM. The handlers are installed when this is
-/// called, not when the future is first polled, so a signal that arrives in
-/// between is not lost (and does not kill the process unfinished).
-pub fn wait_for_signal() -> impl std::future::Future<Output = ()> {
-    #[cfg(unix)]
-    {
-        use tokio::signal::unix::{signal, SignalKind};
-        let term = signal(SignalKind::terminate()).ok();
-        let int = signal(SignalKind::interrupt()).ok();
-        async move {
-            match (term, int) {
-                (Some(mut term), Some(mut int)) => {
-                    tokio::select! {
-                        _ = term.recv() => {}
-                        _ = int.recv() => {}
-                    }
-                }
-                _ => {
-                    let _ = tokio::signal::ctrl_c().await;
-                }
-            }
-        }
-    }
-    #[cfg(not(unix))]
-    {
-        async {
-            let _ = tokio::signal::ctrl_c().await;
-        }
-    }
-}
+use crate::common::{wait_for_signal, Common};
 
 /// `homeseek record`
 #[derive(Debug, Args)]

@@ -365,7 +365,7 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
 
     println!("\nThe nodes, as `homeseek nodes` shows them:");
     for n in &nodes {
-        println!("  {}", crate::edge_status_line(&n.status()));
+        println!("  {}", crate::common::edge_status_line(&n.status()));
     }
     for n in &nodes {
         n.stop();
@@ -381,10 +381,10 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
         "\nThe simulated home {} comes online: a robot and a PTZ camera on every mount.",
         a.map.display()
     );
-    let sim = crate::sim::start(
+    let sim = crate::commands::sim::start(
         &session,
         home.clone(),
-        &crate::sim::SimArgs {
+        &crate::commands::sim::SimArgs {
             map: a.map.clone(),
             catalogue: "deploy/objects/catalogue.toml".into(),
             agents: Vec::new(),

@@ -388,7 +388,7 @@ async fn dualcam(common: &Common, a: &DualcamArgs) -> Result<()> {
         None => uncalibrated,
     };
     let state_dir = a.state_dir.clone().unwrap_or_else(|| {
-        crate::default_db(home.as_str())
+        crate::common::default_db(home.as_str())
             .with_extension("")
             .join("edge")
             .join(node.as_str())
@@ -411,7 +411,7 @@ async fn dualcam(common: &Common, a: &DualcamArgs) -> Result<()> {
     tracing::info!(node = %node, "dual-camera node running; Ctrl-C to stop");
     let stop = n.stop_handle();
     tokio::spawn(async move {
-        crate::record::wait_for_signal().await;
+        crate::common::wait_for_signal().await;
         tracing::info!("stopping");
         stop.stop();
     });

@@ -1,22 +1,19 @@
-//! `homeseek experiments`: benchmarks that regenerate the project's numbers.
-//!
-//! `store-bench` measures the store against the transport floor: it starts a
-//! `homeseek gateway` and a bare zenoh queryable (answering from memory with a
+//! `homeseek experiments store-bench` measures the store against the transport floor: it starts a
+//! `homeseek gateway` and a bare zenoh queryable (`homeseek-bare-queryable`) (answering from memory with a
 //! reply of the same size) as separate processes on loopback, ingests events
 //! with blocking congestion control and counts every one back, then measures
 //! `get` latency and throughput, sequential and with concurrent clients,
 //! interleaving store and bare queries so both see the same machine noise.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use clap::{Args, Subcommand};
-use homeseek_keyexprs::keys::{
-    gateway_role, EdgeEventKey, NodesOfRole, ObjectKey, ObjectsTree, StoreStatsKey,
-};
+use clap::Args;
+use homeseek_keyexprs::keys::{gateway_role, EdgeEventKey, NodesOfRole, ObjectKey, StoreStatsKey};
+use homeseek_keyexprs::{Clock, SystemClock};
 use homeseek_keyexprs::{
     EventKind, Id, Message, ObjectEvent, Roo, Source, StoreStats, Tag, TagScore,
 };
@@ -25,26 +22,53 @@ use homeseek_zenoh::{query_one, query_raw, SessionOptions};
 use indicatif::{ProgressBar, ProgressStyle};
 use zenoh::qos::CongestionControl;
 
-use crate::common::{now_ns, remove_db_files, Common};
+/// Removes a store's database and its WAL, shared-memory and lock files, if present.
+fn remove_db_files(db: &Path) {
+    for suffix in ["", "-wal", "-shm", ".lock"] {
+        let mut p = db.as_os_str().to_owned();
+        p.push(suffix);
+        let _ = std::fs::remove_file(PathBuf::from(p));
+    }
+}
 
-/// Experiments.
-#[derive(Debug, Subcommand)]
-pub enum Experiments {
-    /// Store get latency/throughput against a bare queryable, and ingest rate.
-    StoreBench(StoreBenchArgs),
-    /// Single-agent active search: S1 against S2 in a simulated home.
-    SingleAgent(crate::single_agent::SingleAgentArgs),
-    /// Tracking-based retrieval with five dual-camera nodes (Table 4.5, Figure 4.7).
-    Retrieval(crate::exp_retrieval::RetrievalArgs),
-    /// Recognition rate and latency: colour, SIFT, cascade; constraints; two views (Tables 4.3, 4.4).
-    Recognition(crate::exp_recognition::RecognitionArgs),
-    /// Object detection error: single-part against dual-camera with ROO mapping (Table 4.2).
-    Detection(crate::exp_detection::DetectionArgs),
-    /// Power against sampling and detection intervals (Figure 4.5), with the node pipeline's meter.
-    Energy(crate::exp_energy::EnergyArgs),
-    /// (Used by store-bench) a bare queryable answering from memory.
-    #[command(hide = true)]
-    BareQueryable(BareArgs),
+/// The two programs the benchmark starts: the store under test (a binary
+/// with the `homeseek gateway` command) and the transport floor (the
+/// `homeseek-bare-queryable` binary of this crate).
+#[derive(Debug, Clone)]
+pub struct Programs {
+    /// A binary that runs `gateway --db PATH` (the `homeseek` command line).
+    pub gateway: PathBuf,
+    /// The bare queryable, [`BARE_QUERYABLE`].
+    pub bare: PathBuf,
+}
+
+/// The name of the transport floor's binary.
+pub const BARE_QUERYABLE: &str = "homeseek-bare-queryable";
+
+/// The command that builds the bare queryable, for error messages.
+pub const BUILD_BARE_QUERYABLE: &str =
+    "cargo build -p homeseek-experiments --bin homeseek-bare-queryable";
+
+impl Programs {
+    /// The store under test is `gateway`; the bare queryable is `bare` when
+    /// given, else the binary of that name next to `gateway`. Refused, with
+    /// the command that builds it, when it is not there.
+    pub fn beside(gateway: PathBuf, bare: Option<PathBuf>) -> Result<Self> {
+        let bare = match bare {
+            Some(p) => p,
+            None => gateway
+                .parent()
+                .map(|d| d.join(format!("{BARE_QUERYABLE}{}", std::env::consts::EXE_SUFFIX)))
+                .with_context(|| format!("{} has no directory", gateway.display()))?,
+        };
+        if !bare.is_file() {
+            bail!(
+                "store-bench needs the bare queryable {}, which is not there: build it with `{BUILD_BARE_QUERYABLE}` (or give its path with --bare-queryable)",
+                bare.display()
+            );
+        }
+        Ok(Self { gateway, bare })
+    }
 }
 
 /// `homeseek experiments store-bench`
@@ -74,55 +98,10 @@ pub struct StoreBenchArgs {
     /// Write the results as JSON here.
     #[arg(long)]
     pub out: Option<PathBuf>,
-}
-
-/// `homeseek experiments bare-queryable`
-#[derive(Debug, Args)]
-pub struct BareArgs {
-    /// Size of every reply, bytes.
-    #[arg(long)]
-    pub reply_bytes: usize,
-}
-
-/// Runs an experiment.
-pub async fn run(common: &Common, e: &Experiments) -> Result<()> {
-    match e {
-        Experiments::StoreBench(a) => store_bench(a).await,
-        Experiments::BareQueryable(a) => bare(common, a).await,
-        Experiments::SingleAgent(a) => tokio::task::block_in_place(|| crate::single_agent::run(a)),
-        Experiments::Retrieval(a) => tokio::task::block_in_place(|| crate::exp_retrieval::run(a)),
-        Experiments::Recognition(a) => {
-            tokio::task::block_in_place(|| crate::exp_recognition::run(a))
-        }
-        Experiments::Detection(a) => tokio::task::block_in_place(|| crate::exp_detection::run(a)),
-        Experiments::Energy(a) => tokio::task::block_in_place(|| crate::exp_energy::run(a)),
-    }
-}
-
-async fn bare(common: &Common, a: &BareArgs) -> Result<()> {
-    let home = common.home()?;
-    if a.reply_bytes == 0 || a.reply_bytes > 1 << 20 {
-        bail!("--reply-bytes {}: give 1 to 1048576", a.reply_bytes);
-    }
-    let session = common.open_serving(true).await?;
-    let payload: Arc<Vec<u8>> = Arc::new((0..a.reply_bytes).map(|i| (i % 251) as u8).collect());
-    let _q = session
-        .declare_queryable(ObjectsTree::new(home.clone()).to_string())
-        .callback(move |q| {
-            use zenoh::Wait;
-            let key = q.key_expr().clone();
-            let _ = q.reply(key, payload.as_slice().to_vec()).wait();
-        })
-        .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let _token = homeseek_zenoh::declare_alive(
-        &session,
-        &homeseek_keyexprs::keys::NodeAliveKey::new(home, gateway_role(), Id::new("bare")?)
-            .to_string(),
-    )
-    .await?;
-    crate::record::wait_for_signal().await;
-    Ok(())
+    /// The bare queryable to measure against (default: `homeseek-bare-queryable`
+    /// next to this executable).
+    #[arg(long, value_name = "PATH")]
+    pub bare_queryable: Option<PathBuf>,
 }
 
 fn free_port() -> Result<u16> {
@@ -138,16 +117,15 @@ impl Drop for Proc {
     }
 }
 
-fn spawn(args: &[String]) -> Result<Proc> {
-    let exe = std::env::current_exe().context("locating the homeseek binary")?;
-    let child = Command::new(exe)
+fn spawn(program: &Path, args: &[String]) -> Result<Proc> {
+    let child = Command::new(program)
         .args(args)
         .env("HOMESEEK_LOG", "warn")
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())
         .spawn()
-        .context("starting a homeseek process")?;
+        .with_context(|| format!("starting {}", program.display()))?;
     Ok(Proc(child))
 }
 
@@ -209,7 +187,8 @@ async fn concurrent(
     Ok((per * clients) as f64 / start.elapsed().as_secs_f64())
 }
 
-async fn store_bench(a: &StoreBenchArgs) -> Result<()> {
+/// Runs the benchmark: prints its table, and writes its JSON where `--out` says.
+pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
     if a.events == 0 || a.tags == 0 || a.nodes == 0 || a.queries == 0 || a.clients == 0 {
         bail!("--events, --tags, --nodes, --queries and --clients must be positive");
     }
@@ -220,16 +199,19 @@ async fn store_bench(a: &StoreBenchArgs) -> Result<()> {
     let temp = std::env::temp_dir().join(format!("homeseek-bench-{}.db", std::process::id()));
     let db = a.db.clone().unwrap_or_else(|| temp.clone());
     remove_db_files(&db);
-    let gw = spawn(&[
-        "--home".into(),
-        store_home.to_string(),
-        "--listen".into(),
-        ep(p_store),
-        "--no-multicast".into(),
-        "gateway".into(),
-        "--db".into(),
-        db.display().to_string(),
-    ])?;
+    let gw = spawn(
+        &programs.gateway,
+        &[
+            "--home".into(),
+            store_home.to_string(),
+            "--listen".into(),
+            ep(p_store),
+            "--no-multicast".into(),
+            "gateway".into(),
+            "--db".into(),
+            db.display().to_string(),
+        ],
+    )?;
     let session = SessionOptions::loopback(&[], &[ep(p_store), ep(p_bare)])
         .open()
         .await?;
@@ -258,7 +240,7 @@ async fn store_bench(a: &StoreBenchArgs) -> Result<()> {
     bar.set_style(ProgressStyle::with_template(
         "ingest {bar:40} {pos}/{len} {per_sec} {elapsed}",
     )?);
-    let base = now_ns() - 30 * 86400 * 1_000_000_000;
+    let base = SystemClock.now_ns() - 30 * 86400 * 1_000_000_000;
     let stats_key = StoreStatsKey::new(store_home.clone()).to_string();
     let t0 = Instant::now();
     for i in 0..a.events {
@@ -324,17 +306,17 @@ async fn store_bench(a: &StoreBenchArgs) -> Result<()> {
         sizes.push(one_get(&session, k).await?);
     }
     let reply_bytes = (sizes.iter().sum::<usize>() / sizes.len().max(1)).max(1);
-    let _bare = spawn(&[
-        "--home".into(),
-        bare_home.to_string(),
-        "--listen".into(),
-        ep(p_bare),
-        "--no-multicast".into(),
-        "experiments".into(),
-        "bare-queryable".into(),
-        "--reply-bytes".into(),
-        reply_bytes.to_string(),
-    ])?;
+    let _bare = spawn(
+        &programs.bare,
+        &[
+            "--home".into(),
+            bare_home.to_string(),
+            "--listen".into(),
+            ep(p_bare),
+            "--reply-bytes".into(),
+            reply_bytes.to_string(),
+        ],
+    )?;
     wait_alive(&session, &bare_home, Duration::from_secs(30)).await?;
     let bare_keys: Vec<String> = tags
         .iter()

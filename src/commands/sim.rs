@@ -239,7 +239,7 @@ pub async fn run(common: &Common, a: &SimArgs) -> Result<()> {
         "agents up in home {home}: {}; Ctrl-C to stop",
         names.join(", ")
     );
-    crate::record::wait_for_signal().await;
+    crate::common::wait_for_signal().await;
     drop(sim);
     session.close().await.ok();
     Ok(())

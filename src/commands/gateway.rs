@@ -1,0 +1,109 @@
+//! `homeseek gateway`: the object-location store and the tier manager on a
+//! zenoh session that others connect to.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use anyhow::{Context, Result};
+use homeseek_gateway::{Gateway, GatewayConfig, DEFAULT_BATCH_MAX};
+use homeseek_keyexprs::{Id, SystemClock};
+use homeseek_store::MergeConfig;
+
+use crate::common::{wait_for_signal, Common};
+
+#[derive(Debug, clap::Args)]
+pub struct GatewayArgs {
+    /// The SQLite database file (created if absent).
+    #[arg(long, value_name = "PATH")]
+    pub db: Option<PathBuf>,
+    /// This gateway's node name.
+    #[arg(long, default_value = "gateway")]
+    pub name: String,
+    /// Sightings from different nodes merge within this many seconds.
+    #[arg(long, default_value_t = 5.0)]
+    pub merge_window_s: f64,
+    /// ... and within this many metres, where both positions are known.
+    #[arg(long, default_value_t = 0.3)]
+    pub merge_radius_m: f64,
+}
+
+pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
+    let home = common.home()?;
+    let node = Id::new(&args.name).with_context(|| format!("--name `{}`", args.name))?;
+    if !(args.merge_window_s.is_finite() && (0.0..=3600.0).contains(&args.merge_window_s)) {
+        anyhow::bail!(
+            "--merge-window-s {}: give 0 to 3600 seconds",
+            args.merge_window_s
+        );
+    }
+    if !(args.merge_radius_m.is_finite() && (0.0..=100.0).contains(&args.merge_radius_m)) {
+        anyhow::bail!(
+            "--merge-radius-m {}: give 0 to 100 metres",
+            args.merge_radius_m
+        );
+    }
+    let db = args
+        .db
+        .clone()
+        .unwrap_or_else(|| crate::common::default_db(home.as_str()));
+    if db.is_dir() {
+        anyhow::bail!(
+            "--db {} is a directory; give the database file's path, e.g. {}",
+            db.display(),
+            db.join(format!("{home}.db")).display()
+        );
+    }
+    if let Some(dir) = db.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if let Err(e) = std::fs::create_dir_all(dir) {
+            anyhow::bail!(
+                "cannot open store {}: its directory {} cannot be created ({e}); create it, or give --db a path in a writable directory",
+                db.display(),
+                dir.display()
+            );
+        }
+    }
+    let session = common.open_serving(true).await?;
+    let gw = Gateway::start(
+        session.clone(),
+        GatewayConfig {
+            home: home.clone(),
+            node,
+            db: db.clone(),
+            merge: MergeConfig {
+                window_ns: (args.merge_window_s * 1e9) as u64,
+                radius_m: args.merge_radius_m,
+            },
+            batch_max: DEFAULT_BATCH_MAX,
+        },
+        Arc::new(SystemClock),
+    )
+    .await?;
+    let mut tiers = homeseek_manager::TierConfig::new(home.clone());
+    tiers.query_timeout = common.timeout()?;
+    // A search asked of the gateway is owned by the gateway: its agents stop
+    // when it goes (and when the get's wait_s runs out).
+    tiers.owner = Some(
+        homeseek_keyexprs::keys::NodeAliveKey::new(
+            home.clone(),
+            homeseek_keyexprs::keys::gateway_role(),
+            Id::new(&args.name)?,
+        )
+        .to_string(),
+    );
+    tiers.owner_name = format!("gateway {}", args.name);
+    let _search = homeseek_manager::serve(&session, tiers).await?;
+    tracing::info!(home = %home, db = %db.display(), zid = %session.zid(), "gateway running (store, and the tier manager on search/*); Ctrl-C to stop");
+    wait_for_signal().await;
+    tracing::info!("stopping: writing what is queued");
+    // Bounded in every state (a full disk, a consumer that reads nothing):
+    // the gateway gives up on what it cannot write within a few seconds.
+    tokio::task::spawn_blocking(move || gw.stop()).await.ok();
+    drop(_search);
+    if tokio::time::timeout(std::time::Duration::from_secs(2), session.close())
+        .await
+        .is_err()
+    {
+        tracing::warn!("closing the zenoh session took over 2 s; exiting anyway");
+    }
+    Ok(())
+}

@@ -1,0 +1,13 @@
+//! One module per subcommand: each parses its own flags and wires the
+//! library crates together.
+
+pub mod demo;
+pub mod edge;
+pub mod experiments;
+pub mod gateway;
+pub mod nodes;
+pub mod query;
+pub mod record;
+pub mod search;
+pub mod sim;
+pub mod store;
