@@ -17,6 +17,7 @@ use std::sync::Arc;
 use anyhow::Result;
 use clap::Args;
 use homeseek_dualcam::energy::PowerProfile;
+use homeseek_dualcam::model::Model;
 use homeseek_dualcam::pipeline::PipelineParams;
 use homeseek_dualcam_node::objects::{
     household_objects, model_from_photos, ObjectKind, OPENCV_SAMPLES,
@@ -169,13 +170,7 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
     let timeout = common.timeout()?;
     let temp = std::env::temp_dir().join(format!("homeseek-demo-{}.db", std::process::id()));
     let db = a.db.clone().unwrap_or_else(|| temp.clone());
-    let mut opts = common.session_options()?;
-    if common.connect.is_empty() && common.listen.is_empty() && common.config.is_none() {
-        // Embedded: one peer, nothing to discover, nothing to listen on.
-        opts.no_multicast = true;
-        opts.listen = Vec::new();
-    }
-    let session = opts.open().await?;
+    let session = open_embedded(common).await?;
     println!(
         "homeseek demo: one embedded zenoh peer ({}), home `{home}`",
         session.zid()
@@ -205,15 +200,7 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
     println!("store: {} (SQLite, WAL, synchronous=FULL)\n", db.display());
 
     // Tier 1: two simulated dual-camera nodes on the same peer.
-    let kinds = household_objects(Path::new(OPENCV_SAMPLES)).map_err(anyhow::Error::msg)?;
-    let model = model_from_photos(&kinds, 10, a.seed).map_err(anyhow::Error::msg)?;
-    println!(
-        "A recogniser trained on {} labelled crops of {} objects ({} clusters).",
-        model.samples().len(),
-        kinds.len(),
-        model.clusters().len()
-    );
-    let scenario = desk_scenario(&kinds, a.seed)?;
+    let (model, scenario) = train_recogniser(a.seed)?;
     let state = std::env::temp_dir().join(format!("homeseek-demo-edge-{}", std::process::id()));
     let now = now_ns();
     // The nodes play the scenario as the recent past, ending now.
@@ -222,74 +209,19 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
         &session,
         &homeseek_keyexprs::keys::EdgeEventsAll::new(home.clone()).to_string(),
         clock.clone(),
-        move |r| {
-            if let homeseek_zenoh::Received::Msg { msg: e, .. } = r {
-                if e.source != Source::Tracking {
-                    return;
-                }
-                let tags: Vec<String> = e
-                    .tags
-                    .iter()
-                    .map(|t| format!("{} {:.2}", t.tag, t.score))
-                    .collect();
-                let at = e
-                    .position_m
-                    .map(|[x, y, z]| format!(" at ({x:.2}, {y:.2}, {z:.2}) m"))
-                    .unwrap_or_default();
-                println!(
-                    "  {:>5.0} s  {:<11} {:<6} {}{at}",
-                    e.stamp_ns.saturating_sub(t0) as f64 / 1e9,
-                    e.node.as_str(),
-                    e.kind.as_str(),
-                    tags.join(", ")
-                );
-            }
-        },
+        move |r| print_tracking_event(r, t0),
     )
     .await?;
-    let mut nodes = Vec::new();
-    for cam in &CAMS {
-        let mut sc = scenario.clone();
-        sc.rig = RigSpec {
-            eye_m: cam.eye_m,
-            target_m: cam.target_m,
-            hfov_deg: 60.0,
-        };
-        let mut sim = SimNode::new(cam.name, &sc, now).map_err(anyhow::Error::msg)?;
-        let calib = sim
-            .calibrate_with_sample_sheet()
-            .map_err(anyhow::Error::msg)?;
-        println!(
-            "{}: calibrated low → high from {} SIFT inliers (residual {:.2} px); {} surfaces marked",
-            cam.name,
-            calib.fit.map_or(0, |f| f.inliers),
-            calib.fit.map_or(0.0, |f| f.rms_px),
-            calib.planes.len()
-        );
-        let mut params = PipelineParams::default();
-        params.wake.batch = 1;
-        params.update_min_constraints = 1;
-        let cfg = NodeConfig {
-            home: home.clone(),
-            node: Id::new(cam.name)?,
-            params,
-            calib,
-            model: Some(model.clone()),
-            model_path: None,
-            state_dir: state.join(cam.name),
-            ring_bytes: 16 << 20,
-            profile: PowerProfile::dissertation(),
-            retry_max_s: 5.0,
-            linger: true,
-        };
-        let _ = std::fs::remove_dir_all(state.join(cam.name));
-        nodes
-            .push(homeseek_dualcam_node::start(&session, cfg, Box::new(sim), clock.clone()).await?);
-    }
-    println!("\nFour minutes at the desk (played at 40x), as the nodes reported them:");
-    let ask = |tag: &str| -> Result<String> {
-        Ok(ObjectKey::new(home.clone(), Tag::new(tag)?).to_string())
+    let desk = Desk {
+        session: &session,
+        home: &home,
+        timeout,
+        now,
     };
+    let mut nodes = desk
+        .start_cams(&model, &scenario, &state, clock.clone())
+        .await?;
+    println!("\nFour minutes at the desk (played at 40x), as the nodes reported them:");
     // Wait for the nodes to have played the four minutes (they go on
     // serving their crops and taking feedback).
     let until = std::time::Instant::now() + std::time::Duration::from_secs(300);
@@ -302,66 +234,7 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
     tokio::time::sleep(std::time::Duration::from_millis(300)).await;
     gateway.flush();
 
-    println!("\nWhere is my book?");
-    let book: Location = query_one(&session, &ask("book")?, None, timeout).await?;
-    say(&book, now);
-    if let Some(s) = book.sightings.first() {
-        let key = homeseek_keyexprs::keys::RooKey::new(home.clone(), s.node.clone(), s.local_id)
-            .to_string();
-        match homeseek_zenoh::query_raw(&session, &key, None, timeout)
-            .await?
-            .into_iter()
-            .next()
-        {
-            Some(Ok((_, jpeg))) => {
-                let img = homeseek_dualcam::image::decode(&jpeg)?;
-                let [w, h] = homeseek_dualcam::image::size_px(&img);
-                println!(
-                    "    crop: a {w}x{h} JPEG ({} B) served by {}",
-                    jpeg.len(),
-                    s.node
-                );
-            }
-            _ => println!("    (no crop served)"),
-        }
-    }
-    if book.sightings.len() > 1 {
-        println!(
-            "    (both nodes saw it: merged into one event, tags = their intersection {:?})",
-            book.tags.iter().map(|t| t.as_str()).collect::<Vec<_>>()
-        );
-    }
-    println!("    The user looks at the crop: yes, that is the book. Marking it valid...");
-    let fb = Feedback {
-        event_id: book.event_id,
-        sighting: book.sightings.first().cloned().unwrap_or(Sighting {
-            node: Id::new(CAMS[0].name)?,
-            local_id: 0,
-        }),
-        verdict: Verdict::Valid,
-        label: None,
-        other_event_id: None,
-        other_sighting: None,
-        stamp_ns: Some(now_ns()),
-    };
-    let fkey = ObjectFeedbackKey::new(home.clone(), Tag::new("book")?).to_string();
-    let ack: FeedbackAck = query_one(&session, &fkey, Some(fb.encode()), timeout).await?;
-    println!(
-        "    store acknowledged: event {} is {} for book; forwarded to the nodes, which refine their clusters",
-        ack.event_id,
-        ack.verdict.as_str()
-    );
-
-    println!("\nWhere are my keys?");
-    match query_one::<Location>(&session, &ask("keyring")?, None, timeout).await {
-        Ok(l) => say(&l, now),
-        Err(e) => println!("    -> no current location ({e})"),
-    }
-    println!("    (the nodes saw the key ring put down at 30 s and taken away again at 140 s)");
-
-    println!("\nWhere is my TV remote?");
-    let remote: Location = query_one(&session, &ask("tv_remote")?, None, timeout).await?;
-    say(&remote, now);
+    desk.ask_the_store().await?;
 
     println!("\nThe nodes, as `homeseek nodes` shows them:");
     for n in &nodes {
@@ -376,87 +249,7 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
     drop(nodes);
     let _ = std::fs::remove_dir_all(&state);
 
-    // Tier 2: the simulated home's agents join the same zenoh peer.
-    println!(
-        "\nThe simulated home {} comes online: a robot and a PTZ camera on every mount.",
-        a.map.display()
-    );
-    let sim = crate::commands::sim::start(
-        &session,
-        home.clone(),
-        &crate::commands::sim::SimArgs {
-            map: a.map.clone(),
-            catalogue: "deploy/objects/catalogue.toml".into(),
-            agents: Vec::new(),
-            place: vec!["screwdriver".into()],
-            seed: a.seed,
-            speedup: a.speedup,
-            res_m: 0.05,
-            stop_below: 0.01,
-            visca: true,
-            truth_out: None,
-        },
-    )
-    .await?;
-    let mut tiers = homeseek_manager::TierConfig::new(home.clone());
-    tiers.query_timeout = timeout;
-    tiers.wait = std::time::Duration::from_secs(900);
-    for (what, t) in [("my screwdriver", "screwdriver"), ("my wallet", "wallet")] {
-        println!("\nWhere is {what}?");
-        let tag = Tag::new(t)?;
-        let mut steps = 0u64;
-        let mut on = |p: homeseek_manager::Progress| match p {
-            homeseek_manager::Progress::Store(l) => say(&l, now),
-            homeseek_manager::Progress::Escalating(why) => {
-                println!("    tier 1: {why}; escalating to active search")
-            }
-            homeseek_manager::Progress::Offers(offers) => {
-                for o in offers {
-                    println!(
-                        "    offer: {:<15} sees {:>3.0} % of where it could be, {:.4} expected finds/s",
-                        o.agent.as_str(),
-                        o.visible_mass * 100.0,
-                        o.utility_per_s
-                    );
-                }
-            }
-            homeseek_manager::Progress::Started(o) => println!("    tier 2: {} searches", o.agent),
-            homeseek_manager::Progress::Step(p) => {
-                steps += 1;
-                if steps % 10 == 1 || p.state.is_final() {
-                    println!(
-                        "      {:>6.0} s  residual {:.3}  {}",
-                        p.elapsed_s, p.residual, p.detail
-                    );
-                }
-            }
-        };
-        let notice = homeseek_manager::find(
-            &session,
-            &tiers,
-            &tag,
-            None,
-            &homeseek_manager::BestUtilityPerCost,
-            &mut on,
-        )
-        .await?;
-        println!("    -> {}", notice.text);
-        if let Some(s) = &notice.sighting {
-            println!(
-                "       evidence: homeseek/{home}/edge/{}/image/{} (a JPEG with the bounding box)",
-                s.node, s.local_id
-            );
-        }
-        if t == "screwdriver" {
-            if let Some(truth) = sim.truth.first() {
-                println!(
-                    "       (the simulator had put it {})",
-                    sim.map.describe(truth.base_m)
-                );
-            }
-        }
-    }
-    drop(sim);
+    desk.active_search(a).await?;
 
     let stats: StoreStats = query_one(
         &session,
@@ -482,4 +275,281 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
         remove_db_files(&temp);
     }
     Ok(())
+}
+
+/// The demo's zenoh session: embedded (one peer, nothing to discover,
+/// nothing to listen on) unless the flags say where to go.
+async fn open_embedded(common: &Common) -> Result<zenoh::Session> {
+    let mut opts = common.session_options()?;
+    if common.connect.is_empty() && common.listen.is_empty() && common.config.is_none() {
+        opts.no_multicast = true;
+        opts.listen = Vec::new();
+    }
+    Ok(opts.open().await?)
+}
+
+/// The recogniser the nodes share, trained from labelled crops of the
+/// household objects' photos, and the desk's scenario.
+fn train_recogniser(seed: u64) -> Result<(Model, Scenario)> {
+    let kinds = household_objects(Path::new(OPENCV_SAMPLES)).map_err(anyhow::Error::msg)?;
+    let model = model_from_photos(&kinds, 10, seed).map_err(anyhow::Error::msg)?;
+    println!(
+        "A recogniser trained on {} labelled crops of {} objects ({} clusters).",
+        model.samples().len(),
+        kinds.len(),
+        model.clusters().len()
+    );
+    let scenario = desk_scenario(&kinds, seed)?;
+    Ok((model, scenario))
+}
+
+/// One line per tracking event the nodes publish, in seconds of the desk's
+/// scenario.
+fn print_tracking_event(r: homeseek_zenoh::Received<ObjectEvent>, t0: u64) {
+    if let homeseek_zenoh::Received::Msg { msg: e, .. } = r {
+        if e.source != Source::Tracking {
+            return;
+        }
+        let tags: Vec<String> = e
+            .tags
+            .iter()
+            .map(|t| format!("{} {:.2}", t.tag, t.score))
+            .collect();
+        let at = e
+            .position_m
+            .map(|[x, y, z]| format!(" at ({x:.2}, {y:.2}, {z:.2}) m"))
+            .unwrap_or_default();
+        println!(
+            "  {:>5.0} s  {:<11} {:<6} {}{at}",
+            e.stamp_ns.saturating_sub(t0) as f64 / 1e9,
+            e.node.as_str(),
+            e.kind.as_str(),
+            tags.join(", ")
+        );
+    }
+}
+
+/// What the demo's questions share: its session, its home, how long to
+/// wait for answers, and when the desk's four minutes ended.
+struct Desk<'a> {
+    session: &'a zenoh::Session,
+    home: &'a Id,
+    timeout: std::time::Duration,
+    /// When the desk's four minutes ended.
+    now: u64,
+}
+
+impl Desk<'_> {
+    /// The two simulated dual-camera nodes, each calibrated with the sample
+    /// sheet as at deployment, on the demo's peer.
+    async fn start_cams(
+        &self,
+        model: &Model,
+        scenario: &Scenario,
+        state: &Path,
+        clock: Arc<SystemClock>,
+    ) -> Result<Vec<homeseek_dualcam_node::DualcamNode>> {
+        let (session, home, now) = (self.session, self.home, self.now);
+        let mut nodes = Vec::new();
+        for cam in &CAMS {
+            let mut sc = scenario.clone();
+            sc.rig = RigSpec {
+                eye_m: cam.eye_m,
+                target_m: cam.target_m,
+                hfov_deg: 60.0,
+            };
+            let mut sim = SimNode::new(cam.name, &sc, now).map_err(anyhow::Error::msg)?;
+            let calib = sim
+                .calibrate_with_sample_sheet()
+                .map_err(anyhow::Error::msg)?;
+            println!(
+                "{}: calibrated low → high from {} SIFT inliers (residual {:.2} px); {} surfaces marked",
+                cam.name,
+                calib.fit.map_or(0, |f| f.inliers),
+                calib.fit.map_or(0.0, |f| f.rms_px),
+                calib.planes.len()
+            );
+            let mut params = PipelineParams::default();
+            params.wake.batch = 1;
+            params.update_min_constraints = 1;
+            let cfg = NodeConfig {
+                home: home.clone(),
+                node: Id::new(cam.name)?,
+                params,
+                calib,
+                model: Some(model.clone()),
+                model_path: None,
+                state_dir: state.join(cam.name),
+                ring_bytes: 16 << 20,
+                profile: PowerProfile::dissertation(),
+                retry_max_s: 5.0,
+                linger: true,
+            };
+            let _ = std::fs::remove_dir_all(state.join(cam.name));
+            nodes.push(
+                homeseek_dualcam_node::start(session, cfg, Box::new(sim), clock.clone()).await?,
+            );
+        }
+        Ok(nodes)
+    }
+
+    /// Tier 1: where the book, the keys and the TV remote are, as the store
+    /// answers; the user's word on the book goes back to the nodes.
+    async fn ask_the_store(&self) -> Result<()> {
+        let (session, home, timeout, now) = (self.session, self.home, self.timeout, self.now);
+        let ask = |tag: &str| -> Result<String> {
+            Ok(ObjectKey::new(home.clone(), Tag::new(tag)?).to_string())
+        };
+        println!("\nWhere is my book?");
+        let book: Location = query_one(session, &ask("book")?, None, timeout).await?;
+        say(&book, now);
+        if let Some(s) = book.sightings.first() {
+            let key =
+                homeseek_keyexprs::keys::RooKey::new(home.clone(), s.node.clone(), s.local_id)
+                    .to_string();
+            match homeseek_zenoh::query_raw(session, &key, None, timeout)
+                .await?
+                .into_iter()
+                .next()
+            {
+                Some(Ok((_, jpeg))) => {
+                    let img = homeseek_dualcam::image::decode(&jpeg)?;
+                    let [w, h] = homeseek_dualcam::image::size_px(&img);
+                    println!(
+                        "    crop: a {w}x{h} JPEG ({} B) served by {}",
+                        jpeg.len(),
+                        s.node
+                    );
+                }
+                _ => println!("    (no crop served)"),
+            }
+        }
+        if book.sightings.len() > 1 {
+            println!(
+                "    (both nodes saw it: merged into one event, tags = their intersection {:?})",
+                book.tags.iter().map(|t| t.as_str()).collect::<Vec<_>>()
+            );
+        }
+        println!("    The user looks at the crop: yes, that is the book. Marking it valid...");
+        let fb = Feedback {
+            event_id: book.event_id,
+            sighting: book.sightings.first().cloned().unwrap_or(Sighting {
+                node: Id::new(CAMS[0].name)?,
+                local_id: 0,
+            }),
+            verdict: Verdict::Valid,
+            label: None,
+            other_event_id: None,
+            other_sighting: None,
+            stamp_ns: Some(now_ns()),
+        };
+        let fkey = ObjectFeedbackKey::new(home.clone(), Tag::new("book")?).to_string();
+        let ack: FeedbackAck = query_one(session, &fkey, Some(fb.encode()), timeout).await?;
+        println!(
+            "    store acknowledged: event {} is {} for book; forwarded to the nodes, which refine their clusters",
+            ack.event_id,
+            ack.verdict.as_str()
+        );
+
+        println!("\nWhere are my keys?");
+        match query_one::<Location>(session, &ask("keyring")?, None, timeout).await {
+            Ok(l) => say(&l, now),
+            Err(e) => println!("    -> no current location ({e})"),
+        }
+        println!("    (the nodes saw the key ring put down at 30 s and taken away again at 140 s)");
+
+        println!("\nWhere is my TV remote?");
+        let remote: Location = query_one(session, &ask("tv_remote")?, None, timeout).await?;
+        say(&remote, now);
+        Ok(())
+    }
+
+    /// Tier 2: the simulated home's agents join the same zenoh peer, and
+    /// objects the cameras never saw are found by active search.
+    async fn active_search(&self, a: &DemoArgs) -> Result<()> {
+        let (session, home, timeout, now) = (self.session, self.home, self.timeout, self.now);
+        println!(
+            "\nThe simulated home {} comes online: a robot and a PTZ camera on every mount.",
+            a.map.display()
+        );
+        let sim = crate::commands::sim::start(
+            session,
+            home.clone(),
+            &crate::commands::sim::SimArgs {
+                map: a.map.clone(),
+                catalogue: "deploy/objects/catalogue.toml".into(),
+                agents: Vec::new(),
+                place: vec!["screwdriver".into()],
+                seed: a.seed,
+                speedup: a.speedup,
+                res_m: 0.05,
+                stop_below: 0.01,
+                visca: true,
+                truth_out: None,
+            },
+        )
+        .await?;
+        let mut tiers = homeseek_manager::TierConfig::new(home.clone());
+        tiers.query_timeout = timeout;
+        tiers.wait = std::time::Duration::from_secs(900);
+        for (what, t) in [("my screwdriver", "screwdriver"), ("my wallet", "wallet")] {
+            println!("\nWhere is {what}?");
+            let tag = Tag::new(t)?;
+            let mut steps = 0u64;
+            let mut on = |p: homeseek_manager::Progress| match p {
+                homeseek_manager::Progress::Store(l) => say(&l, now),
+                homeseek_manager::Progress::Escalating(why) => {
+                    println!("    tier 1: {why}; escalating to active search")
+                }
+                homeseek_manager::Progress::Offers(offers) => {
+                    for o in offers {
+                        println!(
+                            "    offer: {:<15} sees {:>3.0} % of where it could be, {:.4} expected finds/s",
+                            o.agent.as_str(),
+                            o.visible_mass * 100.0,
+                            o.utility_per_s
+                        );
+                    }
+                }
+                homeseek_manager::Progress::Started(o) => {
+                    println!("    tier 2: {} searches", o.agent)
+                }
+                homeseek_manager::Progress::Step(p) => {
+                    steps += 1;
+                    if steps % 10 == 1 || p.state.is_final() {
+                        println!(
+                            "      {:>6.0} s  residual {:.3}  {}",
+                            p.elapsed_s, p.residual, p.detail
+                        );
+                    }
+                }
+            };
+            let notice = homeseek_manager::find(
+                session,
+                &tiers,
+                &tag,
+                None,
+                &homeseek_manager::BestUtilityPerCost,
+                &mut on,
+            )
+            .await?;
+            println!("    -> {}", notice.text);
+            if let Some(s) = &notice.sighting {
+                println!(
+                    "       evidence: homeseek/{home}/edge/{}/image/{} (a JPEG with the bounding box)",
+                    s.node, s.local_id
+                );
+            }
+            if t == "screwdriver" {
+                if let Some(truth) = sim.truth.first() {
+                    println!(
+                        "       (the simulator had put it {})",
+                        sim.map.describe(truth.base_m)
+                    );
+                }
+            }
+        }
+        drop(sim);
+        Ok(())
+    }
 }

@@ -16,7 +16,7 @@
 //! centres), width and height (absolute differences), px.
 
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -24,15 +24,16 @@ use homeseek_dualcam::calib::{fit_affine, Affine};
 use homeseek_dualcam::detect::{DetectParams, Detection, StillDetector};
 use homeseek_dualcam::features::{Sift, SiftParams};
 use homeseek_dualcam::image::{bgr_from_rgb, PxRect};
-use homeseek_dualcam_node::objects::{household_objects, OPENCV_SAMPLES};
+use homeseek_dualcam_node::objects::{household_objects, ObjectKind, OPENCV_SAMPLES};
 use homeseek_dualcam_node::sources::texture_from_file;
 use homeseek_search::map::HomeMap;
-use homeseek_search::render::{Frame, PlacedObject, Scene};
+use homeseek_search::render::{Frame, PlacedObject, Scene, Texture};
 use homeseek_search::trial::Rng;
 use homeseek_sim::dualcam::{truth_box, DualCamRig, SimRoom};
 use homeseek_sim::people::Walker;
 use indicatif::{ProgressBar, ProgressStyle};
 use opencv::core::Mat;
+use serde::Serialize;
 
 /// `homeseek experiments detection`
 #[derive(Debug, Args)]
@@ -214,6 +215,105 @@ fn mean_var(v: &[f64]) -> (f64, f64) {
     (m, v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n)
 }
 
+/// `summary.json` of the detection experiment.
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    pub seed: u64,
+    pub small: bool,
+    pub map: String,
+    pub rigs: Vec<&'static str>,
+    pub rounds: usize,
+    pub sampling_s: f64,
+    /// The single-part system (the detector on the high-power frames).
+    pub enalabcam: SystemErrors,
+    /// The dual-camera system (low-power regions mapped into the high view).
+    pub dualcam: SystemErrors,
+    pub calibrations: Vec<CalibrationRecord>,
+    pub calibration_failures: Vec<String>,
+    /// Table 4.2 of the dissertation: (mean, variance) per error.
+    pub paper: Paper,
+}
+
+/// One system's errors and counts.
+#[derive(Debug, Serialize)]
+pub struct SystemErrors {
+    pub centre_error: MeanVar,
+    pub width_error: MeanVar,
+    pub height_error: MeanVar,
+    pub placed: usize,
+    pub detected: usize,
+    pub false_regions: usize,
+}
+
+/// Mean and variance of an error, px and px².
+#[derive(Debug, Serialize)]
+pub struct MeanVar {
+    pub mean_px: f64,
+    pub var_px2: f64,
+}
+
+/// A rig pose's calibration.
+#[derive(Debug, Serialize)]
+pub struct CalibrationRecord {
+    pub rig: &'static str,
+    pub round: usize,
+    pub eye_m: [f64; 3],
+    pub target_m: [f64; 3],
+    pub affine: Affine,
+    pub matches: u32,
+    pub inliers: u32,
+    pub rms_px: f64,
+}
+
+/// The dissertation's Table 4.2.
+#[derive(Debug, Serialize)]
+pub struct Paper {
+    pub enalabcam: PaperErrors,
+    pub dualcam: PaperErrors,
+}
+
+/// (mean, variance) of each error, px and px².
+#[derive(Debug, Serialize)]
+pub struct PaperErrors {
+    pub centre_error: [f64; 2],
+    pub width_error: [f64; 2],
+    pub height_error: [f64; 2],
+}
+
+const PAPER: Paper = Paper {
+    enalabcam: PaperErrors {
+        centre_error: [1.04, 0.88],
+        width_error: [1.70, 4.90],
+        height_error: [1.30, 4.46],
+    },
+    dualcam: PaperErrors {
+        centre_error: [2.47, 2.08],
+        width_error: [2.84, 4.13],
+        height_error: [2.91, 6.07],
+    },
+};
+
+/// What the rounds gathered.
+#[derive(Default)]
+struct Tally {
+    measured: Vec<Measured>,
+    /// EnalabCam, DualCam.
+    counts: [Counts; 2],
+    calibrations: Vec<CalibrationRecord>,
+    calibration_failures: Vec<String>,
+}
+
+/// What every round shares.
+struct Bench<'a> {
+    a: &'a DetectionArgs,
+    kinds: &'a [ObjectKind],
+    map: &'a HomeMap,
+    rug_texture: std::sync::Arc<Texture>,
+    sift: Sift,
+    frames_per_round: u64,
+    bar: ProgressBar,
+}
+
 /// Runs the experiment.
 pub fn run(a: &DetectionArgs) -> Result<()> {
     let kinds = household_objects(&a.photos).map_err(anyhow::Error::msg)?;
@@ -230,169 +330,256 @@ pub fn run(a: &DetectionArgs) -> Result<()> {
     bar.set_style(ProgressStyle::with_template(
         "rendering frames {bar:40} {pos}/{len} {elapsed}",
     )?);
-    let mut sift = Sift::new(SiftParams {
+    let sift = Sift::new(SiftParams {
         max_features: 0,
         ..SiftParams::default()
     })?;
-    let mut measured: Vec<Measured> = Vec::new();
-    let mut counts = [Counts::default(); 2];
-    let mut calibrations = Vec::new();
-    let mut calibration_failures: Vec<String> = Vec::new();
     let rug_texture = std::sync::Arc::new(
         texture_from_file(&a.photos.join(RUG_PHOTO)).map_err(anyhow::Error::msg)?,
     );
+    let mut bench = Bench {
+        a,
+        kinds: &kinds,
+        map: &map,
+        rug_texture,
+        sift,
+        frames_per_round,
+        bar,
+    };
+    let mut tally = Tally::default();
     let mut rng = Rng::new(a.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xD7);
     for w in watches {
         for round in 0..rounds {
-            // A fresh pose of the rig each round: the mount shifted a little.
-            let jitter = |rng: &mut Rng, s: f64| (rng.unit() - 0.5) * 2.0 * s;
-            let eye = [
-                w.eye_m[0] + jitter(&mut rng, 0.25),
-                w.eye_m[1] + jitter(&mut rng, 0.15),
-                w.eye_m[2] + jitter(&mut rng, 0.1),
-            ];
-            let target = [
-                w.target_m[0] + jitter(&mut rng, 0.1),
-                w.target_m[1] + jitter(&mut rng, 0.1),
-                w.target_m[2],
-            ];
-            let mut rig = DualCamRig::new(w.name, eye, target, w.hfov_deg.to_radians());
-            // Real mounts are not exact: a slightly different offset and
-            // field of view for the low-power part each time.
-            rig.low_offset_m = [
-                0.03 + jitter(&mut rng, 0.01),
-                jitter(&mut rng, 0.01),
-                -0.02 + jitter(&mut rng, 0.01),
-            ];
-            rig.low_fov_ratio = 1.0 + jitter(&mut rng, 0.05);
-            let mut room = SimRoom::new(Scene::new(&map), rng.next_u64());
-            // Calibration as an installer does it: a printed sheet laid on
-            // the watched top, one simultaneous pair, the sheet taken away.
-            let sheet = room.put(PlacedObject {
-                class: RUG.into(),
-                base_m: target,
-                size_m: [0.9, 0.6, 0.003],
-                yaw_rad: 0.0,
-                rgb: [128, 128, 128],
-                texture: Some(rug_texture.clone()),
-            });
-            let (low0, high0) = room.render(&rig, 0.0);
-            room.take(sheet);
-            if round == 0 {
-                let name = |part: &str| a.out.join(format!("calibration-{}-{part}.png", w.name));
-                std::fs::write(name("low"), homeseek_dualcam::image::png(&bgr(&low0)?)?)?;
-                std::fs::write(name("high"), homeseek_dualcam::image::png(&bgr(&high0)?)?)?;
-            }
-            let (affine, q) = match fit_affine(&bgr(&low0)?, &bgr(&high0)?, &mut sift) {
-                Ok(fit) => fit,
-                Err(e) => {
-                    // No mapping, no dual-camera measurement for this pose.
-                    calibration_failures.push(format!("{} round {round}: {e}", w.name));
-                    bar.inc(frames_per_round);
-                    continue;
-                }
-            };
-            calibrations.push(serde_json::json!({
-                "rig": w.name, "round": round, "eye_m": eye, "target_m": target,
-                "affine": affine, "matches": q.matches, "inliers": q.inliers, "rms_px": q.rms_px,
-            }));
-            let scale = f64::from(rig.high_px[1]) / f64::from(rig.low_px[1]);
-            let mut low_det = StillDetector::new(detect_params(1.0), 1)?;
-            let mut high_det = StillDetector::new(detect_params(scale), 1)?;
-            // What goes down where and when, and who walks by.
-            let mut puts: Vec<(f64, PlacedObject)> = Vec::new();
-            let mut spots: Vec<[f64; 2]> = Vec::new();
-            for i in 0..OBJECTS_PER_ROUND {
-                let kind = &kinds[(rng.next_u64() % kinds.len() as u64) as usize];
-                let mut spot = [0.0; 2];
-                for _ in 0..100 {
-                    spot = [
-                        w.lo[0] + (w.hi[0] - w.lo[0]) * rng.unit(),
-                        w.lo[1] + (w.hi[1] - w.lo[1]) * rng.unit(),
-                    ];
-                    if spots
-                        .iter()
-                        .all(|s| (s[0] - spot[0]).hypot(s[1] - spot[1]) >= APART_M)
-                    {
-                        break;
-                    }
-                }
-                spots.push(spot);
-                let yaw = rng.unit() * std::f64::consts::TAU;
-                puts.push((
-                    10.0 + BETWEEN_S * i as f64 + 3.0 * rng.unit(),
-                    kind.placed([spot[0], spot[1], w.z_m], yaw),
-                ));
-            }
-            // People walk along the top, on the camera's side, between puts.
-            let side = if eye[1] > w.hi[1] {
-                w.hi[1] + 0.55
-            } else {
-                w.lo[1] - 0.55
-            };
-            for i in 0..OBJECTS_PER_ROUND {
-                let (x0, x1) = (w.lo[0] - 1.5, w.hi[0] + 1.5);
-                let (from, to) = if i % 2 == 0 { (x0, x1) } else { (x1, x0) };
-                let mut walker = Walker::new(
-                    vec![[from, side], [(x0 + x1) / 2.0, side], [to, side]],
-                    rng.next_u64(),
-                )?
-                .with_start(18.0 + BETWEEN_S * i as f64 + 4.0 * rng.unit())?;
-                if i == 1 {
-                    walker = walker.with_pause(1, 12.0)?;
-                }
-                room.walk(walker);
-            }
-            let mut next_put = 0;
-            for f in 0..frames_per_round {
-                let t = f as f64 * SAMPLING_S;
-                while next_put < puts.len() && puts[next_put].0 <= t {
-                    room.put(puts[next_put].1.clone());
-                    counts[0].placed += 1;
-                    counts[1].placed += 1;
-                    next_put += 1;
-                }
-                let (low, high) = room.render(&rig, t);
-                let stamp = (t * 1e9) as u64;
-                let dets = [
-                    ("enalabcam", high_det.feed(&bgr(&high)?, stamp)?, None),
-                    ("dualcam", low_det.feed(&bgr(&low)?, stamp)?, Some(affine)),
-                ];
-                for (s, (system, found, map_with)) in dets.into_iter().enumerate() {
-                    for d in found {
-                        let Detection::Placed { region, .. } = d else {
-                            continue;
-                        };
-                        let region = match map_with {
-                            Some(m) => Affine::map_rect(&m, &region),
-                            None => region,
-                        };
-                        match best_truth(&rig, room.objects(), &region) {
-                            Some((object, truth)) => {
-                                counts[s].detected += 1;
-                                measured.push(Measured {
-                                    rig: w.name.to_string(),
-                                    round,
-                                    system,
-                                    object,
-                                    truth,
-                                    region,
-                                });
-                            }
-                            None => counts[s].false_regions += 1,
-                        }
-                    }
-                }
-                bar.inc(1);
-            }
+            bench.round(w, round, &mut rng, &mut tally)?;
         }
     }
-    bar.finish_and_clear();
+    bench.bar.finish_and_clear();
 
+    write_detections(&a.out.join("detections.csv"), &tally.measured)?;
+    let summary = Summary {
+        seed: a.seed,
+        small: a.small,
+        map: map.name.clone(),
+        rigs: watches.iter().map(|w| w.name).collect(),
+        rounds,
+        sampling_s: SAMPLING_S,
+        enalabcam: system_errors(&tally.measured, "enalabcam", &tally.counts[0]),
+        dualcam: system_errors(&tally.measured, "dualcam", &tally.counts[1]),
+        calibrations: tally.calibrations,
+        calibration_failures: tally.calibration_failures,
+        paper: PAPER,
+    };
+    crate::summary::write(&a.out.join("summary.json"), &summary)?;
+    if tally.counts.iter().all(|c| c.detected == 0) {
+        bail!("no placement was detected at all");
+    }
+    print_table(&summary, watches.len(), tally.counts[0].placed);
+    println!("  wrote {}", a.out.display());
+    Ok(())
+}
+
+impl Bench<'_> {
+    /// One round of one watched top: a fresh pose of the rig, its
+    /// calibration, objects put down one after another while people walk by,
+    /// every frame fed to both systems.
+    fn round(&mut self, w: &Watch, round: usize, rng: &mut Rng, tally: &mut Tally) -> Result<()> {
+        let (rig, eye, target) = pose(w, rng);
+        let mut room = SimRoom::new(Scene::new(self.map), rng.next_u64());
+        let Some(affine) = self.calibrate(w, round, &rig, &mut room, eye, target, tally)? else {
+            self.bar.inc(self.frames_per_round);
+            return Ok(());
+        };
+        let scale = f64::from(rig.high_px[1]) / f64::from(rig.low_px[1]);
+        let mut low_det = StillDetector::new(detect_params(1.0), 1)?;
+        let mut high_det = StillDetector::new(detect_params(scale), 1)?;
+        let puts = self.puts(w, rng);
+        walk_by(w, eye, rng, &mut room)?;
+        let mut next_put = 0;
+        for f in 0..self.frames_per_round {
+            let t = f as f64 * SAMPLING_S;
+            while next_put < puts.len() && puts[next_put].0 <= t {
+                room.put(puts[next_put].1.clone());
+                tally.counts[0].placed += 1;
+                tally.counts[1].placed += 1;
+                next_put += 1;
+            }
+            let (low, high) = room.render(&rig, t);
+            let stamp = (t * 1e9) as u64;
+            let dets = [
+                ("enalabcam", high_det.feed(&bgr(&high)?, stamp)?, None),
+                ("dualcam", low_det.feed(&bgr(&low)?, stamp)?, Some(affine)),
+            ];
+            for (s, (system, found, map_with)) in dets.into_iter().enumerate() {
+                for d in found {
+                    let Detection::Placed { region, .. } = d else {
+                        continue;
+                    };
+                    let region = match map_with {
+                        Some(m) => Affine::map_rect(&m, &region),
+                        None => region,
+                    };
+                    match best_truth(&rig, room.objects(), &region) {
+                        Some((object, truth)) => {
+                            tally.counts[s].detected += 1;
+                            tally.measured.push(Measured {
+                                rig: w.name.to_string(),
+                                round,
+                                system,
+                                object,
+                                truth,
+                                region,
+                            });
+                        }
+                        None => tally.counts[s].false_regions += 1,
+                    }
+                }
+            }
+            self.bar.inc(1);
+        }
+        Ok(())
+    }
+
+    /// Calibration as an installer does it: a printed sheet laid on the
+    /// watched top, one simultaneous pair, the sheet taken away. `None` when
+    /// no mapping could be fitted (no dual-camera measurement for the pose).
+    #[allow(clippy::too_many_arguments)]
+    fn calibrate(
+        &mut self,
+        w: &Watch,
+        round: usize,
+        rig: &DualCamRig,
+        room: &mut SimRoom,
+        eye: [f64; 3],
+        target: [f64; 3],
+        tally: &mut Tally,
+    ) -> Result<Option<Affine>> {
+        let sheet = room.put(PlacedObject {
+            class: RUG.into(),
+            base_m: target,
+            size_m: [0.9, 0.6, 0.003],
+            yaw_rad: 0.0,
+            rgb: [128, 128, 128],
+            texture: Some(self.rug_texture.clone()),
+        });
+        let (low0, high0) = room.render(rig, 0.0);
+        room.take(sheet);
+        if round == 0 {
+            let name = |part: &str| {
+                self.a
+                    .out
+                    .join(format!("calibration-{}-{part}.png", w.name))
+            };
+            std::fs::write(name("low"), homeseek_dualcam::image::png(&bgr(&low0)?)?)?;
+            std::fs::write(name("high"), homeseek_dualcam::image::png(&bgr(&high0)?)?)?;
+        }
+        let (affine, q) = match fit_affine(&bgr(&low0)?, &bgr(&high0)?, &mut self.sift) {
+            Ok(fit) => fit,
+            Err(e) => {
+                tally
+                    .calibration_failures
+                    .push(format!("{} round {round}: {e}", w.name));
+                return Ok(None);
+            }
+        };
+        tally.calibrations.push(CalibrationRecord {
+            rig: w.name,
+            round,
+            eye_m: eye,
+            target_m: target,
+            affine,
+            matches: q.matches,
+            inliers: q.inliers,
+            rms_px: q.rms_px,
+        });
+        Ok(Some(affine))
+    }
+
+    /// What goes down where and when: objects at least [`APART_M`] apart
+    /// on the top, one every [`BETWEEN_S`] or so.
+    fn puts(&self, w: &Watch, rng: &mut Rng) -> Vec<(f64, PlacedObject)> {
+        let kinds = self.kinds;
+        let mut puts: Vec<(f64, PlacedObject)> = Vec::new();
+        let mut spots: Vec<[f64; 2]> = Vec::new();
+        for i in 0..OBJECTS_PER_ROUND {
+            let kind = &kinds[(rng.next_u64() % kinds.len() as u64) as usize];
+            let mut spot = [0.0; 2];
+            for _ in 0..100 {
+                spot = [
+                    w.lo[0] + (w.hi[0] - w.lo[0]) * rng.unit(),
+                    w.lo[1] + (w.hi[1] - w.lo[1]) * rng.unit(),
+                ];
+                if spots
+                    .iter()
+                    .all(|s| (s[0] - spot[0]).hypot(s[1] - spot[1]) >= APART_M)
+                {
+                    break;
+                }
+            }
+            spots.push(spot);
+            let yaw = rng.unit() * std::f64::consts::TAU;
+            puts.push((
+                10.0 + BETWEEN_S * i as f64 + 3.0 * rng.unit(),
+                kind.placed([spot[0], spot[1], w.z_m], yaw),
+            ));
+        }
+        puts
+    }
+}
+
+/// A fresh pose of the rig each round: the mount shifted a little, and a
+/// slightly different offset and field of view for the low-power part
+/// (real mounts are not exact). The rig, its eye and its target.
+fn pose(w: &Watch, rng: &mut Rng) -> (DualCamRig, [f64; 3], [f64; 3]) {
+    let jitter = |rng: &mut Rng, s: f64| (rng.unit() - 0.5) * 2.0 * s;
+    let eye = [
+        w.eye_m[0] + jitter(rng, 0.25),
+        w.eye_m[1] + jitter(rng, 0.15),
+        w.eye_m[2] + jitter(rng, 0.1),
+    ];
+    let target = [
+        w.target_m[0] + jitter(rng, 0.1),
+        w.target_m[1] + jitter(rng, 0.1),
+        w.target_m[2],
+    ];
+    let mut rig = DualCamRig::new(w.name, eye, target, w.hfov_deg.to_radians());
+    rig.low_offset_m = [
+        0.03 + jitter(rng, 0.01),
+        jitter(rng, 0.01),
+        -0.02 + jitter(rng, 0.01),
+    ];
+    rig.low_fov_ratio = 1.0 + jitter(rng, 0.05);
+    (rig, eye, target)
+}
+
+/// People walk along the top, on the camera's side, between puts.
+fn walk_by(w: &Watch, eye: [f64; 3], rng: &mut Rng, room: &mut SimRoom) -> Result<()> {
+    let side = if eye[1] > w.hi[1] {
+        w.hi[1] + 0.55
+    } else {
+        w.lo[1] - 0.55
+    };
+    for i in 0..OBJECTS_PER_ROUND {
+        let (x0, x1) = (w.lo[0] - 1.5, w.hi[0] + 1.5);
+        let (from, to) = if i % 2 == 0 { (x0, x1) } else { (x1, x0) };
+        let mut walker = Walker::new(
+            vec![[from, side], [(x0 + x1) / 2.0, side], [to, side]],
+            rng.next_u64(),
+        )?
+        .with_start(18.0 + BETWEEN_S * i as f64 + 4.0 * rng.unit())?;
+        if i == 1 {
+            walker = walker.with_pause(1, 12.0)?;
+        }
+        room.walk(walker);
+    }
+    Ok(())
+}
+
+/// `detections.csv`: every measured region against its truth.
+fn write_detections(path: &Path, measured: &[Measured]) -> Result<()> {
     let mut csv = String::from(
         "rig,round,system,object,truth_x,truth_y,truth_w,truth_h,x,y,w,h,centre_err_px,width_err_px,height_err_px\n",
     );
-    for m in &measured {
+    for m in measured {
         let e = m.errors();
         let t = m.truth;
         writeln!(
@@ -415,72 +602,50 @@ pub fn run(a: &DetectionArgs) -> Result<()> {
             e[2]
         )?;
     }
-    std::fs::write(a.out.join("detections.csv"), csv)?;
-    let system = |name: &str, c: &Counts| {
-        let errs: Vec<[f64; 3]> = measured
-            .iter()
-            .filter(|m| m.system == name)
-            .map(Measured::errors)
-            .collect();
-        let col = |i: usize| {
-            let (m, v) = mean_var(&errs.iter().map(|e| e[i]).collect::<Vec<_>>());
-            serde_json::json!({"mean_px": m, "var_px2": v})
-        };
-        serde_json::json!({
-            "centre_error": col(0), "width_error": col(1), "height_error": col(2),
-            "placed": c.placed, "detected": c.detected, "false_regions": c.false_regions,
-        })
+    std::fs::write(path, csv).with_context(|| format!("writing {}", path.display()))
+}
+
+fn system_errors(measured: &[Measured], name: &str, c: &Counts) -> SystemErrors {
+    let errs: Vec<[f64; 3]> = measured
+        .iter()
+        .filter(|m| m.system == name)
+        .map(Measured::errors)
+        .collect();
+    let col = |i: usize| {
+        let (mean_px, var_px2) = mean_var(&errs.iter().map(|e| e[i]).collect::<Vec<_>>());
+        MeanVar { mean_px, var_px2 }
     };
-    let summary = serde_json::json!({
-        "seed": a.seed,
-        "small": a.small,
-        "map": map.name,
-        "rigs": watches.iter().map(|w| w.name).collect::<Vec<_>>(),
-        "rounds": rounds,
-        "sampling_s": SAMPLING_S,
-        "enalabcam": system("enalabcam", &counts[0]),
-        "dualcam": system("dualcam", &counts[1]),
-        "calibrations": calibrations,
-        "calibration_failures": calibration_failures,
-        "paper": {
-            "enalabcam": {"centre_error": [1.04, 0.88], "width_error": [1.70, 4.90], "height_error": [1.30, 4.46]},
-            "dualcam": {"centre_error": [2.47, 2.08], "width_error": [2.84, 4.13], "height_error": [2.91, 6.07]},
-        },
-    });
-    std::fs::write(
-        a.out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?,
-    )?;
-    if counts.iter().all(|c| c.detected == 0) {
-        bail!("no placement was detected at all");
+    SystemErrors {
+        centre_error: col(0),
+        width_error: col(1),
+        height_error: col(2),
+        placed: c.placed,
+        detected: c.detected,
+        false_regions: c.false_regions,
     }
+}
+
+/// Table 4.2 on standard output.
+fn print_table(summary: &Summary, rigs: usize, placed: usize) {
     println!(
         "detection: {} rigs × {} rounds, {} objects put down",
-        watches.len(),
-        rounds,
-        counts[0].placed
+        rigs, summary.rounds, placed
     );
     println!("  Table 4.2 (px)   centre avg (var)   width avg (var)   height avg (var)   detected / placed, false");
-    for name in ["enalabcam", "dualcam"] {
-        let s = &summary[name];
-        let f = |k: &str| {
-            format!(
-                "{:5.2} ({:5.2})",
-                s[k]["mean_px"].as_f64().unwrap_or(f64::NAN),
-                s[k]["var_px2"].as_f64().unwrap_or(f64::NAN)
-            )
-        };
+    for (name, s) in [
+        ("enalabcam", &summary.enalabcam),
+        ("dualcam", &summary.dualcam),
+    ] {
+        let f = |e: &MeanVar| format!("{:5.2} ({:5.2})", e.mean_px, e.var_px2);
         println!(
             "  {name:<10}       {}      {}     {}      {} / {}, {}",
-            f("centre_error"),
-            f("width_error"),
-            f("height_error"),
-            s["detected"],
-            s["placed"],
-            s["false_regions"]
+            f(&s.centre_error),
+            f(&s.width_error),
+            f(&s.height_error),
+            s.detected,
+            s.placed,
+            s.false_regions
         );
     }
     println!("  (paper: EnalabCam 1.04 (0.88) 1.70 (4.90) 1.30 (4.46); DualCam 2.47 (2.08) 2.84 (4.13) 2.91 (6.07))");
-    println!("  wrote {}", a.out.display());
-    Ok(())
 }

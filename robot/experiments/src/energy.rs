@@ -45,7 +45,67 @@ use homeseek_dualcam::source::Frame;
 use homeseek_dualcam::wake::WakeParams;
 use homeseek_search::trial::Rng;
 
+use serde::Serialize;
+
 use crate::plot::{line_plot_range, Series};
+use crate::summary::js;
+
+/// `summary.json` of the energy experiment.
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    /// The power profile the model and the meter use.
+    pub profile: PowerProfile,
+    /// Figure 4.5's three crossovers.
+    pub crossovers: Vec<Crossover>,
+    pub all_crossovers_within_tolerance: bool,
+    /// The node pipeline's meter against the analytic model.
+    pub meter: Meter,
+    pub small: bool,
+    pub seed: u64,
+}
+
+/// Where two designs draw the same power.
+#[derive(Debug, Serialize)]
+pub struct Crossover {
+    pub name: String,
+    /// The analytic model's crossing, seconds (none: they do not cross).
+    pub value_s: Option<f64>,
+    /// The dissertation's, seconds.
+    pub target_s: f64,
+    pub relative_error: Option<f64>,
+    pub tolerance: f64,
+    pub within_tolerance: bool,
+    /// The same crossing read off the meter's points.
+    pub meter_points_value_s: Option<f64>,
+}
+
+/// The meter's cross-check over its simulated window.
+#[derive(Debug, Serialize)]
+pub struct Meter {
+    pub window_s: f64,
+    pub worst_relative_error_wall: f64,
+    pub worst_relative_error_meter: f64,
+    pub points: Vec<MeterRow>,
+}
+
+/// One design at one check point: the meter against the analytic model.
+#[derive(Debug, Serialize)]
+pub struct MeterRow {
+    /// `sampling` (Figure 4.5a) or `detection` (4.5b).
+    pub figure: &'static str,
+    pub x_s: f64,
+    pub design: String,
+    pub analytic_mw: f64,
+    pub meter_mw: f64,
+    pub meter_wall_mw: f64,
+    pub meter_elapsed_s: f64,
+    /// Simulated wall time of the window, s.
+    pub wall_s: f64,
+    pub wakes: u64,
+    pub placed: u64,
+    pub relative_error_meter: f64,
+    pub relative_error_wall: f64,
+}
 
 /// `homeseek experiments energy`
 #[derive(Debug, Args)]
@@ -568,15 +628,15 @@ pub fn run(a: &EnergyArgs) -> Result<()> {
     }
     let crossover = |name: &str, value: Option<f64>, target: f64, meter: Option<f64>| {
         let err = value.map(|v| rel(v, target));
-        serde_json::json!({
-            "name": name,
-            "value_s": value,
-            "target_s": target,
-            "relative_error": err,
-            "tolerance": TOLERANCE,
-            "within_tolerance": err.is_some_and(|e| e <= TOLERANCE),
-            "meter_points_value_s": meter,
-        })
+        Crossover {
+            name: name.to_string(),
+            value_s: value,
+            target_s: target,
+            relative_error: err,
+            tolerance: TOLERANCE,
+            within_tolerance: err.is_some_and(|e| e <= TOLERANCE),
+            meter_points_value_s: meter,
+        }
     };
     let crossovers = vec![
         crossover(
@@ -622,56 +682,55 @@ pub fn run(a: &EnergyArgs) -> Result<()> {
                 let (e_wall, e_meter) = (rel(m.wall_mw(), analytic), rel(m.meter_mw(), analytic));
                 worst_wall = worst_wall.max(e_wall);
                 worst_meter = worst_meter.max(e_meter);
-                meter_rows.push(serde_json::json!({
-                    "figure": fig, "x_s": x, "design": format!("{design:?}"),
-                    "analytic_mw": analytic, "meter_mw": m.meter_mw(), "meter_wall_mw": m.wall_mw(),
-                    "meter_elapsed_s": m.elapsed_s, "wall_s": m.wall_s,
-                    "wakes": m.wakes, "placed": m.placed,
-                    "relative_error_meter": e_meter, "relative_error_wall": e_wall,
-                }));
+                meter_rows.push(MeterRow {
+                    figure: fig,
+                    x_s: *x,
+                    design: format!("{design:?}"),
+                    analytic_mw: analytic,
+                    meter_mw: m.meter_mw(),
+                    meter_wall_mw: m.wall_mw(),
+                    meter_elapsed_s: m.elapsed_s,
+                    wall_s: m.wall_s,
+                    wakes: m.wakes,
+                    placed: m.placed,
+                    relative_error_meter: e_meter,
+                    relative_error_wall: e_wall,
+                });
             }
         }
     }
-    let all_within = crossovers
-        .iter()
-        .all(|c| c["within_tolerance"].as_bool() == Some(true));
-    let summary = serde_json::json!({
-        "profile": p,
-        "crossovers": crossovers,
-        "all_crossovers_within_tolerance": all_within,
-        "meter": {
-            "window_s": HOUR_S,
-            "worst_relative_error_wall": worst_wall,
-            "worst_relative_error_meter": worst_meter,
-            "points": meter_rows,
+    let all_within = crossovers.iter().all(|c| c.within_tolerance);
+    let summary = Summary {
+        profile: p,
+        all_crossovers_within_tolerance: all_within,
+        meter: Meter {
+            window_s: HOUR_S,
+            worst_relative_error_wall: worst_wall,
+            worst_relative_error_meter: worst_meter,
+            points: meter_rows,
         },
-        "small": a.small,
-        "seed": a.seed,
-    });
-    std::fs::write(
-        a.out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?,
-    )?;
+        crossovers,
+        small: a.small,
+        seed: a.seed,
+    };
+    crate::summary::write(&a.out.join("summary.json"), &summary)?;
 
     println!("energy (Figure 4.5), output in {}", a.out.display());
-    for c in &crossovers {
+    for c in &summary.crossovers {
         println!(
             "  {}: {} (target {} s, within {:.0} %: {}; from the meter's points: {})",
-            c["name"].as_str().unwrap_or_default(),
-            c["value_s"]
-                .as_f64()
-                .map_or("none".into(), |v| format!("{v:.2} s")),
-            c["target_s"],
+            c.name,
+            c.value_s.map_or("none".into(), |v| format!("{v:.2} s")),
+            js(&c.target_s),
             TOLERANCE * 100.0,
-            c["within_tolerance"],
-            c["meter_points_value_s"]
-                .as_f64()
+            c.within_tolerance,
+            c.meter_points_value_s
                 .map_or("none".into(), |v| format!("{v:.2} s")),
         );
     }
     println!(
         "  meter vs analytic over {} points: worst {:.3} % (energy over wall time), {:.3} % (meter's own average)",
-        meter_rows.len(),
+        summary.meter.points.len(),
         worst_wall * 100.0,
         worst_meter * 100.0
     );

@@ -13,3 +13,4 @@ pub mod recognition;
 pub mod retrieval;
 pub mod single_agent;
 pub mod store_bench;
+mod summary;

@@ -44,6 +44,7 @@ use homeseek_search::trial::Rng;
 use homeseek_sim::dualcam::truth_box;
 use indicatif::{ProgressBar, ProgressStyle};
 use opencv::core::Mat;
+use serde::Serialize;
 
 /// `homeseek experiments recognition`
 #[derive(Debug, Args)]
@@ -356,6 +357,240 @@ fn reported_tags(rec: &Recognition) -> Vec<String> {
     }
 }
 
+/// `summary.json` of the recognition experiment.
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    pub seed: u64,
+    pub small: bool,
+    pub map: String,
+    /// The objects' tags.
+    pub objects: Vec<&'static str>,
+    /// Samples per set.
+    pub sets: Sets,
+    pub setup: Setup,
+    pub table_4_3: Table43,
+    pub table_4_4: Table44,
+    pub two_views: TwoViewsBoth,
+    /// Whether each of the dissertation's claims holds in this run.
+    pub targets: Targets,
+    /// The dissertation's numbers.
+    pub paper: Paper,
+}
+
+/// Samples per set.
+#[derive(Debug, Serialize)]
+pub struct Sets {
+    pub train: usize,
+    pub fixed_illum: usize,
+    pub vary_illum: usize,
+    pub vary_illum_1: usize,
+}
+
+/// How the samples were made and recognised.
+#[derive(Debug, Serialize)]
+pub struct Setup {
+    pub light_tints: [[f64; 3]; 3],
+    pub light_off: String,
+    pub noise_sigma: f64,
+    pub crop_margin_px: f64,
+    pub crop_jitter_px: f64,
+    pub distance_m: [f64; 2],
+    pub elevation_deg: [f64; 2],
+    pub elevation_skew: f64,
+    pub hfov_deg: f64,
+    pub hue_mask: HueMaskSetup,
+    pub k: usize,
+    pub recognize: RecognizeParams,
+    pub max_user_labels: usize,
+}
+
+/// The hue mask's thresholds.
+#[derive(Debug, Serialize)]
+pub struct HueMaskSetup {
+    pub min_saturation: u8,
+    pub min_value: u8,
+}
+
+/// One method's results on one set.
+#[derive(Debug, Serialize)]
+pub struct MethodScore {
+    pub rate: f64,
+    pub correct: usize,
+    pub total: usize,
+    pub latency_ms: f64,
+    /// Of the samples, those the method ran SIFT on.
+    pub sift_fraction: f64,
+    pub discarded: usize,
+}
+
+/// Method name (`colour`, `sift`, `cascade`) → its score.
+pub type Table = BTreeMap<&'static str, MethodScore>;
+
+/// Table 4.3: every method under fixed and varying illumination.
+#[derive(Debug, Serialize)]
+pub struct Table43 {
+    pub fixed_illum: Table,
+    pub vary_illum: Table,
+}
+
+/// Table 4.4: colour and cascade on VARY-ILLUM-1 after refining.
+#[derive(Debug, Serialize)]
+pub struct Table44 {
+    pub no_constraint: Table,
+    pub samples_only: Table,
+    pub using_constraint: Table,
+    pub user_labels: usize,
+    pub soft_links: usize,
+}
+
+/// Fused recognition of two views.
+#[derive(Debug, Serialize)]
+pub struct TwoViews {
+    pub view_a_rate: f64,
+    pub view_b_rate: f64,
+    pub two_views_sum_rate: f64,
+    pub two_views_intersection_rate: f64,
+}
+
+/// Two views without and with the constraints.
+#[derive(Debug, Serialize)]
+pub struct TwoViewsBoth {
+    pub no_constraint: TwoViews,
+    pub using_constraint: TwoViews,
+}
+
+/// The dissertation's claims, checked on this run.
+#[derive(Debug, Serialize)]
+pub struct Targets {
+    pub colour_fixed_in_75_90: bool,
+    pub colour_vary_drop_ge_15: bool,
+    pub cascade_ge_sift_vary: bool,
+    pub cascade_ge_colour_plus_10_vary: bool,
+    pub cascade_latency_le_033_sift_fixed: bool,
+    pub cascade_latency_le_033_sift_vary: bool,
+    pub constraints_add_ge_6_cascade: bool,
+    pub constraints_add_ge_6_colour: bool,
+}
+
+impl Targets {
+    fn of(t43: &Table43, t44: &Table44) -> Self {
+        // A method missing from a table reads as NaN: every claim on it fails.
+        let get = |t: &Table, m: &str, f: fn(&MethodScore) -> f64| t.get(m).map_or(f64::NAN, f);
+        let rate = |t: &Table, m: &str| get(t, m, |s| s.rate);
+        let lat = |t: &Table, m: &str| get(t, m, |s| s.latency_ms);
+        let (f, v) = (&t43.fixed_illum, &t43.vary_illum);
+        Self {
+            colour_fixed_in_75_90: (0.75..=0.90).contains(&rate(f, "colour")),
+            colour_vary_drop_ge_15: rate(f, "colour") - rate(v, "colour") >= 0.15 - 1e-9,
+            cascade_ge_sift_vary: rate(v, "cascade") >= rate(v, "sift"),
+            cascade_ge_colour_plus_10_vary: rate(v, "cascade") >= rate(v, "colour") + 0.10 - 1e-9,
+            cascade_latency_le_033_sift_fixed: lat(f, "cascade") <= 0.33 * lat(f, "sift"),
+            cascade_latency_le_033_sift_vary: lat(v, "cascade") <= 0.33 * lat(v, "sift"),
+            constraints_add_ge_6_cascade: rate(&t44.using_constraint, "cascade")
+                - rate(&t44.no_constraint, "cascade")
+                >= 0.06 - 1e-9,
+            constraints_add_ge_6_colour: rate(&t44.using_constraint, "colour")
+                - rate(&t44.no_constraint, "colour")
+                >= 0.06 - 1e-9,
+        }
+    }
+}
+
+/// The dissertation's numbers (Tables 4.3, 4.4 and the two-view result).
+#[derive(Debug, Serialize)]
+pub struct Paper {
+    pub table_4_3: PaperTable43,
+    pub table_4_4: PaperTable44,
+    pub two_views: PaperTwoViews,
+}
+
+#[derive(Debug, Serialize)]
+pub struct PaperTable43 {
+    pub fixed_illum: PaperMethods,
+    pub vary_illum: PaperMethods,
+}
+
+#[derive(Debug, Serialize)]
+pub struct PaperMethods {
+    pub colour: PaperScore,
+    pub sift: PaperScore,
+    pub cascade: PaperScore,
+}
+
+#[derive(Debug, Serialize)]
+pub struct PaperScore {
+    pub rate: f64,
+    pub latency_ms: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct PaperTable44 {
+    pub no_constraint: PaperTable44Row,
+    pub using_constraint: PaperTable44Row,
+}
+
+#[derive(Debug, Serialize)]
+pub struct PaperTable44Row {
+    pub colour: f64,
+    pub cascade: f64,
+    pub cascade_latency_ms: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct PaperTwoViews {
+    pub single: f64,
+    pub two: f64,
+}
+
+const PAPER: Paper = Paper {
+    table_4_3: PaperTable43 {
+        fixed_illum: PaperMethods {
+            colour: PaperScore {
+                rate: 0.84,
+                latency_ms: 3.4,
+            },
+            sift: PaperScore {
+                rate: 0.83,
+                latency_ms: 6490.0,
+            },
+            cascade: PaperScore {
+                rate: 0.91,
+                latency_ms: 2070.0,
+            },
+        },
+        vary_illum: PaperMethods {
+            colour: PaperScore {
+                rate: 0.63,
+                latency_ms: 3.2,
+            },
+            sift: PaperScore {
+                rate: 0.75,
+                latency_ms: 6170.0,
+            },
+            cascade: PaperScore {
+                rate: 0.80,
+                latency_ms: 2960.0,
+            },
+        },
+    },
+    table_4_4: PaperTable44 {
+        no_constraint: PaperTable44Row {
+            colour: 0.68,
+            cascade: 0.77,
+            cascade_latency_ms: 2890.0,
+        },
+        using_constraint: PaperTable44Row {
+            colour: 0.78,
+            cascade: 0.83,
+            cascade_latency_ms: 2240.0,
+        },
+    },
+    two_views: PaperTwoViews {
+        single: 0.82,
+        two: 0.86,
+    },
+};
+
 /// Rate and mean latency of one method on one set.
 #[derive(Debug, Clone, Copy, Default)]
 struct Score {
@@ -380,15 +615,15 @@ impl Score {
     fn latency_ms(&self) -> f64 {
         1e3 * self.latency_s / self.total.max(1) as f64
     }
-    fn json(&self) -> serde_json::Value {
-        serde_json::json!({
-            "rate": self.rate(),
-            "correct": self.correct,
-            "total": self.total,
-            "latency_ms": self.latency_ms(),
-            "sift_fraction": self.sift_used as f64 / self.total.max(1) as f64,
-            "discarded": self.discarded,
-        })
+    fn summary(&self) -> MethodScore {
+        MethodScore {
+            rate: self.rate(),
+            correct: self.correct,
+            total: self.total,
+            latency_ms: self.latency_ms(),
+            sift_fraction: self.sift_used as f64 / self.total.max(1) as f64,
+            discarded: self.discarded,
+        }
     }
 }
 
@@ -442,7 +677,7 @@ fn two_views(
     sift: &mut Sift,
     kinds: &[ObjectKind],
     set: &SampleSet,
-) -> Result<serde_json::Value> {
+) -> Result<TwoViews> {
     let (mut a, mut b, mut sum, mut inter) = (0usize, 0usize, 0usize, 0usize);
     for shot in &set.shots {
         let truth = kinds[shot.truth].tag;
@@ -478,12 +713,12 @@ fn two_views(
         inter += usize::from(best_of(&in_all).as_deref() == Some(truth));
     }
     let n = set.shots.len().max(1) as f64;
-    Ok(serde_json::json!({
-        "view_a_rate": a as f64 / n,
-        "view_b_rate": b as f64 / n,
-        "two_views_sum_rate": sum as f64 / n,
-        "two_views_intersection_rate": inter as f64 / n,
-    }))
+    Ok(TwoViews {
+        view_a_rate: a as f64 / n,
+        view_b_rate: b as f64 / n,
+        two_views_sum_rate: sum as f64 / n,
+        two_views_intersection_rate: inter as f64 / n,
+    })
 }
 
 /// The model trained on `train` (histograms and descriptors of view 0).
@@ -579,9 +814,8 @@ fn refine(
     Ok((labels, soft))
 }
 
-fn pct(v: &serde_json::Value) -> String {
-    v.as_f64()
-        .map_or("-".into(), |r| format!("{:5.1} %", 100.0 * r))
+fn pct(r: f64) -> String {
+    format!("{:5.1} %", 100.0 * r)
 }
 
 /// Runs the experiment.
@@ -669,117 +903,115 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
     let views_with = two_views(&model_c, &mut sift, &kinds, &vary1)?;
     std::fs::write(a.out.join("samples.csv"), csv)?;
 
-    let table = |sc: &BTreeMap<&'static str, Score>| {
-        serde_json::Value::Object(sc.iter().map(|(k, v)| (k.to_string(), v.json())).collect())
+    let table = |sc: &BTreeMap<&'static str, Score>| -> Table {
+        sc.iter().map(|(k, v)| (*k, v.summary())).collect()
     };
-    let t43 = serde_json::json!({
-        "fixed_illum": table(&fixed_scores),
-        "vary_illum": table(&vary_scores),
-    });
-    let t44v = serde_json::json!({
-        "no_constraint": table(&none_scores),
-        "samples_only": table(&samples_scores),
-        "using_constraint": table(&with_scores),
-        "user_labels": labels,
-        "soft_links": soft,
-    });
-    let r = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
-    let f = &t43["fixed_illum"];
-    let v = &t43["vary_illum"];
-    let targets = serde_json::json!({
-        "colour_fixed_in_75_90": (0.75..=0.90).contains(&r(&f["colour"]["rate"])),
-        "colour_vary_drop_ge_15": r(&f["colour"]["rate"]) - r(&v["colour"]["rate"]) >= 0.15 - 1e-9,
-        "cascade_ge_sift_vary": r(&v["cascade"]["rate"]) >= r(&v["sift"]["rate"]),
-        "cascade_ge_colour_plus_10_vary": r(&v["cascade"]["rate"]) >= r(&v["colour"]["rate"]) + 0.10 - 1e-9,
-        "cascade_latency_le_033_sift_fixed": r(&f["cascade"]["latency_ms"]) <= 0.33 * r(&f["sift"]["latency_ms"]),
-        "cascade_latency_le_033_sift_vary": r(&v["cascade"]["latency_ms"]) <= 0.33 * r(&v["sift"]["latency_ms"]),
-        "constraints_add_ge_6_cascade": r(&t44v["using_constraint"]["cascade"]["rate"]) - r(&t44v["no_constraint"]["cascade"]["rate"]) >= 0.06 - 1e-9,
-        "constraints_add_ge_6_colour": r(&t44v["using_constraint"]["colour"]["rate"]) - r(&t44v["no_constraint"]["colour"]["rate"]) >= 0.06 - 1e-9,
-    });
-    let summary = serde_json::json!({
-        "seed": a.seed,
-        "small": a.small,
-        "map": map.name,
-        "objects": kinds.iter().map(|k| k.tag).collect::<Vec<_>>(),
-        "sets": {"train": n_train, "fixed_illum": n_test, "vary_illum": n_test, "vary_illum_1": n_test},
-        "setup": {
-            "light_tints": LIGHT_TINTS, "light_off": map.lights[LIGHT_OFF].name,
-            "noise_sigma": NOISE_SIGMA, "crop_margin_px": CROP_MARGIN_PX, "crop_jitter_px": CROP_JITTER_PX,
-            "distance_m": DISTANCE_M, "elevation_deg": ELEVATION_DEG, "elevation_skew": ELEVATION_SKEW, "hfov_deg": HFOV_DEG,
-            "hue_mask": {"min_saturation": HUE_MASK.min_saturation, "min_value": HUE_MASK.min_value},
-            "k": K, "recognize": *model0.params(), "max_user_labels": MAX_USER_LABELS,
+    let table_4_3 = Table43 {
+        fixed_illum: table(&fixed_scores),
+        vary_illum: table(&vary_scores),
+    };
+    let table_4_4 = Table44 {
+        no_constraint: table(&none_scores),
+        samples_only: table(&samples_scores),
+        using_constraint: table(&with_scores),
+        user_labels: labels,
+        soft_links: soft,
+    };
+    let targets = Targets::of(&table_4_3, &table_4_4);
+    let summary = Summary {
+        seed: a.seed,
+        small: a.small,
+        map: map.name.clone(),
+        objects: kinds.iter().map(|k| k.tag).collect(),
+        sets: Sets {
+            train: n_train,
+            fixed_illum: n_test,
+            vary_illum: n_test,
+            vary_illum_1: n_test,
         },
-        "table_4_3": t43,
-        "table_4_4": t44v,
-        "two_views": {"no_constraint": views_none, "using_constraint": views_with},
-        "targets": targets,
-        "paper": {
-            "table_4_3": {
-                "fixed_illum": {"colour": {"rate": 0.84, "latency_ms": 3.4}, "sift": {"rate": 0.83, "latency_ms": 6490.0}, "cascade": {"rate": 0.91, "latency_ms": 2070.0}},
-                "vary_illum": {"colour": {"rate": 0.63, "latency_ms": 3.2}, "sift": {"rate": 0.75, "latency_ms": 6170.0}, "cascade": {"rate": 0.80, "latency_ms": 2960.0}},
+        setup: Setup {
+            light_tints: LIGHT_TINTS,
+            light_off: map.lights[LIGHT_OFF].name.clone(),
+            noise_sigma: NOISE_SIGMA,
+            crop_margin_px: CROP_MARGIN_PX,
+            crop_jitter_px: CROP_JITTER_PX,
+            distance_m: DISTANCE_M,
+            elevation_deg: ELEVATION_DEG,
+            elevation_skew: ELEVATION_SKEW,
+            hfov_deg: HFOV_DEG,
+            hue_mask: HueMaskSetup {
+                min_saturation: HUE_MASK.min_saturation,
+                min_value: HUE_MASK.min_value,
             },
-            "table_4_4": {"no_constraint": {"colour": 0.68, "cascade": 0.77, "cascade_latency_ms": 2890.0},
-                          "using_constraint": {"colour": 0.78, "cascade": 0.83, "cascade_latency_ms": 2240.0}},
-            "two_views": {"single": 0.82, "two": 0.86},
+            k: K,
+            recognize: *model0.params(),
+            max_user_labels: MAX_USER_LABELS,
         },
-    });
-    std::fs::write(
-        a.out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?,
-    )?;
+        table_4_3,
+        table_4_4,
+        two_views: TwoViewsBoth {
+            no_constraint: views_none,
+            using_constraint: views_with,
+        },
+        targets,
+        paper: PAPER,
+    };
+    crate::summary::write(&a.out.join("summary.json"), &summary)?;
     print_tables(&summary, &a.out);
     Ok(())
 }
 
-fn print_tables(s: &serde_json::Value, out: &Path) {
+fn print_tables(s: &Summary, out: &Path) {
     println!(
         "recognition: {} objects, train {}, test sets of {}",
-        s["objects"].as_array().map_or(0, |a| a.len()),
-        s["sets"]["train"],
-        s["sets"]["fixed_illum"]
+        s.objects.len(),
+        s.sets.train,
+        s.sets.fixed_illum
     );
     println!("  Table 4.3          FIXED-ILLUM              VARY-ILLUM");
     for m in ["colour", "sift", "cascade"] {
-        let f = &s["table_4_3"]["fixed_illum"][m];
-        let v = &s["table_4_3"]["vary_illum"][m];
+        let f = &s.table_4_3.fixed_illum[m];
+        let v = &s.table_4_3.vary_illum[m];
         println!(
             "  {m:<8} rate {} {:8.3} ms   rate {} {:8.3} ms  (SIFT on {} / {})",
-            pct(&f["rate"]),
-            f["latency_ms"].as_f64().unwrap_or(f64::NAN),
-            pct(&v["rate"]),
-            v["latency_ms"].as_f64().unwrap_or(f64::NAN),
-            pct(&f["sift_fraction"]),
-            pct(&v["sift_fraction"]),
+            pct(f.rate),
+            f.latency_ms,
+            pct(v.rate),
+            v.latency_ms,
+            pct(f.sift_fraction),
+            pct(v.sift_fraction),
         );
     }
     println!("  Table 4.4 (VARY-ILLUM-1)   no constraint   samples only   using constraint");
-    let t = &s["table_4_4"];
+    let t = &s.table_4_4;
     for m in ["colour", "cascade"] {
         println!(
             "  {m:<8} rate               {}         {}        {}",
-            pct(&t["no_constraint"][m]["rate"]),
-            pct(&t["samples_only"][m]["rate"]),
-            pct(&t["using_constraint"][m]["rate"]),
+            pct(t.no_constraint[m].rate),
+            pct(t.samples_only[m].rate),
+            pct(t.using_constraint[m].rate),
         );
     }
     println!(
         "  cascade latency            {:8.3} ms     {:8.3} ms    {:8.3} ms   ({} labels, {} soft links)",
-        t["no_constraint"]["cascade"]["latency_ms"].as_f64().unwrap_or(f64::NAN),
-        t["samples_only"]["cascade"]["latency_ms"].as_f64().unwrap_or(f64::NAN),
-        t["using_constraint"]["cascade"]["latency_ms"].as_f64().unwrap_or(f64::NAN),
-        t["user_labels"],
-        t["soft_links"],
+        t.no_constraint["cascade"].latency_ms,
+        t.samples_only["cascade"].latency_ms,
+        t.using_constraint["cascade"].latency_ms,
+        t.user_labels,
+        t.soft_links,
     );
-    for m in ["no_constraint", "using_constraint"] {
-        let v = &s["two_views"][m];
+    for (m, v) in [
+        ("no_constraint", &s.two_views.no_constraint),
+        ("using_constraint", &s.two_views.using_constraint),
+    ] {
         println!(
             "  two views ({m}): one view {}, other view {}, summed {}, intersection {}",
-            pct(&v["view_a_rate"]),
-            pct(&v["view_b_rate"]),
-            pct(&v["two_views_sum_rate"]),
-            pct(&v["two_views_intersection_rate"]),
+            pct(v.view_a_rate),
+            pct(v.view_b_rate),
+            pct(v.two_views_sum_rate),
+            pct(v.two_views_intersection_rate),
         );
     }
-    println!("  targets: {}", s["targets"]);
+    println!("  targets: {}", crate::summary::js(&s.targets));
     println!("  wrote {}", out.display());
 }

@@ -20,7 +20,7 @@
 //! never shown to the pipelines or the store. Every configuration (TH_tag ×
 //! feedback) runs its own pipelines and store on the same rendered frames.
 
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -46,6 +46,7 @@ use homeseek_sim::dualcam::{truth_box, DualCamRig, SimRoom};
 use homeseek_sim::people::Walker;
 use homeseek_store::{Core, Frame as StoreFrame, MergeConfig};
 use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
 
 /// `homeseek experiments retrieval`
 #[derive(Debug, Args)]
@@ -107,6 +108,124 @@ const RIGS: [(&str, [f64; 3], [f64; 3], f64); 5] = [
     ("n4", [5.4, 2.9, 2.3], [5.4, 4.45, 0.74], 60.0),
     ("n5", [6.7, 5.5, 2.2], [5.4, 4.45, 0.74], 60.0),
 ];
+
+/// `summary.json` of the retrieval experiment.
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    pub experiment: &'static str,
+    pub seed: u64,
+    pub small: bool,
+    pub map: String,
+    pub th_tag: f64,
+    pub label_prob: f64,
+    pub queries: usize,
+    pub rounds: u32,
+    pub placements: u64,
+    pub simulated_s: f64,
+    pub nodes: Vec<NodeSetup>,
+    pub calibration_rms_px: Vec<f64>,
+    pub surfaces: [&'static str; 3],
+    /// The main configuration (`--th-tag`) without the user's marks.
+    pub without_feedback: ConfigSummary,
+    /// ... and with them.
+    pub with_feedback: ConfigSummary,
+    pub paper_table_4_5: PaperTable45,
+    pub targets: Targets,
+    /// Every configuration: the TH_tag sweep of Figure 4.7.
+    pub sweep: Vec<ConfigSummary>,
+    pub sensing: Sensing,
+    pub wall_s: f64,
+    pub timing: Timing,
+    pub files: [&'static str; 6],
+}
+
+/// A rig: its node's name and pose.
+#[derive(Debug, Serialize)]
+pub struct NodeSetup {
+    pub name: &'static str,
+    pub eye_m: [f64; 3],
+    pub target_m: [f64; 3],
+    pub hfov_deg: f64,
+}
+
+/// One configuration's retrievals.
+#[derive(Debug, Serialize)]
+pub struct ConfigSummary {
+    pub th_tag: f64,
+    pub feedback: bool,
+    pub queries: usize,
+    pub correct: usize,
+    pub rate: f64,
+    pub accepted: usize,
+    pub no_candidate_accepted: usize,
+    pub accepted_an_older_placement: usize,
+    /// Why the failed retrievals failed, and how often.
+    pub failures: BTreeMap<&'static str, u32>,
+    pub crops_per_query: f64,
+    pub crops_per_correct_query: f64,
+    pub crop_kb_per_query: f64,
+    pub events: u64,
+    pub store_events: usize,
+    pub store_merges: u64,
+    pub feedback_sent: u64,
+    pub feedback_refused: u64,
+    pub constraints_applied: u64,
+    pub algorithm2_updates: u64,
+}
+
+/// Table 4.5 of the dissertation.
+#[derive(Debug, Serialize)]
+pub struct PaperTable45 {
+    pub without_feedback: PaperRow,
+    pub with_feedback: PaperRow,
+}
+
+/// One row of Table 4.5.
+#[derive(Debug, Serialize)]
+pub struct PaperRow {
+    pub correct: u32,
+    pub total: u32,
+    pub crops_per_query: f64,
+    pub kb: f64,
+}
+
+/// The dissertation's targets for retrieval with feedback, checked.
+#[derive(Debug, Serialize)]
+pub struct Targets {
+    pub with_feedback_rate_min: f64,
+    pub with_feedback_crops_per_query_max: f64,
+    pub rate_met: bool,
+    pub crops_met: bool,
+}
+
+/// What the sensing did.
+#[derive(Debug, Serialize)]
+pub struct Sensing {
+    pub low_renders: u64,
+    pub high_renders: u64,
+    pub walkers: u64,
+    pub unplaceable_puts: u64,
+    /// The first configuration's detectors, one per node.
+    pub detector_per_node: Vec<DetectorSummary>,
+}
+
+/// One node's detector counters.
+#[derive(Debug, Clone, Serialize)]
+pub struct DetectorSummary {
+    pub frames: u64,
+    pub placed: u64,
+    pub taken: u64,
+    pub transient_tracks: u64,
+    pub wakes: u64,
+}
+
+/// Where the wall time went, s (measured on the machine).
+#[derive(Debug, Clone, Serialize)]
+pub struct Timing {
+    pub setup_and_training_s: f64,
+    pub low_render_s: f64,
+    pub sensing_s: f64,
+}
 
 fn stamp_ns(t_s: f64) -> u64 {
     EPOCH_NS + (t_s * 1e9).round() as u64
@@ -700,7 +819,7 @@ impl Config {
             / 1024.0
     }
 
-    fn json(&self) -> serde_json::Value {
+    fn summary(&self) -> ConfigSummary {
         let total = self.results.len();
         let crops_correct: Vec<f64> = self
             .results
@@ -708,31 +827,36 @@ impl Config {
             .filter(|r| r.correct)
             .map(|r| f64::from(r.crops))
             .collect();
-        let mut failures = std::collections::BTreeMap::new();
+        let mut failures = BTreeMap::new();
         for r in self.results.iter().filter(|r| !r.correct) {
             *failures.entry(r.failure).or_insert(0u32) += 1;
         }
-        serde_json::json!({
-            "th_tag": self.th_tag,
-            "feedback": self.feedback,
-            "queries": total,
-            "correct": self.correct(),
-            "rate": self.correct() as f64 / total.max(1) as f64,
-            "accepted": self.results.iter().filter(|r| r.accepted).count(),
-            "no_candidate_accepted": self.results.iter().filter(|r| !r.accepted).count(),
-            "accepted_an_older_placement": self.results.iter().filter(|r| r.accepted && !r.correct).count(),
-            "failures": failures,
-            "crops_per_query": self.crops_per_query(),
-            "crops_per_correct_query": crops_correct.iter().sum::<f64>() / crops_correct.len().max(1) as f64,
-            "crop_kb_per_query": self.kb_per_query(),
-            "events": self.events,
-            "store_events": self.core.event_count(),
-            "store_merges": self.core.merge_count(),
-            "feedback_sent": self.feedback_sent,
-            "feedback_refused": self.feedback_refused,
-            "constraints_applied": self.constraints_applied,
-            "algorithm2_updates": self.updates,
-        })
+        ConfigSummary {
+            th_tag: self.th_tag,
+            feedback: self.feedback,
+            queries: total,
+            correct: self.correct(),
+            rate: self.correct() as f64 / total.max(1) as f64,
+            accepted: self.results.iter().filter(|r| r.accepted).count(),
+            no_candidate_accepted: self.results.iter().filter(|r| !r.accepted).count(),
+            accepted_an_older_placement: self
+                .results
+                .iter()
+                .filter(|r| r.accepted && !r.correct)
+                .count(),
+            failures,
+            crops_per_query: self.crops_per_query(),
+            crops_per_correct_query: crops_correct.iter().sum::<f64>()
+                / crops_correct.len().max(1) as f64,
+            crop_kb_per_query: self.kb_per_query(),
+            events: self.events,
+            store_events: self.core.event_count(),
+            store_merges: self.core.merge_count(),
+            feedback_sent: self.feedback_sent,
+            feedback_refused: self.feedback_refused,
+            constraints_applied: self.constraints_applied,
+            algorithm2_updates: self.updates,
+        }
     }
 }
 
@@ -752,21 +876,7 @@ pub fn run(a: &RetrievalArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let map = HomeMap::load(&a.map).with_context(|| format!("map {}", a.map.display()))?;
     let kinds = household_objects(&a.samples).map_err(|e| anyhow::anyhow!(e))?;
-    let surfaces: Vec<Surface> = SURFACES
-        .iter()
-        .map(|name| {
-            map.furniture
-                .iter()
-                .find(|f| f.name == *name)
-                .map(|f| Surface {
-                    name: f.name.clone(),
-                    lo: [f.x_m, f.y_m],
-                    hi: [f.x_m + f.w_m, f.y_m + f.d_m],
-                    z_m: f.height_m,
-                })
-                .with_context(|| format!("the map has no `{name}`"))
-        })
-        .collect::<Result<_>>()?;
+    let surfaces = surfaces_of(&map)?;
     let rigs: Vec<DualCamRig> = RIGS
         .iter()
         .map(|(n, e, t, fov)| DualCamRig::new(n, *e, *t, fov.to_radians()))
@@ -782,8 +892,96 @@ pub fn run(a: &RetrievalArgs) -> Result<()> {
         calibs.push(c);
         calib_rms.push(rms);
     }
+    let ths = th_tags(a);
+    let base_model = train_model(a.seed, &map, &kinds, &surfaces, &rigs, a.th_tag)?;
+    let mut configs = configs(&base_model, &ths, &calibs)?;
 
-    // TH_tag values and the feedback modes.
+    let mut sim = Sim::new(&map, kinds.len(), a.seed);
+    let bar = ProgressBar::new(u64::from(want_queries));
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} queries {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let training_s = started.elapsed().as_secs_f64();
+    let world = World {
+        kinds: &kinds,
+        surfaces: &surfaces,
+        rigs: &rigs,
+        node_ids: &node_ids,
+    };
+    while sim.queries < want_queries {
+        sim.happenings(&world);
+        let query_now = sim.quiet_from.is_some_and(|q| sim.t_s - q >= QUIET_S);
+        sim.sense(&world, &mut configs, query_now)?;
+        if query_now {
+            sim.query_round(a, &world, &mut configs, &bar)?;
+        }
+        sim.t_s += SAMPLING_S;
+    }
+    bar.finish_and_clear();
+    let detector = configs
+        .first()
+        .map(|c| {
+            c.pipelines
+                .iter()
+                .map(|p| {
+                    let s = p.detector().stats();
+                    DetectorSummary {
+                        frames: s.frames,
+                        placed: s.placed,
+                        taken: s.taken,
+                        transient_tracks: s.transient_tracks,
+                        wakes: p.wakes(),
+                    }
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    write_outputs(
+        a,
+        &configs,
+        &kinds,
+        &Stats {
+            sim_s: sim.t_s,
+            placements: sim.placements,
+            rounds: sim.round,
+            low_renders: sim.low_renders,
+            high_renders: sim.high_renders,
+            walkers: sim.walkers,
+            unplaceable: sim.unplaceable,
+            calib_rms,
+            wall_s: started.elapsed().as_secs_f64(),
+            timing: Timing {
+                setup_and_training_s: training_s,
+                low_render_s: sim.render_s,
+                sensing_s: sim.sense_s,
+            },
+            detector,
+        },
+    )
+}
+
+/// The surfaces objects are put on, from the map's furniture.
+fn surfaces_of(map: &HomeMap) -> Result<Vec<Surface>> {
+    SURFACES
+        .iter()
+        .map(|name| {
+            map.furniture
+                .iter()
+                .find(|f| f.name == *name)
+                .map(|f| Surface {
+                    name: f.name.clone(),
+                    lo: [f.x_m, f.y_m],
+                    hi: [f.x_m + f.w_m, f.y_m + f.d_m],
+                    z_m: f.height_m,
+                })
+                .with_context(|| format!("the map has no `{name}`"))
+        })
+        .collect()
+}
+
+/// The TH_tag values swept, with `--th-tag` among them.
+fn th_tags(a: &RetrievalArgs) -> Vec<f64> {
     let mut ths: Vec<f64> = if a.small {
         vec![0.1, 0.3, 0.5]
     } else {
@@ -793,10 +991,15 @@ pub fn run(a: &RetrievalArgs) -> Result<()> {
         ths.push(a.th_tag);
         ths.sort_by(f64::total_cmp);
     }
-    let base_model = train_model(a.seed, &map, &kinds, &surfaces, &rigs, a.th_tag)?;
+    ths
+}
+
+/// One configuration per feedback mode (without, then with) and TH_tag:
+/// every node's pipeline with the trained model at that TH_tag, and a store.
+fn configs(base_model: &Model, ths: &[f64], calibs: &[Calibration]) -> Result<Vec<Config>> {
     let mut configs = Vec::new();
     for feedback in [false, true] {
-        for &th in &ths {
+        for &th in ths {
             let mut model = base_model.clone();
             model
                 .set_params(RecognizeParams {
@@ -831,61 +1034,102 @@ pub fn run(a: &RetrievalArgs) -> Result<()> {
             });
         }
     }
+    Ok(configs)
+}
 
-    // The simulated room and its people.
-    let mut room = SimRoom::new(Scene::new(&map), a.seed);
-    let mut rng = Rng::new(a.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5EED);
-    let mut held: Vec<Held> = (0..kinds.len())
-        .map(|i| Held::InHand {
-            put_at_s: 10.0 + 6.0 * i as f64,
-        })
-        .collect();
-    let bar = ProgressBar::new(u64::from(want_queries));
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} queries {msg}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let mut t_s = 0.0f64;
-    let mut next_move_s = 40.0;
-    let mut next_walker_s = 60.0 + rng.unit() * 120.0;
-    let mut placements: u64 = 0;
-    let mut since_query: u32 = 0;
-    let mut query_after: u32 = 20 + (rng.next_u64() % 6) as u32;
-    let mut quiet_from: Option<f64> = None;
-    let mut round: u32 = 0;
-    let mut queries: u32 = 0;
-    let mut low_renders: u64 = 0;
-    let mut high_renders: u64 = 0;
-    let mut walkers: u64 = 0;
-    let mut unplaceable: u64 = 0;
-    let (mut render_s, mut sense_s) = (0.0f64, 0.0f64);
-    let training_s = started.elapsed().as_secs_f64();
-    while queries < want_queries {
-        // Scheduled happenings.
-        for k in 0..kinds.len() {
-            if let Held::InHand { put_at_s } = held[k] {
+/// What the simulation does not change: the objects, where they go, the
+/// rigs and their nodes' names.
+struct World<'a> {
+    kinds: &'a [ObjectKind],
+    surfaces: &'a [Surface],
+    rigs: &'a [DualCamRig],
+    node_ids: &'a [Id],
+}
+
+/// The simulated room, its people and its schedule, and what was counted.
+struct Sim {
+    room: SimRoom,
+    rng: Rng,
+    held: Vec<Held>,
+    t_s: f64,
+    next_move_s: f64,
+    next_walker_s: f64,
+    placements: u64,
+    since_query: u32,
+    query_after: u32,
+    quiet_from: Option<f64>,
+    round: u32,
+    queries: u32,
+    low_renders: u64,
+    high_renders: u64,
+    walkers: u64,
+    unplaceable: u64,
+    render_s: f64,
+    sense_s: f64,
+}
+
+impl Sim {
+    fn new(map: &HomeMap, objects: usize, seed: u64) -> Self {
+        let room = SimRoom::new(Scene::new(map), seed);
+        let mut rng = Rng::new(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5EED);
+        let held: Vec<Held> = (0..objects)
+            .map(|i| Held::InHand {
+                put_at_s: 10.0 + 6.0 * i as f64,
+            })
+            .collect();
+        let next_walker_s = 60.0 + rng.unit() * 120.0;
+        let query_after = 20 + (rng.next_u64() % 6) as u32;
+        Self {
+            room,
+            rng,
+            held,
+            t_s: 0.0,
+            next_move_s: 40.0,
+            next_walker_s,
+            placements: 0,
+            since_query: 0,
+            query_after,
+            quiet_from: None,
+            round: 0,
+            queries: 0,
+            low_renders: 0,
+            high_renders: 0,
+            walkers: 0,
+            unplaceable: 0,
+            render_s: 0.0,
+            sense_s: 0.0,
+        }
+    }
+
+    /// Scheduled happenings: objects put down when due, one picked up now
+    /// and then (until a query is due), people walking through.
+    fn happenings(&mut self, w: &World) {
+        let (kinds, t_s) = (w.kinds, self.t_s);
+        for (k, kind) in kinds.iter().enumerate() {
+            if let Held::InHand { put_at_s } = self.held[k] {
                 if put_at_s <= t_s {
-                    let taken: Vec<[f64; 2]> = held
+                    let taken: Vec<[f64; 2]> = self
+                        .held
                         .iter()
                         .filter_map(|h| match h {
                             Held::Resting { at, .. } => Some(*at),
                             Held::InHand { .. } => None,
                         })
                         .collect();
-                    match pick_spot(&mut rng, &kinds[k], &surfaces, &rigs, &taken) {
+                    match pick_spot(&mut self.rng, kind, w.surfaces, w.rigs, &taken) {
                         Some((base, yaw)) => {
-                            let pid = room.put(kinds[k].placed(base, yaw));
-                            held[k] = Held::Resting {
+                            let pid = self.room.put(kind.placed(base, yaw));
+                            self.held[k] = Held::Resting {
                                 pid,
                                 since_s: t_s,
                                 at: [base[0], base[1]],
                             };
-                            placements += 1;
-                            since_query += 1;
+                            self.placements += 1;
+                            self.since_query += 1;
                         }
                         None => {
-                            unplaceable += 1;
-                            held[k] = Held::InHand {
+                            self.unplaceable += 1;
+                            self.held[k] = Held::InHand {
                                 put_at_s: t_s + SAMPLING_S,
                             };
                         }
@@ -893,51 +1137,58 @@ pub fn run(a: &RetrievalArgs) -> Result<()> {
                 }
             }
         }
-        let all_resting = held.iter().all(|h| matches!(h, Held::Resting { .. }));
-        if since_query >= query_after && quiet_from.is_none() && all_resting {
-            quiet_from = Some(t_s);
+        let all_resting = self.held.iter().all(|h| matches!(h, Held::Resting { .. }));
+        if self.since_query >= self.query_after && self.quiet_from.is_none() && all_resting {
+            self.quiet_from = Some(t_s);
         }
-        if quiet_from.is_none() && since_query < query_after && t_s >= next_move_s {
+        if self.quiet_from.is_none()
+            && self.since_query < self.query_after
+            && t_s >= self.next_move_s
+        {
             let movable: Vec<usize> = (0..kinds.len())
                 .filter(|&k| {
-                    matches!(held[k], Held::Resting { since_s, .. } if t_s - since_s >= MIN_DWELL_S)
+                    matches!(self.held[k], Held::Resting { since_s, .. } if t_s - since_s >= MIN_DWELL_S)
                 })
                 .collect();
             if !movable.is_empty() {
-                let k = movable[(rng.next_u64() % movable.len() as u64) as usize];
-                if let Held::Resting { pid, .. } = held[k] {
-                    room.take(pid);
+                let k = movable[(self.rng.next_u64() % movable.len() as u64) as usize];
+                if let Held::Resting { pid, .. } = self.held[k] {
+                    self.room.take(pid);
                 }
-                held[k] = Held::InHand {
-                    put_at_s: t_s + 4.0 + 8.0 * rng.unit(),
+                self.held[k] = Held::InHand {
+                    put_at_s: t_s + 4.0 + 8.0 * self.rng.unit(),
                 };
-                next_move_s = t_s + 6.0 + 8.0 * rng.unit();
+                self.next_move_s = t_s + 6.0 + 8.0 * self.rng.unit();
             }
         }
-        if t_s >= next_walker_s {
-            let y = [2.3, 3.4, 5.3][(rng.next_u64() % 3) as usize];
-            let (x0, x1) = if rng.unit() < 0.5 {
+        if t_s >= self.next_walker_s {
+            let y = [2.3, 3.4, 5.3][(self.rng.next_u64() % 3) as usize];
+            let (x0, x1) = if self.rng.unit() < 0.5 {
                 (0.8, 8.0)
             } else {
                 (8.0, 0.8)
             };
-            if let Ok(w) =
-                Walker::new(vec![[x0, y], [x1, y]], rng.next_u64()).and_then(|w| w.with_start(t_s))
+            if let Ok(walker) = Walker::new(vec![[x0, y], [x1, y]], self.rng.next_u64())
+                .and_then(|w| w.with_start(t_s))
             {
-                room.walk(w);
-                walkers += 1;
+                self.room.walk(walker);
+                self.walkers += 1;
             }
-            next_walker_s = t_s + 120.0 + rng.unit() * 240.0;
+            self.next_walker_s = t_s + 120.0 + self.rng.unit() * 240.0;
         }
+    }
 
-        // Sensing: every node's low-power frame, to every configuration.
+    /// Sensing: every node's low-power frame, to every configuration (a
+    /// query round wakes every node first: what is pending is recognised
+    /// and reported before the store is asked).
+    fn sense(&mut self, w: &World, configs: &mut [Config], query_now: bool) -> Result<()> {
+        let t_s = self.t_s;
         let stamp = stamp_ns(t_s);
-        let query_now = quiet_from.is_some_and(|q| t_s - q >= QUIET_S);
-        for (n, rig) in rigs.iter().enumerate() {
+        for (n, rig) in w.rigs.iter().enumerate() {
             let t0 = Instant::now();
-            let low = room.render_view(&rig.low_view(), t_s);
-            low_renders += 1;
-            render_s += t0.elapsed().as_secs_f64();
+            let low = self.room.render_view(&rig.low_view(), t_s);
+            self.low_renders += 1;
+            self.render_s += t0.elapsed().as_secs_f64();
             let low = bgr_from_rgb(low.width, low.height, &low.rgb)?;
             let mut cache: Option<RgbFrame> = None;
             let mut per_config = Vec::with_capacity(configs.len());
@@ -947,13 +1198,11 @@ pub fn run(a: &RetrievalArgs) -> Result<()> {
                     p.skip_low();
                 }
                 let mut cam = LazyCam {
-                    room: &mut room,
+                    room: &mut self.room,
                     view: rig.high_view(),
                     t_s,
                     cache: &mut cache,
                 };
-                // A query round wakes every node first: what is pending is
-                // recognised and reported before the store is asked.
                 let reports = if query_now {
                     p.wake_for_query(stamp, &mut cam)
                 } else {
@@ -962,87 +1211,70 @@ pub fn run(a: &RetrievalArgs) -> Result<()> {
                 per_config.push(reports.unwrap_or_default());
             }
             if cache.is_some() {
-                high_renders += 1;
+                self.high_renders += 1;
             }
-            sense_s += t0.elapsed().as_secs_f64();
+            self.sense_s += t0.elapsed().as_secs_f64();
             let hv = rig.high_view();
-            let truth: Vec<(u64, usize, [f64; 4])> = room
+            let truth: Vec<(u64, usize, [f64; 4])> = self
+                .room
                 .objects()
                 .iter()
                 .filter_map(|(pid, o)| {
-                    let k = kinds.iter().position(|kk| kk.tag == o.class)?;
+                    let k = w.kinds.iter().position(|kk| kk.tag == o.class)?;
                     truth_box(&hv, o).map(|b| (*pid, k, b))
                 })
                 .collect();
             for (c, reports) in configs.iter_mut().zip(per_config) {
-                c.handle(n, &node_ids[n], reports, &truth);
+                c.handle(n, &w.node_ids[n], reports, &truth);
             }
         }
-
-        if query_now {
-            round += 1;
-            for (k, h) in held.iter().enumerate() {
-                let Held::Resting { pid, .. } = *h else {
-                    continue;
-                };
-                let seed = a.seed ^ (u64::from(queries) << 8) ^ 0xFEED;
-                for c in configs.iter_mut() {
-                    c.retrieve(&node_ids, &kinds, k, pid, t_s, round, a.label_prob, seed)?;
-                }
-                queries += 1;
-                bar.inc(1);
-            }
-            let main = configs
-                .iter()
-                .filter(|c| (c.th_tag - a.th_tag).abs() < 1e-9)
-                .map(|c| format!("{}/{}", c.correct(), c.results.len()))
-                .collect::<Vec<_>>()
-                .join(" vs ");
-            bar.set_message(format!("t {:.0} s, at TH_tag {}: {main}", t_s, a.th_tag));
-            quiet_from = None;
-            since_query = 0;
-            query_after = 20 + (rng.next_u64() % 6) as u32;
-            next_move_s = t_s + SAMPLING_S;
-        }
-        t_s += SAMPLING_S;
+        Ok(())
     }
-    bar.finish_and_clear();
-    write_outputs(
-        a,
-        &configs,
-        &kinds,
-        &Stats {
-            sim_s: t_s,
-            placements,
-            rounds: round,
-            low_renders,
-            high_renders,
-            walkers,
-            unplaceable,
-            calib_rms,
-            wall_s: started.elapsed().as_secs_f64(),
-            timing: serde_json::json!({
-                "setup_and_training_s": training_s,
-                "low_render_s": render_s,
-                "sensing_s": sense_s,
-            }),
-            detector: configs
-                .first()
-                .map(|c| {
-                    c.pipelines
-                        .iter()
-                        .map(|p| {
-                            let s = p.detector().stats();
-                            serde_json::json!({
-                                "frames": s.frames, "placed": s.placed, "taken": s.taken,
-                                "transient_tracks": s.transient_tracks, "wakes": p.wakes(),
-                            })
-                        })
-                        .collect()
-                })
-                .unwrap_or_default(),
-        },
-    )
+
+    /// A query round: every resting object looked for in every
+    /// configuration, then a fresh quiet period is awaited.
+    fn query_round(
+        &mut self,
+        a: &RetrievalArgs,
+        w: &World,
+        configs: &mut [Config],
+        bar: &ProgressBar,
+    ) -> Result<()> {
+        let t_s = self.t_s;
+        self.round += 1;
+        for (k, h) in self.held.iter().enumerate() {
+            let Held::Resting { pid, .. } = *h else {
+                continue;
+            };
+            let seed = a.seed ^ (u64::from(self.queries) << 8) ^ 0xFEED;
+            for c in configs.iter_mut() {
+                c.retrieve(
+                    w.node_ids,
+                    w.kinds,
+                    k,
+                    pid,
+                    t_s,
+                    self.round,
+                    a.label_prob,
+                    seed,
+                )?;
+            }
+            self.queries += 1;
+            bar.inc(1);
+        }
+        let main = configs
+            .iter()
+            .filter(|c| (c.th_tag - a.th_tag).abs() < 1e-9)
+            .map(|c| format!("{}/{}", c.correct(), c.results.len()))
+            .collect::<Vec<_>>()
+            .join(" vs ");
+        bar.set_message(format!("t {:.0} s, at TH_tag {}: {main}", t_s, a.th_tag));
+        self.quiet_from = None;
+        self.since_query = 0;
+        self.query_after = 20 + (self.rng.next_u64() % 6) as u32;
+        self.next_move_s = t_s + SAMPLING_S;
+        Ok(())
+    }
 }
 
 struct Stats {
@@ -1055,8 +1287,8 @@ struct Stats {
     unplaceable: u64,
     calib_rms: Vec<f64>,
     wall_s: f64,
-    timing: serde_json::Value,
-    detector: Vec<serde_json::Value>,
+    timing: Timing,
+    detector: Vec<DetectorSummary>,
 }
 
 fn write_outputs(
@@ -1218,50 +1450,67 @@ fn write_outputs(
     )?;
 
     let with_rate = rate(with);
-    let summary = serde_json::json!({
-        "experiment": "retrieval",
-        "seed": a.seed,
-        "small": a.small,
-        "map": a.map.display().to_string(),
-        "th_tag": a.th_tag,
-        "label_prob": a.label_prob,
-        "queries": with.results.len(),
-        "rounds": s.rounds,
-        "placements": s.placements,
-        "simulated_s": s.sim_s,
-        "nodes": RIGS.iter().map(|(n, e, t, f)| serde_json::json!({
-            "name": n, "eye_m": e, "target_m": t, "hfov_deg": f,
-        })).collect::<Vec<_>>(),
-        "calibration_rms_px": s.calib_rms,
-        "surfaces": SURFACES,
-        "without_feedback": without.json(),
-        "with_feedback": with.json(),
-        "paper_table_4_5": {
-            "without_feedback": {"correct": 18, "total": 20, "crops_per_query": 3.6, "kb": 22.5},
-            "with_feedback": {"correct": 19, "total": 20, "crops_per_query": 2.5, "kb": 15.6},
+    let paper_row =
+        |(_, correct, total, crops_per_query, kb): (&str, u32, u32, f64, f64)| PaperRow {
+            correct,
+            total,
+            crops_per_query,
+            kb,
+        };
+    let summary = Summary {
+        experiment: "retrieval",
+        seed: a.seed,
+        small: a.small,
+        map: a.map.display().to_string(),
+        th_tag: a.th_tag,
+        label_prob: a.label_prob,
+        queries: with.results.len(),
+        rounds: s.rounds,
+        placements: s.placements,
+        simulated_s: s.sim_s,
+        nodes: RIGS
+            .iter()
+            .map(|&(name, eye_m, target_m, hfov_deg)| NodeSetup {
+                name,
+                eye_m,
+                target_m,
+                hfov_deg,
+            })
+            .collect(),
+        calibration_rms_px: s.calib_rms.clone(),
+        surfaces: SURFACES,
+        without_feedback: without.summary(),
+        with_feedback: with.summary(),
+        paper_table_4_5: PaperTable45 {
+            without_feedback: paper_row(PAPER[0]),
+            with_feedback: paper_row(PAPER[1]),
         },
-        "targets": {
-            "with_feedback_rate_min": 0.95,
-            "with_feedback_crops_per_query_max": 2.5,
-            "rate_met": with_rate >= 0.95,
-            "crops_met": with.crops_per_query() <= 2.5,
+        targets: Targets {
+            with_feedback_rate_min: 0.95,
+            with_feedback_crops_per_query_max: 2.5,
+            rate_met: with_rate >= 0.95,
+            crops_met: with.crops_per_query() <= 2.5,
         },
-        "sweep": configs.iter().map(Config::json).collect::<Vec<_>>(),
-        "sensing": {
-            "low_renders": s.low_renders,
-            "high_renders": s.high_renders,
-            "walkers": s.walkers,
-            "unplaceable_puts": s.unplaceable,
-            "detector_per_node": s.detector,
+        sweep: configs.iter().map(Config::summary).collect(),
+        sensing: Sensing {
+            low_renders: s.low_renders,
+            high_renders: s.high_renders,
+            walkers: s.walkers,
+            unplaceable_puts: s.unplaceable,
+            detector_per_node: s.detector.clone(),
         },
-        "wall_s": s.wall_s,
-        "timing": s.timing,
-        "files": ["queries.csv", "sweep.csv", "table_4_5.csv", "sweep_rate.png", "sweep_crops.png", "running_rate.png"],
-    });
-    std::fs::write(
-        out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?,
-    )?;
+        wall_s: s.wall_s,
+        timing: s.timing.clone(),
+        files: [
+            "queries.csv",
+            "sweep.csv",
+            "table_4_5.csv",
+            "sweep_rate.png",
+            "sweep_crops.png",
+            "running_rate.png",
+        ],
+    };
+    crate::summary::write(&out.join("summary.json"), &summary)?;
     println!(
         "retrieval: {} queries in {} rounds over {} placements ({:.0} s simulated, {:.0} s wall)",
         with.results.len(),

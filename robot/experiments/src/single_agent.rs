@@ -16,6 +16,9 @@ use homeseek_search::planner::Strategy;
 use homeseek_search::trial::{ModelSensor, Observer, Outcome, Rng, Search, TrialResult};
 use homeseek_sim::{CameraObserver, Ranging, SimCamera, SimHome};
 use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use crate::summary::js;
 
 /// `homeseek experiments single-agent`
 #[derive(Debug, Args)]
@@ -63,6 +66,38 @@ const CORRECT_WITHIN_M: f64 = 0.35;
 /// A search ends as exhausted once this little of the probability the agent
 /// can see is left: the object is not where this agent can look.
 const EXHAUSTED_BELOW: f64 = 1e-3;
+
+/// `summary.json` of the single-agent experiment.
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    pub map: String,
+    pub object: String,
+    pub agent: String,
+    pub trials: u32,
+    pub seed: u64,
+    pub res_m: f64,
+    pub sensor: String,
+    pub frame_px: u32,
+    #[serde(rename = "S1")]
+    pub s1: Side,
+    #[serde(rename = "S2")]
+    pub s2: Side,
+}
+
+/// One strategy's results over the trials.
+#[derive(Debug, Serialize)]
+pub struct Side {
+    /// Median steps (simulated seconds) until the mean residual is 0.1.
+    pub median_steps_to_0_1: Option<f64>,
+    /// Median time to a correct find, seconds.
+    pub median_time_to_find_s: Option<f64>,
+    pub found: usize,
+    pub false_finds: usize,
+    pub exhausted: usize,
+    /// Trials where the agent could see the target's cell at all.
+    pub target_visible: usize,
+    pub found_of_visible: usize,
+}
 
 /// A run and whether its find was the target.
 struct Judged {
@@ -301,34 +336,44 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
             .filter(|(f, _)| f.correct)
             .map(|(f, _)| f.result.elapsed_s)
             .collect();
-        serde_json::json!({
-            "median_steps_to_0_1": median(steps),
-            "median_time_to_find_s": median(times),
-            "found": rs.iter().filter(|(f, _)| f.correct).count(),
-            "false_finds": rs.iter().filter(|(f, _)| f.result.outcome == Outcome::Found && !f.correct).count(),
-            "exhausted": rs.iter().filter(|(f, _)| f.result.outcome == Outcome::Exhausted).count(),
-            "target_visible": rs.iter().filter(|(f, _)| f.visible).count(),
-            "found_of_visible": rs.iter().filter(|(f, _)| f.visible && f.correct).count(),
-        })
+        Side {
+            median_steps_to_0_1: median(steps),
+            median_time_to_find_s: median(times),
+            found: rs.iter().filter(|(f, _)| f.correct).count(),
+            false_finds: rs
+                .iter()
+                .filter(|(f, _)| f.result.outcome == Outcome::Found && !f.correct)
+                .count(),
+            exhausted: rs
+                .iter()
+                .filter(|(f, _)| f.result.outcome == Outcome::Exhausted)
+                .count(),
+            target_visible: rs.iter().filter(|(f, _)| f.visible).count(),
+            found_of_visible: rs.iter().filter(|(f, _)| f.visible && f.correct).count(),
+        }
     };
-    let summary = serde_json::json!({
-        "map": map.name, "object": a.object, "agent": agent_name, "trials": a.trials,
-        "seed": a.seed, "res_m": a.res_m, "sensor": a.sensor, "frame_px": a.frame_px,
-        "S1": side(&results[0]), "S2": side(&results[1]),
-    });
-    std::fs::write(
-        a.out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?,
-    )?;
+    let summary = Summary {
+        map: map.name.clone(),
+        object: a.object.clone(),
+        agent: agent_name.clone(),
+        trials: a.trials,
+        seed: a.seed,
+        res_m: a.res_m,
+        sensor: a.sensor.clone(),
+        frame_px: a.frame_px,
+        s1: side(&results[0]),
+        s2: side(&results[1]),
+    };
+    crate::summary::write(&a.out.join("summary.json"), &summary)?;
     println!(
         "single-agent: {} / {} / {}, {} trials at {} m",
         map.name, a.object, agent_name, a.trials, a.res_m
     );
-    for (name, s) in [("S1", &summary["S1"]), ("S2", &summary["S2"])] {
+    for (name, s) in [("S1", &summary.s1), ("S2", &summary.s2)] {
         println!(
             "  {name}: median steps to 0.1 residual {}, median time to find {} s, found {}/{} ({} of the {} it could see), {} false finds",
-            s["median_steps_to_0_1"], s["median_time_to_find_s"], s["found"], a.trials,
-            s["found_of_visible"], s["target_visible"], s["false_finds"]
+            js(&s.median_steps_to_0_1), js(&s.median_time_to_find_s), s.found, a.trials,
+            s.found_of_visible, s.target_visible, s.false_finds
         );
     }
     println!("  (paper, Figure 5.6: S2 22 steps, S1 37; real robot 193.7 s for the BOOK)");

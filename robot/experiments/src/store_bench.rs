@@ -20,6 +20,7 @@ use homeseek_keyexprs::{
 use homeseek_search::trial::Rng;
 use homeseek_zenoh::{query_one, query_raw, SessionOptions};
 use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
 use zenoh::qos::CongestionControl;
 
 /// Removes a store's database and its WAL, shared-memory and lock files, if present.
@@ -187,6 +188,70 @@ async fn concurrent(
     Ok((per * clients) as f64 / start.elapsed().as_secs_f64())
 }
 
+/// The benchmark's results, as `--out` writes them.
+#[derive(Debug, Serialize)]
+pub struct BenchResult {
+    pub events: u64,
+    pub tags: u64,
+    pub nodes: u64,
+    pub queries: u64,
+    pub clients: u64,
+    pub seed: u64,
+    pub ingest: Ingest,
+    /// Size of the bare queryable's replies (the store's mean), bytes.
+    pub reply_bytes: usize,
+    pub store: Side,
+    pub bare: Side,
+    /// Store over bare.
+    pub ratios: Ratios,
+}
+
+/// How ingest went.
+#[derive(Debug, Serialize)]
+pub struct Ingest {
+    pub published: u64,
+    pub stored: u64,
+    pub lost: u64,
+    pub seconds: f64,
+    pub events_per_s: f64,
+    pub publish_seconds: f64,
+}
+
+/// Get latency and throughput of one side.
+#[derive(Debug, Serialize)]
+pub struct Side {
+    pub p50_us: f64,
+    pub p99_us: f64,
+    pub seq_per_s: f64,
+    pub concurrent_per_s: f64,
+}
+
+/// The store's numbers over the bare queryable's.
+#[derive(Debug, Serialize)]
+pub struct Ratios {
+    pub p50: f64,
+    pub p99: f64,
+    pub seq_throughput: f64,
+    pub concurrent_throughput: f64,
+}
+
+/// Sorted latencies (µs) and sequential throughput (gets/s) of one side.
+struct Sequential {
+    lat_us: Vec<f64>,
+    per_s: f64,
+}
+
+impl Sequential {
+    fn side(&self, concurrent_per_s: f64) -> Side {
+        Side {
+            p50_us: pct(&self.lat_us, 0.5),
+            p99_us: pct(&self.lat_us, 0.99),
+            seq_per_s: self.per_s,
+            concurrent_per_s,
+        }
+    }
+}
+
 /// Runs the benchmark: prints its table, and writes its JSON where `--out` says.
 pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
     if a.events == 0 || a.tags == 0 || a.nodes == 0 || a.queries == 0 || a.clients == 0 {
@@ -195,7 +260,6 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
     let store_home = Id::new("bench")?;
     let bare_home = Id::new("bare")?;
     let (p_store, p_bare) = (free_port()?, free_port()?);
-    let ep = |p: u16| format!("tcp/127.0.0.1:{p}");
     let temp = std::env::temp_dir().join(format!("homeseek-bench-{}.db", std::process::id()));
     let db = a.db.clone().unwrap_or_else(|| temp.clone());
     remove_db_files(&db);
@@ -205,23 +269,114 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
             "--home".into(),
             store_home.to_string(),
             "--listen".into(),
-            ep(p_store),
+            endpoint(p_store),
             "--no-multicast".into(),
             "gateway".into(),
             "--db".into(),
             db.display().to_string(),
         ],
     )?;
-    let session = SessionOptions::loopback(&[], &[ep(p_store), ep(p_bare)])
+    let session = SessionOptions::loopback(&[], &[endpoint(p_store), endpoint(p_bare)])
         .open()
         .await?;
     wait_alive(&session, &store_home, Duration::from_secs(30)).await?;
 
-    // Ingest.
     let mut rng = Rng::new(a.seed);
     let tags: Vec<Tag> = (0..a.tags)
         .map(|i| Tag::new(&format!("tag{i:05}")))
         .collect::<Result<_, _>>()?;
+    let ingest = ingest(a, &session, &store_home, &tags, &mut rng).await?;
+    let stored = ingest.stored;
+
+    // The bare queryable answers with a reply the size of the store's.
+    let store_keys: Vec<String> = tags
+        .iter()
+        .map(|t| ObjectKey::new(store_home.clone(), t.clone()).to_string())
+        .collect();
+    let mut sizes = Vec::new();
+    for k in store_keys.iter().take(50) {
+        sizes.push(one_get(&session, k).await?);
+    }
+    let reply_bytes = (sizes.iter().sum::<usize>() / sizes.len().max(1)).max(1);
+    let _bare = spawn(
+        &programs.bare,
+        &[
+            "--home".into(),
+            bare_home.to_string(),
+            "--listen".into(),
+            endpoint(p_bare),
+            "--reply-bytes".into(),
+            reply_bytes.to_string(),
+        ],
+    )?;
+    wait_alive(&session, &bare_home, Duration::from_secs(30)).await?;
+    let bare_keys: Vec<String> = tags
+        .iter()
+        .map(|t| ObjectKey::new(bare_home.clone(), t.clone()).to_string())
+        .collect();
+
+    let order: Vec<usize> = (0..a.queries)
+        .map(|_| (rng.next_u64() % a.tags) as usize)
+        .collect();
+    let (seq_store, seq_bare) = sequential(a, &session, &order, &store_keys, &bare_keys).await?;
+    let (cs, cb) = concurrent_best(a, &session, &order, &store_keys, &bare_keys).await?;
+
+    let (store, bare) = (seq_store.side(cs), seq_bare.side(cb));
+    let result = BenchResult {
+        events: a.events,
+        tags: a.tags,
+        nodes: a.nodes,
+        queries: a.queries,
+        clients: a.clients,
+        seed: a.seed,
+        reply_bytes,
+        ratios: Ratios {
+            p50: store.p50_us / bare.p50_us,
+            p99: store.p99_us / bare.p99_us,
+            seq_throughput: store.seq_per_s / bare.seq_per_s,
+            concurrent_throughput: cs / cb,
+        },
+        ingest,
+        store,
+        bare,
+    };
+    print_report(&result);
+    if let Some(p) = &a.out {
+        std::fs::write(
+            p,
+            serde_json::to_string_pretty(&serde_json::to_value(&result)?)?,
+        )
+        .with_context(|| format!("writing {}", p.display()))?;
+    }
+    session.close().await.ok();
+    drop(gw); // stop the gateway before removing its database
+    if a.db.is_none() {
+        remove_db_files(&temp);
+    }
+    if stored < a.events {
+        bail!(
+            "{} of {} published events were not counted back",
+            a.events - stored,
+            a.events
+        );
+    }
+    Ok(())
+}
+
+fn endpoint(port: u16) -> String {
+    format!("tcp/127.0.0.1:{port}")
+}
+
+/// Publishes `--events` events from `--nodes` edge nodes with blocking
+/// congestion control, then counts them back in the store's statistics
+/// (giving up once the count has not moved for 20 s).
+async fn ingest(
+    a: &StoreBenchArgs,
+    session: &zenoh::Session,
+    home: &Id,
+    tags: &[Tag],
+    rng: &mut Rng,
+) -> Result<Ingest> {
     let nodes: Vec<Id> = (0..a.nodes)
         .map(|i| Id::new(&format!("cam{i:03}")))
         .collect::<Result<_, _>>()?;
@@ -229,7 +384,7 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
     for n in &nodes {
         pubs.push(
             session
-                .declare_publisher(EdgeEventKey::new(store_home.clone(), n.clone()).to_string())
+                .declare_publisher(EdgeEventKey::new(home.clone(), n.clone()).to_string())
                 .congestion_control(CongestionControl::Block)
                 .encoding(homeseek_zenoh::cbor_encoding())
                 .await
@@ -241,7 +396,7 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
         "ingest {bar:40} {pos}/{len} {per_sec} {elapsed}",
     )?);
     let base = SystemClock.now_ns() - 30 * 86400 * 1_000_000_000;
-    let stats_key = StoreStatsKey::new(store_home.clone()).to_string();
+    let stats_key = StoreStatsKey::new(home.clone()).to_string();
     let t0 = Instant::now();
     for i in 0..a.events {
         let n = (i % a.nodes) as usize;
@@ -277,7 +432,7 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
     let mut last = 0;
     let mut last_change = Instant::now();
     let stored = loop {
-        let s: StoreStats = query_one(&session, &stats_key, None, Duration::from_secs(10)).await?;
+        let s: StoreStats = query_one(session, &stats_key, None, Duration::from_secs(10)).await?;
         if s.events >= a.events {
             break s.events;
         }
@@ -295,41 +450,28 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
         "ingest: {stored}/{} events stored in {ingest_s:.2} s ({ingest_rate:.0} events/s; publishing took {published_s:.2} s)",
         a.events
     );
+    Ok(Ingest {
+        published: a.events,
+        stored,
+        lost: a.events.saturating_sub(stored),
+        seconds: ingest_s,
+        events_per_s: ingest_rate,
+        publish_seconds: published_s,
+    })
+}
 
-    // The bare queryable answers with a reply the size of the store's.
-    let store_keys: Vec<String> = tags
-        .iter()
-        .map(|t| ObjectKey::new(store_home.clone(), t.clone()).to_string())
-        .collect();
-    let mut sizes = Vec::new();
-    for k in store_keys.iter().take(50) {
-        sizes.push(one_get(&session, k).await?);
-    }
-    let reply_bytes = (sizes.iter().sum::<usize>() / sizes.len().max(1)).max(1);
-    let _bare = spawn(
-        &programs.bare,
-        &[
-            "--home".into(),
-            bare_home.to_string(),
-            "--listen".into(),
-            ep(p_bare),
-            "--reply-bytes".into(),
-            reply_bytes.to_string(),
-        ],
-    )?;
-    wait_alive(&session, &bare_home, Duration::from_secs(30)).await?;
-    let bare_keys: Vec<String> = tags
-        .iter()
-        .map(|t| ObjectKey::new(bare_home.clone(), t.clone()).to_string())
-        .collect();
-
-    // Sequential latency, interleaved.
-    let order: Vec<usize> = (0..a.queries)
-        .map(|_| (rng.next_u64() % a.tags) as usize)
-        .collect();
+/// Sequential get latency, store and bare interleaved (after 200 warm-up
+/// pairs), so that both see the same machine noise.
+async fn sequential(
+    a: &StoreBenchArgs,
+    session: &zenoh::Session,
+    order: &[usize],
+    store_keys: &[String],
+    bare_keys: &[String],
+) -> Result<(Sequential, Sequential)> {
     for &i in order.iter().take(200) {
-        one_get(&session, &store_keys[i]).await?;
-        one_get(&session, &bare_keys[i]).await?;
+        one_get(session, &store_keys[i]).await?;
+        one_get(session, &bare_keys[i]).await?;
     }
     let bar = ProgressBar::new(a.queries);
     bar.set_style(ProgressStyle::with_template(
@@ -339,12 +481,12 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
     let (mut t_store, mut t_bare) = (0.0, 0.0);
     for (n, &i) in order.iter().enumerate() {
         let s = Instant::now();
-        one_get(&session, &store_keys[i]).await?;
+        one_get(session, &store_keys[i]).await?;
         let d = s.elapsed().as_secs_f64();
         lat_store.push(d * 1e6);
         t_store += d;
         let s = Instant::now();
-        one_get(&session, &bare_keys[i]).await?;
+        one_get(session, &bare_keys[i]).await?;
         let d = s.elapsed().as_secs_f64();
         lat_bare.push(d * 1e6);
         t_bare += d;
@@ -355,10 +497,27 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
     bar.finish_and_clear();
     lat_store.sort_by(f64::total_cmp);
     lat_bare.sort_by(f64::total_cmp);
-    let seq_store = a.queries as f64 / t_store;
-    let seq_bare = a.queries as f64 / t_bare;
+    Ok((
+        Sequential {
+            lat_us: lat_store,
+            per_s: a.queries as f64 / t_store,
+        },
+        Sequential {
+            lat_us: lat_bare,
+            per_s: a.queries as f64 / t_bare,
+        },
+    ))
+}
 
-    // Concurrent throughput, alternating.
+/// Concurrent throughput, bare and store alternating, best of two runs
+/// each: (store, bare) gets/s.
+async fn concurrent_best(
+    a: &StoreBenchArgs,
+    session: &zenoh::Session,
+    order: &[usize],
+    store_keys: &[String],
+    bare_keys: &[String],
+) -> Result<(f64, f64)> {
     let sk = Arc::new(
         order
             .iter()
@@ -374,74 +533,38 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
     let mut conc_store = Vec::new();
     let mut conc_bare = Vec::new();
     for _ in 0..2 {
-        conc_bare.push(concurrent(&session, Arc::clone(&bk), a.clients, a.queries).await?);
-        conc_store.push(concurrent(&session, Arc::clone(&sk), a.clients, a.queries).await?);
+        conc_bare.push(concurrent(session, Arc::clone(&bk), a.clients, a.queries).await?);
+        conc_store.push(concurrent(session, Arc::clone(&sk), a.clients, a.queries).await?);
     }
     let best = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
-    let (cs, cb) = (best(&conc_store), best(&conc_bare));
+    Ok((best(&conc_store), best(&conc_bare)))
+}
 
-    let result = serde_json::json!({
-        "events": a.events, "tags": a.tags, "nodes": a.nodes, "queries": a.queries, "clients": a.clients, "seed": a.seed,
-        "ingest": {"published": a.events, "stored": stored, "lost": a.events.saturating_sub(stored),
-                   "seconds": ingest_s, "events_per_s": ingest_rate, "publish_seconds": published_s},
-        "reply_bytes": reply_bytes,
-        "store": {"p50_us": pct(&lat_store, 0.5), "p99_us": pct(&lat_store, 0.99), "seq_per_s": seq_store, "concurrent_per_s": cs},
-        "bare": {"p50_us": pct(&lat_bare, 0.5), "p99_us": pct(&lat_bare, 0.99), "seq_per_s": seq_bare, "concurrent_per_s": cb},
-        "ratios": {"p50": pct(&lat_store, 0.5) / pct(&lat_bare, 0.5), "p99": pct(&lat_store, 0.99) / pct(&lat_bare, 0.99),
-                   "seq_throughput": seq_store / seq_bare, "concurrent_throughput": cs / cb},
-    });
+/// The benchmark's table on standard output.
+fn print_report(r: &BenchResult) {
     println!(
-        "store-bench: {} events over {} tags, {} queries, {} clients (reply {reply_bytes} B)",
-        a.events, a.tags, a.queries, a.clients
+        "store-bench: {} events over {} tags, {} queries, {} clients (reply {} B)",
+        r.events, r.tags, r.queries, r.clients, r.reply_bytes
     );
     println!(
-        "  ingest      {stored}/{} stored, lost {}, {ingest_rate:.0} events/s",
-        a.events,
-        a.events.saturating_sub(stored)
+        "  ingest      {}/{} stored, lost {}, {:.0} events/s",
+        r.ingest.stored, r.events, r.ingest.lost, r.ingest.events_per_s
     );
     println!(
         "              {:>10} {:>10} {:>12} {:>14}",
         "p50 µs",
         "p99 µs",
         "seq get/s",
-        &format!("{}× get/s", a.clients)
+        &format!("{}× get/s", r.clients)
     );
-    println!(
-        "  store       {:>10.1} {:>10.1} {:>12.0} {:>14.0}",
-        pct(&lat_store, 0.5),
-        pct(&lat_store, 0.99),
-        seq_store,
-        cs
-    );
-    println!(
-        "  bare        {:>10.1} {:>10.1} {:>12.0} {:>14.0}",
-        pct(&lat_bare, 0.5),
-        pct(&lat_bare, 0.99),
-        seq_bare,
-        cb
-    );
-    println!(
-        "  store/bare  {:>10.2} {:>10.2} {:>12.2} {:>14.2}",
-        pct(&lat_store, 0.5) / pct(&lat_bare, 0.5),
-        pct(&lat_store, 0.99) / pct(&lat_bare, 0.99),
-        seq_store / seq_bare,
-        cs / cb
-    );
-    if let Some(p) = &a.out {
-        std::fs::write(p, serde_json::to_string_pretty(&result)?)
-            .with_context(|| format!("writing {}", p.display()))?;
-    }
-    session.close().await.ok();
-    drop(gw); // stop the gateway before removing its database
-    if a.db.is_none() {
-        remove_db_files(&temp);
-    }
-    if stored < a.events {
-        bail!(
-            "{} of {} published events were not counted back",
-            a.events - stored,
-            a.events
+    for (name, s) in [("store", &r.store), ("bare", &r.bare)] {
+        println!(
+            "  {name:<10}  {:>10.1} {:>10.1} {:>12.0} {:>14.0}",
+            s.p50_us, s.p99_us, s.seq_per_s, s.concurrent_per_s
         );
     }
-    Ok(())
+    println!(
+        "  store/bare  {:>10.2} {:>10.2} {:>12.2} {:>14.2}",
+        r.ratios.p50, r.ratios.p99, r.ratios.seq_throughput, r.ratios.concurrent_throughput
+    );
 }
