@@ -15,7 +15,6 @@
 //! project in the high-power view. Errors: centre (distance between box
 //! centres), width and height (absolute differences), px.
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -34,6 +33,8 @@ use homeseek_sim::people::Walker;
 use indicatif::{ProgressBar, ProgressStyle};
 use opencv::core::Mat;
 use serde::Serialize;
+
+use crate::csv_out::CsvFile;
 
 /// `homeseek experiments detection`
 #[derive(Debug, Args)]
@@ -576,33 +577,45 @@ fn walk_by(w: &Watch, eye: [f64; 3], rng: &mut Rng, room: &mut SimRoom) -> Resul
 
 /// `detections.csv`: every measured region against its truth.
 fn write_detections(path: &Path, measured: &[Measured]) -> Result<()> {
-    let mut csv = String::from(
-        "rig,round,system,object,truth_x,truth_y,truth_w,truth_h,x,y,w,h,centre_err_px,width_err_px,height_err_px\n",
-    );
+    let mut csv = CsvFile::create(
+        path,
+        &[
+            "rig",
+            "round",
+            "system",
+            "object",
+            "truth_x",
+            "truth_y",
+            "truth_w",
+            "truth_h",
+            "x",
+            "y",
+            "w",
+            "h",
+            "centre_err_px",
+            "width_err_px",
+            "height_err_px",
+        ],
+    )?;
     for m in measured {
         let e = m.errors();
         let t = m.truth;
-        writeln!(
-            csv,
-            "{},{},{},{},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.2},{:.3},{:.3},{:.3}",
-            m.rig,
-            m.round,
-            m.system,
-            m.object,
-            t[0],
-            t[1],
-            t[2],
-            t[3],
-            m.region.x,
-            m.region.y,
-            m.region.w,
-            m.region.h,
-            e[0],
-            e[1],
-            e[2]
-        )?;
+        let r = &m.region;
+        let mut fields = vec![
+            m.rig.clone(),
+            m.round.to_string(),
+            m.system.to_string(),
+            m.object.clone(),
+        ];
+        fields.extend(
+            [t[0], t[1], t[2], t[3], r.x, r.y, r.w, r.h]
+                .iter()
+                .map(|v| format!("{v:.2}")),
+        );
+        fields.extend(e.iter().map(|v| format!("{v:.3}")));
+        csv.row(&fields)?;
     }
-    std::fs::write(path, csv).with_context(|| format!("writing {}", path.display()))
+    csv.finish()
 }
 
 fn system_errors(measured: &[Measured], name: &str, c: &Counts) -> SystemErrors {

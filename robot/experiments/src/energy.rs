@@ -29,7 +29,6 @@
 //! time, so the meter's own average is too low (and the deep sleep during
 //! the busy time is charged twice, which costs ≈ 1.8 mW × the busy time).
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -47,6 +46,7 @@ use homeseek_search::trial::Rng;
 
 use serde::Serialize;
 
+use crate::csv_out::CsvFile;
 use crate::plot::{line_plot_range, Series};
 use crate::summary::js;
 
@@ -424,42 +424,49 @@ struct Checked {
 }
 
 fn write_csv(path: &Path, rows: &[Row], checks: &[(f64, Checked)]) -> Result<()> {
-    let mut s = String::from(
-        "x_s,duty_mw,always_on_mw,single_mw,\
-         meter_duty_mw,meter_duty_wall_mw,meter_duty_elapsed_s,\
-         meter_always_on_mw,meter_always_on_wall_mw,meter_always_on_elapsed_s,\
-         meter_wall_s,meter_wakes,meter_placed\n",
-    );
+    let mut csv = CsvFile::create(
+        path,
+        &[
+            "x_s",
+            "duty_mw",
+            "always_on_mw",
+            "single_mw",
+            "meter_duty_mw",
+            "meter_duty_wall_mw",
+            "meter_duty_elapsed_s",
+            "meter_always_on_mw",
+            "meter_always_on_wall_mw",
+            "meter_always_on_elapsed_s",
+            "meter_wall_s",
+            "meter_wakes",
+            "meter_placed",
+        ],
+    )?;
     for r in rows {
         let c = checks.iter().find(|(x, _)| (x - r.x_s).abs() < 1e-9);
-        let _ = write!(
-            s,
-            "{},{},{},{}",
-            r.x_s,
+        let mut fields = vec![
+            r.x_s.to_string(),
             cell(r.duty_mw),
             cell(r.always_on_mw),
-            cell(r.single_mw)
-        );
+            cell(r.single_mw),
+        ];
         match c {
-            Some((_, c)) => {
-                let _ = writeln!(
-                    s,
-                    ",{:.6},{:.6},{:.3},{:.6},{:.6},{:.3},{:.3},{},{}",
-                    c.duty.meter_mw(),
-                    c.duty.wall_mw(),
-                    c.duty.elapsed_s,
-                    c.always_on.meter_mw(),
-                    c.always_on.wall_mw(),
-                    c.always_on.elapsed_s,
-                    c.duty.wall_s,
-                    c.duty.wakes,
-                    c.duty.placed
-                );
-            }
-            None => s.push_str(",,,,,,,,,\n"),
+            Some((_, c)) => fields.extend([
+                format!("{:.6}", c.duty.meter_mw()),
+                format!("{:.6}", c.duty.wall_mw()),
+                format!("{:.3}", c.duty.elapsed_s),
+                format!("{:.6}", c.always_on.meter_mw()),
+                format!("{:.6}", c.always_on.wall_mw()),
+                format!("{:.3}", c.always_on.elapsed_s),
+                format!("{:.3}", c.duty.wall_s),
+                c.duty.wakes.to_string(),
+                c.duty.placed.to_string(),
+            ]),
+            None => fields.extend(std::iter::repeat_n(String::new(), 9)),
         }
+        csv.row(&fields)?;
     }
-    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+    csv.finish()
 }
 
 fn series(rows: &[Row], f: impl Fn(&Row) -> Option<f64>) -> Vec<(f64, f64)> {

@@ -6,6 +6,7 @@
 //! typed `summary.json` to its output folder, and prints its tables.
 
 pub mod bare;
+mod csv_out;
 pub mod detection;
 pub mod energy;
 mod plot;

@@ -26,7 +26,6 @@
 //! by summed similarity per tag and by the proxy's tag intersection.
 
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -45,6 +44,8 @@ use homeseek_sim::dualcam::truth_box;
 use indicatif::{ProgressBar, ProgressStyle};
 use opencv::core::Mat;
 use serde::Serialize;
+
+use crate::csv_out::CsvFile;
 
 /// `homeseek experiments recognition`
 #[derive(Debug, Args)]
@@ -643,7 +644,7 @@ fn evaluate(
     set: &SampleSet,
     methods: &[(Method, &'static str)],
     label: &str,
-    csv: &mut String,
+    csv: &mut CsvFile,
 ) -> Result<(BTreeMap<&'static str, Score>, Vec<Timed>)> {
     let mut scores: BTreeMap<&'static str, Score> = BTreeMap::new();
     let mut cascades = Vec::with_capacity(set.shots.len());
@@ -653,14 +654,17 @@ fn evaluate(
             let best = t.rec.best_tag().unwrap_or("");
             let ok = best == kinds[shot.truth].tag;
             scores.entry(name).or_default().add(ok, &t);
-            writeln!(
-                csv,
-                "{},{label},{i},{},{name},{best},{ok},{:.4},{}",
-                set.name,
-                kinds[shot.truth].tag,
-                t.latency_s * 1e3,
-                t.rec.sift_calls
-            )?;
+            csv.row([
+                set.name.to_string(),
+                label.to_string(),
+                i.to_string(),
+                kinds[shot.truth].tag.to_string(),
+                name.to_string(),
+                best.to_string(),
+                ok.to_string(),
+                format!("{:.4}", t.latency_s * 1e3),
+                t.rec.sift_calls.to_string(),
+            ])?;
             if method == Method::Cascade {
                 cascades.push(t);
             }
@@ -863,8 +867,20 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
         let _ = recognise_timed(&model0, &mut sift, &shot.crops[0], Method::Sift)?;
     }
 
-    let mut csv =
-        String::from("set,model,sample,truth,method,best_tag,correct,latency_ms,sift_calls\n");
+    let mut csv = CsvFile::create(
+        &a.out.join("samples.csv"),
+        &[
+            "set",
+            "model",
+            "sample",
+            "truth",
+            "method",
+            "best_tag",
+            "correct",
+            "latency_ms",
+            "sift_calls",
+        ],
+    )?;
     let (fixed_scores, _) = evaluate(
         &model0, &mut sift, &kinds, &fixed, &METHODS, "trained", &mut csv,
     )?;
@@ -901,7 +917,7 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
     )?;
     let views_none = two_views(&model0, &mut sift, &kinds, &vary1)?;
     let views_with = two_views(&model_c, &mut sift, &kinds, &vary1)?;
-    std::fs::write(a.out.join("samples.csv"), csv)?;
+    csv.finish()?;
 
     let table = |sc: &BTreeMap<&'static str, Score>| -> Table {
         sc.iter().map(|(k, v)| (*k, v.summary())).collect()

@@ -48,6 +48,8 @@ use homeseek_store::{Core, Frame as StoreFrame, MergeConfig};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
+use crate::csv_out::CsvFile;
+
 /// `homeseek experiments retrieval`
 #[derive(Debug, Args)]
 pub struct RetrievalArgs {
@@ -1299,45 +1301,67 @@ fn write_outputs(
 ) -> Result<()> {
     let out = &a.out;
     // Every query of every configuration.
-    let mut q = String::from(
-        "th_tag,feedback,round,query,t_s,tag,candidates,crops,crop_bytes,accepted,correct,failure\n",
-    );
+    let mut q = CsvFile::create(
+        &out.join("queries.csv"),
+        &[
+            "th_tag",
+            "feedback",
+            "round",
+            "query",
+            "t_s",
+            "tag",
+            "candidates",
+            "crops",
+            "crop_bytes",
+            "accepted",
+            "correct",
+            "failure",
+        ],
+    )?;
     for c in configs {
         for (i, r) in c.results.iter().enumerate() {
-            q.push_str(&format!(
-                "{:.2},{},{},{},{:.0},{},{},{},{},{},{},{}\n",
-                c.th_tag,
-                c.feedback,
-                r.round,
-                i + 1,
-                r.t_s,
-                kinds[r.kind].tag,
-                r.candidates,
-                r.crops,
-                r.crop_bytes,
-                r.accepted,
-                r.correct,
-                r.failure
-            ));
+            q.row([
+                format!("{:.2}", c.th_tag),
+                c.feedback.to_string(),
+                r.round.to_string(),
+                (i + 1).to_string(),
+                format!("{:.0}", r.t_s),
+                kinds[r.kind].tag.to_string(),
+                r.candidates.to_string(),
+                r.crops.to_string(),
+                r.crop_bytes.to_string(),
+                r.accepted.to_string(),
+                r.correct.to_string(),
+                r.failure.to_string(),
+            ])?;
         }
     }
-    std::fs::write(out.join("queries.csv"), q)?;
+    q.finish()?;
     // The sweep (Figure 4.7) and Table 4.5.
-    let mut sweep =
-        String::from("th_tag,feedback,queries,correct,rate,crops_per_query,crop_kb_per_query\n");
+    let mut sweep = CsvFile::create(
+        &out.join("sweep.csv"),
+        &[
+            "th_tag",
+            "feedback",
+            "queries",
+            "correct",
+            "rate",
+            "crops_per_query",
+            "crop_kb_per_query",
+        ],
+    )?;
     for c in configs {
-        sweep.push_str(&format!(
-            "{:.2},{},{},{},{:.4},{:.3},{:.2}\n",
-            c.th_tag,
-            c.feedback,
-            c.results.len(),
-            c.correct(),
-            c.correct() as f64 / c.results.len().max(1) as f64,
-            c.crops_per_query(),
-            c.kb_per_query()
-        ));
+        sweep.row([
+            format!("{:.2}", c.th_tag),
+            c.feedback.to_string(),
+            c.results.len().to_string(),
+            c.correct().to_string(),
+            format!("{:.4}", c.correct() as f64 / c.results.len().max(1) as f64),
+            format!("{:.3}", c.crops_per_query()),
+            format!("{:.2}", c.kb_per_query()),
+        ])?;
     }
-    std::fs::write(out.join("sweep.csv"), sweep)?;
+    sweep.finish()?;
     let main = |fb: bool| {
         configs
             .iter()
@@ -1345,20 +1369,36 @@ fn write_outputs(
             .context("the main configuration is missing")
     };
     let (without, with) = (main(false)?, main(true)?);
-    let mut table = String::from(
-        "mode,correct,total,rate,crops_per_query,crop_kb_per_query,paper_correct,paper_total,paper_crops_per_query,paper_kb\n",
-    );
+    let mut table = CsvFile::create(
+        &out.join("table_4_5.csv"),
+        &[
+            "mode",
+            "correct",
+            "total",
+            "rate",
+            "crops_per_query",
+            "crop_kb_per_query",
+            "paper_correct",
+            "paper_total",
+            "paper_crops_per_query",
+            "paper_kb",
+        ],
+    )?;
     for ((name, pc, pt, pr, pkb), c) in PAPER.iter().zip([without, with]) {
-        table.push_str(&format!(
-            "{name},{},{},{:.4},{:.3},{:.2},{pc},{pt},{pr},{pkb}\n",
-            c.correct(),
-            c.results.len(),
-            c.correct() as f64 / c.results.len().max(1) as f64,
-            c.crops_per_query(),
-            c.kb_per_query()
-        ));
+        table.row([
+            name.to_string(),
+            c.correct().to_string(),
+            c.results.len().to_string(),
+            format!("{:.4}", c.correct() as f64 / c.results.len().max(1) as f64),
+            format!("{:.3}", c.crops_per_query()),
+            format!("{:.2}", c.kb_per_query()),
+            pc.to_string(),
+            pt.to_string(),
+            pr.to_string(),
+            pkb.to_string(),
+        ])?;
     }
-    std::fs::write(out.join("table_4_5.csv"), table)?;
+    table.finish()?;
 
     // Plots (the plot font has lower-case letters only, and no f, j, q or z).
     let series = |fb: bool, f: &dyn Fn(&Config) -> f64| -> Vec<(f64, f64)> {

@@ -18,6 +18,7 @@ use homeseek_sim::{CameraObserver, Ranging, SimCamera, SimHome};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
+use crate::csv_out::CsvFile;
 use crate::summary::js;
 
 /// `homeseek experiments single-agent`
@@ -164,9 +165,7 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
     )?);
     let mut results: [Vec<(Judged, TrialResult)>; 2] = [Vec::new(), Vec::new()];
     let strategies = [Strategy::S1, Strategy::S2_PAPER];
-    let mut rows = String::from(
-        "trial,strategy,target,target_visible,outcome,correct,looks,time_s,seconds_to_0_1\n",
-    );
+    let mut rows: Vec<[String; 9]> = Vec::new();
     let vision = match a.sensor.as_str() {
         "vision" => true,
         "model" => false,
@@ -246,17 +245,19 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
                 correct,
                 visible,
             };
-            rows.push_str(&format!(
-                "{t},{},{target},{visible},{},{},{},{:.1},{}\n",
-                ["S1", "S2"][s],
-                found.result.outcome.as_str(),
-                found.correct,
-                found.result.looks,
-                found.result.elapsed_s,
+            rows.push([
+                t.to_string(),
+                ["S1", "S2"][s].to_string(),
+                target.to_string(),
+                visible.to_string(),
+                found.result.outcome.as_str().to_string(),
+                found.correct.to_string(),
+                found.result.looks.to_string(),
+                format!("{:.1}", found.result.elapsed_s),
                 coverage
                     .seconds_to(0.1)
-                    .map_or(String::new(), |v| v.to_string())
-            ));
+                    .map_or(String::new(), |v| v.to_string()),
+            ]);
             results[s].push((found, coverage));
         }
         bar.inc(1);
@@ -268,7 +269,10 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
         .map(|r| r.1.residual_per_s.len())
         .max()
         .unwrap_or(1);
-    let mut csv = String::from("step_s,s1_mean_residual,s2_mean_residual\n");
+    let mut csv = CsvFile::create(
+        &a.out.join("residual.csv"),
+        &["step_s", "s1_mean_residual", "s2_mean_residual"],
+    )?;
     for step in 0..longest {
         let mean = |rs: &[(Judged, TrialResult)]| {
             rs.iter()
@@ -281,13 +285,13 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
                 .sum::<f64>()
                 / rs.len() as f64
         };
-        csv.push_str(&format!(
-            "{step},{:.6},{:.6}\n",
-            mean(&results[0]),
-            mean(&results[1])
-        ));
+        csv.row([
+            step.to_string(),
+            format!("{:.6}", mean(&results[0])),
+            format!("{:.6}", mean(&results[1])),
+        ])?;
     }
-    std::fs::write(a.out.join("residual.csv"), csv)?;
+    csv.finish()?;
     let curve = |rs: &[(Judged, TrialResult)]| -> Vec<(f64, f64)> {
         (0..longest)
             .map(|step| {
@@ -324,7 +328,24 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
         ],
         0.1,
     )?;
-    std::fs::write(a.out.join("trials.csv"), rows)?;
+    let mut trials = CsvFile::create(
+        &a.out.join("trials.csv"),
+        &[
+            "trial",
+            "strategy",
+            "target",
+            "target_visible",
+            "outcome",
+            "correct",
+            "looks",
+            "time_s",
+            "seconds_to_0_1",
+        ],
+    )?;
+    for r in &rows {
+        trials.row(r)?;
+    }
+    trials.finish()?;
     let side = |rs: &[(Judged, TrialResult)]| {
         let steps: Vec<f64> = rs
             .iter()
