@@ -1400,7 +1400,7 @@ fn write_outputs(
     }
     table.finish()?;
 
-    // Plots (the plot font has lower-case letters only, and no f, j, q or z).
+    // Plots: Figure 4.7 (a) and (b), and the running rate.
     let series = |fb: bool, f: &dyn Fn(&Config) -> f64| -> Vec<(f64, f64)> {
         configs
             .iter()
@@ -1411,8 +1411,8 @@ fn write_outputs(
     let rate = |c: &Config| c.correct() as f64 / c.results.len().max(1) as f64;
     crate::plot::line_plot_range(
         &out.join("sweep_rate.png"),
-        "(4.7a) rate vs th tag",
-        "th tag",
+        "Figure 4.7a: retrieval rate against TH_tag",
+        "TH_tag",
         "rate",
         &[
             crate::plot::Series {
@@ -1438,8 +1438,8 @@ fn write_outputs(
         .max(3.0);
     crate::plot::line_plot_range(
         &out.join("sweep_crops.png"),
-        "(4.7b) crops vs th tag",
-        "th tag",
+        "Figure 4.7b: crops shown per query against TH_tag",
+        "TH_tag",
         "crops",
         &[
             crate::plot::Series {
@@ -1470,7 +1470,7 @@ fn write_outputs(
     };
     crate::plot::line_plot_range(
         &out.join("running_rate.png"),
-        &format!("running rate at th tag {}", a.th_tag),
+        &format!("Running retrieval rate at TH_tag {}", a.th_tag),
         "lookups",
         "rate so far",
         &[
