@@ -29,12 +29,13 @@ pub async fn run(e: &Experiments) -> Result<()> {
             // The store under test is this very binary's `gateway` command.
             let this = std::env::current_exe().context("locating the homeseek binary")?;
             let programs = store_bench::Programs::beside(this, a.bare_queryable.clone())?;
-            store_bench::run(a, &programs).await
+            store_bench::run(a, &programs).await?;
         }
-        Experiments::SingleAgent(a) => tokio::task::block_in_place(|| single_agent::run(a)),
-        Experiments::Retrieval(a) => tokio::task::block_in_place(|| retrieval::run(a)),
-        Experiments::Recognition(a) => tokio::task::block_in_place(|| recognition::run(a)),
-        Experiments::Detection(a) => tokio::task::block_in_place(|| detection::run(a)),
-        Experiments::Energy(a) => tokio::task::block_in_place(|| energy::run(a)),
+        Experiments::SingleAgent(a) => tokio::task::block_in_place(|| single_agent::run(a))?,
+        Experiments::Retrieval(a) => tokio::task::block_in_place(|| retrieval::run(a))?,
+        Experiments::Recognition(a) => tokio::task::block_in_place(|| recognition::run(a))?,
+        Experiments::Detection(a) => tokio::task::block_in_place(|| detection::run(a))?,
+        Experiments::Energy(a) => tokio::task::block_in_place(|| energy::run(a))?,
     }
+    Ok(())
 }

@@ -5,7 +5,7 @@
 
 use std::sync::Arc;
 
-use anyhow::{bail, Result};
+use crate::error::{refuse, Error, Result};
 use homeseek_keyexprs::keys::{gateway_role, NodeAliveKey, ObjectsTree};
 use homeseek_keyexprs::Id;
 use homeseek_zenoh::SessionOptions;
@@ -19,7 +19,7 @@ pub async fn serve(
     stop: impl std::future::Future<Output = ()>,
 ) -> Result<()> {
     if reply_bytes == 0 || reply_bytes > 1 << 20 {
-        bail!("--reply-bytes {reply_bytes}: give 1 to 1048576");
+        refuse!("--reply-bytes {reply_bytes}: give 1 to 1048576");
     }
     let session = SessionOptions {
         config_file: None,
@@ -39,7 +39,7 @@ pub async fn serve(
             let _ = q.reply(key, payload.as_slice().to_vec()).wait();
         })
         .await
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+        .map_err(Error::Library)?;
     let _token = homeseek_zenoh::declare_alive(
         &session,
         &NodeAliveKey::new(home.clone(), gateway_role(), Id::new("bare")?).to_string(),

@@ -5,7 +5,7 @@
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use crate::error::{During, Result};
 
 /// A CSV file being written.
 pub struct CsvFile {
@@ -19,7 +19,7 @@ impl CsvFile {
         let w = csv::WriterBuilder::new()
             .terminator(csv::Terminator::Any(b'\n'))
             .from_path(path)
-            .with_context(|| format!("creating {}", path.display()))?;
+            .during(|| format!("creating {}", path.display()))?;
         let mut f = Self {
             w,
             path: path.to_path_buf(),
@@ -36,13 +36,13 @@ impl CsvFile {
     {
         self.w
             .write_record(fields)
-            .with_context(|| format!("writing {}", self.path.display()))
+            .during(|| format!("writing {}", self.path.display()))
     }
 
     /// Flushes the file to disk.
     pub fn finish(mut self) -> Result<()> {
         self.w
             .flush()
-            .with_context(|| format!("writing {}", self.path.display()))
+            .during(|| format!("writing {}", self.path.display()))
     }
 }

@@ -17,7 +17,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use crate::error::{refuse, During, Error, Result};
 use clap::Args;
 use homeseek_dualcam::calib::{fit_affine, Affine};
 use homeseek_dualcam::detect::{DetectParams, Detection, StillDetector};
@@ -317,9 +317,9 @@ struct Bench<'a> {
 
 /// Runs the experiment.
 pub fn run(a: &DetectionArgs) -> Result<()> {
-    let kinds = household_objects(&a.photos).map_err(anyhow::Error::msg)?;
-    let map = HomeMap::load(&a.map).with_context(|| format!("loading {}", a.map.display()))?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let kinds = household_objects(&a.photos).map_err(Error::Photos)?;
+    let map = HomeMap::load(&a.map).during(|| format!("loading {}", a.map.display()))?;
+    std::fs::create_dir_all(&a.out).during(|| format!("creating {}", a.out.display()))?;
     let (watches, rounds) = if a.small {
         (&WATCHES[..2], 1)
     } else {
@@ -335,9 +335,8 @@ pub fn run(a: &DetectionArgs) -> Result<()> {
         max_features: 0,
         ..SiftParams::default()
     })?;
-    let rug_texture = std::sync::Arc::new(
-        texture_from_file(&a.photos.join(RUG_PHOTO)).map_err(anyhow::Error::msg)?,
-    );
+    let rug_texture =
+        std::sync::Arc::new(texture_from_file(&a.photos.join(RUG_PHOTO)).map_err(Error::Photos)?);
     let mut bench = Bench {
         a,
         kinds: &kinds,
@@ -372,7 +371,7 @@ pub fn run(a: &DetectionArgs) -> Result<()> {
     };
     crate::summary::write(&a.out.join("summary.json"), &summary)?;
     if tally.counts.iter().all(|c| c.detected == 0) {
-        bail!("no placement was detected at all");
+        refuse!("no placement was detected at all");
     }
     print_table(&summary, watches.len(), tally.counts[0].placed);
     println!("  wrote {}", a.out.display());

@@ -31,7 +31,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use crate::error::{refuse, During, Result};
 use clap::Args;
 use homeseek_dualcam::calib::Calibration;
 use homeseek_dualcam::energy::{
@@ -240,7 +240,7 @@ impl Scene {
     fn put_object(&mut self) -> Result<()> {
         let per_row = (LOW_PX as usize - OBJECT_PX) / SLOT_PITCH_PX;
         if self.objects >= Self::slots() {
-            bail!(
+            refuse!(
                 "the synthetic scene has room for {} objects only",
                 Self::slots()
             );
@@ -366,7 +366,7 @@ fn meter_run(design: Design, workload: &Workload, seed: u64) -> Result<MeterPoin
     for i in 0u64.. {
         let t = i as f64 * ts;
         if t > limit_s {
-            bail!("{design:?} {workload:?}: no wake-up within {limit_s} s");
+            refuse!("{design:?} {workload:?}: no wake-up within {limit_s} s");
         }
         if let (Some(next), Some(td)) = (next_object_s.as_mut(), workload.detection_interval_s) {
             while *next <= t + 1e-9 {
@@ -534,7 +534,7 @@ fn interpolated_crossing(points: &[(f64, f64)]) -> Option<f64> {
 
 /// Runs the experiment.
 pub fn run(a: &EnergyArgs) -> Result<()> {
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    std::fs::create_dir_all(&a.out).during(|| format!("creating {}", a.out.display()))?;
     let p = PowerProfile::dissertation();
 
     // (a) Sampling interval, no detections.
@@ -558,7 +558,7 @@ pub fn run(a: &EnergyArgs) -> Result<()> {
         let w = Workload::dissertation(ts_b, Some(td));
         let objects = (HOUR_S / td).ceil() as usize + 2 * w.batch as usize;
         if objects > Scene::slots() {
-            bail!(
+            refuse!(
                 "{td} s between detections needs {objects} places, the scene has {}",
                 Scene::slots()
             );

@@ -9,6 +9,7 @@ pub mod bare;
 mod csv_out;
 pub mod detection;
 pub mod energy;
+pub mod error;
 mod plot;
 pub mod recognition;
 pub mod retrieval;

@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::sync::OnceLock;
 
-use anyhow::{anyhow, bail, Context, Result};
+use crate::error::{refuse, Error, Result};
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
 
@@ -45,7 +45,7 @@ fn font() -> Result<()> {
                 .map_err(|_| format!("{} is not a TrueType font", path.display()))
         })
         .clone()
-        .map_err(|e| anyhow!(e))
+        .map_err(Error::Plot)
 }
 
 /// Plots `series` (y in 0..1) against x in 0..x_max, with a dashed
@@ -83,10 +83,9 @@ pub fn line_plot_range(
         .flat_map(|s| s.points.iter().map(|p| p.0))
         .fold(1.0f64, f64::max);
     draw(path, title, x_label, y_label, series, x_max, y_max, mark_y)
-        .map_err(|e| anyhow!("{e}"))
-        .with_context(|| format!("plotting {}", path.display()))?;
+        .map_err(|e| Error::Plot(format!("plotting {}: {e}", path.display())))?;
     if !path.is_file() {
-        bail!("plotting {}: no file was written", path.display());
+        refuse!("plotting {}: no file was written", path.display());
     }
     Ok(())
 }

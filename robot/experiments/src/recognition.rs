@@ -29,7 +29,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use crate::error::{refuse, During, Error, Result};
 use clap::Args;
 use homeseek_dualcam::cluster::SampleId;
 use homeseek_dualcam::features::{hue_histogram, HueMask, Sift, SiftParams};
@@ -254,7 +254,7 @@ fn make_set(
     let room = [map.room.width_m, map.room.depth_m, map.room.height_m];
     let tops = surfaces(map);
     if tops.is_empty() {
-        bail!("{} has no desk or table to put objects on", map.name);
+        refuse!("{} has no desk or table to put objects on", map.name);
     }
     let mut rng = Rng::new(seed);
     let mut order: Vec<usize> = (0..n).map(|i| i % kinds.len()).collect();
@@ -268,7 +268,7 @@ fn make_set(
         let crops = loop {
             tries += 1;
             if tries > 200 {
-                bail!("could not find a view of {} in 200 tries", kinds[truth].tag);
+                refuse!("could not find a view of {} in 200 tries", kinds[truth].tag);
             }
             if let Some(c) = shoot(&mut scene, room, &tops, &kinds[truth], views, &mut rng)? {
                 break c;
@@ -824,16 +824,16 @@ fn pct(r: f64) -> String {
 
 /// Runs the experiment.
 pub fn run(a: &RecognitionArgs) -> Result<()> {
-    let kinds = household_objects(&a.photos).map_err(anyhow::Error::msg)?;
-    let map = HomeMap::load(&a.map).with_context(|| format!("loading {}", a.map.display()))?;
+    let kinds = household_objects(&a.photos).map_err(Error::Photos)?;
+    let map = HomeMap::load(&a.map).during(|| format!("loading {}", a.map.display()))?;
     if map.lights.len() < LIGHT_TINTS.len() {
-        bail!(
+        refuse!(
             "{} has {} lights; the experiment switches one of three off",
             map.name,
             map.lights.len()
         );
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    std::fs::create_dir_all(&a.out).during(|| format!("creating {}", a.out.display()))?;
     let (n_train, n_test) = if a.small { (25, 20) } else { (50, 100) };
     let bar = ProgressBar::new((n_train + 3 * n_test) as u64);
     bar.set_style(ProgressStyle::with_template(

@@ -24,7 +24,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use crate::error::{refuse, During, Error, Result};
 use clap::Args;
 use homeseek_dualcam::calib::{Affine, Calibration};
 use homeseek_dualcam::energy::PowerProfile;
@@ -356,7 +356,7 @@ fn fit_rig_affine(rig: &DualCamRig, surfaces: &[Surface]) -> Result<(Affine, f64
         }
     }
     if pairs.len() < 6 {
-        bail!(
+        refuse!(
             "rig {} sees too little of the surfaces to calibrate",
             rig.name
         );
@@ -499,7 +499,7 @@ fn train_model(
     while labelled.len() < TRAINING_CROPS {
         tries += 1;
         if tries > TRAINING_CROPS * 20 {
-            bail!("could not render {TRAINING_CROPS} training crops");
+            refuse!("could not render {TRAINING_CROPS} training crops");
         }
         let k = labelled.len() % kinds.len();
         let Some((base, yaw)) = pick_spot(&mut rng, &kinds[k], surfaces, rigs, &[]) else {
@@ -537,7 +537,7 @@ fn train_model(
             ..RecognizeParams::default()
         },
     )
-    .map_err(|e| anyhow::anyhow!("training: {e}"))?;
+    .during(|| "training".into())?;
     if !report.missing_tags.is_empty() {
         eprintln!(
             "retrieval: the trained clusters carry no tag for {:?}",
@@ -708,7 +708,7 @@ impl Config {
             let n = node_ids
                 .iter()
                 .position(|i| *i == sighting.node)
-                .context("a sighting from an unknown node")?;
+                .during(|| "a sighting from an unknown node".into())?;
             let truth = self.crops.get(&(n, sighting.local_id)).cloned();
             res.crops += 1;
             res.crop_bytes += truth.as_ref().map_or(0, |c| c.bytes);
@@ -867,17 +867,17 @@ pub fn run(a: &RetrievalArgs) -> Result<()> {
     let started = Instant::now();
     let want_queries = a.queries.unwrap_or(if a.small { 10 } else { 200 });
     if want_queries == 0 {
-        bail!("--queries must be at least 1");
+        refuse!("--queries must be at least 1");
     }
     if !(a.th_tag.is_finite() && a.th_tag >= 0.0) {
-        bail!("--th-tag {} must be finite and ≥ 0", a.th_tag);
+        refuse!("--th-tag {} must be finite and ≥ 0", a.th_tag);
     }
     if !(0.0..=1.0).contains(&a.label_prob) {
-        bail!("--label-prob {} must be in 0..1", a.label_prob);
+        refuse!("--label-prob {} must be in 0..1", a.label_prob);
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let map = HomeMap::load(&a.map).with_context(|| format!("map {}", a.map.display()))?;
-    let kinds = household_objects(&a.samples).map_err(|e| anyhow::anyhow!(e))?;
+    std::fs::create_dir_all(&a.out).during(|| format!("creating {}", a.out.display()))?;
+    let map = HomeMap::load(&a.map).during(|| format!("map {}", a.map.display()))?;
+    let kinds = household_objects(&a.samples).map_err(Error::Photos)?;
     let surfaces = surfaces_of(&map)?;
     let rigs: Vec<DualCamRig> = RIGS
         .iter()
@@ -977,7 +977,7 @@ fn surfaces_of(map: &HomeMap) -> Result<Vec<Surface>> {
                     hi: [f.x_m + f.w_m, f.y_m + f.d_m],
                     z_m: f.height_m,
                 })
-                .with_context(|| format!("the map has no `{name}`"))
+                .during(|| format!("the map has no `{name}`"))
         })
         .collect()
 }
@@ -1008,7 +1008,7 @@ fn configs(base_model: &Model, ths: &[f64], calibs: &[Calibration]) -> Result<Ve
                     th_tag: th,
                     ..*base_model.params()
                 })
-                .map_err(|e| anyhow::anyhow!("{e}"))?;
+                .map_err(|e| Error::Library(Box::new(e)))?;
             let pipelines = calibs
                 .iter()
                 .map(|c| {
@@ -1366,7 +1366,7 @@ fn write_outputs(
         configs
             .iter()
             .find(|c| c.feedback == fb && (c.th_tag - a.th_tag).abs() < 1e-9)
-            .context("the main configuration is missing")
+            .during(|| "the main configuration is missing".into())
     };
     let (without, with) = (main(false)?, main(true)?);
     let mut table = CsvFile::create(

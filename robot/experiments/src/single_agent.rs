@@ -6,7 +6,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context, Result};
+use crate::error::{refuse, During, Result};
 use clap::Args;
 use homeseek_search::agent::{AgentSpec, PtzAgent, RobotAgent, SearchAgent};
 use homeseek_search::grid::Grid;
@@ -131,14 +131,14 @@ fn make_agent(
     Ok(match spec {
         AgentSpec::Ptz(s) => {
             if map.camera_mounts.is_empty() {
-                bail!("{} has no camera mount for a PTZ agent", map.name);
+                refuse!("{} has no camera mount for a PTZ agent", map.name);
             }
             let m = &map.camera_mounts[(rng.next_u64() % map.camera_mounts.len() as u64) as usize];
             Box::new(PtzAgent::new(s.clone(), m, map, grid, &lights))
         }
         AgentSpec::Robot(s) => {
             let Some((x, y)) = map.free_spot(s.radius_m, rng) else {
-                bail!("{} has no free place for the robot", map.name);
+                refuse!("{} has no free place for the robot", map.name);
             };
             Box::new(RobotAgent::new(s.clone(), map, grid, &lights, x, y)?)
         }
@@ -148,17 +148,17 @@ fn make_agent(
 /// Runs the experiment.
 pub fn run(a: &SingleAgentArgs) -> Result<()> {
     if a.trials == 0 {
-        bail!("--trials must be at least 1");
+        refuse!("--trials must be at least 1");
     }
     if !(a.limit_s.is_finite() && a.limit_s > 0.0) {
-        bail!("--limit-s {}: give a positive number of seconds", a.limit_s);
+        refuse!("--limit-s {}: give a positive number of seconds", a.limit_s);
     }
     let map = HomeMap::load(&a.map)?;
     let spec = AgentSpec::load(&a.agent)?;
     let grid = Grid::new(&map, a.res_m)?;
     let prior = grid.prior(&map, &a.object)?;
     let agent_name = spec.name().to_string();
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    std::fs::create_dir_all(&a.out).during(|| format!("creating {}", a.out.display()))?;
     let bar = ProgressBar::new(u64::from(a.trials));
     bar.set_style(ProgressStyle::with_template(
         "trials {bar:40} {pos}/{len} {elapsed}",
@@ -169,10 +169,10 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
     let vision = match a.sensor.as_str() {
         "vision" => true,
         "model" => false,
-        other => bail!("--sensor `{other}`: give vision or model"),
+        other => refuse!("--sensor `{other}`: give vision or model"),
     };
     if !(32..=1280).contains(&a.frame_px) {
-        bail!("--frame-px {}: give 32 to 1280", a.frame_px);
+        refuse!("--frame-px {}: give 32 to 1280", a.frame_px);
     }
     let catalogue = Catalogue::load(&a.catalogue)?;
     let look = catalogue.get(&a.object)?.clone();

@@ -10,7 +10,7 @@ use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context, Result};
+use crate::error::{refuse, During, Error, Result};
 use clap::Args;
 use homeseek_keyexprs::keys::{gateway_role, EdgeEventKey, NodesOfRole, ObjectKey, StoreStatsKey};
 use homeseek_keyexprs::{Clock, SystemClock};
@@ -60,10 +60,10 @@ impl Programs {
             None => gateway
                 .parent()
                 .map(|d| d.join(format!("{BARE_QUERYABLE}{}", std::env::consts::EXE_SUFFIX)))
-                .with_context(|| format!("{} has no directory", gateway.display()))?,
+                .during(|| format!("{} has no directory", gateway.display()))?,
         };
         if !bare.is_file() {
-            bail!(
+            refuse!(
                 "store-bench needs the bare queryable {}, which is not there: build it with `{BUILD_BARE_QUERYABLE}` (or give its path with --bare-queryable)",
                 bare.display()
             );
@@ -126,7 +126,7 @@ fn spawn(program: &Path, args: &[String]) -> Result<Proc> {
         .stdout(Stdio::null())
         .stderr(Stdio::inherit())
         .spawn()
-        .with_context(|| format!("starting {}", program.display()))?;
+        .during(|| format!("starting {}", program.display()))?;
     Ok(Proc(child))
 }
 
@@ -142,7 +142,7 @@ async fn wait_alive(session: &zenoh::Session, home: &Id, within: Duration) -> Re
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    bail!("no gateway for home `{home}` came up within {within:?}")
+    refuse!("no gateway for home `{home}` came up within {within:?}")
 }
 
 fn pct(sorted: &[f64], p: f64) -> f64 {
@@ -157,8 +157,8 @@ async fn one_get(session: &zenoh::Session, key: &str) -> Result<usize> {
     let replies = query_raw(session, key, None, Duration::from_secs(10)).await?;
     match replies.into_iter().next() {
         Some(Ok((_, b))) => Ok(b.len()),
-        Some(Err(e)) => bail!("{key}: {e}"),
-        None => bail!("{key}: no reply"),
+        Some(Err(e)) => refuse!("{key}: {e}"),
+        None => refuse!("{key}: no reply"),
     }
 }
 
@@ -179,7 +179,7 @@ async fn concurrent(
                 let k = &keys[((c * per + i) as usize) % keys.len()];
                 one_get(&s, k).await?;
             }
-            anyhow::Ok(())
+            Ok::<(), Error>(())
         }));
     }
     for t in tasks {
@@ -255,7 +255,7 @@ impl Sequential {
 /// Runs the benchmark: prints its table, and writes its JSON where `--out` says.
 pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
     if a.events == 0 || a.tags == 0 || a.nodes == 0 || a.queries == 0 || a.clients == 0 {
-        bail!("--events, --tags, --nodes, --queries and --clients must be positive");
+        refuse!("--events, --tags, --nodes, --queries and --clients must be positive");
     }
     let store_home = Id::new("bench")?;
     let bare_home = Id::new("bare")?;
@@ -346,7 +346,7 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
             p,
             serde_json::to_string_pretty(&serde_json::to_value(&result)?)?,
         )
-        .with_context(|| format!("writing {}", p.display()))?;
+        .during(|| format!("writing {}", p.display()))?;
     }
     session.close().await.ok();
     drop(gw); // stop the gateway before removing its database
@@ -354,7 +354,7 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
         remove_db_files(&temp);
     }
     if stored < a.events {
-        bail!(
+        refuse!(
             "{} of {} published events were not counted back",
             a.events - stored,
             a.events
@@ -388,7 +388,7 @@ async fn ingest(
                 .congestion_control(CongestionControl::Block)
                 .encoding(homeseek_zenoh::cbor_encoding())
                 .await
-                .map_err(|e| anyhow::anyhow!("{e}"))?,
+                .map_err(Error::Library)?,
         );
     }
     let bar = ProgressBar::new(a.events);
@@ -419,10 +419,7 @@ async fn ingest(
             source: Source::Tracking,
             placed_local_id: None,
         };
-        pubs[n]
-            .put(e.encode())
-            .await
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        pubs[n].put(e.encode()).await.map_err(Error::Library)?;
         if i % 1000 == 0 {
             bar.set_position(i);
         }

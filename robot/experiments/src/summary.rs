@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use crate::error::{During, Result};
 use serde::Serialize;
 
 /// Writes `summary` as pretty JSON to `path`, keys in alphabetical order at
@@ -12,7 +12,7 @@ use serde::Serialize;
 pub fn write(path: &Path, summary: &impl Serialize) -> Result<()> {
     let value = serde_json::to_value(summary)?;
     std::fs::write(path, serde_json::to_string_pretty(&value)?)
-        .with_context(|| format!("writing {}", path.display()))
+        .during(|| format!("writing {}", path.display()))
 }
 
 /// A value as `summary.json` writes it (`12.0`, `null`, `true`), for the

@@ -2,8 +2,8 @@
 //! store-bench` starts beside the gateway it measures (a queryable answering
 //! from memory). Not meant to be run by hand.
 
-use anyhow::{Context, Result};
 use clap::Parser;
+use homeseek_experiments::error::{Error, Result};
 use homeseek_keyexprs::Id;
 
 /// A bare zenoh queryable on a home's object keys, answering from memory.
@@ -24,7 +24,7 @@ struct Args {
 #[tokio::main]
 async fn main() -> Result<()> {
     let a = Args::parse();
-    let home = Id::new(&a.home).with_context(|| format!("--home `{}`", a.home))?;
+    let home = Id::new(&a.home).map_err(|e| Error::Refused(format!("--home `{}`: {e}", a.home)))?;
     homeseek_experiments::bare::serve(&home, &a.listen, a.reply_bytes, stop()).await
 }
 
