@@ -6,7 +6,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{bail, Context, Result};
+use crate::error::{refuse, During, Result};
 use clap::Args;
 use homeseek_search::agent::{AgentSpec, PtzAgent, RobotAgent, SearchAgent};
 use homeseek_search::grid::Grid;
@@ -18,6 +18,10 @@ use homeseek_search::session::{ModelSensor, Observer, Search, SearchEnd, TrialRe
 use homeseek_sim::{SimCamera, SimHome};
 use homeseek_vision::observe::{CameraObserver, Ranging};
 use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use crate::csv_out::CsvFile;
+use crate::summary::js;
 
 /// `homeseek experiments single-agent`
 #[derive(Debug, Args)]
@@ -66,6 +70,38 @@ const CORRECT_WITHIN_M: f64 = 0.35;
 /// can see is left: the object is not where this agent can look.
 const EXHAUSTED_BELOW: f64 = 1e-3;
 
+/// `summary.json` of the single-agent experiment.
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    pub map: String,
+    pub object: String,
+    pub agent: String,
+    pub trials: u32,
+    pub seed: u64,
+    pub res_m: f64,
+    pub sensor: String,
+    pub frame_px: u32,
+    #[serde(rename = "S1")]
+    pub s1: Side,
+    #[serde(rename = "S2")]
+    pub s2: Side,
+}
+
+/// One strategy's results over the trials.
+#[derive(Debug, Serialize)]
+pub struct Side {
+    /// Median steps (simulated seconds) until the mean residual is 0.1.
+    pub median_steps_to_0_1: Option<f64>,
+    /// Median time to a correct find, seconds.
+    pub median_time_to_find_s: Option<f64>,
+    pub found: usize,
+    pub false_finds: usize,
+    pub exhausted: usize,
+    /// Trials where the agent could see the target's cell at all.
+    pub target_visible: usize,
+    pub found_of_visible: usize,
+}
+
 /// A run and whether its find was the target.
 struct Judged {
     result: TrialResult,
@@ -97,14 +133,14 @@ fn make_agent(
     Ok(match spec {
         AgentSpec::Ptz(s) => {
             if map.camera_mounts.is_empty() {
-                bail!("{} has no camera mount for a PTZ agent", map.name);
+                refuse!("{} has no camera mount for a PTZ agent", map.name);
             }
             let m = &map.camera_mounts[(rng.next_u64() % map.camera_mounts.len() as u64) as usize];
             Box::new(PtzAgent::new(s.clone(), m, map, grid, &lights))
         }
         AgentSpec::Robot(s) => {
             let Some((x, y)) = map.free_spot(s.radius_m, rng) else {
-                bail!("{} has no free place for the robot", map.name);
+                refuse!("{} has no free place for the robot", map.name);
             };
             Box::new(RobotAgent::new(s.clone(), map, grid, &lights, x, y)?)
         }
@@ -114,33 +150,31 @@ fn make_agent(
 /// Runs the experiment.
 pub fn run(a: &SingleAgentArgs) -> Result<()> {
     if a.trials == 0 {
-        bail!("--trials must be at least 1");
+        refuse!("--trials must be at least 1");
     }
     if !(a.limit_s.is_finite() && a.limit_s > 0.0) {
-        bail!("--limit-s {}: give a positive number of seconds", a.limit_s);
+        refuse!("--limit-s {}: give a positive number of seconds", a.limit_s);
     }
     let map = HomeMap::load(&a.map)?;
     let spec = AgentSpec::load(&a.agent)?;
     let grid = Grid::new(&map, a.res_m)?;
     let prior = grid.prior(&map, &a.object)?;
     let agent_name = spec.name().to_string();
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    std::fs::create_dir_all(&a.out).during(|| format!("creating {}", a.out.display()))?;
     let bar = ProgressBar::new(u64::from(a.trials));
     bar.set_style(ProgressStyle::with_template(
         "trials {bar:40} {pos}/{len} {elapsed}",
     )?);
     let mut results: [Vec<(Judged, TrialResult)>; 2] = [Vec::new(), Vec::new()];
     let strategies = [Strategy::S1, Strategy::S2_PAPER];
-    let mut rows = String::from(
-        "trial,strategy,target,target_visible,outcome,correct,looks,time_s,seconds_to_0_1\n",
-    );
+    let mut rows: Vec<[String; 9]> = Vec::new();
     let vision = match a.sensor.as_str() {
         "vision" => true,
         "model" => false,
-        other => bail!("--sensor `{other}`: give vision or model"),
+        other => refuse!("--sensor `{other}`: give vision or model"),
     };
     if !(32..=1280).contains(&a.frame_px) {
-        bail!("--frame-px {}: give 32 to 1280", a.frame_px);
+        refuse!("--frame-px {}: give 32 to 1280", a.frame_px);
     }
     let catalogue = Catalogue::load(&a.catalogue)?;
     let look = catalogue.get(&a.object)?.clone();
@@ -213,17 +247,19 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
                 correct,
                 visible,
             };
-            rows.push_str(&format!(
-                "{t},{},{target},{visible},{},{},{},{:.1},{}\n",
-                ["S1", "S2"][s],
-                found.result.outcome.as_str(),
-                found.correct,
-                found.result.looks,
-                found.result.elapsed_s,
+            rows.push([
+                t.to_string(),
+                ["S1", "S2"][s].to_string(),
+                target.to_string(),
+                visible.to_string(),
+                found.result.outcome.as_str().to_string(),
+                found.correct.to_string(),
+                found.result.looks.to_string(),
+                format!("{:.1}", found.result.elapsed_s),
                 coverage
                     .seconds_to(0.1)
-                    .map_or(String::new(), |v| v.to_string())
-            ));
+                    .map_or(String::new(), |v| v.to_string()),
+            ]);
             results[s].push((found, coverage));
         }
         bar.inc(1);
@@ -235,7 +271,10 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
         .map(|r| r.1.residual_per_s.len())
         .max()
         .unwrap_or(1);
-    let mut csv = String::from("step_s,s1_mean_residual,s2_mean_residual\n");
+    let mut csv = CsvFile::create(
+        &a.out.join("residual.csv"),
+        &["step_s", "s1_mean_residual", "s2_mean_residual"],
+    )?;
     for step in 0..longest {
         let mean = |rs: &[(Judged, TrialResult)]| {
             rs.iter()
@@ -248,13 +287,13 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
                 .sum::<f64>()
                 / rs.len() as f64
         };
-        csv.push_str(&format!(
-            "{step},{:.6},{:.6}\n",
-            mean(&results[0]),
-            mean(&results[1])
-        ));
+        csv.row([
+            step.to_string(),
+            format!("{:.6}", mean(&results[0])),
+            format!("{:.6}", mean(&results[1])),
+        ])?;
     }
-    std::fs::write(a.out.join("residual.csv"), csv)?;
+    csv.finish()?;
     let curve = |rs: &[(Judged, TrialResult)]| -> Vec<(f64, f64)> {
         (0..longest)
             .map(|step| {
@@ -291,7 +330,24 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
         ],
         0.1,
     )?;
-    std::fs::write(a.out.join("trials.csv"), rows)?;
+    let mut trials = CsvFile::create(
+        &a.out.join("trials.csv"),
+        &[
+            "trial",
+            "strategy",
+            "target",
+            "target_visible",
+            "outcome",
+            "correct",
+            "looks",
+            "time_s",
+            "seconds_to_0_1",
+        ],
+    )?;
+    for r in &rows {
+        trials.row(r)?;
+    }
+    trials.finish()?;
     let side = |rs: &[(Judged, TrialResult)]| {
         let steps: Vec<f64> = rs
             .iter()
@@ -303,34 +359,44 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
             .filter(|(f, _)| f.correct)
             .map(|(f, _)| f.result.elapsed_s)
             .collect();
-        serde_json::json!({
-            "median_steps_to_0_1": median(steps),
-            "median_time_to_find_s": median(times),
-            "found": rs.iter().filter(|(f, _)| f.correct).count(),
-            "false_finds": rs.iter().filter(|(f, _)| f.result.outcome == SearchEnd::Found && !f.correct).count(),
-            "exhausted": rs.iter().filter(|(f, _)| f.result.outcome == SearchEnd::Exhausted).count(),
-            "target_visible": rs.iter().filter(|(f, _)| f.visible).count(),
-            "found_of_visible": rs.iter().filter(|(f, _)| f.visible && f.correct).count(),
-        })
+        Side {
+            median_steps_to_0_1: median(steps),
+            median_time_to_find_s: median(times),
+            found: rs.iter().filter(|(f, _)| f.correct).count(),
+            false_finds: rs
+                .iter()
+                .filter(|(f, _)| f.result.outcome == SearchEnd::Found && !f.correct)
+                .count(),
+            exhausted: rs
+                .iter()
+                .filter(|(f, _)| f.result.outcome == SearchEnd::Exhausted)
+                .count(),
+            target_visible: rs.iter().filter(|(f, _)| f.visible).count(),
+            found_of_visible: rs.iter().filter(|(f, _)| f.visible && f.correct).count(),
+        }
     };
-    let summary = serde_json::json!({
-        "map": map.name, "object": a.object, "agent": agent_name, "trials": a.trials,
-        "seed": a.seed, "res_m": a.res_m, "sensor": a.sensor, "frame_px": a.frame_px,
-        "S1": side(&results[0]), "S2": side(&results[1]),
-    });
-    std::fs::write(
-        a.out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?,
-    )?;
+    let summary = Summary {
+        map: map.name.clone(),
+        object: a.object.clone(),
+        agent: agent_name.clone(),
+        trials: a.trials,
+        seed: a.seed,
+        res_m: a.res_m,
+        sensor: a.sensor.clone(),
+        frame_px: a.frame_px,
+        s1: side(&results[0]),
+        s2: side(&results[1]),
+    };
+    crate::summary::write(&a.out.join("summary.json"), &summary)?;
     println!(
         "single-agent: {} / {} / {}, {} trials at {} m",
         map.name, a.object, agent_name, a.trials, a.res_m
     );
-    for (name, s) in [("S1", &summary["S1"]), ("S2", &summary["S2"])] {
+    for (name, s) in [("S1", &summary.s1), ("S2", &summary.s2)] {
         println!(
             "  {name}: median steps to 0.1 residual {}, median time to find {} s, found {}/{} ({} of the {} it could see), {} false finds",
-            s["median_steps_to_0_1"], s["median_time_to_find_s"], s["found"], a.trials,
-            s["found_of_visible"], s["target_visible"], s["false_finds"]
+            js(&s.median_steps_to_0_1), js(&s.median_time_to_find_s), s.found, a.trials,
+            s.found_of_visible, s.target_visible, s.false_finds
         );
     }
     println!("  (paper, Figure 5.6: S2 22 steps, S1 37; real robot 193.7 s for the BOOK)");

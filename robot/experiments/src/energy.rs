@@ -29,10 +29,9 @@
 //! time, so the meter's own average is too low (and the deep sleep during
 //! the busy time is charged twice, which costs ≈ 1.8 mW × the busy time).
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use crate::error::{refuse, During, Result};
 use clap::Args;
 use homeseek_dualcam::calib::Calibration;
 use homeseek_dualcam::energy::{
@@ -45,7 +44,68 @@ use homeseek_dualcam::source::Frame;
 use homeseek_dualcam::wake::WakeParams;
 use homeseek_search::rng::Rng;
 
+use serde::Serialize;
+
+use crate::csv_out::CsvFile;
 use crate::plot::{line_plot_range, Series};
+use crate::summary::js;
+
+/// `summary.json` of the energy experiment.
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    /// The power profile the model and the meter use.
+    pub profile: PowerProfile,
+    /// Figure 4.5's three crossovers.
+    pub crossovers: Vec<Crossover>,
+    pub all_crossovers_within_tolerance: bool,
+    /// The node pipeline's meter against the analytic model.
+    pub meter: Meter,
+    pub small: bool,
+    pub seed: u64,
+}
+
+/// Where two designs draw the same power.
+#[derive(Debug, Serialize)]
+pub struct Crossover {
+    pub name: String,
+    /// The analytic model's crossing, seconds (none: they do not cross).
+    pub value_s: Option<f64>,
+    /// The dissertation's, seconds.
+    pub target_s: f64,
+    pub relative_error: Option<f64>,
+    pub tolerance: f64,
+    pub within_tolerance: bool,
+    /// The same crossing read off the meter's points.
+    pub meter_points_value_s: Option<f64>,
+}
+
+/// The meter's cross-check over its simulated window.
+#[derive(Debug, Serialize)]
+pub struct Meter {
+    pub window_s: f64,
+    pub worst_relative_error_wall: f64,
+    pub worst_relative_error_meter: f64,
+    pub points: Vec<MeterRow>,
+}
+
+/// One design at one check point: the meter against the analytic model.
+#[derive(Debug, Serialize)]
+pub struct MeterRow {
+    /// `sampling` (Figure 4.5a) or `detection` (4.5b).
+    pub figure: &'static str,
+    pub x_s: f64,
+    pub design: String,
+    pub analytic_mw: f64,
+    pub meter_mw: f64,
+    pub meter_wall_mw: f64,
+    pub meter_elapsed_s: f64,
+    /// Simulated wall time of the window, s.
+    pub wall_s: f64,
+    pub wakes: u64,
+    pub placed: u64,
+    pub relative_error_meter: f64,
+    pub relative_error_wall: f64,
+}
 
 /// `homeseek experiments energy`
 #[derive(Debug, Args)]
@@ -180,7 +240,7 @@ impl Scene {
     fn put_object(&mut self) -> Result<()> {
         let per_row = (LOW_PX as usize - OBJECT_PX) / SLOT_PITCH_PX;
         if self.objects >= Self::slots() {
-            bail!(
+            refuse!(
                 "the synthetic scene has room for {} objects only",
                 Self::slots()
             );
@@ -306,7 +366,7 @@ fn meter_run(design: Design, workload: &Workload, seed: u64) -> Result<MeterPoin
     for i in 0u64.. {
         let t = i as f64 * ts;
         if t > limit_s {
-            bail!("{design:?} {workload:?}: no wake-up within {limit_s} s");
+            refuse!("{design:?} {workload:?}: no wake-up within {limit_s} s");
         }
         if let (Some(next), Some(td)) = (next_object_s.as_mut(), workload.detection_interval_s) {
             while *next <= t + 1e-9 {
@@ -364,42 +424,49 @@ struct Checked {
 }
 
 fn write_csv(path: &Path, rows: &[Row], checks: &[(f64, Checked)]) -> Result<()> {
-    let mut s = String::from(
-        "x_s,duty_mw,always_on_mw,single_mw,\
-         meter_duty_mw,meter_duty_wall_mw,meter_duty_elapsed_s,\
-         meter_always_on_mw,meter_always_on_wall_mw,meter_always_on_elapsed_s,\
-         meter_wall_s,meter_wakes,meter_placed\n",
-    );
+    let mut csv = CsvFile::create(
+        path,
+        &[
+            "x_s",
+            "duty_mw",
+            "always_on_mw",
+            "single_mw",
+            "meter_duty_mw",
+            "meter_duty_wall_mw",
+            "meter_duty_elapsed_s",
+            "meter_always_on_mw",
+            "meter_always_on_wall_mw",
+            "meter_always_on_elapsed_s",
+            "meter_wall_s",
+            "meter_wakes",
+            "meter_placed",
+        ],
+    )?;
     for r in rows {
         let c = checks.iter().find(|(x, _)| (x - r.x_s).abs() < 1e-9);
-        let _ = write!(
-            s,
-            "{},{},{},{}",
-            r.x_s,
+        let mut fields = vec![
+            r.x_s.to_string(),
             cell(r.duty_mw),
             cell(r.always_on_mw),
-            cell(r.single_mw)
-        );
+            cell(r.single_mw),
+        ];
         match c {
-            Some((_, c)) => {
-                let _ = writeln!(
-                    s,
-                    ",{:.6},{:.6},{:.3},{:.6},{:.6},{:.3},{:.3},{},{}",
-                    c.duty.meter_mw(),
-                    c.duty.wall_mw(),
-                    c.duty.elapsed_s,
-                    c.always_on.meter_mw(),
-                    c.always_on.wall_mw(),
-                    c.always_on.elapsed_s,
-                    c.duty.wall_s,
-                    c.duty.wakes,
-                    c.duty.placed
-                );
-            }
-            None => s.push_str(",,,,,,,,,\n"),
+            Some((_, c)) => fields.extend([
+                format!("{:.6}", c.duty.meter_mw()),
+                format!("{:.6}", c.duty.wall_mw()),
+                format!("{:.3}", c.duty.elapsed_s),
+                format!("{:.6}", c.always_on.meter_mw()),
+                format!("{:.6}", c.always_on.wall_mw()),
+                format!("{:.3}", c.always_on.elapsed_s),
+                format!("{:.3}", c.duty.wall_s),
+                c.duty.wakes.to_string(),
+                c.duty.placed.to_string(),
+            ]),
+            None => fields.extend(std::iter::repeat_n(String::new(), 9)),
         }
+        csv.row(&fields)?;
     }
-    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+    csv.finish()
 }
 
 fn series(rows: &[Row], f: impl Fn(&Row) -> Option<f64>) -> Vec<(f64, f64)> {
@@ -467,7 +534,7 @@ fn interpolated_crossing(points: &[(f64, f64)]) -> Option<f64> {
 
 /// Runs the experiment.
 pub fn run(a: &EnergyArgs) -> Result<()> {
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    std::fs::create_dir_all(&a.out).during(|| format!("creating {}", a.out.display()))?;
     let p = PowerProfile::dissertation();
 
     // (a) Sampling interval, no detections.
@@ -491,7 +558,7 @@ pub fn run(a: &EnergyArgs) -> Result<()> {
         let w = Workload::dissertation(ts_b, Some(td));
         let objects = (HOUR_S / td).ceil() as usize + 2 * w.batch as usize;
         if objects > Scene::slots() {
-            bail!(
+            refuse!(
                 "{td} s between detections needs {objects} places, the scene has {}",
                 Scene::slots()
             );
@@ -568,15 +635,15 @@ pub fn run(a: &EnergyArgs) -> Result<()> {
     }
     let crossover = |name: &str, value: Option<f64>, target: f64, meter: Option<f64>| {
         let err = value.map(|v| rel(v, target));
-        serde_json::json!({
-            "name": name,
-            "value_s": value,
-            "target_s": target,
-            "relative_error": err,
-            "tolerance": TOLERANCE,
-            "within_tolerance": err.is_some_and(|e| e <= TOLERANCE),
-            "meter_points_value_s": meter,
-        })
+        Crossover {
+            name: name.to_string(),
+            value_s: value,
+            target_s: target,
+            relative_error: err,
+            tolerance: TOLERANCE,
+            within_tolerance: err.is_some_and(|e| e <= TOLERANCE),
+            meter_points_value_s: meter,
+        }
     };
     let crossovers = vec![
         crossover(
@@ -622,56 +689,55 @@ pub fn run(a: &EnergyArgs) -> Result<()> {
                 let (e_wall, e_meter) = (rel(m.wall_mw(), analytic), rel(m.meter_mw(), analytic));
                 worst_wall = worst_wall.max(e_wall);
                 worst_meter = worst_meter.max(e_meter);
-                meter_rows.push(serde_json::json!({
-                    "figure": fig, "x_s": x, "design": format!("{design:?}"),
-                    "analytic_mw": analytic, "meter_mw": m.meter_mw(), "meter_wall_mw": m.wall_mw(),
-                    "meter_elapsed_s": m.elapsed_s, "wall_s": m.wall_s,
-                    "wakes": m.wakes, "placed": m.placed,
-                    "relative_error_meter": e_meter, "relative_error_wall": e_wall,
-                }));
+                meter_rows.push(MeterRow {
+                    figure: fig,
+                    x_s: *x,
+                    design: format!("{design:?}"),
+                    analytic_mw: analytic,
+                    meter_mw: m.meter_mw(),
+                    meter_wall_mw: m.wall_mw(),
+                    meter_elapsed_s: m.elapsed_s,
+                    wall_s: m.wall_s,
+                    wakes: m.wakes,
+                    placed: m.placed,
+                    relative_error_meter: e_meter,
+                    relative_error_wall: e_wall,
+                });
             }
         }
     }
-    let all_within = crossovers
-        .iter()
-        .all(|c| c["within_tolerance"].as_bool() == Some(true));
-    let summary = serde_json::json!({
-        "profile": p,
-        "crossovers": crossovers,
-        "all_crossovers_within_tolerance": all_within,
-        "meter": {
-            "window_s": HOUR_S,
-            "worst_relative_error_wall": worst_wall,
-            "worst_relative_error_meter": worst_meter,
-            "points": meter_rows,
+    let all_within = crossovers.iter().all(|c| c.within_tolerance);
+    let summary = Summary {
+        profile: p,
+        all_crossovers_within_tolerance: all_within,
+        meter: Meter {
+            window_s: HOUR_S,
+            worst_relative_error_wall: worst_wall,
+            worst_relative_error_meter: worst_meter,
+            points: meter_rows,
         },
-        "small": a.small,
-        "seed": a.seed,
-    });
-    std::fs::write(
-        a.out.join("summary.json"),
-        serde_json::to_string_pretty(&summary)?,
-    )?;
+        crossovers,
+        small: a.small,
+        seed: a.seed,
+    };
+    crate::summary::write(&a.out.join("summary.json"), &summary)?;
 
     println!("energy (Figure 4.5), output in {}", a.out.display());
-    for c in &crossovers {
+    for c in &summary.crossovers {
         println!(
             "  {}: {} (target {} s, within {:.0} %: {}; from the meter's points: {})",
-            c["name"].as_str().unwrap_or_default(),
-            c["value_s"]
-                .as_f64()
-                .map_or("none".into(), |v| format!("{v:.2} s")),
-            c["target_s"],
+            c.name,
+            c.value_s.map_or("none".into(), |v| format!("{v:.2} s")),
+            js(&c.target_s),
             TOLERANCE * 100.0,
-            c["within_tolerance"],
-            c["meter_points_value_s"]
-                .as_f64()
+            c.within_tolerance,
+            c.meter_points_value_s
                 .map_or("none".into(), |v| format!("{v:.2} s")),
         );
     }
     println!(
         "  meter vs analytic over {} points: worst {:.3} % (energy over wall time), {:.3} % (meter's own average)",
-        meter_rows.len(),
+        summary.meter.points.len(),
         worst_wall * 100.0,
         worst_meter * 100.0
     );

@@ -1,0 +1,553 @@
+//! `homeseek demo`: the whole system in one process on one embedded zenoh
+//! peer, with a simulated home.
+//!
+//! Tier 1: two simulated dual-camera nodes watch a desk from two sides.
+//! Their frames are rendered from the simulated home (textured objects put
+//! down and taken away, people passing); everything else is the real
+//! system: each node is calibrated as at deployment, detects still objects,
+//! recognises them with a model trained from labelled crops, publishes its
+//! events through zenoh to the store, which merges and durably keeps them,
+//! and serves its crops; the user's feedback goes back to the nodes. Then
+//! the simulated home's search agents join the same peer, and an object the
+//! cameras never saw is found by active search (Tier 2).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::Result;
+use clap::Args;
+use homeseek_dualcam::energy::PowerProfile;
+use homeseek_dualcam::model::Model;
+use homeseek_dualcam::pipeline::PipelineParams;
+use homeseek_dualcam_node::NodeConfig;
+use homeseek_gateway::{Gateway, GatewayConfig, DEFAULT_BATCH_MAX};
+use homeseek_keyexprs::keys::{ObjectFeedbackKey, ObjectKey, StoreStatsKey};
+use homeseek_keyexprs::{
+    Feedback, FeedbackAck, Id, Location, Message, ObjectEvent, Sighting, Source, StoreStats,
+    SystemClock, Tag, Verdict,
+};
+use homeseek_recorder::Recorder;
+use homeseek_sim::household::{household_objects, model_from_photos, ObjectKind, OPENCV_SAMPLES};
+use homeseek_sim::scenario::{PutSpec, RigSpec, Scenario, SimNode, TakeSpec, WalkSpec};
+use homeseek_store::MergeConfig;
+use homeseek_zenoh::query_one;
+
+use crate::common::{ago, now_ns, remove_db_files, Common};
+
+/// `homeseek demo`
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// Also record the session's traffic to this MCAP file.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
+    /// Keep the store here instead of a temporary file.
+    #[arg(long, value_name = "PATH")]
+    pub db: Option<PathBuf>,
+    /// The simulated home the search agents run in.
+    #[arg(long, default_value = "deploy/maps/lpr-1.toml")]
+    pub map: PathBuf,
+    /// Seed of the simulated home.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Simulated seconds per real second in the active search.
+    #[arg(long, default_value_t = 50.0)]
+    pub speedup: f64,
+}
+
+/// A simulated dual-camera node watching desk-1 of LPR-1.
+struct Cam {
+    name: &'static str,
+    eye_m: [f64; 3],
+    target_m: [f64; 3],
+}
+
+/// Two nodes see the desk from two sides: their views overlap.
+const CAMS: [Cam; 2] = [
+    Cam {
+        name: "cam-desk-a",
+        eye_m: [1.75, 2.5, 1.75],
+        target_m: [1.75, 1.35, 0.75],
+    },
+    Cam {
+        name: "cam-desk-b",
+        eye_m: [3.0, 2.3, 1.8],
+        target_m: [1.8, 1.4, 0.75],
+    },
+];
+
+/// What happens on the desk, in seconds of simulated time: things put
+/// down, people passing (one stops to chat), the key ring taken away again.
+fn desk_scenario(kinds: &[ObjectKind], seed: u64) -> Result<Scenario> {
+    let photo = |tag: &str| -> Result<PathBuf> {
+        kinds
+            .iter()
+            .find(|k| k.tag == tag)
+            .map(|k| k.photo.clone())
+            .ok_or_else(|| anyhow::anyhow!("no photo for {tag}"))
+    };
+    let put = |at_s: f64, class: &str, base_m: [f64; 3], yaw_deg: f64, texture: PathBuf| PutSpec {
+        at_s,
+        class: class.into(),
+        base_m,
+        yaw_deg,
+        texture: Some(texture),
+    };
+    Ok(Scenario {
+        map: "deploy/maps/lpr-1.toml".into(),
+        catalogue: "deploy/objects/catalogue.toml".into(),
+        seed,
+        sampling_s: 2.0,
+        duration_s: DESK_S,
+        speedup: 40.0,
+        rig: RigSpec {
+            eye_m: [0.0; 3],
+            target_m: [1.0; 3],
+            hfov_deg: 60.0,
+        },
+        puts: vec![
+            put(10.0, "book", [1.45, 1.3, 0.75], 15.0, photo("book")?),
+            put(30.0, "keyring", [2.1, 1.45, 0.75], 30.0, photo("keyring")?),
+            put(
+                170.0,
+                "tv_remote",
+                [1.85, 1.2, 0.75],
+                -20.0,
+                photo("tv_remote")?,
+            ),
+        ],
+        takes: vec![TakeSpec {
+            at_s: 140.0,
+            class: "keyring".into(),
+        }],
+        lights: Vec::new(),
+        walks: vec![
+            WalkSpec {
+                start_s: 20.0,
+                waypoints_m: vec![[0.2, 2.3], [3.4, 2.3]],
+                pause_at: None,
+                pause_s: 0.0,
+            },
+            WalkSpec {
+                start_s: 70.0,
+                waypoints_m: vec![[3.4, 2.1], [1.9, 2.1], [0.2, 2.4]],
+                pause_at: Some(1),
+                pause_s: 40.0,
+            },
+        ],
+        outages: Vec::new(),
+    })
+}
+
+/// Simulated seconds the desk is watched.
+const DESK_S: f64 = 240.0;
+
+fn say(loc: &Location, now: u64) {
+    let place = loc
+        .position_m
+        .map(|[x, y, z]| format!("({x:.2}, {y:.2}, {z:.2}) m"))
+        .unwrap_or_else(|| "an unknown place".into());
+    let nodes: Vec<String> = loc
+        .sightings
+        .iter()
+        .map(|s| format!("{} #{}", s.node, s.local_id))
+        .collect();
+    println!(
+        "    -> {}: at {place}, seen {} (event {}, {} sighting(s): {})",
+        loc.tag,
+        ago(loc.stamp_ns, now),
+        loc.event_id,
+        loc.sightings.len(),
+        nodes.join(", ")
+    );
+}
+
+/// Runs the demo.
+pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
+    let home = common.home()?;
+    let clock = Arc::new(SystemClock);
+    let timeout = common.timeout()?;
+    let temp = std::env::temp_dir().join(format!("homeseek-demo-{}.db", std::process::id()));
+    let db = a.db.clone().unwrap_or_else(|| temp.clone());
+    let session = open_embedded(common).await?;
+    println!(
+        "homeseek demo: one embedded zenoh peer ({}), home `{home}`",
+        session.zid()
+    );
+    let recorder = match &a.record {
+        Some(p) => Some(Recorder::start(
+            &session,
+            &[homeseek_keyexprs::keys::HomeAll::new(home.clone()).to_string()],
+            p,
+            home.as_str(),
+            clock.clone(),
+        )?),
+        None => None,
+    };
+    let gateway = Gateway::start(
+        session.clone(),
+        GatewayConfig {
+            home: home.clone(),
+            node: Id::new("gateway")?,
+            db: db.clone(),
+            merge: MergeConfig::default(),
+            batch_max: DEFAULT_BATCH_MAX,
+        },
+        clock.clone(),
+    )
+    .await?;
+    println!("store: {} (SQLite, WAL, synchronous=FULL)\n", db.display());
+
+    // Tier 1: two simulated dual-camera nodes on the same peer.
+    let (model, scenario) = train_recogniser(a.seed)?;
+    let state = std::env::temp_dir().join(format!("homeseek-demo-edge-{}", std::process::id()));
+    let now = now_ns();
+    // The nodes play the scenario as the recent past, ending now.
+    let t0 = now.saturating_sub((DESK_S * 1e9) as u64);
+    let _events = homeseek_zenoh::subscribe::<ObjectEvent, _>(
+        &session,
+        &homeseek_keyexprs::keys::EdgeEventsAll::new(home.clone()).to_string(),
+        clock.clone(),
+        move |r| print_tracking_event(r, t0),
+    )
+    .await?;
+    let desk = Desk {
+        session: &session,
+        home: &home,
+        timeout,
+        now,
+    };
+    let mut nodes = desk
+        .start_cams(&model, &scenario, &state, clock.clone())
+        .await?;
+    println!("\nFour minutes at the desk (played at 40x), as the nodes reported them:");
+    // Wait for the nodes to have played the four minutes (they go on
+    // serving their crops and taking feedback).
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(300);
+    while !nodes.iter().all(|n| n.source_ended()) {
+        if std::time::Instant::now() > until {
+            anyhow::bail!("the simulated nodes did not finish within 5 minutes");
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    }
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    gateway.flush();
+
+    desk.ask_the_store().await?;
+
+    println!("\nThe nodes, as `homeseek nodes` shows them:");
+    for n in &nodes {
+        println!("  {}", crate::common::edge_status_line(&n.status()));
+    }
+    for n in &nodes {
+        n.stop();
+    }
+    for n in &mut nodes {
+        n.wait().await?;
+    }
+    drop(nodes);
+    let _ = std::fs::remove_dir_all(&state);
+
+    desk.active_search(a).await?;
+
+    let stats: StoreStats = query_one(
+        &session,
+        &StoreStatsKey::new(home.clone()).to_string(),
+        None,
+        timeout,
+    )
+    .await?;
+    println!(
+        "\nstore/stats: {} sightings in {} events over {} tags, {} merged, {} duplicates ignored, {} feedback",
+        stats.events, stats.global_events, stats.tags, stats.merges, stats.duplicates, stats.feedback
+    );
+
+    gateway.stop();
+    if let Some(r) = recorder {
+        let (n, _) = tokio::task::spawn_blocking(move || r.finish()).await??;
+        if let Some(p) = &a.record {
+            println!("recorded {n} messages to {}", p.display());
+        }
+    }
+    session.close().await.ok();
+    if a.db.is_none() {
+        remove_db_files(&temp);
+    }
+    Ok(())
+}
+
+/// The demo's zenoh session: embedded (one peer, nothing to discover,
+/// nothing to listen on) unless the flags say where to go.
+async fn open_embedded(common: &Common) -> Result<zenoh::Session> {
+    let mut opts = common.session_options()?;
+    if common.connect.is_empty() && common.listen.is_empty() && common.config.is_none() {
+        opts.no_multicast = true;
+        opts.listen = Vec::new();
+    }
+    Ok(opts.open().await?)
+}
+
+/// The recogniser the nodes share, trained from labelled crops of the
+/// household objects' photos, and the desk's scenario.
+fn train_recogniser(seed: u64) -> Result<(Model, Scenario)> {
+    let kinds = household_objects(Path::new(OPENCV_SAMPLES)).map_err(anyhow::Error::msg)?;
+    let model = model_from_photos(&kinds, 10, seed).map_err(anyhow::Error::msg)?;
+    println!(
+        "A recogniser trained on {} labelled crops of {} objects ({} clusters).",
+        model.samples().len(),
+        kinds.len(),
+        model.clusters().len()
+    );
+    let scenario = desk_scenario(&kinds, seed)?;
+    Ok((model, scenario))
+}
+
+/// One line per tracking event the nodes publish, in seconds of the desk's
+/// scenario.
+fn print_tracking_event(r: homeseek_zenoh::Received<ObjectEvent>, t0: u64) {
+    if let homeseek_zenoh::Received::Msg { msg: e, .. } = r {
+        if e.source != Source::Tracking {
+            return;
+        }
+        let tags: Vec<String> = e
+            .tags
+            .iter()
+            .map(|t| format!("{} {:.2}", t.tag, t.score))
+            .collect();
+        let at = e
+            .position_m
+            .map(|[x, y, z]| format!(" at ({x:.2}, {y:.2}, {z:.2}) m"))
+            .unwrap_or_default();
+        println!(
+            "  {:>5.0} s  {:<11} {:<6} {}{at}",
+            e.stamp_ns.saturating_sub(t0) as f64 / 1e9,
+            e.node.as_str(),
+            e.kind.as_str(),
+            tags.join(", ")
+        );
+    }
+}
+
+/// What the demo's questions share: its session, its home, how long to
+/// wait for answers, and when the desk's four minutes ended.
+struct Desk<'a> {
+    session: &'a zenoh::Session,
+    home: &'a Id,
+    timeout: std::time::Duration,
+    /// When the desk's four minutes ended.
+    now: u64,
+}
+
+impl Desk<'_> {
+    /// The two simulated dual-camera nodes, each calibrated with the sample
+    /// sheet as at deployment, on the demo's peer.
+    async fn start_cams(
+        &self,
+        model: &Model,
+        scenario: &Scenario,
+        state: &Path,
+        clock: Arc<SystemClock>,
+    ) -> Result<Vec<homeseek_dualcam_node::DualcamNode>> {
+        let (session, home, now) = (self.session, self.home, self.now);
+        let mut nodes = Vec::new();
+        for cam in &CAMS {
+            let mut sc = scenario.clone();
+            sc.rig = RigSpec {
+                eye_m: cam.eye_m,
+                target_m: cam.target_m,
+                hfov_deg: 60.0,
+            };
+            let mut sim = SimNode::new(cam.name, &sc, now).map_err(anyhow::Error::msg)?;
+            let calib = sim
+                .calibrate_with_sample_sheet()
+                .map_err(anyhow::Error::msg)?;
+            println!(
+                "{}: calibrated low → high from {} SIFT inliers (residual {:.2} px); {} surfaces marked",
+                cam.name,
+                calib.fit.map_or(0, |f| f.inliers),
+                calib.fit.map_or(0.0, |f| f.rms_px),
+                calib.planes.len()
+            );
+            let mut params = PipelineParams::default();
+            params.wake.batch = 1;
+            params.update_min_constraints = 1;
+            let cfg = NodeConfig {
+                home: home.clone(),
+                node: Id::new(cam.name)?,
+                params,
+                calib,
+                model: Some(model.clone()),
+                model_path: None,
+                state_dir: state.join(cam.name),
+                ring_bytes: 16 << 20,
+                profile: PowerProfile::dissertation(),
+                retry_max_s: 5.0,
+                linger: true,
+            };
+            let _ = std::fs::remove_dir_all(state.join(cam.name));
+            nodes.push(
+                homeseek_dualcam_node::start(session, cfg, Box::new(sim), clock.clone()).await?,
+            );
+        }
+        Ok(nodes)
+    }
+
+    /// Tier 1: where the book, the keys and the TV remote are, as the store
+    /// answers; the user's word on the book goes back to the nodes.
+    async fn ask_the_store(&self) -> Result<()> {
+        let (session, home, timeout, now) = (self.session, self.home, self.timeout, self.now);
+        let ask = |tag: &str| -> Result<String> {
+            Ok(ObjectKey::new(home.clone(), Tag::new(tag)?).to_string())
+        };
+        println!("\nWhere is my book?");
+        let book: Location = query_one(session, &ask("book")?, None, timeout).await?;
+        say(&book, now);
+        if let Some(s) = book.sightings.first() {
+            let key =
+                homeseek_keyexprs::keys::RooKey::new(home.clone(), s.node.clone(), s.local_id)
+                    .to_string();
+            match homeseek_zenoh::query_raw(session, &key, None, timeout)
+                .await?
+                .into_iter()
+                .next()
+            {
+                Some(Ok((_, jpeg))) => {
+                    let img = homeseek_dualcam::image::decode(&jpeg)?;
+                    let [w, h] = homeseek_dualcam::image::size_px(&img);
+                    println!(
+                        "    crop: a {w}x{h} JPEG ({} B) served by {}",
+                        jpeg.len(),
+                        s.node
+                    );
+                }
+                _ => println!("    (no crop served)"),
+            }
+        }
+        if book.sightings.len() > 1 {
+            println!(
+                "    (both nodes saw it: merged into one event, tags = their intersection {:?})",
+                book.tags.iter().map(|t| t.as_str()).collect::<Vec<_>>()
+            );
+        }
+        println!("    The user looks at the crop: yes, that is the book. Marking it valid...");
+        let fb = Feedback {
+            event_id: book.event_id,
+            sighting: book.sightings.first().cloned().unwrap_or(Sighting {
+                node: Id::new(CAMS[0].name)?,
+                local_id: 0,
+            }),
+            verdict: Verdict::Valid,
+            label: None,
+            other_event_id: None,
+            other_sighting: None,
+            stamp_ns: Some(now_ns()),
+        };
+        let fkey = ObjectFeedbackKey::new(home.clone(), Tag::new("book")?).to_string();
+        let ack: FeedbackAck = query_one(session, &fkey, Some(fb.encode()), timeout).await?;
+        println!(
+            "    store acknowledged: event {} is {} for book; forwarded to the nodes, which refine their clusters",
+            ack.event_id,
+            ack.verdict.as_str()
+        );
+
+        println!("\nWhere are my keys?");
+        match query_one::<Location>(session, &ask("keyring")?, None, timeout).await {
+            Ok(l) => say(&l, now),
+            Err(e) => println!("    -> no current location ({e})"),
+        }
+        println!("    (the nodes saw the key ring put down at 30 s and taken away again at 140 s)");
+
+        println!("\nWhere is my TV remote?");
+        let remote: Location = query_one(session, &ask("tv_remote")?, None, timeout).await?;
+        say(&remote, now);
+        Ok(())
+    }
+
+    /// Tier 2: the simulated home's agents join the same zenoh peer, and
+    /// objects the cameras never saw are found by active search.
+    async fn active_search(&self, a: &DemoArgs) -> Result<()> {
+        let (session, home, timeout, now) = (self.session, self.home, self.timeout, self.now);
+        println!(
+            "\nThe simulated home {} comes online: a robot and a PTZ camera on every mount.",
+            a.map.display()
+        );
+        let sim = crate::commands::sim::start(
+            session,
+            home.clone(),
+            &crate::commands::sim::SimArgs {
+                map: a.map.clone(),
+                catalogue: "deploy/objects/catalogue.toml".into(),
+                agents: Vec::new(),
+                place: vec!["screwdriver".into()],
+                seed: a.seed,
+                speedup: a.speedup,
+                res_m: 0.05,
+                stop_below: 0.01,
+                visca: true,
+                truth_out: None,
+            },
+        )
+        .await?;
+        let mut tiers = homeseek_manager::TierConfig::new(home.clone());
+        tiers.query_timeout = timeout;
+        tiers.wait = std::time::Duration::from_secs(900);
+        for (what, t) in [("my screwdriver", "screwdriver"), ("my wallet", "wallet")] {
+            println!("\nWhere is {what}?");
+            let tag = Tag::new(t)?;
+            let mut steps = 0u64;
+            let mut on = |p: homeseek_manager::Progress| match p {
+                homeseek_manager::Progress::Store(l) => say(&l, now),
+                homeseek_manager::Progress::Escalating(why) => {
+                    println!("    tier 1: {why}; escalating to active search")
+                }
+                homeseek_manager::Progress::Offers(offers) => {
+                    for o in offers {
+                        println!(
+                            "    offer: {:<15} sees {:>3.0} % of where it could be, {:.4} expected finds/s",
+                            o.agent.as_str(),
+                            o.visible_mass * 100.0,
+                            o.utility_per_s
+                        );
+                    }
+                }
+                homeseek_manager::Progress::Started(o) => {
+                    println!("    tier 2: {} searches", o.agent)
+                }
+                homeseek_manager::Progress::Step(p) => {
+                    steps += 1;
+                    if steps % 10 == 1 || p.state.is_final() {
+                        println!(
+                            "      {:>6.0} s  residual {:.3}  {}",
+                            p.elapsed_s, p.residual, p.detail
+                        );
+                    }
+                }
+            };
+            let notice = homeseek_manager::find(
+                session,
+                &tiers,
+                &tag,
+                None,
+                &homeseek_manager::BestUtilityPerCost,
+                &mut on,
+            )
+            .await?;
+            println!("    -> {}", notice.text);
+            if let Some(s) = &notice.sighting {
+                println!(
+                    "       evidence: homeseek/{home}/edge/{}/image/{} (a JPEG with the bounding box)",
+                    s.node, s.local_id
+                );
+            }
+            if t == "screwdriver" {
+                if let Some(truth) = sim.truth.first() {
+                    println!(
+                        "       (the simulator had put it {})",
+                        sim.map.describe(truth.base_m)
+                    );
+                }
+            }
+        }
+        drop(sim);
+        Ok(())
+    }
+}
