@@ -214,7 +214,14 @@ async fn agents_describe_themselves_and_refuse_bad_requests_by_name() {
     let (_dir, gw, s, _sim) = setup(
         "agent-caps",
         "flat-2room.toml",
-        &["--agent", "deploy/agents/robot-ubot5.toml@1.5,2.8"],
+        // A home (seed 4) whose book the robot does not see at its first
+        // look: it misses, reads RFID, and only then finds it.
+        &[
+            "--agent",
+            "deploy/agents/robot-ubot5.toml@1.5,2.8",
+            "--seed",
+            "4",
+        ],
         1,
     )
     .await;
@@ -285,7 +292,11 @@ async fn agents_describe_themselves_and_refuse_bad_requests_by_name() {
     assert!(out.status.success(), "{}", stdout(&out));
     assert!(stdout(&out).contains("robot-ubot5"), "{}", stdout(&out));
     let rounds = rounds.lock().unwrap();
-    assert!(!rounds.is_empty(), "no RFID rounds published");
+    assert!(
+        !rounds.is_empty(),
+        "no RFID rounds published: {}",
+        stdout(&out)
+    );
     assert!(rounds.iter().all(|r| r.reader.as_str() == "robot-ubot5"));
 }
 

@@ -269,8 +269,11 @@ fn the_demo_runs_and_records_its_session() {
     assert!(recorded
         .iter()
         .any(|r| r.key.ends_with("/status") && r.key.contains("cam-desk-a")));
-    // The demo's notices, as the binary before the restructure gave them
-    // (tests/fixtures/demo-notices.txt): tag, found, tier, by, place.
+    // The demo's notices (tests/fixtures/demo-notices.txt): tag, found,
+    // tier, by, place. Recorded before the restructure into layers, kept by
+    // every move of it, and recorded anew when the simulator's generator
+    // became xoshiro256++ (the screwdriver now lies on desk-4, where a PTZ
+    // camera finds it; before, the robot found it on desk-2).
     let notices: Vec<String> = recorded
         .iter()
         .filter(|r| r.key == "homeseek/demohome/notify")

@@ -14,11 +14,12 @@ use homeseek_search::agent::AgentSpec;
 use homeseek_search::grid::{Grid, HistoryKernelParams};
 use homeseek_search::map::HomeMap;
 use homeseek_search::objects::Catalogue;
-use homeseek_search::rng::Rng;
 use homeseek_sim::backend::SimBackend;
 use homeseek_sim::devices::ptz::SimVisca;
 use homeseek_sim::{RfidField, SimHome};
 use homeseek_vision::backend::Backend;
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
 use zenoh::Session;
 
 use crate::common::Common;
@@ -95,7 +96,7 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
     let catalogue = Catalogue::load(&a.catalogue)?;
     let grid = Grid::new(&map, a.res_m)?;
     let mut sim_home = SimHome::new(map.clone(), catalogue);
-    let mut rng = Rng::new(a.seed);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(a.seed);
     let mut truth = Vec::new();
     for class in &a.place {
         let t = sim_home
@@ -163,7 +164,10 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
             }
             (AgentSpec::Robot(s), None) => {
                 let (x, y) = map
-                    .free_spot(s.radius_m + 0.1, &mut Rng::new(a.seed ^ 0xB0B))
+                    .free_spot(
+                        s.radius_m + 0.1,
+                        &mut Xoshiro256PlusPlus::seed_from_u64(a.seed ^ 0xB0B),
+                    )
                     .with_context(|| format!("{} has no free place for the robot", map.name))?;
                 Pose::At(x, y)
             }

@@ -21,6 +21,8 @@ use homeseek_dualcam::image::{bgr_from_rgb, crop, read, resized, PxRect};
 use homeseek_dualcam::model::{Descriptors, LabelledSample, Model};
 use homeseek_dualcam::recognise::{Method, RecogniseParams};
 use opencv::core::Mat;
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// Debian's `opencv-doc` sample photos.
 const PHOTOS: &str = "/usr/share/doc/opencv-doc/examples/data";
@@ -32,23 +34,10 @@ fn one_core() {
     opencv::core::set_num_threads(1).expect("set_num_threads");
 }
 
-/// A small deterministic generator (SplitMix64).
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-}
-
 /// `FRAMES` frames of `w × h`: a smooth texture with ±3 levels of noise and
 /// a blob (a tenth of the width) crossing the scene.
 fn scene_frames(w: usize, h: usize) -> Vec<Mat> {
-    let mut rng = Rng(w as u64 * 31 + h as u64);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(w as u64 * 31 + h as u64);
     let side = (w / 10).max(4);
     (0..FRAMES)
         .map(|k| {
@@ -66,7 +55,7 @@ fn scene_frames(w: usize, h: usize) -> Vec<Mat> {
                         px = [220.0, 60.0, 40.0];
                     }
                     for c in 0..3 {
-                        let noise = (rng.next() % 7) as f64 - 3.0;
+                        let noise = (rng.next_u64() % 7) as f64 - 3.0;
                         rgb[i + c] = (px[c] + noise).clamp(0.0, 255.0) as u8;
                     }
                 }

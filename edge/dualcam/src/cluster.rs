@@ -13,6 +13,8 @@
 
 use std::collections::HashMap;
 
+use rand::{RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -312,30 +314,6 @@ pub fn nearest(point: &[f32], centroids: &[Vec<f32>]) -> Option<(usize, f64)> {
     best
 }
 
-/// Tiny seeded PRNG (splitmix64); deterministic across platforms.
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `[0, 1)`.
-    fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    /// Uniform in `0..n` (`n >= 1`).
-    fn below(&mut self, n: usize) -> usize {
-        // n is small; the modulo bias is irrelevant here.
-        (self.next_u64() % (n.max(1) as u64)) as usize
-    }
-}
-
 /// Checks that all points have the same length and finite values; returns the
 /// common dimension (`None` for no points).
 fn check_points(points: &[Vec<f32>]) -> Result<Option<usize>, ClusterError> {
@@ -429,13 +407,13 @@ fn assign_nearest(points: &[Vec<f32>], centroids: &[Vec<f32>]) -> Vec<usize> {
 
 /// k-means++ seeding: first centre uniform, then each next centre drawn with
 /// probability proportional to the squared distance to the nearest chosen one.
-fn kmeans_pp(points: &[Vec<f32>], k: usize, rng: &mut SplitMix64) -> Vec<Vec<f32>> {
+fn kmeans_pp(points: &[Vec<f32>], k: usize, rng: &mut Xoshiro256PlusPlus) -> Vec<Vec<f32>> {
     let n = points.len();
     let mut centroids: Vec<Vec<f32>> = Vec::with_capacity(k);
     if n == 0 {
         return centroids;
     }
-    centroids.push(points[rng.below(n)].clone());
+    centroids.push(points[rng.random_range(0..n.max(1))].clone());
     let mut d2: Vec<f64> = points
         .iter()
         .map(|p| squared_distance(p, &centroids[0]))
@@ -443,7 +421,7 @@ fn kmeans_pp(points: &[Vec<f32>], k: usize, rng: &mut SplitMix64) -> Vec<Vec<f32
     while centroids.len() < k {
         let total: f64 = d2.iter().sum();
         let pick = if total > 0.0 && total.is_finite() {
-            let target = rng.next_f64() * total;
+            let target = rng.random::<f64>() * total;
             let mut acc = 0.0;
             let mut chosen = None;
             for (i, &d) in d2.iter().enumerate() {
@@ -460,7 +438,7 @@ fn kmeans_pp(points: &[Vec<f32>], k: usize, rng: &mut SplitMix64) -> Vec<Vec<f32
                 .unwrap_or(0)
         } else {
             // All points coincide with chosen centres (duplicates).
-            rng.below(n)
+            rng.random_range(0..n.max(1))
         };
         let centre = points[pick].clone();
         for (d, p) in d2.iter_mut().zip(points) {
@@ -491,7 +469,7 @@ pub fn kmeans(
             points: points.len(),
         });
     }
-    let mut rng = SplitMix64(seed);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let init = kmeans_pp(points, k, &mut rng);
     lloyd(points, &init, max_iter)
 }

@@ -25,7 +25,6 @@ use homeseek_dualcam::features::{Sift, SiftParams};
 use homeseek_dualcam::image::{bgr_from_rgb, PxRect};
 use homeseek_search::camera::Frame;
 use homeseek_search::map::HomeMap;
-use homeseek_search::rng::Rng;
 use homeseek_sim::dualcam::{truth_box, DualCamRig, SimRoom};
 use homeseek_sim::household::{household_objects, ObjectKind, OPENCV_SAMPLES};
 use homeseek_sim::people::Walker;
@@ -33,6 +32,8 @@ use homeseek_sim::photo::texture_from_file;
 use homeseek_sim::render::{PlacedObject, Scene, Texture};
 use indicatif::{ProgressBar, ProgressStyle};
 use opencv::core::Mat;
+use rand::{Rng, RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
 
 use crate::csv_out::CsvFile;
@@ -347,7 +348,8 @@ pub fn run(a: &DetectionArgs) -> Result<()> {
         bar,
     };
     let mut tally = Tally::default();
-    let mut rng = Rng::new(a.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xD7);
+    let mut rng =
+        Xoshiro256PlusPlus::seed_from_u64(a.seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xD7);
     for w in watches {
         for round in 0..rounds {
             bench.round(w, round, &mut rng, &mut tally)?;
@@ -382,7 +384,13 @@ impl Bench<'_> {
     /// One round of one watched top: a fresh pose of the rig, its
     /// calibration, objects put down one after another while people walk by,
     /// every frame fed to both systems.
-    fn round(&mut self, w: &Watch, round: usize, rng: &mut Rng, tally: &mut Tally) -> Result<()> {
+    fn round(
+        &mut self,
+        w: &Watch,
+        round: usize,
+        rng: &mut Xoshiro256PlusPlus,
+        tally: &mut Tally,
+    ) -> Result<()> {
         let (rig, eye, target) = pose(w, rng);
         let mut room = SimRoom::new(Scene::new(self.map), rng.next_u64());
         let Some(affine) = self.calibrate(w, round, &rig, &mut room, eye, target, tally)? else {
@@ -496,7 +504,7 @@ impl Bench<'_> {
 
     /// What goes down where and when: objects at least [`APART_M`] apart
     /// on the top, one every [`BETWEEN_S`] or so.
-    fn puts(&self, w: &Watch, rng: &mut Rng) -> Vec<(f64, PlacedObject)> {
+    fn puts(&self, w: &Watch, rng: &mut Xoshiro256PlusPlus) -> Vec<(f64, PlacedObject)> {
         let kinds = self.kinds;
         let mut puts: Vec<(f64, PlacedObject)> = Vec::new();
         let mut spots: Vec<[f64; 2]> = Vec::new();
@@ -505,8 +513,8 @@ impl Bench<'_> {
             let mut spot = [0.0; 2];
             for _ in 0..100 {
                 spot = [
-                    w.lo[0] + (w.hi[0] - w.lo[0]) * rng.unit(),
-                    w.lo[1] + (w.hi[1] - w.lo[1]) * rng.unit(),
+                    w.lo[0] + (w.hi[0] - w.lo[0]) * rng.random::<f64>(),
+                    w.lo[1] + (w.hi[1] - w.lo[1]) * rng.random::<f64>(),
                 ];
                 if spots
                     .iter()
@@ -516,9 +524,9 @@ impl Bench<'_> {
                 }
             }
             spots.push(spot);
-            let yaw = rng.unit() * std::f64::consts::TAU;
+            let yaw = rng.random::<f64>() * std::f64::consts::TAU;
             puts.push((
-                10.0 + BETWEEN_S * i as f64 + 3.0 * rng.unit(),
+                10.0 + BETWEEN_S * i as f64 + 3.0 * rng.random::<f64>(),
                 kind.placed([spot[0], spot[1], w.z_m], yaw),
             ));
         }
@@ -529,8 +537,8 @@ impl Bench<'_> {
 /// A fresh pose of the rig each round: the mount shifted a little, and a
 /// slightly different offset and field of view for the low-power part
 /// (real mounts are not exact). The rig, its eye and its target.
-fn pose(w: &Watch, rng: &mut Rng) -> (DualCamRig, [f64; 3], [f64; 3]) {
-    let jitter = |rng: &mut Rng, s: f64| (rng.unit() - 0.5) * 2.0 * s;
+fn pose(w: &Watch, rng: &mut Xoshiro256PlusPlus) -> (DualCamRig, [f64; 3], [f64; 3]) {
+    let jitter = |rng: &mut Xoshiro256PlusPlus, s: f64| (rng.random::<f64>() - 0.5) * 2.0 * s;
     let eye = [
         w.eye_m[0] + jitter(rng, 0.25),
         w.eye_m[1] + jitter(rng, 0.15),
@@ -552,7 +560,12 @@ fn pose(w: &Watch, rng: &mut Rng) -> (DualCamRig, [f64; 3], [f64; 3]) {
 }
 
 /// People walk along the top, on the camera's side, between puts.
-fn walk_by(w: &Watch, eye: [f64; 3], rng: &mut Rng, room: &mut SimRoom) -> Result<()> {
+fn walk_by(
+    w: &Watch,
+    eye: [f64; 3],
+    rng: &mut Xoshiro256PlusPlus,
+    room: &mut SimRoom,
+) -> Result<()> {
     let side = if eye[1] > w.hi[1] {
         w.hi[1] + 0.55
     } else {
@@ -565,7 +578,7 @@ fn walk_by(w: &Watch, eye: [f64; 3], rng: &mut Rng, room: &mut SimRoom) -> Resul
             vec![[from, side], [(x0 + x1) / 2.0, side], [to, side]],
             rng.next_u64(),
         )?
-        .with_start(18.0 + BETWEEN_S * i as f64 + 4.0 * rng.unit())?;
+        .with_start(18.0 + BETWEEN_S * i as f64 + 4.0 * rng.random::<f64>())?;
         if i == 1 {
             walker = walker.with_pause(1, 12.0)?;
         }

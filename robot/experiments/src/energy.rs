@@ -42,7 +42,8 @@ use homeseek_dualcam::image::{bgr_from_rgb, resized};
 use homeseek_dualcam::pipeline::{HighCamera, Pipeline, PipelineParams};
 use homeseek_dualcam::source::Frame;
 use homeseek_dualcam::wake::WakeParams;
-use homeseek_search::rng::Rng;
+use rand::{Rng, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 use serde::Serialize;
 
@@ -214,7 +215,7 @@ impl Scene {
                 base[i + 2] = (95.0 + 20.0 * t * u) as u8;
             }
         }
-        let mut rng = Rng::new(seed);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         let span = 2 * NOISE_LEVELS + 1;
         let noise = (0..NOISE_FIELDS)
             .map(|_| {

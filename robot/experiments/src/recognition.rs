@@ -38,12 +38,13 @@ use homeseek_dualcam::model::{Descriptors, LabelledSample, Model};
 use homeseek_dualcam::recognise::{Method, Outcome, RecogniseParams, Recognition};
 use homeseek_search::camera::View;
 use homeseek_search::map::{FurnitureKind, HomeMap};
-use homeseek_search::rng::Rng;
 use homeseek_sim::dualcam::truth_box;
 use homeseek_sim::household::{household_objects, ObjectKind, OPENCV_SAMPLES};
 use homeseek_sim::render::Scene;
 use indicatif::{ProgressBar, ProgressStyle};
 use opencv::core::Mat;
+use rand::{Rng, RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
 
 use crate::csv_out::CsvFile;
@@ -135,8 +136,8 @@ fn lit_scene(map: &HomeMap, off: Option<usize>) -> Scene {
     s
 }
 
-fn between(rng: &mut Rng, lo: f64, hi: f64) -> f64 {
-    lo + (hi - lo) * rng.unit()
+fn between(rng: &mut Xoshiro256PlusPlus, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * rng.random::<f64>()
 }
 
 /// One sample: which object, and its crop from each view.
@@ -159,7 +160,7 @@ fn shoot(
     tops: &[Surface],
     kind: &ObjectKind,
     views: usize,
-    rng: &mut Rng,
+    rng: &mut Xoshiro256PlusPlus,
 ) -> Result<Option<Vec<Mat>>> {
     let top = tops[(rng.next_u64() % tops.len() as u64) as usize];
     let base = [
@@ -177,7 +178,7 @@ fn shoot(
         let azimuth = azimuth0 + v as f64 * between(rng, 1.6, 2.6);
         let r = between(rng, DISTANCE_M[0], DISTANCE_M[1]);
         let [elo, ehi] = ELEVATION_DEG;
-        let elev = (elo + (ehi - elo) * rng.unit().powf(ELEVATION_SKEW)).to_radians();
+        let elev = (elo + (ehi - elo) * rng.random::<f64>().powf(ELEVATION_SKEW)).to_radians();
         let h = r * elev.tan();
         let eye = [
             centre[0] + r * azimuth.cos(),
@@ -257,7 +258,7 @@ fn make_set(
     if tops.is_empty() {
         refuse!("{} has no desk or table to put objects on", map.name);
     }
-    let mut rng = Rng::new(seed);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let mut order: Vec<usize> = (0..n).map(|i| i % kinds.len()).collect();
     for i in (1..order.len()).rev() {
         let j = (rng.next_u64() % (i as u64 + 1)) as usize;

@@ -40,13 +40,14 @@ use homeseek_dualcam::source::Frame as CvFrame;
 use homeseek_keyexprs::{EventKind, Feedback, Id, ObjectEvent, Sighting, Tag, Verdict};
 use homeseek_search::camera::{Frame as RgbFrame, View};
 use homeseek_search::map::HomeMap;
-use homeseek_search::rng::Rng;
 use homeseek_sim::dualcam::{truth_box, DualCamRig, SimRoom};
 use homeseek_sim::household::{household_objects, ObjectKind, OPENCV_SAMPLES};
 use homeseek_sim::people::Walker;
 use homeseek_sim::render::Scene;
 use homeseek_store::{Core, Frame as StoreFrame, MergeConfig};
 use indicatif::{ProgressBar, ProgressStyle};
+use rand::{Rng, RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
 
 use crate::csv_out::CsvFile;
@@ -451,7 +452,7 @@ fn calibrate(rig: &DualCamRig, surfaces: &[Surface]) -> Result<(Calibration, f64
 /// Picks a free spot for `kind` on a surface, seen whole by at least one
 /// rig's low-power camera.
 fn pick_spot(
-    rng: &mut Rng,
+    rng: &mut Xoshiro256PlusPlus,
     kind: &ObjectKind,
     surfaces: &[Surface],
     rigs: &[DualCamRig],
@@ -460,15 +461,15 @@ fn pick_spot(
     for _ in 0..200 {
         let s = &surfaces[(rng.next_u64() % surfaces.len() as u64) as usize];
         let m = 0.14;
-        let x = s.lo[0] + m + rng.unit() * (s.hi[0] - s.lo[0] - 2.0 * m);
-        let y = s.lo[1] + m + rng.unit() * (s.hi[1] - s.lo[1] - 2.0 * m);
+        let x = s.lo[0] + m + rng.random::<f64>() * (s.hi[0] - s.lo[0] - 2.0 * m);
+        let y = s.lo[1] + m + rng.random::<f64>() * (s.hi[1] - s.lo[1] - 2.0 * m);
         if taken
             .iter()
             .any(|t| ((t[0] - x).powi(2) + (t[1] - y).powi(2)).sqrt() < MIN_GAP_M)
         {
             continue;
         }
-        let yaw = rng.unit() * std::f64::consts::PI;
+        let yaw = rng.random::<f64>() * std::f64::consts::PI;
         let o = kind.placed([x, y, s.z_m], yaw);
         let seen = rigs.iter().any(|r| {
             let (lv, hv) = (r.low_view(), r.high_view());
@@ -492,7 +493,7 @@ fn train_model(
     rigs: &[DualCamRig],
     th_tag: f64,
 ) -> Result<Model> {
-    let mut rng = Rng::new(seed ^ 0x7EA1);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x7EA1);
     let mut room = SimRoom::new(Scene::new(map), seed ^ 0x51);
     let mut sift = Sift::new(SiftParams::default())?;
     let mut labelled = Vec::new();
@@ -692,7 +693,7 @@ impl Config {
                     .collect(),
                 Err(_) => Vec::new(),
             };
-        let mut rng = Rng::new(rng_seed);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(rng_seed);
         let mut res = QueryResult {
             round,
             t_s,
@@ -714,7 +715,7 @@ impl Config {
             res.crops += 1;
             res.crop_bytes += truth.as_ref().map_or(0, |c| c.bytes);
             let shown = truth.and_then(|c| c.shows);
-            let label_draw = rng.unit();
+            let label_draw = rng.random::<f64>();
             if shown.is_some_and(|(_, kk)| kk == k) {
                 res.accepted = true;
                 res.correct = shown.is_some_and(|(pid, _)| pid == current_pid);
@@ -1052,7 +1053,7 @@ struct World<'a> {
 /// The simulated room, its people and its schedule, and what was counted.
 struct Sim {
     room: SimRoom,
-    rng: Rng,
+    rng: Xoshiro256PlusPlus,
     held: Vec<Held>,
     t_s: f64,
     next_move_s: f64,
@@ -1074,13 +1075,14 @@ struct Sim {
 impl Sim {
     fn new(map: &HomeMap, objects: usize, seed: u64) -> Self {
         let room = SimRoom::new(Scene::new(map), seed);
-        let mut rng = Rng::new(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5EED);
+        let mut rng =
+            Xoshiro256PlusPlus::seed_from_u64(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0x5EED);
         let held: Vec<Held> = (0..objects)
             .map(|i| Held::InHand {
                 put_at_s: 10.0 + 6.0 * i as f64,
             })
             .collect();
-        let next_walker_s = 60.0 + rng.unit() * 120.0;
+        let next_walker_s = 60.0 + rng.random::<f64>() * 120.0;
         let query_after = 20 + (rng.next_u64() % 6) as u32;
         Self {
             room,
@@ -1159,14 +1161,14 @@ impl Sim {
                     self.room.take(pid);
                 }
                 self.held[k] = Held::InHand {
-                    put_at_s: t_s + 4.0 + 8.0 * self.rng.unit(),
+                    put_at_s: t_s + 4.0 + 8.0 * self.rng.random::<f64>(),
                 };
-                self.next_move_s = t_s + 6.0 + 8.0 * self.rng.unit();
+                self.next_move_s = t_s + 6.0 + 8.0 * self.rng.random::<f64>();
             }
         }
         if t_s >= self.next_walker_s {
             let y = [2.3, 3.4, 5.3][(self.rng.next_u64() % 3) as usize];
-            let (x0, x1) = if self.rng.unit() < 0.5 {
+            let (x0, x1) = if self.rng.random::<f64>() < 0.5 {
                 (0.8, 8.0)
             } else {
                 (8.0, 0.8)
@@ -1177,7 +1179,7 @@ impl Sim {
                 self.room.walk(walker);
                 self.walkers += 1;
             }
-            self.next_walker_s = t_s + 120.0 + self.rng.unit() * 240.0;
+            self.next_walker_s = t_s + 120.0 + self.rng.random::<f64>() * 240.0;
         }
     }
 

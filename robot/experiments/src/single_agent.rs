@@ -13,11 +13,12 @@ use homeseek_search::grid::Grid;
 use homeseek_search::map::HomeMap;
 use homeseek_search::objects::Catalogue;
 use homeseek_search::planner::Strategy;
-use homeseek_search::rng::Rng;
 use homeseek_search::session::{ModelSensor, Observer, Search, SearchEnd, TrialResult};
 use homeseek_sim::{SimCamera, SimHome};
 use homeseek_vision::observe::{CameraObserver, Ranging};
 use indicatif::{ProgressBar, ProgressStyle};
+use rand::{Rng, RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
 
 use crate::csv_out::CsvFile;
@@ -127,7 +128,7 @@ fn make_agent(
     spec: &AgentSpec,
     map: &HomeMap,
     grid: &Grid,
-    rng: &mut Rng,
+    rng: &mut Xoshiro256PlusPlus,
 ) -> Result<Box<dyn SearchAgent>> {
     let lights = vec![true; map.lights.len()];
     Ok(match spec {
@@ -194,7 +195,7 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
             return Ok(Box::new(ModelSensor::new(
                 target.map(|t| (t, grid.point(t))),
                 false_alarm,
-                Rng::new(seed),
+                Xoshiro256PlusPlus::seed_from_u64(seed),
             )));
         }
         let mut home = SimHome::new(map.clone(), catalogue.clone());
@@ -212,12 +213,19 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
         ))
     };
     for t in 0..a.trials {
-        let mut setup = Rng::new(a.seed.wrapping_mul(0x9E37_79B9).wrapping_add(u64::from(t)));
-        let target = Grid::sample(&prior, setup.unit());
+        let mut setup = Xoshiro256PlusPlus::seed_from_u64(
+            a.seed.wrapping_mul(0x9E37_79B9).wrapping_add(u64::from(t)),
+        );
+        let target = Grid::sample(&prior, setup.random::<f64>());
         let agent_seed = setup.next_u64();
         let look_seed = setup.next_u64();
         for (s, strategy) in strategies.iter().enumerate() {
-            let mut agent = make_agent(&spec, &map, &grid, &mut Rng::new(agent_seed))?;
+            let mut agent = make_agent(
+                &spec,
+                &map,
+                &grid,
+                &mut Xoshiro256PlusPlus::seed_from_u64(agent_seed),
+            )?;
             let visible = agent.visibility()[target];
             let mut observer = make_observer(Some(target), look_seed)?;
             let found = Search::new(
@@ -229,7 +237,12 @@ pub fn run(a: &SingleAgentArgs) -> Result<()> {
                 EXHAUSTED_BELOW,
             )
             .run_to_end(agent.as_mut(), observer.as_mut());
-            let mut agent = make_agent(&spec, &map, &grid, &mut Rng::new(agent_seed))?;
+            let mut agent = make_agent(
+                &spec,
+                &map,
+                &grid,
+                &mut Xoshiro256PlusPlus::seed_from_u64(agent_seed),
+            )?;
             let mut observer = make_observer(None, look_seed)?;
             let coverage = Search::new(&grid, &prior, agent.as_ref(), *strategy, a.limit_s, 0.1)
                 .run_to_end(agent.as_mut(), observer.as_mut());

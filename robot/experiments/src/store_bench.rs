@@ -17,9 +17,10 @@ use homeseek_keyexprs::{Clock, SystemClock};
 use homeseek_keyexprs::{
     EventKind, Id, Message, ObjectEvent, Roo, Source, StoreStats, Tag, TagScore,
 };
-use homeseek_search::rng::Rng;
 use homeseek_zenoh::{query_one, query_raw, SessionOptions};
 use indicatif::{ProgressBar, ProgressStyle};
+use rand::{Rng, RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
 use zenoh::qos::CongestionControl;
 
@@ -281,7 +282,7 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
         .await?;
     wait_alive(&session, &store_home, Duration::from_secs(30)).await?;
 
-    let mut rng = Rng::new(a.seed);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(a.seed);
     let tags: Vec<Tag> = (0..a.tags)
         .map(|i| Tag::new(&format!("tag{i:05}")))
         .collect::<Result<_, _>>()?;
@@ -375,7 +376,7 @@ async fn ingest(
     session: &zenoh::Session,
     home: &Id,
     tags: &[Tag],
-    rng: &mut Rng,
+    rng: &mut Xoshiro256PlusPlus,
 ) -> Result<Ingest> {
     let nodes: Vec<Id> = (0..a.nodes)
         .map(|i| Id::new(&format!("cam{i:03}")))
@@ -407,7 +408,7 @@ async fn ingest(
             stamp_ns: base + i * 2_000_000,
             tags: vec![TagScore {
                 tag: tags[(rng.next_u64() % a.tags) as usize].clone(),
-                score: 0.5 + rng.unit() / 2.0,
+                score: 0.5 + rng.random::<f64>() / 2.0,
             }],
             roo: Roo {
                 x: 10,
@@ -415,7 +416,7 @@ async fn ingest(
                 w: 30,
                 h: 40,
             },
-            position_m: Some([rng.unit() * 12.8, rng.unit() * 8.5, 0.8]),
+            position_m: Some([rng.random::<f64>() * 12.8, rng.random::<f64>() * 8.5, 0.8]),
             source: Source::Tracking,
             placed_local_id: None,
         };

@@ -3,8 +3,8 @@
 //! sensor and visibility models ([`sensor`]), the Bayes update ([`belief`]),
 //! harmonic-function navigation ([`nav`]), camera geometry and frames
 //! ([`camera`]), the object catalogue ([`objects`]), localisation
-//! ([`localize`]), the search loop ([`session`]) and its seeded random
-//! source ([`rng`]). No zenoh and no async runtime: agents and the
+//! ([`localize`]) and the search loop ([`session`]), which draws from the
+//! project's one seeded generator (`rand_xoshiro::Xoshiro256PlusPlus`). No zenoh and no async runtime: agents and the
 //! simulator wire these in their own crates.
 
 #![warn(missing_docs)]
@@ -18,7 +18,6 @@ pub mod map;
 pub mod nav;
 pub mod objects;
 pub mod planner;
-pub mod rng;
 pub mod sensor;
 pub mod session;
 pub mod vec3;

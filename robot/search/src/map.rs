@@ -18,7 +18,8 @@ use std::path::Path;
 use serde::Deserialize;
 use thiserror::Error;
 
-use crate::rng::Rng;
+use rand::RngExt;
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// How far past a surface's edge a ray may meet its height and still count
 /// (an object overhanging a shelf board, a centroid on an object's side).
@@ -554,11 +555,11 @@ impl HomeMap {
 
     /// A random place where a base of radius `radius_m` stands free, drawn
     /// uniformly over the room (up to 10 000 tries); `None` if none was found.
-    pub fn free_spot(&self, radius_m: f64, rng: &mut Rng) -> Option<(f64, f64)> {
+    pub fn free_spot(&self, radius_m: f64, rng: &mut Xoshiro256PlusPlus) -> Option<(f64, f64)> {
         (0..10_000).find_map(|_| {
             let (x, y) = (
-                rng.unit() * self.room.width_m,
-                rng.unit() * self.room.depth_m,
+                rng.random::<f64>() * self.room.width_m,
+                rng.random::<f64>() * self.room.depth_m,
             );
             (!self.blocks_base(x, y, radius_m)).then_some((x, y))
         })

@@ -14,7 +14,8 @@ use crate::belief::{Belief, Observation};
 use crate::grid::Grid;
 use crate::planner::{field, Planner, Strategy};
 use crate::planner::{Candidate, Choice};
-use crate::rng::Rng;
+use rand::{Rng, RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// How a search ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -78,12 +79,16 @@ pub struct ModelSensor {
     target: Option<(usize, [f64; 3])>,
     pd_at_target: f64,
     false_alarm: f64,
-    rng: Rng,
+    rng: Xoshiro256PlusPlus,
 }
 
 impl ModelSensor {
     /// A sensor for a target at `target` (cell and its point), or nowhere.
-    pub fn new(target: Option<(usize, [f64; 3])>, false_alarm: f64, rng: Rng) -> Self {
+    pub fn new(
+        target: Option<(usize, [f64; 3])>,
+        false_alarm: f64,
+        rng: Xoshiro256PlusPlus,
+    ) -> Self {
         Self {
             target,
             pd_at_target: 0.0,
@@ -107,12 +112,12 @@ impl Observer for ModelSensor {
                 .find(|(k, _)| *k == t)
                 .map_or(0.0, |(_, pd)| *pd)
         });
-        if self.rng.unit() < self.pd_at_target {
+        if self.rng.random::<f64>() < self.pd_at_target {
             return Look::Detected {
                 position_m: self.target.map(|(_, p)| p),
             };
         }
-        if self.rng.unit() < self.false_alarm {
+        if self.rng.random::<f64>() < self.false_alarm {
             return Look::Detected {
                 position_m: Some(point_m),
             };
@@ -120,7 +125,7 @@ impl Observer for ModelSensor {
         Look::Miss
     }
     fn confirm(&mut self, _: &dyn SearchAgent, _: usize, at_m: [f64; 3]) -> Option<[f64; 3]> {
-        (self.rng.unit() < self.pd_at_target).then_some(at_m)
+        (self.rng.random::<f64>() < self.pd_at_target).then_some(at_m)
     }
 }
 
@@ -331,14 +336,14 @@ pub fn run(
     agent: &mut dyn SearchAgent,
     strategy: Strategy,
     target: Option<usize>,
-    rng: &mut Rng,
+    rng: &mut Xoshiro256PlusPlus,
     limit_s: f64,
     stop_below: f64,
 ) -> TrialResult {
     let mut sensor = ModelSensor::new(
         target.map(|c| (c, grid.point(c))),
         agent.false_alarm(),
-        Rng::new(rng.next_u64()),
+        Xoshiro256PlusPlus::seed_from_u64(rng.next_u64()),
     );
     Search::new(grid, prior, agent, strategy, limit_s, stop_below).run_to_end(agent, &mut sensor)
 }

@@ -216,8 +216,9 @@ fn shipped_agent_files_load_and_limits_are_enforced() {
 fn trials_find_the_target_and_s2_travels_less() {
     use homeseek_search::agent::{AgentSpec, RobotAgent, SearchAgent};
     use homeseek_search::planner::Strategy;
-    use homeseek_search::rng::Rng;
     use homeseek_search::session::{run, SearchEnd};
+    use rand::{RngExt, SeedableRng};
+    use rand_xoshiro::Xoshiro256PlusPlus;
     let lpr = map("lpr-1.toml");
     let g = Grid::new(&lpr, 0.1).unwrap();
     let prior = g.prior(&lpr, "book").unwrap();
@@ -227,19 +228,19 @@ fn trials_find_the_target_and_s2_travels_less() {
     let lights = vec![true; lpr.lights.len()];
     let mut found = 0;
     for seed in 0..3u64 {
-        let mut rng = Rng::new(seed);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         let mut target;
         // A target the robot can see (not on a top shelf).
         let probe = RobotAgent::new(spec.clone(), &lpr, &g, &lights, 6.0, 3.0).unwrap();
         loop {
-            target = Grid::sample(&prior, rng.unit());
+            target = Grid::sample(&prior, rng.random::<f64>());
             if probe.visibility()[target] {
                 break;
             }
         }
         for strategy in [Strategy::S1, Strategy::S2_PAPER] {
             let mut robot = RobotAgent::new(spec.clone(), &lpr, &g, &lights, 6.0, 3.0).unwrap();
-            let mut r = Rng::new(seed * 7 + 1);
+            let mut r = Xoshiro256PlusPlus::seed_from_u64(seed * 7 + 1);
             let t = run(
                 &g,
                 &prior,

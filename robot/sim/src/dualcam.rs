@@ -11,7 +11,8 @@
 
 use crate::render::{PlacedObject, Scene};
 use homeseek_search::camera::{Frame, View};
-use homeseek_search::rng::Rng;
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 use crate::people::Walker;
 
@@ -136,7 +137,7 @@ pub struct SimRoom {
     objects: Vec<(u64, PlacedObject)>,
     walkers: Vec<Walker>,
     next_id: u64,
-    rng: Rng,
+    rng: Xoshiro256PlusPlus,
 }
 
 impl SimRoom {
@@ -148,7 +149,7 @@ impl SimRoom {
             objects: Vec::new(),
             walkers: Vec::new(),
             next_id: 1,
-            rng: Rng::new(seed),
+            rng: Xoshiro256PlusPlus::seed_from_u64(seed),
         }
     }
 

@@ -12,7 +12,8 @@ use homeseek_dualcam::image::{crop, read, resized, scaled_levels, size_px, PxRec
 use homeseek_dualcam::model::{LabelledSample, Model, ModelError};
 use homeseek_dualcam::recognise::RecogniseParams;
 use homeseek_dualcam::DualcamError;
-use homeseek_search::rng::Rng;
+use rand::{RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 use crate::render::{PlacedObject, Texture};
 use opencv::core::Mat;
@@ -110,27 +111,27 @@ pub fn photo_crops(
     per_kind: usize,
     seed: u64,
 ) -> Result<Vec<(String, Mat)>, DualcamError> {
-    let mut rng = Rng::new(seed);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let mut out = Vec::new();
     for k in kinds {
         let img = read(&k.photo)?;
         let [w, h] = size_px(&img);
         for _ in 0..per_kind {
-            let f = 0.5 + 0.4 * rng.unit();
+            let f = 0.5 + 0.4 * rng.random::<f64>();
             let r = PxRect {
-                x: f64::from(w) * (1.0 - f) * rng.unit(),
-                y: f64::from(h) * (1.0 - f) * rng.unit(),
+                x: f64::from(w) * (1.0 - f) * rng.random::<f64>(),
+                y: f64::from(h) * (1.0 - f) * rng.random::<f64>(),
                 w: f64::from(w) * f,
                 h: f64::from(h) * f,
             };
             let c = crop(&img, &r)?;
-            let side = 48 + (rng.unit() * 64.0) as i32;
+            let side = 48 + (rng.random::<f64>() * 64.0) as i32;
             let small = resized(
                 &c,
                 side,
                 (f64::from(side) * r.h / r.w).round().max(8.0) as i32,
             )?;
-            let lit = scaled_levels(&small, 0.55 + 0.5 * rng.unit())?;
+            let lit = scaled_levels(&small, 0.55 + 0.5 * rng.random::<f64>())?;
             out.push((k.tag.to_string(), lit));
         }
     }

@@ -29,9 +29,10 @@ use homeseek_search::camera::{Frame, View};
 use homeseek_search::grid::{Grid, Place};
 use homeseek_search::map::{HomeMap, MapError};
 use homeseek_search::objects::Catalogue;
-use homeseek_search::rng::Rng;
 use homeseek_search::vec3::{dot, norm, sub};
 use homeseek_vision::observe::{Camera, RfidRead, RfidReader};
+use rand::{RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 use thiserror::Error;
 
 use crate::render::{PlacedObject, Scene};
@@ -85,18 +86,18 @@ impl SimHome {
         &mut self,
         grid: &Grid,
         class: &str,
-        rng: &mut Rng,
+        rng: &mut Xoshiro256PlusPlus,
     ) -> Result<Truth, SimError> {
         let prior = grid.prior(&self.map, class)?;
-        let cell = Grid::sample(&prior, rng.unit());
+        let cell = Grid::sample(&prior, rng.random::<f64>());
         let p = grid.point(cell);
         let jitter = grid.res_m * 0.4;
         let mut base = [
-            p[0] + (rng.unit() - 0.5) * jitter,
-            p[1] + (rng.unit() - 0.5) * jitter,
+            p[0] + (rng.random::<f64>() - 0.5) * jitter,
+            p[1] + (rng.random::<f64>() - 0.5) * jitter,
             p[2],
         ];
-        let turned = rng.unit() < 0.5;
+        let turned = rng.random::<f64>() < 0.5;
         // Wholly on the piece of furniture it lies on, inside its panels.
         if let Place::On(fi) = grid.place(cell) {
             let f = &self.map.furniture[usize::from(fi)];
@@ -167,7 +168,7 @@ impl SimHome {
 /// A simulated camera: renders the home's scene.
 pub struct SimCamera {
     home: Arc<SimHome>,
-    rng: Rng,
+    rng: Xoshiro256PlusPlus,
     /// Frame width, px.
     pub width: u32,
     /// Frame height, px.
@@ -179,7 +180,7 @@ impl SimCamera {
     pub fn new(home: Arc<SimHome>, width: u32, height: u32, seed: u64) -> Self {
         Self {
             home,
-            rng: Rng::new(seed),
+            rng: Xoshiro256PlusPlus::seed_from_u64(seed),
             width,
             height,
         }
@@ -228,7 +229,7 @@ impl Default for RfidField {
 pub struct SimRfid {
     home: Arc<SimHome>,
     field: RfidField,
-    rng: Rng,
+    rng: Xoshiro256PlusPlus,
 }
 
 impl SimRfid {
@@ -237,7 +238,7 @@ impl SimRfid {
         Self {
             home,
             field,
-            rng: Rng::new(seed),
+            rng: Xoshiro256PlusPlus::seed_from_u64(seed),
         }
     }
 
@@ -255,7 +256,8 @@ impl SimRfid {
                 continue;
             }
             let cos = dot(d, axis) / (range * norm(axis).max(1e-9));
-            if cos < self.field.half_beam_rad.cos() || self.rng.unit() < self.field.miss_probability
+            if cos < self.field.half_beam_rad.cos()
+                || self.rng.random::<f64>() < self.field.miss_probability
             {
                 continue;
             }

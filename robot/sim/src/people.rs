@@ -7,7 +7,8 @@
 //! and a walker is deterministic for its seed.
 
 use crate::render::PlacedObject;
-use homeseek_search::rng::Rng;
+use rand::{Rng, RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 use thiserror::Error;
 
 /// A person's body as a box: depth along its local x (the way it faces and
@@ -105,13 +106,17 @@ impl Walker {
         {
             return Err(WalkerError::Waypoint(i));
         }
-        let mut rng = Rng::new(seed);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         let base = CLOTHES[(rng.next_u64() % CLOTHES.len() as u64) as usize];
-        let rgb = base.map(|c| (f64::from(c) + (rng.unit() - 0.5) * 20.0).clamp(0.0, 255.0) as u8);
-        let sway_hz = [0.25 + 0.15 * rng.unit(), 0.41 + 0.15 * rng.unit()];
+        let rgb = base
+            .map(|c| (f64::from(c) + (rng.random::<f64>() - 0.5) * 20.0).clamp(0.0, 255.0) as u8);
+        let sway_hz = [
+            0.25 + 0.15 * rng.random::<f64>(),
+            0.41 + 0.15 * rng.random::<f64>(),
+        ];
         let sway_phase = [
-            std::f64::consts::TAU * rng.unit(),
-            std::f64::consts::TAU * rng.unit(),
+            std::f64::consts::TAU * rng.random::<f64>(),
+            std::f64::consts::TAU * rng.random::<f64>(),
         ];
         let n = waypoints_m.len();
         let mut walker = Self {
@@ -394,7 +399,7 @@ mod tests {
         let frame = |t: f64| {
             let mut s = Scene::new(&map);
             s.place(w.at(t).unwrap());
-            s.render(&view, &mut Rng::new(1))
+            s.render(&view, &mut Xoshiro256PlusPlus::seed_from_u64(1))
         };
         assert_ne!(frame(4.0), frame(4.5));
     }

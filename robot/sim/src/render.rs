@@ -23,8 +23,9 @@ use thiserror::Error;
 
 use homeseek_search::camera::{Frame, View};
 use homeseek_search::map::{FurnitureKind, HomeMap, Side};
-use homeseek_search::rng::Rng;
 use homeseek_search::vec3::{dot, sub};
+use rand_distr::{Distribution, StandardNormal};
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// Why a [`Texture`] was refused.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
@@ -384,7 +385,7 @@ impl Scene {
     }
 
     /// Renders the view, with noise drawn from `rng`.
-    pub fn render(&self, view: &View, rng: &mut Rng) -> Frame {
+    pub fn render(&self, view: &View, rng: &mut Xoshiro256PlusPlus) -> Frame {
         let (w, h) = (view.width as usize, view.height as usize);
         let mut rgb = vec![0u8; w * h * 3];
         let mut depth_m = vec![f32::INFINITY; w * h];
@@ -546,7 +547,7 @@ fn slab(lo: [f64; 3], hi: [f64; 3], e: [f64; 3], inv: [f64; 3]) -> Option<(f64, 
     (t0 > 0.0).then_some((t0, axis))
 }
 
-/// An approximately standard normal draw (Irwin–Hall with four uniforms).
-fn gauss(rng: &mut Rng) -> f64 {
-    (rng.unit() + rng.unit() + rng.unit() + rng.unit() - 2.0) * 3f64.sqrt()
+/// A standard normal draw.
+fn gauss(rng: &mut Xoshiro256PlusPlus) -> f64 {
+    StandardNormal.sample(rng)
 }

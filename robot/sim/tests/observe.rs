@@ -10,11 +10,12 @@ use homeseek_search::grid::Grid;
 use homeseek_search::map::HomeMap;
 use homeseek_search::objects::Catalogue;
 use homeseek_search::planner::Strategy;
-use homeseek_search::rng::Rng;
 use homeseek_search::session::{Search, SearchEnd};
 use homeseek_search::vec3::{norm, sub};
 use homeseek_sim::{RfidField, SimCamera, SimHome, SimRfid};
 use homeseek_vision::observe::{CameraObserver, Ranging};
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 fn deploy(rel: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -41,7 +42,7 @@ fn a_robot_finds_the_book_by_colour_and_localises_it() {
     let mut found = 0;
     for seed in 0..4u64 {
         let mut h = home("lpr-1.toml");
-        let mut rng = Rng::new(seed);
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
         let mut robot = RobotAgent::new(spec.clone(), &h.map, &grid, &lights, 6.0, 3.0).unwrap();
         // A book the robot can see (not on a top shelf).
         let truth = loop {

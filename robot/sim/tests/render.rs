@@ -6,9 +6,10 @@ use std::sync::Arc;
 
 use homeseek_search::camera::{Frame, View};
 use homeseek_search::map::HomeMap;
-use homeseek_search::rng::Rng;
 use homeseek_search::vec3::{dot, sub};
 use homeseek_sim::render::{PlacedObject, Scene, Texture, TextureError};
+use rand::SeedableRng;
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 const MAP: &str = r#"
 name = "box"
@@ -58,7 +59,7 @@ fn the_book_shows_where_it_lies_and_its_depth_is_the_range() {
     let mut s = scene();
     s.place(book([2.0, 2.0, 0.75]));
     let v = View::looking_at([0.5, 0.5, 2.0], [2.0, 2.0, 0.77], 0.5, 160, 120);
-    let f = s.render(&v, &mut Rng::new(1));
+    let f = s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(1));
     let [r, g, b] = pixel(&f, 80, 60);
     assert!(r > 120 && g < 60 && b < 70, "{r} {g} {b}");
     let range = dot(
@@ -77,12 +78,12 @@ fn the_table_hides_what_lies_under_it_from_above() {
     let mut s = scene();
     s.place(book([2.0, 2.0, 0.0]));
     let v = View::looking_at([2.0, 1.0, 2.4], [2.0, 2.0, 0.0], 0.5, 80, 60);
-    let f = s.render(&v, &mut Rng::new(2));
+    let f = s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(2));
     let reds = f.rgb.chunks(3).filter(|p| p[0] > 120 && p[1] < 60).count();
     assert_eq!(reds, 0);
     // From low down, it shows under the table.
     let v = View::looking_at([2.0, 0.6, 0.3], [2.0, 2.0, 0.02], 0.6, 80, 60);
-    let f = s.render(&v, &mut Rng::new(2));
+    let f = s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(2));
     let reds = f.rgb.chunks(3).filter(|p| p[0] > 120 && p[1] < 60).count();
     assert!(reds > 10, "{reds}");
 }
@@ -92,7 +93,7 @@ fn switching_the_light_off_darkens_the_frame() {
     let mut s = scene();
     let v = View::looking_at([0.5, 0.5, 2.0], [2.0, 2.0, 0.75], 1.0, 40, 30);
     let lit: u64 = s
-        .render(&v, &mut Rng::new(3))
+        .render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(3))
         .rgb
         .iter()
         .map(|c| u64::from(*c))
@@ -100,7 +101,7 @@ fn switching_the_light_off_darkens_the_frame() {
     assert!(s.set_light(0, false));
     assert!(!s.set_light(5, false));
     let dark: u64 = s
-        .render(&v, &mut Rng::new(3))
+        .render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(3))
         .rgb
         .iter()
         .map(|c| u64::from(*c))
@@ -113,12 +114,12 @@ fn same_seed_same_frame() {
     let s = scene();
     let v = View::looking_at([0.5, 0.5, 2.0], [2.0, 2.0, 0.75], 1.0, 40, 30);
     assert_eq!(
-        s.render(&v, &mut Rng::new(9)),
-        s.render(&v, &mut Rng::new(9))
+        s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(9)),
+        s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(9))
     );
     assert_ne!(
-        s.render(&v, &mut Rng::new(9)).rgb,
-        s.render(&v, &mut Rng::new(10)).rgb
+        s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(9)).rgb,
+        s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(10)).rgb
     );
 }
 
@@ -150,7 +151,7 @@ fn a_turned_object_covers_a_turned_footprint() {
     let extent = |yaw: f64| {
         let mut s = scene();
         s.place(stick(yaw));
-        let f = s.render(&v, &mut Rng::new(4));
+        let f = s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(4));
         let (mut u0, mut u1, mut v0, mut v1) = (u32::MAX, 0, u32::MAX, 0);
         for y in 0..f.height {
             for x in 0..f.width {
@@ -213,7 +214,7 @@ fn a_textured_top_shows_its_picture_and_turns_with_the_object() {
     let corners = |yaw: f64| -> String {
         let mut s = scene();
         s.place(tile(yaw, quadrants()));
-        let f = s.render(&v, &mut Rng::new(5));
+        let f = s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(5));
         [[-0.1, 0.1], [0.1, 0.1], [-0.1, -0.1], [0.1, -0.1]]
             .iter()
             .map(|[x, y]| hue_name(pixel_at(&f, &v, [2.0 + x, 2.0 + y, 0.85])))
@@ -235,7 +236,7 @@ fn a_textured_top_shows_its_picture_and_turns_with_the_object() {
     for (yaw, want) in [(0.0, "rb"), (std::f64::consts::PI, "br")] {
         let mut s = scene();
         s.place(tile(yaw, halves.clone()));
-        let f = s.render(&v, &mut Rng::new(6));
+        let f = s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(6));
         let got: String = [-0.12, 0.12]
             .iter()
             .map(|x| hue_name(pixel_at(&f, &v, [2.0 + x, 2.0, 0.85])))
@@ -251,7 +252,7 @@ fn the_sides_of_a_textured_object_show_its_mean_colour() {
     s.place(tile(0.0, halves));
     // Level with the tile, facing its −y side.
     let v = View::looking_at([2.0, 1.0, 0.8], [2.0, 2.0, 0.8], 0.5, 80, 60);
-    let f = s.render(&v, &mut Rng::new(7));
+    let f = s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(7));
     for x in [-0.12, 0.12] {
         let [r, g, b] = pixel_at(&f, &v, [2.0 + x, 1.8, 0.8]).map(i32::from);
         // Purple (half red, half blue) on both halves, darker than the lit top would be.
@@ -302,7 +303,7 @@ fn a_texture_must_fit_its_buffer() {
             texture,
             ..tile(0.0, quadrants())
         });
-        s.render(&v, &mut Rng::new(8))
+        s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(8))
     };
     assert_eq!(flat(Some(bad)), flat(None));
 }
@@ -354,7 +355,7 @@ fn hue_deg([r, g, b]: [f64; 3]) -> f64 {
 /// Mean colour of a grey tile's top, seen from above.
 fn grey_tile_mean(s: &Scene) -> [f64; 3] {
     let v = top_down(2.0, 0.2);
-    let f = s.render(&v, &mut Rng::new(11));
+    let f = s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(11));
     let mut sum = [0.0; 3];
     for p in f.rgb.chunks(3) {
         for c in 0..3 {
@@ -424,7 +425,7 @@ fn white_tints_render_exactly_as_untinted_light() {
     s.place(book([2.0, 2.0, 0.75]));
     s.place(tile(0.7, quadrants()));
     let v = View::looking_at([0.5, 0.5, 2.0], [2.0, 2.0, 0.75], 1.0, 64, 48);
-    let before = s.render(&v, &mut Rng::new(12));
+    let before = s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(12));
     for p in [[2.0, 2.0, 0.75], [0.1, 3.9, 2.4], [1.0, 2.0, 2.3]] {
         let l = s.light_at(p);
         assert_eq!(s.light_rgb_at(p), [l, l, l]);
@@ -432,11 +433,17 @@ fn white_tints_render_exactly_as_untinted_light() {
     assert!(s.set_light_tint(0, [1.0, 1.0, 1.0]));
     assert!(s.set_light_tint(1, [1.0, 1.0, 1.0]));
     s.set_ambient_tint([1.0, 1.0, 1.0]);
-    assert_eq!(s.render(&v, &mut Rng::new(12)), before);
+    assert_eq!(
+        s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(12)),
+        before
+    );
     // A tint changes the frame; light_at stays the untinted level.
     let l = s.light_at([2.0, 2.0, 0.75]);
     s.set_light_tint(1, [0.5, 0.5, 1.0]);
-    assert_ne!(s.render(&v, &mut Rng::new(12)), before);
+    assert_ne!(
+        s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(12)),
+        before
+    );
     assert_eq!(s.light_at([2.0, 2.0, 0.75]), l);
 }
 
@@ -450,7 +457,7 @@ fn a_full_turn_or_none_leaves_the_footprint_where_it_was() {
             size_m: [0.6, 0.2, 0.04],
             ..book([2.0, 2.0, 0.75])
         });
-        s.render(&v, &mut Rng::new(13))
+        s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(13))
     };
     let reds =
         |f: &Frame| -> Vec<bool> { f.rgb.chunks(3).map(|p| p[0] > 120 && p[1] < 60).collect() };

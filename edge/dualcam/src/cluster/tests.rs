@@ -1,12 +1,12 @@
 use super::*;
 
 /// Deterministic jitter in [-0.5, 0.5).
-fn jitter(rng: &mut SplitMix64) -> f32 {
-    (rng.next_f64() - 0.5) as f32
+fn jitter(rng: &mut Xoshiro256PlusPlus) -> f32 {
+    (rng.random::<f64>() - 0.5) as f32
 }
 
 fn blobs(centres: &[[f32; 2]], per: usize, spread: f32, seed: u64) -> Vec<Vec<f32>> {
-    let mut rng = SplitMix64(seed);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let mut out = Vec::new();
     for c in centres {
         for _ in 0..per {
@@ -398,7 +398,7 @@ fn params_validate_names_field() {
 /// centroid along, so the remaining new A samples are recognised as A.
 #[test]
 fn illumination_shift_constraints_improve_recognition() {
-    let mut rng = SplitMix64(5);
+    let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
     let mut pts = Vec::new();
     // Old A around (0,0), old B around (10,0), old C around (0,10).
     for c in [[0.0f32, 0.0], [10.0, 0.0], [0.0, 10.0]] {

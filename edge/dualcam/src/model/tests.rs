@@ -1,18 +1,18 @@
 use super::*;
 use crate::recognise::Outcome;
 use proptest::prelude::*;
+use rand::{RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
 
 /// Deterministic noise source for test data.
-struct Noise(u64);
+struct Noise(Xoshiro256PlusPlus);
 
 impl Noise {
+    fn new(seed: u64) -> Self {
+        Self(Xoshiro256PlusPlus::seed_from_u64(seed))
+    }
     fn next(&mut self) -> f32 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 40) as f32 / (1u64 << 24) as f32
+        self.0.random::<f32>()
     }
 }
 
@@ -60,7 +60,7 @@ fn training_set(per: usize, noise: &mut Noise) -> Vec<LabelledSample> {
 }
 
 fn trained() -> Model {
-    let mut noise = Noise(1);
+    let mut noise = Noise::new(1);
     let (model, _) = Model::train(
         training_set(6, &mut noise),
         None,
@@ -85,7 +85,7 @@ fn no_sift() -> impl FnMut(SampleId) -> u32 {
 
 #[test]
 fn train_tags_clusters_by_majority() {
-    let mut noise = Noise(1);
+    let mut noise = Noise::new(1);
     let (model, report) = Model::train(
         training_set(6, &mut noise),
         None,
@@ -113,7 +113,7 @@ fn train_tags_clusters_by_majority() {
 
 #[test]
 fn train_reports_missing_tags_and_breaks_ties_lexicographically() {
-    let mut noise = Noise(2);
+    let mut noise = Noise::new(2);
     // Two objects with identical colour share one cluster when k = 2;
     // "apple" and "zebra" tie 3-3 → "apple".
     let mut set = Vec::new();
@@ -145,7 +145,7 @@ fn train_reports_missing_tags_and_breaks_ties_lexicographically() {
 
 #[test]
 fn train_errors() {
-    let mut noise = Noise(3);
+    let mut noise = Noise::new(3);
     let p = RecogniseParams::default();
     assert!(matches!(
         Model::train(Vec::new(), None, 1, p),
@@ -192,7 +192,7 @@ fn tag_rule() {
 #[test]
 fn recognise_through_model() {
     let model = trained();
-    let mut noise = Noise(9);
+    let mut noise = Noise::new(9);
     let mut calls = 0;
     let mut matcher = |_: SampleId| {
         calls += 1;
@@ -230,7 +230,7 @@ fn representative_is_closest_member_with_descriptors() {
         }
     }
     // A cluster with no descriptors has no representative.
-    let mut noise = Noise(4);
+    let mut noise = Noise::new(4);
     let set: Vec<LabelledSample> = (0..3)
         .map(|_| LabelledSample {
             tag: "keys".to_string(),
@@ -247,7 +247,7 @@ fn representative_is_closest_member_with_descriptors() {
 #[test]
 fn add_sample_and_constraint_intake() {
     let mut model = trained();
-    let mut noise = Noise(5);
+    let mut noise = Noise::new(5);
     let wallet = cluster_with_tag(&model, "wallet");
     let id = model
         .add_sample(hist(14.0, &mut noise), None, 5_000, None)
@@ -310,7 +310,7 @@ fn add_sample_and_constraint_intake() {
 #[test]
 fn add_label_with_new_tag_creates_cluster() {
     let mut model = trained();
-    let mut noise = Noise(6);
+    let mut noise = Noise::new(6);
     let id = model
         .add_sample(hist(9.0, &mut noise), None, 9_000, None)
         .expect("valid");
@@ -340,7 +340,7 @@ fn add_label_with_new_tag_creates_cluster() {
 #[test]
 fn add_not_moves_sample_to_next_closest() {
     let mut model = trained();
-    let mut noise = Noise(7);
+    let mut noise = Noise::new(7);
     // Between keys (4) and wallet (14), nearer keys.
     let id = model
         .add_sample(hist(8.0, &mut noise), None, 9_000, None)
@@ -359,7 +359,7 @@ fn add_not_moves_sample_to_next_closest() {
 #[test]
 fn forgetting_keeps_hard_labelled_and_drops_dangling_constraints() {
     let mut model = trained();
-    let mut noise = Noise(8);
+    let mut noise = Noise::new(8);
     let a = model
         .add_sample(hist(14.0, &mut noise), None, 10, None)
         .expect("valid");
@@ -405,7 +405,7 @@ fn forgetting_keeps_hard_labelled_and_drops_dangling_constraints() {
 fn illumination_shift_end_to_end() {
     let run = |with_labels: bool| -> usize {
         let mut model = trained();
-        let mut noise = Noise(21);
+        let mut noise = Noise::new(21);
         let mut new_ids = Vec::new();
         for n in 0..8 {
             let h = hist(9.8, &mut noise);
@@ -444,7 +444,7 @@ fn illumination_shift_end_to_end() {
 #[test]
 fn round_trip_bytes() {
     let mut model = trained();
-    let mut noise = Noise(10);
+    let mut noise = Noise::new(10);
     let id = model
         .add_sample(hist(3.0, &mut noise), Some(descriptors(1)), 77, None)
         .expect("valid");
@@ -702,7 +702,7 @@ proptest! {
 }
 
 fn small_model() -> Model {
-    let mut noise = Noise(11);
+    let mut noise = Noise::new(11);
     let (mut model, _) = Model::train(
         training_set(2, &mut noise),
         None,

@@ -11,6 +11,9 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
+use rand::{RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+
 use homeseek_rfid::llrp::{msg, param, params, status_param, tag_report, tlv, Message, TagRead};
 
 /// A tag the simulation has put in the reader's field.
@@ -22,11 +25,10 @@ pub struct SimTag {
     pub rssi_dbm: i8,
 }
 
-#[derive(Default)]
 struct World {
     in_range: Vec<SimTag>,
     miss_probability: f64,
-    rng: u64,
+    rng: Xoshiro256PlusPlus,
     errors: u64,
 }
 
@@ -53,8 +55,9 @@ impl SimReader {
         let addr = listener.local_addr()?;
         let world = Arc::new(Mutex::new(World {
             miss_probability: miss_probability.clamp(0.0, 1.0),
-            rng: seed,
-            ..World::default()
+            rng: Xoshiro256PlusPlus::seed_from_u64(seed),
+            in_range: Vec::new(),
+            errors: 0,
         }));
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
@@ -237,7 +240,7 @@ fn serve(mut s: TcpStream, world: &Mutex<World>, stop: &AtomicBool) {
                     let miss = w.miss_probability;
                     let mut out = Vec::new();
                     for t in tags {
-                        if unit(&mut w.rng) >= miss {
+                        if w.rng.random::<f64>() >= miss {
                             out.extend(tag_report(&TagRead {
                                 epc: t.epc,
                                 antenna: Some(1),
@@ -254,14 +257,6 @@ fn serve(mut s: TcpStream, world: &Mutex<World>, stop: &AtomicBool) {
             }
         }
     }
-}
-
-fn unit(state: &mut u64) -> f64 {
-    *state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut z = *state;
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
 }
 
 /// The ROSpec's ID and inventory round (its AISpec duration), if well formed.
