@@ -12,7 +12,7 @@ use ciborium::value::Value;
 use serde::{Deserialize, Serialize};
 
 use crate::codec::{
-    self, bad, messages, or_default, present, range, short, tag_or_placeholder, Checks, Wire,
+    self, bad, messages, or_default, present, range, short, tag_or_unset, Checks, Wire,
 };
 use crate::error::WireError;
 use crate::ids::{Id, Tag};
@@ -209,7 +209,7 @@ pub struct SearchRequest {
     /// What to look for.
     pub tag: Tag,
     /// Its object class, for the map's placement prior (the tag itself by default).
-    #[serde(deserialize_with = "tag_or_placeholder")]
+    #[serde(deserialize_with = "tag_or_unset")]
     pub class: Tag,
     /// Past sightings (at most [`MAX_HISTORY`]).
     #[serde(deserialize_with = "or_default")]

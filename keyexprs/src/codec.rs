@@ -240,9 +240,9 @@ pub(crate) fn present<'de, D: Deserializer<'de>, T: Deserialize<'de>>(d: D) -> R
 }
 
 /// `deserialize_with` for a tag whose absence the validation fills in
-/// from another field: absent or null reads as [`Tag::placeholder`].
-pub(crate) fn tag_or_placeholder<'de, D: Deserializer<'de>>(d: D) -> Result<Tag, D::Error> {
-    Ok(Option::<Tag>::deserialize(d)?.unwrap_or_else(Tag::placeholder))
+/// from another field: absent or null reads as [`Tag::unset`].
+pub(crate) fn tag_or_unset<'de, D: Deserializer<'de>>(d: D) -> Result<Tag, D::Error> {
+    Ok(Option::<Tag>::deserialize(d)?.unwrap_or_else(Tag::unset))
 }
 
 /// `with` for a CBOR byte string.

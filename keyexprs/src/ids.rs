@@ -97,7 +97,7 @@ impl Tag {
 
     /// An empty tag, which [`Tag::new`] never makes: it stands in for a
     /// field a decoder fills in from another one.
-    pub(crate) fn placeholder() -> Self {
+    pub(crate) fn unset() -> Self {
         Self(String::new())
     }
 }

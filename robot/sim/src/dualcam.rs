@@ -222,28 +222,8 @@ mod tests {
     use super::*;
     use homeseek_search::map::HomeMap;
 
-    const MAP: &str = r#"
-name = "box"
-[room]
-width_m = 4.0
-depth_m = 4.0
-height_m = 2.5
-[[furniture]]
-name = "table"
-kind = "table"
-x_m = 1.5
-y_m = 1.5
-w_m = 1.0
-d_m = 1.0
-height_m = 0.75
-[[light]]
-name = "l"
-x_m = 2.0
-y_m = 2.0
-z_m = 2.4
-[prior.book]
-table = 1.0
-"#;
+    /// The renderer tests' box room.
+    const MAP: &str = include_str!("../tests/data/box.toml");
 
     #[test]
     fn an_object_shows_in_both_cameras_where_its_truth_box_says() {

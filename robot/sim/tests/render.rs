@@ -11,28 +11,8 @@ use homeseek_sim::render::{PlacedObject, Scene, Texture, TextureError};
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-const MAP: &str = r#"
-name = "box"
-[room]
-width_m = 4.0
-depth_m = 4.0
-height_m = 2.5
-[[furniture]]
-name = "table"
-kind = "table"
-x_m = 1.5
-y_m = 1.5
-w_m = 1.0
-d_m = 1.0
-height_m = 0.75
-[[light]]
-name = "l"
-x_m = 2.0
-y_m = 2.0
-z_m = 2.4
-[prior.book]
-table = 1.0
-"#;
+/// A 4 m box room with one table and one light.
+const MAP: &str = include_str!("data/box.toml");
 
 fn scene() -> Scene {
     Scene::new(&HomeMap::parse(MAP, "t").unwrap())
