@@ -39,8 +39,8 @@ use homeseek_keyexprs::{
 };
 use homeseek_store::params::{HistoryParams, LatestParams, ParamError};
 use homeseek_store::{
-    read_core, stats_of, Core, Counters, FeedbackError, Frame, Incoming, MergeConfig, Miss, Store,
-    StoreError,
+    read_core, stats_of, Core, Counters, FeedbackError, Incoming, MergeConfig, Miss, Store,
+    StoreError, TimeWindow,
 };
 use homeseek_zenoh::{cbor_encoding, hlc_now_ns, reply, reply_error, Received};
 use thiserror::Error;
@@ -623,7 +623,7 @@ fn miss_reply(tag: &Tag, miss: Miss) -> ErrorReply {
         Miss::NoneInFrame => err_reply(
             "no_location",
             None,
-            format!("`{tag}` was not seen in the requested time frame"),
+            format!("`{tag}` was not seen in the requested time window"),
         ),
         Miss::NoLocation { taken_ns, invalid } => err_reply(
             "no_location",
@@ -686,7 +686,7 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
                 if !ke.intersects(q.key_expr()) {
                     continue;
                 }
-                if let Ok(g) = core.latest(tag, p.frame) {
+                if let Ok(g) = core.latest(tag, p.window) {
                     out.push((reply_key, g.location(tag)));
                 }
             }
@@ -710,7 +710,7 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
                 Err(e) => return send_error(&q, &param_reply(e)),
             };
             let core = read_core(&shared.core);
-            if p.frame == Frame::default() {
+            if p.window == TimeWindow::default() {
                 if let Some(Some(encoded)) = core.latest_encoded(&tag) {
                     let encoded = encoded.to_vec();
                     drop(core);
@@ -720,7 +720,7 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
                     return;
                 }
             }
-            match core.latest(&tag, p.frame) {
+            match core.latest(&tag, p.window) {
                 Ok(g) => {
                     let loc = g.location(&tag);
                     drop(core);
@@ -738,7 +738,7 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
                 Err(e) => return send_error(&q, &param_reply(e)),
             };
             let core = read_core(&shared.core);
-            match core.history(&tag, p.frame, p.limit, p.include_invalid) {
+            match core.history(&tag, p.window, p.limit, p.include_invalid) {
                 Ok((events, more)) => {
                     let h = History {
                         tag: tag.clone(),

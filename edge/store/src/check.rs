@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::core::{Core, MergeConfig};
-use crate::db::{self, Db, LogRecord, OutboxRow, Place, Problem, Scanned};
+use crate::db::{self, Db, LogRecord, OutboxRow, Place, Problem, RecordFault, Scanned};
 use crate::lock::DbLock;
 use crate::{replay_record, StoreError};
 
@@ -45,7 +45,7 @@ fn tally(
     core: &mut Core,
     seq: i64,
     rec: &LogRecord,
-) -> Result<(), String> {
+) -> Result<(), RecordFault> {
     let outcome = replay_record(core, rec)?;
     match rec {
         LogRecord::Event(..) => report.sightings += 1,
@@ -164,10 +164,7 @@ pub fn salvage(src: &Path, out: &Path) -> Result<SalvageReport, StoreError> {
         };
         if let LogRecord::Feedback(_, fb, _) = &rec {
             if lost_sighting && fb.verdict.is_pair() && fb.other_sighting.is_none() {
-                return Err(
-                    "its pair names the other event only by id, which the skipped records may have changed"
-                        .into(),
-                );
+                return Err(RecordFault::AmbiguousPair);
             }
         }
         match replay_record(&mut core, &rec)? {

@@ -173,7 +173,7 @@ pub enum Applied {
 pub enum Miss {
     /// The tag was never seen.
     UnknownTag,
-    /// Nothing carrying the tag in the time frame.
+    /// Nothing carrying the tag in the time window.
     NoneInFrame,
     /// Every candidate is invalid or retired.
     NoLocation {
@@ -187,16 +187,16 @@ pub enum Miss {
 /// Bounds on the `(stamp_ns, event_id)` index.
 type StampRange = (Bound<(u64, u64)>, Bound<(u64, u64)>);
 
-/// A half-open time frame on event stamps: `after` inclusive, `before` exclusive.
+/// A half-open time window on event stamps: `after` inclusive, `before` exclusive.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct Frame {
+pub struct TimeWindow {
     /// Inclusive lower bound, UNIX ns.
     pub after_ns: Option<u64>,
     /// Exclusive upper bound, UNIX ns.
     pub before_ns: Option<u64>,
 }
 
-impl Frame {
+impl TimeWindow {
     fn range(&self) -> StampRange {
         let lo = match self.after_ns {
             Some(a) => Bound::Included((a, 0)),
@@ -292,7 +292,7 @@ pub struct Core {
     feedback_seen: HashSet<FeedbackKey>,
     feedback_applied: usize,
     pairs: Vec<(u64, u64, bool)>,
-    /// The encoded Location of each tag's latest answer (no time frame), or
+    /// The encoded Location of each tag's latest answer (no time window), or
     /// `None` for a miss: gets answer from here, as cheaply as from memory.
     encoded_latest: HashMap<Tag, Option<Vec<u8>>>,
     /// Tags whose latest answer may have changed since the last refresh.
@@ -380,7 +380,7 @@ impl Core {
     pub fn refresh(&mut self) {
         let dirty: Vec<Tag> = self.dirty.drain().collect();
         for t in dirty {
-            let encoded = match self.latest(&t, Frame::default()) {
+            let encoded = match self.latest(&t, TimeWindow::default()) {
                 Ok(g) => Some(g.location(&t).encode()),
                 Err(Miss::UnknownTag) => {
                     self.encoded_latest.remove(&t);
@@ -392,7 +392,7 @@ impl Core {
         }
     }
 
-    /// The encoded Location answering `tag` with no time frame: `Some(None)`
+    /// The encoded Location answering `tag` with no time window: `Some(None)`
     /// when the tag is known but has no location, `None` when it is unknown
     /// or not refreshed yet (then ask [`Core::latest`]).
     pub fn latest_encoded(&self, tag: &Tag) -> Option<Option<&[u8]>> {
@@ -565,13 +565,13 @@ impl Core {
         }
     }
 
-    /// The newest answerable event carrying `tag` in `frame`.
-    pub fn latest(&self, tag: &Tag, frame: Frame) -> Result<&Global, Miss> {
+    /// The newest answerable event carrying `tag` in `window`.
+    pub fn latest(&self, tag: &Tag, window: TimeWindow) -> Result<&Global, Miss> {
         let set = self.by_tag.get(tag).ok_or(Miss::UnknownTag)?;
         let mut seen = false;
         let mut taken_ns = None;
         let mut invalid = 0;
-        for &(_, id) in set.range(frame.range()).rev() {
+        for &(_, id) in set.range(window.range()).rev() {
             let Some(g) = self.event(id) else { continue };
             seen = true;
             if g.answerable(tag) {
@@ -590,19 +590,19 @@ impl Core {
         }
     }
 
-    /// Events carrying `tag` in `frame`, newest first, at most `limit`; and
+    /// Events carrying `tag` in `window`, newest first, at most `limit`; and
     /// whether more matched.
     pub fn history(
         &self,
         tag: &Tag,
-        frame: Frame,
+        window: TimeWindow,
         limit: usize,
         include_invalid: bool,
     ) -> Result<(Vec<&Global>, bool), Miss> {
         let set = self.by_tag.get(tag).ok_or(Miss::UnknownTag)?;
         let mut out = Vec::new();
         let mut more = false;
-        for &(_, id) in set.range(frame.range()).rev() {
+        for &(_, id) in set.range(window.range()).rev() {
             let Some(g) = self.event(id) else { continue };
             if !include_invalid && g.invalid.contains(tag) {
                 continue;

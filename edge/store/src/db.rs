@@ -185,27 +185,97 @@ fn type_of(v: ValueRef<'_>) -> &'static str {
     }
 }
 
-fn int_col(v: ValueRef<'_>, name: &str) -> Result<i64, String> {
+/// What is wrong with one log record or outbox entry (the sentence of its
+/// [`Problem`], said of the record: "its seq ...", "it fails ...").
+#[derive(Debug, thiserror::Error)]
+pub(crate) enum RecordFault {
+    /// A column holds another SQLite type than the schema's.
+    #[error("its {column} is {found}, not {want}")]
+    ColumnType {
+        column: &'static str,
+        found: &'static str,
+        want: &'static str,
+    },
+    /// A text column holds bytes that are not UTF-8.
+    #[error("its {0} is not UTF-8 text")]
+    NotUtf8(&'static str),
+    /// A required column is null.
+    #[error("its {0} is null")]
+    Null(&'static str),
+    /// A feedback record whose tag column is null.
+    #[error("it is feedback without a tag")]
+    FeedbackWithoutTag,
+    /// SQLite could not read a column.
+    #[error("{0}")]
+    Sqlite(#[from] rusqlite::Error),
+    /// The stored checksum does not match the fields.
+    #[error("it fails its checksum")]
+    Checksum,
+    /// A reception time before 1970.
+    #[error("its received_ns {0} is negative")]
+    NegativeReceived(i64),
+    /// A record of a kind this version does not know.
+    #[error("its kind {0} is unknown")]
+    UnknownKind(i64),
+    /// An outbox entry's delivered flag is neither 0 nor 1.
+    #[error("its delivered flag is {0}")]
+    DeliveredFlag(i64),
+    /// A payload that does not decode.
+    #[error("its {what} does not decode: {error}")]
+    Undecodable {
+        what: &'static str,
+        error: homeseek_keyexprs::WireError,
+    },
+    /// An id or tag column that is not a valid id or tag.
+    #[error("its {column} {error}")]
+    BadId {
+        column: &'static str,
+        error: homeseek_keyexprs::IdError,
+    },
+    /// Feedback in the log that no longer resolves against the replayed events.
+    #[error("its feedback no longer resolves: {0}")]
+    Unresolved(crate::FeedbackError),
+    /// A pair feedback whose other event is known only by an id that the
+    /// skipped records may have changed (salvage).
+    #[error(
+        "its pair names the other event only by id, which the skipped records may have changed"
+    )]
+    AmbiguousPair,
+}
+
+fn int_col(v: ValueRef<'_>, column: &'static str) -> Result<i64, RecordFault> {
     match v {
         ValueRef::Integer(i) => Ok(i),
-        other => Err(format!("its {name} is {}, not an integer", type_of(other))),
+        other => Err(RecordFault::ColumnType {
+            column,
+            found: type_of(other),
+            want: "an integer",
+        }),
     }
 }
 
-fn text_col<'a>(v: ValueRef<'a>, name: &str) -> Result<Option<&'a str>, String> {
+fn text_col<'a>(v: ValueRef<'a>, column: &'static str) -> Result<Option<&'a str>, RecordFault> {
     match v {
         ValueRef::Null => Ok(None),
         ValueRef::Text(t) => std::str::from_utf8(t)
             .map(Some)
-            .map_err(|_| format!("its {name} is not UTF-8 text")),
-        other => Err(format!("its {name} is {}, not text", type_of(other))),
+            .map_err(|_| RecordFault::NotUtf8(column)),
+        other => Err(RecordFault::ColumnType {
+            column,
+            found: type_of(other),
+            want: "text",
+        }),
     }
 }
 
-fn blob_col<'a>(v: ValueRef<'a>, name: &str) -> Result<&'a [u8], String> {
+fn blob_col<'a>(v: ValueRef<'a>, column: &'static str) -> Result<&'a [u8], RecordFault> {
     match v {
         ValueRef::Blob(b) => Ok(b),
-        other => Err(format!("its {name} is {}, not a blob", type_of(other))),
+        other => Err(RecordFault::ColumnType {
+            column,
+            found: type_of(other),
+            want: "a blob",
+        }),
     }
 }
 
@@ -371,7 +441,7 @@ pub(crate) enum Scanned {
 pub(crate) fn scan_log(
     conn: &Connection,
     checked: bool,
-    mut each: impl FnMut(Scanned) -> Result<(), String>,
+    mut each: impl FnMut(Scanned) -> Result<(), RecordFault>,
 ) -> Vec<Problem> {
     let mut problems = Vec::new();
     let sql = if checked {
@@ -438,8 +508,8 @@ pub(crate) fn scan_log(
             problems.push(p);
         }
         expected = seq.max(expected - 1).saturating_add(1);
-        let decoded = (|| -> Result<LogRecord, String> {
-            let v = |i: usize| row.get_ref(i).map_err(|e| e.to_string());
+        let decoded = (|| -> Result<LogRecord, RecordFault> {
+            let v = |i: usize| row.get_ref(i);
             let kind = int_col(v(1)?, "kind")?;
             let tag = text_col(v(2)?, "tag")?;
             let received_ns = int_col(v(3)?, "received_ns")?;
@@ -447,43 +517,52 @@ pub(crate) fn scan_log(
             if checked {
                 let crc = int_col(v(5)?, "checksum")?;
                 if crc != log_crc(seq, kind, tag, received_ns, payload) {
-                    return Err("it fails its checksum".into());
+                    return Err(RecordFault::Checksum);
                 }
             }
             let received_ns = u64::try_from(received_ns)
-                .map_err(|_| format!("its received_ns {received_ns} is negative"))?;
+                .map_err(|_| RecordFault::NegativeReceived(received_ns))?;
             match kind {
                 KIND_EVENT => Ok(LogRecord::Event(
                     ObjectEvent::decode(payload, &ctx)
-                        .map_err(|e| format!("its sighting does not decode: {e}"))?
+                        .map_err(|error| RecordFault::Undecodable {
+                            what: "sighting",
+                            error,
+                        })?
                         .msg,
                     received_ns,
                 )),
                 KIND_FEEDBACK => {
-                    let tag = tag.ok_or("it is feedback without a tag")?;
-                    let tag = Tag::new(tag).map_err(|e| format!("its tag {e}"))?;
+                    let tag = tag.ok_or(RecordFault::FeedbackWithoutTag)?;
+                    let tag = Tag::new(tag).map_err(|error| RecordFault::BadId {
+                        column: "tag",
+                        error,
+                    })?;
                     Ok(LogRecord::Feedback(
                         tag,
                         Feedback::decode(payload, &ctx)
-                            .map_err(|e| format!("its feedback does not decode: {e}"))?
+                            .map_err(|error| RecordFault::Undecodable {
+                                what: "feedback",
+                                error,
+                            })?
                             .msg,
                         received_ns,
                     ))
                 }
-                other => Err(format!("its kind {other} is unknown")),
+                other => Err(RecordFault::UnknownKind(other)),
             }
         })();
         let outcome = match decoded {
             Ok(rec) => each(Scanned::Record(seq, rec)),
             Err(why) => {
-                let p = Problem::new(Place::Log(seq), why);
+                let p = Problem::new(Place::Log(seq), why.to_string());
                 let _ = each(Scanned::Bad);
                 problems.push(p);
                 continue;
             }
         };
         if let Err(why) = outcome {
-            problems.push(Problem::new(Place::Log(seq), why));
+            problems.push(Problem::new(Place::Log(seq), why.to_string()));
         }
     }
     problems
@@ -516,7 +595,7 @@ pub(crate) fn scan_outbox(
             let id = match int_col(row.get_ref(0)?, "id") {
                 Ok(id) => id,
                 Err(why) => {
-                    problems.push(Problem::new(Place::Outbox(expected), why));
+                    problems.push(Problem::new(Place::Outbox(expected), why.to_string()));
                     continue;
                 }
             };
@@ -527,22 +606,29 @@ pub(crate) fn scan_outbox(
                 ));
             }
             expected = id.max(expected - 1).saturating_add(1);
-            let checked_row = (|| -> Result<OutboxRow, String> {
-                let v = |i: usize| row.get_ref(i).map_err(|e| e.to_string());
-                let node = text_col(v(1)?, "node")?.ok_or("its node is null")?;
+            let checked_row = (|| -> Result<OutboxRow, RecordFault> {
+                let v = |i: usize| row.get_ref(i);
+                let node = text_col(v(1)?, "node")?.ok_or(RecordFault::Null("node"))?;
                 let payload = blob_col(v(2)?, "payload")?;
                 let delivered = int_col(v(3)?, "delivered")?;
                 if checked
                     && int_col(v(4)?, "checksum")? != outbox_crc(id, node, payload, delivered)
                 {
-                    return Err("it fails its checksum".into());
+                    return Err(RecordFault::Checksum);
                 }
                 if delivered != 0 && delivered != 1 {
-                    return Err(format!("its delivered flag is {delivered}"));
+                    return Err(RecordFault::DeliveredFlag(delivered));
                 }
-                Id::new(node).map_err(|e| format!("its node {e}"))?;
-                EdgeFeedback::decode_reply(payload, &DecodeCtx::trusting())
-                    .map_err(|e| format!("its feedback does not decode: {e}"))?;
+                Id::new(node).map_err(|error| RecordFault::BadId {
+                    column: "node",
+                    error,
+                })?;
+                EdgeFeedback::decode_reply(payload, &DecodeCtx::trusting()).map_err(|error| {
+                    RecordFault::Undecodable {
+                        what: "feedback",
+                        error,
+                    }
+                })?;
                 Ok(OutboxRow {
                     node: node.to_owned(),
                     payload: payload.to_vec(),
@@ -551,7 +637,7 @@ pub(crate) fn scan_outbox(
             })();
             match checked_row {
                 Ok(r) => each(id, r),
-                Err(why) => problems.push(Problem::new(Place::Outbox(id), why)),
+                Err(why) => problems.push(Problem::new(Place::Outbox(id), why.to_string())),
             }
         }
         Ok(())

@@ -27,9 +27,9 @@ use homeseek_keyexprs::{
 use thiserror::Error;
 
 pub use crate::core::{
-    Applied, Core, FeedbackError, Frame, Global, MergeConfig, Miss, ResolvedFeedback,
+    Applied, Core, FeedbackError, Global, MergeConfig, Miss, ResolvedFeedback, TimeWindow,
 };
-use crate::db::{Db, LogRecord, Scanned};
+use crate::db::{Db, LogRecord, RecordFault, Scanned};
 pub use crate::db::{Place, Problem};
 pub use crate::lock::lock_path;
 use crate::lock::DbLock;
@@ -171,7 +171,7 @@ pub struct Store {
 
 /// Applies one checked log record to `core`: `Err` says why it cannot be
 /// (feedback that no longer resolves), `Ok(Some(_))` why it was ignored.
-fn replay_record(core: &mut Core, rec: &LogRecord) -> Result<Option<String>, String> {
+fn replay_record(core: &mut Core, rec: &LogRecord) -> Result<Option<String>, RecordFault> {
     match rec {
         LogRecord::Event(e, received_ns) => Ok(match core.apply_event(e, *received_ns) {
             Applied::Duplicate => Some(format!(
@@ -188,7 +188,7 @@ fn replay_record(core: &mut Core, rec: &LogRecord) -> Result<Option<String>, Str
                 }
                 // Logged before labels were bounded: kept in the log, not applied.
                 Err(e @ FeedbackError::TooManyLabels { .. }) => Ok(Some(format!("{e}; ignored"))),
-                Err(e) => Err(format!("its feedback no longer resolves: {e}")),
+                Err(e) => Err(RecordFault::Unresolved(e)),
             }
         }
     }

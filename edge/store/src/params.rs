@@ -8,7 +8,7 @@
 use homeseek_keyexprs::params::walk;
 pub use homeseek_keyexprs::params::ParamError;
 
-use crate::core::Frame;
+use crate::core::TimeWindow;
 
 /// Default `limit` of a history query.
 pub const DEFAULT_HISTORY_LIMIT: usize = 20;
@@ -22,15 +22,15 @@ fn bad(param: &str, reason: impl Into<String>) -> ParamError {
 /// Parameters of `objects/<tag>` and `objects/*`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct LatestParams {
-    /// The time frame.
-    pub frame: Frame,
+    /// The time window.
+    pub window: TimeWindow,
 }
 
 /// Parameters of `objects/<tag>/history`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct HistoryParams {
-    /// The time frame.
-    pub frame: Frame,
+    /// The time window.
+    pub window: TimeWindow,
     /// At most this many events (1–1000).
     pub limit: usize,
     /// Include events the user marked invalid.
@@ -60,24 +60,24 @@ fn parse<'a>(
     pairs: impl IntoIterator<Item = (&'a str, &'a str)>,
     allowed: &[&str],
     mut each: impl FnMut(&str, &str) -> Result<(), ParamError>,
-) -> Result<Frame, ParamError> {
-    let mut frame = Frame::default();
+) -> Result<TimeWindow, ParamError> {
+    let mut window = TimeWindow::default();
     let mut known = vec!["after", "before"];
     known.extend_from_slice(allowed);
     walk(pairs, &known, |k, v| {
         match k {
-            "after" => frame.after_ns = Some(ns(k, v)?),
-            "before" => frame.before_ns = Some(ns(k, v)?),
+            "after" => window.after_ns = Some(ns(k, v)?),
+            "before" => window.before_ns = Some(ns(k, v)?),
             _ => each(k, v)?,
         }
         Ok(())
     })?;
-    if let (Some(a), Some(b)) = (frame.after_ns, frame.before_ns) {
+    if let (Some(a), Some(b)) = (window.after_ns, window.before_ns) {
         if a >= b {
             return Err(bad("before", format!("{b} is not after `after` ({a})")));
         }
     }
-    Ok(frame)
+    Ok(window)
 }
 
 impl LatestParams {
@@ -86,7 +86,7 @@ impl LatestParams {
         pairs: impl IntoIterator<Item = (&'a str, &'a str)>,
     ) -> Result<Self, ParamError> {
         Ok(Self {
-            frame: parse(pairs, &[], |_, _| Ok(()))?,
+            window: parse(pairs, &[], |_, _| Ok(()))?,
         })
     }
 }
@@ -98,7 +98,7 @@ impl HistoryParams {
     ) -> Result<Self, ParamError> {
         let mut limit = DEFAULT_HISTORY_LIMIT;
         let mut include_invalid = false;
-        let frame = parse(pairs, &["limit", "include_invalid"], |k, v| {
+        let window = parse(pairs, &["limit", "include_invalid"], |k, v| {
             match k {
                 "limit" => {
                     limit = v
@@ -119,7 +119,7 @@ impl HistoryParams {
             Ok(())
         })?;
         Ok(Self {
-            frame,
+            window,
             limit,
             include_invalid,
         })
@@ -137,7 +137,7 @@ mod tests {
         assert!(!p.include_invalid);
         let p = HistoryParams::parse([("after", "10"), ("limit", "5"), ("include_invalid", "")])
             .unwrap();
-        assert_eq!(p.frame.after_ns, Some(10));
+        assert_eq!(p.window.after_ns, Some(10));
         assert_eq!(p.limit, 5);
         assert!(p.include_invalid);
     }

@@ -30,11 +30,13 @@ fn answers(s: &Store) -> Vec<u8> {
     let core = read_core(&core);
     let mut out = Vec::new();
     for t in core.tags() {
-        match core.latest(t, Frame::default()) {
+        match core.latest(t, TimeWindow::default()) {
             Ok(g) => out.extend(g.location(t).encode()),
             Err(m) => out.extend(format!("{m:?}").into_bytes()),
         }
-        let (h, _) = core.history(t, Frame::default(), 10_000, true).unwrap();
+        let (h, _) = core
+            .history(t, TimeWindow::default(), 10_000, true)
+            .unwrap();
         for g in h {
             out.extend(g.location(t).encode());
         }
@@ -466,7 +468,7 @@ fn regression_labels_on_one_event_are_bounded_in_count_and_reply_size() {
         .tags()
         .into_iter()
         .map(|t| {
-            core.latest(t, Frame::default())
+            core.latest(t, TimeWindow::default())
                 .unwrap()
                 .location(t)
                 .encode()

@@ -151,7 +151,7 @@ fn taken_retires_the_current_location() {
     let core = s.core();
     let core = read_core(&core);
     let (h, more) = core
-        .history(&tag("cup"), Frame::default(), 10, false)
+        .history(&tag("cup"), TimeWindow::default(), 10, false)
         .unwrap();
     assert!(!more);
     let kinds: Vec<_> = h.iter().map(|g| (g.kind, g.retired_ns)).collect();
@@ -230,11 +230,11 @@ fn invalid_brings_the_next_older_forward_and_valid_confirms() {
     let core = s.core();
     let core = read_core(&core);
     let (h, _) = core
-        .history(&tag("keys"), Frame::default(), 10, false)
+        .history(&tag("keys"), TimeWindow::default(), 10, false)
         .unwrap();
     assert!(h.is_empty());
     let (h, _) = core
-        .history(&tag("keys"), Frame::default(), 10, true)
+        .history(&tag("keys"), TimeWindow::default(), 10, true)
         .unwrap();
     assert_eq!(h.len(), 2);
 }
@@ -336,7 +336,7 @@ fn time_frames_bound_the_answer() {
     let at = |after: Option<u64>, before: Option<u64>| {
         core.latest(
             &tag("book"),
-            Frame {
+            TimeWindow {
                 after_ns: after.map(|a| a * S),
                 before_ns: before.map(|b| b * S),
             },
@@ -348,7 +348,7 @@ fn time_frames_bound_the_answer() {
     assert_eq!(at(Some(100), Some(101)), Ok(100), "after is inclusive");
     assert_eq!(at(Some(301), None), Err(Miss::NoneInFrame));
     let (h, more) = core
-        .history(&tag("book"), Frame::default(), 2, false)
+        .history(&tag("book"), TimeWindow::default(), 2, false)
         .unwrap();
     assert_eq!(
         h.iter().map(|g| g.stamp_ns / S).collect::<Vec<_>>(),
@@ -367,8 +367,8 @@ fn a_reopened_store_answers_exactly_as_before() {
         tags.iter()
             .map(|t| {
                 (
-                    core.latest(t, Frame::default()).map(|g| g.location(t)),
-                    core.history(t, Frame::default(), 1000, true)
+                    core.latest(t, TimeWindow::default()).map(|g| g.location(t)),
+                    core.history(t, TimeWindow::default(), 1000, true)
                         .unwrap()
                         .0
                         .iter()
@@ -712,15 +712,15 @@ proptest! {
             let core = s.core();
             let core = read_core(&core);
             ["book", "cup"].iter().map(|t| {
-                (core.latest(&tag(t), Frame::default()).map(|g| g.location(&tag(t))),
-                 core.history(&tag(t), Frame::default(), 1000, true).map(|(h, _)| h.iter().map(|g| g.location(&tag(t))).collect::<Vec<_>>()))
+                (core.latest(&tag(t), TimeWindow::default()).map(|g| g.location(&tag(t))),
+                 core.history(&tag(t), TimeWindow::default(), 1000, true).map(|(h, _)| h.iter().map(|g| g.location(&tag(t))).collect::<Vec<_>>()))
             }).collect::<Vec<_>>()
         };
         let cache_agrees = |s: &Store| {
             let core = s.core();
             let core = read_core(&core);
             for t in core.tags() {
-                let direct = core.latest(t, Frame::default()).ok().map(|g| g.location(t));
+                let direct = core.latest(t, TimeWindow::default()).ok().map(|g| g.location(t));
                 let cached = core
                     .latest_encoded(t)
                     .expect("refreshed after every batch")
@@ -777,7 +777,7 @@ fn a_node_flooding_one_tag_within_the_window_still_merges_the_nearest() {
     let core = s.core();
     let core = read_core(&core);
     let (hist, _) = core
-        .history(&tag("book"), Frame::default(), 5000, true)
+        .history(&tag("book"), TimeWindow::default(), 5000, true)
         .unwrap();
     let merged: Vec<_> = hist.iter().filter(|g| g.members.len() == 2).collect();
     assert_eq!(merged.len(), 1);

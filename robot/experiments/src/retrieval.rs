@@ -44,7 +44,7 @@ use homeseek_sim::dualcam::{truth_box, DualCamRig, SimRoom};
 use homeseek_sim::household::{household_objects, ObjectKind, OPENCV_SAMPLES};
 use homeseek_sim::people::Walker;
 use homeseek_sim::render::Scene;
-use homeseek_store::{Core, Frame as StoreFrame, MergeConfig};
+use homeseek_store::{Core, MergeConfig, TimeWindow};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -674,7 +674,7 @@ impl Config {
         let candidates: Vec<(u64, Sighting)> =
             match self
                 .core
-                .history(&tag, StoreFrame::default(), usize::MAX, false)
+                .history(&tag, TimeWindow::default(), usize::MAX, false)
             {
                 Ok((gs, _)) => gs
                     .into_iter()

@@ -55,7 +55,7 @@ pub fn ev(
 pub fn latest(store: &Store, t: &str) -> Result<Location, Miss> {
     let core = store.core();
     let core = read_core(&core);
-    core.latest(&tag(t), Frame::default())
+    core.latest(&tag(t), TimeWindow::default())
         .map(|g| g.location(&tag(t)))
 }
 
