@@ -6,6 +6,7 @@ use std::time::Duration;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use homeseek_keyexprs::{Clock, Id, SystemClock};
+use homeseek_zenoh::endpoint::check_endpoint;
 use homeseek_zenoh::{Mode, SessionOptions};
 
 /// zenoh mode, as a flag.
@@ -92,66 +93,6 @@ impl std::fmt::Display for Exit {
 }
 
 impl std::error::Error for Exit {}
-
-/// The transports this build speaks.
-const PROTOCOLS: [&str; 2] = ["tcp", "unixsock-stream"];
-
-/// Checks an endpoint flag before zenoh sees it, so that a mistake gets one
-/// sentence naming the flag and the fix. A `--listen` TCP port is also
-/// tried, so that one already in use is said so.
-pub fn check_endpoint(flag: &str, text: &str) -> Result<()> {
-    let listen = flag == "--listen";
-    let Some((proto, rest)) = text.split_once('/') else {
-        bail!("{flag} {text}: an endpoint names its protocol first, e.g. {flag} tcp/{text}");
-    };
-    if !PROTOCOLS.contains(&proto) {
-        bail!(
-            "{flag} {text}: this build speaks {} only (TLS links go through the home's zenohd router, see deploy/README.md)",
-            PROTOCOLS.join(" and ")
-        );
-    }
-    // zenoh's endpoint metadata (`#…`) and configuration (`?…`) may follow.
-    let address = rest.split(['#', '?']).next().unwrap_or_default();
-    if proto == "unixsock-stream" {
-        if address.is_empty() {
-            bail!("{flag} {text}: give the socket's path, e.g. unixsock-stream//run/homeseek.sock");
-        }
-        return Ok(());
-    }
-    let Some((host, port)) = address.rsplit_once(':') else {
-        bail!("{flag} {text}: give host and port, e.g. tcp/127.0.0.1:7447");
-    };
-    let port: u16 = port
-        .parse()
-        .map_err(|_| anyhow::anyhow!("{flag} {text}: `{port}` is not a port (0 to 65535)"))?;
-    if host.is_empty() {
-        bail!("{flag} {text}: give the host, e.g. tcp/127.0.0.1:{port}");
-    }
-    if !listen && port == 0 {
-        bail!(
-            "{flag} {text}: port 0 only means 'any port' for --listen; give the port to connect to"
-        );
-    }
-    let ip = host.trim_start_matches('[').trim_end_matches(']');
-    if let (true, Ok(ip)) = (listen, ip.parse::<std::net::IpAddr>()) {
-        if port != 0 {
-            match std::net::TcpListener::bind((ip, port)) {
-                Ok(_) => {}
-                Err(e) if e.kind() == std::io::ErrorKind::AddrInUse => bail!(
-                    "{flag} {text}: port {port} is already in use (another gateway or router?); stop it or give another port"
-                ),
-                Err(e) if e.kind() == std::io::ErrorKind::AddrNotAvailable => bail!(
-                    "{flag} {text}: this machine has no address {ip}; give one of its own, or 127.0.0.1"
-                ),
-                Err(e) if e.kind() == std::io::ErrorKind::PermissionDenied => bail!(
-                    "{flag} {text}: port {port} needs privileges; give a port above 1023"
-                ),
-                Err(e) => bail!("{flag} {text}: cannot listen there: {e}"),
-            }
-        }
-    }
-    Ok(())
-}
 
 impl Common {
     pub fn home(&self) -> Result<Id> {

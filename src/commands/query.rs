@@ -5,10 +5,9 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use homeseek_keyexprs::keys::{
-    ImageKey, NodeAliveKey, ObjectFeedbackKey, ObjectHistoryKey, ObjectKey, ObjectsAll, RooKey,
-};
-use homeseek_keyexprs::{Feedback, FeedbackAck, History, Id, Location, Message, Tag, Verdict};
+use homeseek_keyexprs::keys::{ImageKey, ObjectHistoryKey, ObjectKey, ObjectsAll, RooKey};
+use homeseek_keyexprs::{History, Location, Message, Tag, Verdict};
+use homeseek_zenoh::client::{fetch_first, give_feedback};
 use homeseek_zenoh::{query_one, query_raw, QueryError};
 
 use crate::common::{ago, cbor_to_json, now_ns, parse_time, utc, Common};
@@ -236,69 +235,11 @@ impl Answers {
     }
 }
 
-async fn fetch_first(
-    session: &zenoh::Session,
-    keys: &[String],
-    timeout: std::time::Duration,
-) -> Option<(String, Vec<u8>)> {
-    let ask = |k: String| async move {
-        match query_raw(session, &k, None, timeout).await {
-            Ok(replies) => replies.into_iter().find_map(Result::ok),
-            Err(_) => None,
-        }
-    };
-    for k in keys {
-        if let Some(found) = ask(k.clone()).await {
-            return Some(found);
-        }
-        // A session that has just opened may not have heard of the node's
-        // queryable yet: if the node's liveliness token shows it is up,
-        // ask once more.
-        let node = RooKey::parse(k)
-            .map(|r| (r.home, r.node))
-            .or_else(|_| ImageKey::parse(k).map(|r| (r.home, r.node)));
-        if let Ok((home, node)) = node {
-            let alive = NodeAliveKey::new(home, homeseek_keyexprs::keys::edge_role(), node);
-            let wait = timeout.min(std::time::Duration::from_secs(2));
-            let up = homeseek_zenoh::alive_settled(session, &alive.to_string(), wait).await;
-            if up.is_ok_and(|a| !a.is_empty()) {
-                if let Some(found) = ask(k.clone()).await {
-                    return Some(found);
-                }
-            }
-        }
-    }
-    None
-}
-
 fn save(dir: &std::path::Path, name: &str, bytes: &[u8]) -> Result<PathBuf> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let p = dir.join(name);
     std::fs::write(&p, bytes).with_context(|| format!("writing {}", p.display()))?;
     Ok(p)
-}
-
-async fn send_feedback(
-    session: &zenoh::Session,
-    home: &Id,
-    loc: &Location,
-    verdict: Verdict,
-    timeout: std::time::Duration,
-) -> Result<FeedbackAck> {
-    let Some(sighting) = loc.sightings.first().cloned() else {
-        bail!("event {} has no sighting to give feedback on", loc.event_id);
-    };
-    let fb = Feedback {
-        event_id: loc.event_id,
-        sighting,
-        verdict,
-        label: None,
-        other_event_id: None,
-        other_sighting: None,
-        stamp_ns: Some(now_ns()),
-    };
-    let key = ObjectFeedbackKey::new(home.clone(), loc.tag.clone()).to_string();
-    Ok(query_one::<FeedbackAck>(session, &key, Some(fb.encode()), timeout).await?)
 }
 
 /// `homeseek find`: section 4.4.2's interactive retrieval.
@@ -348,7 +289,8 @@ pub async fn find(common: &Common, a: &FindArgs) -> Result<()> {
         println!("Is this your {tag}? [y]es / [n]o / [q]uit");
         match answers.next()? {
             Answer::Yes => {
-                let ack = send_feedback(&session, &home, &loc, Verdict::Valid, timeout).await?;
+                let ack =
+                    give_feedback(&session, &home, &loc, Verdict::Valid, now_ns(), timeout).await?;
                 println!("Confirmed (event {}).", ack.event_id);
                 let image_keys: Vec<String> = loc
                     .sightings
@@ -369,7 +311,8 @@ pub async fn find(common: &Common, a: &FindArgs) -> Result<()> {
                 break Ok(());
             }
             Answer::No => {
-                let ack = send_feedback(&session, &home, &loc, Verdict::Invalid, timeout).await?;
+                let ack = give_feedback(&session, &home, &loc, Verdict::Invalid, now_ns(), timeout)
+                    .await?;
                 println!(
                     "Marked event {} invalid for {tag}; looking at the next older sighting.",
                     ack.event_id

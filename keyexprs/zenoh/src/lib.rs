@@ -24,6 +24,9 @@ use zenoh::{Config, Session, Wait};
 
 pub use zenoh;
 
+pub mod client;
+pub mod endpoint;
+
 /// The zenoh encoding of every homeseek payload.
 pub fn cbor_encoding() -> Encoding {
     Encoding::APPLICATION_CBOR
