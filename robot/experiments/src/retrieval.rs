@@ -36,9 +36,9 @@ use homeseek_dualcam::pipeline::{
 };
 use homeseek_dualcam::plane::{Mark, Plane, PlanePoints};
 use homeseek_dualcam::recognise::RecogniseParams;
-use homeseek_dualcam::source::Frame as CvFrame;
+use homeseek_dualcam::source;
 use homeseek_keyexprs::{EventKind, Feedback, Id, ObjectEvent, Sighting, Tag, Verdict};
-use homeseek_search::camera::{Frame as RgbFrame, View};
+use homeseek_search::camera::{self, View};
 use homeseek_search::map::HomeMap;
 use homeseek_sim::dualcam::{truth_box, DualCamRig, SimRoom};
 use homeseek_sim::household::{household_objects, ObjectKind, OPENCV_SAMPLES};
@@ -300,16 +300,16 @@ struct LazyCam<'a> {
     room: &'a mut SimRoom,
     view: View,
     t_s: f64,
-    cache: &'a mut Option<RgbFrame>,
+    cache: &'a mut Option<camera::Frame>,
 }
 
 impl HighCamera for LazyCam<'_> {
-    fn capture(&mut self) -> homeseek_dualcam::Result<CvFrame> {
+    fn capture(&mut self) -> homeseek_dualcam::Result<source::Frame> {
         let (room, view, t_s) = (&mut *self.room, &self.view, self.t_s);
         let f = self
             .cache
             .get_or_insert_with(|| room.render_view(view, t_s));
-        Ok(CvFrame {
+        Ok(source::Frame {
             bgr: bgr_from_rgb(f.width, f.height, &f.rgb)?,
             stamp_ns: stamp_ns(self.t_s),
         })
@@ -1195,7 +1195,7 @@ impl Sim {
             self.low_renders += 1;
             self.render_s += t0.elapsed().as_secs_f64();
             let low = bgr_from_rgb(low.width, low.height, &low.rgb)?;
-            let mut cache: Option<RgbFrame> = None;
+            let mut cache: Option<camera::Frame> = None;
             let mut per_config = Vec::with_capacity(configs.len());
             for c in configs.iter_mut() {
                 let p = &mut c.pipelines[n];
