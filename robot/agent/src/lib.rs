@@ -134,14 +134,8 @@ pub enum AgentNodeError {
     Zenoh(#[from] homeseek_zenoh::Error),
 }
 
-/// Where the agent is.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Pose {
-    /// A PTZ head on the map's camera mount with this index.
-    Mount(usize),
-    /// A robot at (x, y), metres.
-    At(f64, f64),
-}
+/// Where the agent is (defined in `homeseek-search`, beside the agent files).
+pub use homeseek_search::agent::Pose;
 
 /// How to run one agent node.
 #[derive(Debug, Clone)]

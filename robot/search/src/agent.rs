@@ -1,7 +1,8 @@
 //! The two kinds of search agent as action models (section 5.2): a PTZ
 //! camera on a fixed mount, and a mobile robot driven by harmonic-function
 //! navigation. Their parameters come from one documented file per kind in
-//! `deploy/agents/`, with realistic limits enforced on load.
+//! `deploy/agents/`, with realistic limits enforced on load; where an agent
+//! stands is its [`Pose`].
 
 use std::f64::consts::PI;
 use std::path::Path;
@@ -121,6 +122,15 @@ pub enum AgentSpec {
     Ptz(PtzSpec),
     /// A mobile robot.
     Robot(RobotSpec),
+}
+
+/// Where an agent is: a PTZ head on a mount, a robot at a point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Pose {
+    /// A PTZ head on the map's camera mount with this index.
+    Mount(usize),
+    /// A robot at (x, y), metres.
+    At(f64, f64),
 }
 
 fn limit(path: &str, field: &str, ok: bool, reason: impl Into<String>) -> Result<(), AgentError> {
