@@ -17,7 +17,6 @@ use std::sync::Arc;
 use anyhow::Result;
 use clap::Args;
 use homeseek_dualcam::energy::PowerProfile;
-use homeseek_dualcam::model::Model;
 use homeseek_dualcam::pipeline::PipelineParams;
 use homeseek_dualcam_node::NodeConfig;
 use homeseek_gateway::{Gateway, GatewayConfig, DEFAULT_BATCH_MAX};
@@ -27,8 +26,7 @@ use homeseek_keyexprs::{
     SystemClock, Tag, Verdict,
 };
 use homeseek_recorder::Recorder;
-use homeseek_sim::household::{household_objects, model_from_photos, ObjectKind, OPENCV_SAMPLES};
-use homeseek_sim::scenario::{PutSpec, RigSpec, Scenario, SimNode, TakeSpec, WalkSpec};
+use homeseek_sim::desk::{DeskCam, DeskDemo, CAMS, DESK_S};
 use homeseek_store::MergeConfig;
 use homeseek_zenoh::query_one;
 
@@ -53,93 +51,6 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 50.0)]
     pub speedup: f64,
 }
-
-/// A simulated dual-camera node watching desk-1 of LPR-1.
-struct Cam {
-    name: &'static str,
-    eye_m: [f64; 3],
-    target_m: [f64; 3],
-}
-
-/// Two nodes see the desk from two sides: their views overlap.
-const CAMS: [Cam; 2] = [
-    Cam {
-        name: "cam-desk-a",
-        eye_m: [1.75, 2.5, 1.75],
-        target_m: [1.75, 1.35, 0.75],
-    },
-    Cam {
-        name: "cam-desk-b",
-        eye_m: [3.0, 2.3, 1.8],
-        target_m: [1.8, 1.4, 0.75],
-    },
-];
-
-/// What happens on the desk, in seconds of simulated time: things put
-/// down, people passing (one stops to chat), the key ring taken away again.
-fn desk_scenario(kinds: &[ObjectKind], seed: u64) -> Result<Scenario> {
-    let photo = |tag: &str| -> Result<PathBuf> {
-        kinds
-            .iter()
-            .find(|k| k.tag == tag)
-            .map(|k| k.photo.clone())
-            .ok_or_else(|| anyhow::anyhow!("no photo for {tag}"))
-    };
-    let put = |at_s: f64, class: &str, base_m: [f64; 3], yaw_deg: f64, texture: PathBuf| PutSpec {
-        at_s,
-        class: class.into(),
-        base_m,
-        yaw_deg,
-        texture: Some(texture),
-    };
-    Ok(Scenario {
-        map: "deploy/maps/lpr-1.toml".into(),
-        catalogue: "deploy/objects/catalogue.toml".into(),
-        seed,
-        sampling_s: 2.0,
-        duration_s: DESK_S,
-        speedup: 40.0,
-        rig: RigSpec {
-            eye_m: [0.0; 3],
-            target_m: [1.0; 3],
-            hfov_deg: 60.0,
-        },
-        puts: vec![
-            put(10.0, "book", [1.45, 1.3, 0.75], 15.0, photo("book")?),
-            put(30.0, "keyring", [2.1, 1.45, 0.75], 30.0, photo("keyring")?),
-            put(
-                170.0,
-                "tv_remote",
-                [1.85, 1.2, 0.75],
-                -20.0,
-                photo("tv_remote")?,
-            ),
-        ],
-        takes: vec![TakeSpec {
-            at_s: 140.0,
-            class: "keyring".into(),
-        }],
-        lights: Vec::new(),
-        walks: vec![
-            WalkSpec {
-                start_s: 20.0,
-                waypoints_m: vec![[0.2, 2.3], [3.4, 2.3]],
-                pause_at: None,
-                pause_s: 0.0,
-            },
-            WalkSpec {
-                start_s: 70.0,
-                waypoints_m: vec![[3.4, 2.1], [1.9, 2.1], [0.2, 2.4]],
-                pause_at: Some(1),
-                pause_s: 40.0,
-            },
-        ],
-        outages: Vec::new(),
-    })
-}
-
-/// Simulated seconds the desk is watched.
-const DESK_S: f64 = 240.0;
 
 fn say(loc: &Location, now: u64) {
     let place = loc
@@ -198,7 +109,7 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
     println!("store: {} (SQLite, WAL, synchronous=FULL)\n", db.display());
 
     // Tier 1: two simulated dual-camera nodes on the same peer.
-    let (model, scenario) = train_recogniser(a.seed)?;
+    let desk_sim = train_recogniser(a.seed)?;
     let state = std::env::temp_dir().join(format!("homeseek-demo-edge-{}", std::process::id()));
     let now = now_ns();
     // The nodes play the scenario as the recent past, ending now.
@@ -216,9 +127,7 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
         timeout,
         now,
     };
-    let mut nodes = desk
-        .start_cams(&model, &scenario, &state, clock.clone())
-        .await?;
+    let mut nodes = desk.start_cams(&desk_sim, &state, clock.clone()).await?;
     println!("\nFour minutes at the desk (played at 40x), as the nodes reported them:");
     // Wait for the nodes to have played the four minutes (they go on
     // serving their crops and taking feedback).
@@ -287,18 +196,17 @@ async fn open_embedded(common: &Common) -> Result<zenoh::Session> {
 }
 
 /// The recogniser the nodes share, trained from labelled crops of the
-/// household objects' photos, and the desk's scenario.
-fn train_recogniser(seed: u64) -> Result<(Model, Scenario)> {
-    let kinds = household_objects(Path::new(OPENCV_SAMPLES)).map_err(anyhow::Error::msg)?;
-    let model = model_from_photos(&kinds, 10, seed).map_err(anyhow::Error::msg)?;
+/// household objects' photos, and the desk's scenario; says what it was
+/// trained on.
+fn train_recogniser(seed: u64) -> Result<DeskDemo> {
+    let desk = DeskDemo::new(seed)?;
     println!(
         "A recogniser trained on {} labelled crops of {} objects ({} clusters).",
-        model.samples().len(),
-        kinds.len(),
-        model.clusters().len()
+        desk.model.samples().len(),
+        desk.kinds.len(),
+        desk.model.clusters().len()
     );
-    let scenario = desk_scenario(&kinds, seed)?;
-    Ok((model, scenario))
+    Ok(desk)
 }
 
 /// One line per tracking event the nodes publish, in seconds of the desk's
@@ -338,31 +246,21 @@ struct Desk<'a> {
 }
 
 impl Desk<'_> {
-    /// The two simulated dual-camera nodes, each calibrated with the sample
-    /// sheet as at deployment, on the demo's peer.
+    /// The desk's two simulated dual-camera nodes, each calibrated with the
+    /// sample sheet as at deployment, on the demo's peer.
     async fn start_cams(
         &self,
-        model: &Model,
-        scenario: &Scenario,
+        desk: &DeskDemo,
         state: &Path,
         clock: Arc<SystemClock>,
     ) -> Result<Vec<homeseek_dualcam_node::DualcamNode>> {
         let (session, home, now) = (self.session, self.home, self.now);
         let mut nodes = Vec::new();
-        for cam in &CAMS {
-            let mut sc = scenario.clone();
-            sc.rig = RigSpec {
-                eye_m: cam.eye_m,
-                target_m: cam.target_m,
-                hfov_deg: 60.0,
-            };
-            let mut sim = SimNode::new(cam.name, &sc, now).map_err(anyhow::Error::msg)?;
-            let calib = sim
-                .calibrate_with_sample_sheet()
-                .map_err(anyhow::Error::msg)?;
+        for cam in desk.cams(now) {
+            let DeskCam { name, node, calib } = cam?;
             println!(
                 "{}: calibrated low → high from {} SIFT inliers (residual {:.2} px); {} surfaces marked",
-                cam.name,
+                name,
                 calib.fit.map_or(0, |f| f.inliers),
                 calib.fit.map_or(0.0, |f| f.rms_px),
                 calib.planes.len()
@@ -372,20 +270,20 @@ impl Desk<'_> {
             params.update_min_constraints = 1;
             let cfg = NodeConfig {
                 home: home.clone(),
-                node: Id::new(cam.name)?,
+                node: Id::new(name)?,
                 params,
                 calib,
-                model: Some(model.clone()),
+                model: Some(desk.model.clone()),
                 model_path: None,
-                state_dir: state.join(cam.name),
+                state_dir: state.join(name),
                 ring_bytes: 16 << 20,
                 profile: PowerProfile::dissertation(),
                 retry_max_s: 5.0,
                 linger: true,
             };
-            let _ = std::fs::remove_dir_all(state.join(cam.name));
+            let _ = std::fs::remove_dir_all(state.join(name));
             nodes.push(
-                homeseek_dualcam_node::start(session, cfg, Box::new(sim), clock.clone()).await?,
+                homeseek_dualcam_node::start(session, cfg, Box::new(node), clock.clone()).await?,
             );
         }
         Ok(nodes)

@@ -4,7 +4,9 @@
 //! read the tags in their field ([`SimRfid`]), the agents' simulated backend
 //! ([`backend::SimBackend`]), simulated devices on real protocols
 //! ([`devices`]: a VISCA PTZ head, an LLRP reader), people ([`people`]) and
-//! dual-camera rigs ([`dualcam`]).
+//! dual-camera rigs ([`dualcam`]). The demo's desk, watched by two
+//! calibrated dual-camera nodes, is set up here for the command line
+//! ([`desk`]).
 //!
 //! Ground truth is used only to render frames and to answer RFID reads: the
 //! simulated camera and reader implement `homeseek-vision`'s [`Camera`] and
@@ -14,6 +16,7 @@
 #![warn(missing_docs)]
 
 pub mod backend;
+pub mod desk;
 pub mod devices;
 pub mod dualcam;
 pub mod household;
