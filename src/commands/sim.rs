@@ -3,23 +3,19 @@
 //! camera on every mount (or the agents named), simulated time running
 //! `--speedup` times faster than real time.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::Args;
-use homeseek_agent::{AgentConfig, AgentNode, Pose};
+use homeseek_agent::{AgentConfig, AgentNode};
 use homeseek_keyexprs::{Id, SystemClock};
 use homeseek_search::agent::AgentSpec;
-use homeseek_search::grid::{Grid, HistoryKernelParams};
+use homeseek_search::grid::HistoryKernelParams;
 use homeseek_search::map::HomeMap;
-use homeseek_search::objects::Catalogue;
-use homeseek_sim::backend::SimBackend;
 use homeseek_sim::devices::ptz::SimVisca;
-use homeseek_sim::{RfidField, SimHome};
+use homeseek_sim::fleet::{self, Fleet, FleetSpec, PlannedAgent};
 use homeseek_vision::backend::Backend;
-use rand::SeedableRng;
-use rand_xoshiro::Xoshiro256PlusPlus;
 use zenoh::Session;
 
 use crate::common::Common;
@@ -75,104 +71,44 @@ pub struct Sim {
     _heads: Vec<SimVisca>,
 }
 
-fn agent_id(name: &str, i: usize, n: usize) -> Result<Id> {
-    let id = if n > 1 {
-        format!("{name}-{i}")
-    } else {
-        name.to_string()
-    };
-    Id::new(&id).with_context(|| format!("agent id `{id}`"))
-}
-
-/// Starts the simulated home's agents on `session`.
+/// Starts the simulated home's agents on `session`: the home is planned by
+/// `homeseek_sim::fleet` (placements, ids, poses), and each planned agent
+/// becomes a node here (with a simulated EVI-D100 over VISCA for a PTZ
+/// camera with `--visca`).
 pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
-    if !(a.speedup.is_finite() && (0.0..=10_000.0).contains(&a.speedup)) {
-        bail!("--speedup {}: give 0 (flat out) to 10000", a.speedup);
-    }
-    if !(a.stop_below.is_finite() && (0.0..1.0).contains(&a.stop_below)) {
-        bail!("--stop-below {}: give 0 to below 1", a.stop_below);
-    }
-    let map = HomeMap::load(&a.map)?;
-    let catalogue = Catalogue::load(&a.catalogue)?;
-    let grid = Grid::new(&map, a.res_m)?;
-    let mut sim_home = SimHome::new(map.clone(), catalogue);
-    let mut rng = Xoshiro256PlusPlus::seed_from_u64(a.seed);
-    let mut truth = Vec::new();
-    for class in &a.place {
-        let t = sim_home
-            .place_by_prior(&grid, class, &mut rng)
-            .with_context(|| format!("--place {class}"))?;
+    let Fleet {
+        map,
+        truth,
+        agents,
+        backend,
+    } = fleet::plan(&FleetSpec {
+        map: a.map.clone(),
+        catalogue: a.catalogue.clone(),
+        agents: a.agents.clone(),
+        agents_dir: PathBuf::from(fleet::AGENTS_DIR),
+        place: a.place.clone(),
+        seed: a.seed,
+        speedup: a.speedup,
+        res_m: a.res_m,
+        stop_below: a.stop_below,
+    })?;
+    for t in &truth {
         tracing::info!(
-            class,
+            class = t.class.as_str(),
             "placed at {:?} ({})",
             t.base_m,
             map.describe(t.base_m)
         );
-        truth.push(t);
     }
-    let backend: Arc<dyn Backend> = Arc::new(SimBackend {
-        home: Arc::new(sim_home),
-        frame_px: (320, 240),
-        rfid: Some(RfidField::default()),
-    });
-    let deploy = Path::new("deploy/agents");
-    let mut wanted: Vec<(PathBuf, Option<String>)> = a
-        .agents
-        .iter()
-        .map(|s| match s.split_once('@') {
-            Some((f, pose)) => (PathBuf::from(f), Some(pose.to_string())),
-            None => (PathBuf::from(s), None),
-        })
-        .collect();
-    if wanted.is_empty() {
-        wanted.push((deploy.join("robot-ubot5.toml"), None));
-        for m in 0..map.camera_mounts.len() {
-            wanted.push((deploy.join("ptz-evi-d100.toml"), Some(m.to_string())));
-        }
-    }
-    let specs: Vec<(AgentSpec, Option<String>)> = wanted
-        .into_iter()
-        .map(|(f, pose)| Ok((AgentSpec::load(&f)?, pose)))
-        .collect::<Result<_>>()?;
+    let backend: Arc<dyn Backend> = Arc::new(backend);
     let mut nodes = Vec::new();
     let mut heads = Vec::new();
-    let mut ptz_seen = 0;
-    for (i, (spec, pose)) in specs.iter().enumerate() {
-        // Agents of the same file are numbered: ptz-evi-d100-0, -1, …
-        let name = spec.name();
-        let same = specs.iter().filter(|(x, _)| x.name() == name).count();
-        let index_of_kind = specs[..i].iter().filter(|(x, _)| x.name() == name).count();
-        let pose = match (spec, pose) {
-            (AgentSpec::Ptz(_), Some(p)) => Pose::Mount(
-                p.parse()
-                    .with_context(|| format!("agent pose `{p}`: give a mount index"))?,
-            ),
-            (AgentSpec::Ptz(_), None) => {
-                ptz_seen += 1;
-                Pose::Mount(ptz_seen - 1)
-            }
-            (AgentSpec::Robot(_), Some(p)) => {
-                let xy: Vec<f64> = p
-                    .split(',')
-                    .map(|v| v.trim().parse::<f64>())
-                    .collect::<Result<_, _>>()
-                    .with_context(|| format!("agent pose `{p}`: give X,Y in metres"))?;
-                if xy.len() != 2 {
-                    bail!("agent pose `{p}`: give X,Y in metres");
-                }
-                Pose::At(xy[0], xy[1])
-            }
-            (AgentSpec::Robot(s), None) => {
-                let (x, y) = map
-                    .free_spot(
-                        s.radius_m + 0.1,
-                        &mut Xoshiro256PlusPlus::seed_from_u64(a.seed ^ 0xB0B),
-                    )
-                    .with_context(|| format!("{} has no free place for the robot", map.name))?;
-                Pose::At(x, y)
-            }
-        };
-        let agent = agent_id(name, index_of_kind, same)?;
+    for PlannedAgent {
+        id: agent,
+        spec,
+        pose,
+    } in agents
+    {
         let cfg = AgentConfig {
             home: home.clone(),
             agent: agent.clone(),

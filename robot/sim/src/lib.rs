@@ -4,9 +4,10 @@
 //! read the tags in their field ([`SimRfid`]), the agents' simulated backend
 //! ([`backend::SimBackend`]), simulated devices on real protocols
 //! ([`devices`]: a VISCA PTZ head, an LLRP reader), people ([`people`]) and
-//! dual-camera rigs ([`dualcam`]). The demo's desk, watched by two
-//! calibrated dual-camera nodes, is set up here for the command line
-//! ([`desk`]).
+//! dual-camera rigs ([`dualcam`]). Two set-ups are planned here for the
+//! command line: the demo's desk watched by two calibrated dual-camera
+//! nodes ([`desk`]), and `homeseek sim`'s home with its placed objects and
+//! its agents, each with an id and a pose ([`fleet`]).
 //!
 //! Ground truth is used only to render frames and to answer RFID reads: the
 //! simulated camera and reader implement `homeseek-vision`'s [`Camera`] and
@@ -19,6 +20,7 @@ pub mod backend;
 pub mod desk;
 pub mod devices;
 pub mod dualcam;
+pub mod fleet;
 pub mod household;
 pub mod people;
 pub mod photo;
