@@ -1,0 +1,52 @@
+//! How to run one agent node ([`AgentConfig`]) and why one could not
+//! start ([`AgentNodeError`]).
+
+use homeseek_keyexprs::Id;
+use homeseek_search::agent::AgentSpec;
+use homeseek_search::grid::HistoryKernelParams;
+use homeseek_search::map::{HomeMap, MapError};
+use thiserror::Error;
+
+use crate::Pose;
+
+/// Why an agent node could not start.
+#[derive(Debug, Error)]
+pub enum AgentNodeError {
+    /// The map or the agent file does not fit.
+    #[error(transparent)]
+    Map(#[from] MapError),
+    /// The agent could not be placed.
+    #[error("agent {agent}: {reason}")]
+    Setup {
+        /// The agent.
+        agent: String,
+        /// Why.
+        reason: String,
+    },
+    /// zenoh refused a declaration.
+    #[error(transparent)]
+    Zenoh(#[from] homeseek_zenoh::Error),
+}
+
+/// How to run one agent node.
+#[derive(Debug, Clone)]
+pub struct AgentConfig {
+    /// The home.
+    pub home: Id,
+    /// The agent's id.
+    pub agent: Id,
+    /// Its parameters (`deploy/agents/*.toml`).
+    pub spec: AgentSpec,
+    /// The map it searches.
+    pub map: HomeMap,
+    /// Probability grid cell size, metres.
+    pub res_m: f64,
+    /// Where it starts.
+    pub pose: Pose,
+    /// Simulated seconds per wall-clock second (0: as fast as it computes).
+    pub speedup: f64,
+    /// The search ends as exhausted once the residual falls to this.
+    pub stop_below: f64,
+    /// How past sightings shape the prior.
+    pub history: HistoryKernelParams,
+}

@@ -1,0 +1,306 @@
+//! A search run on the agent's own thread: PLAN, MOVE, OBSERVE, LOCALIZE
+//! step by step, the PTZ head commanded to every look, progress published
+//! after every step and at the end, and the watch over what keeps the
+//! search alive (its owner's token, or the gateways).
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use homeseek_keyexprs::agents::{Read, SearchProgress, SearchRequest, SearchState, TagReads};
+use homeseek_keyexprs::keys::{gateway_role, AgentRfidKey, NodesOfRole};
+use homeseek_search::agent::{AgentSpec, SearchAgent};
+use homeseek_search::session::{Search, SearchEnd};
+use homeseek_vision::backend::RfidSink;
+use homeseek_vision::observe::RfidRead;
+use homeseek_zenoh::{hlc_now_ns, publish_wait};
+use tracing::{info, warn};
+use zenoh::pubsub::Subscriber;
+use zenoh::sample::SampleKind;
+use zenoh::Wait;
+
+use crate::control::RunControl;
+use crate::node::Shared;
+use crate::offer::strategy;
+
+/// How long a search waits to see its owner's token before it takes the
+/// owner for gone (zenoh's default lease, 10 s, plus margin).
+const OWNER_GRACE: Duration = Duration::from_secs(12);
+
+impl Shared {
+    /// Watches what keeps a search alive: its owner's token, or, for a
+    /// search without one, the gateways. Returns the subscriber to hold for
+    /// the search's length and whether the watched token has been seen.
+    fn watch_owner(
+        &self,
+        req: &SearchRequest,
+        run: &Arc<RunControl>,
+    ) -> (Option<Subscriber<()>>, Arc<AtomicBool>) {
+        let seen = Arc::new(AtomicBool::new(false));
+        let (key, gone) = match &req.owner {
+            Some(owner) => (owner.clone(), format!("its owner went away ({owner})")),
+            None => (
+                NodesOfRole::new(self.cfg.home.clone(), gateway_role()).to_string(),
+                "it lost its gateway, and the search has no owner token".to_string(),
+            ),
+        };
+        let alive = Arc::new(Mutex::new(std::collections::BTreeSet::<String>::new()));
+        let (run2, seen2, owned) = (run.clone(), seen.clone(), req.owner.is_some());
+        let sub = self
+            .session
+            .liveliness()
+            .declare_subscriber(key.as_str())
+            .history(true)
+            .callback(move |sample| {
+                let mut alive = alive.lock().unwrap_or_else(|p| p.into_inner());
+                let k = sample.key_expr().as_str().to_owned();
+                match sample.kind() {
+                    SampleKind::Put => {
+                        alive.insert(k);
+                        seen2.store(true, Ordering::SeqCst);
+                    }
+                    SampleKind::Delete => {
+                        alive.remove(&k);
+                        if alive.is_empty() {
+                            run2.cancel(gone.clone());
+                        }
+                    }
+                }
+            })
+            .wait();
+        match sub {
+            Ok(s) => (
+                Some(s),
+                if owned {
+                    seen
+                } else {
+                    Arc::new(AtomicBool::new(true))
+                },
+            ),
+            Err(e) => {
+                warn!("watching {key}: {e}");
+                if owned {
+                    run.cancel(format!("could not watch its owner's token {key}: {e}"));
+                }
+                (None, Arc::new(AtomicBool::new(true)))
+            }
+        }
+    }
+
+    /// `visible_mass` turns the agent's local residual (over what it sees)
+    /// into the probability the target is anywhere unfound.
+    fn progress(
+        &self,
+        req: &SearchRequest,
+        state: SearchState,
+        search: Option<&Search<'_>>,
+        looks: u64,
+        visible_mass: f64,
+    ) -> SearchProgress {
+        SearchProgress {
+            search_id: req.search_id,
+            agent: self.cfg.agent.clone(),
+            tag: req.tag.clone(),
+            stamp_ns: hlc_now_ns(&self.session),
+            state,
+            elapsed_s: search.map_or(0.0, |s| s.elapsed_s()),
+            residual: search
+                .map_or(1.0, |s| s.residual() * visible_mass + (1.0 - visible_mass))
+                .clamp(0.0, 1.0),
+            looks,
+            position_m: None,
+            sighting: None,
+            detail: String::new(),
+        }
+    }
+
+    fn publish(&self, p: &SearchProgress) {
+        let key = homeseek_keyexprs::keys::AgentProgressKey::new(
+            self.cfg.home.clone(),
+            self.cfg.agent.clone(),
+        )
+        .to_string();
+        if let Err(e) = publish_wait(&self.session, &key, p) {
+            warn!("progress: {e}");
+        }
+    }
+
+    pub(crate) fn run_search(
+        &self,
+        req: &SearchRequest,
+        prior: &[f64],
+        visible_mass: f64,
+        run: &Arc<RunControl>,
+    ) {
+        let started = Instant::now();
+        let deadline = req.wait_s.map(|w| started + Duration::from_secs_f64(w));
+        let (_watch, owner_seen) = self.watch_owner(req, run);
+        // Whether the search must stop now, and why (also checks the clock).
+        let must_stop = || {
+            if let Some(d) = deadline {
+                if Instant::now() >= d {
+                    run.cancel(format!(
+                        "its wait of {:.0} s ran out",
+                        req.wait_s.unwrap_or_default()
+                    ));
+                }
+            }
+            if !owner_seen.load(Ordering::SeqCst) && started.elapsed() > OWNER_GRACE {
+                run.cancel(format!(
+                    "its owner's token {} was never seen",
+                    req.owner.as_deref().unwrap_or_default()
+                ));
+            }
+            run.stopped().is_some()
+        };
+        let seed = self.seeds.fetch_add(1, Ordering::SeqCst) ^ req.search_id.rotate_left(17);
+        let mut agent = self.agent.lock().unwrap_or_else(|p| p.into_inner());
+        let (session, reader) = (self.session.clone(), self.cfg.agent.clone());
+        let rfid_key = AgentRfidKey::new(self.cfg.home.clone(), reader.clone()).to_string();
+        let sink: RfidSink = Arc::new(move |reads: &[RfidRead]| {
+            let msg = TagReads {
+                reader: reader.clone(),
+                stamp_ns: hlc_now_ns(&session),
+                reads: reads
+                    .iter()
+                    .map(|r| Read {
+                        epc: r.epc.to_ascii_lowercase(),
+                        rssi_dbm: Some(r.rssi_dbm),
+                        antenna: Some(1),
+                    })
+                    .collect(),
+            };
+            if let Err(e) = publish_wait(&session, &rfid_key, &msg) {
+                warn!("rfid reads: {e}");
+            }
+        });
+        let mut observer =
+            match self
+                .backend
+                .observer(req.class.as_str(), self.kind, &self.grid, seed, sink)
+            {
+                Ok(o) => o,
+                Err(reason) => {
+                    let mut p = self.progress(req, SearchState::Failed, None, 0, 1.0);
+                    p.detail = format!("no observer for class {}: {reason}", req.class);
+                    self.publish(&p);
+                    return;
+                }
+            };
+        let strategy = strategy(req.strategy);
+        let mut search = Search::new(
+            &self.grid,
+            prior,
+            agent.as_ref(),
+            strategy,
+            req.limit_s,
+            self.cfg.stop_below,
+        );
+        let mut looks = 0u64;
+        info!(agent = %self.cfg.agent, tag = %req.tag, "search {} started", req.search_id);
+        while !self.stop.load(Ordering::SeqCst) && !must_stop() {
+            let Some(step) = search.step(agent.as_mut(), observer.as_mut()) else {
+                break;
+            };
+            looks += 1;
+            let moved = match self.command_head(agent.as_ref(), step.choice.cell) {
+                Ok(m) => m,
+                Err(reason) => {
+                    let mut p =
+                        self.progress(req, SearchState::Failed, Some(&search), looks, visible_mass);
+                    p.detail = reason;
+                    warn!(agent = %self.cfg.agent, "search {} failed: {}", req.search_id, p.detail);
+                    self.publish(&p);
+                    return;
+                }
+            };
+            if self.cfg.speedup > 0.0 {
+                let mut pause =
+                    Duration::from_secs_f64((step.duration_s / self.cfg.speedup).min(60.0));
+                if let Some(d) = deadline {
+                    pause = pause.min(d.saturating_duration_since(Instant::now()));
+                }
+                if run.sleep(pause) {
+                    break;
+                }
+            }
+            if must_stop() {
+                break;
+            }
+            if search.outcome().is_none() {
+                let mut p = self.progress(
+                    req,
+                    SearchState::Running,
+                    Some(&search),
+                    looks,
+                    visible_mass,
+                );
+                p.detail = format!("looked at {}{moved}", self.cfg.map.describe(step.point_m));
+                self.publish(&p);
+            }
+        }
+        let outcome = search.outcome();
+        let cancelled = run.stopped().filter(|_| outcome.is_none());
+        let mut p = self.progress(
+            req,
+            match outcome {
+                Some(SearchEnd::Found) => SearchState::Found,
+                Some(SearchEnd::Exhausted) => SearchState::Exhausted,
+                Some(SearchEnd::TimedOut) => SearchState::TimedOut,
+                Some(SearchEnd::NothingVisible) => SearchState::NothingVisible,
+                None if cancelled.is_some() => SearchState::Cancelled,
+                None => SearchState::Failed,
+            },
+            Some(&search),
+            looks,
+            visible_mass,
+        );
+        let result = search.finish();
+        match result.outcome {
+            SearchEnd::Found => {
+                let position = result.found_at_m;
+                p.position_m = position;
+                p.detail = position.map_or_else(String::new, |x| self.cfg.map.describe(x));
+                if let Some(ev) = observer.evidence() {
+                    p.sighting = self.report(req, ev);
+                }
+            }
+            SearchEnd::Exhausted => {
+                p.detail = format!(
+                    "looked everywhere it can see ({:.0} % of where it could be); {:.0} % of the probability is left",
+                    visible_mass * 100.0,
+                    p.residual * 100.0
+                )
+            }
+            SearchEnd::NothingVisible => p.detail = "sees none of the places the object could be".into(),
+            SearchEnd::TimedOut => p.detail = format!("gave up after {:.0} s", req.limit_s),
+        }
+        if let Some(why) = cancelled {
+            p.detail = why;
+        } else if self.stop.load(Ordering::SeqCst) && outcome.is_none() {
+            p.detail = "the agent shut down".into();
+        }
+        info!(agent = %self.cfg.agent, tag = %req.tag, state = p.state.as_str(), "search {} ended: {}", req.search_id, p.detail);
+        self.publish(&p);
+    }
+
+    /// Commands the PTZ head, if there is one, to centre on `cell`; says
+    /// where the head reports it is.
+    fn command_head(&self, agent: &dyn SearchAgent, cell: usize) -> Result<String, String> {
+        let mut head = self.head.lock().unwrap_or_else(|p| p.into_inner());
+        let (Some(head), Some((pan, tilt, zoom))) = (head.as_mut(), agent.ptz_for_cell(cell))
+        else {
+            return Ok(String::new());
+        };
+        let rate = match &self.cfg.spec {
+            AgentSpec::Ptz(s) => s.pan_rate_deg_s,
+            AgentSpec::Robot(_) => 0.0,
+        };
+        head.move_to(pan.to_degrees(), tilt.to_degrees(), zoom, rate)
+            .map_err(|e| format!("the PTZ head refused the move: {e}"))?;
+        let (p, t, z) = head
+            .position()
+            .map_err(|e| format!("the PTZ head did not report its position: {e}"))?;
+        Ok(format!(" (head at pan {p:.1}°, tilt {t:.1}°, zoom {z:.2})"))
+    }
+}
