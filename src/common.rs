@@ -293,34 +293,28 @@ pub fn ago(stamp_ns: u64, now_ns: u64) -> String {
     }
 }
 
-/// Resolves on Ctrl-C or SIGTERM. The handlers are installed when this is
-/// called, not when the future is first polled, so a signal that arrives in
-/// between is not lost (and does not kill the process unfinished).
-pub fn wait_for_signal() -> impl std::future::Future<Output = ()> {
+/// Resolves on Ctrl-C or SIGTERM, saying which came (`"Ctrl-C"`,
+/// `"SIGTERM"`). The handlers are installed when this is called, not when
+/// the future is first polled, so a signal that arrives in between is not
+/// lost (and does not kill the process unfinished).
+pub fn wait_for_signal() -> impl std::future::Future<Output = &'static str> {
     #[cfg(unix)]
-    {
+    let handlers = {
         use tokio::signal::unix::{signal, SignalKind};
-        let term = signal(SignalKind::terminate()).ok();
-        let int = signal(SignalKind::interrupt()).ok();
-        async move {
-            match (term, int) {
-                (Some(mut term), Some(mut int)) => {
-                    tokio::select! {
-                        _ = term.recv() => {}
-                        _ = int.recv() => {}
-                    }
-                }
-                _ => {
-                    let _ = tokio::signal::ctrl_c().await;
-                }
-            }
+        signal(SignalKind::terminate())
+            .ok()
+            .zip(signal(SignalKind::interrupt()).ok())
+    };
+    async move {
+        #[cfg(unix)]
+        if let Some((mut term, mut int)) = handlers {
+            return tokio::select! {
+                _ = term.recv() => "SIGTERM",
+                _ = int.recv() => "Ctrl-C",
+            };
         }
-    }
-    #[cfg(not(unix))]
-    {
-        async {
-            let _ = tokio::signal::ctrl_c().await;
-        }
+        let _ = tokio::signal::ctrl_c().await;
+        "Ctrl-C"
     }
 }
 

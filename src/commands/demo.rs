@@ -20,14 +20,12 @@ use homeseek_dualcam::energy::PowerProfile;
 use homeseek_dualcam::pipeline::PipelineParams;
 use homeseek_dualcam_node::NodeConfig;
 use homeseek_gateway::{Gateway, GatewayConfig, DEFAULT_BATCH_MAX};
-use homeseek_keyexprs::keys::{ObjectFeedbackKey, ObjectKey, StoreStatsKey};
-use homeseek_keyexprs::{
-    Feedback, FeedbackAck, Id, Location, Message, ObjectEvent, Sighting, Source, StoreStats,
-    SystemClock, Tag, Verdict,
-};
+use homeseek_keyexprs::keys::{ObjectKey, StoreStatsKey};
+use homeseek_keyexprs::{Id, Location, ObjectEvent, Source, StoreStats, SystemClock, Tag, Verdict};
 use homeseek_recorder::Recorder;
-use homeseek_sim::desk::{DeskCam, DeskDemo, CAMS, DESK_S};
+use homeseek_sim::desk::{DeskCam, DeskDemo, DESK_S};
 use homeseek_store::MergeConfig;
+use homeseek_zenoh::client::give_feedback;
 use homeseek_zenoh::query_one;
 
 use crate::common::{ago, now_ns, remove_db_files, Common};
@@ -327,20 +325,7 @@ impl Desk<'_> {
             );
         }
         println!("    The user looks at the crop: yes, that is the book. Marking it valid...");
-        let fb = Feedback {
-            event_id: book.event_id,
-            sighting: book.sightings.first().cloned().unwrap_or(Sighting {
-                node: Id::new(CAMS[0].name)?,
-                local_id: 0,
-            }),
-            verdict: Verdict::Valid,
-            label: None,
-            other_event_id: None,
-            other_sighting: None,
-            stamp_ns: Some(now_ns()),
-        };
-        let fkey = ObjectFeedbackKey::new(home.clone(), Tag::new("book")?).to_string();
-        let ack: FeedbackAck = query_one(session, &fkey, Some(fb.encode()), timeout).await?;
+        let ack = give_feedback(session, home, &book, Verdict::Valid, now_ns(), timeout).await?;
         println!(
             "    store acknowledged: event {} is {} for book; forwarded to the nodes, which refine their clusters",
             ack.event_id,

@@ -9,7 +9,8 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use homeseek_keyexprs::keys::{tool_role, NodeAliveKey, NodesAll, EVERYTHING};
 use homeseek_keyexprs::{Id, SystemClock};
-use homeseek_recorder::{read_recording, replay as replay_messages, Recorder, ReplayOptions};
+use homeseek_recorder::{read_recording, Recorder, ReplayOptions};
+use homeseek_zenoh::wait_alive;
 use indicatif::{ProgressBar, ProgressStyle};
 use zenoh::key_expr::KeyExpr;
 
@@ -114,29 +115,6 @@ pub struct ReplayArgs {
     pub force: bool,
 }
 
-/// Waits until some homeseek node of `home` has a liveliness token.
-pub async fn wait_for_nodes(session: &zenoh::Session, home: &Id, within: Duration) -> Result<bool> {
-    let key = NodesAll::new(home.clone()).to_string();
-    let until = Instant::now() + within;
-    loop {
-        let left = until.saturating_duration_since(Instant::now());
-        let alive = homeseek_zenoh::alive(
-            session,
-            &key,
-            left.min(Duration::from_millis(500))
-                .max(Duration::from_millis(50)),
-        )
-        .await?;
-        if !alive.is_empty() {
-            return Ok(true);
-        }
-        if Instant::now() >= until {
-            return Ok(false);
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-}
-
 /// `homeseek replay`
 pub async fn replay(common: &Common, a: &ReplayArgs) -> Result<()> {
     let home = common.home()?;
@@ -158,7 +136,8 @@ pub async fn replay(common: &Common, a: &ReplayArgs) -> Result<()> {
     } else {
         common.open().await?
     };
-    if !wait_for_nodes(&session, &home, Duration::from_secs_f64(a.wait_s)).await? {
+    let nodes = NodesAll::new(home.clone()).to_string();
+    if !wait_alive(&session, &nodes, Duration::from_secs_f64(a.wait_s)).await? {
         if !a.force {
             session.close().await.ok();
             return Err(crate::common::Exit::unreachable(format!(
@@ -185,7 +164,7 @@ pub async fn replay(common: &Common, a: &ReplayArgs) -> Result<()> {
         repeat: a.repeat,
     };
     let mut task = tokio::task::spawn_blocking(move || {
-        replay_messages(&s2, &messages, opts, &stop2, |n| {
+        homeseek_recorder::replay(&s2, &messages, opts, &stop2, |n| {
             b2.set_position(if total > 0 { n % (total + 1) } else { n })
         })
     });

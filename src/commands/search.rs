@@ -25,7 +25,7 @@ use homeseek_zenoh::query_raw;
 use indicatif::{ProgressBar, ProgressStyle};
 use zenoh::Session;
 
-use crate::common::{Common, Exit};
+use crate::common::{wait_for_signal, Common, Exit};
 
 /// `homeseek search`
 #[derive(Debug, Clone, Args)]
@@ -218,7 +218,7 @@ pub async fn run(common: &Common, a: &SearchArgs) -> Result<()> {
     cfg.owner = Some(owner_key);
     let stopped_by = tokio::select! {
         r = search_on(&session, &cfg, &tag, class.as_ref(), a.json) => Ok(r?),
-        sig = signalled() => Err(sig),
+        sig = wait_for_signal() => Err(sig),
     };
     let notice = match stopped_by {
         Ok(n) => n,
@@ -230,14 +230,14 @@ pub async fn run(common: &Common, a: &SearchArgs) -> Result<()> {
                 &cfg.home,
                 &target,
                 &cfg.owner_name,
-                &signal,
+                signal,
                 CANCEL_CONFIRM,
             );
             let report = tokio::select! {
                 r = stopping => r?,
                 // A second signal: leave now; dropping the owner token
                 // stops the agents all the same.
-                again = signalled() => {
+                again = wait_for_signal() => {
                     drop(token);
                     session.close().await.ok();
                     return Err(Exit::interrupted(format!(
@@ -289,25 +289,6 @@ pub async fn run(common: &Common, a: &SearchArgs) -> Result<()> {
         }
         Outcome::Unreachable => Err(Exit::unreachable("").into()),
     }
-}
-
-/// Waits for Ctrl-C or SIGTERM; says which came.
-async fn signalled() -> String {
-    #[cfg(unix)]
-    {
-        use tokio::signal::unix::{signal, SignalKind};
-        if let (Ok(mut term), Ok(mut int)) = (
-            signal(SignalKind::terminate()),
-            signal(SignalKind::interrupt()),
-        ) {
-            return tokio::select! {
-                _ = term.recv() => "SIGTERM".to_string(),
-                _ = int.recv() => "Ctrl-C".to_string(),
-            };
-        }
-    }
-    let _ = tokio::signal::ctrl_c().await;
-    "Ctrl-C".into()
 }
 
 /// `homeseek search --cancel <search_id|tag>`

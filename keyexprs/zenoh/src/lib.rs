@@ -423,3 +423,26 @@ pub async fn alive_settled(
         last = now;
     }
 }
+
+/// Waits until some liveliness token matches `key_expr` (asking every
+/// 100 ms or so); `false` when none has within `within`.
+pub async fn wait_alive(
+    session: &Session,
+    key_expr: &str,
+    within: Duration,
+) -> Result<bool, Error> {
+    let until = tokio::time::Instant::now() + within;
+    loop {
+        let left = until.saturating_duration_since(tokio::time::Instant::now());
+        let ask = left
+            .min(Duration::from_millis(500))
+            .max(Duration::from_millis(50));
+        if !alive(session, key_expr, ask).await?.is_empty() {
+            return Ok(true);
+        }
+        if tokio::time::Instant::now() >= until {
+            return Ok(false);
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
