@@ -2,7 +2,7 @@
 //! (global colour), and SIFT descriptors (local texture), with the match
 //! count that scores two regions' similarity.
 
-use homeseek_vision::{hsv_and_mask, ChannelOrder};
+use homeseek_vision::ChannelOrder;
 use opencv::core::{self, DMatch, KeyPoint, Mat, Vector};
 use opencv::features2d::{BFMatcher, SIFT};
 use opencv::imgproc;
@@ -31,18 +31,7 @@ pub const RECOGNITION_HUE_MASK: HueMask = HueMask {
 /// black region), which recognition then treats as far from every cluster.
 pub fn hue_histogram(bgr: &Mat, mask: HueMask) -> Result<Vec<f32>> {
     check_bgr(bgr, "region")?;
-    let (hsv, valid) = hsv_and_mask(bgr, ChannelOrder::Bgr, mask)?;
-    let mut hist = Mat::default();
-    let images: Vector<Mat> = Vector::from_iter([hsv]);
-    imgproc::calc_hist(
-        &images,
-        &Vector::from_slice(&[0]),
-        &valid,
-        &mut hist,
-        &Vector::from_slice(&[HUE_BINS as i32]),
-        &Vector::from_slice(&[0.0f32, 180.0]),
-        false,
-    )?;
+    let hist = homeseek_vision::hue_histogram(bgr, ChannelOrder::Bgr, mask, HUE_BINS as i32)?;
     let mut out: Vec<f32> = (0..HUE_BINS as i32)
         .map(|b| hist.at_2d::<f32>(b, 0).copied())
         .collect::<std::result::Result<_, _>>()?;

@@ -5,7 +5,9 @@
 //! blob seeds a window and CamShift (mean shift with an adapting window)
 //! settles it on the object ([`Detector::detect`]). The evidence for the
 //! person is a JPEG of the frame with the bounding box drawn in
-//! ([`jpeg_with_box`]).
+//! ([`jpeg_with_box`]). [`hue_histogram`] is the one masked hue histogram
+//! of the project: the dual-camera recogniser's colour feature is taken
+//! with it too.
 //!
 //! The crate knows frames as RGB pixels only: a simulated camera's and a
 //! real one's are handled alike. OpenCV does the image work; no zenoh, no
@@ -132,6 +134,32 @@ pub fn hsv_and_mask(
     Ok((hsv, valid))
 }
 
+/// The hue histogram of the pixels of `image` whose hue means something
+/// (see [`hsv_and_mask`]): `bins` equal bins over OpenCV's hue range
+/// 0..180, as a `bins`×1 `CV_32F` matrix of pixel counts, not normalised
+/// (each caller normalises as it needs). Every pixel the mask keeps falls
+/// in one bin, so the counts total the pixels kept.
+pub fn hue_histogram(
+    image: &Mat,
+    order: ChannelOrder,
+    mask: HueMask,
+    bins: i32,
+) -> Result<Mat, opencv::Error> {
+    let (hsv, valid) = hsv_and_mask(image, order, mask)?;
+    let mut hist = Mat::default();
+    let images: Vector<Mat> = Vector::from_iter([hsv]);
+    imgproc::calc_hist(
+        &images,
+        &Vector::from_slice(&[0]),
+        &valid,
+        &mut hist,
+        &Vector::from_slice(&[bins]),
+        &Vector::from_slice(&[0.0f32, 180.0]),
+        false,
+    )?;
+    Ok(hist)
+}
+
 /// A target's hue histogram.
 #[derive(Debug, Clone)]
 pub struct ColourModel {
@@ -143,23 +171,12 @@ impl ColourModel {
     /// The hue histogram of the meaningful pixels of a sample image of the
     /// target (a crop of it, or a rendered patch).
     pub fn from_sample(sample: Image<'_>, mask: HueMask) -> Result<Self, VisionError> {
-        let (hsv, valid) = hsv_and_mask(&sample.to_mat()?, ChannelOrder::Rgb, mask)?;
-        if core::count_non_zero(&valid)? == 0 {
+        let hist = hue_histogram(&sample.to_mat()?, ChannelOrder::Rgb, mask, HUE_BINS)?;
+        if core::sum_elems(&hist)?[0] == 0.0 {
             return Err(VisionError::Model(
                 "no pixel of the sample is bright and saturated enough to have a hue".into(),
             ));
         }
-        let mut hist = Mat::default();
-        let images: Vector<Mat> = Vector::from_iter([hsv]);
-        imgproc::calc_hist(
-            &images,
-            &Vector::from_slice(&[0]),
-            &valid,
-            &mut hist,
-            &Vector::from_slice(&[HUE_BINS]),
-            &Vector::from_slice(&[0.0f32, 180.0]),
-            false,
-        )?;
         let mut norm = Mat::default();
         core::normalize(
             &hist,
@@ -545,6 +562,27 @@ mod tests {
         assert!(e.to_string().contains("needs 300 RGB bytes, got 10"), "{e}");
         let e = ColourModel::from_colour([128, 128, 128], CAMSHIFT_HUE_MASK).unwrap_err();
         assert!(e.to_string().contains("hue"), "{e}");
+    }
+
+    #[test]
+    fn the_hue_histogram_counts_the_kept_pixels_in_either_channel_order() {
+        let rgb = frame(40, 30, Some((10, 10, 20, 10)), [200, 30, 40]);
+        let img = Image {
+            width: 40,
+            height: 30,
+            rgb: &rgb,
+        }
+        .to_mat()
+        .unwrap();
+        let hist = hue_histogram(&img, ChannelOrder::Rgb, CAMSHIFT_HUE_MASK, HUE_BINS).unwrap();
+        assert_eq!((hist.rows(), hist.cols()), (HUE_BINS, 1));
+        // The red rectangle's 200 pixels; the grey around it has no hue.
+        assert_eq!(core::sum_elems(&hist).unwrap()[0], 200.0);
+        let mut bgr = Mat::default();
+        imgproc::cvt_color_def(&img, &mut bgr, imgproc::COLOR_RGB2BGR).unwrap();
+        let same = hue_histogram(&bgr, ChannelOrder::Bgr, CAMSHIFT_HUE_MASK, HUE_BINS).unwrap();
+        let bins = |m: &Mat| m.data_typed::<f32>().unwrap().to_vec();
+        assert_eq!(bins(&hist), bins(&same));
     }
 
     #[test]
