@@ -7,20 +7,21 @@
 //! - `edge train`: k-means clusters from labelled sample crops, saved as a
 //!   model file.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use homeseek_dualcam::calib::{fit_affine, Calibration};
 use homeseek_dualcam::energy::{Design, PowerProfile};
-use homeseek_dualcam::features::{hue_histogram, Sift, SiftParams, RECOGNITION_HUE_MASK};
-use homeseek_dualcam::model::{LabelledSample, Model};
+use homeseek_dualcam::features::{Sift, SiftParams};
+use homeseek_dualcam::model::Model;
 use homeseek_dualcam::node_source::NodeSource;
 use homeseek_dualcam::pipeline::PipelineParams;
 use homeseek_dualcam::plane::{Plane, PlanePoints};
 use homeseek_dualcam::recognise::RecogniseParams;
 use homeseek_dualcam::source::SourceSpec;
+use homeseek_dualcam::training::train_from_dir;
 use homeseek_dualcam_node::capture::CaptureNode;
 use homeseek_dualcam_node::{NodeConfig, NodeError};
 use homeseek_sim::scenario::{Scenario, SimNode};
@@ -241,64 +242,7 @@ fn calibrate(a: &CalibrateArgs) -> Result<()> {
     Ok(())
 }
 
-/// The labelled crops of `dir` (`dir/<tag>/<image>`), sorted for
-/// reproducible training.
-pub fn labelled_crops(dir: &Path) -> Result<Vec<(String, PathBuf)>> {
-    let mut out = Vec::new();
-    let mut tags: Vec<_> = std::fs::read_dir(dir)
-        .with_context(|| format!("reading {}", dir.display()))?
-        .filter_map(|e| e.ok())
-        .filter(|e| e.path().is_dir())
-        .collect();
-    tags.sort_by_key(|e| e.file_name());
-    for t in tags {
-        let tag = t.file_name().to_string_lossy().to_string();
-        if !homeseek_dualcam::model::is_valid_tag(&tag) {
-            bail!(
-                "{}: `{tag}` is not a tag (lower-case letters, digits, _ and -)",
-                t.path().display()
-            );
-        }
-        let mut files: Vec<_> = std::fs::read_dir(t.path())?
-            .filter_map(|e| e.ok())
-            .map(|e| e.path())
-            .filter(|p| {
-                matches!(
-                    p.extension()
-                        .and_then(|x| x.to_str())
-                        .map(str::to_ascii_lowercase)
-                        .as_deref(),
-                    Some("jpg" | "jpeg" | "png")
-                )
-            })
-            .collect();
-        files.sort();
-        out.extend(files.into_iter().map(|f| (tag.clone(), f)));
-    }
-    Ok(out)
-}
-
 fn train(a: &TrainArgs) -> Result<()> {
-    let crops = labelled_crops(&a.samples)?;
-    if crops.is_empty() {
-        bail!(
-            "{}: no labelled crops (expected <tag>/<image>.jpg|png)",
-            a.samples.display()
-        );
-    }
-    let mut sift = Sift::new(SiftParams::default())?;
-    let mut samples = Vec::new();
-    for (i, (tag, path)) in crops.iter().enumerate() {
-        let img = homeseek_dualcam::image::read(path)?;
-        let hist = hue_histogram(&img, RECOGNITION_HUE_MASK)?;
-        let desc = sift.describe(&img)?;
-        samples.push(LabelledSample {
-            tag: tag.clone(),
-            hist,
-            sift: (desc.rows > 0).then_some(desc),
-            stamp_ns: i as u64,
-        });
-    }
     let params = RecogniseParams {
         q: a.q,
         t_r: a.t_r,
@@ -306,8 +250,7 @@ fn train(a: &TrainArgs) -> Result<()> {
         alpha: a.alpha,
         th_tag: a.th_tag,
     };
-    let (model, report) = Model::train(samples, a.k, a.seed, params)
-        .with_context(|| format!("training on {}", a.samples.display()))?;
+    let (model, report) = train_from_dir(&a.samples, a.k, a.seed, params)?;
     for (j, c) in report.clusters.iter().enumerate() {
         println!(
             "cluster {j}: {:<12} {:>4} samples, purity {:.0} %",
@@ -330,12 +273,6 @@ fn train(a: &TrainArgs) -> Result<()> {
     Ok(())
 }
 
-/// Loads `--model`, naming the file when it is unreadable or invalid.
-pub fn load_model(path: &Path) -> Result<Model> {
-    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-    Model::from_bytes(&bytes).with_context(|| format!("{}", path.display()))
-}
-
 async fn dualcam(common: &Common, a: &DualcamArgs) -> Result<()> {
     let home = common.home()?;
     let node = Id::new(&a.name).with_context(|| format!("--name `{}`", a.name))?;
@@ -353,7 +290,7 @@ async fn dualcam(common: &Common, a: &DualcamArgs) -> Result<()> {
     };
     params.budget_mj = a.budget_j.map(|j| j * 1000.0);
     params.update_min_constraints = a.update_after;
-    let model = a.model.as_deref().map(load_model).transpose()?;
+    let model = a.model.as_deref().map(Model::load).transpose()?;
     let c2 = clock.clone();
     // What the mapping is without --calib: a simulated node calibrates
     // itself as an installer would (a printed sheet under the camera, the

@@ -15,6 +15,7 @@
 //! - [`recognise`]: Algorithm 1, colour first and SIFT for the ambiguous.
 //! - [`cluster`]: k-means and Algorithm 2, the constrained k-means.
 //! - [`model`]: a node's clusters and samples, and its versioned file.
+//! - [`training`]: a model trained from a folder of labelled crops.
 //! - [`node_source`]: the seam a node reads its frames through (real
 //!   cameras or a simulated room).
 //! - [`pipeline`]: one node's sensing from frames to reports.
@@ -36,6 +37,7 @@ pub mod pipeline;
 pub mod plane;
 pub mod recognise;
 pub mod source;
+pub mod training;
 pub mod wake;
 
 use thiserror::Error;

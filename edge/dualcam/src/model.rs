@@ -1,7 +1,7 @@
 //! The persisted recognition model: samples, tagged clusters, constraints,
 //! training, constraint intake, the periodic constrained update with
 //! forgetting (Xie 2015, chapter 4, Algorithm 2 step 3) and a versioned CBOR
-//! file format.
+//! file format ([`Model::to_bytes`], [`Model::from_bytes`], [`Model::load`]).
 //!
 //! A [`Model`] keeps its invariants (equal histogram lengths, assignment in
 //! range, unique ids, valid tags, constraints naming existing samples and
@@ -846,6 +846,8 @@ fn nearest_with_tag(clusters: &[Cluster], hist: &[f32], tag: &str) -> Option<usi
 }
 
 mod file;
+
+pub use file::ModelLoadError;
 
 #[cfg(test)]
 mod tests;

@@ -7,10 +7,11 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use homeseek_dualcam::features::{hue_histogram, Sift, SiftParams, RECOGNITION_HUE_MASK};
+use homeseek_dualcam::features::{Sift, SiftParams};
 use homeseek_dualcam::image::{crop, read, resized, scaled_levels, size_px, PxRect};
-use homeseek_dualcam::model::{LabelledSample, Model, ModelError};
+use homeseek_dualcam::model::{Model, ModelError};
 use homeseek_dualcam::recognise::RecogniseParams;
+use homeseek_dualcam::training::labelled_sample;
 use homeseek_dualcam::DualcamError;
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -148,14 +149,7 @@ pub fn model_from_photos(
     let mut sift = Sift::new(SiftParams::default())?;
     let mut samples = Vec::new();
     for (i, (tag, m)) in photo_crops(kinds, per_kind, seed)?.into_iter().enumerate() {
-        let hist = hue_histogram(&m, RECOGNITION_HUE_MASK)?;
-        let d = sift.describe(&m)?;
-        samples.push(LabelledSample {
-            tag,
-            hist,
-            sift: (d.rows > 0).then_some(d),
-            stamp_ns: i as u64,
-        });
+        samples.push(labelled_sample(&mut sift, tag, &m, i as u64)?);
     }
     Ok(Model::train(samples, None, seed, RecogniseParams::default()).map(|(m, _)| m)?)
 }

@@ -1,9 +1,11 @@
 //! The versioned CBOR file of a [`Model`]: writing it, and reading it back
-//! with every invariant checked.
+//! (from bytes or from a file) with every invariant checked.
 
 use std::collections::{HashMap, HashSet};
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+use thiserror::Error;
 
 use crate::cluster::{ConstrainedParams, ConstraintSet, HardLabel, SampleId};
 use crate::model::{
@@ -11,6 +13,29 @@ use crate::model::{
     recognise_param_error, Cluster, Model, ModelError, ModelSample, FORMAT, FORMAT_VERSION,
 };
 use crate::recognise::RecogniseParams;
+
+/// Why a model file could not be loaded; each names the file.
+#[derive(Debug, Error)]
+pub enum ModelLoadError {
+    /// The file could not be read.
+    #[error("reading {}: {source}", .path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file is not a valid model ([`Model::from_bytes`] refused it).
+    #[error("{}: {source}", .path.display())]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        #[source]
+        source: ModelError,
+    },
+}
 
 /// On-disk layout (borrowed, for writing).
 #[derive(Serialize)]
@@ -113,6 +138,19 @@ impl Model {
             .deserialized()
             .map_err(|e| ModelError::Decode(e.to_string()))?;
         Self::validate_file(file)
+    }
+
+    /// Reads and fully validates a model file written from
+    /// [`Model::to_bytes`]; the error names the file.
+    pub fn load(path: &Path) -> Result<Model, ModelLoadError> {
+        let bytes = std::fs::read(path).map_err(|source| ModelLoadError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Model::from_bytes(&bytes).map_err(|source| ModelLoadError::Invalid {
+            path: path.to_path_buf(),
+            source,
+        })
     }
 
     fn validate_file(file: ModelFile) -> Result<Model, ModelError> {

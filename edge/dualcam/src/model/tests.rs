@@ -481,6 +481,39 @@ fn set_entry(entries: &mut [(ciborium::Value, ciborium::Value)], key: &str, v: c
 }
 
 #[test]
+fn a_model_file_loads_and_a_bad_one_is_named() {
+    let dir = tempfile::TempDir::new().expect("temp dir");
+    let model = trained();
+    let path = dir.path().join("model.cbor");
+    std::fs::write(&path, model.to_bytes().expect("encode")).expect("write");
+    assert_eq!(Model::load(&path).expect("load"), model);
+
+    let garbage = dir.path().join("garbage.cbor");
+    std::fs::write(&garbage, b"\xffnot a model").expect("write");
+    let err = Model::load(&garbage).expect_err("garbage");
+    assert!(
+        matches!(&err, ModelLoadError::Invalid { path, source: ModelError::Decode(_) } if path == &garbage),
+        "{err:?}"
+    );
+    assert!(
+        err.to_string().starts_with(&format!(
+            "{}: cannot decode model file: ",
+            garbage.display()
+        )),
+        "{err}"
+    );
+
+    let missing = dir.path().join("none.cbor");
+    let err = Model::load(&missing).expect_err("missing");
+    assert!(matches!(err, ModelLoadError::Read { .. }), "{err:?}");
+    assert!(
+        err.to_string()
+            .starts_with(&format!("reading {}: ", missing.display())),
+        "{err}"
+    );
+}
+
+#[test]
 fn from_bytes_checks_format_and_version() {
     let model = trained();
     let wrong = edit_value(&model, |e| set_entry(e, "format", "other-model".into()));
