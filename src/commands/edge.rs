@@ -12,13 +12,12 @@ use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
-use homeseek_dualcam::calib::{fit_affine, Calibration};
+use homeseek_dualcam::calib::{Calibration, ImagePairFit, PointsFile};
 use homeseek_dualcam::energy::{Design, PowerProfile};
-use homeseek_dualcam::features::{Sift, SiftParams};
 use homeseek_dualcam::model::Model;
 use homeseek_dualcam::node_source::NodeSource;
 use homeseek_dualcam::pipeline::PipelineParams;
-use homeseek_dualcam::plane::{Plane, PlanePoints};
+use homeseek_dualcam::plane::Plane;
 use homeseek_dualcam::recognise::RecogniseParams;
 use homeseek_dualcam::source::SourceSpec;
 use homeseek_dualcam::training::train_from_dir;
@@ -180,27 +179,9 @@ pub async fn run(common: &Common, e: &Edge) -> Result<()> {
     }
 }
 
-#[derive(serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-struct PointsFile {
-    #[serde(default, rename = "plane")]
-    planes: Vec<PlanePoints>,
-}
-
 fn calibrate(a: &CalibrateArgs) -> Result<()> {
-    let low = homeseek_dualcam::image::read(&a.low)?;
-    let high = homeseek_dualcam::image::read(&a.high)?;
-    let mut sift = Sift::new(SiftParams {
-        max_features: 0,
-        ..SiftParams::default()
-    })?;
-    let (affine, q) = fit_affine(&low, &high, &mut sift).with_context(|| {
-        format!(
-            "calibrating {} against {}",
-            a.low.display(),
-            a.high.display()
-        )
-    })?;
+    let pair = ImagePairFit::from_files(&a.low, &a.high)?;
+    let (affine, q) = (pair.affine, pair.quality);
     println!(
         "low → high: translation ({:.2}, {:.2}) px, scale ({:.4}, {:.4}), rotation {:.3}°",
         affine.tx_px,
@@ -215,10 +196,7 @@ fn calibrate(a: &CalibrateArgs) -> Result<()> {
     );
     let mut planes = Vec::new();
     if let Some(p) = &a.points {
-        let text =
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-        let file: PointsFile = toml::from_str(&text).with_context(|| format!("{}", p.display()))?;
-        for pp in file.planes {
+        for pp in PointsFile::load(p)?.planes {
             let plane = Plane::fit(pp)?;
             println!(
                 "plane `{}` at z {:.2} m: {} marks, residual {:.3} m RMS",
@@ -230,13 +208,7 @@ fn calibrate(a: &CalibrateArgs) -> Result<()> {
             planes.push(plane);
         }
     }
-    let calib = Calibration {
-        low_px: homeseek_dualcam::image::size_px(&low),
-        high_px: homeseek_dualcam::image::size_px(&high),
-        affine,
-        fit: Some(q),
-        planes,
-    };
+    let calib = pair.with_planes(planes);
     calib.save(&a.out)?;
     println!("saved {}", a.out.display());
     Ok(())

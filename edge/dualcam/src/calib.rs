@@ -11,7 +11,8 @@
 //!
 //! The calibration file (TOML) holds that mapping and the watched planes
 //! ([`crate::plane`]) with their marked points; it is versioned and checked
-//! on load.
+//! on load. [`ImagePairFit`] and [`PointsFile`] make one from an
+//! installer's files: a pair of images and the planes' marked points.
 
 use std::path::Path;
 
@@ -25,6 +26,10 @@ use crate::features::Sift;
 use crate::image::PxRect;
 use crate::plane::{Plane, PlanePoints};
 use crate::{DualcamError, Result};
+
+mod install;
+
+pub use install::{CalibrateError, ImagePairFit, PointsFile};
 
 /// `P' = D·S·R·P`: rotate by `theta_rad`, scale by `sx`, `sy`, translate by
 /// `tx_px`, `ty_px`.

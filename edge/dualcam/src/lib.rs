@@ -7,7 +7,8 @@
 //!   object, and an object whose place shows the old background again is
 //!   taken.
 //! - [`calib`]: the low-to-high camera mapping `P' = D·S·R·P`
-//!   (section 4.2.2), fitted from SIFT matches with RANSAC.
+//!   (section 4.2.2), fitted from SIFT matches with RANSAC, and the
+//!   calibration file, made from an installer's images and marked points.
 //! - [`plane`]: homographies from image to the home frame, one per watched
 //!   plane, for `position_m`.
 //! - [`features`]: the 32-bin hue histogram and SIFT descriptors

@@ -102,3 +102,115 @@ fn the_file_round_trips_and_bad_files_are_refused_by_field() {
     let (x, y) = c.affine.map(64.0, 64.0);
     assert_eq!((x, y), (320.0, 240.0));
 }
+
+#[test]
+fn a_pair_of_image_files_calibrates_as_the_images_do() {
+    let truth = Affine {
+        tx_px: 70.0,
+        ty_px: 40.0,
+        sx: 4.1,
+        sy: 3.2,
+        theta_rad: 0.05,
+    };
+    let (low, high) = pair(&truth);
+    let dir = tempfile::TempDir::new().unwrap();
+    let (low_path, high_path) = (dir.path().join("low.png"), dir.path().join("high.png"));
+    std::fs::write(&low_path, crate::image::png(&low).unwrap()).unwrap();
+    std::fs::write(&high_path, crate::image::png(&high).unwrap()).unwrap();
+    let fit = ImagePairFit::from_files(&low_path, &high_path).unwrap();
+    let mut sift = Sift::new(SiftParams {
+        max_features: 0,
+        ..SiftParams::default()
+    })
+    .unwrap();
+    let (affine, quality) = fit_affine(&low, &high, &mut sift).unwrap();
+    assert_eq!((fit.affine, fit.quality), (affine, quality));
+    assert_eq!((fit.low_px, fit.high_px), ([128, 128], [640, 480]));
+    let c = fit.with_planes(Vec::new());
+    assert_eq!((c.affine, c.fit), (affine, Some(quality)));
+    assert_eq!((c.low_px, c.high_px), ([128, 128], [640, 480]));
+
+    let missing = dir.path().join("none.png");
+    let e = ImagePairFit::from_files(&missing, &high_path).unwrap_err();
+    assert!(
+        e.to_string().starts_with(&missing.display().to_string()),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_pair_that_does_not_fit_names_both_images() {
+    let dir = tempfile::TempDir::new().unwrap();
+    let plain = Mat::new_rows_cols_with_default(
+        128,
+        128,
+        core::CV_8UC3,
+        core::Scalar::new(90.0, 90.0, 90.0, 0.0),
+    )
+    .unwrap();
+    let (low, high) = (dir.path().join("low.png"), dir.path().join("high.png"));
+    std::fs::write(&low, crate::image::png(&plain).unwrap()).unwrap();
+    std::fs::write(&high, crate::image::png(&plain).unwrap()).unwrap();
+    let e = ImagePairFit::from_files(&low, &high).unwrap_err();
+    assert!(matches!(e, CalibrateError::Fit { .. }), "{e:?}");
+    assert!(
+        e.to_string().starts_with(&format!(
+            "calibrating {} against {}: fit: ",
+            low.display(),
+            high.display()
+        )),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_points_file_is_read_and_a_bad_one_is_named() {
+    let dir = tempfile::TempDir::new().unwrap();
+    let path = dir.path().join("points.toml");
+    std::fs::write(
+        &path,
+        r#"
+[[plane]]
+name = "floor"
+z_m = 0.0
+marks = [
+  { image_px = [0.0, 0.0], home_m = [0.0, 0.0] },
+  { image_px = [100.0, 0.0], home_m = [1.0, 0.0] },
+  { image_px = [100.0, 100.0], home_m = [1.0, 1.0] },
+  { image_px = [0.0, 100.0], home_m = [0.0, 1.0] },
+]
+"#,
+    )
+    .unwrap();
+    let points = PointsFile::load(&path).unwrap();
+    assert_eq!(points.planes.len(), 1);
+    assert_eq!(points.planes[0].name, "floor");
+    assert_eq!(points.planes[0].marks.len(), 4);
+    assert!(Plane::fit(points.planes[0].clone()).unwrap().rms_m() < 1e-6);
+
+    std::fs::write(
+        &path,
+        "[[plane]]\nname = \"floor\"\nz_m = 0.0\nmarks = []\nsize = 3\n",
+    )
+    .unwrap();
+    let e = PointsFile::load(&path).unwrap_err();
+    assert!(matches!(e, CalibrateError::ParsePoints { .. }), "{e:?}");
+    assert!(
+        e.to_string().starts_with(&format!("{}: ", path.display())),
+        "{e}"
+    );
+    assert!(e.to_string().contains("size"), "{e}");
+    assert!(PointsFile::load(Path::new("/dev/null"))
+        .unwrap()
+        .planes
+        .is_empty());
+
+    let missing = dir.path().join("none.toml");
+    let e = PointsFile::load(&missing).unwrap_err();
+    assert!(matches!(e, CalibrateError::ReadPoints { .. }), "{e:?}");
+    assert!(
+        e.to_string()
+            .starts_with(&format!("reading {}: ", missing.display())),
+        "{e}"
+    );
+}
