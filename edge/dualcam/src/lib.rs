@@ -7,7 +7,8 @@
 //!   object, and an object whose place shows the old background again is
 //!   taken.
 //! - [`calib`]: the low-to-high camera mapping `P' = D·S·R·P`
-//!   (section 4.2.2), fitted from SIFT matches with RANSAC.
+//!   (section 4.2.2), fitted from SIFT matches with RANSAC, and the
+//!   calibration file, made from an installer's images and marked points.
 //! - [`plane`]: homographies from image to the home frame, one per watched
 //!   plane, for `position_m`.
 //! - [`features`]: the 32-bin hue histogram and SIFT descriptors
@@ -15,6 +16,7 @@
 //! - [`recognise`]: Algorithm 1, colour first and SIFT for the ambiguous.
 //! - [`cluster`]: k-means and Algorithm 2, the constrained k-means.
 //! - [`model`]: a node's clusters and samples, and its versioned file.
+//! - [`training`]: a model trained from a folder of labelled crops.
 //! - [`node_source`]: the seam a node reads its frames through (real
 //!   cameras or a simulated room).
 //! - [`pipeline`]: one node's sensing from frames to reports.
@@ -36,6 +38,7 @@ pub mod pipeline;
 pub mod plane;
 pub mod recognise;
 pub mod source;
+pub mod training;
 pub mod wake;
 
 use thiserror::Error;
