@@ -28,7 +28,9 @@ use homeseek_store::MergeConfig;
 use homeseek_zenoh::client::give_feedback;
 use homeseek_zenoh::query_one;
 
-use crate::common::{ago, now_ns, remove_db_files, Common};
+use homeseek_manager::words::ago;
+
+use crate::common::{now_ns, remove_db_files, Common};
 
 /// `homeseek demo`
 #[derive(Debug, Args)]

@@ -10,7 +10,9 @@ use homeseek_keyexprs::{History, Location, Message, Tag, Verdict};
 use homeseek_zenoh::client::{fetch_first, give_feedback};
 use homeseek_zenoh::{query_one, query_raw, QueryError};
 
-use crate::common::{ago, cbor_to_json, now_ns, parse_time, utc, Common};
+use homeseek_manager::words::{ago, parse_time, utc};
+
+use crate::common::{cbor_to_json, now_ns, Common};
 
 /// `homeseek get`
 #[derive(Debug, Args)]

@@ -17,6 +17,8 @@
 
 #![warn(missing_docs)]
 
+pub mod words;
+
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -200,8 +202,8 @@ pub async fn find(
                         sighting: loc.sightings.first().cloned(),
                         residual: None,
                         text: format!(
-                            "The {tag} was last seen {} ago{}, by {}.",
-                            human_age(age_s),
+                            "The {tag} was last seen {}{}, by {}.",
+                            words::ago(loc.stamp_ns, now_ns),
                             where_.map_or(String::new(), |w| format!(" at {w}")),
                             loc.sightings
                                 .iter()
@@ -239,18 +241,6 @@ pub async fn find(
     .await?;
     notify(session, cfg, &notice).await;
     Ok(notice)
-}
-
-fn human_age(s: f64) -> String {
-    if s < 120.0 {
-        format!("{s:.0} s")
-    } else if s < 7_200.0 {
-        format!("{:.0} min", s / 60.0)
-    } else if s < 172_800.0 {
-        format!("{:.1} h", s / 3_600.0)
-    } else {
-        format!("{:.1} days", s / 86_400.0)
-    }
 }
 
 async fn notify(session: &Session, cfg: &TierConfig, notice: &Notice) {
@@ -985,7 +975,5 @@ mod tests {
         assert!(Escalation::NoLocation("never seen".into())
             .to_string()
             .contains("never seen"));
-        assert_eq!(human_age(30.0), "30 s");
-        assert_eq!(human_age(3_600.0), "60 min");
     }
 }

@@ -178,10 +178,10 @@ impl AgentSpec {
             Ok(())
         };
         let detection = |d: &DetectionModel| {
-            d.validate().map_err(|reason| AgentError::Limit {
+            d.validate().map_err(|e| AgentError::Limit {
                 path: origin.into(),
                 field: "detection".into(),
-                reason,
+                reason: e.to_string(),
             })
         };
         match &spec {

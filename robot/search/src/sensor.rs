@@ -3,6 +3,7 @@
 //! furniture and obstacles.
 
 use serde::Deserialize;
+use thiserror::Error;
 
 use crate::grid::{Grid, Place};
 use crate::map::{HomeMap, Side};
@@ -29,9 +30,18 @@ pub struct DetectionModel {
     pub false_alarm: f64,
 }
 
+/// A detection model parameter out of range, and what to give.
+#[derive(Debug, Clone, PartialEq, Error)]
+#[error("{0}")]
+pub struct DetectionModelError(String);
+
 impl DetectionModel {
     /// Checks the parameters.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), DetectionModelError> {
+        self.check().map_err(DetectionModelError)
+    }
+
+    fn check(&self) -> Result<(), String> {
         if !(self.pd_max > 0.0 && self.pd_max <= MAX_PD) {
             return Err(format!("pd_max = {}: give (0, {MAX_PD}]", self.pd_max));
         }
