@@ -278,46 +278,6 @@ pub fn default_db(home: &str) -> PathBuf {
     base.join("homeseek").join(format!("{home}.db"))
 }
 
-/// One line about a sensor edge for `homeseek nodes` (and the demo).
-pub fn edge_status_line(st: &homeseek_keyexprs::edge::EdgeStatus) -> String {
-    let state = if st.available {
-        "camera ok".to_string()
-    } else {
-        format!(
-            "CAMERA UNAVAILABLE ({})",
-            st.reason.as_deref().unwrap_or("no reason given")
-        )
-    };
-    let battery = st
-        .remaining
-        .map(|r| format!(", battery {:.0} %", r * 100.0))
-        .unwrap_or_default();
-    format!(
-        "{:<10} {} ({state}; {} frames, {} skipped, {} placed, {} taken, {} waiting, {} wakes; {} clusters, TH_tag {:.2}; {:.1} J, {:.2} mW average{battery})",
-        "edge-cam",
-        st.node,
-        st.frames,
-        st.skipped,
-        st.placed,
-        st.taken,
-        st.pending,
-        st.wakes,
-        st.clusters,
-        st.th_tag,
-        st.energy_mj / 1000.0,
-        st.average_mw,
-    )
-}
-
-/// Removes an SQLite database and its WAL and shared-memory files, if present.
-pub fn remove_db_files(db: &std::path::Path) {
-    for suffix in ["", "-wal", "-shm", ".lock"] {
-        let mut p = db.as_os_str().to_owned();
-        p.push(suffix);
-        let _ = std::fs::remove_file(PathBuf::from(p));
-    }
-}
-
 pub fn now_ns() -> u64 {
     SystemClock.now_ns()
 }

@@ -25,6 +25,17 @@ impl ParamError {
     }
 }
 
+/// The selector asking `key` with `params` (`key?name=value;…`), as
+/// [`walk`] reads it back.
+pub fn selector(key: &str, params: &[(&str, String)]) -> String {
+    let mut out = key.to_owned();
+    for (i, (k, v)) in params.iter().enumerate() {
+        out.push(if i == 0 { '?' } else { ';' });
+        out.push_str(&format!("{k}={v}"));
+    }
+    out
+}
+
 /// Calls `each` with every parameter of `pairs` whose name is in `known`,
 /// in order; refuses repeated and unknown names.
 pub fn walk<'a>(
@@ -75,5 +86,27 @@ mod tests {
         assert_eq!(e.reason, "is not a parameter here (known: a, b)");
         let e = walk([("a", "x")], &["a"], |k, _| Err(ParamError::new(k, "bad"))).unwrap_err();
         assert_eq!(e.param, "a");
+    }
+
+    #[test]
+    fn a_selector_reads_back_as_it_was_written() {
+        assert_eq!(
+            selector("homeseek/h/objects/book", &[]),
+            "homeseek/h/objects/book"
+        );
+        let sel = selector(
+            "homeseek/h/objects/book/history",
+            &[("after", "10".into()), ("limit", "5".into())],
+        );
+        assert_eq!(sel, "homeseek/h/objects/book/history?after=10;limit=5");
+        let (_, params) = sel.split_once('?').unwrap();
+        let mut got = Vec::new();
+        let pairs = params.split(';').filter_map(|p| p.split_once('='));
+        walk(pairs, &["after", "limit"], |k, v| {
+            got.push(format!("{k}={v}"));
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(got, ["after=10", "limit=5"]);
     }
 }

@@ -388,6 +388,14 @@ pub struct ErrorReply {
 
 impl Wire for ErrorReply {}
 
+impl ErrorReply {
+    /// Whether it says the thing asked for is not there (`unknown_tag`,
+    /// `no_location`) rather than that the question was wrong.
+    pub fn is_miss(&self) -> bool {
+        matches!(self.error.as_str(), "unknown_tag" | "no_location")
+    }
+}
+
 impl fmt::Display for ErrorReply {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match &self.param {

@@ -28,9 +28,11 @@ use homeseek_store::MergeConfig;
 use homeseek_zenoh::client::give_feedback;
 use homeseek_zenoh::query_one;
 
-use homeseek_manager::words::ago;
+use homeseek_manager::words::{
+    describe_location, describe_notice, edge_status_line, event_line, progress_line,
+};
 
-use crate::common::{now_ns, remove_db_files, Common};
+use crate::common::{now_ns, Common};
 
 /// `homeseek demo`
 #[derive(Debug, Args)]
@@ -52,24 +54,19 @@ pub struct DemoArgs {
     pub speedup: f64,
 }
 
+/// An answer, indented under the demo's question: `-> ` before its first line.
+fn show(answer: &str) {
+    let mut lines = answer.lines();
+    if let Some(first) = lines.next() {
+        println!("    -> {first}");
+    }
+    for l in lines {
+        println!("       {}", l.trim_start());
+    }
+}
+
 fn say(loc: &Location, now: u64) {
-    let place = loc
-        .position_m
-        .map(|[x, y, z]| format!("({x:.2}, {y:.2}, {z:.2}) m"))
-        .unwrap_or_else(|| "an unknown place".into());
-    let nodes: Vec<String> = loc
-        .sightings
-        .iter()
-        .map(|s| format!("{} #{}", s.node, s.local_id))
-        .collect();
-    println!(
-        "    -> {}: at {place}, seen {} (event {}, {} sighting(s): {})",
-        loc.tag,
-        ago(loc.stamp_ns, now),
-        loc.event_id,
-        loc.sightings.len(),
-        nodes.join(", ")
-    );
+    show(&describe_location(loc, now));
 }
 
 /// Runs the demo.
@@ -145,7 +142,7 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
 
     println!("\nThe nodes, as `homeseek nodes` shows them:");
     for n in &nodes {
-        println!("  {}", crate::common::edge_status_line(&n.status()));
+        println!("  {}", edge_status_line(&n.status()));
     }
     for n in &nodes {
         n.stop();
@@ -179,7 +176,7 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
     }
     session.close().await.ok();
     if a.db.is_none() {
-        remove_db_files(&temp);
+        homeseek_store::remove_store_files(&temp);
     }
     Ok(())
 }
@@ -213,25 +210,9 @@ fn train_recogniser(seed: u64) -> Result<DeskDemo> {
 /// scenario.
 fn print_tracking_event(r: homeseek_zenoh::Received<ObjectEvent>, t0: u64) {
     if let homeseek_zenoh::Received::Msg { msg: e, .. } = r {
-        if e.source != Source::Tracking {
-            return;
+        if e.source == Source::Tracking {
+            println!("  {}", event_line(&e, t0));
         }
-        let tags: Vec<String> = e
-            .tags
-            .iter()
-            .map(|t| format!("{} {:.2}", t.tag, t.score))
-            .collect();
-        let at = e
-            .position_m
-            .map(|[x, y, z]| format!(" at ({x:.2}, {y:.2}, {z:.2}) m"))
-            .unwrap_or_default();
-        println!(
-            "  {:>5.0} s  {:<11} {:<6} {}{at}",
-            e.stamp_ns.saturating_sub(t0) as f64 / 1e9,
-            e.node.as_str(),
-            e.kind.as_str(),
-            tags.join(", ")
-        );
     }
 }
 
@@ -350,7 +331,7 @@ impl Desk<'_> {
     /// Tier 2: the simulated home's agents join the same zenoh peer, and
     /// objects the cameras never saw are found by active search.
     async fn active_search(&self, a: &DemoArgs) -> Result<()> {
-        let (session, home, timeout, now) = (self.session, self.home, self.timeout, self.now);
+        let (session, home, timeout) = (self.session, self.home, self.timeout);
         println!(
             "\nThe simulated home {} comes online: a robot and a PTZ camera on every mount.",
             a.map.display()
@@ -379,33 +360,15 @@ impl Desk<'_> {
             println!("\nWhere is {what}?");
             let tag = Tag::new(t)?;
             let mut steps = 0u64;
-            let mut on = |p: homeseek_manager::Progress| match p {
-                homeseek_manager::Progress::Store(l) => say(&l, now),
-                homeseek_manager::Progress::Escalating(why) => {
-                    println!("    tier 1: {why}; escalating to active search")
-                }
-                homeseek_manager::Progress::Offers(offers) => {
-                    for o in offers {
-                        println!(
-                            "    offer: {:<15} sees {:>3.0} % of where it could be, {:.4} expected finds/s",
-                            o.agent.as_str(),
-                            o.visible_mass * 100.0,
-                            o.utility_per_s
-                        );
-                    }
-                }
-                homeseek_manager::Progress::Started(o) => {
-                    println!("    tier 2: {} searches", o.agent)
-                }
-                homeseek_manager::Progress::Step(p) => {
+            let started = std::time::Instant::now();
+            let mut on = |p: homeseek_manager::Progress| {
+                if let homeseek_manager::Progress::Step(s) = &p {
                     steps += 1;
-                    if steps % 10 == 1 || p.state.is_final() {
-                        println!(
-                            "      {:>6.0} s  residual {:.3}  {}",
-                            p.elapsed_s, p.residual, p.detail
-                        );
+                    if steps % 10 != 1 && !s.state.is_final() {
+                        return;
                     }
                 }
+                println!("    {}", progress_line(&p, started.elapsed().as_secs_f64()));
             };
             let notice = homeseek_manager::find(
                 session,
@@ -416,13 +379,7 @@ impl Desk<'_> {
                 &mut on,
             )
             .await?;
-            println!("    -> {}", notice.text);
-            if let Some(s) = &notice.sighting {
-                println!(
-                    "       evidence: homeseek/{home}/edge/{}/image/{} (a JPEG with the bounding box)",
-                    s.node, s.local_id
-                );
-            }
+            show(&describe_notice(&notice, home.as_str()));
             if t == "screwdriver" {
                 if let Some(truth) = sim.truth.first() {
                     println!(

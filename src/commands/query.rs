@@ -10,7 +10,7 @@ use homeseek_keyexprs::{History, Location, Message, Tag, Verdict};
 use homeseek_zenoh::client::{fetch_first, give_feedback};
 use homeseek_zenoh::{query_one, query_raw, QueryError};
 
-use homeseek_manager::words::{ago, parse_time, utc};
+use homeseek_manager::words::{describe_location, parse_time};
 
 use crate::common::{cbor_to_json, now_ns, Common};
 
@@ -37,55 +37,6 @@ pub struct GetArgs {
     /// With --history: include sightings marked invalid.
     #[arg(long)]
     pub include_invalid: bool,
-}
-
-fn selector(key: String, params: &[(&str, String)]) -> String {
-    if params.is_empty() {
-        return key;
-    }
-    let p: Vec<String> = params.iter().map(|(k, v)| format!("{k}={v}")).collect();
-    format!("{key}?{}", p.join(";"))
-}
-
-fn describe(loc: &Location, now: u64) -> String {
-    let place = match loc.position_m {
-        Some([x, y, z]) => format!("at ({x:.2}, {y:.2}, {z:.2}) m"),
-        None => "at an unknown position".to_owned(),
-    };
-    let nodes: Vec<String> = loc
-        .sightings
-        .iter()
-        .map(|s| format!("{} #{}", s.node, s.local_id))
-        .collect();
-    let tags: Vec<&str> = loc.tags.iter().map(|t| t.as_str()).collect();
-    let mut flags = Vec::new();
-    if loc.kind == homeseek_keyexprs::EventKind::Taken {
-        flags.push("TAKEN AWAY".to_owned());
-    }
-    if let Some(r) = loc.retired_ns {
-        flags.push(format!("taken away {}", ago(r, now)));
-    }
-    if loc.invalid {
-        flags.push("marked invalid".to_owned());
-    }
-    if loc.confirmed {
-        flags.push("confirmed".to_owned());
-    }
-    let flags = if flags.is_empty() {
-        String::new()
-    } else {
-        format!(" [{}]", flags.join(", "))
-    };
-    format!(
-        "{tag}: {place}, seen {ago} ({when}){flags}\n    by {nodes}; event {id}, {source}, tags {tags}",
-        tag = loc.tag,
-        ago = ago(loc.stamp_ns, now),
-        when = utc(loc.stamp_ns),
-        nodes = nodes.join(", "),
-        id = loc.event_id,
-        source = loc.source.as_str(),
-        tags = tags.join(" "),
-    )
 }
 
 /// `homeseek get`
@@ -122,7 +73,7 @@ pub async fn get(common: &Common, a: &GetArgs) -> Result<()> {
             ObjectKey::new(home.clone(), tag).to_string()
         }
     };
-    let sel = selector(key, &params);
+    let sel = homeseek_keyexprs::params::selector(&key, &params);
     let session = common.open().await?;
     let replies = query_raw(&session, &sel, None, common.timeout()?).await?;
     session.close().await.ok();
@@ -148,17 +99,17 @@ pub async fn get(common: &Common, a: &GetArgs) -> Result<()> {
                         if h.more { " (more with --limit)" } else { "" }
                     );
                     for loc in &h.events {
-                        println!("{}", describe(loc, now));
+                        println!("{}", describe_location(loc, now));
                     }
                 } else {
                     let loc = Location::decode_reply(&bytes, &ctx)
                         .map_err(|error| QueryError::BadReply { key, error })?
                         .msg;
-                    println!("{}", describe(&loc, now));
+                    println!("{}", describe_location(&loc, now));
                 }
             }
             Err(QueryError::Remote(e)) => {
-                missing |= is_miss(&e);
+                missing |= e.is_miss();
                 if a.json {
                     json_out.push(
                         serde_json::json!({"error": e.error, "param": e.param, "reason": e.reason}),
@@ -182,11 +133,6 @@ pub async fn get(common: &Common, a: &GetArgs) -> Result<()> {
         Some(e) => bail!("{}: {e}", a.tag),
         None => Ok(()),
     }
-}
-
-/// Whether the store's error says "not found" (exit 3) rather than "wrong".
-fn is_miss(e: &homeseek_keyexprs::ErrorReply) -> bool {
-    matches!(e.error.as_str(), "unknown_tag" | "no_location")
 }
 
 /// `homeseek find`
@@ -263,7 +209,7 @@ pub async fn find(common: &Common, a: &FindArgs) -> Result<()> {
         let now = now_ns();
         let loc = match query_one::<Location>(&session, &key, None, timeout).await {
             Ok(l) => l,
-            Err(QueryError::Remote(e)) if is_miss(&e) => {
+            Err(QueryError::Remote(e)) if e.is_miss() => {
                 break Err(crate::common::Exit::not_found(format!(
                     "no (more) candidates for {tag}: {}",
                     e.reason
@@ -274,7 +220,7 @@ pub async fn find(common: &Common, a: &FindArgs) -> Result<()> {
             Err(QueryError::NoReply(_)) => break Err(common.no_gateway().into()),
             Err(e) => break Err(e.into()),
         };
-        println!("Candidate: {}", describe(&loc, now));
+        println!("Candidate: {}", describe_location(&loc, now));
         let crop_keys: Vec<String> = loc
             .sightings
             .iter()

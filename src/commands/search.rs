@@ -25,6 +25,8 @@ use homeseek_zenoh::query_raw;
 use indicatif::{ProgressBar, ProgressStyle};
 use zenoh::Session;
 
+use homeseek_manager::words::{describe_notice, progress_line};
+
 use crate::common::{wait_for_signal, Common, Exit};
 
 /// `homeseek search`
@@ -127,32 +129,7 @@ pub async fn search_on(
     bar.enable_steady_tick(Duration::from_millis(200));
     let started = Instant::now();
     let mut on = |p: Progress| {
-        let msg = match p {
-            Progress::Store(_) => "tier 1: the store answered".to_string(),
-            Progress::Escalating(why) => format!("tier 1: {why}; escalating to tier 2"),
-            Progress::Offers(offers) => format!(
-                "tier 2: offers from {}",
-                offers
-                    .iter()
-                    .map(|o| format!(
-                        "{} ({:.0} % visible, {:.4}/s)",
-                        o.agent,
-                        o.visible_mass * 100.0,
-                        o.utility_per_s
-                    ))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ),
-            Progress::Started(a) => format!("tier 2: {} is searching", a.agent),
-            Progress::Step(s) => format!(
-                "tier 2: {}  residual {:.3}  {:.0} s searched ({:.0} s real)  {}",
-                s.agent,
-                s.residual,
-                s.elapsed_s,
-                started.elapsed().as_secs_f64(),
-                s.detail
-            ),
-        };
+        let msg = progress_line(&p, started.elapsed().as_secs_f64());
         if quiet {
             tracing::info!("{msg}");
         } else if terminal {
@@ -164,35 +141,6 @@ pub async fn search_on(
     let notice = find(session, cfg, tag, class, &BestUtilityPerCost, &mut on).await?;
     bar.finish_and_clear();
     Ok(notice)
-}
-
-/// Prints a notice and where its evidence is.
-pub fn print_notice(n: &Notice, home: &str) {
-    println!("{}", n.text);
-    if let Some([x, y, z]) = n.position_m {
-        println!("  position: ({x:.2}, {y:.2}, {z:.2}) m");
-    }
-    let tier = if n.tier == 1 {
-        "store"
-    } else {
-        "active search"
-    };
-    match &n.by {
-        Some(by) => println!("  tier {} ({tier}), by {by}", n.tier),
-        None => println!("  tier {} ({tier}): {}", n.tier, n.outcome.as_str()),
-    }
-    if let Some(id) = n.search_id {
-        println!("  search {id}");
-    }
-    if let Some(s) = &n.sighting {
-        println!(
-            "  evidence: homeseek/{home}/edge/{}/image/{} (and roo/{})",
-            s.node, s.local_id, s.local_id
-        );
-    }
-    if let Some(r) = n.residual {
-        println!("  probability it is somewhere not yet searched: {r:.3}");
-    }
 }
 
 /// `homeseek search`
@@ -264,7 +212,7 @@ pub async fn run(common: &Common, a: &SearchArgs) -> Result<()> {
             )?)?
         );
     } else {
-        print_notice(&notice, cfg.home.as_str());
+        print!("{}", describe_notice(&notice, cfg.home.as_str()));
     }
     if let (Some(path), Some(s)) = (&a.save_image, &notice.sighting) {
         let key = ImageKey::new(cfg.home.clone(), s.node.clone(), s.local_id).to_string();

@@ -207,17 +207,14 @@ pub fn salvage(src: &Path, out: &Path) -> Result<SalvageReport, StoreError> {
     })
 }
 
-/// The store a salvage is writing, removed (with its WAL and shared-memory
-/// files) if the salvage does not finish.
+/// The store a salvage is writing, removed (with its WAL, shared-memory
+/// and lock files) if the salvage does not finish.
 struct Partial(Option<std::path::PathBuf>);
 
 impl Drop for Partial {
     fn drop(&mut self) {
-        let Some(out) = self.0.take() else { return };
-        for suffix in ["", "-wal", "-shm"] {
-            let mut p = out.clone().into_os_string();
-            p.push(suffix);
-            let _ = std::fs::remove_file(std::path::PathBuf::from(p));
+        if let Some(out) = self.0.take() {
+            crate::remove_store_files(&out);
         }
     }
 }

@@ -31,8 +31,8 @@ pub use crate::core::{
 };
 use crate::db::{Db, LogRecord, RecordFault, Scanned};
 pub use crate::db::{Place, Problem};
-pub use crate::lock::lock_path;
 use crate::lock::DbLock;
+pub use crate::lock::{lock_path, remove_store_files};
 
 /// A store failure (not a bad input: those are [`FeedbackError`]s or wire errors).
 ///

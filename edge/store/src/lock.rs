@@ -20,6 +20,17 @@ pub fn lock_path(db: &Path) -> PathBuf {
     PathBuf::from(p)
 }
 
+/// Deletes a database that is no longer wanted, with its WAL,
+/// shared-memory and lock files, whichever exist (a throwaway store, or a
+/// partial salvage). Never call it on a store a process may still hold.
+pub fn remove_store_files(db: &Path) {
+    for suffix in ["", "-wal", "-shm", ".lock"] {
+        let mut p = db.as_os_str().to_owned();
+        p.push(suffix);
+        let _ = std::fs::remove_file(PathBuf::from(p));
+    }
+}
+
 /// The held lock; released when dropped (or when the process ends).
 #[derive(Debug)]
 pub(crate) struct DbLock {

@@ -24,15 +24,6 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
 use zenoh::qos::CongestionControl;
 
-/// Removes a store's database and its WAL, shared-memory and lock files, if present.
-fn remove_db_files(db: &Path) {
-    for suffix in ["", "-wal", "-shm", ".lock"] {
-        let mut p = db.as_os_str().to_owned();
-        p.push(suffix);
-        let _ = std::fs::remove_file(PathBuf::from(p));
-    }
-}
-
 /// The two programs the benchmark starts: the store under test (a binary
 /// with the `homeseek gateway` command) and the transport floor (the
 /// `homeseek-bare-queryable` binary of this crate).
@@ -263,7 +254,7 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
     let (p_store, p_bare) = (free_port()?, free_port()?);
     let temp = std::env::temp_dir().join(format!("homeseek-bench-{}.db", std::process::id()));
     let db = a.db.clone().unwrap_or_else(|| temp.clone());
-    remove_db_files(&db);
+    homeseek_store::remove_store_files(&db);
     let gw = spawn(
         &programs.gateway,
         &[
@@ -352,7 +343,7 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
     session.close().await.ok();
     drop(gw); // stop the gateway before removing its database
     if a.db.is_none() {
-        remove_db_files(&temp);
+        homeseek_store::remove_store_files(&temp);
     }
     if stored < a.events {
         refuse!(

@@ -3,6 +3,11 @@
 //! (`--after 30m`). Every answer the person reads uses these, so that the
 //! store's, the search's and the notices' times read alike.
 
+use homeseek_keyexprs::agents::Notice;
+use homeseek_keyexprs::edge::EdgeStatus;
+use homeseek_keyexprs::{EventKind, Location, ObjectEvent};
+
+use crate::Progress;
 use thiserror::Error;
 
 /// A time flag that is neither UNIX nanoseconds nor an age.
@@ -75,8 +80,175 @@ pub fn ago(stamp_ns: u64, now_ns: u64) -> String {
     }
 }
 
+/// A location as `get` and `find` say it: the place, its age and date,
+/// what happened to it since, who saw it, and the event.
+pub fn describe_location(loc: &Location, now: u64) -> String {
+    let place = match loc.position_m {
+        Some([x, y, z]) => format!("at ({x:.2}, {y:.2}, {z:.2}) m"),
+        None => "at an unknown position".to_owned(),
+    };
+    let nodes: Vec<String> = loc
+        .sightings
+        .iter()
+        .map(|s| format!("{} #{}", s.node, s.local_id))
+        .collect();
+    let tags: Vec<&str> = loc.tags.iter().map(|t| t.as_str()).collect();
+    let mut flags = Vec::new();
+    if loc.kind == EventKind::Taken {
+        flags.push("TAKEN AWAY".to_owned());
+    }
+    if let Some(r) = loc.retired_ns {
+        flags.push(format!("taken away {}", ago(r, now)));
+    }
+    if loc.invalid {
+        flags.push("marked invalid".to_owned());
+    }
+    if loc.confirmed {
+        flags.push("confirmed".to_owned());
+    }
+    let flags = if flags.is_empty() {
+        String::new()
+    } else {
+        format!(" [{}]", flags.join(", "))
+    };
+    format!(
+        "{tag}: {place}, seen {ago} ({when}){flags}\n    by {nodes}; event {id}, {source}, tags {tags}",
+        tag = loc.tag,
+        ago = ago(loc.stamp_ns, now),
+        when = utc(loc.stamp_ns),
+        nodes = nodes.join(", "),
+        id = loc.event_id,
+        source = loc.source.as_str(),
+        tags = tags.join(" "),
+    )
+}
+
+/// One line about a sensor edge for `homeseek nodes` (and the demo).
+pub fn edge_status_line(st: &EdgeStatus) -> String {
+    let state = if st.available {
+        "camera ok".to_string()
+    } else {
+        format!(
+            "CAMERA UNAVAILABLE ({})",
+            st.reason.as_deref().unwrap_or("no reason given")
+        )
+    };
+    let battery = st
+        .remaining
+        .map(|r| format!(", battery {:.0} %", r * 100.0))
+        .unwrap_or_default();
+    format!(
+        "{:<10} {} ({state}; {} frames, {} skipped, {} placed, {} taken, {} waiting, {} wakes; {} clusters, TH_tag {:.2}; {:.1} J, {:.2} mW average{battery})",
+        "edge-cam",
+        st.node,
+        st.frames,
+        st.skipped,
+        st.placed,
+        st.taken,
+        st.pending,
+        st.wakes,
+        st.clusters,
+        st.th_tag,
+        st.energy_mj / 1000.0,
+        st.average_mw,
+    )
+}
+
+/// A notice as `search` says it: its sentence, then position, tier, search
+/// id, where its evidence is and the residual, one line each.
+pub fn describe_notice(n: &Notice, home: &str) -> String {
+    let mut out = String::new();
+    let mut line = |l: String| {
+        out.push_str(&l);
+        out.push('\n');
+    };
+    line(n.text.clone());
+    if let Some([x, y, z]) = n.position_m {
+        line(format!("  position: ({x:.2}, {y:.2}, {z:.2}) m"));
+    }
+    let tier = if n.tier == 1 {
+        "store"
+    } else {
+        "active search"
+    };
+    match &n.by {
+        Some(by) => line(format!("  tier {} ({tier}), by {by}", n.tier)),
+        None => line(format!(
+            "  tier {} ({tier}): {}",
+            n.tier,
+            n.outcome.as_str()
+        )),
+    }
+    if let Some(id) = n.search_id {
+        line(format!("  search {id}"));
+    }
+    if let Some(s) = &n.sighting {
+        line(format!(
+            "  evidence: homeseek/{home}/edge/{}/image/{} (and roo/{})",
+            s.node, s.local_id, s.local_id
+        ));
+    }
+    if let Some(r) = n.residual {
+        line(format!(
+            "  probability it is somewhere not yet searched: {r:.3}"
+        ));
+    }
+    out
+}
+
+/// A step of a search as `search` shows it (one line; `real_s` is how
+/// long the person has waited).
+pub fn progress_line(p: &Progress, real_s: f64) -> String {
+    match p {
+        Progress::Store(_) => "tier 1: the store answered".to_string(),
+        Progress::Escalating(why) => format!("tier 1: {why}; escalating to tier 2"),
+        Progress::Offers(offers) => format!(
+            "tier 2: offers from {}",
+            offers
+                .iter()
+                .map(|o| format!(
+                    "{} ({:.0} % visible, {:.4}/s)",
+                    o.agent,
+                    o.visible_mass * 100.0,
+                    o.utility_per_s
+                ))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        Progress::Started(a) => format!("tier 2: {} is searching", a.agent),
+        Progress::Step(s) => format!(
+            "tier 2: {}  residual {:.3}  {:.0} s searched ({real_s:.0} s real)  {}",
+            s.agent, s.residual, s.elapsed_s, s.detail
+        ),
+    }
+}
+
+/// An edge's report as the demo shows it: seconds since `t0_ns`, node,
+/// placed or taken, the tags with their scores, and where.
+pub fn event_line(e: &ObjectEvent, t0_ns: u64) -> String {
+    let tags: Vec<String> = e
+        .tags
+        .iter()
+        .map(|t| format!("{} {:.2}", t.tag, t.score))
+        .collect();
+    let at = e
+        .position_m
+        .map(|[x, y, z]| format!(" at ({x:.2}, {y:.2}, {z:.2}) m"))
+        .unwrap_or_default();
+    format!(
+        "{:>5.0} s  {:<11} {:<6} {}{at}",
+        e.stamp_ns.saturating_sub(t0_ns) as f64 / 1e9,
+        e.node.as_str(),
+        e.kind.as_str(),
+        tags.join(", ")
+    )
+}
+
 #[cfg(test)]
 mod tests {
+    use homeseek_keyexprs::agents::Outcome;
+    use homeseek_keyexprs::{Id, Sighting, Source, Tag};
+
     use super::*;
 
     #[test]
@@ -132,6 +304,73 @@ mod tests {
         assert!(
             parse_time("--after", "5é", now).is_err(),
             "regression: a multi-byte suffix"
+        );
+    }
+
+    fn location(now: u64) -> Location {
+        let s = 1_000_000_000u64;
+        Location {
+            tag: Tag::new("book").unwrap(),
+            event_id: 7,
+            stamp_ns: now - 180 * s,
+            position_m: Some([1.5, 1.25, 0.75]),
+            tags: vec![Tag::new("book").unwrap()],
+            sightings: vec![Sighting {
+                node: Id::new("cam-desk-a").unwrap(),
+                local_id: 3,
+            }],
+            source: Source::Tracking,
+            kind: EventKind::Placed,
+            received_ns: now - 179 * s,
+            confirmed: true,
+            invalid: false,
+            retired_ns: Some(now - 60 * s),
+        }
+    }
+
+    #[test]
+    fn a_location_says_place_age_history_and_who() {
+        let now = 1_800_000_000 * 1_000_000_000;
+        let text = describe_location(&location(now), now);
+        assert_eq!(
+            text,
+            "book: at (1.50, 1.25, 0.75) m, seen 3 min ago (2027-01-15 07:57:00 UTC) [taken away 1 min ago, confirmed]\n    by cam-desk-a #3; event 7, tracking, tags book"
+        );
+    }
+
+    #[test]
+    fn a_notice_says_its_sentence_then_its_evidence() {
+        let n = Notice {
+            stamp_ns: 0,
+            tag: Tag::new("keys").unwrap(),
+            found: true,
+            outcome: Outcome::Found,
+            search_id: Some(42),
+            tier: 2,
+            by: Some("robot-ubot5".into()),
+            position_m: Some([2.0, 1.0, 0.5]),
+            place: None,
+            sighting: Some(Sighting {
+                node: Id::new("robot-ubot5").unwrap(),
+                local_id: 9,
+            }),
+            residual: Some(0.125),
+            text: "The keys are on the bed.".into(),
+        };
+        let lines: Vec<String> = describe_notice(&n, "home")
+            .lines()
+            .map(String::from)
+            .collect();
+        assert_eq!(
+            lines,
+            [
+                "The keys are on the bed.",
+                "  position: (2.00, 1.00, 0.50) m",
+                "  tier 2 (active search), by robot-ubot5",
+                "  search 42",
+                "  evidence: homeseek/home/edge/robot-ubot5/image/9 (and roo/9)",
+                "  probability it is somewhere not yet searched: 0.125",
+            ]
         );
     }
 }
