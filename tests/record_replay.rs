@@ -245,10 +245,11 @@ fn the_demo_runs_and_records_its_session() {
         "Where is my book?",
         "Where are my keys?",
         "Where is my TV remote?",
-        "2 sighting(s): cam-desk-a #1, cam-desk-b #1",
+        // Both nodes' sightings of the book, merged into one event.
+        "by cam-desk-a #1, cam-desk-b #1; event 1",
         "crop: a ",
         "edge-cam   cam-desk-a",
-        "escalating to active search",
+        "escalating to tier 2",
         "Found the screwdriver",
         "No online agent could take the search for the wallet",
     ] {

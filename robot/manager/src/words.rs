@@ -202,6 +202,7 @@ pub fn progress_line(p: &Progress, real_s: f64) -> String {
     match p {
         Progress::Store(_) => "tier 1: the store answered".to_string(),
         Progress::Escalating(why) => format!("tier 1: {why}; escalating to tier 2"),
+        Progress::Offers(offers) if offers.is_empty() => "tier 2: no agent made an offer".into(),
         Progress::Offers(offers) => format!(
             "tier 2: offers from {}",
             offers
@@ -371,6 +372,19 @@ mod tests {
                 "  evidence: homeseek/home/edge/robot-ubot5/image/9 (and roo/9)",
                 "  probability it is somewhere not yet searched: 0.125",
             ]
+        );
+    }
+
+    #[test]
+    fn progress_says_what_happened_even_with_no_offer() {
+        assert_eq!(
+            progress_line(&Progress::Offers(Vec::new()), 0.0),
+            "tier 2: no agent made an offer"
+        );
+        let line = progress_line(&Progress::Escalating(crate::Escalation::NoStore), 0.0);
+        assert!(
+            line.starts_with("tier 1: ") && line.ends_with("; escalating to tier 2"),
+            "{line}"
         );
     }
 }

@@ -31,15 +31,18 @@ fn pair(truth: &Affine) -> (Mat, Mat) {
     (low, high)
 }
 
+/// The low-to-high transform the image-pair tests plant and recover.
+const KNOWN: Affine = Affine {
+    tx_px: 70.0,
+    ty_px: 40.0,
+    sx: 4.1,
+    sy: 3.2,
+    theta_rad: 0.05,
+};
+
 #[test]
 fn calibration_recovers_a_known_affine_transform_of_a_real_image_within_2_px() {
-    let truth = Affine {
-        tx_px: 70.0,
-        ty_px: 40.0,
-        sx: 4.1,
-        sy: 3.2,
-        theta_rad: 0.05,
-    };
+    let truth = KNOWN;
     let (low, high) = pair(&truth);
     let mut sift = Sift::new(SiftParams {
         max_features: 0,
@@ -105,13 +108,7 @@ fn the_file_round_trips_and_bad_files_are_refused_by_field() {
 
 #[test]
 fn a_pair_of_image_files_calibrates_as_the_images_do() {
-    let truth = Affine {
-        tx_px: 70.0,
-        ty_px: 40.0,
-        sx: 4.1,
-        sy: 3.2,
-        theta_rad: 0.05,
-    };
+    let truth = KNOWN;
     let (low, high) = pair(&truth);
     let dir = tempfile::TempDir::new().unwrap();
     let (low_path, high_path) = (dir.path().join("low.png"), dir.path().join("high.png"));
