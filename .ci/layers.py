@@ -23,6 +23,7 @@ LAYERS = ["wire", "cores", "sim", "nodes", "experiments", "cli"]
 
 CRATES = {
     "homeseek-keyexprs": "wire",
+    "homeseek-assets": "cores",
     "homeseek-store": "cores",
     "homeseek-search": "cores",
     "homeseek-vision": "cores",

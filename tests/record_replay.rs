@@ -220,11 +220,38 @@ async fn a_recording_replays_into_a_fresh_store_to_the_same_answers() {
     }
 }
 
+/// `homeseek ARGS` as an installed binary runs far from the source tree:
+/// in `cwd`, with empty data folders, so only what is embedded in it is found.
+fn installed(cwd: &std::path::Path, args: &[&str]) -> std::process::Command {
+    let mut c = std::process::Command::new(BIN);
+    c.args(args)
+        .current_dir(cwd)
+        .env("HOMESEEK_DATA", cwd.join("no-data"))
+        .env("XDG_DATA_HOME", cwd.join("no-xdg"))
+        .stdin(std::process::Stdio::null());
+    c
+}
+
+/// The folder of the store the demo says it uses (its scratch folder).
+fn demo_scratch(text: &str) -> std::path::PathBuf {
+    let line = text
+        .lines()
+        .find_map(|l| l.strip_prefix("store: "))
+        .unwrap_or_else(|| panic!("no store line in:\n{text}"));
+    let db = line.split(" (SQLite").next().unwrap();
+    std::path::Path::new(db).parent().unwrap().to_owned()
+}
+
 #[test]
 fn the_demo_runs_and_records_its_session() {
     let dir = TempDir::new("demo");
     let rec = dir.path("demo.mcap");
-    let o = run(
+    // Run from a folder that is not the source tree: the maps, agents,
+    // objects and scenario it needs are the binary's own.
+    let elsewhere = dir.path("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    let o = installed(
+        &elsewhere,
         &[
             "--home",
             "demohome",
@@ -232,9 +259,16 @@ fn the_demo_runs_and_records_its_session() {
             "--record",
             rec.to_str().unwrap(),
         ],
-        None,
-    );
+    )
+    .output()
+    .unwrap();
     let text = stdout(&o);
+    let scratch = demo_scratch(&text);
+    assert!(
+        !scratch.exists(),
+        "the demo left {} behind",
+        scratch.display()
+    );
     assert!(
         o.status.success(),
         "{text}\n{}",
@@ -305,4 +339,56 @@ fn the_demo_runs_and_records_its_session() {
     assert!(recorded
         .iter()
         .any(|r| r.key.starts_with("homeseek/demohome/agents/") && r.key.ends_with("/progress")));
+}
+
+#[test]
+fn a_demo_with_a_map_it_cannot_have_says_so_before_it_starts() {
+    let dir = TempDir::new("demo-map");
+    let o = installed(&dir.0, &["demo", "--map", "castle"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--map: castle: no such file, and no map named `castle`")
+            && err.contains("(shipped: lpr-1, flat-2room)"),
+        "{err}"
+    );
+    assert!(stdout(&o).is_empty(), "{}", stdout(&o));
+}
+
+#[test]
+fn a_demo_stopped_by_sigterm_leaves_no_temporary_store_behind() {
+    use std::io::BufRead;
+    let dir = TempDir::new("demo-term");
+    let mut child = installed(&dir.0, &["demo"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let out = child.stdout.take().unwrap();
+    let mut seen = String::new();
+    // Read until the demo's nodes report (its store and nodes are up).
+    for line in std::io::BufReader::new(out).lines() {
+        let line = line.unwrap();
+        seen.push_str(&line);
+        seen.push('\n');
+        if line.contains("cam-desk-") && line.contains(" placed ") {
+            break;
+        }
+    }
+    let scratch = demo_scratch(&seen);
+    assert!(scratch.join("store.db").exists(), "{seen}");
+    let pid = child.id().to_string();
+    std::process::Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{seen}");
+    assert!(
+        !scratch.exists(),
+        "SIGTERM left {} behind",
+        scratch.display()
+    );
 }

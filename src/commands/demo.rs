@@ -14,7 +14,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
 use homeseek_dualcam::energy::PowerProfile;
 use homeseek_dualcam::pipeline::PipelineParams;
@@ -32,7 +32,7 @@ use homeseek_manager::words::{
     describe_location, describe_notice, edge_status_line, event_line, progress_line,
 };
 
-use crate::common::{now_ns, Common};
+use crate::common::{now_ns, wait_for_signal, Common, Exit};
 
 /// `homeseek demo`
 #[derive(Debug, Args)]
@@ -43,8 +43,9 @@ pub struct DemoArgs {
     /// Keep the store here instead of a temporary file.
     #[arg(long, value_name = "PATH")]
     pub db: Option<PathBuf>,
-    /// The simulated home the search agents run in.
-    #[arg(long, default_value = "deploy/maps/lpr-1.toml")]
+    /// The simulated home the search agents run in: a map file, or a
+    /// shipped map's name (lpr-1, flat-2room).
+    #[arg(long, default_value = "lpr-1")]
     pub map: PathBuf,
     /// Seed of the simulated home.
     #[arg(long, default_value_t = 1)]
@@ -69,13 +70,34 @@ fn say(loc: &Location, now: u64) {
     show(&describe_location(loc, now));
 }
 
-/// Runs the demo.
+/// Runs the demo. Its scratch (the store, unless `--db` says where, and the
+/// edge nodes' state) is a temporary folder removed however the demo ends:
+/// done, failed, or stopped by Ctrl-C or SIGTERM.
 pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
+    let scratch = tempfile::Builder::new()
+        .prefix("homeseek-demo-")
+        .tempdir()
+        .context("making the demo's temporary folder")?;
+    let result = tokio::select! {
+        r = demo(common, a, scratch.path()) => r,
+        signal = wait_for_signal() => {
+            Err(Exit::interrupted(format!("{signal}: the demo stopped")).into())
+        }
+    };
+    scratch
+        .close()
+        .context("removing the demo's temporary folder")?;
+    result
+}
+
+async fn demo(common: &Common, a: &DemoArgs, scratch: &Path) -> Result<()> {
     let home = common.home()?;
+    // The search agents' home is needed only after the desk's four
+    // minutes: a map that cannot be had is said now.
+    homeseek_search::map::HomeMap::load(&a.map).context("--map")?;
     let clock = Arc::new(SystemClock);
     let timeout = common.timeout()?;
-    let temp = std::env::temp_dir().join(format!("homeseek-demo-{}.db", std::process::id()));
-    let db = a.db.clone().unwrap_or_else(|| temp.clone());
+    let db = a.db.clone().unwrap_or_else(|| scratch.join("store.db"));
     let session = open_embedded(common).await?;
     println!(
         "homeseek demo: one embedded zenoh peer ({}), home `{home}`",
@@ -107,7 +129,7 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
 
     // Tier 1: two simulated dual-camera nodes on the same peer.
     let desk_sim = train_recogniser(a.seed)?;
-    let state = std::env::temp_dir().join(format!("homeseek-demo-edge-{}", std::process::id()));
+    let state = scratch.join("edge");
     let now = now_ns();
     // The nodes play the scenario as the recent past, ending now.
     let t0 = now.saturating_sub((DESK_S * 1e9) as u64);
@@ -151,7 +173,6 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
         n.wait().await?;
     }
     drop(nodes);
-    let _ = std::fs::remove_dir_all(&state);
 
     desk.active_search(a).await?;
 
@@ -175,9 +196,6 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
         }
     }
     session.close().await.ok();
-    if a.db.is_none() {
-        homeseek_store::remove_store_files(&temp);
-    }
     Ok(())
 }
 
@@ -341,7 +359,7 @@ impl Desk<'_> {
             home.clone(),
             &crate::commands::sim::SimArgs {
                 map: a.map.clone(),
-                catalogue: "deploy/objects/catalogue.toml".into(),
+                catalogue: "catalogue".into(),
                 agents: Vec::new(),
                 place: vec!["screwdriver".into()],
                 seed: a.seed,

@@ -23,11 +23,11 @@ use crate::common::Common;
 /// `homeseek sim`
 #[derive(Debug, Clone, Args)]
 pub struct SimArgs {
-    /// The home map.
-    #[arg(long, default_value = "deploy/maps/lpr-1.toml")]
+    /// The home map: a file, or a shipped map's name (lpr-1, flat-2room).
+    #[arg(long, default_value = "lpr-1")]
     pub map: PathBuf,
-    /// What objects look like.
-    #[arg(long, default_value = "deploy/objects/catalogue.toml")]
+    /// What objects look like: a catalogue file, or the shipped one.
+    #[arg(long, default_value = "catalogue")]
     pub catalogue: PathBuf,
     /// An agent file, with where it starts: `FILE@X,Y` for a robot,
     /// `FILE@MOUNT` (a mount's index) for a PTZ camera (repeatable). By

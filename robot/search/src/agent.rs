@@ -25,14 +25,9 @@ pub const MAX_HFOV_DEG: f64 = 60.0;
 /// A refused agent file.
 #[derive(Debug, Error)]
 pub enum AgentError {
-    /// Unreadable.
-    #[error("{path}: {source}")]
-    Read {
-        /// The file.
-        path: String,
-        /// Cause.
-        source: std::io::Error,
-    },
+    /// No such file or shipped name, or it cannot be read.
+    #[error(transparent)]
+    File(#[from] homeseek_assets::AssetError),
     /// Not valid TOML for an agent.
     #[error("{path}: {detail}")]
     Syntax {
@@ -154,14 +149,11 @@ impl AgentSpec {
         }
     }
 
-    /// Reads and validates an agent file.
+    /// Reads and validates an agent file, or a shipped agent by name
+    /// (`robot-ubot5`; see `homeseek_assets`).
     pub fn load(path: &Path) -> Result<Self, AgentError> {
-        let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| AgentError::Read {
-            path: p.clone(),
-            source,
-        })?;
-        Self::parse(&text, &p)
+        let a = homeseek_assets::read(homeseek_assets::Kind::Agents, path)?;
+        Self::parse(&a.text, &a.origin)
     }
 
     /// Parses and validates agent text; `origin` names it in errors.

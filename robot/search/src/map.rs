@@ -15,6 +15,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use homeseek_assets::Kind;
+
 use serde::Deserialize;
 use thiserror::Error;
 
@@ -28,14 +30,9 @@ pub const EDGE_MARGIN_M: f64 = 0.12;
 /// A refused map.
 #[derive(Debug, Error)]
 pub enum MapError {
-    /// The file could not be read.
-    #[error("{path}: {source}")]
-    Read {
-        /// The file.
-        path: String,
-        /// Cause.
-        source: std::io::Error,
-    },
+    /// No such file or shipped name, or it cannot be read.
+    #[error(transparent)]
+    File(#[from] homeseek_assets::AssetError),
     /// Not valid TOML, or a field of the wrong type.
     #[error("{path}: {detail}")]
     Syntax {
@@ -278,12 +275,11 @@ pub struct HomeMap {
     pub priors: BTreeMap<String, ClassPrior>,
 }
 
-/// Reads a text file, the error naming it.
-pub(crate) fn read_text(path: &Path) -> Result<String, MapError> {
-    std::fs::read_to_string(path).map_err(|source| MapError::Read {
-        path: path.display().to_string(),
-        source,
-    })
+/// Reads a shipped kind of file given by path or name (see
+/// `homeseek_assets`): the text and where it came from.
+pub(crate) fn read_asset(kind: Kind, path: &Path) -> Result<(String, String), MapError> {
+    let a = homeseek_assets::read(kind, path)?;
+    Ok((a.text, a.origin))
 }
 
 fn finite_pos(v: f64) -> bool {
@@ -291,9 +287,11 @@ fn finite_pos(v: f64) -> bool {
 }
 
 impl HomeMap {
-    /// Reads and validates a map file.
+    /// Reads and validates a map file, or a shipped map by name
+    /// (`lpr-1`; see `homeseek_assets` for where it is looked for).
     pub fn load(path: &Path) -> Result<Self, MapError> {
-        Self::parse(&read_text(path)?, &path.display().to_string())
+        let (text, origin) = read_asset(Kind::Maps, path)?;
+        Self::parse(&text, &origin)
     }
 
     /// Parses and validates map text; `origin` names it in errors.

@@ -39,9 +39,11 @@ pub struct Catalogue {
 const SIZE_RANGE_M: (f64, f64) = (0.005, 2.0);
 
 impl Catalogue {
-    /// Reads and validates a catalogue file.
+    /// Reads and validates a catalogue file, or the shipped one by name
+    /// (`catalogue`; see `homeseek_assets`).
     pub fn load(path: &Path) -> Result<Self, MapError> {
-        Self::parse(&crate::map::read_text(path)?, &path.display().to_string())
+        let (text, origin) = crate::map::read_asset(homeseek_assets::Kind::Objects, path)?;
+        Self::parse(&text, &origin)
     }
 
     /// Parses and validates catalogue text; `origin` names it in errors.

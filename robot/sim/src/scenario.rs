@@ -162,15 +162,24 @@ impl Scenario {
         })
     }
 
-    /// Reads a scenario file; its paths are taken relative to it.
+    /// Reads a scenario file, or a shipped scenario by name (`desk-1`; see
+    /// `homeseek_assets`); a file's paths are taken relative to it, a
+    /// shipped one's map and catalogue are the shipped ones they name.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
-        let what = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError {
-            what: what.clone(),
-            detail: e.to_string(),
+        let a = homeseek_assets::read(homeseek_assets::Kind::Scenarios, path).map_err(|e| {
+            ScenarioError {
+                what: path.display().to_string(),
+                detail: e.to_string(),
+            }
         })?;
-        let mut s = Self::parse(&text, &what)?;
-        let base = path.parent().unwrap_or(Path::new("."));
+        let mut s = Self::parse(&a.text, &a.origin)?;
+        let Some(base) = a
+            .path
+            .as_deref()
+            .map(|p| p.parent().unwrap_or(Path::new(".")))
+        else {
+            return Ok(s);
+        };
         s.map = base.join(&s.map);
         s.catalogue = base.join(&s.catalogue);
         for p in &mut s.puts {
