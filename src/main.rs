@@ -129,7 +129,11 @@ fn main() -> std::process::ExitCode {
 
 async fn run(cli: Cli) -> std::process::ExitCode {
     let level = match cli.command {
-        Command::Gateway(_) | Command::Record(_) | Command::Replay(_) | Command::Sim(_) => "info",
+        Command::Gateway(_)
+        | Command::Record(_)
+        | Command::Replay(_)
+        | Command::Sim(_)
+        | Command::Edge(edge::Edge::Dualcam(_)) => "info",
         _ => "warn",
     };
     let filter = match cli.verbose {

@@ -484,3 +484,95 @@ fn edge_train_saves_the_algorithm_1_parameters_it_is_given_and_refuses_bad_ones(
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_readme_recipe_a_simulated_desk_with_the_starter_model_answers_get_book() {
+    let dir = TempDir::new("dualcam-readme");
+    let port = free_port();
+    let gw = GatewayProc::start(&dir, "readme", port, &dir.path("store.db"));
+    let state = dir.path("desk");
+    let mut args = gw.cli_flags();
+    args.extend(
+        [
+            "edge",
+            "dualcam",
+            "--name",
+            "desk",
+            "--sim",
+            "desk-1",
+            "--model",
+            "household",
+            "--state-dir",
+            state.to_str().unwrap(),
+        ]
+        .map(String::from),
+    );
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let node = spawn(&refs, &dir.path("node.log"));
+    let s = session(&[port]).await;
+    let book_key = ObjectKey::new(id("readme"), tag("book")).to_string();
+    let loc: Location = wait_for(
+        &node,
+        "the book in the store",
+        Duration::from_secs(60),
+        || async { query_one::<Location>(&s, &book_key, None, T).await.ok() },
+    )
+    .await;
+    assert_eq!(loc.sightings[0].node.as_str(), "desk", "{loc:?}");
+    let flags = gw.cli_flags();
+    let mut get: Vec<&str> = flags.iter().map(String::as_str).collect();
+    get.extend(["get", "book"]);
+    let o = run(&get, None);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout(&o).contains("by desk #"), "{}", stdout(&o));
+    let log = node.log_text();
+    assert!(
+        log.contains("starting: source")
+            && log.contains("model 5 clusters over 50 samples from household"),
+        "{log}"
+    );
+}
+
+#[test]
+fn a_node_without_a_model_says_what_to_do_and_logs_its_start_and_end() {
+    let dir = TempDir::new("dualcam-nomodel");
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let scen = dir.path("short.toml");
+    std::fs::write(
+        &scen,
+        format!(
+            "map = \"{}\"\ncatalogue = \"{}\"\nseed = 1\nsampling_s = 2.0\nduration_s = 30.0\nspeedup = 0.0\n\n[rig]\neye_m = [1.75, 2.5, 1.75]\ntarget_m = [1.75, 1.35, 0.75]\nhfov_deg = 60.0\n\n[[put]]\nat_s = 4.0\nclass = \"book\"\nbase_m = [1.45, 1.3, 0.75]\nyaw_deg = 15.0\n",
+            root.join("deploy/maps/lpr-1.toml").display(),
+            root.join("deploy/objects/catalogue.toml").display()
+        ),
+    )
+    .unwrap();
+    let state = dir.path("state");
+    let o = run(
+        &[
+            "--no-multicast",
+            "edge",
+            "dualcam",
+            "--name",
+            "lonely",
+            "--sim",
+            scen.to_str().unwrap(),
+            "--state-dir",
+            state.to_str().unwrap(),
+        ],
+        None,
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    for said in [
+        "starting: source",
+        "model none",
+        "no recogniser model: every object is reported as `unknown`",
+        "--model household",
+        "homeseek edge train --samples DIR",
+        "placed unknown",
+        "source ended: 1 placed and 0 taken reported",
+    ] {
+        assert!(err.contains(said), "missing `{said}` in:\n{err}");
+    }
+}

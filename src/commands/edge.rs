@@ -7,7 +7,7 @@
 //! - `edge train`: k-means clusters from labelled sample crops, saved as a
 //!   model file.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::{bail, Context, Result};
@@ -23,6 +23,9 @@ use homeseek_dualcam::source::SourceSpec;
 use homeseek_dualcam::training::train_from_dir;
 use homeseek_dualcam_node::capture::CaptureNode;
 use homeseek_dualcam_node::{NodeConfig, NodeError};
+use homeseek_sim::household::{
+    household_objects, train_on_photos, HOUSEHOLD_CROPS, OPENCV_SAMPLES,
+};
 use homeseek_sim::scenario::{Scenario, SimNode};
 
 use homeseek_keyexprs::{Clock, Id, SystemClock};
@@ -126,8 +129,12 @@ pub struct CalibrateArgs {
 #[derive(Debug, Args)]
 pub struct TrainArgs {
     /// Labelled crops: one folder per tag holding its images.
-    #[arg(long, value_name = "DIR")]
-    pub samples: PathBuf,
+    #[arg(long, value_name = "DIR", required_unless_present = "household")]
+    pub samples: Option<PathBuf>,
+    /// Train on crops of Debian's photos of the five household objects
+    /// instead, as the demo does: the starter model shipped as `household`.
+    #[arg(long, conflicts_with_all = ["samples", "k"])]
+    pub household: bool,
     /// Where to save the model.
     #[arg(long, value_name = "MODEL", default_value = "model.cbor")]
     pub out: PathBuf,
@@ -222,7 +229,13 @@ fn train(a: &TrainArgs) -> Result<()> {
         alpha: a.alpha,
         th_tag: a.th_tag,
     };
-    let (model, report) = train_from_dir(&a.samples, a.k, a.seed, params)?;
+    let (model, report) = match &a.samples {
+        Some(dir) => train_from_dir(dir, a.k, a.seed, params)?,
+        None => {
+            let kinds = household_objects(Path::new(OPENCV_SAMPLES))?;
+            train_on_photos(&kinds, HOUSEHOLD_CROPS, a.seed, params)?
+        }
+    };
     for (j, c) in report.clusters.iter().enumerate() {
         println!(
             "cluster {j}: {:<12} {:>4} samples, purity {:.0} %",

@@ -1,7 +1,7 @@
 //! The files homeseek ships, found wherever `homeseek` runs.
 //!
-//! The home maps, the agents, the object catalogue and the scenarios under
-//! `deploy/` are embedded in every binary, so that an installed `homeseek`
+//! The home maps, the agents, the object catalogue, the scenarios and the
+//! starter recogniser model under `deploy/` are embedded in every binary, so that an installed `homeseek`
 //! (`cargo install --path .`) runs its demo, its simulator and its
 //! experiments from any folder. A file argument (`--map`, an agent, a
 //! scenario's `map = …`) is read as follows:
@@ -13,12 +13,12 @@
 //!    `$HOMESEEK_DATA/<kind>/`, `$XDG_DATA_HOME/homeseek/<kind>/` (or
 //!    `~/.local/share/homeseek/<kind>/`), `<prefix>/share/homeseek/<kind>/`
 //!    beside the running binary (`<prefix>/bin/homeseek`), and
-//!    `/usr/share/homeseek/<kind>/`, as `<name>.toml`; the first that exists
+//!    `/usr/share/homeseek/<kind>/`, as `<name>.toml` (`<name>.cbor`); the first that exists
 //!    is read, so an installer's edited copy wins over the shipped one;
 //! 3. last, the copy embedded in the binary.
 //!
-//! `<kind>` is `maps`, `agents`, `objects` or `scenarios`, as under
-//! `deploy/`. A name found nowhere is refused with the places looked in and
+//! `<kind>` is `maps`, `agents`, `objects`, `scenarios` (each `.toml`) or
+//! `models` (`.cbor`), as under `deploy/`. A name found nowhere is refused with the places looked in and
 //! the names shipped.
 
 use std::ffi::OsString;
@@ -37,6 +37,9 @@ pub enum Kind {
     Objects,
     /// Simulated dual-camera scenarios (`deploy/scenarios/`).
     Scenarios,
+    /// Recogniser models (`deploy/models/`, `.cbor`): `household` is the
+    /// starter model for the five household objects.
+    Models,
 }
 
 impl Kind {
@@ -47,6 +50,14 @@ impl Kind {
             Kind::Agents => "agents",
             Kind::Objects => "objects",
             Kind::Scenarios => "scenarios",
+            Kind::Models => "models",
+        }
+    }
+    /// The file name ending of the kind.
+    fn ending(self) -> &'static str {
+        match self {
+            Kind::Models => ".cbor",
+            _ => ".toml",
         }
     }
     /// What one file is, for people.
@@ -56,37 +67,43 @@ impl Kind {
             Kind::Agents => "agent",
             Kind::Objects => "object catalogue",
             Kind::Scenarios => "scenario",
+            Kind::Models => "model",
         }
     }
 }
 
-/// The files embedded in the binary: kind, name, text.
-const SHIPPED: &[(Kind, &str, &str)] = &[
-    (Kind::Maps, "lpr-1", include_str!("../../maps/lpr-1.toml")),
+/// The files embedded in the binary: kind, name, contents.
+const SHIPPED: &[(Kind, &str, &[u8])] = &[
+    (Kind::Maps, "lpr-1", include_bytes!("../../maps/lpr-1.toml")),
     (
         Kind::Maps,
         "flat-2room",
-        include_str!("../../maps/flat-2room.toml"),
+        include_bytes!("../../maps/flat-2room.toml"),
     ),
     (
         Kind::Agents,
         "robot-ubot5",
-        include_str!("../../agents/robot-ubot5.toml"),
+        include_bytes!("../../agents/robot-ubot5.toml"),
     ),
     (
         Kind::Agents,
         "ptz-evi-d100",
-        include_str!("../../agents/ptz-evi-d100.toml"),
+        include_bytes!("../../agents/ptz-evi-d100.toml"),
     ),
     (
         Kind::Objects,
         "catalogue",
-        include_str!("../../objects/catalogue.toml"),
+        include_bytes!("../../objects/catalogue.toml"),
     ),
     (
         Kind::Scenarios,
         "desk-1",
-        include_str!("../../scenarios/desk-1.toml"),
+        include_bytes!("../../scenarios/desk-1.toml"),
+    ),
+    (
+        Kind::Models,
+        "household",
+        include_bytes!("../../models/household.cbor"),
     ),
 ];
 
@@ -99,11 +116,11 @@ pub fn shipped(kind: Kind) -> Vec<&'static str> {
         .collect()
 }
 
-/// A file's text and where it came from.
+/// A file's contents and where they came from.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Asset {
-    /// Its text.
-    pub text: String,
+    /// Its bytes.
+    pub bytes: Vec<u8>,
     /// Where it was read: a path, or `embedded deploy/<kind>/<name>.toml`.
     pub origin: String,
     /// The file it was read from (`None` for the embedded copy): a file's
@@ -122,6 +139,9 @@ pub enum AssetError {
         /// Why.
         source: std::io::Error,
     },
+    /// A text file that is not UTF-8.
+    #[error("{0}: not UTF-8 text")]
+    NotText(String),
     /// No such file, and no such name in the search folders or shipped.
     #[error(transparent)]
     NotFound(Box<Missing>),
@@ -148,6 +168,13 @@ pub struct Missing {
 pub struct SearchPath {
     /// The folders, in order, each holding `<kind>/<name>.toml`.
     pub dirs: Vec<PathBuf>,
+}
+
+impl Asset {
+    /// Its contents as text.
+    pub fn text(&self) -> Result<&str, AssetError> {
+        std::str::from_utf8(&self.bytes).map_err(|_| AssetError::NotText(self.origin.clone()))
+    }
 }
 
 impl SearchPath {
@@ -188,17 +215,19 @@ impl SearchPath {
         if let Some(a) = read_file(given)? {
             return Ok(a);
         }
-        let name = name_of(given);
+        let name = name_of(kind, given);
         for dir in &self.dirs {
-            let p = dir.join(kind.dir()).join(format!("{name}.toml"));
+            let p = dir
+                .join(kind.dir())
+                .join(format!("{name}{}", kind.ending()));
             if let Some(a) = read_file(&p)? {
                 return Ok(a);
             }
         }
         match SHIPPED.iter().find(|(k, n, _)| *k == kind && *n == name) {
-            Some((_, n, text)) => Ok(Asset {
-                text: (*text).to_owned(),
-                origin: format!("embedded deploy/{}/{n}.toml", kind.dir()),
+            Some((_, n, bytes)) => Ok(Asset {
+                bytes: bytes.to_vec(),
+                origin: format!("embedded deploy/{}/{n}{}", kind.dir(), kind.ending()),
                 path: None,
             }),
             None => Err(AssetError::NotFound(Box::new(Missing {
@@ -227,22 +256,22 @@ fn read_file(path: &Path) -> Result<Option<Asset>, AssetError> {
     if !path.is_file() {
         return Ok(None);
     }
-    let text = std::fs::read_to_string(path).map_err(|source| AssetError::Read {
+    let bytes = std::fs::read(path).map_err(|source| AssetError::Read {
         path: path.display().to_string(),
         source,
     })?;
     Ok(Some(Asset {
-        text,
+        bytes,
         origin: path.display().to_string(),
         path: Some(path.to_owned()),
     }))
 }
 
-/// The name a path stands for: its file name without `.toml`.
-fn name_of(given: &Path) -> String {
+/// The name a path stands for: its file name without the kind's ending.
+fn name_of(kind: Kind, given: &Path) -> String {
     let file = given
         .file_name()
         .map(|f| f.to_string_lossy().into_owned())
         .unwrap_or_default();
-    file.strip_suffix(".toml").unwrap_or(&file).to_owned()
+    file.strip_suffix(kind.ending()).unwrap_or(&file).to_owned()
 }

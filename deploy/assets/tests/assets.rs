@@ -6,6 +6,22 @@ use std::path::{Path, PathBuf};
 
 use homeseek_assets::{shipped, AssetError, Kind, SearchPath};
 
+const KINDS: [Kind; 5] = [
+    Kind::Maps,
+    Kind::Agents,
+    Kind::Objects,
+    Kind::Scenarios,
+    Kind::Models,
+];
+
+fn ending(kind: Kind) -> &'static str {
+    if kind == Kind::Models {
+        ".cbor"
+    } else {
+        ".toml"
+    }
+}
+
 fn path(env: &[(&str, &Path)], exe: Option<&Path>) -> SearchPath {
     let env: Vec<(String, OsString)> = env
         .iter()
@@ -21,16 +37,18 @@ fn path(env: &[(&str, &Path)], exe: Option<&Path>) -> SearchPath {
 fn every_shipped_name_is_embedded_with_the_text_of_its_file() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let nowhere = path(&[], None);
-    for kind in [Kind::Maps, Kind::Agents, Kind::Objects, Kind::Scenarios] {
+    for kind in KINDS {
         assert!(!shipped(kind).is_empty(), "{kind:?}");
         for name in shipped(kind) {
             let a = nowhere.read(kind, Path::new(name)).unwrap();
-            let file = root.join(kind.dir()).join(format!("{name}.toml"));
-            assert_eq!(a.text, std::fs::read_to_string(&file).unwrap(), "{name}");
+            let file = root
+                .join(kind.dir())
+                .join(format!("{name}{}", ending(kind)));
+            assert_eq!(a.bytes, std::fs::read(&file).unwrap(), "{name}");
             assert_eq!(a.path, None);
             assert_eq!(
                 a.origin,
-                format!("embedded deploy/{}/{name}.toml", kind.dir())
+                format!("embedded deploy/{}/{name}{}", kind.dir(), ending(kind))
             );
         }
     }
@@ -39,10 +57,10 @@ fn every_shipped_name_is_embedded_with_the_text_of_its_file() {
 #[test]
 fn every_file_under_deploy_is_shipped() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    for kind in [Kind::Maps, Kind::Agents, Kind::Objects, Kind::Scenarios] {
+    for kind in KINDS {
         for e in std::fs::read_dir(root.join(kind.dir())).unwrap() {
             let p = e.unwrap().path();
-            if p.extension().is_some_and(|x| x == "toml") {
+            if p.extension().is_some_and(|x| x == "toml" || x == "cbor") {
                 let name = p.file_stem().unwrap().to_string_lossy().into_owned();
                 assert!(
                     shipped(kind).contains(&name.as_str()),
@@ -90,7 +108,7 @@ fn a_file_that_exists_wins_then_the_folders_in_order_then_the_embedded_copy() {
         ]
     );
     let read = |given: &Path| sp.read(Kind::Maps, given).unwrap();
-    assert_eq!(read(&mine).text, "name = \"mine\"");
+    assert_eq!(read(&mine).text().unwrap(), "name = \"mine\"");
     assert_eq!(
         read(Path::new("lpr-1")).origin,
         "embedded deploy/maps/lpr-1.toml"
@@ -99,10 +117,10 @@ fn a_file_that_exists_wins_then_the_folders_in_order_then_the_embedded_copy() {
     std::fs::write(&prefixed, "from the prefix").unwrap();
     assert_eq!(read(Path::new("lpr-1")).path, Some(prefixed));
     std::fs::write(xdg.join("homeseek/maps/lpr-1.toml"), "from xdg").unwrap();
-    assert_eq!(read(Path::new("lpr-1")).text, "from xdg");
+    assert_eq!(read(Path::new("lpr-1")).text().unwrap(), "from xdg");
     std::fs::write(data.join("maps/lpr-1.toml"), "from HOMESEEK_DATA").unwrap();
     assert_eq!(
-        read(Path::new("deploy/maps/lpr-1.toml")).text,
+        read(Path::new("deploy/maps/lpr-1.toml")).text().unwrap(),
         "from HOMESEEK_DATA"
     );
     // HOME stands in for XDG_DATA_HOME when that is unset; a binary not in

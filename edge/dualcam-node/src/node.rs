@@ -176,6 +176,7 @@ pub async fn start(
             }
         }
     }
+    say_start(&cfg, source.as_ref());
     // Unacknowledged events may outlive their ring entries: never reuse their ids.
     let first_id = ring
         .last_id()
@@ -424,5 +425,45 @@ fn on_picture(s: &Shared, node: &Id, q: &Query) {
                 ),
             );
         }
+    }
+}
+
+/// What the node starts with, at info level, and what to do when it has no
+/// model (every object would be `unknown`).
+fn say_start(cfg: &NodeConfig, source: &dyn NodeSource) {
+    let c = &cfg.calib;
+    let calibration = match c.fit {
+        Some(f) => format!(
+            "low {}x{} -> high {}x{} px from {} SIFT inliers ({:.2} px), {} planes",
+            c.low_px[0],
+            c.low_px[1],
+            c.high_px[0],
+            c.high_px[1],
+            f.inliers,
+            f.rms_px,
+            c.planes.len()
+        ),
+        None => format!(
+            "none fitted (scaled between the two cameras), {} planes",
+            c.planes.len()
+        ),
+    };
+    let model = match (&cfg.model, &cfg.model_path) {
+        (Some(m), p) => format!(
+            "{} clusters over {} samples{}",
+            m.clusters().len(),
+            m.samples().len(),
+            p.as_ref()
+                .map(|p| format!(" from {}", p.display()))
+                .unwrap_or_default()
+        ),
+        (None, _) => "none".into(),
+    };
+    info!(node = %cfg.node, "starting: source {}; calibration {calibration}; model {model}", source.describe());
+    if cfg.model.is_none() {
+        warn!(
+            node = %cfg.node,
+            "no recogniser model: every object is reported as `unknown`. Give --model household (the starter model for the demo's five household objects), or train this home's own: save crops with `homeseek find TAG --out-dir DIR/TAG`, then `homeseek edge train --samples DIR --out model.cbor` and give --model model.cbor"
+        );
     }
 }

@@ -83,6 +83,7 @@ impl Sensing {
         loop {
             if self.shared.stop.load(Ordering::SeqCst) {
                 self.publish_status(None);
+                info!(node = %self.cfg.node, "stopped: {} placed and {} taken reported", self.placed, self.taken);
                 return Ok(());
             }
             self.drain_commands();
@@ -141,7 +142,7 @@ impl Sensing {
                     self.token = None;
                     self.shared.ended.store(true, Ordering::SeqCst);
                     self.publish_status(Some("the source ended".into()));
-                    info!(node = %self.cfg.node, "source ended");
+                    info!(node = %self.cfg.node, "source ended: {} placed and {} taken reported", self.placed, self.taken);
                     while self.cfg.linger && !self.shared.stop.load(Ordering::SeqCst) {
                         self.drain_commands();
                         std::thread::sleep(Duration::from_millis(20));

@@ -153,7 +153,7 @@ impl AgentSpec {
     /// (`robot-ubot5`; see `homeseek_assets`).
     pub fn load(path: &Path) -> Result<Self, AgentError> {
         let a = homeseek_assets::read(homeseek_assets::Kind::Agents, path)?;
-        Self::parse(&a.text, &a.origin)
+        Self::parse(a.text()?, &a.origin)
     }
 
     /// Parses and validates agent text; `origin` names it in errors.

@@ -279,7 +279,7 @@ pub struct HomeMap {
 /// `homeseek_assets`): the text and where it came from.
 pub(crate) fn read_asset(kind: Kind, path: &Path) -> Result<(String, String), MapError> {
     let a = homeseek_assets::read(kind, path)?;
-    Ok((a.text, a.origin))
+    Ok((a.text()?.to_owned(), a.origin))
 }
 
 fn finite_pos(v: f64) -> bool {

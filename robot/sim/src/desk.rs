@@ -15,7 +15,7 @@ use thiserror::Error;
 
 use crate::household::{
     household_objects, model_from_photos, HouseholdError, ObjectKind, PhotoModelError,
-    OPENCV_SAMPLES,
+    HOUSEHOLD_CROPS, OPENCV_SAMPLES,
 };
 use crate::scenario::{
     CalibrationError, PutSpec, RigSpec, Scenario, ScenarioError, SimNode, TakeSpec, WalkSpec,
@@ -166,7 +166,7 @@ impl DeskDemo {
     /// [`DeskDemo::new`] with the photos read from `dir`.
     pub fn from_photos(dir: &Path, seed: u64) -> Result<Self, DeskError> {
         let kinds = household_objects(dir)?;
-        let model = model_from_photos(&kinds, 10, seed)?;
+        let model = model_from_photos(&kinds, HOUSEHOLD_CROPS, seed)?;
         let scenario = desk_scenario(&kinds, seed)?;
         Ok(Self {
             kinds,

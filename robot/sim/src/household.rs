@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use homeseek_dualcam::features::{Sift, SiftParams};
 use homeseek_dualcam::image::{crop, read, resized, scaled_levels, size_px, PxRect};
-use homeseek_dualcam::model::{Model, ModelError};
+use homeseek_dualcam::model::{Model, ModelError, TrainReport};
 use homeseek_dualcam::recognise::RecogniseParams;
 use homeseek_dualcam::training::labelled_sample;
 use homeseek_dualcam::DualcamError;
@@ -139,19 +139,34 @@ pub fn photo_crops(
     Ok(out)
 }
 
+/// Labelled crops per object the demo's recogniser, and the starter model
+/// shipped as `household`, are trained on.
+pub const HOUSEHOLD_CROPS: usize = 10;
+
 /// A recogniser model trained (k-means, one cluster per object) on
-/// [`photo_crops`].
+/// [`photo_crops`] with the default parameters of Algorithm 1.
 pub fn model_from_photos(
     kinds: &[ObjectKind],
     per_kind: usize,
     seed: u64,
 ) -> Result<Model, PhotoModelError> {
+    train_on_photos(kinds, per_kind, seed, RecogniseParams::default()).map(|(m, _)| m)
+}
+
+/// [`model_from_photos`] with Algorithm 1's parameters `params`, and the
+/// training's report.
+pub fn train_on_photos(
+    kinds: &[ObjectKind],
+    per_kind: usize,
+    seed: u64,
+    params: RecogniseParams,
+) -> Result<(Model, TrainReport), PhotoModelError> {
     let mut sift = Sift::new(SiftParams::default())?;
     let mut samples = Vec::new();
     for (i, (tag, m)) in photo_crops(kinds, per_kind, seed)?.into_iter().enumerate() {
         samples.push(labelled_sample(&mut sift, tag, &m, i as u64)?);
     }
-    Ok(Model::train(samples, None, seed, RecogniseParams::default()).map(|(m, _)| m)?)
+    Ok(Model::train(samples, None, seed, params)?)
 }
 
 #[cfg(test)]

@@ -166,13 +166,13 @@ impl Scenario {
     /// `homeseek_assets`); a file's paths are taken relative to it, a
     /// shipped one's map and catalogue are the shipped ones they name.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
-        let a = homeseek_assets::read(homeseek_assets::Kind::Scenarios, path).map_err(|e| {
-            ScenarioError {
-                what: path.display().to_string(),
-                detail: e.to_string(),
-            }
-        })?;
-        let mut s = Self::parse(&a.text, &a.origin)?;
+        let asset_error = |e: homeseek_assets::AssetError| ScenarioError {
+            what: path.display().to_string(),
+            detail: e.to_string(),
+        };
+        let a =
+            homeseek_assets::read(homeseek_assets::Kind::Scenarios, path).map_err(asset_error)?;
+        let mut s = Self::parse(a.text().map_err(asset_error)?, &a.origin)?;
         let Some(base) = a
             .path
             .as_deref()

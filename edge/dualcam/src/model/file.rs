@@ -26,6 +26,9 @@ pub enum ModelLoadError {
         #[source]
         source: std::io::Error,
     },
+    /// No such file, and no shipped model of that name.
+    #[error(transparent)]
+    Missing(homeseek_assets::AssetError),
     /// The file is not a valid model ([`Model::from_bytes`] refused it).
     #[error("{}: {source}", .path.display())]
     Invalid {
@@ -141,14 +144,20 @@ impl Model {
     }
 
     /// Reads and fully validates a model file written from
-    /// [`Model::to_bytes`]; the error names the file.
+    /// [`Model::to_bytes`], or a shipped model by name (`household`, the
+    /// starter model for the five household objects; see
+    /// `homeseek_assets`); the error names the file.
     pub fn load(path: &Path) -> Result<Model, ModelLoadError> {
-        let bytes = std::fs::read(path).map_err(|source| ModelLoadError::Read {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Model::from_bytes(&bytes).map_err(|source| ModelLoadError::Invalid {
-            path: path.to_path_buf(),
+        let a =
+            homeseek_assets::read(homeseek_assets::Kind::Models, path).map_err(|e| match e {
+                homeseek_assets::AssetError::Read { source, .. } => ModelLoadError::Read {
+                    path: path.to_path_buf(),
+                    source,
+                },
+                other => ModelLoadError::Missing(other),
+            })?;
+        Model::from_bytes(&a.bytes).map_err(|source| ModelLoadError::Invalid {
+            path: a.path.unwrap_or_else(|| a.origin.into()),
             source,
         })
     }
