@@ -321,3 +321,12 @@ fn value_to_json(v: ciborium::value::Value) -> serde_json::Value {
         _ => J::Null,
     }
 }
+
+/// Says positions in words from the home map at `map` (a file or a shipped
+/// map's name), for the store's answers.
+pub fn placer(flag: &str, map: &std::path::Path) -> Result<homeseek_store::Placer> {
+    let map = homeseek_search::map::HomeMap::load(map).with_context(|| flag.to_owned())?;
+    Ok(homeseek_store::Placer(std::sync::Arc::new(move |p| {
+        map.describe(p)
+    })))
+}

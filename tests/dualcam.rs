@@ -489,7 +489,13 @@ fn edge_train_saves_the_algorithm_1_parameters_it_is_given_and_refuses_bad_ones(
 async fn the_readme_recipe_a_simulated_desk_with_the_starter_model_answers_get_book() {
     let dir = TempDir::new("dualcam-readme");
     let port = free_port();
-    let gw = GatewayProc::start(&dir, "readme", port, &dir.path("store.db"));
+    let gw = GatewayProc::start_with(
+        &dir,
+        "readme",
+        port,
+        &dir.path("store.db"),
+        &["--map", "lpr-1"],
+    );
     let state = dir.path("desk");
     let mut args = gw.cli_flags();
     args.extend(
@@ -519,12 +525,22 @@ async fn the_readme_recipe_a_simulated_desk_with_the_starter_model_answers_get_b
     )
     .await;
     assert_eq!(loc.sightings[0].node.as_str(), "desk", "{loc:?}");
+    // The gateway has the home's map: the answer says where in words.
+    assert_eq!(
+        loc.place.as_deref(),
+        Some("on top of the desk-1"),
+        "{loc:?}"
+    );
     let flags = gw.cli_flags();
     let mut get: Vec<&str> = flags.iter().map(String::as_str).collect();
     get.extend(["get", "book"]);
     let o = run(&get, None);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(stdout(&o).contains("by desk #"), "{}", stdout(&o));
+    assert!(
+        stdout(&o).contains("book: on top of the desk-1 (") && stdout(&o).contains("by desk #"),
+        "{}",
+        stdout(&o)
+    );
     let log = node.log_text();
     assert!(
         log.contains("starting: source")

@@ -201,12 +201,23 @@ pub struct Location {
     /// When a `taken` event retired this location, its stamp.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub retired_ns: Option<u64>,
+    /// Where `position_m` is, in words, from the home's map ("on top of the
+    /// desk desk-2"), when the store has the map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub place: Option<String>,
 }
+
+/// Longest `place` of a Location, bytes.
+pub const MAX_PLACE_BYTES: usize = 256;
 
 impl Location {
     /// The checks of a Location whose fields are at `at` (a path prefix).
     fn check(&self, at: &str) -> Result<(), WireError> {
-        codec::position(&format!("{at}position_m"), self.position_m.as_ref())
+        codec::position(&format!("{at}position_m"), self.position_m.as_ref())?;
+        match &self.place {
+            Some(p) => codec::short(&format!("{at}place"), p, MAX_PLACE_BYTES),
+            None => Ok(()),
+        }
     }
 }
 

@@ -77,7 +77,10 @@ fn location() -> impl Strategy<Value = Location> {
         proptest::collection::vec(tag(), 0..5),
         proptest::collection::vec(sighting(), 0..5),
         (source(), kind(), any::<u64>(), any::<bool>(), any::<bool>()),
-        proptest::option::of(any::<u64>()),
+        (
+            proptest::option::of(any::<u64>()),
+            proptest::option::of("[a-z0-9 ()._-]{0,60}"),
+        ),
     )
         .prop_map(
             |(
@@ -88,7 +91,7 @@ fn location() -> impl Strategy<Value = Location> {
                 tags,
                 sightings,
                 (source, kind, received_ns, confirmed, invalid),
-                retired_ns,
+                (retired_ns, place),
             )| Location {
                 tag,
                 event_id,
@@ -102,6 +105,7 @@ fn location() -> impl Strategy<Value = Location> {
                 confirmed,
                 invalid,
                 retired_ns,
+                place,
             },
         )
 }
@@ -662,4 +666,38 @@ fn acks_round_trip_and_refuse_bad_fields() {
             .as_deref(),
         Some("forward_id")
     );
+}
+
+#[test]
+fn a_place_longer_than_its_bound_is_refused_by_name_even_inside_a_history() {
+    let mut l = Location {
+        tag: Tag::new("book").unwrap(),
+        event_id: 1,
+        stamp_ns: 1,
+        position_m: Some([1.0, 1.0, 0.75]),
+        tags: vec![Tag::new("book").unwrap()],
+        sightings: Vec::new(),
+        source: Source::Tracking,
+        kind: EventKind::Placed,
+        received_ns: 1,
+        confirmed: false,
+        invalid: false,
+        retired_ns: None,
+        place: Some("x".repeat(MAX_PLACE_BYTES)),
+    };
+    round_trip(&l);
+    l.place = Some("x".repeat(MAX_PLACE_BYTES + 1));
+    let e = Location::decode(&l.encode(), &DecodeCtx::trusting()).unwrap_err();
+    assert_eq!(
+        (e.kind, e.field.as_deref()),
+        (Reject::BadField, Some("place")),
+        "{e}"
+    );
+    let h = History {
+        tag: l.tag.clone(),
+        events: vec![l],
+        more: false,
+    };
+    let e = History::decode(&h.encode(), &DecodeCtx::trusting()).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("events[0].place"), "{e}");
 }

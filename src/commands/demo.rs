@@ -32,7 +32,7 @@ use homeseek_manager::words::{
     describe_location, describe_notice, edge_status_line, event_line, progress_line,
 };
 
-use crate::common::{now_ns, wait_for_signal, Common, Exit};
+use crate::common::{now_ns, placer, wait_for_signal, Common, Exit};
 
 /// `homeseek demo`
 #[derive(Debug, Args)]
@@ -92,9 +92,10 @@ pub async fn run(common: &Common, a: &DemoArgs) -> Result<()> {
 
 async fn demo(common: &Common, a: &DemoArgs, scratch: &Path) -> Result<()> {
     let home = common.home()?;
-    // The search agents' home is needed only after the desk's four
-    // minutes: a map that cannot be had is said now.
-    homeseek_search::map::HomeMap::load(&a.map).context("--map")?;
+    // The home's map: the store says its answers' places from it, and the
+    // search agents need it after the desk's four minutes (a map that
+    // cannot be had is said now).
+    let placer = placer("--map", &a.map)?;
     let clock = Arc::new(SystemClock);
     let timeout = common.timeout()?;
     let db = a.db.clone().unwrap_or_else(|| scratch.join("store.db"));
@@ -121,6 +122,7 @@ async fn demo(common: &Common, a: &DemoArgs, scratch: &Path) -> Result<()> {
             db: db.clone(),
             merge: MergeConfig::default(),
             batch_max: DEFAULT_BATCH_MAX,
+            placer: Some(placer),
         },
         clock.clone(),
     )

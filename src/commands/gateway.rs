@@ -25,6 +25,10 @@ pub struct GatewayArgs {
     /// ... and within this many metres, where both positions are known.
     #[arg(long, default_value_t = 0.3)]
     pub merge_radius_m: f64,
+    /// The home's map (a file, or a shipped map's name): every answer then
+    /// says where in words ("on top of the desk desk-2") besides metres.
+    #[arg(long, value_name = "MAP")]
+    pub map: Option<PathBuf>,
 }
 
 pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
@@ -74,6 +78,11 @@ pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
                 radius_m: args.merge_radius_m,
             },
             batch_max: DEFAULT_BATCH_MAX,
+            placer: args
+                .map
+                .as_deref()
+                .map(|m| crate::common::placer("--map", m))
+                .transpose()?,
         },
         Arc::new(SystemClock),
     )

@@ -299,6 +299,9 @@ def location_shape(loc):
         probs.append(f"bad position_m={short(pos, 80)}")
     if loc.get("retired_ns") is not None and not is_u(loc.get("retired_ns")):
         probs.append(f"bad retired_ns={loc.get('retired_ns')!r}")
+    place = loc.get("place")
+    if place is not None and not (isinstance(place, str) and len(place.encode()) <= 256):
+        probs.append(f"bad place={short(place, 80)}")
     return probs
 
 

@@ -130,23 +130,26 @@ pub struct GatewayProc {
 
 impl GatewayProc {
     pub fn start(dir: &TempDir, home: &str, port: u16, db: &Path) -> Self {
+        Self::start_with(dir, home, port, db, &[])
+    }
+    /// [`GatewayProc::start`] with more `gateway` flags (`--map M`).
+    pub fn start_with(dir: &TempDir, home: &str, port: u16, db: &Path, extra: &[&str]) -> Self {
         let ep = endpoint(port);
         static N: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
         let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let log = dir.path(&format!("gateway-{port}-{n}.log"));
-        let proc = spawn(
-            &[
-                "--home",
-                home,
-                "--listen",
-                &ep,
-                "--no-multicast",
-                "gateway",
-                "--db",
-                db.to_str().unwrap(),
-            ],
-            &log,
-        );
+        let mut args = vec![
+            "--home",
+            home,
+            "--listen",
+            &ep,
+            "--no-multicast",
+            "gateway",
+            "--db",
+            db.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let proc = spawn(&args, &log);
         Self {
             proc,
             port,

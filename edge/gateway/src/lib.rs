@@ -39,7 +39,7 @@ use homeseek_keyexprs::{
 };
 use homeseek_store::params::{HistoryParams, LatestParams, ParamError};
 use homeseek_store::{
-    read_core, stats_of, Core, Counters, FeedbackError, Incoming, MergeConfig, Miss, Store,
+    read_core, stats_of, Core, Counters, FeedbackError, Incoming, MergeConfig, Miss, Placer, Store,
     StoreError, TimeWindow,
 };
 use homeseek_zenoh::{cbor_encoding, hlc_now_ns, reply, reply_error, Received};
@@ -84,6 +84,9 @@ pub struct GatewayConfig {
     pub merge: MergeConfig,
     /// Largest group-commit batch.
     pub batch_max: usize,
+    /// Says where positions are in words (from the home's map), so that
+    /// every Location carries its `place`; `None` answers in metres only.
+    pub placer: Option<Placer>,
 }
 
 /// Why the gateway could not start.
@@ -294,6 +297,9 @@ impl Gateway {
         clock: Arc<dyn Clock>,
     ) -> Result<Self, GatewayError> {
         let store = Store::open(&cfg.db, cfg.merge).map_err(GatewayError::Store)?;
+        if let Some(p) = cfg.placer.clone() {
+            store.set_placer(p);
+        }
         {
             let core = store.core();
             let core = read_core(&core);
@@ -687,7 +693,7 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
                     continue;
                 }
                 if let Ok(g) = core.latest(tag, p.window) {
-                    out.push((reply_key, g.location(tag)));
+                    out.push((reply_key, core.location_of(g, tag)));
                 }
             }
         }
@@ -722,7 +728,7 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
             }
             match core.latest(&tag, p.window) {
                 Ok(g) => {
-                    let loc = g.location(&tag);
+                    let loc = core.location_of(g, &tag);
                     drop(core);
                     send_reply(&q, &key, &loc)
                 }
@@ -742,7 +748,7 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
                 Ok((events, more)) => {
                     let h = History {
                         tag: tag.clone(),
-                        events: events.iter().map(|g| g.location(&tag)).collect(),
+                        events: events.iter().map(|g| core.location_of(g, &tag)).collect(),
                         more,
                     };
                     drop(core);

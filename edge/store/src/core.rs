@@ -121,6 +121,7 @@ impl Global {
             confirmed: self.confirmed.contains(tag),
             invalid: self.invalid.contains(tag),
             retired_ns: self.retired_ns,
+            place: None,
         }
     }
 
@@ -281,6 +282,17 @@ type FeedbackKey = (
     Option<u64>,
 );
 
+/// Says where a position of the home frame is, in words (from the home's
+/// map, which the store itself does not know).
+#[derive(Clone)]
+pub struct Placer(pub std::sync::Arc<dyn Fn([f64; 3]) -> String + Send + Sync>);
+
+impl std::fmt::Debug for Placer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Placer")
+    }
+}
+
 /// The store's state.
 #[derive(Debug, Default)]
 pub struct Core {
@@ -297,9 +309,28 @@ pub struct Core {
     encoded_latest: HashMap<Tag, Option<Vec<u8>>>,
     /// Tags whose latest answer may have changed since the last refresh.
     dirty: HashSet<Tag>,
+    /// Where positions are in words, when the store has the home's map.
+    placer: Option<Placer>,
 }
 
 impl Core {
+    /// Says every answer's place in words with `placer` from now on.
+    pub fn set_placer(&mut self, placer: Placer) {
+        self.placer = Some(placer);
+        self.dirty.extend(self.by_tag.keys().cloned());
+        self.refresh();
+    }
+
+    /// The Location message of `g` for `tag`, its place in words when the
+    /// store has a placer.
+    pub fn location_of(&self, g: &Global, tag: &Tag) -> Location {
+        let mut loc = g.location(tag);
+        if let (Some(p), Some(pos)) = (&self.placer, loc.position_m) {
+            loc.place = Some((p.0)(pos));
+        }
+        loc
+    }
+
     /// An empty store.
     pub fn new(cfg: MergeConfig) -> Self {
         Self {
@@ -381,7 +412,7 @@ impl Core {
         let dirty: Vec<Tag> = self.dirty.drain().collect();
         for t in dirty {
             let encoded = match self.latest(&t, TimeWindow::default()) {
-                Ok(g) => Some(g.location(&t).encode()),
+                Ok(g) => Some(self.location_of(g, &t).encode()),
                 Err(Miss::UnknownTag) => {
                     self.encoded_latest.remove(&t);
                     continue;

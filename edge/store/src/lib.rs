@@ -27,7 +27,7 @@ use homeseek_keyexprs::{
 use thiserror::Error;
 
 pub use crate::core::{
-    Applied, Core, FeedbackError, Global, MergeConfig, Miss, ResolvedFeedback, TimeWindow,
+    Applied, Core, FeedbackError, Global, MergeConfig, Miss, Placer, ResolvedFeedback, TimeWindow,
 };
 use crate::db::{Db, LogRecord, RecordFault, Scanned};
 pub use crate::db::{Place, Problem};
@@ -270,6 +270,11 @@ impl Store {
 
     fn read(&self) -> RwLockReadGuard<'_, Core> {
         read_core(&self.core)
+    }
+    /// Says every answer's place in words with `placer` (see
+    /// [`Core::set_placer`]).
+    pub fn set_placer(&self, placer: Placer) {
+        self.write().set_placer(placer);
     }
     fn write(&self) -> RwLockWriteGuard<'_, Core> {
         self.core.write().unwrap_or_else(|p| p.into_inner())

@@ -188,7 +188,14 @@ pub async fn find(
                 let age_s = now_ns.saturating_sub(loc.stamp_ns) as f64 / 1e9;
                 if age_s <= cfg.stale_after_s {
                     on(Progress::Store(loc.clone()));
-                    let where_ = loc.position_m.map(words);
+                    // The store's words for the place when it has the
+                    // home's map, else the position in metres.
+                    let where_ = loc.place.clone().or_else(|| loc.position_m.map(words));
+                    let said = match (&loc.place, loc.position_m) {
+                        (Some(p), _) => format!(" {p}"),
+                        (None, Some(p)) => format!(" at {}", words(p)),
+                        (None, None) => String::new(),
+                    };
                     let notice = Notice {
                         stamp_ns: now_ns,
                         tag: tag.clone(),
@@ -204,7 +211,7 @@ pub async fn find(
                         text: format!(
                             "The {tag} was last seen {}{}, by {}.",
                             words::ago(loc.stamp_ns, now_ns),
-                            where_.map_or(String::new(), |w| format!(" at {w}")),
+                            said,
                             loc.sightings
                                 .iter()
                                 .map(|s| s.node.to_string())

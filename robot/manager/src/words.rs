@@ -83,9 +83,10 @@ pub fn ago(stamp_ns: u64, now_ns: u64) -> String {
 /// A location as `get` and `find` say it: the place, its age and date,
 /// what happened to it since, who saw it, and the event.
 pub fn describe_location(loc: &Location, now: u64) -> String {
-    let place = match loc.position_m {
-        Some([x, y, z]) => format!("at ({x:.2}, {y:.2}, {z:.2}) m"),
-        None => "at an unknown position".to_owned(),
+    let place = match (&loc.place, loc.position_m) {
+        (Some(words), Some([x, y, z])) => format!("{words} ({x:.2}, {y:.2}, {z:.2}) m"),
+        (_, Some([x, y, z])) => format!("at ({x:.2}, {y:.2}, {z:.2}) m"),
+        (_, None) => "at an unknown position".to_owned(),
     };
     let nodes: Vec<String> = loc
         .sightings
@@ -326,6 +327,7 @@ mod tests {
             confirmed: true,
             invalid: false,
             retired_ns: Some(now - 60 * s),
+            place: None,
         }
     }
 
@@ -336,6 +338,20 @@ mod tests {
         assert_eq!(
             text,
             "book: at (1.50, 1.25, 0.75) m, seen 3 min ago (2027-01-15 07:57:00 UTC) [taken away 1 min ago, confirmed]\n    by cam-desk-a #3; event 7, tracking, tags book"
+        );
+    }
+
+    #[test]
+    fn a_location_with_a_place_says_it_in_words_first() {
+        let now = 1_800_000_000 * 1_000_000_000;
+        let mut loc = location(now);
+        loc.place = Some("on top of the desk desk-1".into());
+        let text = describe_location(&loc, now);
+        assert!(
+            text.starts_with(
+                "book: on top of the desk desk-1 (1.50, 1.25, 0.75) m, seen 3 min ago"
+            ),
+            "{text}"
         );
     }
 
