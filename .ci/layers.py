@@ -24,6 +24,7 @@ LAYERS = ["wire", "cores", "sim", "nodes", "experiments", "cli"]
 CRATES = {
     "homeseek-keyexprs": "wire",
     "homeseek-assets": "cores",
+    "homeseek-words": "cores",
     "homeseek-store": "cores",
     "homeseek-search": "cores",
     "homeseek-vision": "cores",

@@ -282,10 +282,40 @@ pub fn now_ns() -> u64 {
     SystemClock.now_ns()
 }
 
-/// A CBOR payload as JSON (for `--json` output).
+/// A CBOR payload as JSON (for `--json` output), with each UNIX stamp
+/// (`stamp_ns`, `received_ns`, …) also said as a UTC date beside it
+/// (`stamp_utc`).
 pub fn cbor_to_json(bytes: &[u8]) -> Result<serde_json::Value> {
     let v: ciborium::value::Value = ciborium::from_reader(bytes).context("reply is not CBOR")?;
-    Ok(value_to_json(v))
+    let mut j = value_to_json(v);
+    with_readable_times(&mut j);
+    Ok(j)
+}
+
+/// Stamps from 2001 on; smaller `_ns` values are durations, not dates.
+const FIRST_STAMP_NS: u64 = 978_307_200_000_000_000;
+
+fn with_readable_times(j: &mut serde_json::Value) {
+    match j {
+        serde_json::Value::Object(m) => {
+            let dates: Vec<(String, String)> = m
+                .iter()
+                .filter_map(|(k, v)| {
+                    let base = k.strip_suffix("_ns")?;
+                    let ns = v.as_u64().filter(|ns| *ns >= FIRST_STAMP_NS)?;
+                    Some((format!("{base}_utc"), homeseek_words::utc(ns)))
+                })
+                .collect();
+            for v in m.values_mut() {
+                with_readable_times(v);
+            }
+            for (k, v) in dates {
+                m.entry(k).or_insert(serde_json::Value::String(v));
+            }
+        }
+        serde_json::Value::Array(a) => a.iter_mut().for_each(with_readable_times),
+        _ => {}
+    }
 }
 
 fn value_to_json(v: ciborium::value::Value) -> serde_json::Value {

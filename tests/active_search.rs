@@ -417,7 +417,7 @@ async fn a_stale_sighting_escalates_and_its_history_guides_the_search() {
         "a two-day-old sighting is stale: {text}"
     );
     let looks: u64 = text
-        .split(" looks")
+        .split(" look")
         .next()
         .and_then(|h| h.rsplit(' ').next())
         .and_then(|n| n.parse().ok())

@@ -537,7 +537,7 @@ async fn the_readme_recipe_a_simulated_desk_with_the_starter_model_answers_get_b
     let o = run(&get, None);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(
-        stdout(&o).contains("book: on top of the desk-1 (") && stdout(&o).contains("by desk #"),
+        stdout(&o).contains("book: on top of the desk-1, ") && stdout(&o).contains("seen by desk"),
         "{}",
         stdout(&o)
     );

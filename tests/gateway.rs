@@ -162,11 +162,15 @@ async fn events_merge_and_answer_gets() {
     let j: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
     assert_eq!(j["tag"], "book");
     assert_eq!(j["sightings"].as_array().unwrap().len(), 2);
+    // Ids and stamps stay, with the stamps also as dates.
+    assert!(j["event_id"].is_u64() && j["stamp_ns"].is_u64(), "{j}");
+    let utc = j["stamp_utc"].as_str().unwrap();
+    assert!(utc.starts_with("20") && utc.ends_with(" UTC"), "{j}");
     let mut args: Vec<&str> = flags.iter().map(String::as_str).collect();
     args.extend(["get", "book"]);
     let text = stdout(&run(&args, None));
     assert!(
-        text.contains("cam-a #1") && text.contains("cam-b #1") && text.contains(" ago ("),
+        text.contains("seen by cam-a and cam-b") && text.contains(" ago (") && !text.contains('#'),
         "{text}"
     );
     let mut args: Vec<&str> = flags.iter().map(String::as_str).collect();

@@ -71,6 +71,21 @@ fn without_store_local(v: &Value) -> Value {
     }
 }
 
+/// The data of an answer: without the sentences for people (`reason`) and
+/// the dates said from its stamps (`*_utc`), which may be worded anew.
+fn data(v: &Value) -> Value {
+    match v {
+        Value::Object(m) => Value::Object(
+            m.iter()
+                .filter(|(k, _)| k.as_str() != "reason" && !k.ends_with("_utc"))
+                .map(|(k, v)| (k.clone(), data(v)))
+                .collect(),
+        ),
+        Value::Array(a) => Value::Array(a.iter().map(data).collect()),
+        other => other.clone(),
+    }
+}
+
 fn expect(name: &str, got: &Value) {
     let path = fixture(name);
     if std::env::var_os("HOMESEEK_BLESS").is_some() {
@@ -79,8 +94,8 @@ fn expect(name: &str, got: &Value) {
     }
     let want: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     assert_eq!(
-        &want,
-        got,
+        data(&want),
+        data(got),
         "answers differ from {}:\n{}",
         path.display(),
         serde_json::to_string_pretty(got).unwrap()
@@ -128,7 +143,7 @@ async fn a_recording_made_before_the_restructure_replays_to_the_same_answers() {
         } else {
             let want: Value =
                 serde_json::from_str(&std::fs::read_to_string(&want_path).unwrap()).unwrap();
-            if got == want || Instant::now() > until {
+            if data(&got) == data(&want) || Instant::now() > until {
                 break got;
             }
         }

@@ -281,8 +281,8 @@ fn the_demo_runs_and_records_its_session() {
         "Where is my TV remote?",
         // Both nodes' sightings of the book, merged into one event, and
         // where it is in words (the demo's store has the home's map).
-        "by cam-desk-a #1, cam-desk-b #1; event 1",
-        "-> book: on top of the desk-1 (",
+        "seen by cam-desk-a and cam-desk-b",
+        "-> book: on top of the desk-1, ",
         "crop: a ",
         "edge-cam   cam-desk-a",
         "escalating to tier 2",

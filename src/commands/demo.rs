@@ -28,9 +28,7 @@ use homeseek_store::MergeConfig;
 use homeseek_zenoh::client::give_feedback;
 use homeseek_zenoh::query_one;
 
-use homeseek_manager::words::{
-    describe_location, describe_notice, edge_status_line, event_line, progress_line,
-};
+use homeseek_words::{describe_location, describe_notice, edge_status_line, event_line};
 
 use crate::common::{now_ns, placer, wait_for_signal, Common, Exit};
 
@@ -388,7 +386,7 @@ impl Desk<'_> {
                         return;
                     }
                 }
-                println!("    {}", progress_line(&p, started.elapsed().as_secs_f64()));
+                println!("    {}", p.line(started.elapsed().as_secs_f64()));
             };
             let notice = homeseek_manager::find(
                 session,

@@ -41,7 +41,7 @@ pub async fn run(common: &Common) -> Result<()> {
     .await?;
     for r in statuses {
         match r {
-            Ok((_, st)) => println!("{}", homeseek_manager::words::edge_status_line(&st)),
+            Ok((_, st)) => println!("{}", homeseek_words::edge_status_line(&st)),
             Err(e) => println!("{:<10} (bad status: {e})", "edge"),
         }
     }

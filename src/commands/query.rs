@@ -10,7 +10,7 @@ use homeseek_keyexprs::{History, Location, Message, Tag, Verdict};
 use homeseek_zenoh::client::{fetch_first, give_feedback};
 use homeseek_zenoh::{query_one, query_raw, QueryError};
 
-use homeseek_manager::words::{describe_location, parse_time};
+use homeseek_words::{describe_location, parse_time};
 
 use crate::common::{cbor_to_json, now_ns, Common};
 

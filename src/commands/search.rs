@@ -25,7 +25,7 @@ use homeseek_zenoh::query_raw;
 use indicatif::{ProgressBar, ProgressStyle};
 use zenoh::Session;
 
-use homeseek_manager::words::{describe_notice, progress_line};
+use homeseek_words::describe_notice;
 
 use crate::common::{wait_for_signal, Common, Exit};
 
@@ -129,7 +129,7 @@ pub async fn search_on(
     bar.enable_steady_tick(Duration::from_millis(200));
     let started = Instant::now();
     let mut on = |p: Progress| {
-        let msg = progress_line(&p, started.elapsed().as_secs_f64());
+        let msg = p.line(started.elapsed().as_secs_f64());
         if quiet {
             tracing::info!("{msg}");
         } else if terminal {

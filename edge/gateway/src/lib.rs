@@ -634,11 +634,17 @@ fn miss_reply(tag: &Tag, miss: Miss) -> ErrorReply {
         Miss::NoLocation { taken_ns, invalid } => err_reply(
             "no_location",
             None,
-            match taken_ns {
-                Some(t) => format!(
-                    "`{tag}` was taken away (stamp {t} ns) and not seen since; {invalid} sighting(s) marked invalid"
+            match (taken_ns, invalid) {
+                (Some(t), 0) => format!(
+                    "`{tag}` was taken away at {} and not seen since",
+                    homeseek_words::utc(t)
                 ),
-                None => format!("every sighting of `{tag}` ({invalid}) was marked invalid"),
+                (Some(t), n) => format!(
+                    "`{tag}` was taken away at {} and not seen since; {} marked invalid",
+                    homeseek_words::utc(t),
+                    homeseek_words::counted(n as u64, "sighting")
+                ),
+                (None, n) => format!("every sighting of `{tag}` ({n}) was marked invalid"),
             },
         ),
     }

@@ -17,8 +17,6 @@
 
 #![warn(missing_docs)]
 
-pub mod words;
-
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -139,6 +137,38 @@ pub enum Progress {
     Step(SearchProgress),
 }
 
+impl Progress {
+    /// The step as `search` shows it (one line; `real_s` is how long the
+    /// person has waited).
+    pub fn line(&self, real_s: f64) -> String {
+        match self {
+            Progress::Store(_) => "tier 1: the store answered".to_string(),
+            Progress::Escalating(why) => format!("tier 1: {why}; escalating to tier 2"),
+            Progress::Offers(offers) if offers.is_empty() => {
+                "tier 2: no agent made an offer".into()
+            }
+            Progress::Offers(offers) => format!(
+                "tier 2: offers from {}",
+                offers
+                    .iter()
+                    .map(|o| format!(
+                        "{} ({:.0} % visible, {:.4}/s)",
+                        o.agent,
+                        o.visible_mass * 100.0,
+                        o.utility_per_s
+                    ))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+            Progress::Started(a) => format!("tier 2: {} is searching", a.agent),
+            Progress::Step(s) => format!(
+                "tier 2: {}  residual {:.3}  {:.0} s searched ({real_s:.0} s real)  {}",
+                s.agent, s.residual, s.elapsed_s, s.detail
+            ),
+        }
+    }
+}
+
 /// Chooses which agent searches, from their offers.
 pub trait AgentSelector: Send + Sync {
     /// The index of the chosen offer, or `None` when no offer is worth taking.
@@ -210,7 +240,7 @@ pub async fn find(
                         residual: None,
                         text: format!(
                             "The {tag} was last seen {}{}, by {}.",
-                            words::ago(loc.stamp_ns, now_ns),
+                            homeseek_words::ago(loc.stamp_ns, now_ns),
                             said,
                             loc.sightings
                                 .iter()
@@ -570,8 +600,11 @@ async fn search(
                     sighting: p.sighting.clone(),
                     residual: None,
                     text: format!(
-                        "Found the {tag} {} ({} after {:.0} s of search, {} looks).",
-                        p.detail, agent, p.elapsed_s, p.looks
+                        "Found the {tag} {} ({} after {:.0} s of search, {}).",
+                        p.detail,
+                        agent,
+                        p.elapsed_s,
+                        homeseek_words::counted(p.looks, "look")
                     ),
                 })
             }
@@ -982,5 +1015,18 @@ mod tests {
         assert!(Escalation::NoLocation("never seen".into())
             .to_string()
             .contains("never seen"));
+    }
+
+    #[test]
+    fn progress_says_what_happened_even_with_no_offer() {
+        assert_eq!(
+            Progress::Offers(Vec::new()).line(0.0),
+            "tier 2: no agent made an offer"
+        );
+        let line = Progress::Escalating(Escalation::NoStore).line(0.0);
+        assert!(
+            line.starts_with("tier 1: ") && line.ends_with("; escalating to tier 2"),
+            "{line}"
+        );
     }
 }

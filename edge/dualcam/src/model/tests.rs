@@ -503,12 +503,15 @@ fn a_model_file_loads_and_a_bad_one_is_named() {
         "{err}"
     );
 
+    // A file that is not there, and no shipped model of its name: both said.
     let missing = dir.path().join("none.cbor");
     let err = Model::load(&missing).expect_err("missing");
-    assert!(matches!(err, ModelLoadError::Read { .. }), "{err:?}");
+    assert!(matches!(err, ModelLoadError::Missing(_)), "{err:?}");
     assert!(
-        err.to_string()
-            .starts_with(&format!("reading {}: ", missing.display())),
+        err.to_string().starts_with(&format!(
+            "{}: no such file, and no model named `none`",
+            missing.display()
+        )),
         "{err}"
     );
 }

@@ -1,13 +1,14 @@
-//! Times said to people: a stamp as a UTC date, an age ("3 min ago"), and
-//! a time given on the command line as UNIX nanoseconds or as an age
-//! (`--after 30m`). Every answer the person reads uses these, so that the
-//! store's, the search's and the notices' times read alike.
+//! What homeseek's answers say to people, in one place below every node and
+//! the command line, so that the store's, the search's and the notices'
+//! words read alike: a stamp as a UTC date, an age ("3 minutes ago"), a
+//! time given on the command line as UNIX nanoseconds or as an age
+//! (`--after 30m`), counted nouns ("1 look", "21 looks"), a location, a
+//! notice, an edge's report and an edge's status.
 
 use homeseek_keyexprs::agents::Notice;
 use homeseek_keyexprs::edge::EdgeStatus;
 use homeseek_keyexprs::{EventKind, Location, ObjectEvent};
 
-use crate::Progress;
 use thiserror::Error;
 
 /// A time flag that is neither UNIX nanoseconds nor an age.
@@ -65,35 +66,57 @@ pub fn utc(stamp_ns: u64) -> String {
     }
 }
 
-/// `3 min ago`
+/// `3 minutes ago`: whole seconds below a minute, minutes below an hour,
+/// hours below two days, then days.
 pub fn ago(stamp_ns: u64, now_ns: u64) -> String {
     if stamp_ns > now_ns {
         return "in the future (clock skew)".into();
     }
-    let s = jiff::SignedDuration::from_nanos(i64::try_from(now_ns - stamp_ns).unwrap_or(i64::MAX))
-        .as_secs();
+    let s = (now_ns - stamp_ns) / 1_000_000_000;
     match s {
-        0..=59 => format!("{s} s ago"),
-        60..=3599 => format!("{} min ago", s / 60),
-        3600..=86399 => format!("{:.1} h ago", s as f64 / 3600.0),
-        _ => format!("{:.1} days ago", s as f64 / 86400.0),
+        0 => "just now".into(),
+        1..=59 => format!("{} ago", counted(s, "second")),
+        60..=3599 => format!("{} ago", counted(s / 60, "minute")),
+        3600..=172_799 => format!("{} ago", counted(s / 3600, "hour")),
+        _ => format!("{} ago", counted(s / 86_400, "day")),
     }
 }
 
-/// A location as `get` and `find` say it: the place, its age and date,
-/// what happened to it since, who saw it, and the event.
+/// `1 look`, `21 looks`: a count and its noun (English plural in `s`).
+pub fn counted(n: u64, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else {
+        format!("{n} {noun}s")
+    }
+}
+
+/// `a`, `a and b`, `a, b and c`.
+pub fn listed(items: &[String]) -> String {
+    match items {
+        [] => String::new(),
+        [one] => one.clone(),
+        [init @ .., last] => format!("{} and {last}", init.join(", ")),
+    }
+}
+
+/// A location as `get` and `find` say it: where (in words when the store
+/// has the home's map, else in metres), how long ago and when, what
+/// happened to it since, and who saw it. Ids and stamps are left to
+/// `--json`.
 pub fn describe_location(loc: &Location, now: u64) -> String {
     let place = match (&loc.place, loc.position_m) {
-        (Some(words), Some([x, y, z])) => format!("{words} ({x:.2}, {y:.2}, {z:.2}) m"),
-        (_, Some([x, y, z])) => format!("at ({x:.2}, {y:.2}, {z:.2}) m"),
-        (_, None) => "at an unknown position".to_owned(),
+        (Some(words), _) => words.clone(),
+        (None, Some([x, y, z])) => format!("at ({x:.2}, {y:.2}, {z:.2}) m"),
+        (None, None) => "at an unknown place".to_owned(),
     };
-    let nodes: Vec<String> = loc
-        .sightings
-        .iter()
-        .map(|s| format!("{} #{}", s.node, s.local_id))
-        .collect();
-    let tags: Vec<&str> = loc.tags.iter().map(|t| t.as_str()).collect();
+    let mut nodes: Vec<String> = Vec::new();
+    for s in &loc.sightings {
+        let n = s.node.to_string();
+        if !nodes.contains(&n) {
+            nodes.push(n);
+        }
+    }
     let mut flags = Vec::new();
     if loc.kind == EventKind::Taken {
         flags.push("TAKEN AWAY".to_owned());
@@ -112,15 +135,31 @@ pub fn describe_location(loc: &Location, now: u64) -> String {
     } else {
         format!(" [{}]", flags.join(", "))
     };
+    let others: Vec<&str> = loc
+        .tags
+        .iter()
+        .filter(|t| **t != loc.tag)
+        .map(|t| t.as_str())
+        .collect();
+    let also = if others.is_empty() {
+        String::new()
+    } else {
+        format!("; also tagged {}", others.join(", "))
+    };
+    let how = match loc.source {
+        homeseek_keyexprs::Source::Tracking => "seen by",
+        homeseek_keyexprs::Source::Search => "found by",
+    };
     format!(
-        "{tag}: {place}, seen {ago} ({when}){flags}\n    by {nodes}; event {id}, {source}, tags {tags}",
+        "{tag}: {place}, {ago} ({when}){flags}\n    {how} {nodes}{also}",
         tag = loc.tag,
         ago = ago(loc.stamp_ns, now),
         when = utc(loc.stamp_ns),
-        nodes = nodes.join(", "),
-        id = loc.event_id,
-        source = loc.source.as_str(),
-        tags = tags.join(" "),
+        nodes = if nodes.is_empty() {
+            "nobody".into()
+        } else {
+            listed(&nodes)
+        },
     )
 }
 
@@ -197,34 +236,6 @@ pub fn describe_notice(n: &Notice, home: &str) -> String {
     out
 }
 
-/// A step of a search as `search` shows it (one line; `real_s` is how
-/// long the person has waited).
-pub fn progress_line(p: &Progress, real_s: f64) -> String {
-    match p {
-        Progress::Store(_) => "tier 1: the store answered".to_string(),
-        Progress::Escalating(why) => format!("tier 1: {why}; escalating to tier 2"),
-        Progress::Offers(offers) if offers.is_empty() => "tier 2: no agent made an offer".into(),
-        Progress::Offers(offers) => format!(
-            "tier 2: offers from {}",
-            offers
-                .iter()
-                .map(|o| format!(
-                    "{} ({:.0} % visible, {:.4}/s)",
-                    o.agent,
-                    o.visible_mass * 100.0,
-                    o.utility_per_s
-                ))
-                .collect::<Vec<_>>()
-                .join(", ")
-        ),
-        Progress::Started(a) => format!("tier 2: {} is searching", a.agent),
-        Progress::Step(s) => format!(
-            "tier 2: {}  residual {:.3}  {:.0} s searched ({real_s:.0} s real)  {}",
-            s.agent, s.residual, s.elapsed_s, s.detail
-        ),
-    }
-}
-
 /// An edge's report as the demo shows it: seconds since `t0_ns`, node,
 /// placed or taken, the tags with their scores, and where.
 pub fn event_line(e: &ObjectEvent, t0_ns: u64) -> String {
@@ -265,14 +276,25 @@ mod tests {
     }
 
     #[test]
-    fn ages_keep_their_wording() {
+    fn ages_read_as_people_say_them() {
         let s = 1_000_000_000u64;
         let now = 1_000_000 * s;
-        assert_eq!(ago(now - 5 * s, now), "5 s ago");
-        assert_eq!(ago(now - 180 * s, now), "3 min ago");
-        assert_eq!(ago(now - 5400 * s, now), "1.5 h ago");
-        assert_eq!(ago(now - 2 * 86400 * s, now), "2.0 days ago");
+        assert_eq!(ago(now, now), "just now");
+        assert_eq!(ago(now - s, now), "1 second ago");
+        assert_eq!(ago(now - 5 * s, now), "5 seconds ago");
+        assert_eq!(ago(now - 60 * s, now), "1 minute ago");
+        assert_eq!(ago(now - 180 * s, now), "3 minutes ago");
+        assert_eq!(ago(now - 5400 * s, now), "1 hour ago");
+        assert_eq!(ago(now - 7200 * s, now), "2 hours ago");
+        assert_eq!(ago(now - 47 * 3600 * s, now), "47 hours ago");
+        assert_eq!(ago(now - 2 * 86400 * s, now), "2 days ago");
         assert_eq!(ago(now + s, now), "in the future (clock skew)");
+        assert_eq!(counted(1, "look"), "1 look");
+        assert_eq!(counted(21, "look"), "21 looks");
+        let names = |v: &[&str]| listed(&v.iter().map(|s| s.to_string()).collect::<Vec<_>>());
+        assert_eq!(names(&["a"]), "a");
+        assert_eq!(names(&["a", "b"]), "a and b");
+        assert_eq!(names(&["a", "b", "c"]), "a, b and c");
     }
 
     #[test]
@@ -337,7 +359,7 @@ mod tests {
         let text = describe_location(&location(now), now);
         assert_eq!(
             text,
-            "book: at (1.50, 1.25, 0.75) m, seen 3 min ago (2027-01-15 07:57:00 UTC) [taken away 1 min ago, confirmed]\n    by cam-desk-a #3; event 7, tracking, tags book"
+            "book: at (1.50, 1.25, 0.75) m, 3 minutes ago (2027-01-15 07:57:00 UTC) [taken away 1 minute ago, confirmed]\n    seen by cam-desk-a"
         );
     }
 
@@ -346,11 +368,19 @@ mod tests {
         let now = 1_800_000_000 * 1_000_000_000;
         let mut loc = location(now);
         loc.place = Some("on top of the desk desk-1".into());
+        loc.tags.push(Tag::new("notebook").unwrap());
+        loc.sightings.push(Sighting {
+            node: Id::new("cam-desk-b").unwrap(),
+            local_id: 4,
+        });
+        loc.sightings.push(Sighting {
+            node: Id::new("cam-desk-a").unwrap(),
+            local_id: 9,
+        });
         let text = describe_location(&loc, now);
         assert!(
-            text.starts_with(
-                "book: on top of the desk desk-1 (1.50, 1.25, 0.75) m, seen 3 min ago"
-            ),
+            text.starts_with("book: on top of the desk desk-1, 3 minutes ago (")
+                && text.ends_with("seen by cam-desk-a and cam-desk-b; also tagged notebook"),
             "{text}"
         );
     }
@@ -388,19 +418,6 @@ mod tests {
                 "  evidence: homeseek/home/edge/robot-ubot5/image/9 (and roo/9)",
                 "  probability it is somewhere not yet searched: 0.125",
             ]
-        );
-    }
-
-    #[test]
-    fn progress_says_what_happened_even_with_no_offer() {
-        assert_eq!(
-            progress_line(&Progress::Offers(Vec::new()), 0.0),
-            "tier 2: no agent made an offer"
-        );
-        let line = progress_line(&Progress::Escalating(crate::Escalation::NoStore), 0.0);
-        assert!(
-            line.starts_with("tier 1: ") && line.ends_with("; escalating to tier 2"),
-            "{line}"
         );
     }
 }
