@@ -81,7 +81,7 @@ pub struct DualcamArgs {
     /// Low-power image size for cameras, `WxH` px (the Cyclops is 128x128;
     /// a far-away person standing still is a few pixels there, and only
     /// stillness tells them from an object: give more for wide rooms).
-    #[arg(long, default_value = "128x128", value_parser = parse_px)]
+    #[arg(long, default_value = "128x128", value_parser = homeseek_dualcam::image::parse_size_px)]
     pub low_px: [u32; 2],
     /// Low-power sampling interval, s (cameras; a scenario sets its own).
     #[arg(long, default_value_t = 2.0)]
@@ -160,21 +160,6 @@ pub struct TrainArgs {
     /// Algorithm 1: tag a region with every cluster scoring above this (TH_tag).
     #[arg(long, default_value_t = 0.3)]
     pub th_tag: f64,
-}
-
-/// Parses `WxH` (16 to 4096 px a side).
-fn parse_px(s: &str) -> std::result::Result<[u32; 2], String> {
-    let (w, h) = s
-        .split_once(['x', 'X'])
-        .ok_or_else(|| format!("`{s}`: give WxH, e.g. 128x128"))?;
-    let side = |v: &str| {
-        v.trim()
-            .parse::<u32>()
-            .ok()
-            .filter(|n| (16..=4096).contains(n))
-            .ok_or_else(|| format!("`{s}`: each side must be 16 to 4096 px"))
-    };
-    Ok([side(w)?, side(h)?])
 }
 
 /// Runs `homeseek edge …`.
@@ -310,7 +295,7 @@ async fn dualcam(common: &Common, a: &DualcamArgs) -> Result<()> {
         None => uncalibrated,
     };
     let state_dir = a.state_dir.clone().unwrap_or_else(|| {
-        crate::common::default_db(home.as_str())
+        homeseek_assets::default_store(home.as_str())
             .with_extension("")
             .join("edge")
             .join(node.as_str())

@@ -49,7 +49,7 @@ pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
     let db = args
         .db
         .clone()
-        .unwrap_or_else(|| crate::common::default_db(home.as_str()));
+        .unwrap_or_else(|| homeseek_assets::default_store(home.as_str()));
     if db.is_dir() {
         anyhow::bail!(
             "--db {} is a directory; give the database file's path, e.g. {}",

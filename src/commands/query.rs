@@ -12,7 +12,9 @@ use homeseek_zenoh::{query_one, query_raw, QueryError};
 
 use homeseek_words::{describe_location, parse_time};
 
-use crate::common::{cbor_to_json, now_ns, Common};
+use homeseek_words::json::cbor_to_json;
+
+use crate::common::{now_ns, Common};
 
 /// `homeseek get`
 #[derive(Debug, Args)]

@@ -207,7 +207,7 @@ pub async fn run(common: &Common, a: &SearchArgs) -> Result<()> {
     if a.json {
         println!(
             "{}",
-            serde_json::to_string_pretty(&crate::common::cbor_to_json(
+            serde_json::to_string_pretty(&homeseek_words::json::cbor_to_json(
                 &homeseek_keyexprs::Message::encode(&notice)
             )?)?
         );

@@ -163,6 +163,25 @@ pub struct Missing {
     pub shipped: String,
 }
 
+/// Where homeseek keeps this user's data: `$XDG_DATA_HOME/homeseek`, or
+/// `~/.local/share/homeseek`; `None` when neither variable is set.
+pub fn user_data_dir(env: impl Fn(&str) -> Option<OsString>) -> Option<PathBuf> {
+    let set = |k: &str| env(k).filter(|v| !v.is_empty()).map(PathBuf::from);
+    match (set("XDG_DATA_HOME"), set("HOME")) {
+        (Some(x), _) => Some(x.join("homeseek")),
+        (None, Some(h)) => Some(h.join(".local/share/homeseek")),
+        (None, None) => None,
+    }
+}
+
+/// Where a home's store lives when nothing says: `<home>.db` in
+/// [`user_data_dir`], or in the working folder without one.
+pub fn default_store(home: &str) -> PathBuf {
+    user_data_dir(|k| std::env::var_os(k))
+        .unwrap_or_else(|| PathBuf::from("."))
+        .join(format!("{home}.db"))
+}
+
 /// Where a name is looked for: the environment and the running binary.
 #[derive(Debug, Clone, Default)]
 pub struct SearchPath {
@@ -191,11 +210,7 @@ impl SearchPath {
         if let Some(d) = set("HOMESEEK_DATA") {
             dirs.push(d);
         }
-        match (set("XDG_DATA_HOME"), set("HOME")) {
-            (Some(x), _) => dirs.push(x.join("homeseek")),
-            (None, Some(h)) => dirs.push(h.join(".local/share/homeseek")),
-            (None, None) => {}
-        }
+        dirs.extend(user_data_dir(&env));
         if let Some(prefix) = exe
             .as_deref()
             .and_then(Path::parent)

@@ -70,6 +70,22 @@ impl PxRect {
     }
 }
 
+/// Parses an image size given as `WxH` (16 to 4096 px a side), as a
+/// node's `--low-px` takes it; the error says what to give.
+pub fn parse_size_px(s: &str) -> std::result::Result<[u32; 2], String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("`{s}`: give WxH, e.g. 128x128"))?;
+    let side = |v: &str| {
+        v.trim()
+            .parse::<u32>()
+            .ok()
+            .filter(|n| (16..=4096).contains(n))
+            .ok_or_else(|| format!("`{s}`: each side must be 16 to 4096 px"))
+    };
+    Ok([side(w)?, side(h)?])
+}
+
 /// Width and height of an image, px.
 pub fn size_px(m: &Mat) -> [u32; 2] {
     [m.cols().max(0) as u32, m.rows().max(0) as u32]

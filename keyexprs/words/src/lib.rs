@@ -5,6 +5,8 @@
 //! (`--after 30m`), counted nouns ("1 look", "21 looks"), a location, a
 //! notice, an edge's report and an edge's status.
 
+pub mod json;
+
 use homeseek_keyexprs::agents::Notice;
 use homeseek_keyexprs::edge::EdgeStatus;
 use homeseek_keyexprs::{EventKind, Location, ObjectEvent};

@@ -46,3 +46,18 @@ fn rectangles_clip_and_overlap() {
     };
     assert!((a.iou(&b) - 1.0 / 3.0).abs() < 1e-12);
 }
+
+#[test]
+fn sizes_are_w_by_h_within_16_to_4096_px() {
+    assert_eq!(parse_size_px("128x96"), Ok([128, 96]));
+    assert_eq!(parse_size_px("320X240"), Ok([320, 240]));
+    assert_eq!(
+        parse_size_px("128").unwrap_err(),
+        "`128`: give WxH, e.g. 128x128"
+    );
+    assert_eq!(
+        parse_size_px("8x8").unwrap_err(),
+        "`8x8`: each side must be 16 to 4096 px"
+    );
+    assert!(parse_size_px("5000x100").is_err());
+}
