@@ -167,12 +167,12 @@ impl Common {
     /// other zenoh node is refused with [`Exit`] code 2.
     pub async fn open(&self) -> Result<zenoh::Session> {
         let session = self.open_session(self.session_options()?).await?;
-        if !connected(&session).await {
+        if !homeseek_zenoh::connected(&session).await {
             // Multicast scouting may take a moment to find the gateway.
             if self.connect.is_empty() && !self.no_multicast {
                 tokio::time::sleep(Duration::from_millis(1_500)).await;
             }
-            if !connected(&session).await {
+            if !homeseek_zenoh::connected(&session).await {
                 session.close().await.ok();
                 return Err(self.no_gateway().into());
             }
@@ -216,7 +216,7 @@ impl Common {
                 }
                 bail!(
                     "could not open the zenoh session (run with -v for zenoh's own words): {}",
-                    first_line(&text)
+                    text.lines().next().unwrap_or(&text)
                 )
             }
         }
@@ -231,16 +231,6 @@ impl Common {
         }
         Ok(Duration::from_secs_f64(self.timeout))
     }
-}
-
-/// Whether the session has a link to any other zenoh node.
-pub async fn connected(session: &zenoh::Session) -> bool {
-    let info = session.info();
-    info.routers_zid().await.next().is_some() || info.peers_zid().await.next().is_some()
-}
-
-fn first_line(text: &str) -> &str {
-    text.lines().next().unwrap_or(text)
 }
 
 /// Resolves on Ctrl-C or SIGTERM, saying which came (`"Ctrl-C"`,

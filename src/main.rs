@@ -10,7 +10,9 @@ mod common;
 use clap::{Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
-use crate::commands::{demo, edge, experiments, gateway, nodes, query, record, search, sim, store};
+use crate::commands::{
+    demo, edge, experiments, gateway, nodes, query, record, search, sim, store, things,
+};
 use crate::common::Common;
 
 /// Find misplaced things at home, with whatever sensing the home has.
@@ -45,6 +47,8 @@ enum Command {
     Find(query::FindArgs),
     /// List the live homeseek nodes (from their liveliness tokens).
     Nodes,
+    /// What this home knows and can search for, by the names people use.
+    Things,
     /// Record zenoh traffic to an MCAP file until Ctrl-C or SIGTERM.
     Record(record::RecordArgs),
     /// Publish a recording back on its keys.
@@ -148,6 +152,7 @@ async fn run(cli: Cli) -> std::process::ExitCode {
         Command::Get(a) => query::get(&cli.common, a).await,
         Command::Find(a) => query::find(&cli.common, a).await,
         Command::Nodes => nodes::run(&cli.common).await,
+        Command::Things => things::run(&cli.common).await,
         Command::Record(a) => record::record(&cli.common, a).await,
         Command::Replay(a) => record::replay(&cli.common, a).await,
         Command::Demo(a) => demo::run(&cli.common, a).await,

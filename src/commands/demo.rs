@@ -20,7 +20,7 @@ use homeseek_dualcam::energy::PowerProfile;
 use homeseek_dualcam::pipeline::PipelineParams;
 use homeseek_dualcam_node::NodeConfig;
 use homeseek_gateway::{Gateway, GatewayConfig, DEFAULT_BATCH_MAX};
-use homeseek_keyexprs::keys::{ObjectKey, StoreStatsKey};
+use homeseek_keyexprs::keys::{ObjectKey, RooKey, StoreStatsKey};
 use homeseek_keyexprs::{Id, Location, ObjectEvent, Source, StoreStats, SystemClock, Tag, Verdict};
 use homeseek_recorder::Recorder;
 use homeseek_sim::desk::{DeskCam, DeskDemo, DESK_S};
@@ -28,7 +28,7 @@ use homeseek_store::MergeConfig;
 use homeseek_zenoh::client::give_feedback;
 use homeseek_zenoh::query_one;
 
-use homeseek_words::{describe_location, describe_notice, edge_status_line, event_line};
+use homeseek_words::{describe_location, describe_notice, edge_status_line, event_line, indented};
 
 use crate::common::{now_ns, placer, wait_for_signal, Common, Exit};
 
@@ -51,21 +51,6 @@ pub struct DemoArgs {
     /// Simulated seconds per real second in the active search.
     #[arg(long, default_value_t = 50.0)]
     pub speedup: f64,
-}
-
-/// An answer, indented under the demo's question: `-> ` before its first line.
-fn show(answer: &str) {
-    let mut lines = answer.lines();
-    if let Some(first) = lines.next() {
-        println!("    -> {first}");
-    }
-    for l in lines {
-        println!("       {}", l.trim_start());
-    }
-}
-
-fn say(loc: &Location, now: u64) {
-    show(&describe_location(loc, now));
 }
 
 /// Runs the demo. Its scratch (the store, unless `--db` says where, and the
@@ -297,27 +282,19 @@ impl Desk<'_> {
         };
         println!("\nWhere is my book?");
         let book: Location = query_one(session, &ask("book")?, None, timeout).await?;
-        say(&book, now);
-        if let Some(s) = book.sightings.first() {
-            let key =
-                homeseek_keyexprs::keys::RooKey::new(home.clone(), s.node.clone(), s.local_id)
-                    .to_string();
-            match homeseek_zenoh::query_raw(session, &key, None, timeout)
-                .await?
-                .into_iter()
-                .next()
-            {
-                Some(Ok((_, jpeg))) => {
-                    let img = homeseek_dualcam::image::decode(&jpeg)?;
-                    let [w, h] = homeseek_dualcam::image::size_px(&img);
-                    println!(
-                        "    crop: a {w}x{h} JPEG ({} B) served by {}",
-                        jpeg.len(),
-                        s.node
-                    );
-                }
-                _ => println!("    (no crop served)"),
+        print!("{}", indented(&describe_location(&book, now)));
+        let crops: Vec<String> = book
+            .sightings
+            .iter()
+            .map(|s| RooKey::new(home.clone(), s.node.clone(), s.local_id).to_string())
+            .collect();
+        match homeseek_zenoh::client::fetch_first(session, &crops, timeout).await {
+            Some((key, jpeg)) => {
+                let [w, h] =
+                    homeseek_dualcam::image::size_px(&homeseek_dualcam::image::decode(&jpeg)?);
+                println!("    crop: a {w}x{h} JPEG ({} B) from {key}", jpeg.len());
             }
+            None => println!("    (no crop served)"),
         }
         if book.sightings.len() > 1 {
             println!(
@@ -335,14 +312,14 @@ impl Desk<'_> {
 
         println!("\nWhere are my keys?");
         match query_one::<Location>(session, &ask("keyring")?, None, timeout).await {
-            Ok(l) => say(&l, now),
+            Ok(l) => print!("{}", indented(&describe_location(&l, now))),
             Err(e) => println!("    -> no current location ({e})"),
         }
         println!("    (the nodes saw the key ring put down at 30 s and taken away again at 140 s)");
 
         println!("\nWhere is my TV remote?");
         let remote: Location = query_one(session, &ask("tv_remote")?, None, timeout).await?;
-        say(&remote, now);
+        print!("{}", indented(&describe_location(&remote, now)));
         Ok(())
     }
 
@@ -397,7 +374,7 @@ impl Desk<'_> {
                 &mut on,
             )
             .await?;
-            show(&describe_notice(&notice, home.as_str()));
+            print!("{}", indented(&describe_notice(&notice, home.as_str())));
             if t == "screwdriver" {
                 if let Some(truth) = sim.truth.first() {
                     println!(

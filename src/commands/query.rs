@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use homeseek_keyexprs::keys::{ImageKey, ObjectHistoryKey, ObjectKey, ObjectsAll, RooKey};
-use homeseek_keyexprs::{History, Location, Message, Tag, Verdict};
-use homeseek_zenoh::client::{fetch_first, give_feedback};
+use homeseek_keyexprs::{History, Location, Message, Verdict};
+use homeseek_zenoh::client::{fetch_first, first_known, give_feedback};
 use homeseek_zenoh::{query_one, query_raw, QueryError};
 
 use homeseek_words::{describe_location, parse_time};
@@ -65,18 +65,22 @@ pub async fn get(common: &Common, a: &GetArgs) -> Result<()> {
     if all && a.history {
         bail!("--history needs one tag, not `*`");
     }
-    let key = if all {
-        ObjectsAll::new(home.clone()).to_string()
-    } else {
-        let tag = Tag::new(&a.tag).with_context(|| format!("tag `{}`", a.tag))?;
-        if a.history {
-            ObjectHistoryKey::new(home.clone(), tag).to_string()
-        } else {
-            ObjectKey::new(home.clone(), tag).to_string()
+    let vocabulary = homeseek_words::vocabulary::Vocabulary::load()?;
+    let session = common.open().await?;
+    let key = match all {
+        true => ObjectsAll::new(home.clone()).to_string(),
+        false => {
+            // The thing's tag, or the first older name of it the store knows.
+            let (thing, tags) = vocabulary.tags_for(&a.tag)?;
+            let tag = first_known(&session, &home, &tags, common.timeout()?).await;
+            let tag = tag.unwrap_or(thing.tag);
+            match a.history {
+                true => ObjectHistoryKey::new(home.clone(), tag).to_string(),
+                false => ObjectKey::new(home.clone(), tag).to_string(),
+            }
         }
     };
     let sel = homeseek_keyexprs::params::selector(&key, &params);
-    let session = common.open().await?;
     let replies = query_raw(&session, &sel, None, common.timeout()?).await?;
     session.close().await.ok();
     if replies.is_empty() {
@@ -130,8 +134,14 @@ pub async fn get(common: &Common, a: &GetArgs) -> Result<()> {
         };
         println!("{}", serde_json::to_string_pretty(&out)?);
     }
+    let slip = vocabulary
+        .nearest(&a.tag)
+        .map(|n| format!("; did you mean {n}?"))
+        .unwrap_or_default();
     match failed {
-        Some(e) if missing => Err(crate::common::Exit::not_found(format!("{}: {e}", a.tag)).into()),
+        Some(e) if missing => {
+            Err(crate::common::Exit::not_found(format!("{}: {e}{slip}", a.tag)).into())
+        }
         Some(e) => bail!("{}: {e}", a.tag),
         None => Ok(()),
     }
@@ -195,9 +205,13 @@ fn save(dir: &std::path::Path, name: &str, bytes: &[u8]) -> Result<PathBuf> {
 /// `homeseek find`: section 4.4.2's interactive retrieval.
 pub async fn find(common: &Common, a: &FindArgs) -> Result<()> {
     let home = common.home()?;
-    let tag = Tag::new(&a.tag).with_context(|| format!("tag `{}`", a.tag))?;
+    let (thing, tags) = homeseek_words::vocabulary::Vocabulary::load()?.tags_for(&a.tag)?;
     let timeout = common.timeout()?;
     let session = common.open().await?;
+    // The thing's tag, or the first older name of it the store knows.
+    let tag = first_known(&session, &home, &tags, timeout)
+        .await
+        .unwrap_or(thing.tag.clone());
     let mut answers = Answers {
         scripted: a.answers.as_ref().map(|s| {
             s.chars()
@@ -236,7 +250,7 @@ pub async fn find(common: &Common, a: &FindArgs) -> Result<()> {
             }
             None => println!("    (no node serves a crop of this sighting)"),
         }
-        println!("Is this your {tag}? [y]es / [n]o / [q]uit");
+        println!("{} [y]es / [n]o / [q]uit", thing.is_this_yours());
         match answers.next()? {
             Answer::Yes => {
                 let ack =

@@ -95,18 +95,8 @@ pub fn config(common: &Common, a: &SearchArgs) -> Result<TierConfig> {
         "s2" => StrategyName::S2,
         other => bail!("--strategy `{other}`: give s1 or s2"),
     };
-    cfg.owner_name = who();
+    cfg.owner_name = homeseek_manager::this_process("homeseek search");
     Ok(cfg)
-}
-
-/// This process, for people: `homeseek search on laptop (pid 4242)`.
-pub fn who() -> String {
-    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
-        .ok()
-        .map(|h| h.trim().to_owned())
-        .filter(|h| !h.is_empty())
-        .unwrap_or_else(|| "this host".into());
-    format!("homeseek search on {host} (pid {})", std::process::id())
 }
 
 /// Runs one search on `session`, showing progress; returns the notice.
@@ -150,14 +140,19 @@ pub async fn run(common: &Common, a: &SearchArgs) -> Result<()> {
     }
     let mut cfg = config(common, a)?;
     let tag_text = a.tag.as_deref().unwrap_or_default();
-    let tag = Tag::new(tag_text).with_context(|| format!("tag `{tag_text}`"))?;
-    let class = a
-        .class
-        .as_deref()
-        .map(Tag::new)
-        .transpose()
-        .with_context(|| "--class")?;
+    let (thing, tags) = homeseek_words::vocabulary::Vocabulary::load()?.tags_for(tag_text)?;
+    // An active search looks for the thing's class ("keys" for the tag
+    // `keyring`) unless --class says.
+    let class = match a.class.as_deref() {
+        Some(c) => Some(Tag::new(c).with_context(|| "--class")?),
+        None => (thing.class != thing.tag).then(|| thing.class.clone()),
+    };
     let session = common.open().await?;
+    // Tier 1 asks for the thing's tag, or the first older name of it the
+    // store knows.
+    let tag = homeseek_zenoh::client::first_known(&session, &cfg.home, &tags, cfg.query_timeout)
+        .await
+        .unwrap_or(thing.tag.clone());
     // The search's owner token: while it lives, the agents go on.
     let search_id = new_search_id(&session);
     let owner_key = SearchOwnerKey::new(cfg.home.clone(), search_id).to_string();
@@ -248,7 +243,7 @@ async fn cancel_command(common: &Common, target: &str) -> Result<()> {
         &session,
         &home,
         &target,
-        &who().replace("homeseek search", "homeseek search --cancel"),
+        &homeseek_manager::this_process("homeseek search --cancel"),
         "cancelled from the command line",
         CANCEL_CONFIRM,
     )

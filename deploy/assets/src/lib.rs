@@ -96,6 +96,11 @@ const SHIPPED: &[(Kind, &str, &[u8])] = &[
         include_bytes!("../../objects/catalogue.toml"),
     ),
     (
+        Kind::Objects,
+        "vocabulary",
+        include_bytes!("../../objects/vocabulary.toml"),
+    ),
+    (
         Kind::Scenarios,
         "desk-1",
         include_bytes!("../../scenarios/desk-1.toml"),

@@ -6,6 +6,7 @@
 //! notice, an edge's report and an edge's status.
 
 pub mod json;
+pub mod vocabulary;
 
 use homeseek_keyexprs::agents::Notice;
 use homeseek_keyexprs::edge::EdgeStatus;
@@ -234,6 +235,19 @@ pub fn describe_notice(n: &Notice, home: &str) -> String {
         line(format!(
             "  probability it is somewhere not yet searched: {r:.3}"
         ));
+    }
+    out
+}
+
+/// An answer indented under a question: `-> ` before its first line, its
+/// other lines aligned under it.
+pub fn indented(answer: &str) -> String {
+    let mut out = String::new();
+    for (i, l) in answer.lines().enumerate() {
+        match i {
+            0 => out.push_str(&format!("    -> {l}\n")),
+            _ => out.push_str(&format!("       {}\n", l.trim_start())),
+        }
     }
     out
 }

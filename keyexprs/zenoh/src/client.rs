@@ -4,8 +4,10 @@
 
 use std::time::Duration;
 
-use homeseek_keyexprs::keys::{edge_role, ImageKey, NodeAliveKey, ObjectFeedbackKey, RooKey};
-use homeseek_keyexprs::{Feedback, FeedbackAck, Id, Location, Message, Verdict};
+use homeseek_keyexprs::keys::{
+    edge_role, ImageKey, NodeAliveKey, ObjectFeedbackKey, ObjectKey, RooKey,
+};
+use homeseek_keyexprs::{Feedback, FeedbackAck, Id, Location, Message, Tag, Verdict};
 use thiserror::Error;
 use zenoh::Session;
 
@@ -84,4 +86,37 @@ pub async fn give_feedback(
     };
     let key = ObjectFeedbackKey::new(home.clone(), loc.tag.clone()).to_string();
     Ok(query_one::<FeedbackAck>(session, &key, Some(fb.encode()), timeout).await?)
+}
+
+/// The first of `tags` (a thing's tag, then its older names) the store
+/// has ever seen; the first tag when it knows none of them or does not
+/// answer.
+pub async fn first_known(
+    session: &Session,
+    home: &Id,
+    tags: &[Tag],
+    timeout: Duration,
+) -> Option<Tag> {
+    for t in tags {
+        let key = ObjectKey::new(home.clone(), t.clone()).to_string();
+        match query_one::<Location>(session, &key, None, timeout).await {
+            Err(QueryError::Remote(e)) if e.error == "unknown_tag" => continue,
+            _ => return Some(t.clone()),
+        }
+    }
+    tags.first().cloned()
+}
+
+/// The tags the store of `home` has a current location for.
+pub async fn stored_tags(
+    session: &Session,
+    home: &Id,
+    timeout: Duration,
+) -> Result<Vec<Tag>, crate::Error> {
+    let key = homeseek_keyexprs::keys::ObjectsAll::new(home.clone()).to_string();
+    let replies = crate::query::<Location>(session, &key, None, timeout).await?;
+    Ok(replies
+        .into_iter()
+        .filter_map(|r| r.ok().map(|(_, l)| l.tag))
+        .collect())
 }

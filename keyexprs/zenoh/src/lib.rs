@@ -446,3 +446,9 @@ pub async fn wait_alive(
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
 }
+
+/// Whether the session has a link to any other zenoh node.
+pub async fn connected(session: &Session) -> bool {
+    let info = session.info();
+    info.routers_zid().await.next().is_some() || info.peers_zid().await.next().is_some()
+}

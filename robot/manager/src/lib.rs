@@ -169,6 +169,17 @@ impl Progress {
     }
 }
 
+/// This process, for people, as a search's owner is named:
+/// `homeseek search on laptop (pid 4242)` for `program` "homeseek search".
+pub fn this_process(program: &str) -> String {
+    let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+        .ok()
+        .map(|h| h.trim().to_owned())
+        .filter(|h| !h.is_empty())
+        .unwrap_or_else(|| "this host".into());
+    format!("{program} on {host} (pid {})", std::process::id())
+}
+
 /// Chooses which agent searches, from their offers.
 pub trait AgentSelector: Send + Sync {
     /// The index of the chosen offer, or `None` when no offer is worth taking.
