@@ -493,7 +493,10 @@ impl HomeMap {
             let known: Vec<&str> = self.priors.keys().map(String::as_str).collect();
             self.invalid(
                 format!("class \"{class}\""),
-                format!("no prior for it (known: {})", known.join(", ")),
+                format!(
+                    "the map does not say where one is usually kept (it says so for {})",
+                    known.join(", ")
+                ),
             )
         })
     }
@@ -617,11 +620,11 @@ desk = 1.0
         assert_eq!(m.furniture.len(), 1);
         assert!(m.furniture[0].is_open_below());
         assert!(m.prior("book").is_ok());
-        assert!(m
-            .prior("cup")
-            .unwrap_err()
-            .to_string()
-            .contains("known: book"));
+        let e = m.prior("cup").unwrap_err().to_string();
+        assert!(
+            e.contains("class \"cup\": the map does not say where one is usually kept (it says so for book)"),
+            "{e}"
+        );
     }
 
     #[test]
