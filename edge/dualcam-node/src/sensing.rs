@@ -56,9 +56,8 @@ pub(crate) struct Sensing {
     pub(crate) status_key: String,
     pub(crate) placed: u64,
     pub(crate) taken: u64,
-    /// Forwards already applied (a forward is sent until acknowledged, so
-    /// it may come twice).
-    /// Forwards applied, by id, with what they said: a store restarted on
+    /// Forwards applied (a forward is sent until acknowledged, so it may
+    /// come twice), by id, with what they said: a store restarted on
     /// a new or salvaged database numbers its forwards anew, so an id seen
     /// before with other content is new feedback.
     pub(crate) applied_forwards: HashMap<u64, EdgeFeedback>,
