@@ -38,6 +38,7 @@ CRATES = {
     "homeseek-dualcam-node": "nodes",
     "homeseek-agent": "nodes",
     "homeseek-manager": "nodes",
+    "homeseek-doctor": "nodes",
     "homeseek-experiments": "experiments",
     "homeseek": "cli",
 }

@@ -264,9 +264,9 @@ pub fn now_ns() -> u64 {
 
 /// Says positions in words from the home map at `map` (a file or a shipped
 /// map's name), for the store's answers.
-pub fn placer(flag: &str, map: &std::path::Path) -> Result<homeseek_store::Placer> {
+pub fn placer(flag: &str, map: &std::path::Path) -> Result<(String, homeseek_store::Placer)> {
     let map = homeseek_search::map::HomeMap::load(map).with_context(|| flag.to_owned())?;
-    Ok(homeseek_store::Placer(std::sync::Arc::new(move |p| {
-        map.describe(p)
-    })))
+    let name = map.name.clone();
+    let placer = std::sync::Arc::new(move |p| map.describe(p));
+    Ok((name, homeseek_store::Placer(placer)))
 }

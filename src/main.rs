@@ -8,10 +8,12 @@ mod commands;
 mod common;
 
 use clap::{Parser, Subcommand};
+use homeseek_keyexprs::TagEditOp;
 use tracing_subscriber::EnvFilter;
 
 use crate::commands::{
-    demo, edge, experiments, gateway, nodes, query, record, search, sim, store, things,
+    demo, doctor, edge, experiments, gateway, keep, nodes, query, record, search, sim, store,
+    things,
 };
 use crate::common::Common;
 
@@ -65,6 +67,19 @@ enum Command {
     /// Benchmarks and experiments.
     #[command(subcommand)]
     Experiments(experiments::Experiments),
+    /// Check the home end to end (gateway, store, cameras, agents' maps,
+    /// clocks, disks, certificates) and say what to fix.
+    Doctor(doctor::DoctorArgs),
+    /// Make the store forget a tag (through the running gateway).
+    Forget(keep::TagArgs),
+    /// Rename a tag the store knows to one it does not (later sightings follow).
+    Rename(keep::TagArgs),
+    /// Merge a tag into another the store knows, so both answer as one.
+    Merge(keep::TagArgs),
+    /// Copy the store's file consistently, even while the gateway writes it.
+    Backup(keep::CopyArgs),
+    /// Put a backup in place of the store's file (with the gateway stopped).
+    Restore(keep::CopyArgs),
     /// The store's file: check it for damage, salvage a damaged one.
     #[command(subcommand)]
     Store(store::StoreCmd),
@@ -161,6 +176,12 @@ async fn run(cli: Cli) -> std::process::ExitCode {
         Command::Sim(a) => sim::run(&cli.common, a).await,
         Command::Experiments(e) => experiments::run(e).await,
         Command::Store(c) => store::run(c),
+        Command::Doctor(a) => doctor::run(&cli.common, a).await,
+        Command::Forget(a) => keep::edit(&cli.common, TagEditOp::Forget, a).await,
+        Command::Rename(a) => keep::edit(&cli.common, TagEditOp::Rename, a).await,
+        Command::Merge(a) => keep::edit(&cli.common, TagEditOp::Merge, a).await,
+        Command::Backup(a) => keep::run_backup(a),
+        Command::Restore(a) => keep::run_restore(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

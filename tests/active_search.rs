@@ -428,6 +428,70 @@ async fn a_stale_sighting_escalates_and_its_history_guides_the_search() {
     );
 }
 
+/// Regression: after a node reported the book taken away, `get book` gave an
+/// older sighting as if it were where the book is. The answer now says what
+/// happened since, `search` does not take it as fact, and `search --look`
+/// looks again whatever the store says.
+#[tokio::test(flavor = "multi_thread")]
+async fn regression_an_answer_older_than_a_take_is_said_as_old_and_searched_again() {
+    let (dir, gw, s, _sim) = setup(
+        "active-taken-since",
+        "lpr-1.toml",
+        &[
+            "--seed",
+            "1",
+            "--agent",
+            "deploy/agents/robot-ubot5.toml@6.0,3.0",
+        ],
+        1,
+    )
+    .await;
+    let truth = truth(&dir, "lpr-1.toml");
+    let now = homeseek_keyexprs::Clock::now_ns(&homeseek_keyexprs::SystemClock);
+    let min = 60 * 1_000_000_000u64;
+    use homeseek_keyexprs::EventKind::{Placed, Taken};
+    let elsewhere = Some([truth[0] + 1.5, truth[1], truth[2]]);
+    for e in [
+        sighting("cam-1", 1, now - 30 * min, Placed, &["book"], Some(truth)),
+        sighting("cam-2", 1, now - 20 * min, Placed, &["book"], elsewhere),
+        sighting("cam-2", 2, now - 10 * min, Taken, &["book"], elsewhere),
+    ] {
+        let node = e.node.clone();
+        homeseek_zenoh::publish(
+            &s,
+            &homeseek_keyexprs::keys::EdgeEventKey::new(id("home"), node).to_string(),
+            &e,
+        )
+        .await
+        .unwrap();
+    }
+    wait_stats(&s, "home", "the three sightings", |st| st.events >= 3).await;
+    let out = cli(&gw, &["get", "book"]);
+    let text = stdout(&out);
+    assert!(out.status.success(), "{text}");
+    assert!(
+        text.contains("30 minutes ago")
+            && text.contains("but cam-2 saw it taken away")
+            && text.contains("10 minutes ago, so it may not be there now"),
+        "{text}"
+    );
+    let out = cli(&gw, &["search", "book", "--wait-s", "300"]);
+    let text = format!("{}{}", stdout(&out), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{text}");
+    assert!(
+        text.contains("it was seen taken away") && text.contains("escalating to tier 2"),
+        "a sighting older than a take is not an answer: {text}"
+    );
+    // The search's own sighting is fresh, and still `--look` looks again.
+    let out = cli(&gw, &["search", "book", "--look", "--wait-s", "300"]);
+    let text = format!("{}{}", stdout(&out), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{text}");
+    assert!(
+        text.contains("asked to look again now") && text.contains("escalating to tier 2"),
+        "{text}"
+    );
+}
+
 /// Regression: the capabilities queryable waited on the agent that a running
 /// search holds, so it did not answer (nor say `busy`) until the search ended.
 #[tokio::test(flavor = "multi_thread")]

@@ -69,6 +69,13 @@ pub struct EdgeStatus {
     pub remaining: Option<f64>,
     /// Energy by state.
     pub by_state: Vec<StateEnergy>,
+    /// The node's clock when it sent this, UNIX ns (`stamp_ns` is when the
+    /// status last changed): for clock skew.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sent_ns: Option<u64>,
+    /// Free space on the disk holding its ring of crops and scenes, bytes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disk_free_bytes: Option<u64>,
 }
 
 impl Wire for EdgeStatus {
@@ -122,6 +129,8 @@ mod tests {
                 state: "cyclops_sleep".into(),
                 mj: 10.0,
             }],
+            sent_ns: Some(1),
+            disk_free_bytes: Some(1 << 30),
         }
     }
 

@@ -238,6 +238,11 @@ declare_key! {
     StoreStatsKey = "homeseek/{home}/store/stats" { home: Id }
 }
 declare_key! {
+    /// `get` with a TagEdit payload, answered by the store with TagEdited:
+    /// forget, rename or merge a tag (the installer's tool only).
+    StoreTagsKey = "homeseek/{home}/store/tags" { home: Id }
+}
+declare_key! {
     /// `pub` by the store: StoreAck, the `local_id`s of one node's events it
     /// has durably committed (the node re-sends the others).
     StoreAckKey = "homeseek/{home}/store/ack/{node}" { home: Id, node: Id }

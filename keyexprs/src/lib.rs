@@ -27,5 +27,6 @@ pub use keys::KeyError;
 pub use wire::{
     DecodeCtx, Decoded, EdgeFeedback, EdgeFeedbackAck, ErrorReply, EventKind, Feedback,
     FeedbackAck, History, Location, Message, ObjectEvent, Reject, Roo, Sighting, Source, StoreAck,
-    StoreStats, TagScore, Verdict, WireError, MAX_PLACE_BYTES, WIRE_VERSION,
+    StoreStats, TagEdit, TagEditOp, TagEdited, TagScore, TakenSince, Verdict, WireError,
+    MAX_PLACE_BYTES, WIRE_VERSION,
 };

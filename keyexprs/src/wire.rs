@@ -39,6 +39,8 @@ messages!(
     StoreStats,
     StoreAck,
     EdgeFeedbackAck,
+    TagEdit,
+    TagEdited,
 );
 
 /// Placed or taken.
@@ -205,6 +207,25 @@ pub struct Location {
     /// desk desk-2"), when the store has the map.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub place: Option<String>,
+    /// On the answer of `objects/<tag>`: the newest `taken` sighting of this
+    /// tag after this location, when there is one. The object may have
+    /// moved since, so the answer is an old one, not a fact about now.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub taken_since: Option<TakenSince>,
+}
+
+/// A `taken` sighting newer than the answer it is attached to.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TakenSince {
+    /// The store's global event id of the take.
+    pub event_id: u64,
+    /// Its stamp, UNIX ns.
+    pub stamp_ns: u64,
+    /// The nodes that saw it taken.
+    pub nodes: Vec<Id>,
+    /// Where it was taken from, in words, when the store has the map.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub place: Option<String>,
 }
 
 /// Longest `place` of a Location, bytes.
@@ -214,10 +235,20 @@ impl Location {
     /// The checks of a Location whose fields are at `at` (a path prefix).
     fn check(&self, at: &str) -> Result<(), WireError> {
         codec::position(&format!("{at}position_m"), self.position_m.as_ref())?;
-        match &self.place {
-            Some(p) => codec::short(&format!("{at}place"), p, MAX_PLACE_BYTES),
-            None => Ok(()),
+        if let Some(p) = &self.place {
+            codec::short(&format!("{at}place"), p, MAX_PLACE_BYTES)?;
         }
+        if let Some(t) = &self.taken_since {
+            codec::at_most(
+                &format!("{at}taken_since.nodes"),
+                t.nodes.len(),
+                MAX_SIGHTINGS_PER_EVENT,
+            )?;
+            if let Some(p) = &t.place {
+                codec::short(&format!("{at}taken_since.place"), p, MAX_PLACE_BYTES)?;
+            }
+        }
+        Ok(())
     }
 }
 
@@ -353,6 +384,77 @@ pub struct FeedbackAck {
 
 impl Wire for FeedbackAck {}
 
+/// What a [`TagEdit`] does to the store's tags.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TagEditOp {
+    /// The store forgets the tag: no event answers for it any more (its
+    /// sightings' other tags are kept); a later sighting of it is new.
+    Forget,
+    /// The tag is called `into` from now on, which the store does not know
+    /// yet: every event, label and verdict moves, and later sightings
+    /// reported with the old name are stored under the new one.
+    Rename,
+    /// As rename, into a tag the store already knows: both answer as one.
+    Merge,
+}
+
+impl TagEditOp {
+    /// As on the wire.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            TagEditOp::Forget => "forget",
+            TagEditOp::Rename => "rename",
+            TagEditOp::Merge => "merge",
+        }
+    }
+}
+
+/// `homeseek/<home>/store/tags` (get with payload): an installer's edit of
+/// the store's tags, answered with [`TagEdited`] once durably written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TagEdit {
+    /// What to do.
+    pub op: TagEditOp,
+    /// The tag edited.
+    pub tag: Tag,
+    /// The tag it becomes (rename and merge only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub into: Option<Tag>,
+}
+
+impl Wire for TagEdit {
+    fn validate(&mut self, _c: &mut Checks<'_>) -> Result<(), WireError> {
+        match (self.op, &self.into) {
+            (TagEditOp::Forget, Some(_)) => {
+                Err(bad("into", "is only allowed with `rename` and `merge`"))
+            }
+            (TagEditOp::Rename | TagEditOp::Merge, None) => Err(WireError::at(
+                Reject::MissingField,
+                "into",
+                "is required with `rename` and `merge`",
+            )),
+            (_, Some(into)) if *into == self.tag => Err(bad("into", "names the tag itself")),
+            _ => Ok(()),
+        }
+    }
+}
+
+/// The reply to a [`TagEdit`]: durably written and applied.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TagEdited {
+    /// The edit, as applied.
+    pub edit: TagEdit,
+    /// Global events that answered for `tag` before the edit.
+    pub events: u64,
+}
+
+impl Wire for TagEdited {
+    fn validate(&mut self, c: &mut Checks<'_>) -> Result<(), WireError> {
+        self.edit.validate(c)
+    }
+}
+
 /// `homeseek/<home>/edge/<node>/feedback`: the store forwards a user's verdict
 /// to a node that reported the event, so it can refine its recogniser.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -444,6 +546,15 @@ pub struct StoreStats {
     /// Why the store cannot write its database now (`None` while it can).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub write_error: Option<String>,
+    /// The gateway's clock when it answered, UNIX ns (for clock skew).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sent_ns: Option<u64>,
+    /// The home's map the gateway says places with (`gateway --map`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub map: Option<String>,
+    /// Free space on the disk holding the database, bytes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub disk_free_bytes: Option<u64>,
 }
 
 impl Wire for StoreStats {}

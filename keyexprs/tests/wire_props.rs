@@ -80,6 +80,12 @@ fn location() -> impl Strategy<Value = Location> {
         (
             proptest::option::of(any::<u64>()),
             proptest::option::of("[a-z0-9 ()._-]{0,60}"),
+            proptest::option::of((
+                any::<u64>(),
+                any::<u64>(),
+                proptest::collection::vec(id(), 0..3),
+                proptest::option::of("[a-z0-9 ()._-]{0,60}"),
+            )),
         ),
     )
         .prop_map(
@@ -91,7 +97,7 @@ fn location() -> impl Strategy<Value = Location> {
                 tags,
                 sightings,
                 (source, kind, received_ns, confirmed, invalid),
-                (retired_ns, place),
+                (retired_ns, place, taken),
             )| Location {
                 tag,
                 event_id,
@@ -106,6 +112,12 @@ fn location() -> impl Strategy<Value = Location> {
                 invalid,
                 retired_ns,
                 place,
+                taken_since: taken.map(|(event_id, stamp_ns, nodes, place)| TakenSince {
+                    event_id,
+                    stamp_ns,
+                    nodes,
+                    place,
+                }),
             },
         )
 }
@@ -180,7 +192,8 @@ proptest! {
         round_trip(&ErrorReply { error, param: param.clone(), reason });
         round_trip(&StoreStats { events: n, global_events: n / 2, tags: 3, merges: 1, duplicates: 0, feedback: 2,
                                   pending_feedback: 1, unknown_fields: 4, rejected: counts.clone(), shed: counts,
-                                  write_error: param.map(|p| format!("disk full: {p}")) });
+                                  write_error: param.map(|p| format!("disk full: {p}")), sent_ns: Some(n),
+                                  map: Some("lpr-1".into()), disk_free_bytes: Some(n / 3) });
     }
 
     #[test]
@@ -684,6 +697,7 @@ fn a_place_longer_than_its_bound_is_refused_by_name_even_inside_a_history() {
         invalid: false,
         retired_ns: None,
         place: Some("x".repeat(MAX_PLACE_BYTES)),
+        taken_since: None,
     };
     round_trip(&l);
     l.place = Some("x".repeat(MAX_PLACE_BYTES + 1));
@@ -700,4 +714,77 @@ fn a_place_longer_than_its_bound_is_refused_by_name_even_inside_a_history() {
     };
     let e = History::decode(&h.encode(), &DecodeCtx::trusting()).unwrap_err();
     assert_eq!(e.field.as_deref(), Some("events[0].place"), "{e}");
+}
+
+#[test]
+fn a_take_since_the_answer_is_bounded_like_the_answer_itself() {
+    let take = |nodes: usize, place: usize| TakenSince {
+        event_id: 2,
+        stamp_ns: 2,
+        nodes: (0..nodes)
+            .map(|i| Id::new(&format!("cam-{i}")).unwrap())
+            .collect(),
+        place: Some("x".repeat(place)),
+    };
+    let mut l = Location {
+        tag: Tag::new("book").unwrap(),
+        event_id: 1,
+        stamp_ns: 1,
+        position_m: None,
+        tags: vec![Tag::new("book").unwrap()],
+        sightings: Vec::new(),
+        source: Source::Tracking,
+        kind: EventKind::Placed,
+        received_ns: 1,
+        confirmed: false,
+        invalid: false,
+        retired_ns: None,
+        place: None,
+        taken_since: Some(take(2, 10)),
+    };
+    round_trip(&l);
+    for (bad, field) in [
+        (
+            take(wire::MAX_SIGHTINGS_PER_EVENT + 1, 1),
+            "taken_since.nodes",
+        ),
+        (take(1, MAX_PLACE_BYTES + 1), "taken_since.place"),
+    ] {
+        l.taken_since = Some(bad);
+        let e = Location::decode(&l.encode(), &DecodeCtx::trusting()).unwrap_err();
+        assert_eq!(
+            (e.kind, e.field.as_deref()),
+            (Reject::BadField, Some(field)),
+            "{e}"
+        );
+    }
+}
+
+#[test]
+fn a_tag_edit_names_into_exactly_when_it_renames_or_merges() {
+    let edit = |op, into: Option<&str>| TagEdit {
+        op,
+        tag: Tag::new("keyring").unwrap(),
+        into: into.map(|t| Tag::new(t).unwrap()),
+    };
+    for ok in [
+        edit(TagEditOp::Forget, None),
+        edit(TagEditOp::Rename, Some("keys")),
+        edit(TagEditOp::Merge, Some("keys")),
+    ] {
+        round_trip(&ok);
+        let done = TagEdited {
+            edit: ok,
+            events: 3,
+        };
+        round_trip(&done);
+    }
+    for (bad, kind) in [
+        (edit(TagEditOp::Forget, Some("keys")), Reject::BadField),
+        (edit(TagEditOp::Rename, None), Reject::MissingField),
+        (edit(TagEditOp::Merge, Some("keyring")), Reject::BadField),
+    ] {
+        let e = TagEdit::decode(&bad.encode(), &DecodeCtx::trusting()).unwrap_err();
+        assert_eq!((e.kind, e.field.as_deref()), (kind, Some("into")), "{e}");
+    }
 }

@@ -78,7 +78,7 @@ async fn demo(common: &Common, a: &DemoArgs, scratch: &Path) -> Result<()> {
     // The home's map: the store says its answers' places from it, and the
     // search agents need it after the desk's four minutes (a map that
     // cannot be had is said now).
-    let placer = placer("--map", &a.map)?;
+    let (map_name, placer) = placer("--map", &a.map)?;
     let clock = Arc::new(SystemClock);
     let timeout = common.timeout()?;
     let db = a.db.clone().unwrap_or_else(|| scratch.join("store.db"));
@@ -106,6 +106,7 @@ async fn demo(common: &Common, a: &DemoArgs, scratch: &Path) -> Result<()> {
             merge: MergeConfig::default(),
             batch_max: DEFAULT_BATCH_MAX,
             placer: Some(placer),
+            map: Some(map_name),
         },
         clock.clone(),
     )

@@ -67,6 +67,8 @@ pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
         }
     }
     let session = common.open_serving(true).await?;
+    let map = args.map.as_deref();
+    let map = map.map(|m| crate::common::placer("--map", m)).transpose()?;
     let gw = Gateway::start(
         session.clone(),
         GatewayConfig {
@@ -78,11 +80,8 @@ pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
                 radius_m: args.merge_radius_m,
             },
             batch_max: DEFAULT_BATCH_MAX,
-            placer: args
-                .map
-                .as_deref()
-                .map(|m| crate::common::placer("--map", m))
-                .transpose()?,
+            map: map.as_ref().map(|m| m.0.clone()),
+            placer: map.map(|m| m.1),
         },
         Arc::new(SystemClock),
     )

@@ -2,9 +2,11 @@
 //! library crates together.
 
 pub mod demo;
+pub mod doctor;
 pub mod edge;
 pub mod experiments;
 pub mod gateway;
+pub mod keep;
 pub mod nodes;
 pub mod query;
 pub mod record;

@@ -50,6 +50,9 @@ pub struct SearchArgs {
     /// A store answer older than this many seconds is stale and escalates.
     #[arg(long, default_value_t = 86_400.0)]
     pub stale_s: f64,
+    /// Look again now with the agents, however recent the store's answer.
+    #[arg(long)]
+    pub look: bool,
     /// Longest active search, in the agent's seconds.
     #[arg(long, default_value_t = 1_800.0)]
     pub limit_s: f64,
@@ -87,6 +90,7 @@ pub fn config(common: &Common, a: &SearchArgs) -> Result<TierConfig> {
         );
     }
     cfg.stale_after_s = a.stale_s;
+    cfg.look = a.look;
     cfg.limit_s = a.limit_s;
     cfg.wait = Duration::from_secs_f64(a.wait_s);
     cfg.query_timeout = common.timeout()?;

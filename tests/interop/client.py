@@ -302,6 +302,11 @@ def location_shape(loc):
     place = loc.get("place")
     if place is not None and not (isinstance(place, str) and len(place.encode()) <= 256):
         probs.append(f"bad place={short(place, 80)}")
+    since = loc.get("taken_since")
+    if since is not None and not (
+            isinstance(since, dict) and is_u(since.get("event_id")) and is_u(since.get("stamp_ns"))
+            and isinstance(since.get("nodes"), list) and len(since["nodes"]) <= 32):
+        probs.append(f"bad taken_since={short(since, 80)}")
     return probs
 
 

@@ -217,6 +217,8 @@ pub async fn start(
         average_mw: 0.0,
         remaining: None,
         by_state: Vec::new(),
+        sent_ns: None,
+        disk_free_bytes: None,
     };
     let shared = Arc::new(Shared {
         ring: Mutex::new(ring),
@@ -246,12 +248,15 @@ pub async fn start(
         );
     }
     let s = shared.clone();
+    let (status_clock, ring_dir) = (clock.clone(), cfg.state_dir.join("ring"));
     let status_key = EdgeStatusKey::new(home.clone(), node.clone()).to_string();
     queryables.push(
         session
             .declare_queryable(status_key.clone())
             .callback(move |q| {
-                let st = s.status.lock().unwrap_or_else(|p| p.into_inner()).clone();
+                let mut st = s.status.lock().unwrap_or_else(|p| p.into_inner()).clone();
+                st.sent_ns = Some(status_clock.now_ns());
+                st.disk_free_bytes = homeseek_zenoh::disk_free_bytes(&ring_dir);
                 if let Err(e) = reply(&q, q.key_expr().as_str(), &st) {
                     warn!("status reply: {e}");
                 }

@@ -30,17 +30,17 @@ use std::time::{Duration, Instant};
 use homeseek_keyexprs::keys::{
     edge_role, gateway_role, EdgeEventKey, EdgeEventsAll, EdgeFeedbackAckAll, EdgeFeedbackAckKey,
     EdgeFeedbackKey, NodeAliveKey, NodesOfRole, ObjectFeedbackAll, ObjectFeedbackKey, ObjectKey,
-    ObjectsRequest, ObjectsTree, StoreAckKey, StoreStatsKey,
+    ObjectsRequest, ObjectsTree, StoreAckKey, StoreStatsKey, StoreTagsKey,
 };
 use homeseek_keyexprs::wire::MAX_ACK_IDS;
 use homeseek_keyexprs::{
     Clock, DecodeCtx, EdgeFeedback, EdgeFeedbackAck, ErrorReply, Feedback, FeedbackAck, History,
-    Id, Message, ObjectEvent, Reject, StoreAck, Tag,
+    Id, Message, ObjectEvent, Reject, StoreAck, Tag, TagEdit, TagEdited,
 };
 use homeseek_store::params::{HistoryParams, LatestParams, ParamError};
 use homeseek_store::{
     read_core, stats_of, Core, Counters, FeedbackError, Incoming, MergeConfig, Miss, Placer, Store,
-    StoreError, TimeWindow,
+    StoreError, TagEditError, TimeWindow,
 };
 use homeseek_zenoh::{cbor_encoding, hlc_now_ns, reply, reply_error, Received};
 use thiserror::Error;
@@ -87,6 +87,9 @@ pub struct GatewayConfig {
     /// Says where positions are in words (from the home's map), so that
     /// every Location carries its `place`; `None` answers in metres only.
     pub placer: Option<Placer>,
+    /// The name of the home's map the placer says places with (reported in
+    /// `store/stats`, so that `homeseek doctor` compares it with the agents').
+    pub map: Option<String>,
 }
 
 /// Why the gateway could not start.
@@ -134,6 +137,12 @@ enum Input {
         received_ns: u64,
         query: Option<Query>,
     },
+    /// An installer's tag edit, answered on its query.
+    TagEdit {
+        edit: TagEdit,
+        received_ns: u64,
+        query: Query,
+    },
     NodeUp(Id),
     FeedbackAcked {
         node: Id,
@@ -147,6 +156,7 @@ enum Input {
 /// who does not read its replies cannot stall ingest.
 enum Outgoing {
     Ack(Query, String, FeedbackAck),
+    Edited(Query, String, TagEdited),
     Error(Query, ErrorReply),
 }
 
@@ -178,6 +188,7 @@ impl RejectLog {
 struct Shared {
     home: Id,
     db: PathBuf,
+    map: Option<String>,
     session: Session,
     core: Arc<RwLock<Core>>,
     counters: Arc<Counters>,
@@ -255,6 +266,9 @@ impl Shared {
             .lock()
             .unwrap_or_else(|p| p.into_inner())
             .clone();
+        s.sent_ns = Some(hlc_now_ns(&self.session));
+        s.map = self.map.clone();
+        s.disk_free_bytes = homeseek_zenoh::disk_free_bytes(&self.db);
         s
     }
 
@@ -317,6 +331,7 @@ impl Gateway {
         let shared = Arc::new(Shared {
             home: cfg.home.clone(),
             db: cfg.db.clone(),
+            map: cfg.map.clone(),
             session: session.clone(),
             core: store.core(),
             counters: store.counters(),
@@ -380,6 +395,15 @@ impl Gateway {
             session
                 .declare_queryable(ObjectsTree::new(cfg.home.clone()).to_string())
                 .callback(move |q| on_objects_query(&shared, clock.as_ref(), q))
+                .await
+                .map_err(zerr)?
+        };
+        let tags = {
+            let shared = Arc::clone(&shared);
+            let clock = Arc::clone(&clock);
+            session
+                .declare_queryable(StoreTagsKey::new(cfg.home.clone()).to_string())
+                .callback(move |q| on_tags_query(&shared, clock.as_ref(), q))
                 .await
                 .map_err(zerr)?
         };
@@ -447,7 +471,7 @@ impl Gateway {
             _replier: replier,
             _publisher: publisher,
             _subscribers: vec![events, feedback, feedback_acks],
-            _queryables: vec![objects, stats],
+            _queryables: vec![objects, tags, stats],
             _liveliness: liveliness,
             _token: token,
         })
@@ -698,8 +722,8 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
                 if !ke.intersects(q.key_expr()) {
                     continue;
                 }
-                if let Ok(g) = core.latest(tag, p.window) {
-                    out.push((reply_key, core.location_of(g, tag)));
+                if let Ok(loc) = core.answer(tag, p.window) {
+                    out.push((reply_key, loc));
                 }
             }
         }
@@ -732,9 +756,8 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
                     return;
                 }
             }
-            match core.latest(&tag, p.window) {
-                Ok(g) => {
-                    let loc = core.location_of(g, &tag);
+            match core.answer(&tag, p.window) {
+                Ok(loc) => {
                     drop(core);
                     send_reply(&q, &key, &loc)
                 }
@@ -836,6 +859,7 @@ fn reply_loop(rx: Receiver<Outgoing>) {
     while let Ok(out) = rx.recv() {
         match out {
             Outgoing::Ack(q, key, ack) => send_reply(&q, &key, &ack),
+            Outgoing::Edited(q, key, done) => send_reply(&q, &key, &done),
             Outgoing::Error(q, e) => send_error(&q, &e),
         }
     }
@@ -902,6 +926,11 @@ fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max
                 received_ns,
                 query,
             } => handle_feedback(&mut store, shared, tag, fb, received_ns, query),
+            Input::TagEdit {
+                edit,
+                received_ns,
+                query,
+            } => handle_tag_edit(&mut store, shared, edit, received_ns, query),
             Input::NodeUp(node) => deliver_pending(&mut store, shared, &node),
             Input::FeedbackAcked { node, forward_id } => {
                 let mut ids = vec![forward_id];
@@ -943,14 +972,20 @@ fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max
 
 /// Whether `next` is input to write (not a control message).
 fn holds_input(next: &Option<Input>) -> bool {
-    matches!(next, Some(Input::Event(_) | Input::Feedback { .. }))
+    matches!(
+        next,
+        Some(Input::Event(_) | Input::Feedback { .. } | Input::TagEdit { .. })
+    )
 }
 
 /// Shutdown could not write everything in time: says how much is lost.
 fn give_up(shared: &Shared, rx: &Receiver<Input>, held: usize) {
     let mut lost = held;
     while let Ok(i) = rx.try_recv() {
-        if matches!(i, Input::Event(_) | Input::Feedback { .. }) {
+        if matches!(
+            i,
+            Input::Event(_) | Input::Feedback { .. } | Input::TagEdit { .. }
+        ) {
             lost += 1;
         }
     }
@@ -1131,6 +1166,87 @@ fn handle_feedback(
                     err_reply("internal", None, format!("feedback not recorded: {e}")),
                 ));
             }
+        }
+    }
+}
+
+/// Records and applies a tag edit, answering its query.
+fn handle_tag_edit(store: &mut Store, shared: &Shared, edit: TagEdit, received_ns: u64, q: Query) {
+    let key = StoreTagsKey::new(shared.home.clone()).to_string();
+    let out = match store.edit_tags(&edit, received_ns) {
+        Ok(Ok(events)) => {
+            info!(
+                op = edit.op.as_str(),
+                tag = %edit.tag,
+                into = edit.into.as_ref().map(|t| t.to_string()),
+                events,
+                "tag edit recorded"
+            );
+            Outgoing::Edited(q, key, TagEdited { edit, events })
+        }
+        Ok(Err(e)) => {
+            let code = match e {
+                TagEditError::UnknownTag(..) => "unknown_tag",
+                TagEditError::IntoKnown(_) | TagEditError::IntoUnknown(_) => "bad_payload",
+            };
+            Outgoing::Error(
+                q,
+                err_reply(
+                    code,
+                    Some("into").filter(|_| code != "unknown_tag"),
+                    e.to_string(),
+                ),
+            )
+        }
+        Err(e) => {
+            error!(key, "tag edit could not be written: {e}");
+            Outgoing::Error(
+                q,
+                err_reply("internal", None, format!("tag edit not recorded: {e}")),
+            )
+        }
+    };
+    shared.reply_later(out);
+}
+
+/// Answers `store/tags`: decodes the TagEdit and queues it for the ingest
+/// thread, which writes it in order with the sightings.
+fn on_tags_query(shared: &Shared, clock: &dyn Clock, q: Query) {
+    let Some(payload) = q.payload() else {
+        return send_error(
+            &q,
+            &err_reply(
+                "bad_payload",
+                None,
+                "a tag edit must carry the TagEdit message as its payload",
+            ),
+        );
+    };
+    let key = q.key_expr().as_str().to_owned();
+    match TagEdit::decode(&payload.to_bytes(), &DecodeCtx::at(clock.now_ns())) {
+        Ok(d) => {
+            let received_ns = hlc_now_ns(&shared.session);
+            if let Some(Input::TagEdit { query, .. }) = shared.send(Input::TagEdit {
+                edit: d.msg,
+                received_ns,
+                query: q,
+            }) {
+                send_error(
+                    &query,
+                    &err_reply(
+                        "unavailable",
+                        None,
+                        "the store cannot take the edit now; send it again later",
+                    ),
+                );
+            }
+        }
+        Err(e) => {
+            shared.rejects.reject(&key, e.kind, &e);
+            send_error(
+                &q,
+                &err_reply("bad_payload", e.field.as_deref(), e.to_string()),
+            );
         }
     }
 }

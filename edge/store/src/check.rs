@@ -24,6 +24,8 @@ pub struct CheckReport {
     pub sightings: u64,
     /// Feedback among them.
     pub feedback: u64,
+    /// Tag edits (forget, rename, merge) among them.
+    pub tag_edits: u64,
     /// Outbox entries that passed.
     pub good_outbox: u64,
     /// Damage, in order (the store is refused while there is any).
@@ -50,6 +52,7 @@ fn tally(
     match rec {
         LogRecord::Event(..) => report.sightings += 1,
         LogRecord::Feedback(..) => report.feedback += 1,
+        LogRecord::Edit(..) => report.tag_edits += 1,
     }
     report.good_records += 1;
     if let Some(why) = outcome {
@@ -63,7 +66,7 @@ fn tally(
 pub fn check(path: &Path) -> Result<CheckReport, StoreError> {
     let ro = db::open_read_only(path, true)?;
     let merge = ro.settings.merge.unwrap_or_default();
-    let checked = ro.settings.schema >= db::SCHEMA_VERSION;
+    let checked = ro.settings.schema >= db::SCHEMA_CHECKED;
     let mut report = CheckReport {
         schema: ro.settings.schema,
         problems: ro.problems,
@@ -88,6 +91,7 @@ pub fn check(path: &Path) -> Result<CheckReport, StoreError> {
     report.good_records = scratch.good_records;
     report.sightings = scratch.sightings;
     report.feedback = scratch.feedback;
+    report.tag_edits = scratch.tag_edits;
     report.notes.extend(scratch.notes);
     let mut good_outbox = 0;
     let outbox = db::scan_outbox(&ro.conn, checked, |_, _| good_outbox += 1);
@@ -124,7 +128,7 @@ pub fn salvage(src: &Path, out: &Path) -> Result<SalvageReport, StoreError> {
     }
     let ro = db::open_read_only(src, false)?;
     let mut skipped = ro.problems;
-    let checked = ro.settings.schema >= db::SCHEMA_VERSION;
+    let checked = ro.settings.schema >= db::SCHEMA_CHECKED;
     let merge = match ro.settings.merge {
         Some(m) => m,
         None => {

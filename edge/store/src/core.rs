@@ -15,7 +15,7 @@ use homeseek_keyexprs::wire::{MAX_LABELS_PER_EVENT, MAX_SIGHTINGS_PER_EVENT};
 pub const MAX_MERGE_CANDIDATES: usize = 64;
 use homeseek_keyexprs::{
     EdgeFeedback, EventKind, Feedback, Id, Location, Message, ObjectEvent, Sighting, Source, Tag,
-    TagScore, Verdict,
+    TagEdit, TagEditOp, TagScore, TakenSince, Verdict,
 };
 
 /// Merge parameters.
@@ -122,6 +122,7 @@ impl Global {
             invalid: self.invalid.contains(tag),
             retired_ns: self.retired_ns,
             place: None,
+            taken_since: None,
         }
     }
 
@@ -311,6 +312,23 @@ pub struct Core {
     dirty: HashSet<Tag>,
     /// Where positions are in words, when the store has the home's map.
     placer: Option<Placer>,
+    /// Renamed and merged tags: a sighting or feedback with the key's name
+    /// is stored under the value's.
+    renamed: HashMap<Tag, Tag>,
+}
+
+/// Why a tag edit was refused (nothing changed).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum TagEditError {
+    /// The tag edited is not one the store knows.
+    #[error("the store knows no `{0}`: nothing to {1}")]
+    UnknownTag(Tag, &'static str),
+    /// A rename into a tag the store knows.
+    #[error("the store already knows `{0}`: merge into it instead of renaming")]
+    IntoKnown(Tag),
+    /// A merge into a tag the store does not know.
+    #[error("the store knows no `{0}` to merge into: rename instead")]
+    IntoUnknown(Tag),
 }
 
 impl Core {
@@ -411,8 +429,8 @@ impl Core {
     pub fn refresh(&mut self) {
         let dirty: Vec<Tag> = self.dirty.drain().collect();
         for t in dirty {
-            let encoded = match self.latest(&t, TimeWindow::default()) {
-                Ok(g) => Some(self.location_of(g, &t).encode()),
+            let encoded = match self.answer(&t, TimeWindow::default()) {
+                Ok(loc) => Some(loc.encode()),
                 Err(Miss::UnknownTag) => {
                     self.encoded_latest.remove(&t);
                     continue;
@@ -465,11 +483,112 @@ impl Core {
         })
     }
 
+    /// The name the store keeps `tag` under (itself unless renamed or merged).
+    pub fn current_name<'a>(&'a self, tag: &'a Tag) -> &'a Tag {
+        self.renamed.get(tag).unwrap_or(tag)
+    }
+
+    /// The sighting with its tags under their current names (renamed and
+    /// merged ones moved, a tag scored twice kept at its best score).
+    fn renamed_event<'a>(&self, e: &'a ObjectEvent) -> std::borrow::Cow<'a, ObjectEvent> {
+        if !e.tags.iter().any(|t| self.renamed.contains_key(&t.tag)) {
+            return std::borrow::Cow::Borrowed(e);
+        }
+        let mut e = e.clone();
+        for t in &mut e.tags {
+            t.tag = self.current_name(&t.tag).clone();
+        }
+        dedup_scores(&mut e.tags);
+        std::borrow::Cow::Owned(e)
+    }
+
+    /// Checks a tag edit against the store, changing nothing.
+    pub fn check_edit(&self, edit: &TagEdit) -> Result<u64, TagEditError> {
+        let Some(set) = self.by_tag.get(&edit.tag) else {
+            return Err(TagEditError::UnknownTag(edit.tag.clone(), edit.op.as_str()));
+        };
+        match (edit.op, &edit.into) {
+            (TagEditOp::Rename, Some(into)) if self.by_tag.contains_key(into) => {
+                Err(TagEditError::IntoKnown(into.clone()))
+            }
+            (TagEditOp::Merge, Some(into)) if !self.by_tag.contains_key(into) => {
+                Err(TagEditError::IntoUnknown(into.clone()))
+            }
+            _ => Ok(set.len() as u64),
+        }
+    }
+
+    /// Applies a tag edit [`Core::check_edit`] accepted (as on replay of
+    /// the log); returns how many events answered for the tag before it.
+    pub fn apply_edit(&mut self, edit: &TagEdit) -> u64 {
+        let from = edit.tag.clone();
+        let Some(set) = self.by_tag.remove(&from) else {
+            return 0;
+        };
+        self.dirty.insert(from.clone());
+        let n = set.len() as u64;
+        let into = match (edit.op, &edit.into) {
+            (TagEditOp::Rename | TagEditOp::Merge, Some(into)) => Some(into.clone()),
+            _ => None,
+        };
+        for &(_, id) in &set {
+            let Some(g) = self.event_mut(id) else {
+                continue;
+            };
+            for names in [&mut g.tags, &mut g.labels, &mut g.confirmed, &mut g.invalid] {
+                if names.remove(&from) {
+                    if let Some(into) = &into {
+                        names.insert(into.clone());
+                    }
+                }
+            }
+            for m in &mut g.members {
+                match &into {
+                    Some(into) => {
+                        for t in &mut m.tags {
+                            if t.tag == from {
+                                t.tag = into.clone();
+                            }
+                        }
+                        dedup_scores(&mut m.tags);
+                    }
+                    None => m.tags.retain(|t| t.tag != from),
+                }
+            }
+            // The event's other tags list this one in their answers.
+            self.touch(id);
+        }
+        if let Some(into) = into {
+            self.by_tag.entry(into.clone()).or_default().extend(set);
+            self.dirty.insert(into.clone());
+            self.renamed.remove(&into);
+            for v in self.renamed.values_mut() {
+                if *v == from {
+                    *v = into.clone();
+                }
+            }
+            self.renamed.insert(from.clone(), into.clone());
+            // A verdict sent again under either name is still a repeat.
+            self.feedback_seen = std::mem::take(&mut self.feedback_seen)
+                .into_iter()
+                .map(|mut k| {
+                    if k.2 == from {
+                        k.2 = into.clone();
+                    }
+                    k
+                })
+                .collect();
+        }
+        n
+    }
+
     /// Applies one validated sighting received at `received_ns`.
     pub fn apply_event(&mut self, e: &ObjectEvent, received_ns: u64) -> Applied {
         if self.knows(&e.node, e.local_id) {
             return Applied::Duplicate;
         }
+        let e = self.renamed_event(e);
+        let e = e.as_ref();
         let lo = e.stamp_ns.saturating_sub(self.cfg.window_ns);
         let hi = e.stamp_ns.saturating_add(self.cfg.window_ns);
         let mut best: Option<(u64, u64)> = None;
@@ -598,22 +717,57 @@ impl Core {
 
     /// The newest answerable event carrying `tag` in `window`.
     pub fn latest(&self, tag: &Tag, window: TimeWindow) -> Result<&Global, Miss> {
+        self.latest_since(tag, window).map(|(g, _)| g)
+    }
+
+    /// The answer to `objects/<tag>` in `window`: the newest answerable
+    /// event as a Location, its place in words, and the newest `taken`
+    /// sighting of the tag after it (in the window), which says the object
+    /// may have moved since.
+    pub fn answer(&self, tag: &Tag, window: TimeWindow) -> Result<Location, Miss> {
+        let (g, take) = self.latest_since(tag, window)?;
+        let mut loc = self.location_of(g, tag);
+        loc.taken_since = take.map(|t| {
+            let mut nodes: Vec<Id> = Vec::new();
+            for m in &t.members {
+                if !nodes.contains(&m.node) {
+                    nodes.push(m.node.clone());
+                }
+            }
+            TakenSince {
+                event_id: t.id,
+                stamp_ns: t.stamp_ns,
+                nodes,
+                place: self.location_of(t, tag).place,
+            }
+        });
+        Ok(loc)
+    }
+
+    /// The newest answerable event carrying `tag` in `window`, and the
+    /// newest `taken` event of the tag newer than it.
+    fn latest_since(
+        &self,
+        tag: &Tag,
+        window: TimeWindow,
+    ) -> Result<(&Global, Option<&Global>), Miss> {
         let set = self.by_tag.get(tag).ok_or(Miss::UnknownTag)?;
         let mut seen = false;
-        let mut taken_ns = None;
+        let mut taken: Option<&Global> = None;
         let mut invalid = 0;
         for &(_, id) in set.range(window.range()).rev() {
             let Some(g) = self.event(id) else { continue };
             seen = true;
             if g.answerable(tag) {
-                return Ok(g);
+                return Ok((g, taken));
             }
             if g.invalid.contains(tag) {
                 invalid += 1;
-            } else if g.kind == EventKind::Taken && taken_ns.is_none() {
-                taken_ns = Some(g.stamp_ns);
+            } else if g.kind == EventKind::Taken && taken.is_none() {
+                taken = Some(g);
             }
         }
+        let taken_ns = taken.map(|g| g.stamp_ns);
         if seen {
             Err(Miss::NoLocation { taken_ns, invalid })
         } else {
@@ -654,6 +808,12 @@ impl Core {
         mut fb: Feedback,
         received_ns: u64,
     ) -> Result<ResolvedFeedback, FeedbackError> {
+        // Under the names the store keeps now (a renamed tag's old name
+        // still reaches its events).
+        let tag = &self.current_name(tag).clone();
+        if let Some(label) = &mut fb.label {
+            *label = self.current_name(label).clone();
+        }
         // Unstamped feedback is stamped with its reception for the nodes, but
         // deduplicated without a stamp: the same unstamped verdict sent again
         // (a replayed recording) is applied once.
@@ -838,6 +998,18 @@ impl Core {
             }
         }
     }
+}
+
+/// Keeps one score per tag, the best, in first-seen order.
+fn dedup_scores(tags: &mut Vec<TagScore>) {
+    let mut out: Vec<TagScore> = Vec::with_capacity(tags.len());
+    for t in tags.drain(..) {
+        match out.iter_mut().find(|o| o.tag == t.tag) {
+            Some(o) => o.score = o.score.max(t.score),
+            None => out.push(t),
+        }
+    }
+    *tags = out;
 }
 
 fn applied_id(a: Applied) -> u64 {

@@ -8,25 +8,33 @@
 //! checksum fails, that does not decode, or a gap in the seqs, is damage:
 //! the store refuses to start on it rather than answer from it
 //! ([`scan_log`], [`scan_outbox`]). Schema 1 (no checksums) is migrated on
-//! open once its log has replayed cleanly.
+//! open once its log has replayed cleanly. Schema 3 adds a third kind of
+//! record, the installer's tag edits (forget, rename, merge); a schema-2
+//! store is brought to 3 on open by its settings alone, so that an older
+//! build refuses it by its schema rather than by a record it cannot read.
 
 use std::collections::BTreeMap;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-use homeseek_keyexprs::{DecodeCtx, EdgeFeedback, Feedback, Id, Message, ObjectEvent, Tag};
+use homeseek_keyexprs::{
+    DecodeCtx, EdgeFeedback, Feedback, Id, Message, ObjectEvent, Tag, TagEdit,
+};
 use rusqlite::types::ValueRef;
 use rusqlite::{params, Connection, ErrorCode, OpenFlags, OptionalExtension};
 
 use crate::lock::{dir_of, disk_error, probe_dir};
 use crate::{MergeConfig, StoreError};
 
-/// The schema this build writes.
-pub(crate) const SCHEMA_VERSION: i64 = 2;
+/// The schema this build writes: 3, which adds tag edits to the log.
+pub(crate) const SCHEMA_VERSION: i64 = 3;
+/// The first schema whose records carry checksums.
+pub(crate) const SCHEMA_CHECKED: i64 = 2;
 /// The schema before checksums, migrated on open.
 const SCHEMA_UNCHECKED: i64 = 1;
 const KIND_EVENT: i64 = 1;
 const KIND_FEEDBACK: i64 = 2;
+const KIND_EDIT: i64 = 3;
 const SQLITE_MAGIC: &[u8; 16] = b"SQLite format 3\0";
 
 const TABLES: &str = "
@@ -50,6 +58,7 @@ const TABLES: &str = "
 pub(crate) enum LogRecord {
     Event(ObjectEvent, u64),
     Feedback(Tag, Feedback, u64),
+    Edit(TagEdit, u64),
 }
 
 /// Where in a store a problem is.
@@ -379,7 +388,7 @@ fn check_settings(rows: &BTreeMap<String, i64>) -> Settings {
             "the schema version is missing",
         ));
     }
-    if schema >= SCHEMA_VERSION && rows.get("meta_crc") != Some(&meta_crc(rows)) {
+    if schema >= SCHEMA_CHECKED && rows.get("meta_crc") != Some(&meta_crc(rows)) {
         problems.push(Problem::new(Place::Settings, "they fail their checksum"));
     }
     let merge = match (rows.get("merge_window_ns"), rows.get("merge_radius_um")) {
@@ -549,6 +558,15 @@ pub(crate) fn scan_log(
                         received_ns,
                     ))
                 }
+                KIND_EDIT => Ok(LogRecord::Edit(
+                    TagEdit::decode(payload, &ctx)
+                        .map_err(|error| RecordFault::Undecodable {
+                            what: "tag edit",
+                            error,
+                        })?
+                        .msg,
+                    received_ns,
+                )),
                 other => Err(RecordFault::UnknownKind(other)),
             }
         })();
@@ -835,11 +853,11 @@ impl Db {
             .ok_or_else(|| not_a_store(path))?;
         let settings = check_settings(&rows);
         match settings.schema {
-            SCHEMA_VERSION | SCHEMA_UNCHECKED => {}
+            SCHEMA_VERSION | SCHEMA_CHECKED | SCHEMA_UNCHECKED => {}
             0 => {}
             v => {
                 return Err(StoreError::Config(format!(
-                    "{} has store schema {v}; this build reads {SCHEMA_UNCHECKED} and {SCHEMA_VERSION}: \
+                    "{} has store schema {v}; this build reads {SCHEMA_UNCHECKED} to {SCHEMA_VERSION}: \
                      use the homeseek that wrote it",
                     path.display()
                 )))
@@ -885,57 +903,61 @@ impl Db {
 
     /// Whether records carry checksums (schema 2 on).
     pub fn checked(&self) -> bool {
-        self.schema >= SCHEMA_VERSION
+        self.schema >= SCHEMA_CHECKED
     }
 
-    /// Brings a schema-1 store to schema 2: a checksum for every record and
-    /// entry as it stands (the caller has replayed them cleanly), in one
-    /// transaction.
+    /// Brings the store to [`SCHEMA_VERSION`] in one transaction: a
+    /// schema-1 store gets a checksum for every record and entry as it
+    /// stands (the caller has replayed them cleanly); every older store gets
+    /// this schema's settings. Returns how many records were given checksums.
     pub fn migrate(&mut self, merge: &MergeConfig) -> Result<u64, StoreError> {
         let path = self.path.clone();
         let fail = |e: rusqlite::Error| open_error(&path, e);
+        let unchecked = !self.checked();
         let tx = self.conn.transaction().map_err(fail)?;
-        tx.execute_batch(
-            "ALTER TABLE log ADD COLUMN crc INTEGER NOT NULL DEFAULT 0;
-             ALTER TABLE outbox ADD COLUMN crc INTEGER NOT NULL DEFAULT 0;",
-        )
-        .map_err(fail)?;
         let mut n = 0u64;
-        {
-            let mut read = tx
-                .prepare("SELECT seq, kind, tag, received_ns, payload FROM log")
-                .map_err(fail)?;
-            let mut write = tx
-                .prepare("UPDATE log SET crc = ?1 WHERE seq = ?2")
-                .map_err(fail)?;
-            let mut rows = read.query([]).map_err(fail)?;
-            while let Some(r) = rows.next().map_err(fail)? {
-                let seq: i64 = r.get(0).map_err(fail)?;
-                let tag: Option<String> = r.get(2).map_err(fail)?;
-                let payload: Vec<u8> = r.get(4).map_err(fail)?;
-                let crc = log_crc(
-                    seq,
-                    r.get(1).map_err(fail)?,
-                    tag.as_deref(),
-                    r.get(3).map_err(fail)?,
-                    &payload,
-                );
-                write.execute(params![crc, seq]).map_err(fail)?;
-                n += 1;
-            }
-            let mut read = tx
-                .prepare("SELECT id, node, payload, delivered FROM outbox")
-                .map_err(fail)?;
-            let mut write = tx
-                .prepare("UPDATE outbox SET crc = ?1 WHERE id = ?2")
-                .map_err(fail)?;
-            let mut rows = read.query([]).map_err(fail)?;
-            while let Some(r) = rows.next().map_err(fail)? {
-                let id: i64 = r.get(0).map_err(fail)?;
-                let node: String = r.get(1).map_err(fail)?;
-                let payload: Vec<u8> = r.get(2).map_err(fail)?;
-                let crc = outbox_crc(id, &node, &payload, r.get(3).map_err(fail)?);
-                write.execute(params![crc, id]).map_err(fail)?;
+        if unchecked {
+            tx.execute_batch(
+                "ALTER TABLE log ADD COLUMN crc INTEGER NOT NULL DEFAULT 0;
+             ALTER TABLE outbox ADD COLUMN crc INTEGER NOT NULL DEFAULT 0;",
+            )
+            .map_err(fail)?;
+            {
+                let mut read = tx
+                    .prepare("SELECT seq, kind, tag, received_ns, payload FROM log")
+                    .map_err(fail)?;
+                let mut write = tx
+                    .prepare("UPDATE log SET crc = ?1 WHERE seq = ?2")
+                    .map_err(fail)?;
+                let mut rows = read.query([]).map_err(fail)?;
+                while let Some(r) = rows.next().map_err(fail)? {
+                    let seq: i64 = r.get(0).map_err(fail)?;
+                    let tag: Option<String> = r.get(2).map_err(fail)?;
+                    let payload: Vec<u8> = r.get(4).map_err(fail)?;
+                    let crc = log_crc(
+                        seq,
+                        r.get(1).map_err(fail)?,
+                        tag.as_deref(),
+                        r.get(3).map_err(fail)?,
+                        &payload,
+                    );
+                    write.execute(params![crc, seq]).map_err(fail)?;
+                    n += 1;
+                }
+                let mut read = tx
+                    .prepare("SELECT id, node, payload, delivered FROM outbox")
+                    .map_err(fail)?;
+                let mut write = tx
+                    .prepare("UPDATE outbox SET crc = ?1 WHERE id = ?2")
+                    .map_err(fail)?;
+                let mut rows = read.query([]).map_err(fail)?;
+                while let Some(r) = rows.next().map_err(fail)? {
+                    let id: i64 = r.get(0).map_err(fail)?;
+                    let node: String = r.get(1).map_err(fail)?;
+                    let payload: Vec<u8> = r.get(2).map_err(fail)?;
+                    let crc = outbox_crc(id, &node, &payload, r.get(3).map_err(fail)?);
+                    write.execute(params![crc, id]).map_err(fail)?;
+                }
             }
         }
         tx.execute("DELETE FROM meta", []).map_err(fail)?;
@@ -961,6 +983,16 @@ impl Db {
             .map(|(e, received_ns)| (KIND_EVENT, None, *received_ns, e.encode()))
             .collect();
         self.append(&records)
+    }
+
+    /// Appends one tag edit, durable on return.
+    pub fn append_edit(&mut self, edit: &TagEdit, received_ns: u64) -> Result<(), StoreError> {
+        self.append(&[(
+            KIND_EDIT,
+            Some(edit.tag.as_str()),
+            received_ns,
+            edit.encode(),
+        )])
     }
 
     /// Appends one feedback and its forwards in one transaction; returns the
@@ -1029,6 +1061,12 @@ impl Db {
                 LogRecord::Feedback(tag, fb, received_ns) => {
                     (KIND_FEEDBACK, Some(tag.as_str()), *received_ns, fb.encode())
                 }
+                LogRecord::Edit(edit, received_ns) => (
+                    KIND_EDIT,
+                    Some(edit.tag.as_str()),
+                    *received_ns,
+                    edit.encode(),
+                ),
             })
             .collect();
         self.append(&rows)

@@ -11,6 +11,7 @@
 
 #![warn(missing_docs)]
 
+pub mod backup;
 pub mod check;
 pub mod core;
 mod db;
@@ -22,12 +23,13 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, RwLock, RwLockReadGuard, RwLockWriteGuard};
 
 use homeseek_keyexprs::{
-    EdgeFeedback, Feedback, Id, ObjectEvent, Reject, Sighting, StoreStats, Tag,
+    EdgeFeedback, Feedback, Id, ObjectEvent, Reject, Sighting, StoreStats, Tag, TagEdit,
 };
 use thiserror::Error;
 
 pub use crate::core::{
-    Applied, Core, FeedbackError, Global, MergeConfig, Miss, Placer, ResolvedFeedback, TimeWindow,
+    Applied, Core, FeedbackError, Global, MergeConfig, Miss, Placer, ResolvedFeedback,
+    TagEditError, TimeWindow,
 };
 use crate::db::{Db, LogRecord, RecordFault, Scanned};
 pub use crate::db::{Place, Problem};
@@ -191,6 +193,17 @@ fn replay_record(core: &mut Core, rec: &LogRecord) -> Result<Option<String>, Rec
                 Err(e) => Err(RecordFault::Unresolved(e)),
             }
         }
+        LogRecord::Edit(edit, _) => match core.check_edit(edit) {
+            Ok(_) => {
+                core.apply_edit(edit);
+                Ok(None)
+            }
+            Err(e) => Ok(Some(format!(
+                "tag edit `{}` of `{}`: {e}; ignored",
+                edit.op.as_str(),
+                edit.tag
+            ))),
+        },
     }
 }
 
@@ -235,9 +248,10 @@ impl Store {
                 homeseek_keyexprs::wire::MAX_LABELS_PER_EVENT
             );
         }
-        if !db.checked() {
+        if db.schema < db::SCHEMA_VERSION {
+            let from = db.schema;
             let n = db.migrate(&cfg)?;
-            tracing::info!(db = %path.display(), records = n, "store migrated to schema 2: every log record now carries a checksum");
+            tracing::info!(db = %path.display(), from, records_checksummed = n, "store migrated to schema {}", db::SCHEMA_VERSION);
         }
         core.refresh();
         Ok(Self {
@@ -369,6 +383,24 @@ impl Store {
         }))
     }
 
+    /// Checks, durably records and applies one tag edit (forget, rename,
+    /// merge): the inner `Err` says why it was refused, nothing changed.
+    /// Returns how many events answered for the tag before it.
+    pub fn edit_tags(
+        &mut self,
+        edit: &TagEdit,
+        received_ns: u64,
+    ) -> Result<Result<u64, TagEditError>, StoreError> {
+        if let Err(e) = self.read().check_edit(edit) {
+            return Ok(Err(e));
+        }
+        self.db.append_edit(edit, received_ns)?;
+        let mut core = self.write();
+        let n = core.apply_edit(edit);
+        core.refresh();
+        Ok(Ok(n))
+    }
+
     /// Forwarded feedback not yet delivered to `node`, oldest first.
     pub fn pending_for(&self, node: &Id) -> Result<Vec<(i64, EdgeFeedback)>, StoreError> {
         self.db.pending_for(node)
@@ -434,5 +466,8 @@ pub fn stats_of(core: &Core, counters: &Counters, pending_feedback: u64) -> Stor
         rejected,
         shed: std::collections::BTreeMap::new(),
         write_error: None,
+        sent_ns: None,
+        map: None,
+        disk_free_bytes: None,
     }
 }

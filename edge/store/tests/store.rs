@@ -166,6 +166,55 @@ fn taken_retires_the_current_location() {
 }
 
 #[test]
+fn regression_an_older_sighting_after_a_take_is_answered_as_old_with_the_take() {
+    // The book was seen on the shelf, then on the desk, then taken from the
+    // desk: the shelf is the store's answer, but only as an old one.
+    let db = TempDb::new("taken-since");
+    let mut s = db.open();
+    s.ingest(&[
+        ev("shelf", 1, 100.0, &["book"], Some([1.0, 1.0, 1.2])),
+        ev("desk", 1, 200.0, &["book"], Some([3.0, 2.0, 0.75])),
+        taken("desk", 2, 300.0, &["book"], Some([3.0, 2.0, 0.75])),
+    ])
+    .unwrap();
+    let answer = |s: &Store, window: TimeWindow| {
+        let core = s.core();
+        let core = read_core(&core);
+        core.answer(&tag("book"), window)
+    };
+    let loc = answer(&s, TimeWindow::default()).unwrap();
+    assert_eq!(loc.position_m, Some([1.0, 1.0, 1.2]));
+    let since = loc.taken_since.expect("the take after the answer");
+    assert_eq!((since.stamp_ns, since.nodes), (300 * S, vec![id("desk")]));
+    // The cached answer (what a get without a window is served) says so too.
+    {
+        let core = s.core();
+        let core = read_core(&core);
+        let cached = core.latest_encoded(&tag("book")).unwrap().unwrap();
+        let cached = Location::decode(cached, &DecodeCtx::trusting())
+            .unwrap()
+            .msg;
+        assert_eq!(cached.taken_since.map(|t| t.stamp_ns), Some(300 * S));
+    }
+    // A window that ends before the take answers without it.
+    let before = TimeWindow {
+        after_ns: None,
+        before_ns: Some(250 * S),
+    };
+    // (The desk's placement is retired all the same: the shelf answers.)
+    let loc = answer(&s, before).unwrap();
+    assert_eq!(
+        (loc.position_m, loc.taken_since),
+        (Some([1.0, 1.0, 1.2]), None)
+    );
+    // A newer placement is a fresh answer again.
+    s.ingest(&[ev("shelf", 2, 400.0, &["book"], Some([1.0, 1.0, 1.2]))])
+        .unwrap();
+    let loc = answer(&s, TimeWindow::default()).unwrap();
+    assert_eq!((loc.stamp_ns, loc.taken_since), (400 * S, None));
+}
+
+#[test]
 fn taken_names_its_placement_explicitly() {
     let db = TempDb::new("taken-explicit");
     let mut s = db.open();
@@ -720,7 +769,7 @@ proptest! {
             let core = s.core();
             let core = read_core(&core);
             for t in core.tags() {
-                let direct = core.latest(t, TimeWindow::default()).ok().map(|g| g.location(t));
+                let direct = core.answer(t, TimeWindow::default()).ok();
                 let cached = core
                     .latest_encoded(t)
                     .expect("refreshed after every batch")
@@ -783,4 +832,114 @@ fn a_node_flooding_one_tag_within_the_window_still_merges_the_nearest() {
     assert_eq!(merged.len(), 1);
     let locals: Vec<u64> = merged[0].members.iter().map(|m| m.local_id).collect();
     assert!(locals.contains(&1201), "{locals:?}");
+}
+
+fn tag_edit(op: TagEditOp, t: &str, into: Option<&str>) -> TagEdit {
+    TagEdit {
+        op,
+        tag: tag(t),
+        into: into.map(tag),
+    }
+}
+
+#[test]
+fn forgetting_a_tag_leaves_the_other_tags_and_survives_reopen() {
+    let db = TempDb::new("forget");
+    let mut s = db.open();
+    s.ingest(&[
+        ev("a", 1, 100.0, &["book", "notebook"], None),
+        ev("a", 2, 200.0, &["book"], None),
+    ])
+    .unwrap();
+    assert_eq!(
+        s.edit_tags(&tag_edit(TagEditOp::Forget, "book", None), 300 * S)
+            .unwrap(),
+        Ok(2)
+    );
+    let answers = |s: &Store| {
+        assert_eq!(latest(s, "book").unwrap_err(), Miss::UnknownTag);
+        let nb = latest(s, "notebook").unwrap();
+        assert_eq!(nb.tags, vec![tag("notebook")]);
+    };
+    answers(&s);
+    drop(s);
+    answers(&db.open());
+    // Forgetting is of what is stored: a later sighting is remembered.
+    let mut s = db.open();
+    s.ingest(&[ev("a", 3, 400.0, &["book"], None)]).unwrap();
+    assert_eq!(latest(&s, "book").unwrap().stamp_ns, 400 * S);
+    drop(s);
+    let r = homeseek_store::check::check(&db.0).unwrap();
+    assert_eq!((r.schema, r.tag_edits, r.sightings), (3, 1, 3));
+}
+
+#[test]
+fn a_renamed_tag_keeps_its_verdicts_and_takes_later_sightings_of_the_old_name() {
+    let db = TempDb::new("rename");
+    let mut s = db.open();
+    s.ingest(&[ev("a", 1, 100.0, &["keyring"], Some([1.0, 1.0, 0.5]))])
+        .unwrap();
+    let l = latest(&s, "keyring").unwrap();
+    s.feedback(&tag("keyring"), fb(&l, Verdict::Valid), 150 * S)
+        .unwrap()
+        .unwrap();
+    let edit = tag_edit(TagEditOp::Rename, "keyring", Some("keys"));
+    assert_eq!(s.edit_tags(&edit, 200 * S).unwrap(), Ok(1));
+    assert_eq!(latest(&s, "keyring").unwrap_err(), Miss::UnknownTag);
+    let keys = latest(&s, "keys").unwrap();
+    assert!(keys.confirmed, "the verdict moved with the name");
+    assert_eq!(keys.tags, vec![tag("keys")]);
+    // The node's recogniser still says keyring: stored as keys.
+    s.ingest(&[ev("a", 2, 300.0, &["keyring"], Some([2.0, 1.0, 0.5]))])
+        .unwrap();
+    assert_eq!(latest(&s, "keys").unwrap().stamp_ns, 300 * S);
+    // Feedback sent on the old name's key reaches the event, and the same
+    // verdict sent again under either name is a repeat.
+    let again = s
+        .feedback(&tag("keyring"), fb(&keys, Verdict::Valid), 150 * S)
+        .unwrap()
+        .unwrap();
+    assert!(again.resolved.duplicate);
+    drop(s);
+    let s = db.open();
+    assert_eq!(latest(&s, "keys").unwrap().stamp_ns, 300 * S);
+    assert!(!s.core().read().unwrap().tags().contains(&&tag("keyring")));
+}
+
+#[test]
+fn merging_two_tags_answers_the_newest_of_both_and_edits_are_checked() {
+    let db = TempDb::new("merge");
+    let mut s = db.open();
+    s.ingest(&[
+        ev("a", 1, 100.0, &["mug"], None),
+        ev("b", 1, 200.0, &["cup"], None),
+        ev("a", 2, 300.0, &["mug"], None),
+    ])
+    .unwrap();
+    let refused = |s: &mut Store, e: TagEdit| s.edit_tags(&e, 400 * S).unwrap().unwrap_err();
+    assert_eq!(
+        refused(&mut s, tag_edit(TagEditOp::Rename, "mug", Some("cup"))),
+        TagEditError::IntoKnown(tag("cup"))
+    );
+    assert_eq!(
+        refused(&mut s, tag_edit(TagEditOp::Merge, "mug", Some("beaker"))),
+        TagEditError::IntoUnknown(tag("beaker"))
+    );
+    assert!(matches!(
+        refused(&mut s, tag_edit(TagEditOp::Forget, "vase", None)),
+        TagEditError::UnknownTag(..)
+    ));
+    let edit = tag_edit(TagEditOp::Merge, "mug", Some("cup"));
+    assert_eq!(s.edit_tags(&edit, 400 * S).unwrap(), Ok(2));
+    assert_eq!(latest(&s, "cup").unwrap().stamp_ns, 300 * S);
+    let core = s.core();
+    let core = read_core(&core);
+    let (h, _) = core
+        .history(&tag("cup"), TimeWindow::default(), 10, false)
+        .unwrap();
+    assert_eq!(h.len(), 3);
+    drop(core);
+    drop(s);
+    // Refused edits were not logged; the merge was.
+    assert_eq!(homeseek_store::check::check(&db.0).unwrap().tag_edits, 1);
 }

@@ -153,8 +153,12 @@ pub fn describe_location(loc: &Location, now: u64) -> String {
         homeseek_keyexprs::Source::Tracking => "seen by",
         homeseek_keyexprs::Source::Search => "found by",
     };
+    let since = match &loc.taken_since {
+        Some(t) => format!("\n    {}", taken_since_line(t, now)),
+        None => String::new(),
+    };
     format!(
-        "{tag}: {place}, {ago} ({when}){flags}\n    {how} {nodes}{also}",
+        "{tag}: {place}, {ago} ({when}){flags}\n    {how} {nodes}{also}{since}",
         tag = loc.tag,
         ago = ago(loc.stamp_ns, now),
         when = utc(loc.stamp_ns),
@@ -163,6 +167,25 @@ pub fn describe_location(loc: &Location, now: u64) -> String {
         } else {
             listed(&nodes)
         },
+    )
+}
+
+/// What happened since an old answer: "but cam-desk-a saw it taken away
+/// from on top of the desk-1 2 hours ago, so it may not be there now".
+pub fn taken_since_line(t: &homeseek_keyexprs::TakenSince, now: u64) -> String {
+    let who: Vec<String> = t.nodes.iter().map(|n| n.to_string()).collect();
+    let who = if who.is_empty() {
+        "a sensor".to_owned()
+    } else {
+        listed(&who)
+    };
+    let from = match &t.place {
+        Some(p) => format!(" from {p}"),
+        None => String::new(),
+    };
+    format!(
+        "but {who} saw it taken away{from} {}, so it may not be there now",
+        ago(t.stamp_ns, now)
     )
 }
 
@@ -366,6 +389,7 @@ mod tests {
             invalid: false,
             retired_ns: Some(now - 60 * s),
             place: None,
+            taken_since: None,
         }
     }
 
@@ -397,6 +421,30 @@ mod tests {
         assert!(
             text.starts_with("book: on top of the desk desk-1, 3 minutes ago (")
                 && text.ends_with("seen by cam-desk-a and cam-desk-b; also tagged notebook"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn an_old_answer_says_what_happened_since() {
+        let now = 1_800_000_000 * 1_000_000_000;
+        let mut loc = location(now);
+        loc.retired_ns = None;
+        loc.taken_since = Some(homeseek_keyexprs::TakenSince {
+            event_id: 7,
+            stamp_ns: now - 7200 * 1_000_000_000,
+            nodes: vec![
+                Id::new("cam-desk-a").unwrap(),
+                Id::new("cam-desk-b").unwrap(),
+            ],
+            place: Some("on top of the desk-1".into()),
+        });
+        let text = describe_location(&loc, now);
+        assert!(
+            text.ends_with(
+                "\n    but cam-desk-a and cam-desk-b saw it taken away from on top of the desk-1 \
+                 2 hours ago, so it may not be there now"
+            ),
             "{text}"
         );
     }

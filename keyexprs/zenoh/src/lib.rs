@@ -43,6 +43,19 @@ pub enum Error {
     Zenoh(String),
 }
 
+/// Free space for an unprivileged writer on the disk holding `path` (or its
+/// folder, while the file does not exist yet), bytes; `None` when the
+/// system cannot say.
+pub fn disk_free_bytes(path: &std::path::Path) -> Option<u64> {
+    let at = if path.exists() {
+        path
+    } else {
+        path.parent().filter(|p| !p.as_os_str().is_empty())?
+    };
+    let st = rustix::fs::statvfs(at).ok()?;
+    Some(st.f_bavail.saturating_mul(st.f_frsize))
+}
+
 /// Wraps any zenoh failure.
 pub fn zerr(e: impl std::fmt::Display) -> Error {
     Error::Zenoh(e.to_string())

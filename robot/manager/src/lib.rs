@@ -46,6 +46,9 @@ pub struct TierConfig {
     pub home: Id,
     /// A store answer older than this is stale and escalates, seconds.
     pub stale_after_s: f64,
+    /// Look again now whatever the store says (`homeseek search --look`):
+    /// its answer, however fresh, escalates.
+    pub look: bool,
     /// Longest active search, in the agent's (possibly simulated) seconds.
     pub limit_s: f64,
     /// Longest wall-clock wait for an agent's search to end.
@@ -68,6 +71,7 @@ impl TierConfig {
         Self {
             home,
             stale_after_s: 86_400.0,
+            look: false,
             limit_s: 1_800.0,
             wait: Duration::from_secs(1_800),
             query_timeout: Duration::from_secs(5),
@@ -108,6 +112,17 @@ pub enum Escalation {
         /// Its age, seconds.
         age_s: f64,
     },
+    /// A sensor saw the object taken away after the store's last sighting
+    /// of it, so that sighting says where it was, not where it is.
+    TakenSince {
+        /// How long ago the take was, seconds.
+        ago_s: f64,
+    },
+    /// The person asked to look again now (`search --look`).
+    LookAgain {
+        /// The age of the store's answer, seconds.
+        age_s: f64,
+    },
 }
 
 impl std::fmt::Display for Escalation {
@@ -118,6 +133,16 @@ impl std::fmt::Display for Escalation {
             Escalation::Stale { age_s } => {
                 write!(f, "the store's last sighting is stale ({:.0} s old)", age_s)
             }
+            Escalation::TakenSince { ago_s } => write!(
+                f,
+                "it was seen taken away {:.0} s ago, after the store's last sighting of it",
+                ago_s
+            ),
+            Escalation::LookAgain { age_s } => write!(
+                f,
+                "asked to look again now (the store's last sighting is {:.0} s old)",
+                age_s
+            ),
         }
     }
 }
@@ -227,7 +252,11 @@ pub async fn find(
         match query_one::<Location>(session, &object_key, None, cfg.query_timeout).await {
             Ok(loc) => {
                 let age_s = now_ns.saturating_sub(loc.stamp_ns) as f64 / 1e9;
-                if age_s <= cfg.stale_after_s {
+                let taken_ago_s = loc
+                    .taken_since
+                    .as_ref()
+                    .map(|t| now_ns.saturating_sub(t.stamp_ns) as f64 / 1e9);
+                if !cfg.look && taken_ago_s.is_none() && age_s <= cfg.stale_after_s {
                     on(Progress::Store(loc.clone()));
                     // The store's words for the place when it has the
                     // home's map, else the position in metres.
@@ -263,7 +292,11 @@ pub async fn find(
                     notify(session, cfg, &notice).await;
                     return Ok(notice);
                 }
-                Escalation::Stale { age_s }
+                match (cfg.look, taken_ago_s) {
+                    (true, _) => Escalation::LookAgain { age_s },
+                    (false, Some(ago_s)) => Escalation::TakenSince { ago_s },
+                    (false, None) => Escalation::Stale { age_s },
+                }
             }
             Err(QueryError::Remote(e)) => Escalation::NoLocation(e.reason),
             Err(QueryError::NoReply(_)) => Escalation::NoStore,
@@ -860,7 +893,7 @@ pub async fn cancel(
 pub const DEFAULT_GET_WAIT_S: f64 = 300.0;
 
 /// Serves `homeseek/<home>/search/<tag>` (parameters: `class`, `stale_s`,
-/// `wait_s`, `owner`): each query runs [`find`] and is answered with its
+/// `look`, `wait_s`, `owner`): each query runs [`find`] and is answered with its
 /// [`Notice`]. The search is owned by the token `owner` names, or by
 /// `cfg.owner` (the gateway's own token), and ends after `wait_s` seconds
 /// ([`DEFAULT_GET_WAIT_S`] when not given).
@@ -906,7 +939,7 @@ async fn answer(session: &Session, cfg: &TierConfig, q: Query) {
     let mut class = None;
     let parsed = walk(
         q.parameters().iter(),
-        &["class", "stale_s", "wait_s", "owner"],
+        &["class", "stale_s", "wait_s", "owner", "look"],
         |name, value| {
             match name {
                 "class" => {
@@ -926,6 +959,16 @@ async fn answer(session: &Session, cfg: &TierConfig, q: Query) {
                     cfg.owner = Some(value.to_owned());
                     cfg.owner_name = format!("the owner of {value}");
                 }
+                "look" => match value {
+                    "" | "true" => cfg.look = true,
+                    "false" => cfg.look = false,
+                    _ => {
+                        return Err(ParamError::new(
+                            name,
+                            format!("`{value}`: give true or false"),
+                        ))
+                    }
+                },
                 "wait_s" => match value.parse::<f64>() {
                     Ok(v) if v.is_finite() && v > 0.0 && v <= MAX_SEARCH_S => {
                         cfg.wait = Duration::from_secs_f64(v)
