@@ -13,7 +13,7 @@ use std::time::{Duration, Instant};
 
 use homeseek_dualcam::model::Model;
 use homeseek_keyexprs::edge::EdgeStatus;
-use homeseek_keyexprs::keys::{EdgeStatusKey, NodeAliveKey, ObjectKey, RooKey};
+use homeseek_keyexprs::keys::{EdgeStatusKey, NodeAliveKey, ObjectKey, RooKey, StoreRooKey};
 use homeseek_keyexprs::Location;
 use homeseek_sim::household::{household_objects, photo_crops, OPENCV_SAMPLES};
 use homeseek_zenoh::{query_one, query_raw};
@@ -514,7 +514,7 @@ async fn the_readme_recipe_a_simulated_desk_with_the_starter_model_answers_get_b
         .map(String::from),
     );
     let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-    let node = spawn(&refs, &dir.path("node.log"));
+    let mut node = spawn(&refs, &dir.path("node.log"));
     let s = session(&[port]).await;
     let book_key = ObjectKey::new(id("readme"), tag("book")).to_string();
     let loc: Location = wait_for(
@@ -547,6 +547,51 @@ async fn the_readme_recipe_a_simulated_desk_with_the_starter_model_answers_get_b
             && log.contains("model 5 clusters over 50 samples from household"),
         "{log}"
     );
+
+    // Crops outlive their node: the book's is copied when it is first asked
+    // of the gateway (fetched once from the node)…
+    let jpeg = |r: Vec<Result<(String, Vec<u8>), homeseek_zenoh::QueryError>>| {
+        r.into_iter().find_map(Result::ok).map(|(_, b)| b)
+    };
+    let local_id = loc.sightings[0].local_id;
+    let kept_key = |local_id| StoreRooKey::new(id("readme"), id("desk"), local_id).to_string();
+    let via_gateway = jpeg(query_raw(&s, &kept_key(local_id), None, T).await.unwrap());
+    let from_node = RooKey::new(id("readme"), id("desk"), local_id).to_string();
+    let from_node = jpeg(query_raw(&s, &from_node, None, T).await.unwrap());
+    assert!(via_gateway.is_some() && via_gateway == from_node);
+    // …and the crops of its other answers, never asked for, when the node
+    // shuts down cleanly.
+    let all = homeseek_keyexprs::keys::ObjectsAll::new(id("readme")).to_string();
+    let other: Location = wait_for(
+        &node,
+        "a second object",
+        Duration::from_secs(60),
+        || async {
+            let replies = homeseek_zenoh::query::<Location>(&s, &all, None, T)
+                .await
+                .ok()?;
+            replies.into_iter().flatten().map(|(_, l)| l).find(|l| {
+                l.tag.as_str() != "book" && l.sightings.iter().any(|x| x.node.as_str() == "desk")
+            })
+        },
+    )
+    .await;
+    let status = node.term();
+    assert!(status.success(), "{status:?}: {}", node.log_text());
+    assert!(
+        node.log_text()
+            .contains("the gateway keeps this node's answered crops"),
+        "{}",
+        node.log_text()
+    );
+    for local_id in [local_id, other.sightings[0].local_id] {
+        let kept = jpeg(query_raw(&s, &kept_key(local_id), None, T).await.unwrap());
+        assert!(
+            kept.is_some_and(|b| b.starts_with(&[0xFF, 0xD8])),
+            "no copy of crop {local_id} once the node is gone ({})",
+            other.tag
+        );
+    }
 }
 
 #[test]

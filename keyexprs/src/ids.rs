@@ -1,6 +1,7 @@
 //! Validated names that appear in keys and messages.
 
 use std::fmt;
+use std::sync::Arc;
 
 use serde::de::{self, Visitor};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -51,8 +52,11 @@ fn check(text: &str, ok: fn(char) -> bool, allowed: &'static str) -> Result<(), 
 }
 
 /// A home, node or role name: `[A-Za-z0-9_-]{1,64}`, safe as one key chunk.
+///
+/// Shared text (`Arc<str>`): a clone is a count, not a copy, so that a store
+/// holding a million sightings of fifty nodes holds fifty names.
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct Id(String);
+pub struct Id(Arc<str>);
 
 impl Id {
     /// Validates `text` as an id.
@@ -62,7 +66,7 @@ impl Id {
             |c| c.is_ascii_alphanumeric() || c == '_' || c == '-',
             "[A-Za-z0-9_-]",
         )?;
-        Ok(Self(text.to_owned()))
+        Ok(Self(text.into()))
     }
     /// The id as text.
     pub fn as_str(&self) -> &str {
@@ -72,13 +76,14 @@ impl Id {
     /// An id from a constant of this crate that is known to be valid.
     pub(crate) fn from_trusted(text: &'static str) -> Self {
         debug_assert!(Id::new(text).is_ok());
-        Self(text.to_owned())
+        Self(text.into())
     }
 }
 
 /// An object class tag: `[a-z0-9_-]{1,64}` (lower case, the home map's class names).
+/// Shared text, as [`Id`].
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct Tag(String);
+pub struct Tag(Arc<str>);
 
 impl Tag {
     /// Validates `text` as a tag.
@@ -88,7 +93,7 @@ impl Tag {
             |c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_' || c == '-',
             "[a-z0-9_-]",
         )?;
-        Ok(Self(text.to_owned()))
+        Ok(Self(text.into()))
     }
     /// The tag as text.
     pub fn as_str(&self) -> &str {
@@ -98,7 +103,7 @@ impl Tag {
     /// An empty tag, which [`Tag::new`] never makes: it stands in for a
     /// field a decoder fills in from another one.
     pub(crate) fn unset() -> Self {
-        Self(String::new())
+        Self("".into())
     }
 }
 

@@ -238,6 +238,25 @@ declare_key! {
     StoreStatsKey = "homeseek/{home}/store/stats" { home: Id }
 }
 declare_key! {
+    /// `qbl` the gateway: a sighting's crop (JPEG) from the gateway's own
+    /// copy, made when the crop is first asked for here (fetched once from
+    /// its node) or when its node shuts down cleanly; it outlives the node.
+    StoreRooKey = "homeseek/{home}/store/roo/{node}/{local_id}" { home: Id, node: Id, local_id: u64 }
+}
+declare_key! {
+    /// The gateway's queryable for every kept crop.
+    StoreRooAll = "homeseek/{home}/store/roo/*/*" { home: Id }
+}
+declare_key! {
+    /// `get` by a node shutting down cleanly: the gateway copies the crops
+    /// of that node's sightings it answers with, then replies CropsKept.
+    StoreCropsKey = "homeseek/{home}/store/crops/{node}" { home: Id, node: Id }
+}
+declare_key! {
+    /// The gateway's queryable for every node's hand-over.
+    StoreCropsAll = "homeseek/{home}/store/crops/*" { home: Id }
+}
+declare_key! {
     /// `get` with a TagEdit payload, answered by the store with TagEdited:
     /// forget, rename or merge a tag (the installer's tool only).
     StoreTagsKey = "homeseek/{home}/store/tags" { home: Id }

@@ -25,7 +25,7 @@ pub use clock::{Clock, ManualClock, SystemClock};
 pub use ids::{Id, IdError, Tag};
 pub use keys::KeyError;
 pub use wire::{
-    DecodeCtx, Decoded, EdgeFeedback, EdgeFeedbackAck, ErrorReply, EventKind, Feedback,
+    CropsKept, DecodeCtx, Decoded, EdgeFeedback, EdgeFeedbackAck, ErrorReply, EventKind, Feedback,
     FeedbackAck, History, Location, Message, ObjectEvent, Reject, Roo, Sighting, Source, StoreAck,
     StoreStats, TagEdit, TagEditOp, TagEdited, TagScore, TakenSince, Verdict, WireError,
     MAX_PLACE_BYTES, WIRE_VERSION,

@@ -41,6 +41,7 @@ messages!(
     EdgeFeedbackAck,
     TagEdit,
     TagEdited,
+    CropsKept,
 );
 
 /// Placed or taken.
@@ -383,6 +384,22 @@ pub struct FeedbackAck {
 }
 
 impl Wire for FeedbackAck {}
+
+/// `homeseek/<home>/store/crops/<node>`: the gateway's reply to a node
+/// shutting down cleanly, once it holds copies of the crops it answers with.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CropsKept {
+    /// The node.
+    pub node: Id,
+    /// The `local_id`s whose crops the gateway now keeps (newly or already).
+    pub local_ids: Vec<u64>,
+}
+
+impl Wire for CropsKept {
+    fn validate(&mut self, _c: &mut Checks<'_>) -> Result<(), WireError> {
+        codec::at_most("local_ids", self.local_ids.len(), MAX_ACK_IDS)
+    }
+}
 
 /// What a [`TagEdit`] does to the store's tags.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]

@@ -107,6 +107,7 @@ async fn demo(common: &Common, a: &DemoArgs, scratch: &Path) -> Result<()> {
             batch_max: DEFAULT_BATCH_MAX,
             placer: Some(placer),
             map: Some(map_name),
+            crop_cache_bytes: 16 << 20,
         },
         clock.clone(),
     )

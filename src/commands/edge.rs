@@ -323,6 +323,14 @@ async fn dualcam(common: &Common, a: &DualcamArgs) -> Result<()> {
         stop.stop();
     });
     let result: Result<(), NodeError> = n.wait().await;
+    // A clean stop: the gateway keeps copies of the crops it answers with.
+    match n.hand_over_crops(&session, common.timeout()?).await {
+        Ok(kept) => tracing::info!(
+            kept = kept.len(),
+            "the gateway keeps this node's answered crops"
+        ),
+        Err(e) => tracing::warn!("no gateway took copies of this node's crops: {e}"),
+    }
     session.close().await.ok();
     Ok(result?)
 }

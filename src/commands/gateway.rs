@@ -29,6 +29,10 @@ pub struct GatewayArgs {
     /// says where in words ("on top of the desk desk-2") besides metres.
     #[arg(long, value_name = "MAP")]
     pub map: Option<PathBuf>,
+    /// Most MiB of crop copies kept beside the database, so that crops
+    /// outlive their nodes (0: none).
+    #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(0..=65_536))]
+    pub crop_cache_mb: u64,
 }
 
 pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
@@ -81,6 +85,7 @@ pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
             },
             batch_max: DEFAULT_BATCH_MAX,
             map: map.as_ref().map(|m| m.0.clone()),
+            crop_cache_bytes: args.crop_cache_mb << 20,
             placer: map.map(|m| m.1),
         },
         Arc::new(SystemClock),

@@ -51,6 +51,8 @@ const RESEND_MAX: usize = 1024;
 
 /// A running node.
 pub struct DualcamNode {
+    home: Id,
+    node: Id,
     shared: Arc<Shared>,
     thread: Option<std::thread::JoinHandle<Result<(), NodeError>>>,
     _queryables: Vec<zenoh::query::Queryable<()>>,
@@ -85,6 +87,21 @@ impl DualcamNode {
     /// Asks the node to stop.
     pub fn stop(&self) {
         self.shared.stop.store(true, Ordering::SeqCst);
+    }
+
+    /// Before a clean shutdown, while its crops are still served: asks the
+    /// gateway to keep copies of the crops of this node's sightings it
+    /// answers with, so that they outlive the node; returns their
+    /// `local_id`s. Waits at most `timeout`.
+    pub async fn hand_over_crops(
+        &self,
+        session: &Session,
+        timeout: Duration,
+    ) -> Result<Vec<u64>, homeseek_zenoh::QueryError> {
+        let key = homeseek_keyexprs::keys::StoreCropsKey::new(self.home.clone(), self.node.clone());
+        let kept: homeseek_keyexprs::CropsKept =
+            homeseek_zenoh::query_one(session, &key.to_string(), None, timeout).await?;
+        Ok(kept.local_ids)
     }
 
     /// How many published events the store has not acknowledged yet.
@@ -347,6 +364,8 @@ pub async fn start(
         .spawn(move || sensing.run())
         .map_err(|e| NodeError::Source(e.to_string()))?;
     Ok(DualcamNode {
+        home,
+        node,
         shared,
         thread: Some(thread),
         _queryables: queryables,

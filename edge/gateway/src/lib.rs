@@ -19,6 +19,8 @@
 
 #![warn(missing_docs)]
 
+pub mod crops;
+
 use std::collections::{BTreeMap, HashSet};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -27,6 +29,7 @@ use std::sync::{Arc, Mutex, RwLock};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use crate::crops::CropCache;
 use homeseek_keyexprs::keys::{
     edge_role, gateway_role, EdgeEventKey, EdgeEventsAll, EdgeFeedbackAckAll, EdgeFeedbackAckKey,
     EdgeFeedbackKey, NodeAliveKey, NodesOfRole, ObjectFeedbackAll, ObjectFeedbackKey, ObjectKey,
@@ -90,6 +93,9 @@ pub struct GatewayConfig {
     /// The name of the home's map the placer says places with (reported in
     /// `store/stats`, so that `homeseek doctor` compares it with the agents').
     pub map: Option<String>,
+    /// Most bytes of crop copies kept beside the database (`<db>.crops/`);
+    /// 0 keeps none.
+    pub crop_cache_bytes: u64,
 }
 
 /// Why the gateway could not start.
@@ -101,6 +107,9 @@ pub enum GatewayError {
     /// zenoh refused a declaration.
     #[error(transparent)]
     Zenoh(#[from] homeseek_zenoh::Error),
+    /// The crop copies' folder cannot be used.
+    #[error("crop copies: {0}")]
+    Crops(String),
     /// The ingest or reply thread could not start.
     #[error("ingest thread: {0}")]
     Thread(std::io::Error),
@@ -465,13 +474,21 @@ impl Gateway {
             &NodeAliveKey::new(cfg.home.clone(), gateway_role(), cfg.node.clone()).to_string(),
         )
         .await?;
+        let mut queryables = vec![objects, tags, stats];
+        if cfg.crop_cache_bytes > 0 {
+            let mut dir = cfg.db.as_os_str().to_owned();
+            dir.push(".crops");
+            let cache = CropCache::open(std::path::Path::new(&dir), cfg.crop_cache_bytes)
+                .map_err(|e| GatewayError::Crops(e.to_string()))?;
+            queryables.extend(crops::serve(&session, &shared, Arc::new(cache)).await?);
+        }
         Ok(Self {
             shared,
             ingest: Some(ingest),
             _replier: replier,
             _publisher: publisher,
             _subscribers: vec![events, feedback, feedback_acks],
-            _queryables: vec![objects, tags, stats],
+            _queryables: queryables,
             _liveliness: liveliness,
             _token: token,
         })

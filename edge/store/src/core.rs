@@ -71,25 +71,115 @@ pub struct Global {
     /// Mean of the members' known positions.
     pub position_m: Option<[f64; 3]>,
     /// Intersection of the members' tags.
-    pub tags: BTreeSet<Tag>,
-    /// Hard labels from the user.
-    pub labels: BTreeSet<Tag>,
-    /// Tags for which the user marked this event invalid.
-    pub invalid: BTreeSet<Tag>,
-    /// Tags for which the user confirmed this event.
-    pub confirmed: BTreeSet<Tag>,
+    pub tags: TagSet,
+    /// The user's word on it, once there is any (most events have none,
+    /// and then hold no memory for it).
+    pub verdicts: Option<Box<Verdicts>>,
     /// Stamp of the `taken` event that retired this placement.
     pub retired_ns: Option<u64>,
 }
 
+/// The few tags of one event, sorted, in a vector: a `BTreeSet`'s smallest
+/// node holds eleven, which for a million events of one or two tags each
+/// is most of the store's memory.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct TagSet(Vec<Tag>);
+
+impl TagSet {
+    /// Whether `t` is in the set.
+    pub fn contains(&self, t: &Tag) -> bool {
+        self.0.binary_search(t).is_ok()
+    }
+    /// Adds `t`; whether it was not there.
+    pub fn insert(&mut self, t: Tag) -> bool {
+        match self.0.binary_search(&t) {
+            Ok(_) => false,
+            Err(i) => {
+                self.0.insert(i, t);
+                true
+            }
+        }
+    }
+    /// Removes `t`; whether it was there.
+    pub fn remove(&mut self, t: &Tag) -> bool {
+        match self.0.binary_search(t) {
+            Ok(i) => {
+                self.0.remove(i);
+                true
+            }
+            Err(_) => false,
+        }
+    }
+    /// The tags, sorted.
+    pub fn iter(&self) -> std::slice::Iter<'_, Tag> {
+        self.0.iter()
+    }
+    /// How many.
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+}
+
+impl FromIterator<Tag> for TagSet {
+    fn from_iter<I: IntoIterator<Item = Tag>>(iter: I) -> Self {
+        let mut v: Vec<Tag> = iter.into_iter().collect();
+        v.sort();
+        v.dedup();
+        v.shrink_to_fit();
+        Self(v)
+    }
+}
+
+impl<'a> IntoIterator for &'a TagSet {
+    type Item = &'a Tag;
+    type IntoIter = std::slice::Iter<'a, Tag>;
+    fn into_iter(self) -> Self::IntoIter {
+        self.0.iter()
+    }
+}
+
+/// What the user said of one event.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Verdicts {
+    /// Hard labels from the user.
+    pub labels: TagSet,
+    /// Tags for which the user marked this event invalid.
+    pub invalid: TagSet,
+    /// Tags for which the user confirmed this event.
+    pub confirmed: TagSet,
+}
+
+static NO_TAGS: TagSet = TagSet(Vec::new());
+
 impl Global {
+    /// Hard labels from the user.
+    pub fn labels(&self) -> &TagSet {
+        self.verdicts.as_ref().map_or(&NO_TAGS, |v| &v.labels)
+    }
+    /// Tags for which the user marked this event invalid.
+    pub fn invalid(&self) -> &TagSet {
+        self.verdicts.as_ref().map_or(&NO_TAGS, |v| &v.invalid)
+    }
+    /// Tags for which the user confirmed this event.
+    pub fn confirmed(&self) -> &TagSet {
+        self.verdicts.as_ref().map_or(&NO_TAGS, |v| &v.confirmed)
+    }
+    fn verdicts_mut(&mut self) -> &mut Verdicts {
+        self.verdicts.get_or_insert_with(Box::default)
+    }
+
     /// The tags this event answers for: its merged tags and the user's labels.
     pub fn answer_tags(&self) -> impl Iterator<Item = &Tag> {
-        self.tags.union(&self.labels)
+        let labels = self.labels().iter().filter(|l| !self.tags.contains(l));
+        self.tags.iter().chain(labels)
     }
 
     fn carries(&self, tag: &Tag) -> bool {
-        self.tags.contains(tag) || self.labels.contains(tag)
+        self.tags.contains(tag) || self.labels().contains(tag)
     }
 
     /// Builds the Location message of this event for `tag`.
@@ -118,8 +208,8 @@ impl Global {
                 .map(|m| m.received_ns)
                 .min()
                 .unwrap_or(0),
-            confirmed: self.confirmed.contains(tag),
-            invalid: self.invalid.contains(tag),
+            confirmed: self.confirmed().contains(tag),
+            invalid: self.invalid().contains(tag),
             retired_ns: self.retired_ns,
             place: None,
             taken_since: None,
@@ -127,7 +217,7 @@ impl Global {
     }
 
     fn answerable(&self, tag: &Tag) -> bool {
-        self.kind == EventKind::Placed && self.retired_ns.is_none() && !self.invalid.contains(tag)
+        self.kind == EventKind::Placed && self.retired_ns.is_none() && !self.invalid().contains(tag)
     }
 
     fn recompute(&mut self) {
@@ -147,12 +237,12 @@ impl Global {
             }
             Some(p)
         };
-        let mut tags: Option<BTreeSet<Tag>> = None;
+        let mut tags: Option<TagSet> = None;
         for m in &self.members {
-            let mine: BTreeSet<Tag> = m.tags.iter().map(|t| t.tag.clone()).collect();
+            let mine: TagSet = m.tags.iter().map(|t| t.tag.clone()).collect();
             tags = Some(match tags {
                 None => mine,
-                Some(acc) => acc.intersection(&mine).cloned().collect(),
+                Some(acc) => acc.iter().filter(|t| mine.contains(t)).cloned().collect(),
             });
         }
         self.tags = tags.unwrap_or_default();
@@ -315,6 +405,33 @@ pub struct Core {
     /// Renamed and merged tags: a sighting or feedback with the key's name
     /// is stored under the value's.
     renamed: HashMap<Tag, Tag>,
+    /// One shared copy of each node name and tag the store holds.
+    names: Names,
+}
+
+/// The store's node names and tags, each held once and shared by every
+/// sighting that carries it.
+#[derive(Debug, Default)]
+struct Names {
+    ids: HashSet<Id>,
+    tags: HashSet<Tag>,
+}
+
+impl Names {
+    fn id(&mut self, id: &Id) -> Id {
+        if let Some(shared) = self.ids.get(id) {
+            return shared.clone();
+        }
+        self.ids.insert(id.clone());
+        id.clone()
+    }
+    fn tag(&mut self, tag: &Tag) -> Tag {
+        if let Some(shared) = self.tags.get(tag) {
+            return shared.clone();
+        }
+        self.tags.insert(tag.clone());
+        tag.clone()
+    }
 }
 
 /// Why a tag edit was refused (nothing changed).
@@ -535,7 +652,11 @@ impl Core {
             let Some(g) = self.event_mut(id) else {
                 continue;
             };
-            for names in [&mut g.tags, &mut g.labels, &mut g.confirmed, &mut g.invalid] {
+            let mut sets = vec![&mut g.tags];
+            if let Some(v) = g.verdicts.as_deref_mut() {
+                sets.extend([&mut v.labels, &mut v.confirmed, &mut v.invalid]);
+            }
+            for names in sets {
                 if names.remove(&from) {
                     if let Some(into) = &into {
                         names.insert(into.clone());
@@ -633,11 +754,18 @@ impl Core {
             }
         }
         let member = Member {
-            node: e.node.clone(),
+            node: self.names.id(&e.node),
             local_id: e.local_id,
             stamp_ns: e.stamp_ns,
             position_m: e.position_m,
-            tags: e.tags.clone(),
+            tags: e
+                .tags
+                .iter()
+                .map(|t| TagScore {
+                    tag: self.names.tag(&t.tag),
+                    score: t.score,
+                })
+                .collect(),
             received_ns,
             placed_local_id: e.placed_local_id,
         };
@@ -659,10 +787,8 @@ impl Core {
                 members: vec![member],
                 stamp_ns: e.stamp_ns,
                 position_m: e.position_m,
-                tags: BTreeSet::new(),
-                labels: BTreeSet::new(),
-                invalid: BTreeSet::new(),
-                confirmed: BTreeSet::new(),
+                tags: TagSet::default(),
+                verdicts: None,
                 retired_ns: None,
             };
             g.recompute();
@@ -670,8 +796,9 @@ impl Core {
             self.index(id);
             Applied::New(id)
         };
+        let node = self.names.id(&e.node);
         self.by_sighting
-            .insert((e.node.clone(), e.local_id), applied_id(applied));
+            .insert((node, e.local_id), applied_id(applied));
         // A further sighting of the same take (merged) retires nothing more.
         if e.kind == EventKind::Taken && matches!(applied, Applied::New(_)) {
             self.retire_for(e);
@@ -761,7 +888,7 @@ impl Core {
             if g.answerable(tag) {
                 return Ok((g, taken));
             }
-            if g.invalid.contains(tag) {
+            if g.invalid().contains(tag) {
                 invalid += 1;
             } else if g.kind == EventKind::Taken && taken.is_none() {
                 taken = Some(g);
@@ -789,7 +916,7 @@ impl Core {
         let mut more = false;
         for &(_, id) in set.range(window.range()).rev() {
             let Some(g) = self.event(id) else { continue };
-            if !include_invalid && g.invalid.contains(tag) {
+            if !include_invalid && g.invalid().contains(tag) {
                 continue;
             }
             if out.len() == limit {
@@ -872,7 +999,7 @@ impl Core {
         );
         let duplicate = self.feedback_seen.contains(&key);
         if let (false, Verdict::Label, Some(label)) = (duplicate, fb.verdict, &fb.label) {
-            if !g.labels.contains(label) && g.labels.len() >= MAX_LABELS_PER_EVENT {
+            if !g.labels().contains(label) && g.labels().len() >= MAX_LABELS_PER_EVENT {
                 return Err(FeedbackError::TooManyLabels {
                     event_id,
                     label: label.clone(),
@@ -958,14 +1085,16 @@ impl Core {
         match fb.verdict {
             Verdict::Invalid => {
                 if let Some(g) = self.event_mut(id) {
-                    g.invalid.insert(r.tag.clone());
-                    g.confirmed.remove(&r.tag);
+                    let v = g.verdicts_mut();
+                    v.invalid.insert(r.tag.clone());
+                    v.confirmed.remove(&r.tag);
                 }
             }
             Verdict::Valid => {
                 if let Some(g) = self.event_mut(id) {
-                    g.confirmed.insert(r.tag.clone());
-                    g.invalid.remove(&r.tag);
+                    let v = g.verdicts_mut();
+                    v.confirmed.insert(r.tag.clone());
+                    v.invalid.remove(&r.tag);
                 }
             }
             Verdict::Label => {
@@ -979,9 +1108,10 @@ impl Core {
                     let Some(g) = self.event_mut(id) else { return };
                     let stamp = g.stamp_ns;
                     let new = !g.carries(label);
-                    g.labels.insert(label.clone());
-                    g.confirmed.insert(label.clone());
-                    g.invalid.remove(label);
+                    let v = g.verdicts_mut();
+                    v.labels.insert(label.clone());
+                    v.confirmed.insert(label.clone());
+                    v.invalid.remove(label);
                     if new {
                         self.by_tag
                             .entry(label.clone())

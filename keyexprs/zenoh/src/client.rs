@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use homeseek_keyexprs::keys::{
-    edge_role, ImageKey, NodeAliveKey, ObjectFeedbackKey, ObjectKey, RooKey,
+    edge_role, ImageKey, NodeAliveKey, ObjectFeedbackKey, ObjectKey, RooKey, StoreRooKey,
 };
 use homeseek_keyexprs::{Feedback, FeedbackAck, Id, Location, Message, Tag, Verdict};
 use thiserror::Error;
@@ -27,6 +27,10 @@ pub enum FeedbackSendError {
 /// The first of `keys` (crop or image keys of one event's sightings) that
 /// a node answers, with its bytes; `None` when no node serves any.
 ///
+/// A crop is asked of the gateway first (`store/roo/<node>/<local_id>`),
+/// which answers from its copy or fetches it once from the node and keeps
+/// it, so that it outlives the node; the node itself when no gateway does.
+///
 /// A session that has just opened may not have heard of a node's
 /// queryable yet: when the node's liveliness token shows it is up, the key
 /// is asked once more.
@@ -42,6 +46,12 @@ pub async fn fetch_first(
         }
     };
     for k in keys {
+        if let Ok(r) = RooKey::parse(k) {
+            let kept = StoreRooKey::new(r.home, r.node, r.local_id).to_string();
+            if let Some((_, bytes)) = ask(kept).await {
+                return Some((k.clone(), bytes));
+            }
+        }
         if let Some(found) = ask(k.clone()).await {
             return Some(found);
         }

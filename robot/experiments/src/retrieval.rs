@@ -797,7 +797,7 @@ impl Config {
         }
         if events
             .iter()
-            .all(|g| g.retired_ns.is_some() || g.invalid.contains(tag))
+            .all(|g| g.retired_ns.is_some() || g.invalid().contains(tag))
         {
             return "retired_or_invalid";
         }

@@ -12,10 +12,13 @@ use std::time::{Duration, Instant};
 
 use crate::error::{refuse, During, Error, Result};
 use clap::Args;
-use homeseek_keyexprs::keys::{gateway_role, EdgeEventKey, NodesOfRole, ObjectKey, StoreStatsKey};
+use homeseek_keyexprs::keys::{
+    gateway_role, EdgeEventKey, NodesOfRole, ObjectFeedbackKey, ObjectKey, StoreStatsKey,
+};
 use homeseek_keyexprs::{Clock, SystemClock};
 use homeseek_keyexprs::{
-    EventKind, Id, Message, ObjectEvent, Roo, Source, StoreStats, Tag, TagScore,
+    EventKind, Feedback, FeedbackAck, Id, Message, ObjectEvent, Roo, Sighting, Source, StoreStats,
+    Tag, TagScore, Verdict,
 };
 use homeseek_zenoh::{query_one, query_raw, SessionOptions};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -95,6 +98,37 @@ pub struct StoreBenchArgs {
     /// next to this executable).
     #[arg(long, value_name = "PATH")]
     pub bare_queryable: Option<PathBuf>,
+    /// The events: `simple` (one tag each, one node each) or `realistic`
+    /// (1–3 tags, a third seen by two nodes at once and merged, one in 20
+    /// a take, feedback on one in 1000).
+    #[arg(long, default_value = "simple", value_parser = ["simple", "realistic"])]
+    pub mix: String,
+}
+
+/// The gateway's memory, read from `/proc/<pid>/status` (Linux).
+#[derive(Debug, Serialize, Clone, Copy, Default)]
+pub struct Memory {
+    /// Peak resident set (VmHWM) after ingest, bytes.
+    pub peak_after_ingest_bytes: u64,
+    /// Peak resident set (VmHWM) at the end (after the gets), bytes.
+    pub peak_bytes: u64,
+    /// Resident set (VmRSS) at the end, bytes.
+    pub rss_bytes: u64,
+    /// `peak_bytes` over the sightings stored.
+    pub peak_per_sighting_bytes: f64,
+}
+
+/// A field of `/proc/<pid>/status` in bytes (`VmHWM:  123 kB`).
+fn proc_status_bytes(pid: u32, field: &str) -> Option<u64> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = text.lines().find(|l| l.starts_with(field))?;
+    let kb: u64 = line[field.len()..]
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kb * 1024)
 }
 
 fn free_port() -> Result<u16> {
@@ -189,7 +223,11 @@ pub struct BenchResult {
     pub queries: u64,
     pub clients: u64,
     pub seed: u64,
+    /// The event mix (`simple` or `realistic`).
+    pub mix: String,
     pub ingest: Ingest,
+    /// The gateway's memory (zero where `/proc` cannot say).
+    pub memory: Memory,
     /// Size of the bare queryable's replies (the store's mean), bytes.
     pub reply_bytes: usize,
     pub store: Side,
@@ -207,6 +245,10 @@ pub struct Ingest {
     pub seconds: f64,
     pub events_per_s: f64,
     pub publish_seconds: f64,
+    /// Sightings merged into another's event, as the store counts them.
+    pub merges: u64,
+    /// Feedback the store recorded.
+    pub feedback: u64,
 }
 
 /// Get latency and throughput of one side.
@@ -252,7 +294,10 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
     let store_home = Id::new("bench")?;
     let bare_home = Id::new("bare")?;
     let (p_store, p_bare) = (free_port()?, free_port()?);
-    let temp = std::env::temp_dir().join(format!("homeseek-bench-{}.db", std::process::id()));
+    // One name per run, also for two runs in one process.
+    static RUN: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let run = RUN.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let temp = std::env::temp_dir().join(format!("homeseek-bench-{}-{run}.db", std::process::id()));
     let db = a.db.clone().unwrap_or_else(|| temp.clone());
     homeseek_store::remove_store_files(&db);
     let gw = spawn(
@@ -279,6 +324,8 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
         .collect::<Result<_, _>>()?;
     let ingest = ingest(a, &session, &store_home, &tags, &mut rng).await?;
     let stored = ingest.stored;
+    let gw_pid = gw.0.id();
+    let peak_after_ingest_bytes = proc_status_bytes(gw_pid, "VmHWM:").unwrap_or(0);
 
     // The bare queryable answers with a reply the size of the store's.
     let store_keys: Vec<String> = tags
@@ -314,6 +361,13 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
     let (cs, cb) = concurrent_best(a, &session, &order, &store_keys, &bare_keys).await?;
 
     let (store, bare) = (seq_store.side(cs), seq_bare.side(cb));
+    let peak_bytes = proc_status_bytes(gw_pid, "VmHWM:").unwrap_or(0);
+    let memory = Memory {
+        peak_after_ingest_bytes,
+        peak_bytes,
+        rss_bytes: proc_status_bytes(gw_pid, "VmRSS:").unwrap_or(0),
+        peak_per_sighting_bytes: peak_bytes as f64 / stored.max(1) as f64,
+    };
     let result = BenchResult {
         events: a.events,
         tags: a.tags,
@@ -321,6 +375,8 @@ pub async fn run(a: &StoreBenchArgs, programs: &Programs) -> Result<()> {
         queries: a.queries,
         clients: a.clients,
         seed: a.seed,
+        mix: a.mix.clone(),
+        memory,
         reply_bytes,
         ratios: Ratios {
             p50: store.p50_us / bare.p50_us,
@@ -390,17 +446,29 @@ async fn ingest(
     let base = SystemClock.now_ns() - 30 * 86400 * 1_000_000_000;
     let stats_key = StoreStatsKey::new(home.clone()).to_string();
     let t0 = Instant::now();
-    for i in 0..a.events {
+    let realistic = a.mix == "realistic";
+    let mut next_local = vec![0u64; nodes.len()];
+    let mut feedback: Vec<(Tag, Feedback)> = Vec::new();
+    let mut placed = 0u64;
+    let mut i = 0;
+    while i < a.events {
         let n = (i % a.nodes) as usize;
-        let e = ObjectEvent {
+        let ntags = if realistic { 1 + rng.next_u64() % 3 } else { 1 };
+        let mut e = ObjectEvent {
             node: nodes[n].clone(),
-            local_id: i / a.nodes,
-            kind: EventKind::Placed,
+            local_id: 0,
+            kind: if realistic && rng.next_u64() % 20 == 0 {
+                EventKind::Taken
+            } else {
+                EventKind::Placed
+            },
             stamp_ns: base + i * 2_000_000,
-            tags: vec![TagScore {
-                tag: tags[(rng.next_u64() % a.tags) as usize].clone(),
-                score: 0.5 + rng.random::<f64>() / 2.0,
-            }],
+            tags: (0..ntags)
+                .map(|_| TagScore {
+                    tag: tags[(rng.next_u64() % a.tags) as usize].clone(),
+                    score: 0.5 + rng.random::<f64>() / 2.0,
+                })
+                .collect(),
             roo: Roo {
                 x: 10,
                 y: 20,
@@ -411,28 +479,103 @@ async fn ingest(
             source: Source::Tracking,
             placed_local_id: None,
         };
-        pubs[n].put(e.encode()).await.map_err(Error::Library)?;
-        if i % 1000 == 0 {
+        let mut seen = std::collections::HashSet::new();
+        e.tags.retain(|t| seen.insert(t.tag.clone()));
+        // A third of the realistic sightings are seen by a second node at
+        // once (0.1 s later, 5 cm away): the store merges the two.
+        let pair = realistic && i + 1 < a.events && rng.next_u64() % 3 == 0;
+        for k in 0..if pair { 2 } else { 1 } {
+            let m = (n + k) % nodes.len();
+            let mut ek = e.clone();
+            ek.node = nodes[m].clone();
+            ek.local_id = next_local[m];
+            next_local[m] += 1;
+            if k == 1 {
+                ek.stamp_ns += 100_000_000;
+                ek.position_m = e.position_m.map(|p| [p[0] + 0.05, p[1], p[2]]);
+            }
+            if realistic && ek.kind == EventKind::Placed && placed % 1000 == 0 {
+                feedback.push((
+                    ek.tags[0].tag.clone(),
+                    Feedback {
+                        event_id: 0,
+                        sighting: Sighting {
+                            node: ek.node.clone(),
+                            local_id: ek.local_id,
+                        },
+                        verdict: Verdict::Valid,
+                        label: None,
+                        other_event_id: None,
+                        other_sighting: None,
+                        stamp_ns: Some(ek.stamp_ns + 1),
+                    },
+                ));
+            }
+            placed += u64::from(ek.kind == EventKind::Placed);
+            pubs[m].put(ek.encode()).await.map_err(Error::Library)?;
+            i += 1;
+        }
+        if i % 1000 < 2 {
             bar.set_position(i);
+        }
+        // As a node holds what is not acknowledged, the bench holds back
+        // while the store is far behind, so that its queue never sheds.
+        if i % 10_000 < 2 {
+            loop {
+                let st: StoreStats =
+                    query_one(session, &stats_key, None, Duration::from_secs(10)).await?;
+                if i.saturating_sub(st.events) < 30_000 {
+                    break;
+                }
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
         }
     }
     let published_s = t0.elapsed().as_secs_f64();
     bar.finish_and_clear();
+    // Feedback once its sightings are stored, acknowledged one by one.
+    if !feedback.is_empty() {
+        let until = Instant::now() + Duration::from_secs(120);
+        loop {
+            let s: StoreStats =
+                query_one(session, &stats_key, None, Duration::from_secs(10)).await?;
+            if s.events >= a.events || Instant::now() > until {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+    // A verdict on a tag its merged event no longer carries is refused,
+    // as it would be for a person: counted, not fatal.
+    let mut refused = 0usize;
+    for (tag, fb) in &feedback {
+        let key = ObjectFeedbackKey::new(home.clone(), tag.clone()).to_string();
+        let ack =
+            query_one::<FeedbackAck>(session, &key, Some(fb.encode()), Duration::from_secs(10));
+        match ack.await {
+            Ok(_) => {}
+            Err(homeseek_zenoh::QueryError::Remote(_)) => refused += 1,
+            Err(e) => return Err(e.into()),
+        }
+    }
+    let feedback_sent = feedback.len() - refused;
     let mut last = 0;
     let mut last_change = Instant::now();
     let stored = loop {
         let s: StoreStats = query_one(session, &stats_key, None, Duration::from_secs(10)).await?;
-        if s.events >= a.events {
-            break s.events;
+        if s.events >= a.events && s.feedback >= feedback_sent as u64 {
+            break s;
         }
         if s.events != last {
             last = s.events;
             last_change = Instant::now();
         } else if last_change.elapsed() > Duration::from_secs(20) {
-            break s.events;
+            break s;
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     };
+    let (merges, recorded) = (stored.merges, stored.feedback);
+    let stored = stored.events;
     let ingest_s = t0.elapsed().as_secs_f64();
     let ingest_rate = stored as f64 / ingest_s;
     eprintln!(
@@ -446,6 +589,8 @@ async fn ingest(
         seconds: ingest_s,
         events_per_s: ingest_rate,
         publish_seconds: published_s,
+        merges,
+        feedback: recorded,
     })
 }
 
@@ -536,8 +681,15 @@ fn print_report(r: &BenchResult) {
         r.events, r.tags, r.queries, r.clients, r.reply_bytes
     );
     println!(
-        "  ingest      {}/{} stored, lost {}, {:.0} events/s",
-        r.ingest.stored, r.events, r.ingest.lost, r.ingest.events_per_s
+        "  ingest      {}/{} stored, lost {}, {:.0} events/s ({} mix)",
+        r.ingest.stored, r.events, r.ingest.lost, r.ingest.events_per_s, r.mix
+    );
+    println!(
+        "  memory      gateway peak {:.0} MB ({:.0} MB after ingest), {:.0} B per sighting; {:.0} MB resident at the end",
+        r.memory.peak_bytes as f64 / 1e6,
+        r.memory.peak_after_ingest_bytes as f64 / 1e6,
+        r.memory.peak_per_sighting_bytes,
+        r.memory.rss_bytes as f64 / 1e6
     );
     println!(
         "              {:>10} {:>10} {:>12} {:>14}",

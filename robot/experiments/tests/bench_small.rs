@@ -20,9 +20,9 @@ fn homeseek() -> PathBuf {
     exe
 }
 
-#[test]
-fn store_bench_runs_small_with_zero_loss() {
-    let dir = std::env::temp_dir().join(format!("homeseek-bench-small-{}", std::process::id()));
+fn bench_small(mix: &str) -> serde_json::Value {
+    let dir =
+        std::env::temp_dir().join(format!("homeseek-bench-small-{mix}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let out = dir.join("bench.json");
     let args = StoreBenchArgs {
@@ -32,9 +32,11 @@ fn store_bench_runs_small_with_zero_loss() {
         queries: 200,
         clients: 4,
         seed: 7,
-        db: None,
+        // Its own store: the two mixes run at once in one test process.
+        db: Some(dir.join("bench.db")),
         out: Some(out.clone()),
         bare_queryable: None,
+        mix: mix.into(),
     };
     let programs = Programs {
         gateway: homeseek(),
@@ -46,6 +48,12 @@ fn store_bench_runs_small_with_zero_loss() {
         .unwrap();
     let j: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
     let _ = std::fs::remove_dir_all(&dir);
+    j
+}
+
+#[test]
+fn store_bench_runs_small_with_zero_loss() {
+    let j = bench_small("simple");
     assert_eq!(j["ingest"]["stored"], 3000);
     assert_eq!(j["ingest"]["lost"], 0);
     for side in ["store", "bare"] {
@@ -58,6 +66,26 @@ fn store_bench_runs_small_with_zero_loss() {
         j["reply_bytes"].as_u64().unwrap() > 100,
         "the bare reply matches a real Location's size"
     );
+    // The gateway's own memory, read from /proc.
+    let peak = j["memory"]["peak_bytes"].as_u64().unwrap();
+    assert!(peak > 1 << 20, "{}", j["memory"]);
+    assert!(j["memory"]["peak_after_ingest_bytes"].as_u64().unwrap() <= peak);
+}
+
+#[test]
+fn store_bench_realistic_mix_merges_and_counts_every_sighting() {
+    let j = bench_small("realistic");
+    assert_eq!(
+        (j["ingest"]["stored"].as_u64(), j["ingest"]["lost"].as_u64()),
+        (Some(3000), Some(0))
+    );
+    assert_eq!(j["mix"], "realistic");
+    let merged = j["ingest"]["merges"].as_u64().unwrap();
+    assert!(
+        merged > 300,
+        "a third of the sightings come in pairs: {merged} merges"
+    );
+    assert!(j["ingest"]["feedback"].as_u64().unwrap() > 0, "{j}");
 }
 
 #[test]

@@ -231,6 +231,18 @@ impl AgentSelector for BestUtilityPerCost {
     }
 }
 
+/// What people call `tag` and its verb, from the vocabulary ("keys",
+/// "were" for `keyring`); the tag itself, singular, when it has no entry.
+fn name_of(tag: &Tag) -> (String, &'static str) {
+    static VOCABULARY: std::sync::OnceLock<Option<homeseek_words::vocabulary::Vocabulary>> =
+        std::sync::OnceLock::new();
+    let v = VOCABULARY.get_or_init(|| homeseek_words::vocabulary::Vocabulary::load().ok());
+    match v.as_ref().and_then(|v| v.by_tag(tag)) {
+        Some(t) => (t.name.clone(), if t.plural { "were" } else { "was" }),
+        None => (tag.to_string(), "was"),
+    }
+}
+
 fn words(p: [f64; 3]) -> String {
     format!("({:.2}, {:.2}, {:.2}) m", p[0], p[1], p[2])
 }
@@ -279,7 +291,9 @@ pub async fn find(
                         sighting: loc.sightings.first().cloned(),
                         residual: None,
                         text: format!(
-                            "The {tag} was last seen {}{}, by {}.",
+                            "The {} {} last seen {}{}, by {}.",
+                            name_of(tag).0,
+                            name_of(tag).1,
                             homeseek_words::ago(loc.stamp_ns, now_ns),
                             said,
                             loc.sightings
@@ -528,12 +542,20 @@ async fn search(
             } else if offers.iter().all(|o| o.visible_mass <= 0.0) {
                 (
                     Outcome::NotFound,
-                    format!("No online agent can see any place where the {tag} could be."),
+                    format!(
+                        "No online agent can see any place where the {} could be.",
+                        name_of(tag).0
+                    ),
                 )
             } else if !failures.is_empty() {
                 (
                     Outcome::NotFound,
-                    format!("The {tag} was not found. {}.", failures.join("; ")),
+                    format!(
+                        "The {} {} not found. {}.",
+                        name_of(tag).0,
+                        name_of(tag).1,
+                        failures.join("; ")
+                    ),
                 )
             } else {
                 (
@@ -644,7 +666,8 @@ async fn search(
                     sighting: p.sighting.clone(),
                     residual: None,
                     text: format!(
-                        "Found the {tag} {} ({} after {:.0} s of search, {}).",
+                        "Found the {} {} ({} after {:.0} s of search, {}).",
+                        name_of(tag).0,
                         p.detail,
                         agent,
                         p.elapsed_s,
@@ -678,7 +701,12 @@ async fn search(
                     Outcome::NotFound,
                     Some(agent.as_str()),
                     Some(p.residual),
-                    format!("The {tag} was not found. {}.", failures.join("; ")),
+                    format!(
+                        "The {} {} not found. {}.",
+                        name_of(tag).0,
+                        name_of(tag).1,
+                        failures.join("; ")
+                    ),
                 ));
             }
         }
@@ -1040,6 +1068,14 @@ mod tests {
             expected_time_s: 1.0,
             utility_per_s: u,
         }
+    }
+
+    #[test]
+    fn notices_name_the_thing_as_people_do() {
+        let t = |s: &str| Tag::new(s).unwrap();
+        assert_eq!(name_of(&t("keyring")), ("keys".to_string(), "were"));
+        assert_eq!(name_of(&t("tv_remote")), ("TV remote".to_string(), "was"));
+        assert_eq!(name_of(&t("tag00525")), ("tag00525".to_string(), "was"));
     }
 
     #[test]
