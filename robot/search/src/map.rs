@@ -131,6 +131,29 @@ pub struct Room {
     pub height_m: f64,
 }
 
+/// A named part of the home's floor (a room: "the study", "the kitchen"),
+/// so that places are said with it ("on top of the desk-1 in the study").
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Area {
+    /// What people call it, with its article left out ("study").
+    pub name: String,
+    /// Corner, metres.
+    pub x_m: f64,
+    /// Corner, metres.
+    pub y_m: f64,
+    /// Extent along x, metres.
+    pub w_m: f64,
+    /// Extent along y, metres.
+    pub d_m: f64,
+}
+
+impl Area {
+    fn contains(&self, x: f64, y: f64) -> bool {
+        x >= self.x_m && x < self.x_m + self.w_m && y >= self.y_m && y < self.y_m + self.d_m
+    }
+}
+
 /// A piece of furniture: a box whose top (and shelf levels) hold objects.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -245,6 +268,8 @@ struct MapFile {
     name: String,
     room: Room,
     #[serde(default)]
+    area: Vec<Area>,
+    #[serde(default)]
     furniture: Vec<Furniture>,
     #[serde(default)]
     obstacle: Vec<Obstacle>,
@@ -263,6 +288,8 @@ pub struct HomeMap {
     pub name: String,
     /// The room.
     pub room: Room,
+    /// Its named parts (rooms), which places are said with; may be none.
+    pub areas: Vec<Area>,
     /// Furniture.
     pub furniture: Vec<Furniture>,
     /// Obstacles.
@@ -303,6 +330,7 @@ impl HomeMap {
         let map = HomeMap {
             name: f.name,
             room: f.room,
+            areas: f.area,
             furniture: f.furniture,
             obstacles: f.obstacle,
             lights: f.light,
@@ -332,6 +360,25 @@ impl HomeMap {
                 return Err(
                     self.invalid("room".into(), format!("{what} = {v}: give 0 to 100 metres"))
                 );
+            }
+        }
+        for (i, a) in self.areas.iter().enumerate() {
+            let item = format!("area \"{}\"", a.name);
+            if a.name.trim().is_empty() || a.name.len() > 40 {
+                return Err(self.invalid(item, "give it a name of 1 to 40 bytes (\"study\")"));
+            }
+            self.check_box(&item, [a.x_m, a.y_m, a.w_m, a.d_m], self.room.height_m)?;
+            for b in &self.areas[..i] {
+                if b.name == a.name {
+                    return Err(self.invalid(item, "the name is used twice"));
+                }
+                let apart = a.x_m + a.w_m <= b.x_m
+                    || b.x_m + b.w_m <= a.x_m
+                    || a.y_m + a.d_m <= b.y_m
+                    || b.y_m + b.d_m <= a.y_m;
+                if !apart {
+                    return Err(self.invalid(item, format!("it overlaps area \"{}\"", b.name)));
+                }
             }
         }
         let mut names = std::collections::HashSet::new();
@@ -504,6 +551,14 @@ impl HomeMap {
     /// Where `p_m` is, in words: the piece of furniture whose top or shelf
     /// level it lies on, the floor under one, or the floor.
     pub fn describe(&self, p_m: [f64; 3]) -> String {
+        let place = self.describe_in_room(p_m);
+        match self.areas.iter().find(|a| a.contains(p_m[0], p_m[1])) {
+            Some(a) => format!("{place} in the {}", a.name),
+            None => place,
+        }
+    }
+
+    fn describe_in_room(&self, p_m: [f64; 3]) -> String {
         let near = |a: f64, b: f64| (a - b).abs() <= 0.12;
         let m = EDGE_MARGIN_M;
         let over = |f: &&Furniture| {
