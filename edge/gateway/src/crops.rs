@@ -262,12 +262,13 @@ fn answered(shared: &super::Shared, node: &Id) -> Vec<u64> {
     let core = homeseek_store::read_core(&shared.core);
     let mut ids: Vec<u64> = Vec::new();
     for tag in core.tags() {
-        if let Ok(loc) = core.answer(tag, homeseek_store::TimeWindow::default()) {
+        // The answering event itself: no Location (nor its place) is built.
+        if let Ok(g) = core.latest(tag, homeseek_store::TimeWindow::default()) {
             ids.extend(
-                loc.sightings
+                g.members
                     .iter()
-                    .filter(|s| &s.node == node)
-                    .map(|s| s.local_id),
+                    .filter(|m| &m.node == node)
+                    .map(|m| m.local_id),
             );
         }
     }

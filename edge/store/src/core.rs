@@ -460,10 +460,13 @@ impl Core {
     /// store has a placer.
     pub fn location_of(&self, g: &Global, tag: &Tag) -> Location {
         let mut loc = g.location(tag);
-        if let (Some(p), Some(pos)) = (&self.placer, loc.position_m) {
-            loc.place = Some((p.0)(pos));
-        }
+        loc.place = self.place_of(loc.position_m);
         loc
+    }
+
+    /// Where `position_m` is in words, when the store has a placer.
+    fn place_of(&self, position_m: Option<[f64; 3]>) -> Option<String> {
+        Some((self.placer.as_ref()?.0)(position_m?))
     }
 
     /// An empty store.
@@ -865,7 +868,7 @@ impl Core {
                 event_id: t.id,
                 stamp_ns: t.stamp_ns,
                 nodes,
-                place: self.location_of(t, tag).place,
+                place: self.place_of(t.position_m),
             }
         });
         Ok(loc)

@@ -278,6 +278,7 @@ pub async fn find(
                         (None, Some(p)) => format!(" at {}", words(p)),
                         (None, None) => String::new(),
                     };
+                    let (name, was) = name_of(tag);
                     let notice = Notice {
                         stamp_ns: now_ns,
                         tag: tag.clone(),
@@ -291,9 +292,7 @@ pub async fn find(
                         sighting: loc.sightings.first().cloned(),
                         residual: None,
                         text: format!(
-                            "The {} {} last seen {}{}, by {}.",
-                            name_of(tag).0,
-                            name_of(tag).1,
+                            "The {name} {was} last seen {}{}, by {}.",
                             homeseek_words::ago(loc.stamp_ns, now_ns),
                             said,
                             loc.sightings
@@ -393,6 +392,8 @@ async fn search(
     on: &mut (dyn FnMut(Progress) + Send),
 ) -> Result<Notice, ManagerError> {
     let home = cfg.home.clone();
+    // What people call it, and its verb, for the notices' sentences.
+    let (name, was) = &name_of(tag);
     let search_id = cfg.search_id.unwrap_or_else(|| new_search_id(session));
     let wait_s = cfg.wait.as_secs_f64().clamp(1e-3, MAX_SEARCH_S);
     let request = |dry_run: bool| SearchRequest {
@@ -544,18 +545,13 @@ async fn search(
                     Outcome::NotFound,
                     format!(
                         "No online agent can see any place where the {} could be.",
-                        name_of(tag).0
+                        name
                     ),
                 )
             } else if !failures.is_empty() {
                 (
                     Outcome::NotFound,
-                    format!(
-                        "The {} {} not found. {}.",
-                        name_of(tag).0,
-                        name_of(tag).1,
-                        failures.join("; ")
-                    ),
+                    format!("The {} {} not found. {}.", name, was, failures.join("; ")),
                 )
             } else {
                 (
@@ -667,7 +663,7 @@ async fn search(
                     residual: None,
                     text: format!(
                         "Found the {} {} ({} after {:.0} s of search, {}).",
-                        name_of(tag).0,
+                        name,
                         p.detail,
                         agent,
                         p.elapsed_s,
@@ -701,12 +697,7 @@ async fn search(
                     Outcome::NotFound,
                     Some(agent.as_str()),
                     Some(p.residual),
-                    format!(
-                        "The {} {} not found. {}.",
-                        name_of(tag).0,
-                        name_of(tag).1,
-                        failures.join("; ")
-                    ),
+                    format!("The {} {} not found. {}.", name, was, failures.join("; ")),
                 ));
             }
         }
