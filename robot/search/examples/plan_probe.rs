@@ -1,5 +1,6 @@
-//! Times one planning step on LPR-1 (a development probe; the criterion
-//! benchmark is `cargo bench -p homeseek-search`).
+//! Times planning steps on LPR-1 and counts the exact fields each computes
+//! (a development probe; the criterion benchmark is `cargo bench -p
+//! homeseek-search`).
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -7,7 +8,7 @@ use homeseek_search::agent::{AgentSpec, RobotAgent, SearchAgent};
 use homeseek_search::belief::{Belief, Observation};
 use homeseek_search::grid::Grid;
 use homeseek_search::map::HomeMap;
-use homeseek_search::planner::{field, plan, Strategy};
+use homeseek_search::planner::{field, Planner, Strategy};
 
 fn main() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
@@ -17,26 +18,42 @@ fn main() {
     else {
         panic!()
     };
-    for res in [0.02, 0.01] {
+    let res: f64 = std::env::args()
+        .nth(1)
+        .and_then(|a| a.parse().ok())
+        .unwrap_or(0.02);
+    let t = Instant::now();
+    let grid = Grid::new(&map, res).unwrap();
+    let prior = grid.prior(&map, "book").unwrap();
+    let robot = RobotAgent::new(spec.clone(), &map, &grid, &[true; 3], 6.0, 3.0).unwrap();
+    let mut b = Belief::new(&prior, robot.visibility()).unwrap();
+    println!(
+        "res {res}: {} cells ({}×{}×{}), {} candidates, setup {:?}",
+        grid.len(),
+        grid.nx,
+        grid.ny,
+        grid.layers,
+        homeseek_search::planner::ActionModel::candidates(&robot).map_or(0, |c| c.len()),
+        t.elapsed()
+    );
+    let mut planner = Planner::default();
+    let steps: usize = std::env::args()
+        .nth(2)
+        .and_then(|a| a.parse().ok())
+        .unwrap_or(5);
+    for _ in 0..steps {
         let t = Instant::now();
-        let grid = Grid::new(&map, res).unwrap();
-        let prior = grid.prior(&map, "book").unwrap();
-        let robot = RobotAgent::new(spec.clone(), &map, &grid, &[true; 3], 6.0, 3.0).unwrap();
-        let mut b = Belief::new(&prior, robot.visibility()).unwrap();
+        let c = planner
+            .plan(&grid, &b, robot.light(), &robot, Strategy::S2_PAPER)
+            .unwrap();
+        let planned = t.elapsed();
+        let obs = field(&grid, robot.light(), &robot, c.cell);
+        b.update(&obs, Observation::Miss, 0.01);
         println!(
-            "res {res}: {} cells ({}×{}×{}), setup {:?}",
-            grid.len(),
-            grid.nx,
-            grid.ny,
-            grid.layers,
+            "  plan {planned:?} ({} exact fields, field {} cells), + update {:?}",
+            planner.exact_fields,
+            obs.len(),
             t.elapsed()
         );
-        for _ in 0..3 {
-            let t = Instant::now();
-            let c = plan(&grid, &b, robot.light(), &robot, Strategy::S2_PAPER).unwrap();
-            let obs = field(&grid, robot.light(), &robot, c.cell);
-            b.update(&obs, Observation::Miss, 0.01);
-            println!("  plan + update {:?}", t.elapsed());
-        }
     }
 }

@@ -11,11 +11,12 @@ use serde::Deserialize;
 use thiserror::Error;
 
 use crate::grid::Grid;
+use crate::look::{Scene, Viewpoint};
 use crate::map::{CameraMount, HomeMap};
 use crate::nav::{Harmonic, NavGrid};
 use crate::planner::ActionModel;
 use crate::planner::Candidate;
-use crate::sensor::{light_levels, DetectionModel, Occluders};
+use crate::sensor::DetectionModel;
 
 /// Fastest robot accepted, m/s.
 pub const MAX_SPEED_M_S: f64 = 1.0;
@@ -285,10 +286,11 @@ pub struct Aim {
     pub hfov_rad: f64,
 }
 
-fn light_factor(grid: &Grid, map: &HomeMap, lights_on: &[bool], d: &DetectionModel) -> Vec<f32> {
-    light_levels(grid, map, lights_on)
-        .into_iter()
-        .map(|l| (d.dark_factor + (1.0 - d.dark_factor) * f64::from(l)) as f32)
+fn light_factor(scene: &Scene, d: &DetectionModel) -> Vec<f32> {
+    scene
+        .light01()
+        .iter()
+        .map(|l| (d.dark_factor + (1.0 - d.dark_factor) * f64::from(*l)) as f32)
         .collect()
 }
 
@@ -301,13 +303,13 @@ pub struct PtzAgent {
     spec: PtzSpec,
     eye: [f64; 3],
     yaw: f64,
-    /// Per surface cell: pan, tilt (rad) and zoom to centre on it, and (where
-    /// visible) its detection factor.
-    aim: Vec<[f64; 4]>,
+    /// Per surface cell: pan, tilt (rad) and zoom to centre on it.
+    aim: Vec<[f64; 3]>,
     visible: Vec<bool>,
     /// The cells it can centre on, ascending (the planner's candidates).
     visitable: Vec<Candidate>,
     light: Vec<f32>,
+    scene: Scene,
     half_cells: usize,
     pan: f64,
     tilt: f64,
@@ -325,16 +327,17 @@ impl PtzAgent {
     ) -> Self {
         let eye = [mount.x_m, mount.y_m, mount.z_m];
         let yaw = (map.room.depth_m / 2.0 - eye[1]).atan2(map.room.width_m / 2.0 - eye[0]);
-        let occ = Occluders::new(map);
+        let scene = Scene::new(grid, map, lights_on);
         let mut agent = Self {
             half_cells: ((spec.footprint_m / 2.0) / grid.res_m).round() as usize,
-            light: light_factor(grid, map, lights_on, &spec.detection),
+            light: light_factor(&scene, &spec.detection),
             spec,
             eye,
             yaw,
             visible: vec![false; grid.len()],
             visitable: Vec::new(),
-            aim: vec![[0.0; 4]; grid.len()],
+            aim: vec![[0.0; 3]; grid.len()],
+            scene,
             pan: 0.0,
             tilt: 0.0,
             zoom01: 0.0,
@@ -349,14 +352,8 @@ impl PtzAgent {
                 && tilt >= agent.spec.tilt_limits_deg[0].to_radians()
                 && tilt <= agent.spec.tilt_limits_deg[1].to_radians()
                 && dist < agent.spec.detection.zero_range_m;
-            agent.visible[i] = in_limits && occ.visible(eye, p, grid.place(i));
-            let zoom = agent.zoom_for(dist);
-            let pd = if agent.visible[i] {
-                agent.spec.detection.pd(dist, zoom, 1.0)
-            } else {
-                0.0
-            };
-            agent.aim[i] = [pan, tilt, zoom, pd];
+            agent.visible[i] = in_limits && agent.scene.occluders().visible(eye, p, grid.place(i));
+            agent.aim[i] = [pan, tilt, agent.zoom_for(dist)];
         }
         agent.visitable = Candidate::list(grid, agent.half_cells, |i| agent.visible[i]);
         agent
@@ -372,8 +369,19 @@ impl PtzAgent {
 
     /// Pan, tilt (relative to the bracket) and zoom (0 wide … 1 tele) to centre on cell `i` (section 5.2.2).
     pub fn ptz_for(&self, i: usize) -> (f64, f64, f64) {
-        let [pan, tilt, zoom, _] = self.aim[i];
+        let [pan, tilt, zoom] = self.aim[i];
         (pan, tilt, zoom)
+    }
+
+    /// The viewpoint of a look centred on cell `i`.
+    pub fn viewpoint(&self, i: usize) -> Viewpoint {
+        Viewpoint {
+            eye_m: self.eye,
+            centre: i,
+            half_cells: self.half_cells,
+            zoom01: self.aim[i][2],
+            max_height_m: f64::INFINITY,
+        }
     }
 
     fn zoom_for(&self, dist: f64) -> f64 {
@@ -400,11 +408,21 @@ impl ActionModel for PtzAgent {
     fn field_half_cells(&self) -> usize {
         self.half_cells
     }
-    fn pd_factor(&self, i: usize) -> f64 {
-        self.aim[i][3]
+    fn pd_bound(&self, i: usize) -> f64 {
+        // Range only lowers P_d below its zoom's: no cell of the field does better.
+        if self.visible[i] {
+            let d = &self.spec.detection;
+            d.pd_max * (1.0 - d.zoom_penalty * self.aim[i][2].clamp(0.0, 1.0))
+        } else {
+            0.0
+        }
+    }
+    fn field(&self, grid: &Grid, _light: &[f32], i: usize, out: &mut Vec<(usize, f64)>) {
+        self.scene
+            .field(grid, &self.spec.detection, &self.viewpoint(i), out);
     }
     fn cost(&self, i: usize) -> f64 {
-        let [pan, tilt, zoom, _] = self.aim[i];
+        let [pan, tilt, zoom] = self.aim[i];
         ((pan - self.pan).abs().to_degrees() / self.spec.pan_rate_deg_s)
             .max((tilt - self.tilt).abs().to_degrees() / self.spec.tilt_rate_deg_s)
             .max((zoom - self.zoom01).abs() * self.spec.zoom_time_s)
@@ -461,10 +479,9 @@ pub struct RobotAgent {
     standoff: Vec<u32>,
     /// The cells it can look at, ascending (the planner's candidates).
     visitable: Vec<Candidate>,
-    /// Per grid cell: the detection factor from its standoff.
-    pd: Vec<f32>,
     visible: Vec<bool>,
     light: Vec<f32>,
+    scene: Scene,
     half_cells: usize,
     at: usize,
     field_potential: Harmonic,
@@ -500,10 +517,10 @@ impl RobotAgent {
         })?;
         let nearest = nav.nearest_free_table();
         let reachable = nav.connected_to(at);
-        let occ = Occluders::new(map);
+        let scene = Scene::new(grid, map, lights_on);
+        let occ = scene.occluders();
         let mut standoff = vec![NO_STANDOFF; grid.len()];
         let mut visible = vec![false; grid.len()];
-        let mut pd = vec![0.0f32; grid.len()];
         let eye_h = spec.camera_height_m;
         // Where the robot can stand to see point `p`: the nearest free cell
         // if it has a line of sight, else the nearest of a ring of places
@@ -546,9 +563,10 @@ impl RobotAgent {
                 }
             }
             if let Some((s, d)) = best {
-                standoff[i] = s as u32;
-                visible[i] = true;
-                pd[i] = spec.detection.pd(d, 0.0, 1.0) as f32;
+                if spec.detection.pd(d, 0.0, 1.0) > 0.0 {
+                    standoff[i] = s as u32;
+                    visible[i] = true;
+                }
             }
         }
         let tol = 1e-6;
@@ -556,12 +574,12 @@ impl RobotAgent {
         let lengths = field_potential.path_lengths(&nav);
         let mut robot = Self {
             half_cells: ((spec.field_m / 2.0) / grid.res_m).round() as usize,
-            light: light_factor(grid, map, lights_on, &spec.detection),
+            light: light_factor(&scene, &spec.detection),
+            scene,
             spec,
             nav,
             visitable: Vec::new(),
             standoff,
-            pd,
             visible,
             at,
             field_potential,
@@ -602,6 +620,19 @@ impl RobotAgent {
         (s != NO_STANDOFF).then_some(s as usize)
     }
 
+    /// The viewpoint of a look at cell `i`: from its standoff, at the
+    /// camera's height; `None` where it cannot look at `i`.
+    pub fn viewpoint(&self, i: usize) -> Option<Viewpoint> {
+        let (x, y) = self.nav.center(self.standoff(i)?);
+        Some(Viewpoint {
+            eye_m: [x, y, self.spec.camera_height_m],
+            centre: i,
+            half_cells: self.half_cells,
+            zoom01: 0.0,
+            max_height_m: self.spec.max_reach_height_m,
+        })
+    }
+
     /// Where the robot is, metres.
     pub fn position(&self) -> (f64, f64) {
         self.nav.center(self.at)
@@ -623,8 +654,18 @@ impl ActionModel for RobotAgent {
     fn field_half_cells(&self) -> usize {
         self.half_cells
     }
-    fn pd_factor(&self, i: usize) -> f64 {
-        f64::from(self.pd[i])
+    fn pd_bound(&self, i: usize) -> f64 {
+        if self.can_visit(i) {
+            self.spec.detection.pd_max
+        } else {
+            0.0
+        }
+    }
+    fn field(&self, grid: &Grid, _light: &[f32], i: usize, out: &mut Vec<(usize, f64)>) {
+        match self.viewpoint(i) {
+            Some(vp) => self.scene.field(grid, &self.spec.detection, &vp, out),
+            None => out.clear(),
+        }
     }
     fn cost(&self, i: usize) -> f64 {
         self.standoff(i).map_or(f64::INFINITY, |s| self.lengths[s])

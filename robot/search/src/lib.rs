@@ -14,6 +14,7 @@ pub mod belief;
 pub mod camera;
 pub mod grid;
 pub mod localize;
+pub mod look;
 pub mod map;
 pub mod nav;
 pub mod objects;

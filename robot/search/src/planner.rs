@@ -2,10 +2,13 @@
 //! visit. S1 ranks by expected information gain with the detection model,
 //! `u_info(i) = Σ_{k∈V_i} p(x_k)·P_d(k)` (eq. 5.4); S2 adds travel cost in
 //! the normalised form `u = w·u_info/max u_info + (1−w)·(1 − f/max f)`
-//! (eq. 5.6, read so that a nearer cell of equal gain wins). Summed-area
-//! tables make every candidate's field sum O(1): one pass over the grid.
+//! (eq. 5.6, read so that a nearer cell of equal gain wins). `V_i` is what
+//! the look sees from where it is taken (ray-cast, [`crate::look`]), each
+//! cell with its own `P_d`. A summed-area table bounds every candidate's
+//! gain in O(1) (one pass over the grid); exact fields are computed best
+//! bound first, only while a bound can still win.
 
-use crate::belief::Belief;
+use crate::belief::{Belief, Change};
 use crate::grid::Grid;
 
 /// The planning strategy.
@@ -31,9 +34,11 @@ pub trait ActionModel {
     fn can_visit(&self, i: usize) -> bool;
     /// Half the side of the square observation field, in grid cells.
     fn field_half_cells(&self) -> usize;
-    /// Detection probability when visiting `i`, before the light at each
-    /// observed cell: `P_d(k) = pd_factor(i) · light(k)`.
-    fn pd_factor(&self, i: usize) -> f64;
+    /// An upper bound on the detection probability, before the light, of
+    /// any cell in the field of visiting `i`: `P_d(k) ≤ pd_bound(i) · light(k)`
+    /// for every `k` of [`ActionModel::field`]. The planner ranks candidates
+    /// by it and computes exact fields only while a bound can still win.
+    fn pd_bound(&self, i: usize) -> f64;
     /// Cost of visiting `i` from the agent's current state (path length or slew time).
     fn cost(&self, i: usize) -> f64;
     /// Whether the agent sees cell `k` at all (its visibility map `M_c`).
@@ -42,6 +47,28 @@ pub trait ActionModel {
     /// the planner then evaluates only these instead of every cell.
     fn candidates(&self) -> Option<&[Candidate]> {
         None
+    }
+    /// The observed field of visiting `i` (appended to `out`, cleared
+    /// first): each cell the look detects the target in, with its `P_d`,
+    /// light included. The default is the whole square of cells the agent
+    /// sees, each at `pd_bound(i) · light(k)`: right for a sensor whose view
+    /// of a cell does not depend on where it looks from; the agents compute
+    /// theirs from the viewpoint ([`crate::look`]).
+    fn field(&self, grid: &Grid, light: &[f32], i: usize, out: &mut Vec<(usize, f64)>) {
+        out.clear();
+        let h = self.field_half_cells();
+        let (_, ix, iy) = grid.coords(i);
+        let pd = self.pd_bound(i);
+        for l in 0..grid.layers {
+            for y in iy.saturating_sub(h)..(iy + h + 1).min(grid.ny) {
+                for x in ix.saturating_sub(h)..(ix + h + 1).min(grid.nx) {
+                    let k = grid.index(l, x, y);
+                    if grid.is_surface(k) && self.sees(k) {
+                        out.push((k, pd * f64::from(light[k])));
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -57,9 +84,14 @@ pub struct Candidate {
 impl Candidate {
     /// The cells of `grid` for which `keep` holds, ascending, for an agent
     /// whose square field has half-side `half_cells`.
+    /// Only cells on the look-centre lattice ([`lattice_step`]) are listed.
     pub fn list(grid: &Grid, half_cells: usize, keep: impl Fn(usize) -> bool) -> Vec<Candidate> {
+        let step = lattice_step(half_cells);
         (0..grid.len())
-            .filter(|i| keep(*i))
+            .filter(|i| {
+                let (_, ix, iy) = grid.coords(*i);
+                ix % step == 0 && iy % step == 0 && keep(*i)
+            })
             .map(|i| {
                 let (_, ix, iy) = grid.coords(i);
                 Candidate {
@@ -69,6 +101,15 @@ impl Candidate {
             })
             .collect()
     }
+}
+
+/// Spacing of the cells a look may be centred on, in cells, for a field of
+/// half-side `half_cells`: a tenth of the field's side. Centres closer than
+/// that see nearly the same field, and at 1–2 cm a lattice of every cell
+/// would be hundreds of thousands of candidates to ray-cast; every cell
+/// still lies in the fields of several centres.
+pub fn lattice_step(half_cells: usize) -> usize {
+    (half_cells / 5).max(1)
 }
 
 /// A planned action.
@@ -153,13 +194,67 @@ impl FieldSums {
 #[derive(Debug, Default)]
 pub struct Planner {
     sums: FieldSums,
-    /// Candidates with something to find: (cell, u_info, cost).
+    /// Candidates with something to find: (cell, bound on u_info, cost).
     scratch: Vec<(u32, f64, f64)>,
+    /// Each candidate's exact u_info this step (NaN: not computed).
+    exact: Vec<f64>,
+    /// Per cell, the unnormalised `Σ q·P_d` of its field where no update has
+    /// touched that field since it was computed (NaN: unknown), for the
+    /// belief `cached_for` names at that version.
+    cache: Vec<f64>,
+    cached_for: (u64, u64),
+    field: Vec<(usize, f64)>,
+    order: Vec<u32>,
+    /// Exact fields computed in the last step (for benchmarks and tests).
+    pub exact_fields: usize,
 }
 
+/// Bounds closer than this count as equal (utilities are ratios near 1).
+const TIE: f64 = 1e-15;
+
 impl Planner {
+    /// Forgets what the belief's updates since the last step changed: the
+    /// cached field sums of every candidate whose square holds a changed cell.
+    fn refresh_cache(&mut self, grid: &Grid, belief: &Belief, h: usize) {
+        let (id, generation) = belief.version();
+        if self.cache.len() != grid.len() {
+            self.cache = vec![f64::NAN; grid.len()];
+        } else if self.cached_for.0 != id {
+            self.cache.fill(f64::NAN);
+        } else {
+            let forget_all = match belief.changes_since(self.cached_for.1) {
+                None => true,
+                Some(changes) => {
+                    let mut all = false;
+                    for c in changes {
+                        match c {
+                            Change::All => all = true,
+                            Change::Scaled(f) => self.cache.iter_mut().for_each(|u| *u /= f),
+                            Change::Cells(cells) if !all => {
+                                forget_around(&mut self.cache, grid, cells, h)
+                            }
+                            Change::Cells(_) => {}
+                        }
+                    }
+                    all
+                }
+            };
+            if forget_all {
+                self.cache.fill(f64::NAN);
+            }
+        }
+        self.cached_for = (id, generation);
+    }
+
     /// Chooses the next cell to visit; `None` when no visitable cell has
     /// any probability left to find (the action space is exhausted).
+    ///
+    /// The summed-area table gives every candidate an upper bound on what
+    /// its look can find (`pd_bound · Σ p·light` over the square). Exact
+    /// fields, ray-cast from the viewpoint, are computed best bound first
+    /// and only while a bound can still beat the best exact value: once for
+    /// the largest `u_info` (which normalises S2), once for the utility.
+    /// A field's sum is kept until an update of the belief touches it.
     pub fn plan(
         &mut self,
         grid: &Grid,
@@ -168,66 +263,187 @@ impl Planner {
         model: &impl ActionModel,
         strategy: Strategy,
     ) -> Option<Choice> {
-        self.sums.rebuild(grid, belief, light, model);
         let h = model.field_half_cells();
-        let sums = &self.sums;
-        let eval = |i: usize, sum: f64| -> Option<(f64, f64)> {
-            let u_info = model.pd_factor(i) * sum;
-            if u_info <= 1e-15 {
-                return None;
+        self.refresh_cache(grid, belief, h);
+        self.sums.rebuild(grid, belief, light, model);
+        let (q, total) = belief.weights();
+        let norm = if total > 0.0 { 1.0 / total } else { 0.0 };
+        let mut max_cost = 0.0f64;
+        let (scratch, exact, cache) = (&mut self.scratch, &mut self.exact, &self.cache);
+        scratch.clear();
+        exact.clear();
+        each_candidate(grid, model, &self.sums, h, |i, sum| {
+            let bound = model.pd_bound(i) * sum;
+            if bound <= TIE {
+                return;
             }
             let cost = match strategy {
                 Strategy::S1 => 0.0,
                 Strategy::S2 { .. } => model.cost(i),
             };
-            cost.is_finite().then_some((u_info, cost))
-        };
-        // One pass collects what each candidate would find and cost, and the
-        // maxima that normalise S2; the second picks the best utility.
-        let (mut max_info, mut max_cost) = (0.0f64, 0.0f64);
-        let scratch = &mut self.scratch;
-        scratch.clear();
-        each_candidate(grid, model, sums, h, |i, sum| {
-            if let Some((u, c)) = eval(i, sum) {
-                max_info = max_info.max(u);
-                max_cost = max_cost.max(c);
-                scratch.push((i as u32, u, c));
+            if cost.is_finite() {
+                max_cost = max_cost.max(cost);
+                scratch.push((i as u32, bound, cost));
+                exact.push(cache[i] * norm);
             }
         });
+        let mut ex = Exact {
+            grid,
+            light,
+            model,
+            q,
+            norm,
+            scratch: &self.scratch,
+            exact: &mut self.exact,
+            cache: &mut self.cache,
+            buf: &mut self.field,
+            fields: 0,
+        };
+        let scratch = &self.scratch;
+        let order = &mut self.order;
+        // The largest exact u_info: what is known, then the unknown ones
+        // whose bound beats it, best bound first.
+        let mut max_info = ex
+            .exact
+            .iter()
+            .filter(|u| !u.is_nan())
+            .fold(0.0f64, |m, u| m.max(*u));
+        pending(order, scratch.len(), |j| {
+            let b = scratch[j].1;
+            (b > max_info - TIE && b > TIE).then_some(b)
+        });
+        for &j in order.iter() {
+            if scratch[j as usize].1 < max_info - TIE {
+                break;
+            }
+            max_info = max_info.max(ex.get(j as usize));
+        }
+        if max_info <= TIE {
+            self.exact_fields = ex.fields;
+            return None;
+        }
+        let near = |cost: f64| {
+            if max_cost > 0.0 {
+                1.0 - cost / max_cost
+            } else {
+                1.0
+            }
+        };
+        let utility_of = |u_info: f64, cost: f64| match strategy {
+            Strategy::S1 => u_info,
+            Strategy::S2 { w } => w * u_info / max_info + (1.0 - w) * near(cost),
+        };
         let mut best: Option<Choice> = None;
-        for &(i, u_info, cost) in scratch.iter() {
-            let i = i as usize;
-            let utility = match strategy {
-                Strategy::S1 => u_info,
-                Strategy::S2 { w } => {
-                    let info = u_info / max_info;
-                    let near = if max_cost > 0.0 {
-                        1.0 - cost / max_cost
-                    } else {
-                        1.0
-                    };
-                    w * info + (1.0 - w) * near
-                }
-            };
+        let consider = |j: usize, u_info: f64, best: &mut Option<Choice>| {
+            if u_info <= TIE {
+                return;
+            }
+            let (i, cost) = (scratch[j].0 as usize, scratch[j].2);
+            let utility = utility_of(u_info, cost);
             // Ties go to the lower cost, then the lower index: deterministic.
-            let better = match &best {
+            let better = match best {
                 None => true,
-                Some(b) => {
-                    utility > b.utility + 1e-15
-                        || ((utility - b.utility).abs() <= 1e-15
-                            && (cost < b.cost || (cost == b.cost && i < b.cell)))
+                Some(c) => {
+                    utility > c.utility + TIE
+                        || ((utility - c.utility).abs() <= TIE
+                            && (cost < c.cost || (cost == c.cost && i < c.cell)))
                 }
             };
             if better {
-                best = Some(Choice {
+                *best = Some(Choice {
                     cell: i,
                     u_info,
                     cost,
                     utility,
                 });
             }
+        };
+        // The best utility: every candidate whose sum is known, then the
+        // unknown ones whose bound on utility can still win, best first.
+        for (j, u) in ex.exact.iter().enumerate() {
+            if !u.is_nan() {
+                consider(j, *u, &mut best);
+            }
         }
+        let floor = best.map_or(f64::NEG_INFINITY, |c| c.utility - TIE);
+        let known = &*ex.exact;
+        pending(order, scratch.len(), |j| {
+            let u = utility_of(scratch[j].1, scratch[j].2);
+            (known[j].is_nan() && u >= floor).then_some(u)
+        });
+        for &j in order.iter() {
+            let j = j as usize;
+            let bound = utility_of(scratch[j].1, scratch[j].2);
+            if best.is_some_and(|c| bound < c.utility - TIE) {
+                break;
+            }
+            let u = ex.get(j);
+            consider(j, u, &mut best);
+        }
+        let fields = ex.fields;
+        self.exact_fields = fields;
         best
+    }
+}
+
+/// The candidates' exact gains, computed on demand and kept.
+struct Exact<'a, M> {
+    grid: &'a Grid,
+    light: &'a [f32],
+    model: &'a M,
+    q: &'a [f64],
+    norm: f64,
+    scratch: &'a [(u32, f64, f64)],
+    exact: &'a mut Vec<f64>,
+    cache: &'a mut Vec<f64>,
+    buf: &'a mut Vec<(usize, f64)>,
+    fields: usize,
+}
+
+impl<M: ActionModel> Exact<'_, M> {
+    /// Candidate `j`'s exact (normalised) u_info.
+    fn get(&mut self, j: usize) -> f64 {
+        if self.exact[j].is_nan() {
+            let i = self.scratch[j].0 as usize;
+            self.model.field(self.grid, self.light, i, self.buf);
+            self.fields += 1;
+            let u: f64 = self.buf.iter().map(|&(k, pd)| self.q[k] * pd).sum();
+            self.cache[i] = u;
+            self.exact[j] = u * self.norm;
+        }
+        self.exact[j]
+    }
+}
+
+/// Fills `order` with the candidates `key` keeps, by key, largest first
+/// (ties: the earlier candidate).
+fn pending(order: &mut Vec<u32>, n: usize, key: impl Fn(usize) -> Option<f64>) {
+    let mut keyed: Vec<(f64, u32)> = (0..n)
+        .filter_map(|j| key(j).map(|k| (k, j as u32)))
+        .collect();
+    keyed.sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    order.clear();
+    order.extend(keyed.into_iter().map(|(_, j)| j));
+}
+
+/// Forgets the cached sums of every cell whose square of half-side `h`
+/// holds one of `cells`.
+fn forget_around(cache: &mut [f64], grid: &Grid, cells: &[u32], h: usize) {
+    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+    for &k in cells {
+        let (_, x, y) = grid.coords(k as usize);
+        (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+    }
+    if x0 == usize::MAX {
+        return;
+    }
+    let (x0, y0) = (x0.saturating_sub(h), y0.saturating_sub(h));
+    let (x1, y1) = ((x1 + h).min(grid.nx - 1), (y1 + h).min(grid.ny - 1));
+    for l in 0..grid.layers {
+        for y in y0..=y1 {
+            let row = grid.index(l, x0, y);
+            cache[row..=row + (x1 - x0)].fill(f64::NAN);
+        }
     }
 }
 
@@ -250,8 +466,9 @@ fn each_candidate(
         return;
     }
     let per = grid.nx * grid.ny;
-    for iy in 0..grid.ny {
-        for ix in 0..grid.nx {
+    let step = lattice_step(h);
+    for iy in (0..grid.ny).step_by(step) {
+        for ix in (0..grid.nx).step_by(step) {
             let col = iy * grid.nx + ix;
             let mut window = None;
             for l in 0..grid.layers {
@@ -280,22 +497,9 @@ pub fn plan(
     Planner::default().plan(grid, belief, light, model, strategy)
 }
 
-/// The observed field of visiting `i`: every cell the agent sees in the
-/// square around `i`'s column, on every layer, with its detection probability.
+/// The observed field of visiting `i` ([`ActionModel::field`]), in a new vector.
 pub fn field(grid: &Grid, light: &[f32], model: &impl ActionModel, i: usize) -> Vec<(usize, f64)> {
-    let h = model.field_half_cells();
-    let (_, ix, iy) = grid.coords(i);
-    let pd = model.pd_factor(i);
     let mut out = Vec::new();
-    for l in 0..grid.layers {
-        for y in iy.saturating_sub(h)..(iy + h + 1).min(grid.ny) {
-            for x in ix.saturating_sub(h)..(ix + h + 1).min(grid.nx) {
-                let k = grid.index(l, x, y);
-                if grid.is_surface(k) && model.sees(k) {
-                    out.push((k, pd * f64::from(light[k])));
-                }
-            }
-        }
-    }
+    model.field(grid, light, i, &mut out);
     out
 }

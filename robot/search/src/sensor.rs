@@ -212,10 +212,31 @@ impl Occluders {
 
     /// Whether the surface point `p` of cell `place` is seen from `eye`.
     pub fn visible(&self, eye: [f64; 3], p: [f64; 3], place: Place) -> bool {
+        Self::visible_among(self.boxes.iter(), eye, p, place)
+    }
+
+    /// The occluders that can stand between a point of the box `lo..hi`
+    /// and a point of the same box: every ray between two of its points
+    /// stays inside it, so no other box can block one.
+    pub fn within(&self, lo: [f64; 3], hi: [f64; 3]) -> Near<'_> {
+        Near(
+            self.boxes
+                .iter()
+                .filter(|b| (0..3).all(|k| b.lo[k] <= hi[k] && b.hi[k] >= lo[k]))
+                .collect(),
+        )
+    }
+
+    fn visible_among<'a>(
+        boxes: impl Iterator<Item = &'a Aabb>,
+        eye: [f64; 3],
+        p: [f64; 3],
+        place: Place,
+    ) -> bool {
         // Aim a centimetre above the surface.
         let target = [p[0], p[1], p[2] + 0.01];
         let d = [target[0] - eye[0], target[1] - eye[1], target[2] - eye[2]];
-        for b in &self.boxes {
+        for b in boxes {
             let own = matches!(place, Place::On(fi) if b.furniture == Some(usize::from(fi)));
             let Some((t, axis, hi)) = entry(b, eye, d) else {
                 continue;
@@ -247,5 +268,16 @@ impl Occluders {
             return false;
         }
         true
+    }
+}
+
+/// The occluders near one look ([`Occluders::within`]).
+pub struct Near<'a>(Vec<&'a Aabb>);
+
+impl Near<'_> {
+    /// Whether the surface point `p` of cell `place` is seen from `eye`; both
+    /// must lie in the box the occluders were chosen for.
+    pub fn visible(&self, eye: [f64; 3], p: [f64; 3], place: Place) -> bool {
+        Occluders::visible_among(self.0.iter().copied(), eye, p, place)
     }
 }

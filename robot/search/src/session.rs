@@ -217,6 +217,11 @@ impl<'g> Search<'g> {
         }
     }
 
+    /// The belief now (`None` when the agent sees none of the prior).
+    pub fn belief(&self) -> Option<&Belief> {
+        self.belief.as_ref()
+    }
+
     /// The residual uncertainty now.
     pub fn residual(&self) -> f64 {
         self.belief.as_ref().map_or(1.0, Belief::residual)
@@ -285,6 +290,9 @@ impl<'g> Search<'g> {
                     detected,
                 });
             }
+            // The first look's hit stands; the second, from the same
+            // viewpoint, missed: both are evidence.
+            belief.update(&obs, Observation::Hit, agent.false_alarm());
         }
         belief.update(&obs, Observation::Miss, agent.false_alarm());
         if let Some(last) = self.curve.last_mut() {
@@ -358,8 +366,11 @@ impl crate::planner::ActionModel for AgentModel<'_> {
     fn field_half_cells(&self) -> usize {
         self.0.field_half_cells()
     }
-    fn pd_factor(&self, i: usize) -> f64 {
-        self.0.pd_factor(i)
+    fn pd_bound(&self, i: usize) -> f64 {
+        self.0.pd_bound(i)
+    }
+    fn field(&self, grid: &Grid, light: &[f32], i: usize, out: &mut Vec<(usize, f64)>) {
+        self.0.field(grid, light, i, out)
     }
     fn cost(&self, i: usize) -> f64 {
         self.0.cost(i)

@@ -33,7 +33,7 @@ impl ActionModel for Boxes {
     fn field_half_cells(&self) -> usize {
         0
     }
-    fn pd_factor(&self, i: usize) -> f64 {
+    fn pd_bound(&self, i: usize) -> f64 {
         if self.plan_with_pd {
             self.pd[i]
         } else {

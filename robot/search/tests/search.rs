@@ -330,8 +330,11 @@ fn candidate_lists_choose_what_the_full_scan_chooses() {
         fn field_half_cells(&self) -> usize {
             self.0.field_half_cells()
         }
-        fn pd_factor(&self, i: usize) -> f64 {
-            self.0.pd_factor(i)
+        fn pd_bound(&self, i: usize) -> f64 {
+            self.0.pd_bound(i)
+        }
+        fn field(&self, grid: &Grid, light: &[f32], i: usize, out: &mut Vec<(usize, f64)>) {
+            self.0.field(grid, light, i, out)
         }
         fn cost(&self, i: usize) -> f64 {
             self.0.cost(i)
