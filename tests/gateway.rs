@@ -585,3 +585,49 @@ async fn what_a_get_returned_survives_kill_9_in_the_middle_of_ingest() {
         );
     }
 }
+
+/// CI once saw `search/book` start a second active search right after the
+/// first one's find: the find went out as a put, announced before the store
+/// held it. A find now goes by get on `store/events/<node>`, answered only
+/// once committed, so the very next get answers it.
+#[tokio::test(flavor = "multi_thread")]
+async fn regression_a_find_is_announced_only_after_the_store_holds_it() {
+    use homeseek_keyexprs::keys::StoreEventKey;
+    let dir = TempDir::new("acked-find");
+    let gw = GatewayProc::start(&dir, "h1", free_port(), &dir.path("store.db"));
+    let s = session(&[gw.port]).await;
+    wait_for_role(&s, "h1", "gateway", Duration::from_secs(30)).await;
+    let key = StoreEventKey::new(id("h1"), id("robot-1")).to_string();
+    for n in 0..20u64 {
+        let tag = format!("thing{n}");
+        let mut e = event("robot-1", 100 + n, now(), &[&tag], Some([1.0, 2.0, 0.8]));
+        e.source = Source::Search;
+        let ack: StoreAck = query_one(&s, &key, Some(e.encode()), T).await.unwrap();
+        assert_eq!(ack.local_ids, vec![100 + n]);
+        let loc: Location = query_one(
+            &s,
+            &ObjectKey::new(id("h1"), tag.parse().unwrap()).to_string(),
+            None,
+            T,
+        )
+        .await
+        .expect("the store answers what it acknowledged");
+        assert_eq!(loc.sightings[0].local_id, 100 + n);
+    }
+    // Sent twice, acknowledged twice, stored once.
+    let e = event("robot-1", 100, now(), &["thing0"], Some([1.0, 2.0, 0.8]));
+    let ack: StoreAck = query_one(&s, &key, Some(e.encode()), T).await.unwrap();
+    assert_eq!(ack.local_ids, vec![100]);
+    // Garbage, and an event of another node, get error replies naming why.
+    let bad = query_one::<StoreAck>(&s, &key, Some(vec![0xff, 0x00]), T).await;
+    assert!(
+        matches!(bad, Err(QueryError::Remote(ref e)) if e.error == "bad_payload"),
+        "{bad:?}"
+    );
+    let other = event("cam-9", 1, now(), &["cup"], None);
+    match query_one::<StoreAck>(&s, &key, Some(other.encode()), T).await {
+        Err(QueryError::Remote(e)) => assert_eq!(e.param.as_deref(), Some("node")),
+        r => panic!("expected a refusal, got {r:?}"),
+    }
+    assert_eq!(stats(&s, "h1").await.events, 20);
+}

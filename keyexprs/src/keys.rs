@@ -262,6 +262,17 @@ declare_key! {
     StoreTagsKey = "homeseek/{home}/store/tags" { home: Id }
 }
 declare_key! {
+    /// `get` with an ObjectEvent as payload (node → store), answered with a
+    /// StoreAck once the event is durably committed: the acknowledged path
+    /// for an event whose sender must know the store holds it before it
+    /// says so (a search agent's find).
+    StoreEventKey = "homeseek/{home}/store/events/{node}" { home: Id, node: Id }
+}
+declare_key! {
+    /// Expression for every node's acknowledged events (the store's queryable).
+    StoreEventsAll = "homeseek/{home}/store/events/*" { home: Id }
+}
+declare_key! {
     /// `pub` by the store: StoreAck, the `local_id`s of one node's events it
     /// has durably committed (the node re-sends the others).
     StoreAckKey = "homeseek/{home}/store/ack/{node}" { home: Id, node: Id }

@@ -33,7 +33,8 @@ use crate::crops::CropCache;
 use homeseek_keyexprs::keys::{
     edge_role, gateway_role, EdgeEventKey, EdgeEventsAll, EdgeFeedbackAckAll, EdgeFeedbackAckKey,
     EdgeFeedbackKey, NodeAliveKey, NodesOfRole, ObjectFeedbackAll, ObjectFeedbackKey, ObjectKey,
-    ObjectsRequest, ObjectsTree, StoreAckKey, StoreStatsKey, StoreTagsKey,
+    ObjectsRequest, ObjectsTree, StoreAckKey, StoreEventKey, StoreEventsAll, StoreStatsKey,
+    StoreTagsKey,
 };
 use homeseek_keyexprs::wire::MAX_ACK_IDS;
 use homeseek_keyexprs::{
@@ -140,6 +141,8 @@ fn zerr(e: impl std::fmt::Display) -> homeseek_zenoh::Error {
 
 enum Input {
     Event(Incoming),
+    /// An event sent by get: answered with its StoreAck once committed.
+    AckedEvent(Incoming, Query),
     Feedback {
         tag: Tag,
         fb: Feedback,
@@ -165,6 +168,7 @@ enum Input {
 /// who does not read its replies cannot stall ingest.
 enum Outgoing {
     Ack(Query, String, FeedbackAck),
+    Stored(Query, String, StoreAck),
     Edited(Query, String, TagEdited),
     Error(Query, ErrorReply),
 }
@@ -407,6 +411,15 @@ impl Gateway {
                 .await
                 .map_err(zerr)?
         };
+        let acked_events = {
+            let shared = Arc::clone(&shared);
+            let clock = Arc::clone(&clock);
+            session
+                .declare_queryable(StoreEventsAll::new(cfg.home.clone()).to_string())
+                .callback(move |q| on_event_query(&shared, clock.as_ref(), q))
+                .await
+                .map_err(zerr)?
+        };
         let tags = {
             let shared = Arc::clone(&shared);
             let clock = Arc::clone(&clock);
@@ -474,7 +487,7 @@ impl Gateway {
             &NodeAliveKey::new(cfg.home.clone(), gateway_role(), cfg.node.clone()).to_string(),
         )
         .await?;
-        let mut queryables = vec![objects, tags, stats];
+        let mut queryables = vec![objects, acked_events, tags, stats];
         if cfg.crop_cache_bytes > 0 {
             let mut dir = cfg.db.as_os_str().to_owned();
             dir.push(".crops");
@@ -567,6 +580,52 @@ fn on_event(shared: &Shared, r: Received<ObjectEvent>) {
         }
         Received::Bad { key, error } => shared.rejects.reject(&key, error.kind, &error),
     }
+}
+
+/// An event sent by get on `store/events/<node>`: queued like a put, and
+/// answered with its StoreAck once committed (or an error reply naming what
+/// was wrong).
+fn on_event_query(shared: &Shared, clock: &dyn Clock, q: Query) {
+    let key = q.key_expr().as_str().to_owned();
+    let k = match StoreEventKey::parse(&key) {
+        Ok(k) => k,
+        Err(e) => {
+            shared.rejects.reject(&key, Reject::BadKey, &e);
+            return send_error(&q, &err_reply("bad_key", None, e.to_string()));
+        }
+    };
+    let bytes = q
+        .payload()
+        .map(|p| p.to_bytes().into_owned())
+        .unwrap_or_default();
+    let event = match ObjectEvent::decode(&bytes, &DecodeCtx::at(clock.now_ns())) {
+        Ok(d) => d.msg,
+        Err(e) => {
+            shared.rejects.reject(&key, e.kind, &e);
+            return send_error(
+                &q,
+                &err_reply("bad_payload", None, format!("ObjectEvent: {e}")),
+            );
+        }
+    };
+    if event.node != k.node {
+        shared
+            .rejects
+            .reject(&key, Reject::NodeMismatch, &"the event names another node");
+        return send_error(
+            &q,
+            &err_reply(
+                "bad_payload",
+                Some("node"),
+                format!(
+                    "the event is from {}, sent on the key of {}",
+                    event.node, k.node
+                ),
+            ),
+        );
+    }
+    let received_ns = hlc_now_ns(&shared.session);
+    let _ = shared.send(Input::AckedEvent(Incoming { event, received_ns }, q));
 }
 
 /// The ingest thread's name.
@@ -876,6 +935,7 @@ fn reply_loop(rx: Receiver<Outgoing>) {
     while let Ok(out) = rx.recv() {
         match out {
             Outgoing::Ack(q, key, ack) => send_reply(&q, &key, &ack),
+            Outgoing::Stored(q, key, ack) => send_reply(&q, &key, &ack),
             Outgoing::Edited(q, key, done) => send_reply(&q, &key, &done),
             Outgoing::Error(q, e) => send_error(&q, &e),
         }
@@ -920,14 +980,29 @@ fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max
             },
         };
         match input {
-            Input::Event(e) => {
-                batch.push(e);
+            first @ (Input::Event(_) | Input::AckedEvent(..)) => {
+                // Events sent by get, to answer once their batch is committed.
+                let mut waiting: Vec<(Query, Id, u64)> = Vec::new();
+                let mut take = |i: Input, batch: &mut Vec<Incoming>| match i {
+                    Input::Event(e) => {
+                        batch.push(e);
+                        None
+                    }
+                    Input::AckedEvent(e, q) => {
+                        waiting.push((q, e.event.node.clone(), e.event.local_id));
+                        batch.push(e);
+                        None
+                    }
+                    other => Some(other),
+                };
+                take(first, &mut batch);
                 while batch.len() < batch_max {
                     match rx.try_recv() {
-                        Ok(Input::Event(e)) => batch.push(e),
-                        Ok(other) => {
-                            next = Some(other);
-                            break;
+                        Ok(i) => {
+                            if let Some(other) = take(i, &mut batch) {
+                                next = Some(other);
+                                break;
+                            }
                         }
                         Err(_) => break,
                     }
@@ -935,6 +1010,19 @@ fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max
                 if !write_batch(&mut store, &mut batch, shared, &mut stopping) {
                     // Shutdown came while the database could not be written.
                     return give_up(shared, &rx, batch.len() + usize::from(holds_input(&next)));
+                }
+                let stamp_ns = hlc_now_ns(&shared.session);
+                for (q, node, local_id) in waiting {
+                    let key = StoreEventKey::new(shared.home.clone(), node.clone()).to_string();
+                    shared.reply_later(Outgoing::Stored(
+                        q,
+                        key,
+                        StoreAck {
+                            node,
+                            local_ids: vec![local_id],
+                            stamp_ns,
+                        },
+                    ));
                 }
             }
             Input::Feedback {
@@ -991,7 +1079,12 @@ fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max
 fn holds_input(next: &Option<Input>) -> bool {
     matches!(
         next,
-        Some(Input::Event(_) | Input::Feedback { .. } | Input::TagEdit { .. })
+        Some(
+            Input::Event(_)
+                | Input::AckedEvent(..)
+                | Input::Feedback { .. }
+                | Input::TagEdit { .. }
+        )
     )
 }
 
@@ -1001,7 +1094,10 @@ fn give_up(shared: &Shared, rx: &Receiver<Input>, held: usize) {
     while let Ok(i) = rx.try_recv() {
         if matches!(
             i,
-            Input::Event(_) | Input::Feedback { .. } | Input::TagEdit { .. }
+            Input::Event(_)
+                | Input::AckedEvent(..)
+                | Input::Feedback { .. }
+                | Input::TagEdit { .. }
         ) {
             lost += 1;
         }

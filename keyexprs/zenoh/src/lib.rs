@@ -341,6 +341,45 @@ pub async fn query<M: Message>(
         .collect())
 }
 
+/// [`query_one`] for a thread outside the async runtime: blocks until the
+/// reply or the timeout.
+pub fn query_one_wait<M: Message>(
+    session: &Session,
+    selector: &str,
+    payload: Option<Vec<u8>>,
+    timeout: Duration,
+) -> Result<M, QueryError> {
+    let mut get = session
+        .get(selector)
+        .target(QueryTarget::BestMatching)
+        .consolidation(ConsolidationMode::None)
+        .timeout(timeout);
+    if let Some(p) = payload {
+        get = get.payload(p).encoding(cbor_encoding());
+    }
+    let replies = get.wait().map_err(zerr)?;
+    let reply = replies
+        .recv()
+        .map_err(|_| QueryError::NoReply(selector.to_owned()))?;
+    match reply.result() {
+        Ok(sample) => M::decode_reply(&sample.payload().to_bytes(), &DecodeCtx::trusting())
+            .map(|d| d.msg)
+            .map_err(|error| QueryError::BadReply {
+                key: sample.key_expr().as_str().to_owned(),
+                error,
+            }),
+        Err(err) => Err(
+            match ErrorReply::decode_reply(&err.payload().to_bytes(), &DecodeCtx::trusting()) {
+                Ok(d) => QueryError::Remote(d.msg),
+                Err(error) => QueryError::BadReply {
+                    key: selector.to_owned(),
+                    error,
+                },
+            },
+        ),
+    }
+}
+
 /// A query expecting exactly one answer.
 pub async fn query_one<M: Message>(
     session: &Session,

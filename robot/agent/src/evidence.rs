@@ -4,11 +4,13 @@
 //! `edge/<agent>/roo/<id>`.
 
 use homeseek_keyexprs::agents::SearchRequest;
-use homeseek_keyexprs::keys::{EdgeEventKey, ImageKey, RooKey};
-use homeseek_keyexprs::{EventKind, ObjectEvent, Roo, Sighting, Source, TagScore};
+use homeseek_keyexprs::keys::{EdgeEventKey, ImageKey, RooKey, StoreEventKey};
+use homeseek_keyexprs::{
+    EventKind, Message, ObjectEvent, Roo, Sighting, Source, StoreAck, TagScore,
+};
 use homeseek_vision::observe::Evidence;
 use homeseek_vision::{jpeg_crop, jpeg_with_box, Image};
-use homeseek_zenoh::{hlc_now_ns, publish_wait, reply_error};
+use homeseek_zenoh::{hlc_now_ns, publish_wait, query_one_wait, reply_error};
 use tracing::warn;
 use zenoh::query::Query;
 use zenoh::Wait;
@@ -20,6 +22,8 @@ use crate::request::err;
 pub const EVIDENCE_RING: usize = 32;
 /// JPEG quality of evidence.
 const JPEG_QUALITY: u8 = 85;
+/// How long a find waits for the store's acknowledgement.
+const STORE_ACK_WAIT: std::time::Duration = std::time::Duration::from_secs(5);
 
 /// One found object's evidence, kept for `image` and `roo` queries.
 pub(crate) struct Stored {
@@ -79,6 +83,28 @@ impl Shared {
             source: Source::Search,
             placed_local_id: None,
         };
+        // Sent by get, so that the find is announced only once the store
+        // holds it (the next request for the tag is answered from Tier 1);
+        // with no store to answer, published for whoever records it.
+        let acked = StoreEventKey::new(self.cfg.home.clone(), self.cfg.agent.clone()).to_string();
+        match query_one_wait::<StoreAck>(
+            &self.session,
+            &acked,
+            Some(event.encode()),
+            STORE_ACK_WAIT,
+        ) {
+            Ok(ack) if ack.local_ids.contains(&local_id) => {
+                return Some(Sighting {
+                    node: self.cfg.agent.clone(),
+                    local_id,
+                })
+            }
+            Ok(ack) => warn!(
+                "the store acknowledged {:?}, not the find {local_id}: publishing it",
+                ack.local_ids
+            ),
+            Err(e) => warn!("the store did not take the find ({e}): publishing it"),
+        }
         let key = EdgeEventKey::new(self.cfg.home.clone(), self.cfg.agent.clone()).to_string();
         match publish_wait(&self.session, &key, &event) {
             Ok(()) => Some(Sighting {
