@@ -3,7 +3,9 @@
 
 use anyhow::{Context, Result};
 use clap::Subcommand;
-use homeseek_experiments::{detection, energy, recognition, retrieval, single_agent, store_bench};
+use homeseek_experiments::{
+    detection, energy, multi_agent, recognition, retrieval, single_agent, store_bench,
+};
 
 /// Experiments.
 #[derive(Debug, Subcommand)]
@@ -12,6 +14,8 @@ pub enum Experiments {
     StoreBench(store_bench::StoreBenchArgs),
     /// Single-agent active search: S1 against S2 in a simulated home.
     SingleAgent(single_agent::SingleAgentArgs),
+    /// Team search: the robot alone, with two PTZ cameras, and all five agents (Figure 6.13).
+    MultiAgent(multi_agent::MultiAgentArgs),
     /// Tracking-based retrieval with five dual-camera nodes (Table 4.5, Figure 4.7).
     Retrieval(retrieval::RetrievalArgs),
     /// Recognition rate and latency: colour, SIFT, cascade; constraints; two views (Tables 4.3, 4.4).
@@ -32,6 +36,7 @@ pub async fn run(e: &Experiments) -> Result<()> {
             store_bench::run(a, &programs).await?;
         }
         Experiments::SingleAgent(a) => tokio::task::block_in_place(|| single_agent::run(a))?,
+        Experiments::MultiAgent(a) => tokio::task::block_in_place(|| multi_agent::run(a))?,
         Experiments::Retrieval(a) => tokio::task::block_in_place(|| retrieval::run(a))?,
         Experiments::Recognition(a) => tokio::task::block_in_place(|| recognition::run(a))?,
         Experiments::Detection(a) => tokio::task::block_in_place(|| detection::run(a))?,

@@ -10,6 +10,7 @@ mod csv_out;
 pub mod detection;
 pub mod energy;
 pub mod error;
+pub mod multi_agent;
 mod plot;
 pub mod recognition;
 pub mod retrieval;

@@ -266,6 +266,15 @@ pub trait SearchAgent: ActionModel {
     /// Where its camera is and how wide it sees when centred on `target_m`
     /// from its current state (after [`SearchAgent::visit`]).
     fn aim(&self, target_m: [f64; 3]) -> Aim;
+    /// The viewpoint of a look centred on `cell` (where it is taken from),
+    /// from which anyone with the map recomputes its field; `None` where
+    /// the agent cannot look at `cell`.
+    fn viewpoint_of(&self, cell: usize) -> Option<Viewpoint>;
+    /// Its detection model.
+    fn detection(&self) -> &DetectionModel;
+    /// Seconds a move of planner cost `cost` takes (a PTZ head's cost is
+    /// already its slew time; a robot's is its path length).
+    fn travel_s(&self, cost: f64) -> f64;
     /// For a pan-tilt-zoom head: the pan and tilt (radians, relative to its
     /// mount) and zoom (0 wide … 1 tele) that centre it on `cell`, to
     /// command a real head with.
@@ -433,6 +442,15 @@ impl ActionModel for PtzAgent {
 }
 
 impl SearchAgent for PtzAgent {
+    fn viewpoint_of(&self, cell: usize) -> Option<Viewpoint> {
+        self.visible[cell].then(|| self.viewpoint(cell))
+    }
+    fn detection(&self) -> &DetectionModel {
+        &self.spec.detection
+    }
+    fn travel_s(&self, cost: f64) -> f64 {
+        cost
+    }
     fn visit(&mut self, cell: usize) -> f64 {
         let t = self.cost(cell);
         (self.pan, self.tilt, self.zoom01) = self.ptz_for(cell);
@@ -679,6 +697,19 @@ impl ActionModel for RobotAgent {
 }
 
 impl SearchAgent for RobotAgent {
+    fn viewpoint_of(&self, cell: usize) -> Option<Viewpoint> {
+        self.viewpoint(cell)
+    }
+    fn detection(&self) -> &DetectionModel {
+        &self.spec.detection
+    }
+    fn travel_s(&self, cost: f64) -> f64 {
+        if cost.is_finite() {
+            cost / self.spec.speed_m_s
+        } else {
+            0.0
+        }
+    }
     fn visit(&mut self, cell: usize) -> f64 {
         let Some(s) = self.standoff(cell) else {
             return self.spec.observe_time_s;

@@ -21,4 +21,5 @@ pub mod objects;
 pub mod planner;
 pub mod sensor;
 pub mod session;
+pub mod team;
 pub mod vec3;

@@ -144,6 +144,18 @@ impl FieldSums {
         light: &[f32],
         model: &impl ActionModel,
     ) {
+        self.rebuild_masked(grid, belief, light, model, None)
+    }
+
+    /// [`FieldSums::rebuild`] without the cells `mask` inhibits.
+    pub fn rebuild_masked(
+        &mut self,
+        grid: &Grid,
+        belief: &Belief,
+        light: &[f32],
+        model: &impl ActionModel,
+        mask: Option<&Mask>,
+    ) {
         let (nx, ny) = (grid.nx, grid.ny);
         let w = nx + 1;
         self.nx = nx;
@@ -160,7 +172,7 @@ impl FieldSums {
                 for l in 0..grid.layers {
                     let k = l * per + col;
                     let qk = q[k];
-                    if qk > 0.0 && model.sees(k) {
+                    if qk > 0.0 && model.sees(k) && !mask.is_some_and(|m| m.cells[k]) {
                         row += qk * norm * f64::from(light[k]);
                     }
                 }
@@ -187,6 +199,65 @@ impl FieldSums {
     fn at_corners(&self, c: &[u32; 4]) -> f64 {
         let s = &self.sat;
         s[c[0] as usize] - s[c[1] as usize] - s[c[2] as usize] + s[c[3] as usize]
+    }
+}
+
+/// Cells inhibited at planning time only (chapter 6's POIM): the planner
+/// counts nothing to find in them, and the belief is left as it is, so the
+/// mass comes back when the mask goes.
+#[derive(Debug, Clone, Default)]
+pub struct Mask {
+    cells: Vec<bool>,
+    /// The column rectangles (x0, y0, x1, y1, inclusive) the cells lie in.
+    rects: Vec<[usize; 4]>,
+}
+
+impl Mask {
+    /// Empties the mask for `grid`, keeping its memory.
+    pub fn clear(&mut self, grid: &Grid) {
+        if self.cells.len() == grid.len() {
+            for r in &self.rects {
+                for l in 0..grid.layers {
+                    for y in r[1]..=r[3] {
+                        let row = grid.index(l, r[0], y);
+                        self.cells[row..=row + (r[2] - r[0])].fill(false);
+                    }
+                }
+            }
+        } else {
+            self.cells = vec![false; grid.len()];
+        }
+        self.rects.clear();
+    }
+
+    /// Inhibits `cells`.
+    pub fn add(&mut self, grid: &Grid, cells: impl IntoIterator<Item = usize>) {
+        let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+        for k in cells {
+            self.cells[k] = true;
+            let (_, x, y) = grid.coords(k);
+            (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+        }
+        if x0 != usize::MAX {
+            self.rects.push([x0, y0, x1, y1]);
+        }
+    }
+
+    /// Whether nothing is inhibited.
+    pub fn is_empty(&self) -> bool {
+        self.rects.is_empty()
+    }
+
+    /// Whether cell `k` is inhibited.
+    pub fn holds(&self, k: usize) -> bool {
+        self.cells.get(k).copied().unwrap_or(false)
+    }
+
+    /// Whether the square of half-side `h` around column (ix, iy) meets it.
+    fn meets(&self, ix: usize, iy: usize, h: usize) -> bool {
+        self.rects
+            .iter()
+            .any(|r| ix + h >= r[0] && ix <= r[2] + h && iy + h >= r[1] && iy <= r[3] + h)
     }
 }
 
@@ -263,9 +334,24 @@ impl Planner {
         model: &impl ActionModel,
         strategy: Strategy,
     ) -> Option<Choice> {
+        self.plan_masked(grid, belief, light, model, strategy, None)
+    }
+
+    /// [`Planner::plan`] counting nothing to find in the cells `mask`
+    /// inhibits (teammates' announced looks).
+    pub fn plan_masked(
+        &mut self,
+        grid: &Grid,
+        belief: &Belief,
+        light: &[f32],
+        model: &impl ActionModel,
+        strategy: Strategy,
+        mask: Option<&Mask>,
+    ) -> Option<Choice> {
+        let mask = mask.filter(|m| !m.is_empty());
         let h = model.field_half_cells();
         self.refresh_cache(grid, belief, h);
-        self.sums.rebuild(grid, belief, light, model);
+        self.sums.rebuild_masked(grid, belief, light, model, mask);
         let (q, total) = belief.weights();
         let norm = if total > 0.0 { 1.0 / total } else { 0.0 };
         let mut max_cost = 0.0f64;
@@ -284,7 +370,10 @@ impl Planner {
             if cost.is_finite() {
                 max_cost = max_cost.max(cost);
                 scratch.push((i as u32, bound, cost));
-                exact.push(cache[i] * norm);
+                // A cached sum does not know the mask: fields it meets are recomputed.
+                let (_, ix, iy) = grid.coords(i);
+                let masked = mask.is_some_and(|m| m.meets(ix, iy, h));
+                exact.push(if masked { f64::NAN } else { cache[i] * norm });
             }
         });
         let mut ex = Exact {
@@ -293,6 +382,8 @@ impl Planner {
             model,
             q,
             norm,
+            mask,
+            h,
             scratch: &self.scratch,
             exact: &mut self.exact,
             cache: &mut self.cache,
@@ -393,6 +484,8 @@ struct Exact<'a, M> {
     model: &'a M,
     q: &'a [f64],
     norm: f64,
+    mask: Option<&'a Mask>,
+    h: usize,
     scratch: &'a [(u32, f64, f64)],
     exact: &'a mut Vec<f64>,
     cache: &'a mut Vec<f64>,
@@ -407,8 +500,20 @@ impl<M: ActionModel> Exact<'_, M> {
             let i = self.scratch[j].0 as usize;
             self.model.field(self.grid, self.light, i, self.buf);
             self.fields += 1;
-            let u: f64 = self.buf.iter().map(|&(k, pd)| self.q[k] * pd).sum();
-            self.cache[i] = u;
+            let (_, ix, iy) = self.grid.coords(i);
+            let u: f64 = match self.mask.filter(|m| m.meets(ix, iy, self.h)) {
+                Some(m) => self
+                    .buf
+                    .iter()
+                    .filter(|(k, _)| !m.holds(*k))
+                    .map(|&(k, pd)| self.q[k] * pd)
+                    .sum(),
+                None => {
+                    let u = self.buf.iter().map(|&(k, pd)| self.q[k] * pd).sum();
+                    self.cache[i] = u;
+                    u
+                }
+            };
             self.exact[j] = u * self.norm;
         }
         self.exact[j]
