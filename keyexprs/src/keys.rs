@@ -344,6 +344,47 @@ declare_key! {
     SearchCancelKey = "homeseek/{home}/search/{search_id}/cancel" { home: Id, search_id: u64 }
 }
 declare_key! {
+    /// `put` TeamIntent (POIM): the look an agent of the session has committed to.
+    TeamIntentKey = "homeseek/{home}/search/{search_id}/poim/{agent}" { home: Id, search_id: u64, agent: Id }
+}
+declare_key! {
+    /// Every agent's TeamIntent in one session (what its agents subscribe to).
+    TeamIntentsAll = "homeseek/{home}/search/{search_id}/poim/*" { home: Id, search_id: u64 }
+}
+declare_key! {
+    /// `put` TeamLook (ORM): a look an agent of the session took.
+    TeamLookKey = "homeseek/{home}/search/{search_id}/orm/{agent}" { home: Id, search_id: u64, agent: Id }
+}
+declare_key! {
+    /// Every agent's TeamLook in one session.
+    TeamLooksAll = "homeseek/{home}/search/{search_id}/orm/*" { home: Id, search_id: u64 }
+}
+declare_key! {
+    /// `put` TeamLeave: the agent withdraws from the session.
+    TeamLeaveKey = "homeseek/{home}/search/{search_id}/leave/{agent}" { home: Id, search_id: u64, agent: Id }
+}
+declare_key! {
+    /// Every agent's TeamLeave in one session.
+    TeamLeavesAll = "homeseek/{home}/search/{search_id}/leave/*" { home: Id, search_id: u64 }
+}
+declare_key! {
+    /// `put` AgentPose: where an agent of the session is.
+    TeamPoseKey = "homeseek/{home}/search/{search_id}/pose/{agent}" { home: Id, search_id: u64, agent: Id }
+}
+declare_key! {
+    /// Every agent's AgentPose in one session.
+    TeamPosesAll = "homeseek/{home}/search/{search_id}/pose/*" { home: Id, search_id: u64 }
+}
+declare_key! {
+    /// `put` BeliefSnapshot: a coarse picture of an agent's belief, at most once a second.
+    TeamBeliefKey = "homeseek/{home}/search/{search_id}/belief/{agent}" { home: Id, search_id: u64, agent: Id }
+}
+declare_key! {
+    /// `qbl` the tier manager: the session's log of looks (TeamLooks), for
+    /// an agent that joins or takes over.
+    TeamLogKey = "homeseek/{home}/search/{search_id}/looks" { home: Id, search_id: u64 }
+}
+declare_key! {
     /// Subscription expression agents watch for cancels of any search.
     SearchCancelAll = "homeseek/{home}/search/*/cancel" { home: Id }
 }

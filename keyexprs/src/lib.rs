@@ -19,6 +19,7 @@ mod error;
 pub mod ids;
 pub mod keys;
 pub mod params;
+pub mod team;
 pub mod wire;
 
 pub use clock::{Clock, ManualClock, SystemClock};

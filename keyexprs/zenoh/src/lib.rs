@@ -228,6 +228,31 @@ pub enum Received<M> {
     },
 }
 
+/// The callback that decodes each put as `M` against `clock` for `on`.
+fn decoding<M, F>(clock: Arc<dyn Clock>, on: F) -> impl Fn(zenoh::sample::Sample) + Send + Sync
+where
+    M: Message + Send + 'static,
+    F: Fn(Received<M>) + Send + Sync + 'static,
+{
+    move |sample| {
+        if sample.kind() != SampleKind::Put {
+            return;
+        }
+        let key = sample.key_expr().as_str().to_owned();
+        let bytes = sample.payload().to_bytes();
+        let stamp_ns = sample.timestamp().map(|t| t.get_time().as_nanos());
+        on(match M::decode(&bytes, &DecodeCtx::at(clock.now_ns())) {
+            Ok(d) => Received::Msg {
+                key,
+                msg: d.msg,
+                unknown_fields: d.unknown_fields,
+                stamp_ns,
+            },
+            Err(error) => Received::Bad { key, error },
+        })
+    }
+}
+
 /// Subscribes to `key`, decoding each put as `M` against `clock`.
 pub async fn subscribe<M, F>(
     session: &Session,
@@ -241,24 +266,26 @@ where
 {
     session
         .declare_subscriber(key.to_owned())
-        .callback(move |sample| {
-            if sample.kind() != SampleKind::Put {
-                return;
-            }
-            let key = sample.key_expr().as_str().to_owned();
-            let bytes = sample.payload().to_bytes();
-            let stamp_ns = sample.timestamp().map(|t| t.get_time().as_nanos());
-            on(match M::decode(&bytes, &DecodeCtx::at(clock.now_ns())) {
-                Ok(d) => Received::Msg {
-                    key,
-                    msg: d.msg,
-                    unknown_fields: d.unknown_fields,
-                    stamp_ns,
-                },
-                Err(error) => Received::Bad { key, error },
-            })
-        })
+        .callback(decoding(clock, on))
         .await
+        .map_err(zerr)
+}
+
+/// [`subscribe`] for a thread outside the async runtime.
+pub fn subscribe_wait<M, F>(
+    session: &Session,
+    key: &str,
+    clock: Arc<dyn Clock>,
+    on: F,
+) -> Result<Subscriber<()>, Error>
+where
+    M: Message + Send + 'static,
+    F: Fn(Received<M>) + Send + Sync + 'static,
+{
+    session
+        .declare_subscriber(key.to_owned())
+        .callback(decoding(clock, on))
+        .wait()
         .map_err(zerr)
 }
 

@@ -43,6 +43,7 @@ mod node;
 mod offer;
 mod request;
 mod run;
+mod team;
 
 pub use config::{AgentConfig, AgentNodeError};
 pub use evidence::EVIDENCE_RING;

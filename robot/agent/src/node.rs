@@ -16,6 +16,7 @@ use homeseek_keyexprs::{Clock, EdgeFeedback};
 use homeseek_ptz::PtzHead;
 use homeseek_search::agent::{AgentSpec, PtzAgent, RobotAgent, SearchAgent};
 use homeseek_search::grid::Grid;
+use homeseek_search::look::Scene;
 use homeseek_vision::backend::Backend;
 use homeseek_zenoh::{reply, Received};
 use tracing::{info, warn};
@@ -34,6 +35,8 @@ pub(crate) struct Shared {
     pub(crate) cfg: AgentConfig,
     pub(crate) kind: AgentKind,
     pub(crate) grid: Grid,
+    /// The shared map's occluders and light, to recompute teammates' looks.
+    pub(crate) scene: Scene,
     pub(crate) agent: Mutex<Box<dyn SearchAgent + Send>>,
     pub(crate) backend: Arc<dyn Backend>,
     pub(crate) busy: AtomicBool,
@@ -161,6 +164,7 @@ pub async fn start(
         caps,
         offer: Mutex::new(None),
         kind,
+        scene: Scene::new(&grid, &cfg.map, &vec![true; cfg.map.lights.len()]),
         grid,
         agent: Mutex::new(agent),
         backend,

@@ -9,12 +9,16 @@ use std::time::{Duration, Instant};
 
 use homeseek_keyexprs::agents::{Read, SearchProgress, SearchRequest, SearchState, TagReads};
 use homeseek_keyexprs::keys::{gateway_role, AgentRfidKey, NodesOfRole};
+use homeseek_keyexprs::team::LookOutcome;
 use homeseek_search::agent::{AgentSpec, SearchAgent};
-use homeseek_search::session::{Search, SearchEnd};
+use homeseek_search::belief::Observation;
+use homeseek_search::planner::field as planner_field;
+use homeseek_search::session::{AgentModel, Look, SearchEnd};
+use homeseek_search::team::Member;
 use homeseek_vision::backend::RfidSink;
 use homeseek_vision::observe::RfidRead;
 use homeseek_zenoh::{hlc_now_ns, publish_wait};
-use tracing::{info, warn};
+use tracing::{debug, info, warn};
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::SampleKind;
 use zenoh::Wait;
@@ -22,6 +26,10 @@ use zenoh::Wait;
 use crate::control::RunControl;
 use crate::node::Shared;
 use crate::offer::strategy;
+use crate::team::{Heard, Inbox, TeamSession};
+
+/// How often a search publishes a picture of its belief.
+const SNAPSHOT_EVERY: Duration = Duration::from_secs(1);
 
 /// How long a search waits to see its owner's token before it takes the
 /// owner for gone (zenoh's default lease, 10 s, plus margin).
@@ -93,7 +101,8 @@ impl Shared {
         &self,
         req: &SearchRequest,
         state: SearchState,
-        search: Option<&Search<'_>>,
+        elapsed_s: f64,
+        member: Option<&Member>,
         looks: u64,
         visible_mass: f64,
     ) -> SearchProgress {
@@ -103,9 +112,11 @@ impl Shared {
             tag: req.tag.clone(),
             stamp_ns: hlc_now_ns(&self.session),
             state,
-            elapsed_s: search.map_or(0.0, |s| s.elapsed_s()),
-            residual: search
-                .map_or(1.0, |s| s.residual() * visible_mass + (1.0 - visible_mass))
+            elapsed_s,
+            residual: member
+                .map_or(1.0, |m| {
+                    m.team().belief().residual() * visible_mass + (1.0 - visible_mass)
+                })
                 .clamp(0.0, 1.0),
             looks,
             position_m: None,
@@ -181,42 +192,159 @@ impl Shared {
             {
                 Ok(o) => o,
                 Err(reason) => {
-                    let mut p = self.progress(req, SearchState::Failed, None, 0, 1.0);
+                    let mut p = self.progress(req, SearchState::Failed, 0.0, None, 0, 1.0);
                     p.detail = format!("no observer for class {}: {reason}", req.class);
                     self.publish(&p);
                     return;
                 }
             };
         let strategy = strategy(req.strategy);
-        let mut search = Search::new(
-            &self.grid,
-            prior,
-            agent.as_ref(),
-            strategy,
-            req.limit_s,
-            self.cfg.stop_below,
-        );
+        let Some(mut member) =
+            Member::new(self.cfg.agent.to_string(), prior, agent.as_ref(), strategy)
+        else {
+            let mut p = self.progress(req, SearchState::NothingVisible, 0.0, None, 0, visible_mass);
+            p.detail = "sees none of the places the object could be".into();
+            self.publish(&p);
+            return;
+        };
+        let ts = TeamSession {
+            session: self.session.clone(),
+            home: self.cfg.home.clone(),
+            search_id: req.search_id,
+            me: self.cfg.agent.clone(),
+        };
+        let inbox = match ts.open(&self.grid, self.clock.clone()) {
+            Ok(i) => Some(i),
+            Err(e) => {
+                warn!(agent = %self.cfg.agent, "searching without teammates: {e}");
+                None
+            }
+        };
+        let (grid, scene) = (&self.grid, &self.scene);
+        // A hand-off or a late join starts from every look of the session so far.
+        let mut mate_found: Option<(String, Option<[f64; 3]>)> = None;
+        let handed = ts.log(grid);
+        for (r, outcome) in &handed {
+            member.team_mut().fuse(grid, scene, r);
+            if *outcome == LookOutcome::Found && r.agent != self.cfg.agent.as_str() {
+                mate_found = Some((r.agent.clone(), None));
+            }
+        }
+        if !handed.is_empty() {
+            info!(agent = %self.cfg.agent, "search {}: {} looks of the session so far fused", req.search_id, handed.len());
+        }
+        let radius_m = match &self.cfg.spec {
+            AgentSpec::Robot(s) => s.radius_m,
+            AgentSpec::Ptz(_) => 0.0,
+        };
         let mut looks = 0u64;
+        let mut elapsed_s = 0.0f64;
+        let mut outcome: Option<SearchEnd> = None;
+        let mut found_at: Option<[f64; 3]> = None;
+        let mut last_snapshot: Option<Instant> = None;
         info!(agent = %self.cfg.agent, tag = %req.tag, "search {} started", req.search_id);
         while !self.stop.load(Ordering::SeqCst) && !must_stop() {
-            let Some(step) = search.step(agent.as_mut(), observer.as_mut()) else {
+            for heard in inbox.as_ref().map(Inbox::drain).unwrap_or_default() {
+                match heard {
+                    Heard::Intent(i) => {
+                        member.team_mut().hear(grid, scene, &i, self.clock.now_ns());
+                    }
+                    Heard::Look(r, o, at) => {
+                        member.team_mut().fuse(grid, scene, &r);
+                        if o == LookOutcome::Found {
+                            mate_found = Some((r.agent.clone(), at));
+                        }
+                    }
+                    Heard::Left(who, why) => {
+                        debug!(agent = %self.cfg.agent, "{who} left the search: {why}");
+                        member.team_mut().leave(&who);
+                    }
+                }
+            }
+            if mate_found.is_some() {
+                break;
+            }
+            if elapsed_s >= req.limit_s {
+                outcome = Some(SearchEnd::TimedOut);
+                break;
+            }
+            if member.team().belief().residual() <= self.cfg.stop_below {
+                outcome = Some(SearchEnd::Exhausted);
+                break;
+            }
+            let Some(planned) = member.plan(grid, agent.as_ref(), self.clock.now_ns()) else {
+                // Teammates' intents may hide what is left: wait for their
+                // reports or their lapse.
+                if member.team().claimants().next().is_some() {
+                    if run.sleep(Duration::from_millis(200)) {
+                        break;
+                    }
+                    continue;
+                }
+                outcome = Some(SearchEnd::Exhausted);
                 break;
             };
+            ts.intent(&planned.intent);
+            let cell = planned.choice.cell;
+            let point_m = grid.point(cell);
+            let mut step_s = agent.visit(cell);
             looks += 1;
-            let moved = match self.command_head(agent.as_ref(), step.choice.cell) {
+            let moved = match self.command_head(agent.as_ref(), cell) {
                 Ok(m) => m,
                 Err(reason) => {
-                    let mut p =
-                        self.progress(req, SearchState::Failed, Some(&search), looks, visible_mass);
+                    ts.leave(&reason);
+                    let mut p = self.progress(
+                        req,
+                        SearchState::Failed,
+                        elapsed_s,
+                        Some(&member),
+                        looks,
+                        visible_mass,
+                    );
                     p.detail = reason;
                     warn!(agent = %self.cfg.agent, "search {} failed: {}", req.search_id, p.detail);
                     self.publish(&p);
                     return;
                 }
             };
+            let field = planner_field(grid, agent.light(), &AgentModel(agent.as_ref()), cell);
+            let outcomes = match observer.look(agent.as_ref(), cell, point_m, &field) {
+                Look::Miss => vec![Observation::Miss],
+                Look::Detected { position_m } => {
+                    // A second look confirms before reporting.
+                    step_s += agent.observe_time_s();
+                    looks += 1;
+                    match observer.confirm(agent.as_ref(), cell, position_m.unwrap_or(point_m)) {
+                        Some(at) => {
+                            found_at = Some(at);
+                            vec![Observation::Hit]
+                        }
+                        None => vec![Observation::Hit, Observation::Miss],
+                    }
+                }
+            };
+            elapsed_s += step_s;
+            let reports =
+                member.looked(grid, scene, &planned, &outcomes, hlc_now_ns(&self.session));
+            for r in &reports {
+                let o = match (r.outcome, found_at) {
+                    (Observation::Hit, Some(_)) => LookOutcome::Found,
+                    (Observation::Hit, None) => LookOutcome::Hit,
+                    (Observation::Miss, _) => LookOutcome::Miss,
+                };
+                ts.look(r, o, found_at);
+            }
+            ts.pose(agent.aim(point_m).eye_m, radius_m);
+            if last_snapshot.is_none_or(|t| t.elapsed() >= SNAPSHOT_EVERY) {
+                ts.snapshot(grid, member.team().belief());
+                last_snapshot = Some(Instant::now());
+            }
+            if found_at.is_some() {
+                outcome = Some(SearchEnd::Found);
+                break;
+            }
             if self.cfg.speedup > 0.0 {
-                let mut pause =
-                    Duration::from_secs_f64((step.duration_s / self.cfg.speedup).min(60.0));
+                let mut pause = Duration::from_secs_f64((step_s / self.cfg.speedup).min(60.0));
                 if let Some(d) = deadline {
                     pause = pause.min(d.saturating_duration_since(Instant::now()));
                 }
@@ -227,19 +355,17 @@ impl Shared {
             if must_stop() {
                 break;
             }
-            if search.outcome().is_none() {
-                let mut p = self.progress(
-                    req,
-                    SearchState::Running,
-                    Some(&search),
-                    looks,
-                    visible_mass,
-                );
-                p.detail = format!("looked at {}{moved}", self.cfg.map.describe(step.point_m));
-                self.publish(&p);
-            }
+            let mut p = self.progress(
+                req,
+                SearchState::Running,
+                elapsed_s,
+                Some(&member),
+                looks,
+                visible_mass,
+            );
+            p.detail = format!("looked at {}{moved}", self.cfg.map.describe(point_m));
+            self.publish(&p);
         }
-        let outcome = search.outcome();
         let cancelled = run.stopped().filter(|_| outcome.is_none());
         let mut p = self.progress(
             req,
@@ -248,37 +374,51 @@ impl Shared {
                 Some(SearchEnd::Exhausted) => SearchState::Exhausted,
                 Some(SearchEnd::TimedOut) => SearchState::TimedOut,
                 Some(SearchEnd::NothingVisible) => SearchState::NothingVisible,
-                None if cancelled.is_some() => SearchState::Cancelled,
+                None if cancelled.is_some() || mate_found.is_some() => SearchState::Cancelled,
                 None => SearchState::Failed,
             },
-            Some(&search),
+            elapsed_s,
+            Some(&member),
             looks,
             visible_mass,
         );
-        let result = search.finish();
-        match result.outcome {
-            SearchEnd::Found => {
-                let position = result.found_at_m;
-                p.position_m = position;
-                p.detail = position.map_or_else(String::new, |x| self.cfg.map.describe(x));
+        match outcome {
+            Some(SearchEnd::Found) => {
+                p.position_m = found_at;
+                p.detail = found_at.map_or_else(String::new, |x| self.cfg.map.describe(x));
                 if let Some(ev) = observer.evidence() {
                     p.sighting = self.report(req, ev);
                 }
             }
-            SearchEnd::Exhausted => {
+            Some(SearchEnd::Exhausted) => {
                 p.detail = format!(
                     "looked everywhere it can see ({:.0} % of where it could be); {:.0} % of the probability is left",
                     visible_mass * 100.0,
                     p.residual * 100.0
                 )
             }
-            SearchEnd::NothingVisible => p.detail = "sees none of the places the object could be".into(),
-            SearchEnd::TimedOut => p.detail = format!("gave up after {:.0} s", req.limit_s),
+            Some(SearchEnd::NothingVisible) => p.detail = "sees none of the places the object could be".into(),
+            Some(SearchEnd::TimedOut) => p.detail = format!("gave up after {:.0} s", req.limit_s),
+            None => {}
         }
-        if let Some(why) = cancelled {
+        if let Some((who, at)) = &mate_found {
+            p.detail = match at {
+                Some(at) => format!("{who} found it {}", self.cfg.map.describe(*at)),
+                None => format!("{who} found it"),
+            };
+        } else if let Some(why) = cancelled {
             p.detail = why;
         } else if self.stop.load(Ordering::SeqCst) && outcome.is_none() {
             p.detail = "the agent shut down".into();
+        }
+        if outcome != Some(SearchEnd::Found) {
+            // Its intents go at once, not after their lapse.
+            ts.leave(&p.detail);
+        }
+        if let Some(inbox) = &inbox {
+            if inbox.dropped() > 0 {
+                info!(agent = %self.cfg.agent, "search {}: {} team messages dropped", req.search_id, inbox.dropped());
+            }
         }
         info!(agent = %self.cfg.agent, tag = %req.tag, state = p.state.as_str(), "search {} ended: {}", req.search_id, p.detail);
         self.publish(&p);
