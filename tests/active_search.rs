@@ -133,7 +133,8 @@ async fn search_finds_the_book(map: &str, agents: usize) {
     let json_end = text.rfind('}').unwrap() + 1;
     let notice: serde_json::Value = serde_json::from_str(&text[..json_end]).unwrap();
     assert_eq!(notice["found"], true, "{notice}");
-    assert_eq!(notice["tier"], 2);
+    // Every agent that can help searches, as a team (tier 3).
+    assert_eq!(notice["tier"], 3, "{notice}");
     let p = &notice["position_m"];
     let at = [
         p[0].as_f64().unwrap(),

@@ -30,9 +30,11 @@ pub struct SimArgs {
     #[arg(long, default_value = "catalogue")]
     pub catalogue: PathBuf,
     /// An agent file, with where it starts: `FILE@X,Y` for a robot,
-    /// `FILE@MOUNT` (a mount's index) for a PTZ camera (repeatable). By
-    /// default the shipped robot in a free spot and a PTZ camera on every mount.
-    #[arg(long = "agent", value_name = "FILE[@POSE]")]
+    /// `FILE@MOUNT` (a mount's index) for a PTZ camera (repeatable), and
+    /// `=ID` to name it (`robot-ubot5@2,3=robot-a`: agents run in separate
+    /// processes need names of their own). By default the shipped robot in
+    /// a free spot and a PTZ camera on every mount.
+    #[arg(long = "agent", value_name = "FILE[@POSE][=ID]")]
     pub agents: Vec<String>,
     /// Objects to place by the map's prior, comma-separated classes.
     #[arg(long, default_value = "book", value_delimiter = ',')]
@@ -169,6 +171,7 @@ pub async fn run(common: &Common, a: &SimArgs) -> Result<()> {
             .map(|t| {
                 serde_json::json!({
                     "class": t.class,
+                    "cell": t.cell,
                     "base_m": t.base_m,
                     "place": sim.map.describe(t.base_m),
                 })

@@ -17,25 +17,29 @@
 
 #![warn(missing_docs)]
 
+pub mod policy;
+
 use std::sync::Arc;
 use std::time::Duration;
 
 use homeseek_keyexprs::agents::{
     check_owner_key, AgentCaps, HistoryKernel, Notice, Outcome, SearchAccepted, SearchCancel,
-    SearchProgress, SearchRequest, SearchState, StrategyName, MAX_HISTORY, MAX_SEARCH_S,
+    SearchProgress, SearchRequest, StrategyName, MAX_HISTORY, MAX_SEARCH_S,
 };
 use homeseek_keyexprs::keys::{
     AgentAliveKey, AgentCapsAll, AgentCapsKey, AgentProgressAll, AgentProgressKey, AgentSearchKey,
     AgentsAll, NotifyKey, ObjectHistoryKey, ObjectKey, SearchAll, SearchCancelKey,
-    SearchProgressKey, SearchTagKey,
+    SearchProgressKey, SearchTagKey, TeamLogKey, TeamLookKey, TeamLooksAll,
 };
 use homeseek_keyexprs::params::{walk, ParamError};
+use homeseek_keyexprs::team::{TeamLook, TeamLooks, MAX_TEAM_LOOKS};
 use homeseek_keyexprs::{
     Clock, ErrorReply, EventKind, History, Id, IdError, Location, Message, SystemClock, Tag,
 };
 use homeseek_zenoh::{hlc_now_ns, publish, query_one, QueryError, Received};
 use thiserror::Error;
-use tracing::{info, warn};
+use tracing::{debug, info, warn};
+use zenoh::pubsub::Subscriber;
 use zenoh::query::{Query, Queryable};
 use zenoh::Session;
 
@@ -160,6 +164,16 @@ pub enum Progress {
     Started(SearchAccepted),
     /// A step of its search.
     Step(SearchProgress),
+    /// These agents are asked to search (a team, tier 3, when more than
+    /// one), and why.
+    Team {
+        /// The agents.
+        agents: Vec<Id>,
+        /// 3 for a team, 2 for one agent.
+        tier: u8,
+        /// Why.
+        reason: String,
+    },
 }
 
 impl Progress {
@@ -185,9 +199,22 @@ impl Progress {
                     .collect::<Vec<_>>()
                     .join(", ")
             ),
-            Progress::Started(a) => format!("tier 2: {} is searching", a.agent),
+            Progress::Started(a) => format!("{} is searching", a.agent),
+            Progress::Team {
+                agents,
+                tier,
+                reason,
+            } => format!(
+                "tier {tier}: {} {}: {reason}",
+                agents.iter().map(Id::as_str).collect::<Vec<_>>().join(", "),
+                if agents.len() > 1 {
+                    "search together"
+                } else {
+                    "searches"
+                }
+            ),
             Progress::Step(s) => format!(
-                "tier 2: {}  residual {:.3}  {:.0} s searched ({real_s:.0} s real)  {}",
+                "{}  residual {:.3}  {:.0} s searched ({real_s:.0} s real)  {}",
                 s.agent, s.residual, s.elapsed_s, s.detail
             ),
         }
@@ -468,12 +495,10 @@ async fn search(
             )
         });
     }
-    let mut offers = Vec::new();
-    // Refusal reasons, each with the agents that gave it.
-    let mut refusals: Vec<(String, Vec<String>)> = Vec::new();
+    let mut state = policy::Session::default();
     while let Some(joined) = asks.join_next().await {
         match joined {
-            Ok((_, Ok(offer))) => offers.push(offer),
+            Ok((_, Ok(offer))) => state.offers.push(offer),
             Ok((key, Err(e))) => {
                 info!("{key}: no offer: {e}");
                 let who = AgentSearchKey::parse(&key).map_or(key.clone(), |k| k.agent.to_string());
@@ -481,20 +506,19 @@ async fn search(
                     QueryError::Remote(r) => r.reason,
                     other => other.to_string(),
                 };
-                match refusals.iter_mut().find(|(w, _)| *w == why) {
+                match state.refusals.iter_mut().find(|(w, _)| *w == why) {
                     Some((_, agents)) => agents.push(who),
-                    None => refusals.push((why, vec![who])),
+                    None => state.refusals.push((why, vec![who])),
                 }
             }
             Err(e) => warn!("offer task: {e}"),
         }
     }
-    offers.sort_by(|a, b| a.agent.as_str().cmp(b.agent.as_str()));
-    on(Progress::Offers(offers.clone()));
-    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<SearchProgress>();
+    state
+        .offers
+        .sort_by(|a, b| a.agent.as_str().cmp(b.agent.as_str()));
+    on(Progress::Offers(state.offers.clone()));
     let clock: Arc<dyn Clock> = Arc::new(SystemClock);
-    let mut remaining = offers.clone();
-    let mut failures: Vec<String> = Vec::new();
     let deadline = tokio::time::Instant::now() + cfg.wait;
     let progress_key = SearchProgressKey::new(home.clone(), search_id).to_string();
     // A cancel may come while no agent runs the search (between offers, or
@@ -515,148 +539,143 @@ async fn search(
         },
     )
     .await?;
+    // Every agent's progress of this search, subscribed before any starts.
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<SearchProgress>();
+    let _progress = homeseek_zenoh::subscribe::<SearchProgress, _>(
+        session,
+        &AgentProgressAll::new(home.clone()).to_string(),
+        clock.clone(),
+        move |r| match r {
+            Received::Msg { key, msg, .. } if msg.search_id == search_id => {
+                match AgentProgressKey::parse(&key) {
+                    Ok(k) if k.agent == msg.agent => {
+                        let _ = tx.send(msg);
+                    }
+                    _ => warn!("progress on {key} names agent {}: dropped", msg.agent),
+                }
+            }
+            Received::Msg { .. } => {}
+            Received::Bad { key, error } => warn!("bad progress on {key}: {error}"),
+        },
+    )
+    .await?;
+    // The session's log of looks, served to an agent that joins or takes over.
+    let _log = serve_log(session, &home, search_id, clock.clone()).await?;
+    let what = policy::Subject {
+        tag: tag.to_string(),
+        name: name.clone(),
+        was,
+    };
+    let mut tier = 2u8;
     loop {
         if let Some(why) = cancelled.lock().unwrap_or_else(|p| p.into_inner()).clone() {
-            return Ok(ended(
-                Outcome::Cancelled,
-                None,
-                None,
-                format!("The search for the {tag} was stopped: {why}."),
-            ));
+            state.cancelled = Some(why);
         }
-        let Some(i) = selector.choose(&remaining) else {
-            let (outcome, text) = if offers.is_empty() {
-                let reasons: Vec<String> = refusals
-                    .iter_mut()
-                    .map(|(why, agents)| {
-                        agents.sort();
-                        format!("{} ({})", why, agents.join(", "))
-                    })
-                    .collect();
-                (
-                    Outcome::Unreachable,
-                    format!(
-                        "No online agent could take the search for the {tag}: {}.",
-                        reasons.join("; ")
-                    ),
-                )
-            } else if offers.iter().all(|o| o.visible_mass <= 0.0) {
-                (
-                    Outcome::NotFound,
-                    format!(
-                        "No online agent can see any place where the {} could be.",
-                        name
-                    ),
-                )
-            } else if !failures.is_empty() {
-                (
-                    Outcome::NotFound,
-                    format!("The {} {} not found. {}.", name, was, failures.join("; ")),
-                )
-            } else {
-                (
-                    Outcome::Unreachable,
-                    format!("No agent could take the search for the {tag}."),
-                )
-            };
-            return Ok(ended(outcome, None, None, text));
-        };
-        let chosen = remaining.remove(i);
-        let agent = chosen.agent.clone();
-        // Subscribe before asking, so that no progress is missed.
-        let tx2 = tx.clone();
-        let sub = homeseek_zenoh::subscribe::<SearchProgress, _>(
-            session,
-            &AgentProgressKey::new(home.clone(), agent.clone()).to_string(),
-            clock.clone(),
-            move |r| match r {
-                Received::Msg { msg, .. } if msg.search_id == search_id => {
-                    let _ = tx2.send(msg);
+        match policy::decide(&state, selector, &what) {
+            policy::Decision::Recruit {
+                agents,
+                tier: t,
+                reason,
+            } => {
+                tier = tier.max(t);
+                on(Progress::Team {
+                    agents: agents.clone(),
+                    tier: t,
+                    reason,
+                });
+                let mut starts = tokio::task::JoinSet::new();
+                for agent in agents {
+                    state.members.push(policy::Member {
+                        agent: agent.clone(),
+                        doing: policy::Doing::Searching,
+                        last: None,
+                    });
+                    let (s, key, payload, t) = (
+                        session.clone(),
+                        AgentSearchKey::new(home.clone(), agent.clone()).to_string(),
+                        request(false).encode(),
+                        cfg.query_timeout,
+                    );
+                    starts.spawn(async move {
+                        (
+                            agent,
+                            query_one::<SearchAccepted>(&s, &key, Some(payload), t).await,
+                        )
+                    });
                 }
-                Received::Msg { .. } => {}
-                Received::Bad { key, error } => warn!("bad progress on {key}: {error}"),
-            },
-        )
-        .await?;
-        let key = AgentSearchKey::new(home.clone(), agent.clone()).to_string();
-        match query_one::<SearchAccepted>(
-            session,
-            &key,
-            Some(request(false).encode()),
-            cfg.query_timeout,
-        )
-        .await
-        {
-            Ok(acc) if acc.started => on(Progress::Started(acc)),
-            Ok(_) => {
-                drop(sub);
-                continue;
-            }
-            Err(e) => {
-                info!("{agent} did not take the search: {e}");
-                drop(sub);
-                continue;
-            }
-        }
-        let alive_key = AgentAliveKey::new(home.clone(), agent.clone()).to_string();
-        let mut last: Option<SearchProgress> = None;
-        let end = loop {
-            let tick = tokio::time::sleep(Duration::from_secs(2));
-            tokio::select! {
-                msg = rx.recv() => {
-                    let Some(p) = msg else { break None };
-                    if let Err(e) = publish(session, &progress_key, &p).await {
-                        warn!("search progress: {e}");
-                    }
-                    on(Progress::Step(p.clone()));
-                    if p.state.is_final() {
-                        break Some(p);
-                    }
-                    last = Some(p);
-                }
-                _ = tokio::time::sleep_until(deadline) => break None,
-                _ = tick => {
-                    let alive = homeseek_zenoh::alive(session, &alive_key, cfg.query_timeout).await.unwrap_or_default();
-                    if alive.is_empty() {
-                        return Ok(ended(Outcome::NotFound, Some(agent.as_str()), last.map(|p| p.residual), format!("{agent} went offline while searching for the {tag}.")));
+                while let Some(joined) = starts.join_next().await {
+                    let Ok((agent, r)) = joined else { continue };
+                    match r {
+                        Ok(acc) if acc.started => on(Progress::Started(acc)),
+                        Ok(_) => state.lost(agent.as_str(), "sees none of the places it could be"),
+                        Err(e) => {
+                            info!("{agent} did not take the search: {e}");
+                            state.lost(agent.as_str(), format!("did not take the search: {e}"));
+                        }
                     }
                 }
             }
-        };
-        drop(sub);
-        let Some(p) = end else {
-            // The wait ran out: stop the agent (it would stop by itself at
-            // its wait_s too) and say so.
-            let why = format!("its wait of {:.0} s ran out", cfg.wait.as_secs_f64());
-            let report = cancel(
-                session,
-                &home,
-                &CancelTarget::Id(search_id),
-                &cfg.owner_name,
-                &why,
-                CANCEL_CONFIRM,
-            )
-            .await?;
-            return Ok(ended(
-                Outcome::Cancelled,
-                Some(agent.as_str()),
-                last.map(|p| p.residual),
-                format!(
-                    "The search for the {tag} was stopped: {why}. {}",
-                    report.summary()
-                ),
-            ));
-        };
-        match p.state {
-            SearchState::Found => {
+            policy::Decision::Wait => {
+                let tick = tokio::time::sleep(Duration::from_secs(2));
+                tokio::select! {
+                    msg = rx.recv() => {
+                        let Some(p) = msg else { continue };
+                        if let Err(e) = publish(session, &progress_key, &p).await {
+                            warn!("search progress: {e}");
+                        }
+                        on(Progress::Step(p.clone()));
+                        state.progress(&p);
+                    }
+                    _ = tokio::time::sleep_until(deadline) => state.out_of_time = true,
+                    _ = tick => {
+                        // A searching agent whose token is gone is lost; the
+                        // others go on. A failed check is not an answer.
+                        let searching: Vec<Id> = state
+                            .members
+                            .iter()
+                            .filter(|m| m.doing == policy::Doing::Searching)
+                            .map(|m| m.agent.clone())
+                            .collect();
+                        for agent in searching {
+                            let key = AgentAliveKey::new(home.clone(), agent.clone()).to_string();
+                            match homeseek_zenoh::alive(session, &key, cfg.query_timeout).await {
+                                Ok(alive) if alive.is_empty() => {
+                                    info!("{agent} went offline while searching for the {tag}");
+                                    state.lost(agent.as_str(), "went offline while searching");
+                                }
+                                Ok(_) => {}
+                                Err(e) => debug!("checking {agent}'s token: {e}"),
+                            }
+                        }
+                    }
+                }
+            }
+            policy::Decision::Found(p) => {
+                // Every teammate stops on the finder's look; the cancel
+                // makes sure of the ones that missed it.
+                let stop = SearchCancel {
+                    search_id,
+                    by: cfg.owner_name.clone(),
+                    reason: format!("{} found it", p.agent),
+                    stamp_ns: hlc_now_ns(session),
+                };
+                if let Err(e) = publish(
+                    session,
+                    &SearchCancelKey::new(home.clone(), search_id).to_string(),
+                    &stop,
+                )
+                .await
+                {
+                    warn!("telling the team: {e}");
+                }
                 return Ok(Notice {
                     stamp_ns: hlc_now_ns(session),
                     tag: tag.clone(),
                     found: true,
                     outcome: Outcome::Found,
                     search_id: Some(search_id),
-                    tier: 2,
-                    by: Some(agent.to_string()),
+                    tier,
+                    by: Some(p.agent.to_string()),
                     position_m: p.position_m,
                     place: Some(p.detail.clone()),
                     sighting: p.sighting.clone(),
@@ -665,43 +684,89 @@ async fn search(
                         "Found the {} {} ({} after {:.0} s of search, {}).",
                         name,
                         p.detail,
-                        agent,
+                        p.agent,
                         p.elapsed_s,
                         homeseek_words::counted(p.looks, "look")
                     ),
-                })
+                });
             }
-            SearchState::Cancelled => {
-                return Ok(ended(
-                    Outcome::Cancelled,
-                    Some(agent.as_str()),
-                    Some(p.residual),
-                    format!(
-                        "The search for the {tag} was stopped: {} ({agent} stopped).",
-                        p.detail
-                    ),
-                ))
-            }
-            // It looked everywhere it can see: the next best agent sees other places.
-            SearchState::Exhausted | SearchState::NothingVisible if !remaining.is_empty() => {
-                info!(
-                    "{agent} did not find the {tag} ({}); asking the next agent",
-                    p.detail
-                );
-                failures.push(format!("{agent}: {}", p.detail));
-                continue;
-            }
-            _ => {
-                failures.push(format!("{agent}: {}", p.detail));
-                return Ok(ended(
-                    Outcome::NotFound,
-                    Some(agent.as_str()),
-                    Some(p.residual),
-                    format!("The {} {} not found. {}.", name, was, failures.join("; ")),
-                ));
+            policy::Decision::Stop {
+                outcome,
+                by,
+                residual,
+                text,
+            } => {
+                let mut notice = ended(outcome, by.as_ref().map(Id::as_str), residual, text);
+                notice.tier = tier;
+                if state.out_of_time {
+                    // Stop the agents (they would stop by themselves at
+                    // their wait_s too) and say so.
+                    let why = format!("its wait of {:.0} s ran out", cfg.wait.as_secs_f64());
+                    let report = cancel(
+                        session,
+                        &home,
+                        &CancelTarget::Id(search_id),
+                        &cfg.owner_name,
+                        &why,
+                        CANCEL_CONFIRM,
+                    )
+                    .await?;
+                    notice.text = format!("{}: {why}. {}", notice.text, report.summary());
+                }
+                return Ok(notice);
             }
         }
     }
+}
+
+/// Serves the session's log of looks on `search/<search_id>/looks` (every
+/// TeamLook heard, oldest first, at most [`MAX_TEAM_LOOKS`]) while the
+/// returned handles live.
+async fn serve_log(
+    session: &Session,
+    home: &Id,
+    search_id: u64,
+    clock: Arc<dyn Clock>,
+) -> Result<(Subscriber<()>, Queryable<()>), ManagerError> {
+    let log: Arc<std::sync::Mutex<Vec<TeamLook>>> = Arc::default();
+    let l2 = log.clone();
+    let sub = homeseek_zenoh::subscribe::<TeamLook, _>(
+        session,
+        &TeamLooksAll::new(home.clone(), search_id).to_string(),
+        clock,
+        move |r| match r {
+            Received::Msg { key, msg, .. } => {
+                let named = TeamLookKey::parse(&key)
+                    .is_ok_and(|k| k.agent == msg.agent && k.search_id == msg.search_id);
+                if !named {
+                    return warn!("look on {key} names another agent or search: dropped");
+                }
+                let mut log = l2.lock().unwrap_or_else(|p| p.into_inner());
+                if !log.iter().any(|l| l.agent == msg.agent && l.seq == msg.seq) {
+                    if log.len() == MAX_TEAM_LOOKS {
+                        log.remove(0);
+                    }
+                    log.push(msg);
+                }
+            }
+            Received::Bad { key, error } => warn!("bad look on {key}: {error}"),
+        },
+    )
+    .await?;
+    let key = TeamLogKey::new(home.clone(), search_id).to_string();
+    let reply_key = key.clone();
+    let qbl = session
+        .declare_queryable(key)
+        .callback(move |q| {
+            let looks = log.lock().unwrap_or_else(|p| p.into_inner()).clone();
+            let msg = TeamLooks { search_id, looks };
+            if let Err(e) = homeseek_zenoh::reply(&q, &reply_key, &msg) {
+                warn!("log reply: {e}");
+            }
+        })
+        .await
+        .map_err(homeseek_zenoh::zerr)?;
+    Ok((sub, qbl))
 }
 
 /// Which search [`cancel`] stops.

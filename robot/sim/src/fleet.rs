@@ -148,7 +148,11 @@ pub struct Fleet {
 pub fn parse_agent_arg(arg: &str) -> (PathBuf, Option<String>) {
     match arg.split_once('@') {
         Some((f, pose)) => (PathBuf::from(f), Some(pose.to_string())),
-        None => (PathBuf::from(arg), None),
+        // `FILE=ID`: an id and no pose.
+        None => match arg.split_once('=') {
+            Some((f, id)) => (PathBuf::from(f), Some(format!("={id}"))),
+            None => (PathBuf::from(arg), None),
+        },
     }
 }
 
@@ -236,6 +240,13 @@ pub fn place_agents(
     let mut agents = Vec::new();
     let mut ptz_seen = 0;
     for (i, (spec, pose)) in specs.iter().enumerate() {
+        // A pose may end in `=ID`, the agent's id (for agents in separate
+        // processes, whose numbering would otherwise collide).
+        let (pose, given_id) = match pose.as_deref().map(|p| p.split_once('=')) {
+            Some(Some((p, id))) => ((!p.is_empty()).then(|| p.to_owned()), Some(id.to_owned())),
+            _ => (pose.clone(), None),
+        };
+        let pose = &pose;
         // Agents of the same file are numbered: ptz-evi-d100-0, -1, …
         let name = spec.name();
         let same = specs.iter().filter(|(x, _)| x.name() == name).count();
@@ -278,8 +289,12 @@ pub fn place_agents(
                 Pose::At(x, y)
             }
         };
+        let id = match given_id {
+            Some(id) => Id::new(&id).map_err(|source| FleetError::AgentId { id, source })?,
+            None => agent_id(name, index_of_kind, same)?,
+        };
         agents.push(PlannedAgent {
-            id: agent_id(name, index_of_kind, same)?,
+            id,
             spec: spec.clone(),
             pose,
         });
