@@ -25,6 +25,7 @@ import struct
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import traceback
 
@@ -435,10 +436,169 @@ class Interop:
         self.queries()
         self.feedback()
         self.history()
+        self.team()
         if self.recorder is not None:
             self.stop_recorder()
         self.garbage()
         self.restart()
+
+    def team(self):
+        """Tier 3 (WIRE.md, "Team search"): two simulated PTZ agents search as a
+        team; every session message is read and checked against the contract,
+        the session's log is asked for mid-search, and garbage on a session key
+        leaves the agents searching."""
+        t = self.t
+        section("team search: intents, looks, poses, beliefs and the log")
+        got = queue.Queue()
+        sub = self.session.declare_subscriber(
+            f"{P}/search/*/*/*", lambda s: got.put((str(s.key_expr), s.payload.to_bytes())))
+        log = open(os.path.join(self.workdir, "sim.log"), "wb")
+        sim = subprocess.Popen(
+            [self.binary, "--home", HOME, "--connect", f"tcp/127.0.0.1:{self.port}",
+             "--no-multicast", "sim", "--map", "lpr-1", "--seed", "3", "--speedup", "20",
+             "--agent", "ptz-evi-d100@0=py-ptz-sw", "--agent", "ptz-evi-d100@3=py-ptz-ne"],
+            stdin=subprocess.DEVNULL, stdout=log, stderr=log)
+        try:
+            up = wait_until(lambda: len(alive_keys(self.session, f"{P}/agents/*")) >= 2, 120)
+            if not t.check("team: two agents up", up, short(alive_keys(self.session, f"{P}/agents/*"))):
+                return
+            answer = {}
+
+            def ask():
+                answer["replies"] = query(self.session, f"{P}/search/book?wait_s=120;look=true", timeout=150)
+
+            asker = threading.Thread(target=ask)
+            asker.start()
+            seen = {"poim": [], "orm": [], "pose": [], "belief": [], "leave": []}
+            sid = None
+            bad_sent = False
+            after_bad = 0
+            deadline = time.monotonic() + 150
+            while asker.is_alive() and time.monotonic() < deadline:
+                try:
+                    key, data = got.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                parts = key.split("/")
+                # homeseek/<home>/search/<search_id>/<kind>/<agent>
+                kind = parts[4] if len(parts) == 6 else None
+                if kind not in seen:
+                    continue
+                if parts[5].startswith("py-bad"):
+                    continue
+                sid = int(parts[3])
+                seen[kind].append((parts[5], data))
+                if kind == "orm" and bad_sent:
+                    after_bad += 1
+                if kind == "orm" and not bad_sent:
+                    looks = query(self.session, f"{P}/search/{sid}/looks")
+                    ok = [v for k, _, v, _ in looks if k == "ok"]
+                    t.check("team: the log answers mid-search with TeamLooks",
+                            len(ok) == 1 and isinstance(ok[0], dict) and ok[0].get("search_id") == sid
+                            and all(self.look_shape(l) == [] for l in ok[0].get("looks", [])),
+                            short(looks))
+                    # Garbage, a wrong version and a field out of range on the session's keys.
+                    self.session.put(f"{P}/search/{sid}/orm/py-bad", b"\xff\x00garbage", encoding=CBOR)
+                    wrong = cbor2.loads(data)
+                    wrong["v"] = 99
+                    wrong["agent"] = "py-bad"
+                    self.session.put(f"{P}/search/{sid}/orm/py-bad", cbor2.dumps(wrong), encoding=CBOR)
+                    far = cbor2.loads(data)
+                    far["agent"] = "py-bad"
+                    far["view"]["zoom01"] = 7.5
+                    self.session.put(f"{P}/search/{sid}/orm/py-bad", cbor2.dumps(far), encoding=CBOR)
+                    self.session.put(f"{P}/search/{sid}/poim/py-bad", cbor2.dumps({"v": 1}), encoding=CBOR)
+                    bad_sent = True
+            asker.join(5)
+            replies = answer.get("replies", [])
+            notices = [v for k, _, v, _ in replies if k == "ok"]
+            t.check("team: search/book ends with one Notice", len(notices) == 1
+                    and isinstance(notices[0], dict) and notices[0].get("tier") in (2, 3), short(replies))
+            for kind in ("poim", "orm"):
+                t.check(f"team: {kind} messages were published", len(seen[kind]) > 0, short(seen[kind]))
+            probs = [p for _, d in seen["poim"] for p in self.intent_shape(cbor2.loads(d))]
+            t.check("team: TeamIntent fields and types", not probs, short(probs))
+            probs = [p for _, d in seen["orm"] for p in self.look_shape(cbor2.loads(d))]
+            t.check("team: TeamLook fields and types", not probs, short(probs))
+            sizes = [len(d) for _, d in seen["orm"] + seen["poim"]]
+            t.check("team: intents and looks are a few hundred bytes",
+                    sizes and max(sizes) < 1024, f"sizes {min(sizes or [0])}..{max(sizes or [0])} bytes")
+            print(f"   team: {len(seen['orm'])} looks, {len(seen['poim'])} intents, "
+                  f"{min(sizes or [0])}..{max(sizes or [0])} bytes each", flush=True)
+            for _, d in seen["pose"]:
+                p = cbor2.loads(d)
+                t.check("team: AgentPose fields and types", p.get("v") == 1 and len(p.get("position_m", [])) == 3
+                        and isinstance(p.get("radius_m"), float), short(p))
+                break
+            for _, d in seen["belief"]:
+                b = cbor2.loads(d)
+                t.check("team: BeliefSnapshot is nx × ny bytes within 64 KiB",
+                        isinstance(b.get("mass"), bytes) and len(b["mass"]) == b.get("nx", 0) * b.get("ny", 0)
+                        and len(d) <= 65 * 1024, f"{len(d)} bytes, nx {b.get('nx')} ny {b.get('ny')}")
+                break
+            t.check("team: garbage on the session's keys left the agents searching",
+                    after_bad > 0 or any(n.get("found") for n in notices if isinstance(n, dict)),
+                    f"{after_bad} looks after the garbage")
+        finally:
+            sub.undeclare()
+            sim.terminate()
+            try:
+                sim.wait(20)
+            except subprocess.TimeoutExpired:
+                sim.kill()
+            log.close()
+
+    @staticmethod
+    def view_shape(v, where):
+        probs = []
+        if not isinstance(v, dict):
+            return [f"{where}: not a map"]
+        if not (isinstance(v.get("eye_m"), list) and len(v["eye_m"]) == 3
+                and all(isinstance(x, float) for x in v["eye_m"])):
+            probs.append(f"{where}.eye_m")
+        for f in ("centre", "half_cells"):
+            if not is_u(v.get(f)):
+                probs.append(f"{where}.{f}")
+        if not (isinstance(v.get("zoom01"), float) and 0.0 <= v["zoom01"] <= 1.0):
+            probs.append(f"{where}.zoom01")
+        if "max_height_m" in v and not isinstance(v["max_height_m"], float):
+            probs.append(f"{where}.max_height_m")
+        return probs
+
+    @staticmethod
+    def detection_shape(d, where):
+        if not isinstance(d, dict):
+            return [f"{where}: not a map"]
+        return [f"{where}.{f}" for f in ("pd_max", "full_range_m", "zero_range_m", "zoom_penalty",
+                                         "dark_factor", "false_alarm")
+                if not isinstance(d.get(f), float)]
+
+    def intent_shape(self, m):
+        probs = []
+        if not isinstance(m, dict) or m.get("v") != 1:
+            return ["v"]
+        for f in ("search_id", "seq", "stamp_ns"):
+            if not is_u(m.get(f)):
+                probs.append(f)
+        if not isinstance(m.get("agent"), str):
+            probs.append("agent")
+        if not isinstance(m.get("for_s"), float):
+            probs.append("for_s")
+        return probs + self.view_shape(m.get("view"), "view") + self.detection_shape(m.get("detection"), "detection")
+
+    def look_shape(self, m):
+        if not isinstance(m, dict):
+            return ["not a map"]
+        probs = []
+        if m.get("outcome") not in ("miss", "hit", "found"):
+            probs.append("outcome")
+        if m.get("outcome") == "found" and len(m.get("position_m", [])) != 3:
+            probs.append("position_m")
+        base = {k: v for k, v in m.items() if k not in ("outcome", "position_m")}
+        base["for_s"] = 0.0
+        if "v" not in base:
+            base["v"] = 1  # inside TeamLooks, looks are plain maps
+        return probs + self.intent_shape(base)
 
     @staticmethod
     def stats_shape(s):
