@@ -1,7 +1,8 @@
 //! Planner benchmarks: one planning step (Bayes update, utilities
 //! over all candidates, choice) on LPR-1 at 2 cm and 1 cm, the harmonic
 //! solve excluded; the harmonic potential on the 5 cm navigation grid, cold
-//! and warm-started; and a whole warm S2 step with the robot's re-solve.
+//! and warm-started; a whole warm S2 step with the robot's re-solve; and
+//! fusing one teammate's look.
 
 use std::path::PathBuf;
 
@@ -11,7 +12,9 @@ use homeseek_search::belief::{Belief, Observation};
 use homeseek_search::grid::Grid;
 use homeseek_search::map::HomeMap;
 use homeseek_search::nav::{Harmonic, NavGrid};
-use homeseek_search::planner::{field, Planner, Strategy};
+use homeseek_search::look::Scene;
+use homeseek_search::planner::{field, ActionModel, Planner, Strategy};
+use homeseek_search::team::{Report, Team};
 
 fn setup(res_m: f64) -> (HomeMap, Grid, Vec<f64>, RobotAgent) {
     setup_layers(res_m, true)
@@ -100,5 +103,39 @@ fn warm_s2_step(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, planning_step, harmonic, warm_s2_step);
+/// Fusing one teammate's look (section 6.1): its field recomputed from the
+/// viewpoint with the shared map, then the Bayes update, at 2 cm.
+fn fuse_one_look(c: &mut Criterion) {
+    let (map, grid, prior, robot) = setup(0.02);
+    let scene = Scene::new(&grid, &map, &vec![true; map.lights.len()]);
+    let belief = Belief::new(&prior, robot.visibility()).expect("belief");
+    let mut team = Team::new("me", belief);
+    let list: Vec<usize> = robot
+        .candidates()
+        .expect("a list")
+        .iter()
+        .map(|c| c.cell as usize)
+        .collect();
+    let mut seq = 0u64;
+    let mut g = c.benchmark_group("team, robot, 2 cm");
+    g.sample_size(20);
+    g.bench_function("fuse one look (field + update)", |b| {
+        b.iter(|| {
+            seq += 1;
+            let cell = list[(seq as usize * 7919) % list.len()];
+            let r = Report {
+                agent: "mate".into(),
+                seq,
+                stamp_ns: seq,
+                viewpoint: robot.viewpoint_of(cell).expect("a viewpoint"),
+                detection: robot.detection().clone(),
+                outcome: Observation::Miss,
+            };
+            team.fuse(&grid, &scene, &r)
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, planning_step, harmonic, warm_s2_step, fuse_one_look);
 criterion_main!(benches);
