@@ -287,6 +287,8 @@ fn the_demo_runs_and_records_its_session() {
         "edge-cam   cam-desk-a",
         "escalating to tier 2",
         "Found the screwdriver",
+        "search together",
+        "is switched off mid-search; the others go on",
         "No online agent could take the search for the wallet",
     ] {
         assert!(text.contains(q), "missing `{q}` in:\n{text}");
@@ -310,7 +312,21 @@ fn the_demo_runs_and_records_its_session() {
     // tier, by, place. Recorded before the restructure into layers, kept by
     // every move of it, and recorded anew when the simulator's generator
     // became xoshiro256++ (the screwdriver now lies on desk-4, where a PTZ
-    // camera finds it; before, the robot found it on desk-2).
+    // camera finds it; before, the robot found it on desk-2). Since the
+    // agents search as a team (tier 3), which of them confirms first is a
+    // race between their threads: the fixture names the finder `<agent>`,
+    // and the notice must name one of the home's agents.
+    let agent = |by: &str| {
+        if by == "robot-ubot5"
+            || by
+                .strip_prefix("ptz-evi-d100-")
+                .is_some_and(|m| m.parse::<u8>().is_ok())
+        {
+            "<agent>".to_string()
+        } else {
+            by.to_string()
+        }
+    };
     let notices: Vec<String> = recorded
         .iter()
         .filter(|r| r.key == "homeseek/demohome/notify")
@@ -323,7 +339,7 @@ fn the_demo_runs_and_records_its_session() {
                 n.tag,
                 n.found,
                 n.tier,
-                n.by.as_deref().unwrap_or("-"),
+                agent(n.by.as_deref().unwrap_or("-")),
                 n.place.as_deref().unwrap_or("-")
             )
         })

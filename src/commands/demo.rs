@@ -353,14 +353,27 @@ impl Desk<'_> {
         let mut tiers = homeseek_manager::TierConfig::new(home.clone());
         tiers.query_timeout = timeout;
         tiers.wait = std::time::Duration::from_secs(900);
+        let mut sim = sim;
         for (what, t) in [("my screwdriver", "screwdriver"), ("my wallet", "wallet")] {
             println!("\nWhere is {what}?");
             let tag = Tag::new(t)?;
             let mut steps = 0u64;
             let started = std::time::Instant::now();
+            let nodes = &mut sim.nodes;
+            let mut switched_off = false;
             let mut on = |p: homeseek_manager::Progress| {
                 if let homeseek_manager::Progress::Step(s) = &p {
                     steps += 1;
+                    // The team goes on without one of its agents: the first
+                    // to report a step is switched off.
+                    if t == "screwdriver" && !switched_off && !s.state.is_final() {
+                        if let Some(i) = nodes.iter().position(|(id, _)| *id == s.agent) {
+                            let (id, node) = nodes.remove(i);
+                            tokio::task::block_in_place(|| drop(node));
+                            switched_off = true;
+                            println!("    ({id} is switched off mid-search; the others go on)");
+                        }
+                    }
                     if steps % 10 != 1 && !s.state.is_final() {
                         return;
                     }

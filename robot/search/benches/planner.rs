@@ -10,9 +10,9 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use homeseek_search::agent::{AgentSpec, RobotAgent, SearchAgent};
 use homeseek_search::belief::{Belief, Observation};
 use homeseek_search::grid::Grid;
+use homeseek_search::look::Scene;
 use homeseek_search::map::HomeMap;
 use homeseek_search::nav::{Harmonic, NavGrid};
-use homeseek_search::look::Scene;
 use homeseek_search::planner::{field, ActionModel, Planner, Strategy};
 use homeseek_search::team::{Report, Team};
 
@@ -137,5 +137,11 @@ fn fuse_one_look(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, planning_step, harmonic, warm_s2_step, fuse_one_look);
+criterion_group!(
+    benches,
+    planning_step,
+    harmonic,
+    warm_s2_step,
+    fuse_one_look
+);
 criterion_main!(benches);
