@@ -430,6 +430,18 @@ impl ActionModel for PtzAgent {
         self.scene
             .field(grid, &self.spec.detection, &self.viewpoint(i), out);
     }
+    fn field_weighted(
+        &self,
+        grid: &Grid,
+        _light: &[f32],
+        i: usize,
+        weights: &[f64],
+        out: &mut Vec<(usize, f64)>,
+    ) {
+        let vp = self.viewpoint(i);
+        self.scene
+            .field_where(grid, &self.spec.detection, &vp, |k| weights[k] > 0.0, out);
+    }
     fn cost(&self, i: usize) -> f64 {
         let [pan, tilt, zoom] = self.aim[i];
         ((pan - self.pan).abs().to_degrees() / self.spec.pan_rate_deg_s)
@@ -500,6 +512,8 @@ pub struct RobotAgent {
     visible: Vec<bool>,
     light: Vec<f32>,
     scene: Scene,
+    /// The grid's columns along x and y, and its cell size (metres).
+    cells: (usize, usize, f64),
     half_cells: usize,
     at: usize,
     field_potential: Harmonic,
@@ -594,6 +608,7 @@ impl RobotAgent {
             half_cells: ((spec.field_m / 2.0) / grid.res_m).round() as usize,
             light: light_factor(&scene, &spec.detection),
             scene,
+            cells: (grid.nx, grid.ny, grid.res_m),
             spec,
             nav,
             visitable: Vec::new(),
@@ -673,15 +688,45 @@ impl ActionModel for RobotAgent {
         self.half_cells
     }
     fn pd_bound(&self, i: usize) -> f64 {
-        if self.can_visit(i) {
-            self.spec.detection.pd_max
-        } else {
-            0.0
+        if !self.can_visit(i) {
+            return 0.0;
         }
+        // No cell of the square is nearer the standoff than the square's
+        // nearest point in plan: the range factor there bounds them all.
+        let Some(vp) = self.viewpoint(i) else {
+            return 0.0;
+        };
+        let (nx, ny, res) = self.cells;
+        let col = i % (nx * ny);
+        let h = (vp.half_cells as f64 + 0.5) * res;
+        let (cx, cy) = (
+            ((col % nx) as f64 + 0.5) * res,
+            ((col / nx) as f64 + 0.5) * res,
+        );
+        let dx = ((vp.eye_m[0] - cx).abs() - h).max(0.0);
+        let dy = ((vp.eye_m[1] - cy).abs() - h).max(0.0);
+        let d = &self.spec.detection;
+        d.pd_max * d.range_factor(dx.hypot(dy))
     }
     fn field(&self, grid: &Grid, _light: &[f32], i: usize, out: &mut Vec<(usize, f64)>) {
         match self.viewpoint(i) {
             Some(vp) => self.scene.field(grid, &self.spec.detection, &vp, out),
+            None => out.clear(),
+        }
+    }
+    fn field_weighted(
+        &self,
+        grid: &Grid,
+        _light: &[f32],
+        i: usize,
+        weights: &[f64],
+        out: &mut Vec<(usize, f64)>,
+    ) {
+        match self.viewpoint(i) {
+            Some(vp) => {
+                self.scene
+                    .field_where(grid, &self.spec.detection, &vp, |k| weights[k] > 0.0, out)
+            }
             None => out.clear(),
         }
     }

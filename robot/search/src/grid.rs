@@ -154,6 +154,10 @@ impl Grid {
         let (x, y) = self.center(ix, iy);
         [x, y, f64::from(self.height_m[i])]
     }
+    /// The surface height of cell `i`, metres (0 where there is no surface).
+    pub fn height(&self, i: usize) -> f64 {
+        f64::from(self.height_m[i])
+    }
     /// The column of a point, clamped into the grid.
     pub fn column_of(&self, x: f64, y: f64) -> (usize, usize) {
         let ix = ((x / self.res_m).floor().max(0.0) as usize).min(self.nx - 1);

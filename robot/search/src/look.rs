@@ -61,6 +61,19 @@ impl Scene {
         vp: &Viewpoint,
         out: &mut Vec<(usize, f64)>,
     ) {
+        self.field_where(grid, det, vp, |_| true, out)
+    }
+
+    /// [`Scene::field`] over the cells `keep` holds only (a planner needs
+    /// no ray to a cell with no probability left).
+    pub fn field_where(
+        &self,
+        grid: &Grid,
+        det: &DetectionModel,
+        vp: &Viewpoint,
+        keep: impl Fn(usize) -> bool,
+        out: &mut Vec<(usize, f64)>,
+    ) {
         out.clear();
         let (_, ix, iy) = grid.coords(vp.centre);
         let h = vp.half_cells;
@@ -84,12 +97,13 @@ impl Scene {
         );
         for l in 0..grid.layers {
             for y in iy.saturating_sub(h)..(iy + h + 1).min(grid.ny) {
+                let yc = (y as f64 + 0.5) * grid.res_m;
                 for x in ix.saturating_sub(h)..(ix + h + 1).min(grid.nx) {
                     let k = grid.index(l, x, y);
-                    if !grid.is_surface(k) {
+                    if !grid.is_surface(k) || !keep(k) {
                         continue;
                     }
-                    let p = grid.point(k);
+                    let p = [(x as f64 + 0.5) * grid.res_m, yc, grid.height(k)];
                     if p[2] > vp.max_height_m {
                         continue;
                     }

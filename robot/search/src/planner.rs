@@ -48,6 +48,19 @@ pub trait ActionModel {
     fn candidates(&self) -> Option<&[Candidate]> {
         None
     }
+    /// [`ActionModel::field`] over the cells of positive `weights` only
+    /// (what a planner sums); the agents skip the others' rays.
+    fn field_weighted(
+        &self,
+        grid: &Grid,
+        light: &[f32],
+        i: usize,
+        weights: &[f64],
+        out: &mut Vec<(usize, f64)>,
+    ) {
+        self.field(grid, light, i, out);
+        out.retain(|(k, _)| weights[*k] > 0.0);
+    }
     /// The observed field of visiting `i` (appended to `out`, cleared
     /// first): each cell the look detects the target in, with its `P_d`,
     /// light included. The default is the whole square of cells the agent
@@ -125,7 +138,7 @@ pub struct Choice {
     pub utility: f64,
 }
 
-/// A summed-area table of the column sums `Σ_layers p · M_c · light`: the
+/// A summed-area table of the column sums `Σ_layers p · light`: the
 /// observation field spans every layer of its square, so one 2-D table
 /// answers every candidate's field sum with four lookups.
 #[derive(Debug, Default)]
@@ -133,18 +146,13 @@ pub struct FieldSums {
     nx: usize,
     ny: usize,
     sat: Vec<f64>,
+    col: Vec<f64>,
 }
 
 impl FieldSums {
     /// Rebuilds the table in one pass over the grid, reusing its memory.
-    pub fn rebuild(
-        &mut self,
-        grid: &Grid,
-        belief: &Belief,
-        light: &[f32],
-        model: &impl ActionModel,
-    ) {
-        self.rebuild_masked(grid, belief, light, model, None)
+    pub fn rebuild(&mut self, grid: &Grid, belief: &Belief, light: &[f32]) {
+        self.rebuild_masked(grid, belief, light, None)
     }
 
     /// [`FieldSums::rebuild`] without the cells `mask` inhibits.
@@ -153,7 +161,6 @@ impl FieldSums {
         grid: &Grid,
         belief: &Belief,
         light: &[f32],
-        model: &impl ActionModel,
         mask: Option<&Mask>,
     ) {
         let (nx, ny) = (grid.nx, grid.ny);
@@ -165,17 +172,34 @@ impl FieldSums {
         let (q, total) = belief.weights();
         let norm = if total > 0.0 { 1.0 / total } else { 0.0 };
         let per = nx * ny;
+        // Column sums layer by layer (contiguous), then the table. Cells the
+        // agent does not see hold no weight of its own belief; a
+        // teammate's look never adds any, so no visibility test is needed
+        // for the sums to bound every field.
+        self.col.clear();
+        self.col.resize(per, 0.0);
+        for l in 0..grid.layers {
+            let (ql, ll) = (&q[l * per..(l + 1) * per], &light[l * per..(l + 1) * per]);
+            match mask {
+                None => {
+                    for ((c, qk), lk) in self.col.iter_mut().zip(ql).zip(ll) {
+                        *c += qk * f64::from(*lk);
+                    }
+                }
+                Some(m) => {
+                    let ml = &m.cells[l * per..(l + 1) * per];
+                    for (((c, qk), lk), masked) in self.col.iter_mut().zip(ql).zip(ll).zip(ml) {
+                        if !masked {
+                            *c += qk * f64::from(*lk);
+                        }
+                    }
+                }
+            }
+        }
         for iy in 0..ny {
             let mut row = 0.0;
             for ix in 0..nx {
-                let col = iy * nx + ix;
-                for l in 0..grid.layers {
-                    let k = l * per + col;
-                    let qk = q[k];
-                    if qk > 0.0 && model.sees(k) && !mask.is_some_and(|m| m.cells[k]) {
-                        row += qk * norm * f64::from(light[k]);
-                    }
-                }
+                row += self.col[iy * nx + ix] * norm;
                 self.sat[(iy + 1) * w + ix + 1] = self.sat[iy * w + ix + 1] + row;
             }
         }
@@ -351,7 +375,7 @@ impl Planner {
         let mask = mask.filter(|m| !m.is_empty());
         let h = model.field_half_cells();
         self.refresh_cache(grid, belief, h);
-        self.sums.rebuild_masked(grid, belief, light, model, mask);
+        self.sums.rebuild_masked(grid, belief, light, mask);
         let (q, total) = belief.weights();
         let norm = if total > 0.0 { 1.0 / total } else { 0.0 };
         let mut max_cost = 0.0f64;
@@ -498,7 +522,8 @@ impl<M: ActionModel> Exact<'_, M> {
     fn get(&mut self, j: usize) -> f64 {
         if self.exact[j].is_nan() {
             let i = self.scratch[j].0 as usize;
-            self.model.field(self.grid, self.light, i, self.buf);
+            self.model
+                .field_weighted(self.grid, self.light, i, self.q, self.buf);
             self.fields += 1;
             let (_, ix, iy) = self.grid.coords(i);
             let u: f64 = match self.mask.filter(|m| m.meets(ix, iy, self.h)) {

@@ -372,6 +372,16 @@ impl crate::planner::ActionModel for AgentModel<'_> {
     fn field(&self, grid: &Grid, light: &[f32], i: usize, out: &mut Vec<(usize, f64)>) {
         self.0.field(grid, light, i, out)
     }
+    fn field_weighted(
+        &self,
+        grid: &Grid,
+        light: &[f32],
+        i: usize,
+        weights: &[f64],
+        out: &mut Vec<(usize, f64)>,
+    ) {
+        self.0.field_weighted(grid, light, i, weights, out)
+    }
     fn cost(&self, i: usize) -> f64 {
         self.0.cost(i)
     }
