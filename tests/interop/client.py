@@ -436,9 +436,10 @@ class Interop:
         self.queries()
         self.feedback()
         self.history()
-        self.team()
         if self.recorder is not None:
             self.stop_recorder()
+        # After the recording: it puts garbage on the session's keys.
+        self.team()
         self.garbage()
         self.restart()
 

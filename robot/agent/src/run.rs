@@ -242,6 +242,9 @@ impl Shared {
         let mut outcome: Option<SearchEnd> = None;
         let mut found_at: Option<[f64; 3]> = None;
         let mut last_snapshot: Option<Instant> = None;
+        // Teammates' latest poses.
+        let mut others: std::collections::BTreeMap<String, ([f64; 3], f64)> =
+            std::collections::BTreeMap::new();
         info!(agent = %self.cfg.agent, tag = %req.tag, "search {} started", req.search_id);
         while !self.stop.load(Ordering::SeqCst) && !must_stop() {
             for heard in inbox.as_ref().map(Inbox::drain).unwrap_or_default() {
@@ -258,9 +261,16 @@ impl Shared {
                     Heard::Left(who, why) => {
                         debug!(agent = %self.cfg.agent, "{who} left the search: {why}");
                         member.team_mut().leave(&who);
+                        others.remove(&who);
+                    }
+                    Heard::Pose(who, at, radius_m) => {
+                        others.insert(who, (at, radius_m));
                     }
                 }
             }
+            // Robots drive around each other.
+            let around: Vec<([f64; 3], f64)> = others.values().copied().collect();
+            agent.avoid(&around);
             if mate_found.is_some() {
                 break;
             }

@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use homeseek_keyexprs::keys::{
     AgentAliveKey, AgentsAll, TeamBeliefKey, TeamIntentKey, TeamIntentsAll, TeamLeaveKey,
-    TeamLeavesAll, TeamLogKey, TeamLookKey, TeamLooksAll, TeamPoseKey,
+    TeamLeavesAll, TeamLogKey, TeamLookKey, TeamLooksAll, TeamPoseKey, TeamPosesAll,
 };
 use homeseek_keyexprs::team::{
     AgentPose, BeliefSnapshot, Detection, LookOutcome, TeamIntent, TeamLeave, TeamLook, TeamLooks,
@@ -39,6 +39,8 @@ pub(crate) enum Heard {
     Intent(Intent),
     Look(Report, LookOutcome, Option<[f64; 3]>),
     Left(String, String),
+    /// A teammate's position and footprint radius.
+    Pose(String, [f64; 3], f64),
 }
 
 /// The session's messages for the search thread, and what it drops.
@@ -237,12 +239,30 @@ impl TeamSession {
             let key = TeamLeavesAll::new(self.home.clone(), sid).to_string();
             subs.push(self.subscribe::<TeamLeave>(
                 &key,
-                clock,
+                clock.clone(),
                 move |k, m: TeamLeave| {
                     if !key_names(k, &m.agent, m.search_id, sid) {
                         return drop_bad(&drop_log, k, "the key and the payload disagree".into());
                     }
                     let _ = tx.send(Heard::Left(m.agent.to_string(), m.reason));
+                },
+                dropped.clone(),
+            )?);
+        }
+        // Poses: robots keep clear of each other.
+        {
+            let (tx, drop_log, me, sid) = (tx.clone(), dropped.clone(), me.clone(), self.search_id);
+            let key = TeamPosesAll::new(self.home.clone(), sid).to_string();
+            subs.push(self.subscribe::<AgentPose>(
+                &key,
+                clock,
+                move |k, m: AgentPose| {
+                    if !key_names(k, &m.agent, m.search_id, sid) {
+                        return drop_bad(&drop_log, k, "the key and the payload disagree".into());
+                    }
+                    if m.agent.as_str() != me {
+                        let _ = tx.send(Heard::Pose(m.agent.to_string(), m.position_m, m.radius_m));
+                    }
                 },
                 dropped.clone(),
             )?);

@@ -275,6 +275,10 @@ pub trait SearchAgent: ActionModel {
     /// Seconds a move of planner cost `cost` takes (a PTZ head's cost is
     /// already its slew time; a robot's is its path length).
     fn travel_s(&self, cost: f64) -> f64;
+    /// Other agents to keep clear of, each its position and footprint
+    /// radius (metres): a robot treats them as obstacles of its navigation
+    /// grid until the next call; a fixed head ignores them.
+    fn avoid(&mut self, _others: &[([f64; 3], f64)]) {}
     /// For a pan-tilt-zoom head: the pan and tilt (radians, relative to its
     /// mount) and zoom (0 wide … 1 tele) that centre it on `cell`, to
     /// command a real head with.
@@ -504,7 +508,12 @@ const TURN_STEP_M: f64 = 0.25;
 /// A mobile robot agent.
 pub struct RobotAgent {
     spec: RobotSpec,
+    /// Its navigation grid with other robots as obstacles ([`SearchAgent::avoid`]).
     nav: NavGrid,
+    /// ... and without them.
+    free_nav: NavGrid,
+    /// The discs (x, y, radius, metres) it keeps clear of now.
+    avoiding: Vec<(f64, f64, f64)>,
     /// Per grid cell: the nav cell it is looked at from.
     standoff: Vec<u32>,
     /// The cells it can look at, ascending (the planner's candidates).
@@ -610,6 +619,8 @@ impl RobotAgent {
             scene,
             cells: (grid.nx, grid.ny, grid.res_m),
             spec,
+            free_nav: nav.clone(),
+            avoiding: Vec::new(),
             nav,
             visitable: Vec::new(),
             standoff,
@@ -754,6 +765,21 @@ impl SearchAgent for RobotAgent {
         } else {
             0.0
         }
+    }
+    fn avoid(&mut self, others: &[([f64; 3], f64)]) {
+        let discs: Vec<(f64, f64, f64)> = others
+            .iter()
+            .filter(|(_, r)| *r > 0.0)
+            .map(|(p, r)| (p[0], p[1], r + self.spec.radius_m))
+            .collect();
+        if discs == self.avoiding {
+            return;
+        }
+        self.nav = self.free_nav.without(&discs, self.at);
+        self.avoiding = discs;
+        self.field_potential =
+            Harmonic::solve(&self.nav, self.at, Some(&self.field_potential), self.tol);
+        self.lengths = self.field_potential.path_lengths(&self.nav);
     }
     fn visit(&mut self, cell: usize) -> f64 {
         let Some(s) = self.standoff(cell) else {

@@ -46,6 +46,33 @@ impl NavGrid {
         }
     }
 
+    /// This grid with every cell whose centre lies within one of `discs`
+    /// (x, y, radius, metres) taken, except cell `keep` (where the robot
+    /// stands): other robots as obstacles.
+    pub fn without(&self, discs: &[(f64, f64, f64)], keep: usize) -> NavGrid {
+        let mut out = self.clone();
+        for &(x, y, r) in discs {
+            if !(x.is_finite() && y.is_finite() && r.is_finite() && r > 0.0) {
+                continue;
+            }
+            let span = (r / self.res_m).ceil() as isize + 1;
+            let (cx, cy) = (
+                (x / self.res_m).floor() as isize,
+                (y / self.res_m).floor() as isize,
+            );
+            for iy in (cy - span).max(0)..(cy + span + 1).min(self.ny as isize) {
+                for ix in (cx - span).max(0)..(cx + span + 1).min(self.nx as isize) {
+                    let i = iy as usize * self.nx + ix as usize;
+                    let (px, py) = self.center(i);
+                    if i != keep && (px - x).hypot(py - y) <= r {
+                        out.free[i] = false;
+                    }
+                }
+            }
+        }
+        out
+    }
+
     /// Whether cell `i` is free.
     pub fn is_free(&self, i: usize) -> bool {
         self.free[i]

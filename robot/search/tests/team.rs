@@ -8,7 +8,7 @@ use homeseek_search::belief::{Belief, Observation};
 use homeseek_search::grid::Grid;
 use homeseek_search::look::Scene;
 use homeseek_search::map::HomeMap;
-use homeseek_search::planner::Strategy;
+use homeseek_search::planner::{ActionModel, Strategy};
 use homeseek_search::team::{
     simulate, Fused, Heard, Intent, Member, Report, Team, TeamOptions, INTENT_SLACK_S,
 };
@@ -313,4 +313,33 @@ fn a_killed_members_claim_lapses_and_the_others_search_its_area() {
     }
     assert!(lapsed > 0, "the killed member's intent never lapsed");
     assert!(found * 10 >= seen * 8, "found {found} of {seen}");
+}
+
+#[test]
+fn a_robot_keeps_clear_of_a_teammate_standing_where_it_would_look_from() {
+    let h = home(0.1);
+    let mut r = robot(&h, 6.0, 3.0);
+    let list: Vec<usize> = r
+        .candidates()
+        .unwrap()
+        .iter()
+        .map(|c| c.cell as usize)
+        .collect();
+    // A cell it can reach, looked at from a standoff away from where it is.
+    let (cell, eye) = list
+        .iter()
+        .filter(|c| r.cost(**c).is_finite())
+        .filter_map(|c| r.viewpoint_of(*c).map(|v| (*c, v.eye_m)))
+        .find(|(_, e)| (e[0] - 6.0).hypot(e[1] - 3.0) > 1.5)
+        .unwrap();
+    let before = r.cost(cell);
+    // Another robot stands on that standoff: it cannot drive there.
+    r.avoid(&[([eye[0], eye[1], 0.0], 0.25)]);
+    assert!(
+        !r.cost(cell).is_finite(),
+        "it would drive into its teammate"
+    );
+    // A fixed head has no footprint to avoid.
+    r.avoid(&[([eye[0], eye[1], 2.4], 0.0)]);
+    assert!((r.cost(cell) - before).abs() < 1e-9);
 }
