@@ -24,7 +24,7 @@ use serde::Serialize;
 
 use crate::csv_out::CsvFile;
 use crate::error::{refuse, During, Result};
-use crate::summary::js;
+use crate::summary::{js, median};
 
 /// `homeseek experiments multi-agent`
 #[derive(Debug, Args)]
@@ -127,19 +127,6 @@ pub struct SizeRow {
     pub median_time_to_find_s: Option<f64>,
     pub median_time_ratio_to_robot: Option<f64>,
     pub ideal_ratio: f64,
-}
-
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    })
 }
 
 struct Setting {

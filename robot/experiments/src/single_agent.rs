@@ -22,7 +22,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
 
 use crate::csv_out::CsvFile;
-use crate::summary::js;
+use crate::summary::{js, median};
 
 /// `homeseek experiments single-agent`
 #[derive(Debug, Args)]
@@ -109,19 +109,6 @@ struct Judged {
     correct: bool,
     /// Whether the agent could see the target's cell at all.
     visible: bool,
-}
-
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    })
 }
 
 fn make_agent(

@@ -20,3 +20,18 @@ pub fn write(path: &Path, summary: &impl Serialize) -> Result<()> {
 pub fn js(v: &impl Serialize) -> String {
     serde_json::to_value(v).map_or_else(|e| format!("({e})"), |v| v.to_string())
 }
+
+/// The median of `v` (the mean of the middle two for an even count), or
+/// `None` for no values.
+pub fn median(mut v: Vec<f64>) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    })
+}
