@@ -625,7 +625,24 @@ fn on_event_query(shared: &Shared, clock: &dyn Clock, q: Query) {
         );
     }
     let received_ns = hlc_now_ns(&shared.session);
-    let _ = shared.send(Input::AckedEvent(Incoming { event, received_ns }, q));
+    if let Some(Input::AckedEvent(_, q)) =
+        shared.send(Input::AckedEvent(Incoming { event, received_ns }, q))
+    {
+        let why = shared
+            .write_error
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+            .unwrap_or_else(|| "its queue is full".into());
+        send_error(
+            &q,
+            &err_reply(
+                "unavailable",
+                None,
+                format!("the store cannot take the event now ({why}); send it again later"),
+            ),
+        );
+    }
 }
 
 /// The ingest thread's name.

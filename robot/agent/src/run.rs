@@ -226,6 +226,10 @@ impl Shared {
         let handed = ts.log(grid);
         for (r, outcome) in &handed {
             member.team_mut().fuse(grid, scene, r);
+            if r.agent == self.cfg.agent.as_str() {
+                // Its own looks of an earlier run: number the next after them.
+                member.resume_after(r.seq);
+            }
             if *outcome == LookOutcome::Found && r.agent != self.cfg.agent.as_str() {
                 mate_found = Some((r.agent.clone(), None));
             }
@@ -260,8 +264,8 @@ impl Shared {
                     }
                     Heard::Left(who, why) => {
                         debug!(agent = %self.cfg.agent, "{who} left the search: {why}");
+                        // Its intents go; its body stays where it last was.
                         member.team_mut().leave(&who);
-                        others.remove(&who);
                     }
                     Heard::Pose(who, at, radius_m) => {
                         others.insert(who, (at, radius_m));
@@ -285,7 +289,9 @@ impl Shared {
             let Some(planned) = member.plan(grid, agent.as_ref(), self.clock.now_ns()) else {
                 // Teammates' intents may hide what is left: wait for their
                 // reports or their lapse.
-                if member.team().claimants().next().is_some() {
+                if member.team().claimants().next().is_some()
+                    && member.anything_left(grid, agent.as_ref())
+                {
                     if run.sleep(Duration::from_millis(200)) {
                         break;
                     }

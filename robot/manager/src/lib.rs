@@ -698,6 +698,24 @@ async fn search(
             } => {
                 let mut notice = ended(outcome, by.as_ref().map(Id::as_str), residual, text);
                 notice.tier = tier;
+                // An agent taken for lost may search on unheard: stop it.
+                if !state.out_of_time
+                    && state
+                        .members
+                        .iter()
+                        .any(|m| matches!(m.doing, policy::Doing::Lost(_)))
+                {
+                    let stop = SearchCancel {
+                        search_id,
+                        by: cfg.owner_name.clone(),
+                        reason: "the search ended".into(),
+                        stamp_ns: hlc_now_ns(session),
+                    };
+                    let key = SearchCancelKey::new(home.clone(), search_id).to_string();
+                    if let Err(e) = publish(session, &key, &stop).await {
+                        warn!("stopping lost agents: {e}");
+                    }
+                }
                 if state.out_of_time {
                     // Stop the agents (they would stop by themselves at
                     // their wait_s too) and say so.

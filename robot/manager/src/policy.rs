@@ -74,6 +74,9 @@ impl Session {
         if let Some(m) = self.member_mut(p.agent.as_str()) {
             if p.state.is_final() {
                 m.doing = Doing::Ended(p.state, p.detail.clone());
+            } else if matches!(m.doing, Doing::Lost(_)) {
+                // Taken for lost (a slow token check), yet it reports: it searches.
+                m.doing = Doing::Searching;
             }
             m.last = Some(p.clone());
         }
@@ -380,6 +383,10 @@ mod tests {
         started(&mut s, &["a", "b"]);
         s.lost("a", "went offline");
         assert_eq!(decide(&s, &BestUtilityPerCost, &what()), Decision::Wait);
+        // A slow token check took b for lost, yet b reports a step: it searches.
+        s.lost("b", "went offline");
+        s.progress(&progress("b", SearchState::Running, "looked at the desk"));
+        assert_eq!(s.members[1].doing, Doing::Searching);
         let p = progress("b", SearchState::Found, "on the shelf");
         s.progress(&p);
         assert_eq!(decide(&s, &BestUtilityPerCost, &what()), Decision::Found(p));

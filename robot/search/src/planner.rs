@@ -383,7 +383,9 @@ impl Planner {
         scratch.clear();
         exact.clear();
         each_candidate(grid, model, &self.sums, h, |i, sum| {
-            let bound = model.pd_bound(i) * sum;
+            // The light factors are f32: a field's exact P_d may exceed its
+            // bound by one f32 rounding, so the bound gets that much slack.
+            let bound = model.pd_bound(i) * sum * (1.0 + 1e-6);
             if bound <= TIE {
                 return;
             }

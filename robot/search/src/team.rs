@@ -80,8 +80,6 @@ pub enum Fused {
     Applied,
     /// Already applied (the same agent and sequence number).
     Duplicate,
-    /// From an agent that has left the session.
-    Left,
 }
 
 /// What hearing an intent did.
@@ -155,9 +153,8 @@ impl Team {
     /// Fuses a look (its own or a teammate's), exactly once per agent and
     /// sequence number; it releases that agent's intent up to it.
     pub fn fuse(&mut self, grid: &Grid, scene: &Scene, r: &Report) -> Fused {
-        if self.left.contains(&r.agent) && r.agent != self.me {
-            return Fused::Left;
-        }
+        // A look is evidence whoever took it, even an agent that has left
+        // (its report may come late, or it may have rejoined).
         let seen = self.applied.entry(r.agent.clone()).or_default();
         if !seen.insert(r.seq) {
             self.duplicates += 1;
@@ -200,7 +197,7 @@ impl Team {
     }
 
     /// A teammate withdrew (or its token went): its intent goes at once and
-    /// later messages of it are dropped.
+    /// its later intents are dropped (its looks still count).
     pub fn leave(&mut self, agent: &str) {
         self.claims.remove(agent);
         if agent != self.me {
@@ -277,6 +274,26 @@ impl Member {
     /// Its team state, to fuse and hear teammates' messages.
     pub fn team_mut(&mut self) -> &mut Team {
         &mut self.team
+    }
+
+    /// Numbers its next look after `seq`: its own looks of an earlier run
+    /// of the session (from the log) keep their numbers.
+    pub fn resume_after(&mut self, seq: u64) {
+        self.seq = self.seq.max(seq);
+    }
+
+    /// Whether anything is left to find where it can look, teammates'
+    /// intents aside (when nothing is, waiting for them to lapse is futile).
+    pub fn anything_left(&mut self, grid: &Grid, agent: &dyn SearchAgent) -> bool {
+        self.planner
+            .plan(
+                grid,
+                self.team.belief(),
+                agent.light(),
+                &AgentModel(agent),
+                self.strategy,
+            )
+            .is_some()
     }
 
     /// PLAN on its own fused PDF with teammates' intents inhibited; `None`

@@ -207,7 +207,12 @@ fn a_report_releases_its_intent_and_an_intent_older_than_a_report_is_dropped() {
                 ..ptz_look.clone()
             }
         ),
-        Fused::Left
+        Fused::Applied,
+        "its late looks still count: they are evidence"
+    );
+    assert_eq!(
+        t.hear(&h.grid, &h.scene, &Intent { seq: 101, ..intent }, 0),
+        Heard::Stale
     );
 }
 
