@@ -628,21 +628,24 @@ fn on_event_query(shared: &Shared, clock: &dyn Clock, q: Query) {
     if let Some(Input::AckedEvent(_, q)) =
         shared.send(Input::AckedEvent(Incoming { event, received_ns }, q))
     {
-        let why = shared
-            .write_error
-            .lock()
-            .unwrap_or_else(|p| p.into_inner())
-            .clone()
-            .unwrap_or_else(|| "its queue is full".into());
-        send_error(
-            &q,
-            &err_reply(
-                "unavailable",
-                None,
-                format!("the store cannot take the event now ({why}); send it again later"),
-            ),
-        );
+        send_error(&q, &unavailable(shared, "the event"));
     }
+}
+
+/// The error reply for input the store sheds (`what`: "feedback", "the
+/// event"): why it cannot take it now, and to send it again.
+fn unavailable(shared: &Shared, what: &str) -> ErrorReply {
+    let why = shared
+        .write_error
+        .lock()
+        .unwrap_or_else(|p| p.into_inner())
+        .clone()
+        .unwrap_or_else(|| "its queue is full".into());
+    err_reply(
+        "unavailable",
+        None,
+        format!("the store cannot take {what} now ({why}); send it again later"),
+    )
 }
 
 /// The ingest thread's name.
@@ -907,20 +910,7 @@ fn on_objects_query(shared: &Shared, clock: &dyn Clock, q: Query) {
                             query: Some(q),
                         })
                     {
-                        let why = shared
-                            .write_error
-                            .lock()
-                            .unwrap_or_else(|p| p.into_inner())
-                            .clone()
-                            .unwrap_or_else(|| "its queue is full".into());
-                        send_error(
-                            &q,
-                            &err_reply(
-                                "unavailable",
-                                None,
-                                format!("the store cannot take feedback now ({why}); send it again later"),
-                            ),
-                        );
+                        send_error(&q, &unavailable(shared, "feedback"));
                     }
                 }
                 Err(e) => {
