@@ -177,8 +177,12 @@ pub async fn run(common: &Common, a: &SimArgs) -> Result<()> {
                 })
             })
             .collect();
-        std::fs::write(path, serde_json::to_string_pretty(&truth)?)
-            .with_context(|| format!("writing {}", path.display()))?;
+        // Written beside it, then renamed: whoever waits for the file never
+        // reads it half written.
+        let part = path.with_extension("json.part");
+        std::fs::write(&part, serde_json::to_string_pretty(&truth)?)
+            .with_context(|| format!("writing {}", part.display()))?;
+        std::fs::rename(&part, path).with_context(|| format!("writing {}", path.display()))?;
     }
     let names: Vec<&str> = sim.nodes.iter().map(|(id, _)| id.as_str()).collect();
     eprintln!(
