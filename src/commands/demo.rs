@@ -347,6 +347,7 @@ impl Desk<'_> {
                 stop_below: 0.01,
                 visca: true,
                 truth_out: None,
+                belief_out: None,
             },
         )
         .await?;

@@ -58,6 +58,10 @@ pub struct SimArgs {
     /// Write where the objects were placed (the ground truth) here, as JSON.
     #[arg(long, value_name = "FILE.json")]
     pub truth_out: Option<PathBuf>,
+    /// Write each agent's fused belief and every look it fused into this
+    /// folder at the end of each search (`<agent>-<search id>.json`).
+    #[arg(long, value_name = "DIR")]
+    pub belief_out: Option<PathBuf>,
 }
 
 /// The simulated home and its running agents.
@@ -121,6 +125,7 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
             speedup: a.speedup,
             stop_below: a.stop_below,
             history: HistoryKernelParams::default(),
+            belief_out: a.belief_out.clone(),
         };
         let head: Option<Box<dyn homeseek_ptz::PtzHead + Send>> = match spec {
             AgentSpec::Ptz(_) if a.visca => {
@@ -154,6 +159,10 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
 /// `homeseek sim`: runs until Ctrl-C or SIGTERM.
 pub async fn run(common: &Common, a: &SimArgs) -> Result<()> {
     let home = common.home()?;
+    if let Some(dir) = &a.belief_out {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("--belief-out {}: cannot make the folder", dir.display()))?;
+    }
     let session = common.open_serving(false).await?;
     let sim = start(&session, home.clone(), a).await?;
     for t in &sim.truth {

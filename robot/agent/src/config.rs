@@ -49,4 +49,8 @@ pub struct AgentConfig {
     pub stop_below: f64,
     /// How past sightings shape the prior.
     pub history: HistoryKernelParams,
+    /// Where to write, at the end of each search, its fused belief and
+    /// every look it fused ([`crate::BeliefDump`], one JSON file a
+    /// search): for comparing agents' beliefs offline.
+    pub belief_out: Option<std::path::PathBuf>,
 }

@@ -24,8 +24,9 @@
 //! The crate's modules, by idea: how a node is configured (`config`), the
 //! node and its start (`node`), search requests and cancels (`request`),
 //! the offer a request is answered with (`offer`), a search's run on its
-//! own thread (`run`) and stop switch (`control`), and found objects'
-//! reports and evidence (`evidence`).
+//! own thread (`run`) and stop switch (`control`), its team session
+//! (`team`) and belief dump (`dump`), and found objects' reports and
+//! evidence (`evidence`).
 //!
 //! [`Backend`]: homeseek_vision::backend::Backend
 //! [`AgentCaps`]: homeseek_keyexprs::agents::AgentCaps
@@ -38,6 +39,7 @@
 
 mod config;
 mod control;
+mod dump;
 mod evidence;
 mod node;
 mod offer;
@@ -46,8 +48,10 @@ mod run;
 mod team;
 
 pub use config::{AgentConfig, AgentNodeError};
+pub use dump::BeliefDump;
 pub use evidence::EVIDENCE_RING;
 pub use node::{start, AgentNode};
+pub use team::report as look_report;
 
 /// Where the agent is (defined in `homeseek-search`, beside the agent files).
 pub use homeseek_search::agent::Pose;

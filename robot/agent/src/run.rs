@@ -12,9 +12,11 @@ use homeseek_keyexprs::keys::{gateway_role, AgentRfidKey, NodesOfRole};
 use homeseek_keyexprs::team::LookOutcome;
 use homeseek_search::agent::{AgentSpec, SearchAgent};
 use homeseek_search::belief::Observation;
+use homeseek_search::grid::Grid;
+use homeseek_search::look::Scene;
 use homeseek_search::planner::field as planner_field;
 use homeseek_search::session::{AgentModel, Look, SearchEnd};
-use homeseek_search::team::Member;
+use homeseek_search::team::{Member, Report};
 use homeseek_vision::backend::RfidSink;
 use homeseek_vision::observe::RfidRead;
 use homeseek_zenoh::{hlc_now_ns, publish_wait};
@@ -24,12 +26,38 @@ use zenoh::sample::SampleKind;
 use zenoh::Wait;
 
 use crate::control::RunControl;
+use crate::dump::BeliefDump;
 use crate::node::Shared;
 use crate::offer::strategy;
-use crate::team::{Heard, Inbox, TeamSession};
+use crate::team::{team_look, Heard, Inbox, TeamSession};
+
+/// Fuses looks of the session's log, noting a teammate's find among them;
+/// its own looks of an earlier run of the session number its next after
+/// them.
+fn absorb(
+    member: &mut Member,
+    grid: &Grid,
+    scene: &Scene,
+    me: &str,
+    looks: &[(Report, LookOutcome, Option<[f64; 3]>)],
+    mate_found: &mut Option<(String, Option<[f64; 3]>)>,
+) {
+    for (r, outcome, at) in looks {
+        member.team_mut().fuse(grid, scene, r);
+        if r.agent == me {
+            member.resume_after(r.seq);
+        } else if *outcome == LookOutcome::Found {
+            *mate_found = Some((r.agent.clone(), *at));
+        }
+    }
+}
 
 /// How often a search publishes a picture of its belief.
 const SNAPSHOT_EVERY: Duration = Duration::from_secs(1);
+
+/// How often, at most, a search with a gap in a teammate's looks asks the
+/// session's log for them (each ask waits up to two seconds for it).
+const LOG_REFETCH_EVERY: Duration = Duration::from_secs(2);
 
 /// How long a search waits to see its owner's token before it takes the
 /// owner for gone (zenoh's default lease, 10 s, plus margin).
@@ -221,22 +249,20 @@ impl Shared {
             }
         };
         let (grid, scene) = (&self.grid, &self.scene);
+        let initial_pdf = self
+            .cfg
+            .belief_out
+            .as_ref()
+            .map(|_| member.team().belief().pdf());
         // A hand-off or a late join starts from every look of the session so far.
         let mut mate_found: Option<(String, Option<[f64; 3]>)> = None;
+        let me = self.cfg.agent.as_str();
         let handed = ts.log(grid);
-        for (r, outcome) in &handed {
-            member.team_mut().fuse(grid, scene, r);
-            if r.agent == self.cfg.agent.as_str() {
-                // Its own looks of an earlier run: number the next after them.
-                member.resume_after(r.seq);
-            }
-            if *outcome == LookOutcome::Found && r.agent != self.cfg.agent.as_str() {
-                mate_found = Some((r.agent.clone(), None));
-            }
-        }
+        absorb(&mut member, grid, scene, me, &handed, &mut mate_found);
         if !handed.is_empty() {
             info!(agent = %self.cfg.agent, "search {}: {} looks of the session so far fused", req.search_id, handed.len());
         }
+        let (mut log_fetches, mut fetched) = (1u64, Instant::now());
         let radius_m = match &self.cfg.spec {
             AgentSpec::Robot(s) => s.radius_m,
             AgentSpec::Ptz(_) => 0.0,
@@ -271,6 +297,17 @@ impl Shared {
                         others.insert(who, (at, radius_m));
                     }
                 }
+            }
+            // A teammate's look numbered past one not heard: the lost ones
+            // (a partition, a dropped put) are in the session's log.
+            let missing = member.team().missing();
+            if missing > 0 && fetched.elapsed() >= LOG_REFETCH_EVERY {
+                let log = ts.log(grid);
+                absorb(&mut member, grid, scene, me, &log, &mut mate_found);
+                log_fetches += 1;
+                fetched = Instant::now();
+                info!(agent = %self.cfg.agent, "search {}: {missing} teammates' looks missing; the log gave {}",
+                    req.search_id, missing - member.team().missing());
             }
             // Robots drive around each other.
             let around: Vec<([f64; 3], f64)> = others.values().copied().collect();
@@ -437,6 +474,40 @@ impl Shared {
             }
         }
         info!(agent = %self.cfg.agent, tag = %req.tag, state = p.state.as_str(), "search {} ended: {}", req.search_id, p.detail);
+        if let (Some(dir), Some(initial_pdf)) = (&self.cfg.belief_out, initial_pdf) {
+            let team = member.team();
+            let dump = BeliefDump {
+                search_id: req.search_id,
+                agent: me.to_owned(),
+                state: p.state.as_str().to_owned(),
+                res_m: grid.res_m,
+                cells: grid.len(),
+                initial_pdf,
+                pdf: team.belief().pdf(),
+                residual: team.belief().residual(),
+                looks: team
+                    .log()
+                    .iter()
+                    .filter_map(|r| {
+                        let o = match r.outcome {
+                            Observation::Hit => LookOutcome::Hit,
+                            Observation::Miss => LookOutcome::Miss,
+                        };
+                        team_look(req.search_id, r, o, None).ok()
+                    })
+                    .collect(),
+                duplicates: team.duplicates,
+                stale: team.stale,
+                lapsed: team.lapsed,
+                log_fetches,
+                missing: team.missing(),
+                dropped: inbox.as_ref().map(Inbox::dropped_by).unwrap_or_default(),
+            };
+            match dump.write(dir) {
+                Ok(path) => debug!(agent = %me, "belief written to {}", path.display()),
+                Err(e) => warn!(agent = %me, "belief not written: {e}"),
+            }
+        }
         self.publish(&p);
     }
 

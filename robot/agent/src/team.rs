@@ -115,8 +115,9 @@ fn model(d: &Detection) -> DetectionModel {
     }
 }
 
-/// A wire look as the core's report (a `found` fuses as a hit).
-pub(crate) fn report(l: &TeamLook, grid: &Grid) -> Result<Report, String> {
+/// A wire look as the core's report (a `found` fuses as a hit), its view
+/// checked against the agent's grid.
+pub fn report(l: &TeamLook, grid: &Grid) -> Result<Report, String> {
     Ok(Report {
         agent: l.agent.to_string(),
         seq: l.seq,
@@ -307,8 +308,10 @@ impl TeamSession {
         sub.map_err(|e| format!("subscribing to {key}: {e}"))
     }
 
-    /// Every look of the session so far, from whoever serves its log.
-    pub(crate) fn log(&self, grid: &Grid) -> Vec<(Report, LookOutcome)> {
+    /// Every look of the session so far, from whoever serves its log,
+    /// with its outcome and, for a find, where.
+    #[allow(clippy::type_complexity)]
+    pub(crate) fn log(&self, grid: &Grid) -> Vec<(Report, LookOutcome, Option<[f64; 3]>)> {
         let key = TeamLogKey::new(self.home.clone(), self.search_id).to_string();
         match query_one_wait::<TeamLooks>(&self.session, &key, None, LOG_WAIT) {
             Ok(log) => log
@@ -316,7 +319,7 @@ impl TeamSession {
                 .iter()
                 .filter(|l| l.search_id == self.search_id)
                 .filter_map(|l| match report(l, grid) {
-                    Ok(r) => Some((r, l.outcome)),
+                    Ok(r) => Some((r, l.outcome, l.position_m)),
                     Err(why) => {
                         warn!("a look of the session's log dropped: {why}");
                         None
@@ -466,5 +469,15 @@ impl Inbox {
             .unwrap_or_else(|p| p.into_inner())
             .values()
             .sum()
+    }
+
+    /// Messages dropped so far, by `<key pattern>: <reason>`.
+    pub(crate) fn dropped_by(&self) -> BTreeMap<String, u64> {
+        self.dropped
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .iter()
+            .map(|((k, why), n)| (format!("{k}: {why}"), *n))
+            .collect()
     }
 }

@@ -214,6 +214,18 @@ impl Team {
         gone
     }
 
+    /// Looks of teammates it knows were taken but has not fused: a
+    /// teammate numbers its looks 1, 2, 3…, so a number heard past one not
+    /// heard (lost in a partition, or still on its way) is a gap. The
+    /// session's log fills it.
+    pub fn missing(&self) -> u64 {
+        self.applied
+            .iter()
+            .filter(|(a, _)| a.as_str() != self.me)
+            .map(|(_, s)| s.last().map_or(0, |last| last - s.len() as u64))
+            .sum()
+    }
+
     /// The agents whose intents it holds.
     pub fn claimants(&self) -> impl Iterator<Item = &str> {
         self.claims.keys().map(String::as_str)

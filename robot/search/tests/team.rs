@@ -130,6 +130,31 @@ fn the_same_reports_duplicated_and_in_any_order_fuse_to_the_in_order_result() {
 }
 
 #[test]
+fn a_teammates_look_heard_past_one_not_heard_is_counted_missing_until_it_comes() {
+    let h = home(0.05);
+    let looks = reports(&h);
+    let me = robot(&h, 6.0, 3.0);
+    let mut t = Team::new("robot", Belief::new(&h.prior, me.visibility()).unwrap());
+    let ptz: Vec<&Report> = looks.iter().filter(|r| r.agent == "ptz").collect();
+    // Its own looks are never missing: it took them.
+    for r in looks.iter().filter(|r| r.agent == "robot" && r.seq > 3) {
+        t.fuse(&h.grid, &h.scene, r);
+    }
+    assert_eq!(t.missing(), 0);
+    t.fuse(&h.grid, &h.scene, ptz[0]);
+    assert_eq!(t.missing(), 0);
+    // Numbers 2 to 4 lost: the fifth shows the gap.
+    t.fuse(&h.grid, &h.scene, ptz[4]);
+    assert_eq!(t.missing(), 3);
+    t.fuse(&h.grid, &h.scene, ptz[2]);
+    assert_eq!(t.missing(), 2);
+    for r in &ptz[1..4] {
+        t.fuse(&h.grid, &h.scene, r);
+    }
+    assert_eq!(t.missing(), 0);
+}
+
+#[test]
 fn an_intent_inhibits_planning_only_and_its_lapse_brings_the_area_back() {
     let h = home(0.05);
     let me = robot(&h, 6.0, 3.0);
