@@ -517,6 +517,24 @@ async fn search(
     state
         .offers
         .sort_by(|a, b| a.agent.as_str().cmp(b.agent.as_str()));
+    // Their grids: teammates must share one.
+    match homeseek_zenoh::query::<AgentCaps>(
+        session,
+        &AgentCapsAll::new(home.clone()).to_string(),
+        None,
+        cfg.query_timeout,
+    )
+    .await
+    {
+        Ok(caps) => {
+            for (_, c) in caps.into_iter().flatten() {
+                state
+                    .grids
+                    .insert(c.agent.to_string(), policy::GridShape::of(&c));
+            }
+        }
+        Err(e) => warn!("no agent's grid known ({e}): agents search alone"),
+    }
     on(Progress::Offers(state.offers.clone()));
     let clock: Arc<dyn Clock> = Arc::new(SystemClock);
     let deadline = tokio::time::Instant::now() + cfg.wait;
@@ -560,7 +578,7 @@ async fn search(
     )
     .await?;
     // The session's log of looks, served to an agent that joins or takes over.
-    let _log = serve_log(session, &home, search_id, clock.clone()).await?;
+    let (_log_sub, _log, found_by) = serve_log(session, &home, search_id, clock.clone()).await?;
     let what = policy::Subject {
         tag: tag.to_string(),
         name: name.clone(),
@@ -570,6 +588,9 @@ async fn search(
     loop {
         if let Some(why) = cancelled.lock().unwrap_or_else(|p| p.into_inner()).clone() {
             state.cancelled = Some(why);
+        }
+        if state.found_by.is_none() {
+            state.found_by = found_by.lock().unwrap_or_else(|p| p.into_inner()).clone();
         }
         match policy::decide(&state, selector, &what) {
             policy::Decision::Recruit {
@@ -584,12 +605,8 @@ async fn search(
                     reason,
                 });
                 let mut starts = tokio::task::JoinSet::new();
+                state.recruited(&agents);
                 for agent in agents {
-                    state.members.push(policy::Member {
-                        agent: agent.clone(),
-                        doing: policy::Doing::Searching,
-                        last: None,
-                    });
                     let (s, key, payload, t) = (
                         session.clone(),
                         AgentSearchKey::new(home.clone(), agent.clone()).to_string(),
@@ -739,15 +756,24 @@ async fn search(
 
 /// Serves the session's log of looks on `search/<search_id>/looks` (every
 /// TeamLook heard, oldest first, at most [`MAX_TEAM_LOOKS`]) while the
-/// returned handles live.
+/// returned handles live; also who took a `found` look, once one is heard.
+#[allow(clippy::type_complexity)]
 async fn serve_log(
     session: &Session,
     home: &Id,
     search_id: u64,
     clock: Arc<dyn Clock>,
-) -> Result<(Subscriber<()>, Queryable<()>), ManagerError> {
+) -> Result<
+    (
+        Subscriber<()>,
+        Queryable<()>,
+        Arc<std::sync::Mutex<Option<Id>>>,
+    ),
+    ManagerError,
+> {
     let log: Arc<std::sync::Mutex<Vec<TeamLook>>> = Arc::default();
-    let l2 = log.clone();
+    let found: Arc<std::sync::Mutex<Option<Id>>> = Arc::default();
+    let (l2, f2) = (log.clone(), found.clone());
     let sub = homeseek_zenoh::subscribe::<TeamLook, _>(
         session,
         &TeamLooksAll::new(home.clone(), search_id).to_string(),
@@ -758,6 +784,11 @@ async fn serve_log(
                     .is_ok_and(|k| k.agent == msg.agent && k.search_id == msg.search_id);
                 if !named {
                     return warn!("look on {key} names another agent or search: dropped");
+                }
+                if msg.outcome == homeseek_keyexprs::team::LookOutcome::Found {
+                    f2.lock()
+                        .unwrap_or_else(|p| p.into_inner())
+                        .get_or_insert(msg.agent.clone());
                 }
                 let mut log = l2.lock().unwrap_or_else(|p| p.into_inner());
                 if !log.iter().any(|l| l.agent == msg.agent && l.seq == msg.seq) {
@@ -784,7 +815,7 @@ async fn serve_log(
         })
         .await
         .map_err(homeseek_zenoh::zerr)?;
-    Ok((sub, qbl))
+    Ok((sub, qbl, found))
 }
 
 /// Which search [`cancel`] stops.

@@ -16,8 +16,16 @@
 //! Otherwise the best single agent searches (Tier 2), and when it has
 //! looked everywhere it can, the agents not yet asked are recruited the
 //! same way, starting from every look so far.
+//!
+//! **One grid a session.** A look names the cell it is centred on, so
+//! teammates must share a grid: the same map, cell size and shape. The
+//! first agent recruited fixes the session's grid ([`GridShape`], from its
+//! AgentCaps); only agents on that grid join or take over, and an agent
+//! whose grid is unknown searches alone or not at all.
 
-use homeseek_keyexprs::agents::{Outcome, SearchAccepted, SearchProgress, SearchState};
+use std::collections::BTreeMap;
+
+use homeseek_keyexprs::agents::{AgentCaps, Outcome, SearchAccepted, SearchProgress, SearchState};
 use homeseek_keyexprs::Id;
 
 use crate::AgentSelector;
@@ -48,11 +56,40 @@ pub struct Member {
     pub last: Option<SearchProgress>,
 }
 
+/// The grid an agent searches on: looks are fused cell by cell, so
+/// teammates need the same one.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridShape {
+    /// The map's name.
+    pub map: String,
+    /// Cell size, metres.
+    pub res_m: f64,
+    /// Cells along x, along y, and layers.
+    pub cells: [u64; 3],
+}
+
+impl GridShape {
+    /// The grid of an agent's capabilities.
+    pub fn of(c: &AgentCaps) -> Self {
+        Self {
+            map: c.map.clone(),
+            res_m: c.res_m,
+            cells: [c.nx, c.ny, c.layers],
+        }
+    }
+}
+
 /// What the manager knows of one search.
 #[derive(Debug, Clone, Default)]
 pub struct Session {
     /// Every offer, by agent name.
     pub offers: Vec<SearchAccepted>,
+    /// The agents' grids, from their capabilities.
+    pub grids: BTreeMap<String, GridShape>,
+    /// The session's grid, once an agent was recruited.
+    pub grid: Option<GridShape>,
+    /// The agent whose look found it, as the session's log heard it.
+    pub found_by: Option<Id>,
     /// Refusals of the dry run, each reason with the agents that gave it.
     pub refusals: Vec<(String, Vec<String>)>,
     /// The agents asked so far.
@@ -64,6 +101,21 @@ pub struct Session {
 }
 
 impl Session {
+    /// Records that `agents` were asked to search: the first fixes the
+    /// session's grid.
+    pub fn recruited(&mut self, agents: &[Id]) {
+        for agent in agents {
+            if self.grid.is_none() {
+                self.grid = self.grids.get(agent.as_str()).cloned();
+            }
+            self.members.push(Member {
+                agent: agent.clone(),
+                doing: Doing::Searching,
+                last: None,
+            });
+        }
+    }
+
     /// The member for `agent`, if it was asked.
     pub fn member_mut(&mut self, agent: &str) -> Option<&mut Member> {
         self.members.iter_mut().find(|m| m.agent.as_str() == agent)
@@ -132,33 +184,56 @@ pub enum Decision {
     },
 }
 
-/// The team to recruit from `offers` (those not yet asked), or `None`.
-pub fn recruit(offers: &[&SearchAccepted], selector: &dyn AgentSelector) -> Option<Decision> {
-    let able: Vec<&SearchAccepted> = offers
+/// The team to recruit from `offers` (those not yet asked), or `None`:
+/// on the session's grid when it has one, else on the best agent's.
+pub fn recruit(
+    offers: &[&SearchAccepted],
+    grids: &BTreeMap<String, GridShape>,
+    grid: Option<&GridShape>,
+    selector: &dyn AgentSelector,
+) -> Option<Decision> {
+    let on = |o: &SearchAccepted, g: &GridShape| grids.get(o.agent.as_str()) == Some(g);
+    let offers: Vec<&SearchAccepted> = offers
         .iter()
         .copied()
-        .filter(|o| o.visible_mass > 0.0 && o.utility_per_s > 0.0)
+        .filter(|o| grid.is_none_or(|g| on(o, g)))
         .collect();
     let owned: Vec<SearchAccepted> = offers.iter().map(|o| (*o).clone()).collect();
     let best = &owned[selector.choose(&owned)?];
+    let able = |o: &&SearchAccepted| o.visible_mass > 0.0 && o.utility_per_s > 0.0;
+    // Teammates share the best agent's grid.
+    let (team, apart): (Vec<&SearchAccepted>, Vec<&SearchAccepted>) = offers
+        .iter()
+        .copied()
+        .filter(able)
+        .partition(|o| grids.get(best.agent.as_str()).is_some_and(|g| on(o, g)));
     let single_s = 1.0 / best.utility_per_s;
-    let sum: f64 = able.iter().map(|o| o.utility_per_s).sum();
+    let sum: f64 = team.iter().map(|o| o.utility_per_s).sum();
     let team_s = 1.0 / sum;
-    if able.len() >= 2 && team_s < TEAM_GAIN * single_s {
-        let mut agents: Vec<Id> = able.iter().map(|o| o.agent.clone()).collect();
+    if team.len() >= 2 && team_s < TEAM_GAIN * single_s {
+        let mut agents: Vec<Id> = team.iter().map(|o| o.agent.clone()).collect();
         agents.sort();
+        let mut reason = format!(
+            "{} agents together expect to find it in about {:.0} s, the best alone ({}) in {:.0} s",
+            agents.len(),
+            team_s,
+            best.agent,
+            single_s
+        );
+        if !apart.is_empty() {
+            let names: Vec<&str> = apart.iter().map(|o| o.agent.as_str()).collect();
+            reason += &format!(
+                "; left out, on another grid or none known: {}",
+                names.join(", ")
+            );
+        }
         return Some(Decision::Recruit {
-            reason: format!(
-                "{} agents together expect to find it in about {:.0} s, the best alone ({}) in {:.0} s",
-                agents.len(),
-                team_s,
-                best.agent,
-                single_s
-            ),
+            reason,
             agents,
             tier: 3,
         });
     }
+    let able: Vec<&SearchAccepted> = offers.iter().copied().filter(able).collect();
     Some(Decision::Recruit {
         agents: vec![best.agent.clone()],
         tier: 2,
@@ -202,9 +277,11 @@ pub fn decide(s: &Session, selector: &dyn AgentSelector, what: &Subject) -> Deci
             text: format!("The search for the {} was stopped", what.tag),
         };
     }
-    // A cancel stops the session; an agent that was stopped alone does not.
+    // A cancel stops the session; teammates that stopped for a find (the
+    // log heard a `found` look) wait for the finder's own end.
     if let Some(m) = s.members.iter().find(|m| {
-        matches!(&m.doing, Doing::Ended(SearchState::Cancelled, d) if !d.contains("found it"))
+        matches!(&m.doing, Doing::Ended(SearchState::Cancelled, _))
+            && s.found_by.is_none()
             && s.members.iter().all(|o| o.doing != Doing::Searching)
     }) {
         let detail = match &m.doing {
@@ -226,7 +303,7 @@ pub fn decide(s: &Session, selector: &dyn AgentSelector, what: &Subject) -> Deci
     }
     let asked = |o: &SearchAccepted| s.members.iter().any(|m| m.agent == o.agent);
     let fresh: Vec<&SearchAccepted> = s.offers.iter().filter(|o| !asked(o)).collect();
-    if let Some(d) = recruit(&fresh, selector) {
+    if let Some(d) = recruit(&fresh, &s.grids, s.grid.as_ref(), selector) {
         return d;
     }
     // Nobody is searching and nobody is left to ask.
@@ -330,21 +407,75 @@ mod tests {
         }
     }
 
+    fn started(s: &mut Session, agents: &[&str]) {
+        let ids: Vec<Id> = agents.iter().map(|a| a.parse().unwrap()).collect();
+        s.recruited(&ids);
+    }
+
+    fn grid(res_m: f64) -> GridShape {
+        GridShape {
+            map: "lpr-1".into(),
+            res_m,
+            cells: [(14.0 / res_m) as u64, (8.0 / res_m) as u64, 4],
+        }
+    }
+
     fn session(offers: Vec<SearchAccepted>) -> Session {
+        let grids = offers
+            .iter()
+            .map(|o| (o.agent.to_string(), grid(0.05)))
+            .collect();
         Session {
             offers,
+            grids,
             ..Session::default()
         }
     }
 
-    fn started(s: &mut Session, agents: &[&str]) {
-        for a in agents {
-            s.members.push(Member {
-                agent: a.parse().unwrap(),
-                doing: Doing::Searching,
-                last: None,
-            });
+    #[test]
+    fn only_agents_on_one_grid_search_together_and_take_over() {
+        let mut s = session(vec![
+            offer("ptz-1", 0.3, 0.01),
+            offer("ptz-2", 0.3, 0.01),
+            offer("robot", 0.8, 0.02),
+            offer("unknown", 0.5, 0.01),
+        ]);
+        s.grids.insert("ptz-2".into(), grid(0.10));
+        s.grids.remove("unknown");
+        match decide(&s, &BestUtilityPerCost, &what()) {
+            Decision::Recruit {
+                agents,
+                tier,
+                reason,
+            } => {
+                assert_eq!(tier, 3);
+                let names: Vec<&str> = agents.iter().map(Id::as_str).collect();
+                assert_eq!(names, ["ptz-1", "robot"]);
+                assert!(reason.contains("ptz-2, unknown"), "{reason}");
+            }
+            d => panic!("{d:?}"),
         }
+        started(&mut s, &["ptz-1", "robot"]);
+        assert_eq!(s.grid, Some(grid(0.05)));
+        // Both done: ptz-2 (another grid) and unknown (no grid known)
+        // cannot take over looks numbered on this grid.
+        s.progress(&progress(
+            "ptz-1",
+            SearchState::Exhausted,
+            "looked everywhere",
+        ));
+        s.progress(&progress(
+            "robot",
+            SearchState::Exhausted,
+            "looked everywhere",
+        ));
+        assert!(matches!(
+            decide(&s, &BestUtilityPerCost, &what()),
+            Decision::Stop {
+                outcome: Outcome::NotFound,
+                ..
+            }
+        ));
     }
 
     #[test]
@@ -417,14 +548,31 @@ mod tests {
 
     #[test]
     fn teammates_stopped_by_a_find_wait_for_the_finder_and_a_cancel_stops_all() {
-        let mut s = session(vec![offer("a", 0.5, 0.02), offer("b", 0.5, 0.02)]);
-        started(&mut s, &["a", "b"]);
-        s.progress(&progress(
-            "b",
-            SearchState::Cancelled,
-            "a found it on the desk",
-        ));
+        let mut s = session(vec![
+            offer("a", 0.5, 0.02),
+            offer("b", 0.5, 0.02),
+            offer("c", 0.5, 0.02),
+        ]);
+        started(&mut s, &["a", "b", "c"]);
+        s.found_by = Some("a".parse().unwrap());
+        for mate in ["b", "c"] {
+            s.progress(&progress(
+                mate,
+                SearchState::Cancelled,
+                "stopped: a teammate's find",
+            ));
+        }
         assert_eq!(decide(&s, &BestUtilityPerCost, &what()), Decision::Wait);
+        // The finder was lost before the store held its find: the
+        // teammates' stops were not a cancel of the session.
+        s.lost("a", "went offline");
+        assert!(!matches!(
+            decide(&s, &BestUtilityPerCost, &what()),
+            Decision::Stop {
+                outcome: Outcome::Cancelled,
+                ..
+            }
+        ));
         s.cancelled = Some("cancelled by laptop: Ctrl-C".into());
         assert!(matches!(
             decide(&s, &BestUtilityPerCost, &what()),
