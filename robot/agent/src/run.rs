@@ -16,7 +16,7 @@ use homeseek_search::grid::Grid;
 use homeseek_search::look::Scene;
 use homeseek_search::planner::field as planner_field;
 use homeseek_search::session::{AgentModel, Look, SearchEnd};
-use homeseek_search::team::{Member, Report};
+use homeseek_search::team::{Idle, Member, Report};
 use homeseek_vision::backend::RfidSink;
 use homeseek_vision::observe::RfidRead;
 use homeseek_zenoh::{hlc_now_ns, publish_wait};
@@ -58,6 +58,10 @@ const SNAPSHOT_EVERY: Duration = Duration::from_secs(1);
 /// How often, at most, a search with a gap in a teammate's looks asks the
 /// session's log for them (each ask waits up to two seconds for it).
 const LOG_REFETCH_EVERY: Duration = Duration::from_secs(2);
+
+/// How long a robot whose teammates stand between it and everything left
+/// waits for them to move before it ends its search.
+const BLOCKED_WAIT: Duration = Duration::from_secs(30);
 
 /// How long a search waits to see its owner's token before it takes the
 /// owner for gone (zenoh's default lease, 10 s, plus margin).
@@ -272,6 +276,8 @@ impl Shared {
         let mut outcome: Option<SearchEnd> = None;
         let mut found_at: Option<[f64; 3]> = None;
         let mut last_snapshot: Option<Instant> = None;
+        // Since when teammates' bodies have stood between it and what is left.
+        let (mut blocked_since, mut boxed_in): (Option<Instant>, bool) = (None, false);
         // Teammates' latest poses.
         let mut others: std::collections::BTreeMap<String, ([f64; 3], f64)> =
             std::collections::BTreeMap::new();
@@ -324,11 +330,19 @@ impl Shared {
                 break;
             }
             let Some(planned) = member.plan(grid, agent.as_ref(), self.clock.now_ns()) else {
-                // Teammates' intents may hide what is left: wait for their
-                // reports or their lapse.
-                if member.team().claimants().next().is_some()
-                    && member.anything_left(grid, agent.as_ref())
-                {
+                // Teammates' intents may hide what is left (wait for their
+                // reports or their lapse), or their bodies the way to it
+                // (wait for them to move, a while).
+                let wait = match member.idle(grid, agent.as_mut(), &around) {
+                    Idle::Claimed => true,
+                    Idle::Blocked => {
+                        let since = *blocked_since.get_or_insert_with(Instant::now);
+                        boxed_in = since.elapsed() >= BLOCKED_WAIT;
+                        !boxed_in
+                    }
+                    Idle::Done => false,
+                };
+                if wait {
                     if run.sleep(Duration::from_millis(200)) {
                         break;
                     }
@@ -337,6 +351,7 @@ impl Shared {
                 outcome = Some(SearchEnd::Exhausted);
                 break;
             };
+            blocked_since = None;
             ts.intent(&planned.intent);
             let cell = planned.choice.cell;
             let point_m = grid.point(cell);
@@ -442,6 +457,13 @@ impl Shared {
                 if let Some(ev) = observer.evidence() {
                     p.sighting = self.report(req, ev);
                 }
+            }
+            Some(SearchEnd::Exhausted) if boxed_in => {
+                p.detail = format!(
+                    "teammates stood in its way for {:.0} s; {:.0} % of the probability is left where it could look",
+                    BLOCKED_WAIT.as_secs_f64(),
+                    p.residual * 100.0
+                )
             }
             Some(SearchEnd::Exhausted) => {
                 p.detail = format!(

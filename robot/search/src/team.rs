@@ -250,6 +250,19 @@ pub struct Member {
     seq: u64,
 }
 
+/// Why PLAN found nothing to look at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Idle {
+    /// Teammates' intents hide what is left: their looks or their lapse
+    /// will free it.
+    Claimed,
+    /// Teammates' bodies stand in the way to what is left: it may be free
+    /// once they move.
+    Blocked,
+    /// Nothing it can look at has anything left to find.
+    Done,
+}
+
 /// A planned look: what to do and the intent to announce.
 #[derive(Debug, Clone)]
 pub struct Planned {
@@ -306,6 +319,30 @@ impl Member {
                 self.strategy,
             )
             .is_some()
+    }
+
+    /// Why [`Member::plan`] found nothing, `others` being the teammates'
+    /// bodies the agent avoids (it is made to avoid them again after).
+    pub fn idle(
+        &mut self,
+        grid: &Grid,
+        agent: &mut dyn SearchAgent,
+        others: &[([f64; 3], f64)],
+    ) -> Idle {
+        if self.team.claimants().next().is_some() && self.anything_left(grid, agent) {
+            return Idle::Claimed;
+        }
+        if others.iter().all(|(_, r)| *r <= 0.0) {
+            return Idle::Done;
+        }
+        agent.avoid(&[]);
+        let free = self.anything_left(grid, agent);
+        agent.avoid(others);
+        if free {
+            Idle::Blocked
+        } else {
+            Idle::Done
+        }
     }
 
     /// PLAN on its own fused PDF with teammates' intents inhibited; `None`

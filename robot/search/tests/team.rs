@@ -10,7 +10,7 @@ use homeseek_search::look::Scene;
 use homeseek_search::map::HomeMap;
 use homeseek_search::planner::{ActionModel, Strategy};
 use homeseek_search::team::{
-    simulate, Fused, Heard, Intent, Member, Report, Team, TeamOptions, INTENT_SLACK_S,
+    simulate, Fused, Heard, Idle, Intent, Member, Report, Team, TeamOptions, INTENT_SLACK_S,
 };
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -372,4 +372,32 @@ fn a_robot_keeps_clear_of_a_teammate_standing_where_it_would_look_from() {
     // A fixed head has no footprint to avoid.
     r.avoid(&[([eye[0], eye[1], 2.4], 0.0)]);
     assert!((r.cost(cell) - before).abs() < 1e-9);
+}
+
+#[test]
+fn regression_a_robot_boxed_in_by_teammates_waits_for_them_rather_than_ending_exhausted() {
+    let h = home(0.1);
+    let mut r = robot(&h, 6.0, 3.0);
+    let mut m = Member::new("me", &h.prior, &r, Strategy::S1).unwrap();
+    // Teammates stand all around it, shoulder to shoulder.
+    let ring: Vec<([f64; 3], f64)> = (0..12)
+        .map(|k| {
+            let a = k as f64 * std::f64::consts::TAU / 12.0;
+            ([6.0 + 0.7 * a.cos(), 3.0 + 0.7 * a.sin(), 0.0], 0.3)
+        })
+        .collect();
+    r.avoid(&ring);
+    // What it can look at from inside the ring, it looks at and misses.
+    let mut n = 0;
+    while let Some(p) = m.plan(&h.grid, &r, 0) {
+        m.looked(&h.grid, &h.scene, &p, &[Observation::Miss], 0);
+        n += 1;
+        assert!(n < 500, "it plans on and on inside the ring");
+    }
+    assert_eq!(m.idle(&h.grid, &mut r, &ring), Idle::Blocked);
+    // It still avoids them after the check.
+    assert!(m.plan(&h.grid, &r, 0).is_none());
+    // Once they move, it searches on.
+    r.avoid(&[]);
+    assert!(m.plan(&h.grid, &r, 0).is_some());
 }
