@@ -50,8 +50,9 @@ fn main() {
         let obs = field(&grid, robot.light(), &robot, c.cell);
         b.update(&obs, Observation::Miss, 0.01);
         println!(
-            "  plan {planned:?} ({} exact fields, field {} cells), + update {:?}",
+            "  plan {planned:?} ({} exact fields, {} ray-cast, field {} cells), + update {:?}",
             planner.exact_fields,
+            planner.cast_fields,
             obs.len(),
             t.elapsed()
         );

@@ -141,16 +141,27 @@ pub struct Choice {
 /// A summed-area table of the column sums `Σ_layers p · light`: the
 /// observation field spans every layer of its square, so one 2-D table
 /// answers every candidate's field sum with four lookups.
+///
+/// The column sums are kept between steps and brought up to date from what
+/// the belief's updates changed (only the observed field's columns, or a
+/// renormalisation), so a step costs one pass over the columns for the
+/// table, not one over every cell.
 #[derive(Debug, Default)]
 pub struct FieldSums {
     nx: usize,
     ny: usize,
     sat: Vec<f64>,
+    /// Unnormalised column sums `Σ_layers q · light` of the belief `col_for`
+    /// names at that version.
     col: Vec<f64>,
+    col_for: Option<(u64, u64)>,
+    /// The column sums without the masked cells.
+    masked: Vec<f64>,
+    touched: Vec<u32>,
 }
 
 impl FieldSums {
-    /// Rebuilds the table in one pass over the grid, reusing its memory.
+    /// Brings the table up to date with `belief`, reusing its memory.
     pub fn rebuild(&mut self, grid: &Grid, belief: &Belief, light: &[f32]) {
         self.rebuild_masked(grid, belief, light, None)
     }
@@ -165,44 +176,97 @@ impl FieldSums {
     ) {
         let (nx, ny) = (grid.nx, grid.ny);
         let w = nx + 1;
-        self.nx = nx;
-        self.ny = ny;
-        self.sat.clear();
-        self.sat.resize(w * (ny + 1), 0.0);
+        let per = nx * ny;
         let (q, total) = belief.weights();
         let norm = if total > 0.0 { 1.0 / total } else { 0.0 };
-        let per = nx * ny;
-        // Column sums layer by layer (contiguous), then the table. Cells the
-        // agent does not see hold no weight of its own belief; a
+        self.update_columns(grid, belief, light);
+        self.nx = nx;
+        self.ny = ny;
+        // Cells the agent does not see hold no weight of its own belief; a
         // teammate's look never adds any, so no visibility test is needed
         // for the sums to bound every field.
-        self.col.clear();
-        self.col.resize(per, 0.0);
-        for l in 0..grid.layers {
-            let (ql, ll) = (&q[l * per..(l + 1) * per], &light[l * per..(l + 1) * per]);
-            match mask {
-                None => {
-                    for ((c, qk), lk) in self.col.iter_mut().zip(ql).zip(ll) {
-                        *c += qk * f64::from(*lk);
+        let col = match mask {
+            None => &self.col,
+            Some(m) => {
+                self.masked.clone_from(&self.col);
+                for r in &m.rects {
+                    for y in r[1]..=r[3] {
+                        for x in r[0]..=r[2] {
+                            let c = y * nx + x;
+                            self.masked[c] = (0..grid.layers)
+                                .map(|l| l * per + c)
+                                .filter(|k| !m.cells[*k])
+                                .map(|k| q[k] * f64::from(light[k]))
+                                .sum();
+                        }
                     }
                 }
-                Some(m) => {
-                    let ml = &m.cells[l * per..(l + 1) * per];
-                    for (((c, qk), lk), masked) in self.col.iter_mut().zip(ql).zip(ll).zip(ml) {
-                        if !masked {
-                            *c += qk * f64::from(*lk);
+                &self.masked
+            }
+        };
+        self.sat.clear();
+        self.sat.resize(w * (ny + 1), 0.0);
+        for iy in 0..ny {
+            let mut row = 0.0;
+            for ix in 0..nx {
+                row += col[iy * nx + ix] * norm;
+                self.sat[(iy + 1) * w + ix + 1] = self.sat[iy * w + ix + 1] + row;
+            }
+        }
+    }
+
+    /// Brings the column sums up to `belief`'s version: the columns its
+    /// updates touched are summed again, a renormalisation divides them
+    /// all, and anything else (another belief, updates too far back)
+    /// sums every column again.
+    fn update_columns(&mut self, grid: &Grid, belief: &Belief, light: &[f32]) {
+        let (q, _) = belief.weights();
+        let per = grid.nx * grid.ny;
+        let version = belief.version();
+        let column = |c: usize| -> f64 {
+            (0..grid.layers)
+                .map(|l| q[l * per + c] * f64::from(light[l * per + c]))
+                .sum()
+        };
+        let mut full = self.col.len() != per || self.nx != grid.nx;
+        self.touched.clear();
+        match self.col_for {
+            Some((id, generation)) if !full && id == version.0 => {
+                match belief.changes_since(generation) {
+                    None => full = true,
+                    Some(changes) => {
+                        for ch in changes {
+                            match ch {
+                                Change::All => full = true,
+                                Change::Scaled(f) if !full => {
+                                    self.col.iter_mut().for_each(|c| *c /= f)
+                                }
+                                Change::Cells(cells) if !full => self.touched.extend(cells),
+                                _ => {}
+                            }
                         }
                     }
                 }
             }
+            _ => full = true,
         }
-        for iy in 0..ny {
-            let mut row = 0.0;
-            for ix in 0..nx {
-                row += self.col[iy * nx + ix] * norm;
-                self.sat[(iy + 1) * w + ix + 1] = self.sat[iy * w + ix + 1] + row;
+        if full {
+            self.col.clear();
+            self.col.resize(per, 0.0);
+            // Layer by layer: contiguous.
+            for l in 0..grid.layers {
+                let (ql, ll) = (&q[l * per..(l + 1) * per], &light[l * per..(l + 1) * per]);
+                for ((c, qk), lk) in self.col.iter_mut().zip(ql).zip(ll) {
+                    *c += qk * f64::from(*lk);
+                }
+            }
+        } else {
+            for &k in &self.touched {
+                let c = k as usize % per;
+                self.col[c] = column(c);
             }
         }
+        self.col_for = Some(version);
     }
 
     /// Sum over the square of half-side `h` around column `(ix, iy)`.
@@ -297,12 +361,67 @@ pub struct Planner {
     /// touched that field since it was computed (NaN: unknown), for the
     /// belief `cached_for` names at that version.
     cache: Vec<f64>,
+    /// Whether no update has touched that field since its sum was
+    /// computed. A sum an update touched is still a bound: an update only
+    /// ever multiplies weights by factors of at most 1 (a renormalisation,
+    /// which divides them, is applied to the sums too).
+    fresh: Vec<bool>,
     cached_for: (u64, u64),
     field: Vec<(usize, f64)>,
+    /// The fields ray-cast so far.
+    fields: FieldStore,
     order: Vec<u32>,
-    /// Exact fields computed in the last step (for benchmarks and tests).
+    /// Exact field sums computed in the last step (for benchmarks and tests).
     pub exact_fields: usize,
+    /// Of those, the fields ray-cast anew (the others were kept).
+    pub cast_fields: usize,
 }
+
+/// Fields ray-cast so far, by the cell looked at: each its cells and their
+/// `P_d`. A planner serves one agent, whose viewpoint of a cell never
+/// changes, and a cell its belief holds nothing in never gains any (the
+/// updates multiply), so a field stays right for the belief it was cast
+/// for; the oldest go once they hold more entries than
+/// [`FIELD_STORE_PER_CELL`] per cell of the grid.
+#[derive(Debug, Default)]
+struct FieldStore {
+    of: std::collections::HashMap<u32, (Vec<u32>, Vec<f64>)>,
+    order: std::collections::VecDeque<u32>,
+    entries: usize,
+}
+
+impl FieldStore {
+    fn clear(&mut self) {
+        self.of.clear();
+        self.order.clear();
+        self.entries = 0;
+    }
+
+    fn put(&mut self, i: usize, field: &[(usize, f64)], cap: usize) {
+        while self.entries + field.len() > cap {
+            let Some(old) = self.order.pop_front() else {
+                return;
+            };
+            if let Some((c, _)) = self.of.remove(&old) {
+                self.entries -= c.len();
+            }
+        }
+        let cells = field.iter().map(|(k, _)| *k as u32).collect();
+        let pds = field.iter().map(|(_, p)| *p).collect();
+        if let Some((c, _)) = self.of.insert(i as u32, (cells, pds)) {
+            self.entries -= c.len();
+        } else {
+            self.order.push_back(i as u32);
+        }
+        self.entries += field.len();
+    }
+}
+
+/// The fields a planner keeps hold at most this many entries (a cell and
+/// its `P_d`, 12 bytes) per cell of the grid: three times the memory of the
+/// belief's weights, some 800 of the robot's fields at 1 or 2 cm (a field
+/// of 14 000 cells at 1 cm). Fewer are cast again and again.
+const FIELD_STORE_PER_CELL: usize = 2;
 
 /// Bounds closer than this count as equal (utilities are ratios near 1).
 const TIE: f64 = 1e-15;
@@ -314,8 +433,12 @@ impl Planner {
         let (id, generation) = belief.version();
         if self.cache.len() != grid.len() {
             self.cache = vec![f64::NAN; grid.len()];
+            self.fresh = vec![false; grid.len()];
+            self.fields.clear();
         } else if self.cached_for.0 != id {
             self.cache.fill(f64::NAN);
+            self.fresh.fill(false);
+            self.fields.clear();
         } else {
             let forget_all = match belief.changes_since(self.cached_for.1) {
                 None => true,
@@ -326,7 +449,7 @@ impl Planner {
                             Change::All => all = true,
                             Change::Scaled(f) => self.cache.iter_mut().for_each(|u| *u /= f),
                             Change::Cells(cells) if !all => {
-                                forget_around(&mut self.cache, grid, cells, h)
+                                forget_around(&mut self.fresh, grid, cells, h)
                             }
                             Change::Cells(_) => {}
                         }
@@ -336,6 +459,7 @@ impl Planner {
             };
             if forget_all {
                 self.cache.fill(f64::NAN);
+                self.fresh.fill(false);
             }
         }
         self.cached_for = (id, generation);
@@ -379,13 +503,19 @@ impl Planner {
         let (q, total) = belief.weights();
         let norm = if total > 0.0 { 1.0 / total } else { 0.0 };
         let mut max_cost = 0.0f64;
-        let (scratch, exact, cache) = (&mut self.scratch, &mut self.exact, &self.cache);
+        let (scratch, exact) = (&mut self.scratch, &mut self.exact);
+        let (cache, fresh) = (&self.cache, &self.fresh);
         scratch.clear();
         exact.clear();
         each_candidate(grid, model, &self.sums, h, |i, sum| {
             // The light factors are f32: a field's exact P_d may exceed its
             // bound by one f32 rounding, so the bound gets that much slack.
-            let bound = model.pd_bound(i) * sum * (1.0 + 1e-6);
+            let mut bound = model.pd_bound(i) * sum * (1.0 + 1e-6);
+            // A sum computed before later updates bounds it more tightly
+            // (the slack covers the rounding of renormalisations).
+            if !cache[i].is_nan() {
+                bound = bound.min(cache[i] * norm * (1.0 + 1e-9));
+            }
             if bound <= TIE {
                 return;
             }
@@ -399,7 +529,11 @@ impl Planner {
                 // A cached sum does not know the mask: fields it meets are recomputed.
                 let (_, ix, iy) = grid.coords(i);
                 let masked = mask.is_some_and(|m| m.meets(ix, iy, h));
-                exact.push(if masked { f64::NAN } else { cache[i] * norm });
+                exact.push(if masked || !fresh[i] {
+                    f64::NAN
+                } else {
+                    cache[i] * norm
+                });
             }
         });
         let mut ex = Exact {
@@ -413,8 +547,11 @@ impl Planner {
             scratch: &self.scratch,
             exact: &mut self.exact,
             cache: &mut self.cache,
+            fresh: &mut self.fresh,
             buf: &mut self.field,
+            store: &mut self.fields,
             fields: 0,
+            cast: 0,
         };
         let scratch = &self.scratch;
         let order = &mut self.order;
@@ -436,7 +573,7 @@ impl Planner {
             max_info = max_info.max(ex.get(j as usize));
         }
         if max_info <= TIE {
-            self.exact_fields = ex.fields;
+            (self.exact_fields, self.cast_fields) = (ex.fields, ex.cast);
             return None;
         }
         let near = |cost: f64| {
@@ -497,8 +634,7 @@ impl Planner {
             let u = ex.get(j);
             consider(j, u, &mut best);
         }
-        let fields = ex.fields;
-        self.exact_fields = fields;
+        (self.exact_fields, self.cast_fields) = (ex.fields, ex.cast);
         best
     }
 }
@@ -515,8 +651,11 @@ struct Exact<'a, M> {
     scratch: &'a [(u32, f64, f64)],
     exact: &'a mut Vec<f64>,
     cache: &'a mut Vec<f64>,
+    fresh: &'a mut Vec<bool>,
     buf: &'a mut Vec<(usize, f64)>,
+    store: &'a mut FieldStore,
     fields: usize,
+    cast: usize,
 }
 
 impl<M: ActionModel> Exact<'_, M> {
@@ -524,20 +663,27 @@ impl<M: ActionModel> Exact<'_, M> {
     fn get(&mut self, j: usize) -> f64 {
         if self.exact[j].is_nan() {
             let i = self.scratch[j].0 as usize;
-            self.model
-                .field_weighted(self.grid, self.light, i, self.q, self.buf);
+            if !self.store.of.contains_key(&(i as u32)) {
+                self.model
+                    .field_weighted(self.grid, self.light, i, self.q, self.buf);
+                self.store
+                    .put(i, self.buf, FIELD_STORE_PER_CELL * self.grid.len());
+                self.cast += 1;
+            }
             self.fields += 1;
+            let (cells, pds) = &self.store.of[&(i as u32)];
+            let q = self.q;
+            let terms = cells.iter().zip(pds).map(|(k, pd)| (*k as usize, *pd));
             let (_, ix, iy) = self.grid.coords(i);
             let u: f64 = match self.mask.filter(|m| m.meets(ix, iy, self.h)) {
-                Some(m) => self
-                    .buf
-                    .iter()
+                Some(m) => terms
                     .filter(|(k, _)| !m.holds(*k))
-                    .map(|&(k, pd)| self.q[k] * pd)
+                    .map(|(k, pd)| q[k] * pd)
                     .sum(),
                 None => {
-                    let u = self.buf.iter().map(|&(k, pd)| self.q[k] * pd).sum();
+                    let u = terms.map(|(k, pd)| q[k] * pd).sum();
                     self.cache[i] = u;
+                    self.fresh[i] = true;
                     u
                 }
             };
@@ -558,9 +704,9 @@ fn pending(order: &mut Vec<u32>, n: usize, key: impl Fn(usize) -> Option<f64>) {
     order.extend(keyed.into_iter().map(|(_, j)| j));
 }
 
-/// Forgets the cached sums of every cell whose square of half-side `h`
+/// Marks stale the cached sums of every cell whose square of half-side `h`
 /// holds one of `cells`.
-fn forget_around(cache: &mut [f64], grid: &Grid, cells: &[u32], h: usize) {
+fn forget_around(fresh: &mut [bool], grid: &Grid, cells: &[u32], h: usize) {
     let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
     for &k in cells {
         let (_, x, y) = grid.coords(k as usize);
@@ -574,7 +720,7 @@ fn forget_around(cache: &mut [f64], grid: &Grid, cells: &[u32], h: usize) {
     for l in 0..grid.layers {
         for y in y0..=y1 {
             let row = grid.index(l, x0, y);
-            cache[row..=row + (x1 - x0)].fill(f64::NAN);
+            fresh[row..=row + (x1 - x0)].fill(false);
         }
     }
 }

@@ -7,7 +7,7 @@ use homeseek_search::agent::{AgentSpec, PtzAgent, RobotAgent, SearchAgent};
 use homeseek_search::belief::{Belief, Observation};
 use homeseek_search::grid::Grid;
 use homeseek_search::map::HomeMap;
-use homeseek_search::planner::{field, ActionModel, Candidate, Planner, Strategy};
+use homeseek_search::planner::{field, ActionModel, Candidate, FieldSums, Planner, Strategy};
 use homeseek_search::sensor::Occluders;
 use homeseek_search::session::{Look, Observer, Search};
 
@@ -250,4 +250,47 @@ fn regression_a_hit_whose_confirmation_fails_counts_as_a_hit_then_a_miss() {
     assert!(diff(&got, &miss_only.pdf()) > 1e-6, "the hit left no trace");
     // The residual is still what the miss alone leaves: a hit finds nothing.
     assert!((search.residual() - miss_only.residual()).abs() < 1e-12);
+}
+
+/// The planner keeps its column sums from step to step, summing again only
+/// the columns an update touched: they stay what summing every cell gives,
+/// through misses, renormalisations and a hit.
+#[test]
+fn column_sums_kept_up_to_date_equal_sums_taken_afresh() {
+    let map = lpr();
+    let grid = Grid::new(&map, 0.1).unwrap();
+    let prior = grid.prior(&map, "book").unwrap();
+    let robot = robot(&map, &grid);
+    let mut b = Belief::new(&prior, robot.visibility()).unwrap();
+    let cells: Vec<usize> = robot
+        .candidates()
+        .unwrap()
+        .iter()
+        .map(|c| c.cell as usize)
+        .collect();
+    let mut kept = FieldSums::default();
+    let h = robot.field_half_cells();
+    // More than 64 updates: the belief renormalises on the way.
+    for step in 0..80 {
+        let at = cells[(step * 37) % cells.len()];
+        let z = if step == 50 {
+            Observation::Hit
+        } else {
+            Observation::Miss
+        };
+        b.update(&field(&grid, robot.light(), &robot, at), z, 0.01);
+        kept.rebuild(&grid, &b, robot.light());
+        let mut afresh = FieldSums::default();
+        afresh.rebuild(&grid, &b, robot.light());
+        for &c in cells.iter().step_by(7) {
+            let (_, x, y) = grid.coords(c);
+            let (k, f) = (kept.window(x, y, h), afresh.window(x, y, h));
+            // The table's entries are sums up to 1: a window is good to
+            // their rounding, some 1e-16, whichever way its columns came.
+            assert!(
+                (k - f).abs() <= 1e-12 * f.abs() + 1e-15,
+                "step {step}, cell {c}: kept {k}, afresh {f}"
+            );
+        }
+    }
 }
