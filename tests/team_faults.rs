@@ -15,7 +15,7 @@
 //!
 //! Each agent writes its fused belief and every look it fused at the end of
 //! the search (`homeseek sim --belief-out`), and the test fuses those looks
-//! again in order.
+//! again in order; each keeps what it learned of its team (`--state-dir`).
 
 mod support;
 
@@ -115,6 +115,7 @@ impl Rig {
             );
         }
         let beliefs = dir.path("beliefs");
+        let states = dir.path("state");
         let sims = TEAM
             .iter()
             .map(|(file, agent, ns)| {
@@ -143,6 +144,8 @@ impl Rig {
                     format!("{file}={agent}"),
                     "--belief-out".into(),
                     beliefs.to_str().unwrap().into(),
+                    "--state-dir".into(),
+                    states.to_str().unwrap().into(),
                 ]);
                 let refs: Vec<&str> = args.iter().map(String::as_str).collect();
                 spawn(&refs, &dir.path(&format!("sim-{agent}.log")))
@@ -441,6 +444,17 @@ async fn looks_copied_delayed_and_reordered_fuse_to_the_in_order_belief_and_garb
         dumps.iter().map(|d| d.duplicates).sum::<u64>() > 0,
         "no agent heard a look twice"
     );
+    // Each learned where both looked (section 6.2), kept for its next search.
+    for (_, agent, _) in TEAM {
+        let l =
+            homeseek_agent::learned::load(&rig.dir.path("state"), agent, "lpr-1", &grid).unwrap();
+        assert_eq!(l.searches, 1, "{agent}");
+        assert!(
+            TEAM.iter().all(|t| l.reach.contains_key(t.1)),
+            "{agent} learned the reach of {:?}",
+            l.reach.keys().collect::<Vec<_>>()
+        );
+    }
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -479,24 +493,39 @@ async fn a_partition_of_30_s_between_two_agents_heals_and_the_session_ends_once(
     let notice = rig.notice(&mut search, false);
     assert_eq!(notice["tier"], 3, "{notice}");
     let ends = rig.ended_once(search_id).await;
-    // Both went on searching through the partition.
+    // Both went on searching through the partition: neither ended in it,
+    // both took looks after it (a robot's step can take half a minute),
+    // and the camera, a look a second, looked on all through it.
     let progress = rig.progress.lock().unwrap().clone();
+    let sent = rig.sent.lock().unwrap().clone();
     for (_, agent, _) in TEAM {
-        let during = progress
+        assert!(
+            ends[agent].0 > healed_at,
+            "{agent} ended in the partition: {:?}",
+            ends[agent]
+        );
+        let after = sent
             .iter()
-            .filter(|(at, p)| {
-                p.agent.as_str() == agent
-                    && p.state == SearchState::Running
-                    && *at > cut_at + Duration::from_secs(5)
-                    && *at < healed_at
-            })
-            .count();
-        assert!(during > 0, "{agent} stopped searching in the partition");
+            .any(|(at, l)| l.agent.as_str() == agent && *at > healed_at);
+        assert!(after, "{agent} took no look after the partition");
     }
+    let camera = TEAM[1].1;
+    let during = progress
+        .iter()
+        .filter(|(at, p)| {
+            p.agent.as_str() == camera
+                && p.state == SearchState::Running
+                && *at > cut_at + Duration::from_secs(5)
+                && *at < healed_at
+        })
+        .count();
+    assert!(
+        during > 10,
+        "{camera} looked {during} times in the partition"
+    );
     // Whoever searched on after the heal, and heard its teammate there,
     // filled the gap from the log: every look its teammate took before
     // the heal is in its belief, each once.
-    let sent = rig.sent.lock().unwrap().clone();
     let dumps = rig.dumps(search_id).await;
     let (grid, scene) = lpr1();
     let mut filled = 0;

@@ -348,6 +348,7 @@ impl Desk<'_> {
                 visca: true,
                 truth_out: None,
                 belief_out: None,
+                state_dir: None,
             },
         )
         .await?;

@@ -62,6 +62,11 @@ pub struct SimArgs {
     /// folder at the end of each search (`<agent>-<search id>.json`).
     #[arg(long, value_name = "DIR")]
     pub belief_out: Option<PathBuf>,
+    /// Where the agents keep what they learn of their team across searches
+    /// (teammates' viewpoint and reliability limits, section 6.2); without
+    /// it they learn nothing.
+    #[arg(long, value_name = "DIR")]
+    pub state_dir: Option<PathBuf>,
 }
 
 /// The simulated home and its running agents.
@@ -126,6 +131,7 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
             stop_below: a.stop_below,
             history: HistoryKernelParams::default(),
             belief_out: a.belief_out.clone(),
+            state_dir: a.state_dir.clone(),
         };
         let head: Option<Box<dyn homeseek_ptz::PtzHead + Send>> = match spec {
             AgentSpec::Ptz(_) if a.visca => {
@@ -159,9 +165,14 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
 /// `homeseek sim`: runs until Ctrl-C or SIGTERM.
 pub async fn run(common: &Common, a: &SimArgs) -> Result<()> {
     let home = common.home()?;
-    if let Some(dir) = &a.belief_out {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("--belief-out {}: cannot make the folder", dir.display()))?;
+    for (flag, dir) in [
+        ("--belief-out", &a.belief_out),
+        ("--state-dir", &a.state_dir),
+    ] {
+        if let Some(dir) = dir {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("{flag} {}: cannot make the folder", dir.display()))?;
+        }
     }
     let session = common.open_serving(false).await?;
     let sim = start(&session, home.clone(), a).await?;

@@ -53,4 +53,8 @@ pub struct AgentConfig {
     /// every look it fused ([`crate::BeliefDump`], one JSON file a
     /// search): for comparing agents' beliefs offline.
     pub belief_out: Option<std::path::PathBuf>,
+    /// Where the agent keeps what it has learned of its team across
+    /// searches (section 6.2's limits, one file a map and grid); none:
+    /// it learns nothing and plans without teammates' limits.
+    pub state_dir: Option<std::path::PathBuf>,
 }

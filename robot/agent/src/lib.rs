@@ -25,8 +25,9 @@
 //! node and its start (`node`), search requests and cancels (`request`),
 //! the offer a request is answered with (`offer`), a search's run on its
 //! own thread (`run`) and stop switch (`control`), its team session
-//! (`team`) and belief dump (`dump`), and found objects' reports and
-//! evidence (`evidence`).
+//! (`team`) and belief dump (`dump`), what it learns of its team across
+//! searches (`learned`: section 6.2's limits in its state directory), and
+//! found objects' reports and evidence (`evidence`).
 //!
 //! [`Backend`]: homeseek_vision::backend::Backend
 //! [`AgentCaps`]: homeseek_keyexprs::agents::AgentCaps
@@ -41,6 +42,7 @@ mod config;
 mod control;
 mod dump;
 mod evidence;
+pub mod learned;
 mod node;
 mod offer;
 mod request;

@@ -13,6 +13,7 @@ use homeseek_keyexprs::team::LookOutcome;
 use homeseek_search::agent::{AgentSpec, SearchAgent};
 use homeseek_search::belief::Observation;
 use homeseek_search::grid::Grid;
+use homeseek_search::limits::LimitParams;
 use homeseek_search::look::Scene;
 use homeseek_search::planner::field as planner_field;
 use homeseek_search::session::{AgentModel, Look, SearchEnd};
@@ -253,6 +254,37 @@ impl Shared {
             }
         };
         let (grid, scene) = (&self.grid, &self.scene);
+        // What it learned of its team in past searches shapes its plans
+        // (frozen for this search; learned from after it).
+        let me = self.cfg.agent.as_str();
+        let params = LimitParams::default();
+        let map_name = self.cfg.map.name.clone();
+        let mut learned = match &self.cfg.state_dir {
+            None => None,
+            Some(dir) => match crate::learned::load(dir, me, &map_name, &self.grid) {
+                Ok(l) => Some(l),
+                Err(e) => {
+                    warn!(agent = %me, "what it learned of its team is not used, nor learned: {e}");
+                    None
+                }
+            },
+        };
+        if let Some(l) = &learned {
+            let mut others: Vec<&str> = l
+                .reach
+                .keys()
+                .chain(l.obs.keys())
+                .map(String::as_str)
+                .filter(|a| *a != me)
+                .collect();
+            others.sort_unstable();
+            others.dedup();
+            let term = l.term(me, &others, &params);
+            if term.is_some() {
+                info!(agent = %me, "planning with its teammates' limits learned in {} searches ({})", l.searches, others.join(", "));
+            }
+            member.set_limit(term);
+        }
         let initial_pdf = self
             .cfg
             .belief_out
@@ -260,7 +292,6 @@ impl Shared {
             .map(|_| member.team().belief().pdf());
         // A hand-off or a late join starts from every look of the session so far.
         let mut mate_found: Option<(String, Option<[f64; 3]>)> = None;
-        let me = self.cfg.agent.as_str();
         let handed = ts.log(grid);
         absorb(&mut member, grid, scene, me, &handed, &mut mate_found);
         if !handed.is_empty() {
@@ -496,6 +527,18 @@ impl Shared {
             }
         }
         info!(agent = %self.cfg.agent, tag = %req.tag, state = p.state.as_str(), "search {} ended: {}", req.search_id, p.detail);
+        if let (Some(l), Some(dir)) = (&mut learned, &self.cfg.state_dir) {
+            let found = match (&mate_found, found_at) {
+                (_, Some(at)) if outcome == Some(SearchEnd::Found) => Some((me, grid.cell_at(at))),
+                (Some((who, Some(at))), _) => Some((who.as_str(), grid.cell_at(*at))),
+                _ => None,
+            };
+            l.learn(grid, scene, member.team().log(), found, &params);
+            match crate::learned::save(dir, me, l, grid) {
+                Ok(path) => debug!(agent = %me, "learned limits saved to {}", path.display()),
+                Err(e) => warn!(agent = %me, "learned limits not saved: {e}"),
+            }
+        }
         if let (Some(dir), Some(initial_pdf)) = (&self.cfg.belief_out, initial_pdf) {
             let team = member.team();
             let dump = BeliefDump {

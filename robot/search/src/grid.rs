@@ -165,6 +165,21 @@ impl Grid {
         (ix, iy)
     }
 
+    /// The surface cell nearest a point: in its column, the layer whose
+    /// surface height is closest to the point's.
+    pub fn cell_at(&self, p_m: [f64; 3]) -> usize {
+        let (ix, iy) = self.column_of(p_m[0], p_m[1]);
+        (0..self.layers)
+            .map(|l| self.index(l, ix, iy))
+            .filter(|k| self.is_surface(*k))
+            .min_by(|a, b| {
+                (self.height(*a) - p_m[2])
+                    .abs()
+                    .total_cmp(&(self.height(*b) - p_m[2]).abs())
+            })
+            .unwrap_or_else(|| self.index(0, ix, iy))
+    }
+
     /// The prior PDF of `class`: the map's placement weights per place,
     /// normalised, mixed with a [`UNIFORM_FLOOR`] share spread uniformly over
     /// every surface cell.

@@ -4,8 +4,10 @@
 //! harmonic-function navigation ([`nav`]), camera geometry and frames
 //! ([`camera`]), the object catalogue ([`objects`]), localisation
 //! ([`localize`]) and the search loop ([`session`]), which draws from the
-//! project's one seeded generator (`rand_xoshiro::Xoshiro256PlusPlus`). No zenoh and no async runtime: agents and the
-//! simulator wire these in their own crates.
+//! project's one seeded generator (`rand_xoshiro::Xoshiro256PlusPlus`);
+//! team search (chapter 6: [`team`], and teammates' learned limits,
+//! [`limits`]). No zenoh and no async runtime: agents and the simulator
+//! wire these in their own crates.
 
 #![warn(missing_docs)]
 
@@ -13,6 +15,7 @@ pub mod agent;
 pub mod belief;
 pub mod camera;
 pub mod grid;
+pub mod limits;
 pub mod localize;
 pub mod look;
 pub mod map;

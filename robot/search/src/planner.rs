@@ -10,6 +10,7 @@
 
 use crate::belief::{Belief, Change};
 use crate::grid::Grid;
+use crate::limits::LimitTerm;
 
 /// The planning strategy.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -375,6 +376,8 @@ pub struct Planner {
     pub exact_fields: usize,
     /// Of those, the fields ray-cast anew (the others were kept).
     pub cast_fields: usize,
+    /// A per-cell term added to the utility: teammates' limits (section 6.2).
+    limit: Option<LimitTerm>,
 }
 
 /// Fields ray-cast so far, by the cell looked at: each its cells and their
@@ -427,6 +430,12 @@ const FIELD_STORE_PER_CELL: usize = 2;
 const TIE: f64 = 1e-15;
 
 impl Planner {
+    /// Adds `limit` to every candidate's utility from now on (teammates'
+    /// learned limits, [`crate::limits`]), or stops adding one.
+    pub fn set_limit(&mut self, limit: Option<LimitTerm>) {
+        self.limit = limit;
+    }
+
     /// Forgets what the belief's updates since the last step changed: the
     /// cached field sums of every candidate whose square holds a changed cell.
     fn refresh_cache(&mut self, grid: &Grid, belief: &Belief, h: usize) {
@@ -583,9 +592,15 @@ impl Planner {
                 1.0
             }
         };
-        let utility_of = |u_info: f64, cost: f64| match strategy {
-            Strategy::S1 => u_info,
-            Strategy::S2 { w } => w * u_info / max_info + (1.0 - w) * near(cost),
+        let limit = self.limit.as_ref();
+        let utility_of = |u_info: f64, cost: f64, i: u32| {
+            let base = match strategy {
+                Strategy::S1 => u_info,
+                Strategy::S2 { w } => w * u_info / max_info + (1.0 - w) * near(cost),
+            };
+            base + limit.map_or(0.0, |l| {
+                l.weight * l.per_cell.get(i as usize).copied().unwrap_or(0.0)
+            })
         };
         let mut best: Option<Choice> = None;
         let consider = |j: usize, u_info: f64, best: &mut Option<Choice>| {
@@ -593,7 +608,7 @@ impl Planner {
                 return;
             }
             let (i, cost) = (scratch[j].0 as usize, scratch[j].2);
-            let utility = utility_of(u_info, cost);
+            let utility = utility_of(u_info, cost, scratch[j].0);
             // Ties go to the lower cost, then the lower index: deterministic.
             let better = match best {
                 None => true,
@@ -622,12 +637,12 @@ impl Planner {
         let floor = best.map_or(f64::NEG_INFINITY, |c| c.utility - TIE);
         let known = &*ex.exact;
         pending(order, scratch.len(), |j| {
-            let u = utility_of(scratch[j].1, scratch[j].2);
+            let u = utility_of(scratch[j].1, scratch[j].2, scratch[j].0);
             (known[j].is_nan() && u >= floor).then_some(u)
         });
         for &j in order.iter() {
             let j = j as usize;
-            let bound = utility_of(scratch[j].1, scratch[j].2);
+            let bound = utility_of(scratch[j].1, scratch[j].2, scratch[j].0);
             if best.is_some_and(|c| bound < c.utility - TIE) {
                 break;
             }

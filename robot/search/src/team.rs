@@ -301,6 +301,12 @@ impl Member {
         &mut self.team
     }
 
+    /// Plans with `limit` added to its utility (its teammates' learned
+    /// limits, [`crate::limits`]), or without one.
+    pub fn set_limit(&mut self, limit: Option<crate::limits::LimitTerm>) {
+        self.planner.set_limit(limit);
+    }
+
     /// Numbers its next look after `seq`: its own looks of an earlier run
     /// of the session (from the log) keep their numbers.
     pub fn resume_after(&mut self, seq: u64) {
