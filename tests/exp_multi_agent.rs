@@ -59,3 +59,49 @@ fn the_multi_agent_experiment_runs_small() {
         );
     }
 }
+
+#[test]
+fn figure_6_8_runs_small_with_both_arms_on_the_same_placements() {
+    let dir = TempDir::new("fig-6-8");
+    let o = run(
+        &[
+            "experiments",
+            "multi-agent",
+            "--figure",
+            "6.8",
+            "--trials",
+            "3",
+            "--res-m",
+            "0.25",
+            "--limit-s",
+            "600",
+            "--out",
+            dir.0.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(
+        o.status.success(),
+        "{}\n{}",
+        stdout(&o),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path("fig-6-8-summary.json")).unwrap()).unwrap();
+    assert_eq!(j["figure"], "6.8");
+    assert_eq!(j["cameras"].as_array().unwrap().len(), 4);
+    assert_eq!(j["trials"], 3);
+    let pairs = j["pairs"].as_u64().unwrap();
+    for arm in ["independent", "sharing"] {
+        let found = j[arm]["found"].as_u64().unwrap();
+        assert!(pairs <= found && found <= 3, "{arm}: {j}");
+    }
+    let rows = std::fs::read_to_string(dir.path("fig-6-8.csv")).unwrap();
+    assert_eq!(rows.lines().count(), 1 + 3, "{rows}");
+    assert!(rows.starts_with("trial,target,visible,independent_found"));
+    assert!(std::fs::metadata(dir.path("fig-6-8.png")).unwrap().len() > 1000);
+    // Unknown figures are refused by clap, naming the flag.
+    let bad = run(&["experiments", "multi-agent", "--figure", "6.99"], None);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--figure"));
+}

@@ -6,6 +6,7 @@
 //! typed `summary.json` to its output folder, and prints its tables.
 
 pub mod bare;
+pub mod chapter6;
 mod csv_out;
 pub mod detection;
 pub mod energy;

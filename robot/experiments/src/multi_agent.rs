@@ -59,6 +59,19 @@ pub struct MultiAgentArgs {
     /// Where to write trials.csv, residual.csv, team_size.csv, the plots and summary.json.
     #[arg(long, default_value = "multi-agent-out")]
     pub out: PathBuf,
+    /// Regenerate one of chapter 6's figures instead (`fig-<n>.csv`,
+    /// `fig-<n>.png`, `fig-<n>-summary.json`): 6.8, four PTZ cameras
+    /// independent against sharing.
+    #[arg(long, value_name = "FIGURE")]
+    pub figure: Option<Figure>,
+}
+
+/// Chapter 6's figures the experiment regenerates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Figure {
+    /// Four PTZ cameras, uniform prior: independent against sharing.
+    #[value(name = "6.8")]
+    F6_8,
 }
 
 /// The order PTZ mounts join the robot as the team grows: the two
@@ -185,6 +198,9 @@ pub fn run(a: &MultiAgentArgs) -> Result<()> {
     }
     if !(a.limit_s.is_finite() && a.limit_s > 0.0) {
         refuse!("--limit-s {}: give a positive number of seconds", a.limit_s);
+    }
+    if a.figure == Some(Figure::F6_8) {
+        return crate::chapter6::figure_6_8(a);
     }
     let map = HomeMap::load(&a.map)?;
     if map.camera_mounts.len() < MOUNT_ORDER.len() {
