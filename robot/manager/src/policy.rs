@@ -277,27 +277,11 @@ pub fn decide(s: &Session, selector: &dyn AgentSelector, what: &Subject) -> Deci
             text: format!("The search for the {} was stopped", what.tag),
         };
     }
-    // A cancel stops the session; teammates that stopped for a find (the
-    // log heard a `found` look) wait for the finder's own end.
-    if let Some(m) = s.members.iter().find(|m| {
-        matches!(&m.doing, Doing::Ended(SearchState::Cancelled, _))
-            && s.found_by.is_none()
-            && s.members.iter().all(|o| o.doing != Doing::Searching)
-    }) {
-        let detail = match &m.doing {
-            Doing::Ended(_, d) => d.clone(),
-            _ => String::new(),
-        };
-        return Decision::Stop {
-            outcome: Outcome::Cancelled,
-            by: Some(m.agent.clone()),
-            residual: last(m),
-            text: format!(
-                "The search for the {} was stopped: {detail} ({} stopped).",
-                what.tag, m.agent
-            ),
-        };
-    }
+    // A cancel of the session was heard above. A member that stopped for a
+    // reason of its own (its owner's token never seen), or because a
+    // teammate found it (the log heard the `found` look; the finder's own
+    // end decides), is done like any other: the others go on, and when
+    // none is left the offers not yet used are recruited.
     if s.members.iter().any(|m| m.doing == Doing::Searching) {
         return Decision::Wait;
     }
@@ -581,6 +565,30 @@ mod tests {
                 ..
             }
         ));
+    }
+
+    #[test]
+    fn an_agent_that_stopped_for_a_reason_of_its_own_hands_over_to_the_next_offer() {
+        let mut s = session(vec![offer("a", 0.5, 0.02), offer("b", 0.4, 0.0005)]);
+        started(&mut s, &["a"]);
+        s.progress(&progress(
+            "a",
+            SearchState::Cancelled,
+            "its owner's token homeseek/home/search/1/owner was never seen",
+        ));
+        match decide(&s, &BestUtilityPerCost, &what()) {
+            Decision::Recruit { agents, .. } => assert_eq!(agents[0].as_str(), "b"),
+            d => panic!("{d:?}"),
+        }
+        started(&mut s, &["b"]);
+        s.progress(&progress("b", SearchState::Exhausted, "looked everywhere"));
+        match decide(&s, &BestUtilityPerCost, &what()) {
+            Decision::Stop { outcome, text, .. } => {
+                assert_eq!(outcome, Outcome::NotFound);
+                assert!(text.contains("a: its owner's token"), "{text}");
+            }
+            d => panic!("{d:?}"),
+        }
     }
 
     #[test]
