@@ -302,10 +302,13 @@ fn lpr1() -> (Grid, Scene) {
     (grid, scene)
 }
 
+/// Bad messages [`garbage`] puts on each session key.
+const GARBAGE_PER_KEY: u64 = 4;
+
 /// Garbage on each session key an agent reads, from a sender `junk`: not
 /// CBOR, a wrong version, a field out of range, and a payload that names
-/// another agent than its key. Returns how many went on each kind.
-async fn garbage(s: &zenoh::Session, search_id: u64, template: &TeamLook) -> usize {
+/// another agent than its key ([`GARBAGE_PER_KEY`] each).
+async fn garbage(s: &zenoh::Session, search_id: u64, template: &TeamLook) {
     let at = |kind: &str| format!("homeseek/home/search/{search_id}/{kind}/junk");
     let put = |key: String, bytes: Vec<u8>| async move {
         s.put(key, bytes).encoding(cbor_encoding()).await.unwrap();
@@ -364,7 +367,6 @@ async fn garbage(s: &zenoh::Session, search_id: u64, template: &TeamLook) -> usi
     let mut other = pose;
     other.agent = id("someone-else");
     put(at("pose"), other.encode()).await;
-    4
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -394,7 +396,7 @@ async fn looks_copied_delayed_and_reordered_fuse_to_the_in_order_belief_and_garb
         assert!(Instant::now() < until, "no look was sent");
         tokio::time::sleep(Duration::from_millis(20)).await;
     };
-    let per_kind = garbage(&rig.s, search_id, &template).await;
+    garbage(&rig.s, search_id, &template).await;
     let notice = rig.notice(&mut search, true);
     eprintln!("{notice}");
     assert_eq!(notice["tier"], 3, "{notice}");
@@ -434,7 +436,7 @@ async fn looks_copied_delayed_and_reordered_fuse_to_the_in_order_belief_and_garb
                 .collect();
             let n: u64 = reasons.iter().map(|(_, n)| **n).sum();
             assert!(
-                n >= per_kind as u64 && reasons.len() >= 3,
+                n >= GARBAGE_PER_KEY && reasons.len() >= 3,
                 "{}: garbage on {kind}: {reasons:?}",
                 d.agent
             );

@@ -56,10 +56,19 @@ impl BeliefDump {
     /// reader waiting for the file never reads it half written.
     pub fn write(&self, dir: &Path) -> Result<PathBuf, String> {
         let path = Self::path(dir, &self.agent, self.search_id);
-        let part = path.with_extension("json.part");
         let text = serde_json::to_vec(self).map_err(|e| format!("encoding: {e}"))?;
-        std::fs::write(&part, text).map_err(|e| format!("{}: {e}", part.display()))?;
-        std::fs::rename(&part, &path).map_err(|e| format!("{}: {e}", path.display()))?;
+        write_whole(&path, &text)?;
         Ok(path)
     }
+}
+
+/// Writes `bytes` to a file beside `path` (`<path>.part`), then renames it
+/// over `path`: a reader never sees it half written, and a crash mid-write
+/// leaves the last good file.
+pub(crate) fn write_whole(path: &Path, bytes: &[u8]) -> Result<(), String> {
+    let mut part = path.as_os_str().to_owned();
+    part.push(".part");
+    let part = PathBuf::from(part);
+    std::fs::write(&part, bytes).map_err(|e| format!("{}: {e}", part.display()))?;
+    std::fs::rename(&part, path).map_err(|e| format!("{}: {e}", path.display()))
 }

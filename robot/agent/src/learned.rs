@@ -41,11 +41,9 @@ pub fn load(dir: &Path, agent: &str, map: &str, grid: &Grid) -> Result<Learned, 
 pub fn save(dir: &Path, agent: &str, learned: &Learned, grid: &Grid) -> Result<PathBuf, String> {
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let path = path(dir, agent, &learned.map, grid);
-    let part = path.with_extension("cbor.part");
     let mut bytes = Vec::new();
     ciborium::into_writer(learned, &mut bytes).map_err(|e| format!("encoding: {e}"))?;
-    std::fs::write(&part, bytes).map_err(|e| format!("{}: {e}", part.display()))?;
-    std::fs::rename(&part, &path).map_err(|e| format!("{}: {e}", path.display()))?;
+    crate::dump::write_whole(&path, &bytes)?;
     Ok(path)
 }
 

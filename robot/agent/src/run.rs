@@ -17,7 +17,7 @@ use homeseek_search::limits::LimitParams;
 use homeseek_search::look::Scene;
 use homeseek_search::planner::field as planner_field;
 use homeseek_search::session::{AgentModel, Look, SearchEnd};
-use homeseek_search::team::{Idle, Member, Report};
+use homeseek_search::team::{Idle, Member};
 use homeseek_vision::backend::RfidSink;
 use homeseek_vision::observe::RfidRead;
 use homeseek_zenoh::{hlc_now_ns, publish_wait};
@@ -30,7 +30,7 @@ use crate::control::RunControl;
 use crate::dump::BeliefDump;
 use crate::node::Shared;
 use crate::offer::strategy;
-use crate::team::{team_look, Heard, Inbox, TeamSession};
+use crate::team::{team_look, Heard, Inbox, Logged, TeamSession};
 
 /// Fuses looks of the session's log, noting a teammate's find among them;
 /// its own looks of an earlier run of the session number its next after
@@ -40,7 +40,7 @@ fn absorb(
     grid: &Grid,
     scene: &Scene,
     me: &str,
-    looks: &[(Report, LookOutcome, Option<[f64; 3]>)],
+    looks: &[Logged],
     mate_found: &mut Option<(String, Option<[f64; 3]>)>,
 ) {
     for (r, outcome, at) in looks {

@@ -34,6 +34,10 @@ use zenoh::{Session, Wait};
 /// How long a starting search waits for the session's log.
 const LOG_WAIT: Duration = Duration::from_secs(2);
 
+/// A look of the session's log: the look, its outcome and, for a find,
+/// where.
+pub(crate) type Logged = (Report, LookOutcome, Option<[f64; 3]>);
+
 /// What a teammate said.
 pub(crate) enum Heard {
     Intent(Intent),
@@ -308,10 +312,8 @@ impl TeamSession {
         sub.map_err(|e| format!("subscribing to {key}: {e}"))
     }
 
-    /// Every look of the session so far, from whoever serves its log,
-    /// with its outcome and, for a find, where.
-    #[allow(clippy::type_complexity)]
-    pub(crate) fn log(&self, grid: &Grid) -> Vec<(Report, LookOutcome, Option<[f64; 3]>)> {
+    /// Every look of the session so far, from whoever serves its log.
+    pub(crate) fn log(&self, grid: &Grid) -> Vec<Logged> {
         let key = TeamLogKey::new(self.home.clone(), self.search_id).to_string();
         match query_one_wait::<TeamLooks>(&self.session, &key, None, LOG_WAIT) {
             Ok(log) => log
