@@ -132,6 +132,7 @@ pub fn figure_6_8(a: &MultiAgentArgs) -> Result<()> {
         kill: None,
         alone: false,
         stop_below: 1e-3,
+        ..TeamOptions::default()
     };
     let bar = ProgressBar::new(u64::from(a.trials) * 2);
     bar.set_style(ProgressStyle::with_template(

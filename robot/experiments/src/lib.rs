@@ -7,6 +7,7 @@
 
 pub mod bare;
 pub mod chapter6;
+pub mod chapter6_limits;
 mod csv_out;
 pub mod detection;
 pub mod energy;

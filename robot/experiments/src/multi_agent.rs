@@ -22,6 +22,7 @@ use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
 
+use crate::chapter6_limits::LimitFigure;
 use crate::csv_out::CsvFile;
 use crate::error::{refuse, During, Result};
 use crate::summary::{js, median};
@@ -61,9 +62,16 @@ pub struct MultiAgentArgs {
     pub out: PathBuf,
     /// Regenerate one of chapter 6's figures instead (`fig-<n>.csv`,
     /// `fig-<n>.png`, `fig-<n>-summary.json`): 6.8, four PTZ cameras
-    /// independent against sharing.
+    /// independent against sharing; 6.9 (with 6.10), two robots, one kept
+    /// out of the east by a gate; 6.11 (with 6.12), two robots, one
+    /// half-blind at the couch. 6.9 and 6.11 look for the phone whatever
+    /// `--object` says.
     #[arg(long, value_name = "FIGURE")]
     pub figure: Option<Figure>,
+    /// With --figure 6.9 or 6.11: learn and run S3 again for each setting
+    /// of the parameters the text leaves open (α and kernel width).
+    #[arg(long, requires = "figure")]
+    pub sweep: bool,
 }
 
 /// Chapter 6's figures the experiment regenerates.
@@ -72,6 +80,14 @@ pub enum Figure {
     /// Four PTZ cameras, uniform prior: independent against sharing.
     #[value(name = "6.8")]
     F6_8,
+    /// Two robots, robot B kept out of the east by a gate its map lacks:
+    /// S1, S2, S3 with viewpoint limits (Figures 6.9 and 6.10).
+    #[value(name = "6.9")]
+    F6_9,
+    /// Two robots, robot A's detector worse at the couch than its model
+    /// says: S1, S2, S3 with reliability limits (Figures 6.11 and 6.12).
+    #[value(name = "6.11")]
+    F6_11,
 }
 
 /// The order PTZ mounts join the robot as the team grows: the two
@@ -199,8 +215,21 @@ pub fn run(a: &MultiAgentArgs) -> Result<()> {
     if !(a.limit_s.is_finite() && a.limit_s > 0.0) {
         refuse!("--limit-s {}: give a positive number of seconds", a.limit_s);
     }
-    if a.figure == Some(Figure::F6_8) {
-        return crate::chapter6::figure_6_8(a);
+    match a.figure {
+        Some(Figure::F6_8) if a.sweep => {
+            refuse!("--sweep goes with --figure 6.9 or 6.11: Figure 6.8 has no learned limits")
+        }
+        Some(Figure::F6_8) => return crate::chapter6::figure_6_8(a),
+        Some(Figure::F6_9) => {
+            return crate::chapter6_limits::figure(a, LimitFigure::Viewpoint, a.sweep)
+        }
+        Some(Figure::F6_11) => {
+            return crate::chapter6_limits::figure(a, LimitFigure::Reliability, a.sweep)
+        }
+        None => {}
+    }
+    if a.sweep {
+        refuse!("--sweep goes with --figure 6.9 or 6.11");
     }
     let map = HomeMap::load(&a.map)?;
     if map.camera_mounts.len() < MOUNT_ORDER.len() {
@@ -234,6 +263,7 @@ pub fn run(a: &MultiAgentArgs) -> Result<()> {
         kill: None,
         alone: false,
         stop_below: EXHAUSTED_BELOW,
+        ..TeamOptions::default()
     };
     let bar = ProgressBar::new(u64::from(a.trials) * 5 + u64::from(a.kill_runs));
     bar.set_style(ProgressStyle::with_template(

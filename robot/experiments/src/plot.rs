@@ -94,8 +94,10 @@ pub fn line_plot_range(
 fn tick(v: f64) -> String {
     if v.abs() >= 100.0 || v == v.round() {
         format!("{v:.0}")
-    } else {
+    } else if ((v * 10.0).round() - v * 10.0).abs() < 1e-9 {
         format!("{v:.1}")
+    } else {
+        format!("{v:.2}")
     }
 }
 

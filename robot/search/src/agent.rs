@@ -285,6 +285,12 @@ pub trait SearchAgent: ActionModel {
     fn ptz_for_cell(&self, _cell: usize) -> Option<(f64, f64, f64)> {
         None
     }
+    /// Whether the last [`SearchAgent::visit`] got to where it looks from:
+    /// a robot stopped by an obstacle its map lacks did not, and takes no
+    /// look (it plans again, the obstacle now known to it).
+    fn reached(&self) -> bool {
+        true
+    }
 }
 
 /// A camera pose for one look: the eye, the point it centres on and the
@@ -531,6 +537,12 @@ pub struct RobotAgent {
     heading_rad: f64,
     /// Harmonic solve tolerance (relative).
     pub tol: f64,
+    /// Obstacles of the world its map lacks (a closed gate), each
+    /// `[x0, y0, x1, y1]` metres, not yet met: its planner does not know
+    /// them until it drives into one.
+    unmapped: Vec<[f64; 4]>,
+    /// Whether the last visit got to its standoff.
+    reached: bool,
 }
 
 impl RobotAgent {
@@ -630,10 +642,68 @@ impl RobotAgent {
             lengths,
             heading_rad: 0.0,
             tol,
+            unmapped: Vec::new(),
+            reached: true,
         };
         // Reachability does not change as it moves: one list serves every step.
         robot.visitable = Candidate::list(grid, robot.half_cells, |i| robot.can_visit(i));
         Ok(robot)
+    }
+
+    /// Puts an obstacle its map lacks in its world, `[x0, y0, x1, y1]`
+    /// metres (a closed gate, a door kept shut): it plans as if the place
+    /// were open until it drives into the obstacle, then stops short of it
+    /// and navigates around it from then on. Refused where the robot
+    /// already stands in it.
+    pub fn with_unmapped_obstacle(mut self, rect: [f64; 4]) -> Result<Self, AgentError> {
+        let [x0, y0, x1, y1] = rect;
+        if !(rect.iter().all(|v| v.is_finite()) && x0 < x1 && y0 < y1) {
+            return Err(AgentError::Unusable(format!(
+                "obstacle {rect:?}: give x0 < x1 and y0 < y1, metres"
+            )));
+        }
+        let (x, y) = self.position();
+        if self.touches(rect, x, y) {
+            return Err(AgentError::Unusable(format!(
+                "the robot at ({x:.2}, {y:.2}) m stands in the obstacle {rect:?}"
+            )));
+        }
+        self.unmapped.push(rect);
+        Ok(self)
+    }
+
+    /// Whether its base at (x, y) touches `rect`.
+    fn touches(&self, rect: [f64; 4], x: f64, y: f64) -> bool {
+        let r = self.spec.radius_m;
+        x >= rect[0] - r && x <= rect[2] + r && y >= rect[1] - r && y <= rect[3] + r
+    }
+
+    /// Drives along `path` (robot first) until its base would touch an
+    /// obstacle its map lacks: then it stops before it, the obstacle joins
+    /// its navigation grid, and the seconds driven are returned.
+    fn drive_into_unmapped(&mut self, path: &[(f64, f64)]) -> Option<f64> {
+        let (hit, rect) = path.iter().enumerate().find_map(|(k, p)| {
+            self.unmapped
+                .iter()
+                .find(|r| self.touches(**r, p.0, p.1))
+                .map(|r| (k, *r))
+        })?;
+        let driven = &path[..hit.max(1)];
+        let length_m: f64 = driven
+            .windows(2)
+            .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1))
+            .sum();
+        let turn_rad = self.turning(driven.iter().copied());
+        let stop = driven[driven.len() - 1];
+        self.at = self.nav.cell_of(stop.0, stop.1);
+        self.unmapped.retain(|r| *r != rect);
+        self.free_nav = self
+            .free_nav
+            .without_rect(rect, self.spec.radius_m, self.at);
+        self.nav = self.free_nav.without(&self.avoiding, self.at);
+        self.field_potential = Harmonic::solve(&self.nav, self.at, None, self.tol);
+        self.lengths = self.field_potential.path_lengths(&self.nav);
+        Some(length_m / self.spec.speed_m_s + turn_rad.to_degrees() / self.spec.turn_rate_deg_s)
     }
 
     /// Total turning, radians, to drive `path` from the current heading, its
@@ -791,10 +861,19 @@ impl SearchAgent for RobotAgent {
         }
         // The harmonic path runs downhill from the standoff to the robot;
         // driven the other way, every change of heading costs turning time.
-        let turn_rad = self
+        let path: Vec<(f64, f64)> = self
             .field_potential
             .path(&self.nav, s)
-            .map_or(0.0, |path| self.turning(path.into_iter().rev()));
+            .map(|p| p.into_iter().rev().collect())
+            .unwrap_or_default();
+        if !self.unmapped.is_empty() {
+            if let Some(seconds) = self.drive_into_unmapped(&path) {
+                self.reached = false;
+                return seconds;
+            }
+        }
+        self.reached = true;
+        let turn_rad = self.turning(path.into_iter());
         self.at = s;
         self.field_potential = Harmonic::solve(&self.nav, s, Some(&self.field_potential), self.tol);
         self.lengths = self.field_potential.path_lengths(&self.nav);
@@ -813,6 +892,9 @@ impl SearchAgent for RobotAgent {
     }
     fn visibility(&self) -> &[bool] {
         &self.visible
+    }
+    fn reached(&self) -> bool {
+        self.reached
     }
     fn aim(&self, target_m: [f64; 3]) -> Aim {
         let (x, y) = self.nav.center(self.at);

@@ -72,6 +72,17 @@ impl Default for LimitParams {
     }
 }
 
+/// Which learned limits an agent compensates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LimitKinds {
+    /// Where teammates cannot look (eq. 6.3).
+    Viewpoint,
+    /// Where agents look and miss (eq. 6.7).
+    Reliability,
+    /// Both.
+    Both,
+}
+
 /// A per-cell term added to the planner's utility with its weight.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LimitTerm {
@@ -328,13 +339,35 @@ impl Learned {
     /// term of eq. 6.3 plus the reliability term of eq. 6.7, each with its
     /// weight; `None` when nothing is learned of anyone involved.
     pub fn term(&self, me: &str, teammates: &[&str], p: &LimitParams) -> Option<LimitTerm> {
+        self.term_of(me, teammates, p, LimitKinds::Both)
+    }
+
+    /// As [`Learned::term`], with only the limits `kinds` (chapter 6's
+    /// experiments compensate one kind at a time).
+    pub fn term_of(
+        &self,
+        me: &str,
+        teammates: &[&str],
+        p: &LimitParams,
+        kinds: LimitKinds,
+    ) -> Option<LimitTerm> {
         let cells = self.shape.iter().product();
+        let (use_reach, use_obs) = match kinds {
+            LimitKinds::Viewpoint => (true, false),
+            LimitKinds::Reliability => (false, true),
+            LimitKinds::Both => (true, true),
+        };
         let reach: Vec<&LearnedMap> = teammates
             .iter()
+            .filter(|_| use_reach)
             .filter_map(|t| self.reach.get(*t))
             .collect();
-        let obs: Vec<&LearnedMap> = teammates.iter().filter_map(|t| self.obs.get(*t)).collect();
-        let own = self.obs.get(me);
+        let obs: Vec<&LearnedMap> = teammates
+            .iter()
+            .filter(|_| use_obs)
+            .filter_map(|t| self.obs.get(*t))
+            .collect();
+        let own = self.obs.get(me).filter(|_| use_obs);
         if reach.is_empty() && obs.is_empty() && own.is_none() {
             return None;
         }

@@ -73,6 +73,26 @@ impl NavGrid {
         out
     }
 
+    /// This grid with every cell whose centre lies in the rectangle
+    /// `[x0, x1] × [y0, y1]` (metres) grown by `margin_m` taken, except cell
+    /// `keep`: an obstacle the map lacks, once the robot has met it.
+    pub fn without_rect(&self, rect: [f64; 4], margin_m: f64, keep: usize) -> NavGrid {
+        let mut out = self.clone();
+        let [x0, y0, x1, y1] = rect;
+        for i in 0..out.free.len() {
+            let (px, py) = self.center(i);
+            if i != keep
+                && px >= x0 - margin_m
+                && px <= x1 + margin_m
+                && py >= y0 - margin_m
+                && py <= y1 + margin_m
+            {
+                out.free[i] = false;
+            }
+        }
+        out
+    }
+
     /// Whether cell `i` is free.
     pub fn is_free(&self, i: usize) -> bool {
         self.free[i]

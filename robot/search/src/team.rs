@@ -25,6 +25,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use crate::agent::SearchAgent;
 use crate::belief::{Belief, Observation};
 use crate::grid::Grid;
+use crate::limits::LimitTerm;
 use crate::look::{Scene, Viewpoint};
 use crate::planner::{Choice, Mask, Planner, Strategy};
 use crate::sensor::DetectionModel;
@@ -428,6 +429,31 @@ pub struct TeamTrial {
     pub looks: Vec<usize>,
     /// Intents that lapsed without their report, summed over the members.
     pub lapsed: u64,
+    /// Every look reported, in the order taken (the members named by
+    /// [`member_name`]): what the team learns its limits from.
+    pub log: Vec<Report>,
+    /// Moves that ended short of their viewpoint (an obstacle the member's
+    /// map lacks), per member.
+    pub blocked: Vec<usize>,
+}
+
+/// The name of member `i` of a simulated team.
+#[must_use]
+pub fn member_name(i: usize) -> String {
+    format!("agent-{i}")
+}
+
+/// A member whose detector is worse in some cells than its own detection
+/// model says (chapter 6's reliability limit): every look's `P_d` at those
+/// cells is multiplied by `pd_factor` in the world, not in its model.
+#[derive(Debug, Clone)]
+pub struct Handicap {
+    /// The member.
+    pub member: usize,
+    /// The cells where it is worse.
+    pub cells: Vec<bool>,
+    /// Its true `P_d` there over its model's.
+    pub pd_factor: f64,
 }
 
 /// Options of a simulated team search.
@@ -445,6 +471,27 @@ pub struct TeamOptions {
     /// left (its own looks and its teammates' fused): the object is not
     /// where it can look.
     pub stop_below: f64,
+    /// Each member's learned-limits term (chapter 6's S3), by member; an
+    /// empty list or `None` plans without one.
+    pub limits: Vec<Option<LimitTerm>>,
+    /// A member whose detector is worse in the world than in its model.
+    pub handicap: Option<Handicap>,
+}
+
+impl Default for TeamOptions {
+    /// The chapter-5 S2 utility, 30 simulated minutes, everyone sharing and
+    /// well, a member stopping at 1e-3 left, no limits learned.
+    fn default() -> Self {
+        Self {
+            strategy: Strategy::S2_PAPER,
+            limit_s: 1800.0,
+            kill: None,
+            alone: false,
+            stop_below: 1e-3,
+            limits: Vec::new(),
+            handicap: None,
+        }
+    }
 }
 
 /// Runs a team search in simulated time: each member plans, announces its
@@ -462,12 +509,19 @@ pub fn simulate(
     opts: &TeamOptions,
 ) -> TeamTrial {
     let n = agents.len();
-    let names: Vec<String> = (0..n).map(|i| format!("agent-{i}")).collect();
+    let names: Vec<String> = (0..n).map(member_name).collect();
     let mut members: Vec<Option<Member>> = agents
         .iter()
         .zip(&names)
         .map(|(a, name)| Member::new(name.clone(), prior, a.as_ref(), opts.strategy))
         .collect();
+    for (m, limit) in members.iter_mut().zip(&opts.limits) {
+        if let Some(m) = m {
+            m.set_limit(limit.clone());
+        }
+    }
+    let mut blocked = vec![0usize; n];
+    let mut seen = Vec::new();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
     let mut sensors: Vec<ModelSensor> = agents
         .iter()
@@ -498,12 +552,20 @@ pub fn simulate(
     for (i, m) in members.iter().enumerate() {
         done[i] = m.is_none();
     }
-    let end = |found_by, t: f64, curve: Vec<f64>, looks, members: &[Option<Member>]| TeamTrial {
+    let end = |found_by,
+               t: f64,
+               curve: Vec<f64>,
+               looks,
+               members: &[Option<Member>],
+               observer: &Team,
+               blocked: &[usize]| TeamTrial {
         found_by,
         elapsed_s: t,
         residual_per_s: curve,
         looks,
         lapsed: members.iter().flatten().map(|m| m.team().lapsed).sum(),
+        log: observer.log().to_vec(),
+        blocked: blocked.to_vec(),
     };
     loop {
         // The member whose clock is earliest acts next.
@@ -517,12 +579,20 @@ pub fn simulate(
                 .fold(0.0, f64::max)
                 .min(opts.limit_s);
             record(&mut curve, t, observer.belief().residual());
-            return end(None, t, curve, looks, &members);
+            return end(None, t, curve, looks, &members, &observer, &blocked);
         };
         let t = clock_s[i];
         if t >= opts.limit_s {
             record(&mut curve, opts.limit_s, observer.belief().residual());
-            return end(None, opts.limit_s, curve, looks, &members);
+            return end(
+                None,
+                opts.limit_s,
+                curve,
+                looks,
+                &members,
+                &observer,
+                &blocked,
+            );
         }
         if opts.kill.is_some_and(|(k, at)| k == i && t >= at) {
             done[i] = true;
@@ -539,11 +609,30 @@ pub fn simulate(
         }
         if let Some(planned) = pending[i].take() {
             // OBSERVE the look it moved for, then report it.
+            if !agent.reached() {
+                // Stopped short by an obstacle its map lacked: no look; it
+                // plans again, and its next intent replaces this one.
+                blocked[i] += 1;
+                continue;
+            }
             let cell = planned.choice.cell;
             let field = crate::planner::field(grid, agent.light(), &AgentModel(&*agent), cell);
             let point = grid.point(cell);
             looks[i] += 1;
-            let outcomes = match sensors[i].look(&*agent, cell, point, &field) {
+            // The world's P_d: the model's, but where a handicap says less.
+            let world = match &opts.handicap {
+                Some(h) if h.member == i => {
+                    seen.clear();
+                    seen.extend(
+                        field
+                            .iter()
+                            .map(|&(k, pd)| (k, if h.cells[k] { pd * h.pd_factor } else { pd })),
+                    );
+                    &seen
+                }
+                _ => &field,
+            };
+            let outcomes = match sensors[i].look(&*agent, cell, point, world) {
                 Look::Miss => vec![Observation::Miss],
                 Look::Detected { position_m } => {
                     looks[i] += 1;
@@ -553,7 +642,15 @@ pub fn simulate(
                         .is_some()
                     {
                         record(&mut curve, clock_s[i], observer.belief().residual());
-                        return end(Some(i), clock_s[i], curve, looks, &members);
+                        return end(
+                            Some(i),
+                            clock_s[i],
+                            curve,
+                            looks,
+                            &members,
+                            &observer,
+                            &blocked,
+                        );
                     }
                     vec![Observation::Hit, Observation::Miss]
                 }

@@ -258,6 +258,7 @@ fn a_team_finds_what_its_members_see_and_faster_than_the_robot_alone() {
         kill: None,
         alone,
         stop_below: 1e-3,
+        ..TeamOptions::default()
     };
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
     let (mut t_team, mut t_robot, mut found_team, mut seen) = (0.0, 0.0, 0, 0);
@@ -328,6 +329,7 @@ fn a_killed_members_claim_lapses_and_the_others_search_its_area() {
                 kill: Some((1, kill_s)),
                 alone: false,
                 stop_below: 1e-3,
+                ..TeamOptions::default()
             },
         );
         lapsed += t.lapsed;
@@ -400,4 +402,80 @@ fn regression_a_robot_boxed_in_by_teammates_waits_for_them_rather_than_ending_ex
     // Once they move, it searches on.
     r.avoid(&[]);
     assert!(m.plan(&h.grid, &r, 0).is_some());
+}
+
+/// East of x = 8 m, behind a closed gate the robot's map lacks.
+const GATE: [f64; 4] = [8.0, 0.0, 12.8, 8.5];
+
+#[test]
+fn a_robot_stopped_by_a_gate_its_map_lacks_takes_no_look_and_plans_around_it() {
+    let h = home(0.1);
+    let mut r = robot(&h, 3.0, 3.0).with_unmapped_obstacle(GATE).unwrap();
+    // It believes it can reach the couch, east of the gate.
+    let east = (0..h.grid.len())
+        .find(|k| {
+            r.can_visit(*k)
+                && r.viewpoint_of(*k).is_some_and(|v| v.eye_m[0] > 9.0)
+                && h.grid.point(*k)[0] > 9.0
+        })
+        .expect("a cell it looks at from east of the gate");
+    let west = (0..h.grid.len())
+        .find(|k| r.can_visit(*k) && r.viewpoint_of(*k).is_some_and(|v| v.eye_m[0] < 5.0))
+        .unwrap();
+    assert!(r.cost(east).is_finite());
+    let driven_s = r.visit(east);
+    assert!(!r.reached(), "it got through a closed gate");
+    let (x, _) = r.position();
+    assert!(x < GATE[0], "it stopped at x = {x} m, past the gate");
+    assert!(x > 7.0, "it stopped at x = {x} m, short of the gate");
+    assert!(driven_s > 0.0);
+    // Now it knows: nothing east of the gate is reachable, the west is.
+    assert!(!r.can_visit(east) && r.cost(east).is_infinite());
+    assert!(r.can_visit(west) && r.cost(west).is_finite());
+    r.visit(west);
+    assert!(r.reached());
+    // A robot cannot start inside it.
+    let inside = robot(&h, 10.0, 3.0).with_unmapped_obstacle(GATE);
+    assert!(inside.is_err());
+}
+
+#[test]
+fn a_handicapped_detector_misses_where_its_model_says_it_sees() {
+    // The robot alone, the book on the couch, its detector 0 there: it
+    // never finds it; without the handicap it does.
+    let h = home(0.1);
+    let couch: Vec<bool> = (0..h.grid.len())
+        .map(|k| {
+            matches!(h.grid.place(k), homeseek_search::grid::Place::On(p)
+                if h.map.furniture[p as usize].name == "couch")
+        })
+        .collect();
+    let target = (0..h.grid.len())
+        .find(|k| couch[*k] && h.prior[*k] > 0.0)
+        .unwrap();
+    let run = |handicap: Option<homeseek_search::team::Handicap>| {
+        let mut team: Vec<Box<dyn SearchAgent + Send>> = vec![Box::new(robot(&h, 9.0, 3.0))];
+        simulate(
+            &h.grid,
+            &h.scene,
+            &h.prior,
+            &mut team,
+            Some(target),
+            5,
+            &TeamOptions {
+                limit_s: 900.0,
+                handicap,
+                ..TeamOptions::default()
+            },
+        )
+    };
+    assert_eq!(run(None).found_by, Some(0));
+    let blind = run(Some(homeseek_search::team::Handicap {
+        member: 0,
+        cells: couch,
+        pd_factor: 0.0,
+    }));
+    assert_eq!(blind.found_by, None);
+    // Its looks are all in the log, the observer's.
+    assert_eq!(blind.log.len(), blind.looks[0]);
 }
