@@ -204,6 +204,7 @@ fn request(dry_run: bool, class: &str) -> SearchRequest {
         strategy: StrategyName::S2,
         limit_s: 600.0,
         dry_run,
+        no_limits: false,
         stamp_ns: homeseek_keyexprs::Clock::now_ns(&homeseek_keyexprs::SystemClock),
         owner: None,
         wait_s: Some(120.0),

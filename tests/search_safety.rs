@@ -434,6 +434,7 @@ async fn a_cancel_between_two_agents_was_lost() {
         strategy: StrategyName::S2,
         limit_s: 600.0,
         dry_run: false,
+        no_limits: false,
         stamp_ns: now,
         owner: None,
         wait_s: Some(60.0),

@@ -457,6 +457,51 @@ async fn looks_copied_delayed_and_reordered_fuse_to_the_in_order_belief_and_garb
             l.reach.keys().collect::<Vec<_>>()
         );
     }
+    // ... and says so in `homeseek nodes` (its AgentCaps).
+    let mut args = rig.gw.cli_flags();
+    args.push("nodes".into());
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let nodes = stdout(&run(&refs, None));
+    let mut names: Vec<&str> = TEAM.iter().map(|t| t.1).collect();
+    names.sort_unstable();
+    let learned = format!(
+        "learned from 1 search where {} and {} look",
+        names[0], names[1]
+    );
+    for (_, agent, _) in TEAM {
+        assert!(
+            nodes
+                .lines()
+                .any(|l| l.contains(&format!(" {agent} (")) && l.contains(&learned)),
+            "{agent}: {learned}\n{nodes}"
+        );
+    }
+    // A request may ask them to plan without those limits: they do, and
+    // still learn from the search.
+    let mut again = rig.search(&["--look", "--no-limits", "--limit-s", "20"]);
+    again.wait_exit(Duration::from_secs(400));
+    for (_, agent, _) in TEAM {
+        let log = std::fs::read_to_string(rig.dir.path(&format!("sim-{agent}.log"))).unwrap();
+        assert!(
+            log.contains("planning without its teammates' limits learned in 1 search, as asked"),
+            "{agent}:\n{log}"
+        );
+        let path = homeseek_agent::learned::path(&rig.dir.path("state"), agent, "lpr-1", &grid);
+        let until = Instant::now() + Duration::from_secs(60);
+        loop {
+            let l = homeseek_agent::learned::load(&rig.dir.path("state"), agent, "lpr-1", &grid)
+                .unwrap();
+            if l.searches == 2 {
+                break;
+            }
+            assert!(
+                Instant::now() < until,
+                "{} not learned from again",
+                path.display()
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
 }
 
 #[tokio::test(flavor = "multi_thread")]

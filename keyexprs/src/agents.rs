@@ -95,6 +95,29 @@ pub struct AgentCaps {
     /// `search_tag`, both or neither.
     #[serde(skip)]
     pub running: Option<(u64, Tag)>,
+    /// What it has learned of its team's limits on this map and grid, kept
+    /// across searches (absent where it keeps no state, or learned nothing).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub learned: Option<LearnedLimits>,
+}
+
+/// The most agents a [`LearnedLimits`] names in each list.
+pub const MAX_LEARNED_AGENTS: usize = 64;
+
+/// What an agent has learned of its team (chapter 6's limits), for people
+/// (`homeseek nodes`) and tools.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LearnedLimits {
+    /// Searches it has learned from.
+    pub searches: u64,
+    /// Agents whose reach (where they look) it has learned.
+    pub reach_of: Vec<Id>,
+    /// Agents it has seen look at the object and miss it.
+    pub misses_of: Vec<Id>,
+    /// Why what it stored is not used, where it is refused (the file and
+    /// what is wrong with it); the file is kept as it is.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub refused: Option<String>,
 }
 
 impl AgentCaps {
@@ -148,6 +171,13 @@ impl Wire for AgentCaps {
         }
         range("speed_m_s", self.speed_m_s, 0.0, 1.0)?;
         range("hfov_deg", self.hfov_deg, 0.1, 60.0)?;
+        if let Some(l) = &self.learned {
+            codec::at_most("learned.reach_of", l.reach_of.len(), MAX_LEARNED_AGENTS)?;
+            codec::at_most("learned.misses_of", l.misses_of.len(), MAX_LEARNED_AGENTS)?;
+            if let Some(r) = &l.refused {
+                short("learned.refused", r, 512)?;
+            }
+        }
         let id = c.take::<Option<u64>>("search_id")?;
         let tag = c.take::<Option<Tag>>("search_tag")?;
         self.running = match (id, tag) {
@@ -222,6 +252,13 @@ pub struct SearchRequest {
     /// Only estimate; do not move.
     #[serde(deserialize_with = "or_default")]
     pub dry_run: bool,
+    /// Plan without the teammates' limits the agent has learned (chapter
+    /// 6's S2 rather than S3); it still learns from the search.
+    #[serde(
+        deserialize_with = "or_default",
+        skip_serializing_if = "std::ops::Not::not"
+    )]
+    pub no_limits: bool,
     /// When asked, UNIX ns.
     pub stamp_ns: u64,
     /// The owner's liveliness token (`search/<search_id>/owner`, or the
@@ -633,6 +670,7 @@ mod tests {
             strategy: StrategyName::S2,
             limit_s: 600.0,
             dry_run: true,
+            no_limits: false,
             stamp_ns: 1,
             owner: Some("homeseek/home/search/7/owner".into()),
             wait_s: Some(600.0),
@@ -656,6 +694,7 @@ mod tests {
             hfov_deg: 58.0,
             busy: false,
             running: None,
+            learned: None,
         };
         assert!(caps.sees(0) && !caps.sees(1) && caps.sees(8) && !caps.sees(9));
         roundtrip(&caps);
@@ -664,7 +703,29 @@ mod tests {
             running: Some((7, tag("book"))),
             ..caps.clone()
         });
+        roundtrip(&AgentCaps {
+            learned: Some(LearnedLimits {
+                searches: 12,
+                reach_of: vec![id("ptz-se"), id("robot-1")],
+                misses_of: vec![id("robot-1")],
+                refused: None,
+            }),
+            ..caps.clone()
+        });
+        roundtrip(&AgentCaps {
+            learned: Some(LearnedLimits {
+                searches: 0,
+                reach_of: Vec::new(),
+                misses_of: Vec::new(),
+                refused: Some("limits-robot-1-lpr-1-50mm.cbor: version 0".into()),
+            }),
+            ..caps.clone()
+        });
         roundtrip(&request());
+        roundtrip(&SearchRequest {
+            no_limits: true,
+            ..request()
+        });
         roundtrip(&SearchCancel {
             search_id: 7,
             by: "homeseek search (pid 42)".into(),
@@ -855,6 +916,7 @@ mod tests {
             hfov_deg: 60.0,
             busy: false,
             running: None,
+            learned: None,
         };
         let e = AgentCaps::decode(&caps.encode(), &DecodeCtx::trusting()).unwrap_err();
         assert!(e.to_string().contains("2500 are needed"), "{e}");

@@ -61,15 +61,7 @@ pub async fn run(common: &Common) -> Result<()> {
         )
         .await
         {
-            Ok(c) => println!(
-                "{:<10} {} ({}, {}, map {}, {})",
-                "agent",
-                a.agent,
-                c.kind.as_str(),
-                c.sensors.join("+"),
-                c.map,
-                if c.busy { "searching" } else { "idle" }
-            ),
+            Ok(c) => println!("{}", homeseek_words::agent_caps_line(&c)),
             Err(e) => println!("{:<10} {} (no capabilities: {e})", "agent", a.agent),
         }
     }

@@ -63,6 +63,10 @@ pub struct SearchArgs {
     /// Planner: s1 (information gain) or s2 (with travel cost).
     #[arg(long, default_value = "s2")]
     pub strategy: String,
+    /// Agents plan without the teammates' limits they learned in past
+    /// searches (chapter 6's S2 rather than S3); they still learn from it.
+    #[arg(long)]
+    pub no_limits: bool,
     /// Save the evidence JPEG (the frame with the bounding box) here.
     #[arg(long, value_name = "FILE.jpg")]
     pub save_image: Option<PathBuf>,
@@ -99,6 +103,7 @@ pub fn config(common: &Common, a: &SearchArgs) -> Result<TierConfig> {
         "s2" => StrategyName::S2,
         other => bail!("--strategy `{other}`: give s1 or s2"),
     };
+    cfg.no_limits = a.no_limits;
     cfg.owner_name = homeseek_manager::this_process("homeseek search");
     Ok(cfg)
 }

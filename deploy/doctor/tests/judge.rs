@@ -54,6 +54,7 @@ fn caps(agent: &str, map: &str) -> AgentCaps {
         hfov_deg: 60.0,
         busy: false,
         running: None,
+        learned: None,
     }
 }
 

@@ -8,7 +8,7 @@
 pub mod json;
 pub mod vocabulary;
 
-use homeseek_keyexprs::agents::Notice;
+use homeseek_keyexprs::agents::{AgentCaps, Notice};
 use homeseek_keyexprs::edge::EdgeStatus;
 use homeseek_keyexprs::{EventKind, Location, ObjectEvent};
 
@@ -189,6 +189,45 @@ pub fn taken_since_line(t: &homeseek_keyexprs::TakenSince, now: u64) -> String {
     )
 }
 
+/// One line about a search agent for `homeseek nodes`: its kind, sensors,
+/// map, whether it searches, and what it learned of its team.
+pub fn agent_caps_line(c: &AgentCaps) -> String {
+    let learned = match &c.learned {
+        None => String::new(),
+        Some(l) => match &l.refused {
+            Some(why) => format!("; learned limits not used: {why}"),
+            None => {
+                let names = |v: &[homeseek_keyexprs::Id]| {
+                    if v.is_empty() {
+                        "nobody".to_string()
+                    } else {
+                        listed(&v.iter().map(|i| i.to_string()).collect::<Vec<_>>())
+                    }
+                };
+                let searches = if l.searches == 1 {
+                    "1 search".to_string()
+                } else {
+                    format!("{} searches", l.searches)
+                };
+                format!(
+                    "; learned from {searches} where {} look and where {} missed",
+                    names(&l.reach_of),
+                    names(&l.misses_of)
+                )
+            }
+        },
+    };
+    format!(
+        "{:<10} {} ({}, {}, map {}, {}{learned})",
+        "agent",
+        c.agent,
+        c.kind.as_str(),
+        c.sensors.join("+"),
+        c.map,
+        if c.busy { "searching" } else { "idle" }
+    )
+}
+
 /// One line about a sensor edge for `homeseek nodes` (and the demo).
 pub fn edge_status_line(st: &EdgeStatus) -> String {
     let state = if st.available {
@@ -302,6 +341,53 @@ mod tests {
     use homeseek_keyexprs::{Id, Sighting, Source, Tag};
 
     use super::*;
+
+    #[test]
+    fn an_agent_line_says_what_it_learned_of_its_team_or_why_not() {
+        use homeseek_keyexprs::agents::{AgentKind, LearnedLimits};
+        let id = |s: &str| homeseek_keyexprs::Id::new(s).unwrap();
+        let mut c = AgentCaps {
+            agent: id("robot-a"),
+            kind: AgentKind::Robot,
+            sensors: vec!["camera".into()],
+            map: "lpr-1".into(),
+            res_m: 0.1,
+            nx: 1,
+            ny: 1,
+            layers: 1,
+            visible: vec![1],
+            speed_m_s: 0.4,
+            hfov_deg: 58.0,
+            busy: false,
+            running: None,
+            learned: None,
+        };
+        assert_eq!(
+            agent_caps_line(&c),
+            "agent      robot-a (robot, camera, map lpr-1, idle)"
+        );
+        c.learned = Some(LearnedLimits {
+            searches: 3,
+            reach_of: vec![id("ptz-se"), id("robot-a")],
+            misses_of: Vec::new(),
+            refused: None,
+        });
+        assert!(
+            agent_caps_line(&c).ends_with(
+                "idle; learned from 3 searches where ptz-se and robot-a look and where nobody missed)"
+            ),
+            "{}",
+            agent_caps_line(&c)
+        );
+        c.learned = Some(LearnedLimits {
+            searches: 0,
+            reach_of: Vec::new(),
+            misses_of: Vec::new(),
+            refused: Some("limits-robot-a-lpr-1-100mm.cbor: version 0".into()),
+        });
+        assert!(agent_caps_line(&c)
+            .ends_with("learned limits not used: limits-robot-a-lpr-1-100mm.cbor: version 0)"));
+    }
 
     #[test]
     fn utc_formats_known_dates() {

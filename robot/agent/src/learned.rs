@@ -8,6 +8,8 @@
 
 use std::path::{Path, PathBuf};
 
+use homeseek_keyexprs::agents::{LearnedLimits, MAX_LEARNED_AGENTS};
+use homeseek_keyexprs::Id;
 use homeseek_search::grid::Grid;
 use homeseek_search::limits::Learned;
 
@@ -45,6 +47,32 @@ pub fn save(dir: &Path, agent: &str, learned: &Learned, grid: &Grid) -> Result<P
     ciborium::into_writer(learned, &mut bytes).map_err(|e| format!("encoding: {e}"))?;
     crate::dump::write_whole(&path, &bytes)?;
     Ok(path)
+}
+
+/// What its AgentCaps say of it: what was learned, or why the stored file
+/// is refused; `None` where nothing was learned yet.
+pub fn shown(loaded: Result<&Learned, &str>) -> Option<LearnedLimits> {
+    let ids = |names: &mut dyn Iterator<Item = &String>| -> Vec<Id> {
+        names
+            .filter_map(|n| Id::new(n).ok())
+            .take(MAX_LEARNED_AGENTS)
+            .collect()
+    };
+    match loaded {
+        Ok(l) if l.searches == 0 => None,
+        Ok(l) => Some(LearnedLimits {
+            searches: l.searches,
+            reach_of: ids(&mut l.reach.keys()),
+            misses_of: ids(&mut l.obs.keys()),
+            refused: None,
+        }),
+        Err(e) => Some(LearnedLimits {
+            searches: 0,
+            reach_of: Vec::new(),
+            misses_of: Vec::new(),
+            refused: Some(e.chars().take(500).collect()),
+        }),
+    }
 }
 
 #[cfg(test)]

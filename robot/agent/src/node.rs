@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 
-use homeseek_keyexprs::agents::{AgentCaps, AgentKind, SearchCancel, SearchRequest};
+use homeseek_keyexprs::agents::{AgentCaps, AgentKind, LearnedLimits, SearchCancel, SearchRequest};
 use homeseek_keyexprs::keys::{
     edge_role, AgentAliveKey, AgentCapsKey, AgentSearchKey, EdgeFeedbackKey, ImageAllOfNode,
     NodeAliveKey, RooAllOfNode, SearchCancelAll,
@@ -56,6 +56,8 @@ pub(crate) struct Shared {
     pub(crate) caps: AgentCaps,
     /// The last dry run's request and estimate, until a request takes it.
     pub(crate) offer: Mutex<Option<(SearchRequest, Estimate)>>,
+    /// What `caps` says of its learned limits (updated after each search).
+    pub(crate) learned: Mutex<Option<LearnedLimits>>,
 }
 
 /// A running agent node; dropping it stops its search and undeclares it.
@@ -159,10 +161,15 @@ pub async fn start(
         hfov_deg,
         busy: false,
         running: None,
+        learned: None,
     };
     let shared = Arc::new(Shared {
         caps,
         offer: Mutex::new(None),
+        learned: Mutex::new(cfg.state_dir.as_ref().and_then(|dir| {
+            let loaded = crate::learned::load(dir, cfg.agent.as_str(), &cfg.map.name, &grid);
+            crate::learned::shown(loaded.as_ref().map_err(String::as_str))
+        })),
         kind,
         scene: Scene::new(&grid, &cfg.map, &vec![true; cfg.map.lights.len()]),
         grid,
@@ -266,6 +273,11 @@ impl Shared {
         AgentCaps {
             busy: self.busy.load(Ordering::SeqCst),
             running: self.running().map(|r| (r.search_id, r.tag.clone())),
+            learned: self
+                .learned
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .clone(),
             ..self.caps.clone()
         }
     }

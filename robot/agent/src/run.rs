@@ -69,6 +69,11 @@ const BLOCKED_WAIT: Duration = Duration::from_secs(30);
 const OWNER_GRACE: Duration = Duration::from_secs(12);
 
 impl Shared {
+    /// What its AgentCaps say of its learned limits from now on.
+    fn show_learned(&self, loaded: Result<&homeseek_search::limits::Learned, &str>) {
+        *self.learned.lock().unwrap_or_else(|p| p.into_inner()) = crate::learned::shown(loaded);
+    }
+
     /// Watches what keeps a search alive: its owner's token, or, for a
     /// search without one, the gateways. Returns the subscriber to hold for
     /// the search's length and whether the watched token has been seen.
@@ -261,13 +266,17 @@ impl Shared {
         let map_name = self.cfg.map.name.clone();
         let mut learned = match &self.cfg.state_dir {
             None => None,
-            Some(dir) => match crate::learned::load(dir, me, &map_name, &self.grid) {
-                Ok(l) => Some(l),
-                Err(e) => {
-                    warn!(agent = %me, "what it learned of its team is not used, nor learned: {e}");
-                    None
+            Some(dir) => {
+                let loaded = crate::learned::load(dir, me, &map_name, &self.grid);
+                self.show_learned(loaded.as_ref().map_err(String::as_str));
+                match loaded {
+                    Ok(l) => Some(l),
+                    Err(e) => {
+                        warn!(agent = %me, "what it learned of its team is not used, nor learned: {e}");
+                        None
+                    }
                 }
-            },
+            }
         };
         if let Some(l) = &learned {
             let mut others: Vec<&str> = l
@@ -279,7 +288,17 @@ impl Shared {
                 .collect();
             others.sort_unstable();
             others.dedup();
-            let term = l.term(me, &others, &params);
+            let term = if req.no_limits {
+                let searches = if l.searches == 1 {
+                    "1 search".to_string()
+                } else {
+                    format!("{} searches", l.searches)
+                };
+                info!(agent = %me, "planning without its teammates' limits learned in {searches}, as asked");
+                None
+            } else {
+                l.term(me, &others, &params)
+            };
             if term.is_some() {
                 info!(agent = %me, "planning with its teammates' limits learned in {} searches ({})", l.searches, others.join(", "));
             }
@@ -534,6 +553,7 @@ impl Shared {
                 _ => None,
             };
             l.learn(grid, scene, member.team().log(), found, &params);
+            self.show_learned(Ok(l));
             match crate::learned::save(dir, me, l, grid) {
                 Ok(path) => debug!(agent = %me, "learned limits saved to {}", path.display()),
                 Err(e) => warn!(agent = %me, "learned limits not saved: {e}"),

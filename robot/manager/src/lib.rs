@@ -61,6 +61,8 @@ pub struct TierConfig {
     pub query_timeout: Duration,
     /// The planner agents use.
     pub strategy: StrategyName,
+    /// Agents plan without the teammates' limits they learned.
+    pub no_limits: bool,
     /// The search's id; a fresh one (the session's clock) when `None`.
     pub search_id: Option<u64>,
     /// The owner's liveliness token the agents watch (see [`SearchRequest::owner`]).
@@ -80,6 +82,7 @@ impl TierConfig {
             wait: Duration::from_secs(1_800),
             query_timeout: Duration::from_secs(5),
             strategy: StrategyName::S2,
+            no_limits: false,
             search_id: None,
             owner: None,
             owner_name: "the tier manager".into(),
@@ -431,6 +434,7 @@ async fn search(
         strategy: cfg.strategy,
         limit_s: cfg.limit_s,
         dry_run,
+        no_limits: cfg.no_limits,
         stamp_ns: hlc_now_ns(session),
         owner: cfg.owner.clone(),
         wait_s: Some(wait_s),
