@@ -21,7 +21,12 @@
 //!
 //! Both utilities are the chapter-5 S2 utility with weight 0.6 (0.3/0.2 and
 //! 0.3/0.2 normalised) scaled by 0.5, plus the limit term: the planner takes
-//! them as S2 with a [`LimitTerm`] of weight γ₃/0.5 or α₃/0.5.
+//! them as S2 with a [`LimitTerm`] of weight γ₃/0.5 or α₃/0.5. The planner
+//! counts each look's term in proportion to the look's normalised
+//! information: the text's term is fixed per cell, and a bonus that never
+//! fades held an agent looking, again and again, at a place its own looks
+//! had already drained (S3 then lost to S2 over the whole prior, and three
+//! searches of fifty never ended, in Figure 6.11's first run).
 //!
 //! The text gives no value for the α of eq. 6.2, the α of eq. 6.6 or the
 //! kernels' widths; [`LimitParams::default`] chooses them (documented

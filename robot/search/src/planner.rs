@@ -593,14 +593,30 @@ impl Planner {
             }
         };
         let limit = self.limit.as_ref();
+        // The limit term counts in proportion to what the look can still
+        // find (its normalised information): a place a teammate cannot
+        // reach, or misses at, is worth looking at while something may be
+        // there, not once one's own looks have drained it (else a bonus
+        // that never fades holds an agent looking at nothing).
         let utility_of = |u_info: f64, cost: f64, i: u32| {
             let base = match strategy {
                 Strategy::S1 => u_info,
                 Strategy::S2 { w } => w * u_info / max_info + (1.0 - w) * near(cost),
             };
             base + limit.map_or(0.0, |l| {
-                l.weight * l.per_cell.get(i as usize).copied().unwrap_or(0.0)
+                l.weight * l.per_cell.get(i as usize).copied().unwrap_or(0.0) * u_info / max_info
             })
+        };
+        // A bound on the utility of a look whose u_info is at most `b`: the
+        // utility is linear in u_info (and falls with it where the limit
+        // term is negative enough), so it is greatest at 0 or at `b`.
+        let bound_of = |b: f64, cost: f64, i: u32| {
+            let at_b = utility_of(b, cost, i);
+            if limit.is_some() {
+                at_b.max(utility_of(0.0, cost, i))
+            } else {
+                at_b
+            }
         };
         let mut best: Option<Choice> = None;
         let consider = |j: usize, u_info: f64, best: &mut Option<Choice>| {
@@ -637,12 +653,12 @@ impl Planner {
         let floor = best.map_or(f64::NEG_INFINITY, |c| c.utility - TIE);
         let known = &*ex.exact;
         pending(order, scratch.len(), |j| {
-            let u = utility_of(scratch[j].1, scratch[j].2, scratch[j].0);
+            let u = bound_of(scratch[j].1, scratch[j].2, scratch[j].0);
             (known[j].is_nan() && u >= floor).then_some(u)
         });
         for &j in order.iter() {
             let j = j as usize;
-            let bound = utility_of(scratch[j].1, scratch[j].2, scratch[j].0);
+            let bound = bound_of(scratch[j].1, scratch[j].2, scratch[j].0);
             if best.is_some_and(|c| bound < c.utility - TIE) {
                 break;
             }

@@ -245,3 +245,45 @@ fn learned_limits_that_do_not_fit_are_refused_by_name() {
         .unwrap_err()
         .contains("obs.A: cell 1"));
 }
+
+/// A limit bonus fixed per cell kept an agent looking, again and again, at
+/// a place its own looks had drained (Figure 6.11's first run: searches of
+/// 1356 looks that never ended).
+#[test]
+fn regression_a_limit_bonus_does_not_hold_an_agent_looking_at_a_place_it_has_drained() {
+    let grid = corridor();
+    let light = vec![1.0f32; grid.len()];
+    let prior: Vec<f64> = (0..grid.len())
+        .map(|k| if k < 4 { 0.25 } else { 0.0 })
+        .collect();
+    let mut belief = Belief::new(&prior, &vec![true; grid.len()]).unwrap();
+    let mut walker = Walker { at: 0, pd: 0.9 };
+    let mut planner = Planner::default();
+    // A teammate is blind at place 0 (the largest bonus the term gives).
+    let mut mate = LearnedMap::new("mate", grid.len());
+    mate.add_failures(&grid, 0, &[0.9], 0.05);
+    let t = LimitTerm::reliability(None, &[&mate], &LimitParams::default(), grid.len());
+    assert!(
+        t.per_cell[0] > 0.99 && t.per_cell[1] < 0.2,
+        "{:?}",
+        t.per_cell
+    );
+    planner.set_limit(Some(t));
+    let mut looked = Vec::new();
+    for _ in 0..4 {
+        let c = planner
+            .plan(&grid, &belief, &light, &walker, Strategy::S2_PAPER)
+            .unwrap();
+        walker.at = c.cell;
+        looked.push(c.cell);
+        belief.update(
+            &field(&grid, &light, &walker, c.cell),
+            Observation::Miss,
+            0.0,
+        );
+    }
+    // It looks there first, then moves on: four looks, four places.
+    assert_eq!(looked[0], 0, "{looked:?}");
+    looked.sort_unstable();
+    assert_eq!(looked, [0, 1, 2, 3]);
+}

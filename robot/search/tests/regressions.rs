@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use homeseek_search::agent::{AgentSpec, PtzAgent, RobotAgent, SearchAgent};
 use homeseek_search::belief::{Belief, Observation};
 use homeseek_search::grid::Grid;
+use homeseek_search::limits::LimitTerm;
 use homeseek_search::map::HomeMap;
 use homeseek_search::planner::{field, ActionModel, Candidate, FieldSums, Planner, Strategy};
 use homeseek_search::sensor::Occluders;
@@ -141,21 +142,24 @@ fn regression_a_ptz_look_gives_each_cell_its_own_range() {
     assert!(pds.iter().any(|p| (p - pds[0]).abs() > 1e-9));
 }
 
-/// The bounded planner chooses what evaluating every candidate's exact
-/// field would choose.
-#[test]
-fn the_bounded_planner_chooses_what_exact_fields_everywhere_choose() {
+/// Plans `steps` looks of the robot with `term` (a per-cell limit term of
+/// weight 1) or none, and checks each choice against brute force over every
+/// candidate's exact field: its gain is exact and its utility the best.
+fn bounded_matches_brute_force(steps: usize, term: Option<Vec<f64>>) {
     let map = lpr();
     let grid = Grid::new(&map, 0.1).unwrap();
     let prior = grid.prior(&map, "book").unwrap();
     let mut robot = robot(&map, &grid);
     let mut b = Belief::new(&prior, robot.visibility()).unwrap();
     let mut planner = Planner::default();
-    for step in 0..12 {
+    planner.set_limit(term.clone().map(|per_cell| LimitTerm {
+        weight: 1.0,
+        per_cell,
+    }));
+    for step in 0..steps {
         let choice = planner
             .plan(&grid, &b, robot.light(), &robot, Strategy::S2_PAPER)
             .unwrap();
-        // Brute force over the same candidates.
         let (q, total) = b.weights();
         let list: Vec<Candidate> = robot.candidates().unwrap().to_vec();
         let infos: Vec<(usize, f64, f64)> = list
@@ -176,10 +180,9 @@ fn the_bounded_planner_chooses_what_exact_fields_everywhere_choose() {
             (choice.u_info - infos.iter().find(|x| x.0 == choice.cell).unwrap().1).abs() < 1e-12,
             "step {step}: the chosen cell's gain is exact"
         );
-        let best_u = infos.iter().map(|x| x.1).fold(0.0, f64::max);
-        assert!((best_u - max_u).abs() < 1e-15);
         // Its utility is the best any candidate has (max cost over the
-        // candidates the bound keeps, which includes these).
+        // candidates the bound keeps, which includes these); the limit
+        // term counts in proportion to the normalised gain.
         let w = 0.6;
         let max_cost = choice
             .cost
@@ -193,7 +196,10 @@ fn the_bounded_planner_chooses_what_exact_fields_everywhere_choose() {
         };
         let best = infos
             .iter()
-            .map(|(_, u, c)| w * u / max_u + (1.0 - w) * near(*c))
+            .map(|(i, u, c)| {
+                let t = term.as_ref().map_or(0.0, |t| t[*i]);
+                w * u / max_u + (1.0 - w) * near(*c) + t * u / max_u
+            })
             .fold(f64::NEG_INFINITY, f64::max);
         assert!(
             choice.utility >= best - 1e-9,
@@ -204,6 +210,28 @@ fn the_bounded_planner_chooses_what_exact_fields_everywhere_choose() {
         robot.visit(choice.cell);
         b.update(&f, Observation::Miss, robot.false_alarm());
     }
+}
+
+/// The bounded planner chooses what evaluating every candidate's exact
+/// field would choose.
+#[test]
+fn the_bounded_planner_chooses_what_exact_fields_everywhere_choose() {
+    bounded_matches_brute_force(12, None);
+}
+
+/// With a limit term (positive and negative per cell), the bounded
+/// planner still chooses what brute force over every candidate chooses.
+#[test]
+fn the_bounded_planner_with_a_limit_term_chooses_what_brute_force_chooses() {
+    let grid = Grid::new(&lpr(), 0.1).unwrap();
+    // A fixed, rough term, bonuses and penalties in bands across the room.
+    let per_cell: Vec<f64> = (0..grid.len())
+        .map(|k| {
+            let p = grid.point(k);
+            ((p[0] * 1.7).sin() + (p[1] * 2.3).cos()) * 0.9
+        })
+        .collect();
+    bounded_matches_brute_force(10, Some(per_cell));
 }
 
 /// Looks that see something at once, and whose confirming look fails.
