@@ -126,8 +126,9 @@ pub struct LearnedSide {
     pub searches: u64,
     /// Learning searches that found the object.
     pub found: usize,
-    /// Learning searches whose object lay in the handicapped region.
-    pub in_region: usize,
+    /// Learning searches whose object lay in the handicapped region
+    /// (Figure 6.11 only).
+    pub in_region: Option<usize>,
     /// Agents with a reach map, and with a reliability map.
     pub reach_of: Vec<String>,
     pub obs_of: Vec<String>,
@@ -818,7 +819,7 @@ pub fn figure(a: &MultiAgentArgs, which: LimitFigure, sweep: bool) -> Result<()>
         learned: LearnedSide {
             searches: learned.searches,
             found: learn_found,
-            in_region: learn_in_region,
+            in_region: (which == LimitFigure::Reliability).then_some(learn_in_region),
             reach_of: learned.reach.keys().cloned().collect(),
             obs_of: learned.obs.keys().cloned().collect(),
             a_obs_in_region,
@@ -872,7 +873,7 @@ fn sweep_of(which: LimitFigure) -> Vec<LimitParams> {
 
 fn print(s: &LimitsSummary, out: &Path) {
     println!(
-        "Figure {}: {} in {}, looking for the {}; {} trials at {} m, S3 learned over {} searches ({} found, {} in the region)",
+        "Figure {}: {} in {}, looking for the {}; {} trials at {} m, S3 learned over {} searches ({} found{})",
         s.figure,
         s.handicap,
         s.map,
@@ -881,7 +882,9 @@ fn print(s: &LimitsSummary, out: &Path) {
         s.res_m,
         s.learned.searches,
         s.learned.found,
-        s.learned.in_region
+        s.learned
+            .in_region
+            .map_or_else(String::new, |n| format!(", {n} in the region"))
     );
     let table = |label: &str, sides: &[StrategySide]| {
         println!("  {label} ({}):", s.measure);
