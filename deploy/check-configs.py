@@ -10,7 +10,8 @@ single-quoted strings, trailing commas, hex/Infinity/NaN numbers) is used.
 
 The two known files also get a few structural checks: the settings that the
 deployment relies on (router mode, timestamping, the gateway's access-control
-block that keeps full-scene images at home, mutual TLS on the cloud listener).
+block that keeps full-scene images at home, mutual TLS on both ends of the
+cloud link: the cloud's listener and the gateway's client certificate).
 This does not replace zenohd's own schema check: `zenohd -c FILE` rejects
 unknown keys.
 
@@ -286,6 +287,16 @@ def check_gateway(cfg, problems):
         problems.append("listen/endpoints needs a tcp/ endpoint for home devices")
     if not any(str(e).startswith("tls/") for e in dig(cfg, "connect/endpoints", []) or []):
         problems.append("connect/endpoints needs the tls/ endpoint of the cloud router")
+    # The cloud link is mutual TLS: the gateway must present its certificate.
+    for k in ("root_ca_certificate", "connect_certificate", "connect_private_key"):
+        if not dig(cfg, f"transport/link/tls/{k}"):
+            problems.append(f"transport/link/tls/{k} is not set (the cloud link is mutual TLS)")
+    if dig(cfg, "transport/link/tls/enable_mtls") is not True:
+        problems.append(
+            "transport/link/tls/enable_mtls must be true: zenoh's TLS client loads "
+            "connect_certificate/connect_private_key only then, and without them the "
+            "cloud router drops the link (\"peer sent no certificates\")"
+        )
     acl = cfg.get("access_control")
     if not isinstance(acl, dict):
         problems.append("access_control block is missing")
