@@ -209,6 +209,8 @@ struct Setting {
     /// The prior restricted to the region (Figure 6.11).
     region_prior: Vec<f64>,
     region: Vec<bool>,
+    /// The region's share of the prior.
+    region_mass: f64,
     robot: RobotSpec,
     limit_s: f64,
 }
@@ -275,16 +277,10 @@ impl Setting {
             prior,
             region_prior,
             region,
+            region_mass: mass,
             robot,
             limit_s: a.limit_s,
         })
-    }
-
-    fn region_mass(&self) -> f64 {
-        (0..self.grid.len())
-            .filter(|k| self.region[*k])
-            .map(|k| self.prior[k])
-            .sum()
     }
 
     /// A placement from `prior`, the robots placed at random (robot B west
@@ -826,7 +822,7 @@ pub fn figure(a: &MultiAgentArgs, which: LimitFigure, sweep: bool) -> Result<()>
         },
         strategies: sides,
         overall: overall_sides,
-        region_prior_mass: (which == LimitFigure::Reliability).then(|| s.region_mass()),
+        region_prior_mass: (which == LimitFigure::Reliability).then_some(s.region_mass),
         s3_over_s2,
         s2_over_s1,
         met: targets.iter().all(|t| t.1),
