@@ -31,6 +31,7 @@ CRATES = {
     "homeseek-dualcam": "cores",
     "homeseek-ptz": "cores",
     "homeseek-rfid": "cores",
+    "homeseek-deploy": "cores",
     "homeseek-sim": "sim",
     "homeseek-zenoh": "nodes",
     "homeseek-gateway": "nodes",

@@ -12,8 +12,8 @@ use homeseek_keyexprs::TagEditOp;
 use tracing_subscriber::EnvFilter;
 
 use crate::commands::{
-    demo, doctor, edge, experiments, gateway, keep, nodes, query, record, search, sim, store,
-    things,
+    demo, deploy, doctor, edge, experiments, gateway, keep, nodes, query, record, router, search,
+    sim, store, things,
 };
 use crate::common::Common;
 
@@ -70,6 +70,12 @@ enum Command {
     /// Check the home end to end (gateway, store, cameras, agents' maps,
     /// clocks, disks, certificates) and say what to fix.
     Doctor(doctor::DoctorArgs),
+    /// A zenoh router from a configuration (`--config`), e.g. one `homeseek deploy` wrote.
+    Router,
+    /// The installer's tool: a private CA, homes, devices, family members,
+    /// and the routers' configurations generated for them.
+    #[command(subcommand)]
+    Deploy(deploy::DeployCmd),
     /// Make the store forget a tag (through the running gateway).
     Forget(keep::TagArgs),
     /// Rename a tag the store knows to one it does not (later sightings follow).
@@ -132,7 +138,11 @@ fn main() -> std::process::ExitCode {
     // a person or a pipe end quietly when the pipe closes.
     if !matches!(
         cli.command,
-        Command::Gateway(_) | Command::Sim(_) | Command::Record(_) | Command::Edge(_)
+        Command::Gateway(_)
+            | Command::Sim(_)
+            | Command::Record(_)
+            | Command::Edge(_)
+            | Command::Router
     ) {
         end_quietly_on_closed_pipe();
     }
@@ -149,6 +159,7 @@ fn main() -> std::process::ExitCode {
 async fn run(cli: Cli) -> std::process::ExitCode {
     let level = match cli.command {
         Command::Gateway(_)
+        | Command::Router
         | Command::Record(_)
         | Command::Replay(_)
         | Command::Sim(_)
@@ -180,6 +191,8 @@ async fn run(cli: Cli) -> std::process::ExitCode {
         Command::Forget(a) => keep::edit(&cli.common, TagEditOp::Forget, a).await,
         Command::Rename(a) => keep::edit(&cli.common, TagEditOp::Rename, a).await,
         Command::Merge(a) => keep::edit(&cli.common, TagEditOp::Merge, a).await,
+        Command::Router => router::run(&cli.common).await,
+        Command::Deploy(c) => deploy::run(c),
         Command::Backup(a) => keep::run_backup(a),
         Command::Restore(a) => keep::run_restore(a),
     };

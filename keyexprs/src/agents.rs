@@ -37,6 +37,7 @@ messages!(
     Notice,
     SearchCancel,
     TagReads,
+    FamilyAuth,
 );
 
 /// What kind of agent.
@@ -554,6 +555,40 @@ impl Wire for SearchCancel {
     fn validate(&mut self, _c: &mut Checks<'_>) -> Result<(), WireError> {
         short("by", &self.by, 128)?;
         short("reason", &self.reason, 256)
+    }
+}
+
+/// The payload of a get on `homeseek/<home>/family/search/<tag>`: who asks
+/// from outside the home, and proof that they hold the search token the
+/// home issued them at enrolment (`homeseek deploy add-member`). The token
+/// itself never crosses: `mac` is HMAC-SHA256 keyed with it over the home,
+/// the tag, the member, `stamp_ns` and the get's parameters (see
+/// `homeseek_manager::family::mac`), so the cloud, which relays the get and
+/// sees it, can neither make one nor change one, and the gateway refuses a
+/// stale or repeated one. The gateway sees every get from the cloud as the
+/// cloud router's certificate; this is what tells a family member from a
+/// cloud service.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FamilyAuth {
+    /// The member's name, as enrolled.
+    pub member: Id,
+    /// When the member asked, UNIX ns (the gateway allows a minute either way).
+    pub stamp_ns: u64,
+    /// The request's HMAC-SHA256, 64 lower-case hex digits.
+    pub mac: String,
+}
+
+impl Wire for FamilyAuth {
+    fn validate(&mut self, _c: &mut Checks<'_>) -> Result<(), WireError> {
+        if self.mac.len() != 64
+            || !self
+                .mac
+                .chars()
+                .all(|c| c.is_ascii_digit() || ('a'..='f').contains(&c))
+        {
+            return Err(crate::codec::bad("mac", "give 64 lower-case hex digits"));
+        }
+        Ok(())
     }
 }
 

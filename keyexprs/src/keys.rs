@@ -385,6 +385,16 @@ declare_key! {
     TeamLogKey = "homeseek/{home}/search/{search_id}/looks" { home: Id, search_id: u64 }
 }
 declare_key! {
+    /// `qbl` the tier manager: a search asked from outside the home by a
+    /// family member (get with payload FamilyAuth), answered with its
+    /// Notice. Crosses to the cloud; `search/<tag>` does not.
+    FamilySearchKey = "homeseek/{home}/family/search/{tag}" { home: Id, tag: Tag }
+}
+declare_key! {
+    /// The tier manager's queryable for every family search.
+    FamilySearchAll = "homeseek/{home}/family/search/*" { home: Id }
+}
+declare_key! {
     /// Subscription expression agents watch for cancels of any search.
     SearchCancelAll = "homeseek/{home}/search/*/cancel" { home: Id }
 }

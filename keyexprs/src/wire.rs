@@ -96,6 +96,11 @@ pub struct TagScore {
     pub score: f64,
 }
 
+/// Most pixels a crop may add around its region on each side (the node's
+/// margin): a crop served for a sighting is at most `roo.w + 2 ×` this wide
+/// and `roo.h + 2 ×` this high, and the gateway passes on nothing larger.
+pub const MAX_CROP_MARGIN_PX: u32 = 32;
+
 /// A region of object, in pixels of the node's high-resolution image.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Roo {

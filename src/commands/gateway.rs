@@ -33,6 +33,11 @@ pub struct GatewayArgs {
     /// outlive their nodes (0: none).
     #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(0..=65_536))]
     pub crop_cache_mb: u64,
+    /// The home's family file (`homeseek deploy add-member` writes it):
+    /// family members outside the home may then ask for searches on
+    /// `family/search/<tag>` with their search token. Read at every request.
+    #[arg(long, value_name = "FILE")]
+    pub family: Option<PathBuf>,
 }
 
 pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
@@ -70,6 +75,11 @@ pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
             );
         }
     }
+    if let Some(f) = &args.family {
+        if !f.is_file() {
+            anyhow::bail!("--family {}: no such file (homeseek deploy writes it into the gateway's bundle as family.json)", f.display());
+        }
+    }
     let session = common.open_serving(true).await?;
     let map = args.map.as_deref();
     let map = map.map(|m| crate::common::placer("--map", m)).transpose()?;
@@ -104,6 +114,10 @@ pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
         .to_string(),
     );
     tiers.owner_name = format!("gateway {}", args.name);
+    let _family = match &args.family {
+        Some(f) => Some(homeseek_manager::serve_family(&session, tiers.clone(), f.clone()).await?),
+        None => None,
+    };
     let _search = homeseek_manager::serve(&session, tiers).await?;
     tracing::info!(home = %home, db = %db.display(), zid = %session.zid(), "gateway running (store, and the tier manager on search/*); Ctrl-C to stop");
     wait_for_signal().await;
@@ -112,6 +126,7 @@ pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
     // the gateway gives up on what it cannot write within a few seconds.
     tokio::task::spawn_blocking(move || gw.stop()).await.ok();
     drop(_search);
+    drop(_family);
     if tokio::time::timeout(std::time::Duration::from_secs(2), session.close())
         .await
         .is_err()

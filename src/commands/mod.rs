@@ -2,6 +2,7 @@
 //! library crates together.
 
 pub mod demo;
+pub mod deploy;
 pub mod doctor;
 pub mod edge;
 pub mod experiments;
@@ -10,6 +11,7 @@ pub mod keep;
 pub mod nodes;
 pub mod query;
 pub mod record;
+pub mod router;
 pub mod search;
 pub mod sim;
 pub mod store;

@@ -73,6 +73,95 @@ pub struct SearchArgs {
     /// Print the notice as JSON (the wire fields).
     #[arg(long)]
     pub json: bool,
+    /// Ask from outside the home, as this enrolled family member (through
+    /// the cloud router, with the member's client.json5 as --config): the
+    /// request is signed with the search token in --token-file.
+    #[arg(long, value_name = "MEMBER", requires = "token_file", conflicts_with_all = ["cancel", "save_image", "no_limits", "strategy", "limit_s"])]
+    pub as_member: Option<String>,
+    /// The family member's search token (the `token` file of their bundle).
+    #[arg(long, value_name = "FILE", requires = "as_member")]
+    pub token_file: Option<PathBuf>,
+}
+
+/// `homeseek search TAG --as-member M --token-file F`: a family member's
+/// search from outside the home, a signed get on `family/search/<tag>`
+/// (WIRE.md), answered with the Notice once the search ends.
+async fn family_search(common: &Common, a: &SearchArgs, member: &str) -> Result<()> {
+    let cfg = config(common, a)?;
+    let member =
+        homeseek_keyexprs::Id::new(member).with_context(|| format!("--as-member `{member}`"))?;
+    let path = a.token_file.as_ref().expect("clap requires --token-file");
+    let token = std::fs::read_to_string(path)
+        .with_context(|| format!("--token-file {}", path.display()))?;
+    let token = token.trim();
+    let tag_text = a.tag.as_deref().unwrap_or_default();
+    let (thing, _) = homeseek_words::vocabulary::Vocabulary::load()?.tags_for(tag_text)?;
+    let mut params = vec![
+        format!("wait_s={}", a.wait_s),
+        format!("stale_s={}", a.stale_s),
+    ];
+    if a.look {
+        params.push("look=true".into());
+    }
+    if let Some(c) = &a.class {
+        params.push(format!("class={}", Tag::new(c).with_context(|| "--class")?));
+    }
+    let parameters = params.join(";");
+    let session = common.open().await?;
+    let stamp_ns = homeseek_zenoh::hlc_now_ns(&session);
+    let Some(mac) =
+        homeseek_manager::family::mac(token, &cfg.home, &thing.tag, &member, stamp_ns, &parameters)
+    else {
+        bail!(
+            "--token-file {}: not a search token (64 hex digits)",
+            path.display()
+        );
+    };
+    let auth = homeseek_keyexprs::agents::FamilyAuth {
+        member,
+        stamp_ns,
+        mac,
+    };
+    let key = homeseek_keyexprs::keys::FamilySearchKey::new(cfg.home.clone(), thing.tag.clone());
+    let selector = format!("{key}?{parameters}");
+    let wait = Duration::from_secs_f64(a.wait_s + 30.0);
+    let notice = tokio::select! {
+        r = homeseek_zenoh::query_one::<homeseek_keyexprs::agents::Notice>(&session, &selector, Some(homeseek_keyexprs::Message::encode(&auth)), wait) => r,
+        sig = wait_for_signal() => {
+            session.close().await.ok();
+            return Err(Exit::interrupted(format!("{sig}: stopped waiting; the search ends by its wait of {} s", a.wait_s)).into());
+        }
+    };
+    session.close().await.ok();
+    let notice = match notice {
+        Ok(n) => n,
+        Err(homeseek_zenoh::QueryError::Remote(e)) if e.error == "unauthorised" => {
+            bail!("the home refused the search: {}", e.reason)
+        }
+        Err(homeseek_zenoh::QueryError::NoReply { .. }) => {
+            return Err(Exit::unreachable(format!(
+                "home {} did not answer {}: is the member's certificate still enrolled, and is the home's link to the cloud up?",
+                cfg.home,
+                common.where_()
+            ))
+            .into())
+        }
+        Err(e) => return Err(e.into()),
+    };
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&homeseek_words::json::cbor_to_json(
+                &homeseek_keyexprs::Message::encode(&notice)
+            )?)?
+        );
+    } else {
+        print!("{}", describe_notice(&notice, cfg.home.as_str()));
+    }
+    match notice.outcome {
+        Outcome::Found => Ok(()),
+        _ => Err(Exit::not_found("").into()),
+    }
 }
 
 /// The tier configuration the flags give.
@@ -146,6 +235,9 @@ pub async fn search_on(
 pub async fn run(common: &Common, a: &SearchArgs) -> Result<()> {
     if let Some(target) = &a.cancel {
         return cancel_command(common, target).await;
+    }
+    if let Some(member) = &a.as_member {
+        return family_search(common, a, member).await;
     }
     let mut cfg = config(common, a)?;
     let tag_text = a.tag.as_deref().unwrap_or_default();

@@ -209,8 +209,13 @@ impl Pipeline {
                 format!("{} is not in [0, 0.45)", params.feature_inset),
             ));
         }
-        if !(params.crop_margin_px.is_finite() && params.crop_margin_px >= 0.0) {
-            return Err(bad_param("crop_margin_px", "must be finite and ≥ 0"));
+        // WIRE.md: a crop is its region plus at most 32 px each side; the
+        // gateway refuses to pass on anything larger (it could be a scene).
+        if !(params.crop_margin_px.is_finite() && (0.0..=32.0).contains(&params.crop_margin_px)) {
+            return Err(bad_param(
+                "crop_margin_px",
+                "must be from 0 to 32 px (WIRE.md: a crop's margin)",
+            ));
         }
         if params.design == Design::SingleCamera {
             return Err(bad_param(

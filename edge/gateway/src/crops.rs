@@ -88,6 +88,71 @@ pub fn check_crop(bytes: &[u8]) -> Result<(), CropError> {
     Ok(())
 }
 
+/// A JPEG's size, width × height pixels, read from its frame header (no
+/// decoding); `None` when it has none before the image data.
+pub fn jpeg_size(bytes: &[u8]) -> Option<(u32, u32)> {
+    if !bytes.starts_with(&[0xFF, 0xD8]) {
+        return None;
+    }
+    let mut at = 2;
+    while at + 4 <= bytes.len() {
+        if bytes[at] != 0xFF {
+            return None;
+        }
+        let marker = bytes[at + 1];
+        // Fill bytes, and markers without a length.
+        if marker == 0xFF {
+            at += 1;
+            continue;
+        }
+        if marker == 0x01 || (0xD0..=0xD7).contains(&marker) {
+            at += 2;
+            continue;
+        }
+        let len = u16::from_be_bytes([bytes[at + 2], bytes[at + 3]]) as usize;
+        if len < 2 {
+            return None;
+        }
+        // Start of frame (baseline, progressive, …; not DHT, JPG, DAC).
+        if (0xC0..=0xCF).contains(&marker) && ![0xC4, 0xC8, 0xCC].contains(&marker) {
+            let f = bytes.get(at + 4..at + 9)?;
+            let h = u16::from_be_bytes([f[1], f[2]]) as u32;
+            let w = u16::from_be_bytes([f[3], f[4]]) as u32;
+            return Some((w, h));
+        }
+        // Start of scan: image data follows, and no frame header came.
+        if marker == 0xDA {
+            return None;
+        }
+        at += 2 + len;
+    }
+    None
+}
+
+/// Whether `bytes` is the crop of a sighting whose region is `roo`: a
+/// JPEG ([`check_crop`]) no larger than the region and the node's margin
+/// ([`MAX_CROP_MARGIN_PX`](homeseek_keyexprs::wire::MAX_CROP_MARGIN_PX) each
+/// side) in either side: a node may scale a crop down, never send more of
+/// its image. This is what keeps
+/// a node's full scene, answered in place of a crop, from leaving the home
+/// through the gateway's copies.
+pub fn check_crop_of(bytes: &[u8], roo: &homeseek_keyexprs::Roo) -> Result<(), CropError> {
+    check_crop(bytes)?;
+    let Some((w, h)) = jpeg_size(bytes) else {
+        return Err(CropError::NotACrop(
+            "its JPEG frame header is missing or damaged".into(),
+        ));
+    };
+    let m = 2 * homeseek_keyexprs::wire::MAX_CROP_MARGIN_PX;
+    if w == 0 || h == 0 || w > roo.w.saturating_add(m) || h > roo.h.saturating_add(m) {
+        return Err(CropError::NotACrop(format!(
+            "{w}×{h} px, larger than the sighting's region of {}×{} px and its margin (a scene, not a crop?)",
+            roo.w, roo.h
+        )));
+    }
+    Ok(())
+}
+
 impl CropCache {
     /// Opens (or creates) the copies under `dir`, keeping at most
     /// `max_bytes`; copies found there beyond the bound, oldest used first,
@@ -278,12 +343,27 @@ fn answered(shared: &super::Shared, node: &Id) -> Vec<u64> {
     ids
 }
 
+/// The sighting's crop from its node, when the store knows the sighting and
+/// what the node sends is its crop ([`check_crop_of`]); nothing else is
+/// ever kept or passed on.
+fn fetch_crop(shared: &super::Shared, node: &Id, local_id: u64) -> Option<Vec<u8>> {
+    let roo = homeseek_store::read_core(&shared.core).roo_of(node, local_id)?;
+    let bytes = fetch(&shared.session, &shared.home, node, local_id)?;
+    match check_crop_of(&bytes, &roo) {
+        Ok(()) => Some(bytes),
+        Err(e) => {
+            tracing::warn!(node = %node, local_id, "refused what the node sent as a crop: {e}");
+            None
+        }
+    }
+}
+
 fn work(shared: &super::Shared, cache: &CropCache, rx: std::sync::mpsc::Receiver<Job>) {
     let keep = |node: &Id, local_id: u64| -> bool {
         if cache.has(node, local_id) {
             return true;
         }
-        let Some(bytes) = fetch(&shared.session, &shared.home, node, local_id) else {
+        let Some(bytes) = fetch_crop(shared, node, local_id) else {
             return false;
         };
         match cache.put(node, local_id, &bytes) {
@@ -298,7 +378,7 @@ fn work(shared: &super::Shared, cache: &CropCache, rx: std::sync::mpsc::Receiver
         match job {
             Job::Serve(q, node, local_id) => {
                 let bytes = cache.get(&node, local_id).or_else(|| {
-                    let bytes = fetch(&shared.session, &shared.home, &node, local_id)?;
+                    let bytes = fetch_crop(shared, &node, local_id)?;
                     if let Err(e) = cache.put(&node, local_id, &bytes) {
                         tracing::warn!(node = %node, local_id, "crop not kept: {e}");
                     }
@@ -312,7 +392,7 @@ fn work(shared: &super::Shared, cache: &CropCache, rx: std::sync::mpsc::Receiver
                             "unknown_event",
                             None,
                             format!(
-                                "the gateway keeps no copy of crop {local_id} of {node}, and {node} does not serve it"
+                                "the gateway keeps no copy of crop {local_id} of {node}, and {node} does not serve it (or sent something that is not that sighting's crop)"
                             ),
                         ),
                     ),
@@ -407,6 +487,39 @@ pub(crate) async fn serve(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A JPEG header of `w` × `h` px, as an encoder writes it (JFIF, then
+    /// the frame header), padded to `n` bytes.
+    fn sized(w: u16, h: u16) -> Vec<u8> {
+        let mut b = vec![0xFF, 0xD8, 0xFF, 0xE0, 0x00, 0x10];
+        b.extend_from_slice(b"JFIF\0\x01\x01\0\0\x01\0\x01\0\0");
+        b.extend_from_slice(&[0xFF, 0xC0, 0x00, 0x11, 0x08]);
+        b.extend_from_slice(&h.to_be_bytes());
+        b.extend_from_slice(&w.to_be_bytes());
+        b.extend_from_slice(&[3, 1, 0x22, 0, 2, 0x11, 1, 3, 0x11, 1, 0xFF, 0xD9]);
+        b
+    }
+
+    #[test]
+    fn a_scene_served_as_a_crop_is_refused() {
+        let roo = homeseek_keyexprs::Roo {
+            x: 10,
+            y: 10,
+            w: 150,
+            h: 70,
+        };
+        assert_eq!(jpeg_size(&sized(150, 70)), Some((150, 70)));
+        check_crop_of(&sized(150, 70), &roo).unwrap();
+        check_crop_of(&sized(158, 78), &roo).unwrap(); // a margin of 4 px
+        check_crop_of(&sized(75, 35), &roo).unwrap(); // scaled down
+        let e = check_crop_of(&sized(640, 480), &roo).unwrap_err();
+        assert!(e.to_string().contains("640×480"), "{e}");
+        // No frame header before the scan: refused.
+        let e = check_crop_of(&[0xFF, 0xD8, 0xFF, 0xDA, 0, 2, 1, 2, 3], &roo).unwrap_err();
+        assert!(e.to_string().contains("frame header"), "{e}");
+        assert_eq!(jpeg_size(b"GIF89a"), None);
+        assert_eq!(jpeg_size(&[0xFF, 0xD8, 0xFF, 0xE0, 0xFF]), None);
+    }
 
     fn jpeg(n: usize) -> Vec<u8> {
         let mut b = vec![0xFF, 0xD8, 0xFF, 0xE0];

@@ -14,8 +14,8 @@ use homeseek_keyexprs::wire::{MAX_LABELS_PER_EVENT, MAX_SIGHTINGS_PER_EVENT};
 /// reports within the merge window.
 pub const MAX_MERGE_CANDIDATES: usize = 64;
 use homeseek_keyexprs::{
-    EdgeFeedback, EventKind, Feedback, Id, Location, Message, ObjectEvent, Sighting, Source, Tag,
-    TagEdit, TagEditOp, TagScore, TakenSince, Verdict,
+    EdgeFeedback, EventKind, Feedback, Id, Location, Message, ObjectEvent, Roo, Sighting, Source,
+    Tag, TagEdit, TagEditOp, TagScore, TakenSince, Verdict,
 };
 
 /// Merge parameters.
@@ -53,6 +53,10 @@ pub struct Member {
     pub received_ns: u64,
     /// For a taken event: the placement it undoes.
     pub placed_local_id: Option<u64>,
+    /// The region of the node's image the object was in: what its crop may
+    /// show, and nothing more (the gateway checks a crop against it before
+    /// it lets one out).
+    pub roo: Roo,
 }
 
 /// A global event: one or more sightings of the same thing happening.
@@ -514,6 +518,14 @@ impl Core {
     pub fn knows(&self, node: &Id, local_id: u64) -> bool {
         self.by_sighting.contains_key(&(node.clone(), local_id))
     }
+    /// The region of a sighting's crop, when the store knows the sighting.
+    pub fn roo_of(&self, node: &Id, local_id: u64) -> Option<Roo> {
+        let g = self.event(*self.by_sighting.get(&(node.clone(), local_id))?)?;
+        g.members
+            .iter()
+            .find(|m| &m.node == node && m.local_id == local_id)
+            .map(|m| m.roo)
+    }
     /// The event holding a sighting.
     pub fn event_of(&self, s: &Sighting) -> Option<u64> {
         self.by_sighting.get(&(s.node.clone(), s.local_id)).copied()
@@ -771,6 +783,7 @@ impl Core {
                 .collect(),
             received_ns,
             placed_local_id: e.placed_local_id,
+            roo: e.roo,
         };
         let applied = if let Some((_, id)) = best {
             self.unindex(id);

@@ -16,7 +16,7 @@ pub struct EndpointError {
 }
 
 /// The transports this build speaks.
-pub const PROTOCOLS: [&str; 2] = ["tcp", "unixsock-stream"];
+pub const PROTOCOLS: [&str; 3] = ["tcp", "tls", "unixsock-stream"];
 
 /// Checks an endpoint flag before zenoh sees it, so that a mistake gets one
 /// sentence naming the flag and the fix. A `--listen` TCP port is also
@@ -35,8 +35,8 @@ pub fn check_endpoint(flag: &str, text: &str) -> Result<(), EndpointError> {
     };
     if !PROTOCOLS.contains(&proto) {
         return Err(no(&format!(
-            "this build speaks {} only (TLS links go through the home's zenohd router, see deploy/README.md)",
-            PROTOCOLS.join(" and ")
+            "this build speaks {} only",
+            PROTOCOLS.join(", ")
         )));
     }
     // zenoh's endpoint metadata (`#…`) and configuration (`?…`) may follow.
@@ -98,6 +98,7 @@ mod tests {
         check_endpoint("--connect", "tcp/[::1]:7447#iface=lo").unwrap();
         check_endpoint("--listen", "tcp/127.0.0.1:0").unwrap();
         check_endpoint("--listen", "unixsock-stream//tmp/homeseek.sock").unwrap();
+        check_endpoint("--connect", "tls/localhost:7448").unwrap();
     }
 
     #[test]
@@ -106,7 +107,9 @@ mod tests {
             why("--connect", "127.0.0.1:7447"),
             "--connect 127.0.0.1:7447: an endpoint names its protocol first, e.g. --connect tcp/127.0.0.1:7447"
         );
-        assert!(why("--connect", "tls/host:7447").contains("speaks tcp and unixsock-stream only"));
+        assert!(
+            why("--connect", "quic/host:7447").contains("speaks tcp, tls, unixsock-stream only")
+        );
         assert!(why("--connect", "tcp/host").contains("give host and port"));
         assert!(why("--connect", "tcp/host:70000").contains("`70000` is not a port"));
         assert!(why("--connect", "tcp/:7447").contains("give the host"));

@@ -17,24 +17,26 @@
 
 #![warn(missing_docs)]
 
+pub mod family;
 pub mod policy;
 
 use std::sync::Arc;
 use std::time::Duration;
 
 use homeseek_keyexprs::agents::{
-    check_owner_key, AgentCaps, HistoryKernel, Notice, Outcome, SearchAccepted, SearchCancel,
-    SearchProgress, SearchRequest, StrategyName, MAX_HISTORY, MAX_SEARCH_S,
+    check_owner_key, AgentCaps, FamilyAuth, HistoryKernel, Notice, Outcome, SearchAccepted,
+    SearchCancel, SearchProgress, SearchRequest, StrategyName, MAX_HISTORY, MAX_SEARCH_S,
 };
 use homeseek_keyexprs::keys::{
     AgentAliveKey, AgentCapsAll, AgentCapsKey, AgentProgressAll, AgentProgressKey, AgentSearchKey,
-    AgentsAll, NotifyKey, ObjectHistoryKey, ObjectKey, SearchAll, SearchCancelKey,
-    SearchProgressKey, SearchTagKey, TeamLogKey, TeamLookKey, TeamLooksAll,
+    AgentsAll, FamilySearchAll, FamilySearchKey, NotifyKey, ObjectHistoryKey, ObjectKey, SearchAll,
+    SearchCancelKey, SearchProgressKey, SearchTagKey, TeamLogKey, TeamLookKey, TeamLooksAll,
 };
 use homeseek_keyexprs::params::{walk, ParamError};
 use homeseek_keyexprs::team::{TeamLook, TeamLooks, MAX_TEAM_LOOKS};
 use homeseek_keyexprs::{
-    Clock, ErrorReply, EventKind, History, Id, IdError, Location, Message, SystemClock, Tag,
+    Clock, DecodeCtx, ErrorReply, EventKind, History, Id, IdError, Location, Message, SystemClock,
+    Tag,
 };
 use homeseek_zenoh::{hlc_now_ns, publish, query_one, QueryError, Received};
 use thiserror::Error;
@@ -1042,10 +1044,118 @@ pub async fn serve(session: &Session, cfg: TierConfig) -> Result<Queryable<()>, 
         .declare_queryable(SearchAll::new(cfg.home.clone()).to_string())
         .callback(move |q: Query| {
             let (s, cfg) = (s.clone(), cfg.clone());
-            handle.spawn(async move { answer(&s, &cfg, q).await });
+            handle.spawn(async move { answer(&s, &cfg, q, None).await });
         })
         .await
         .map_err(|e| ManagerError::Zenoh(homeseek_zenoh::zerr(e)))
+}
+
+/// Serves `homeseek/<home>/family/search/<tag>`, the search a family member
+/// asks for from outside the home (through the cloud): a get whose payload
+/// is a [`FamilyAuth`], checked against the family file at `family` (read
+/// again at every request, see [`family`]), and answered as
+/// [`serve`] answers, with the same parameters but `owner` (the search is
+/// the gateway's). A request without a member's token is answered
+/// `unauthorised`, and no search starts.
+pub async fn serve_family(
+    session: &Session,
+    cfg: TierConfig,
+    family: std::path::PathBuf,
+) -> Result<Queryable<()>, ManagerError> {
+    let handle = tokio::runtime::Handle::current();
+    let s = session.clone();
+    let cfg = Arc::new(cfg);
+    let family = Arc::new(FamilyGate {
+        file: family,
+        replays: Default::default(),
+    });
+    session
+        .declare_queryable(FamilySearchAll::new(cfg.home.clone()).to_string())
+        .callback(move |q: Query| {
+            let (s, cfg, family) = (s.clone(), cfg.clone(), family.clone());
+            handle.spawn(async move { answer(&s, &cfg, q, Some(&family)).await });
+        })
+        .await
+        .map_err(|e| ManagerError::Zenoh(homeseek_zenoh::zerr(e)))
+}
+
+/// Checks a family request's [`FamilyAuth`]; `Err` carries the reply to send.
+fn family_check(
+    cfg: &TierConfig,
+    q: &Query,
+    tag: &Tag,
+    family: &FamilyGate,
+) -> Result<String, ErrorReply> {
+    let refuse = |error: &str, reason: &str| ErrorReply {
+        error: error.into(),
+        param: None,
+        reason: reason.into(),
+    };
+    let unauthorised = "not an enrolled family member, or not signed with their search token";
+    let Some(payload) = q.payload() else {
+        return Err(refuse(
+            "unauthorised",
+            "a family search carries a FamilyAuth payload (the member and the request's MAC)",
+        ));
+    };
+    let auth = FamilyAuth::decode(&payload.to_bytes(), &DecodeCtx::trusting())
+        .map_err(|e| refuse("bad_payload", &format!("FamilyAuth: {e}")))?
+        .msg;
+    let file = &family.file;
+    let text = std::fs::read_to_string(file).map_err(|e| {
+        warn!(file = %file.display(), "family file unreadable, refusing family searches: {e}");
+        refuse("unavailable", "the gateway cannot read its family file")
+    })?;
+    let now_ns = SystemClock.now_ns();
+    let mut replays = family.replays.lock().unwrap_or_else(|p| p.into_inner());
+    let verdict = family::authorise(
+        &text,
+        &cfg.home,
+        tag,
+        q.parameters().as_str(),
+        &auth,
+        now_ns,
+        &mut replays,
+    );
+    drop(replays);
+    let refused = |why: &str| {
+        info!(member = %auth.member, tag = %tag, "family search refused: {why}");
+    };
+    match verdict {
+        Ok(()) => Ok(auth.member.to_string()),
+        Err(family::Refusal::BadFile(why)) => {
+            warn!(file = %file.display(), "family file refused, refusing family searches: {why}");
+            Err(refuse(
+                "unavailable",
+                "the gateway's family file is damaged",
+            ))
+        }
+        Err(family::Refusal::NotAllowed) => {
+            refused("not a member, or the MAC does not match");
+            Err(refuse("unauthorised", unauthorised))
+        }
+        Err(family::Refusal::Stale) => {
+            refused("stale");
+            Err(refuse(
+                "unauthorised",
+                "the request's stamp_ns is more than a minute from the gateway's clock",
+            ))
+        }
+        Err(family::Refusal::Replayed) => {
+            refused("replayed");
+            Err(refuse("unauthorised", "this request was already made once"))
+        }
+        Err(family::Refusal::Busy) => Err(refuse(
+            "unavailable",
+            "too many family searches this minute; ask again",
+        )),
+    }
+}
+
+/// A gateway's family file and the requests it has accepted lately.
+struct FamilyGate {
+    file: std::path::PathBuf,
+    replays: std::sync::Mutex<family::Replays>,
 }
 
 fn bad(param: Option<&str>, reason: String) -> ErrorReply {
@@ -1061,77 +1171,90 @@ fn bad(param: Option<&str>, reason: String) -> ErrorReply {
     }
 }
 
-async fn answer(session: &Session, cfg: &TierConfig, q: Query) {
+async fn answer(session: &Session, cfg: &TierConfig, q: Query, family: Option<&FamilyGate>) {
     let key = q.key_expr().as_str().to_owned();
-    let tag = match SearchTagKey::parse(&key) {
-        Ok(k) => k.tag,
+    let parsed = match family {
+        None => SearchTagKey::parse(&key).map(|k| k.tag),
+        Some(_) => FamilySearchKey::parse(&key).map(|k| k.tag),
+    };
+    let tag = match parsed {
+        Ok(t) => t,
         Err(e) => {
             let _ = homeseek_zenoh::reply_error(&q, &bad(None, e.to_string()));
             return;
         }
     };
+    let member = match family.map(|f| family_check(cfg, &q, &tag, f)).transpose() {
+        Ok(m) => m,
+        Err(reply) => {
+            let _ = homeseek_zenoh::reply_error(&q, &reply);
+            return;
+        }
+    };
     let mut cfg = cfg.clone();
+    if let Some(m) = &member {
+        cfg.owner_name = format!("family member {m} (from outside the home)");
+        info!(member = %m, tag = %tag, "family search");
+    }
+    let params: &[&str] = if member.is_some() {
+        &["class", "stale_s", "wait_s", "look"]
+    } else {
+        &["class", "stale_s", "wait_s", "owner", "look"]
+    };
     cfg.wait = Duration::from_secs_f64(DEFAULT_GET_WAIT_S);
     cfg.search_id = None;
     let mut class = None;
-    let parsed = walk(
-        q.parameters().iter(),
-        &["class", "stale_s", "wait_s", "owner", "look"],
-        |name, value| {
-            match name {
-                "class" => {
-                    let t = Tag::new(value)
-                        .map_err(|e| ParamError::new(name, format!("`{value}`: {e}")))?;
-                    class = Some(t);
-                }
-                "owner" => {
-                    check_owner_key(name, value)
-                        .map_err(|e| ParamError::new(name, e.to_string()))?;
-                    if !value.starts_with(&format!("homeseek/{}/", cfg.home)) {
-                        return Err(ParamError::new(
-                            name,
-                            format!("`{value}` is not a token of home {}", cfg.home),
-                        ));
-                    }
-                    cfg.owner = Some(value.to_owned());
-                    cfg.owner_name = format!("the owner of {value}");
-                }
-                "look" => match value {
-                    "" | "true" => cfg.look = true,
-                    "false" => cfg.look = false,
-                    _ => {
-                        return Err(ParamError::new(
-                            name,
-                            format!("`{value}`: give true or false"),
-                        ))
-                    }
-                },
-                "wait_s" => match value.parse::<f64>() {
-                    Ok(v) if v.is_finite() && v > 0.0 && v <= MAX_SEARCH_S => {
-                        cfg.wait = Duration::from_secs_f64(v)
-                    }
-                    _ => {
-                        return Err(ParamError::new(
-                            name,
-                            format!(
-                                "`{value}`: give seconds, more than 0 and at most {MAX_SEARCH_S}"
-                            ),
-                        ))
-                    }
-                },
-                _ => match value.parse::<f64>() {
-                    Ok(v) if v.is_finite() && v >= 0.0 => cfg.stale_after_s = v,
-                    _ => {
-                        return Err(ParamError::new(
-                            name,
-                            format!("`{value}`: give seconds, 0 or more"),
-                        ))
-                    }
-                },
+    let parsed = walk(q.parameters().iter(), params, |name, value| {
+        match name {
+            "class" => {
+                let t = Tag::new(value)
+                    .map_err(|e| ParamError::new(name, format!("`{value}`: {e}")))?;
+                class = Some(t);
             }
-            Ok(())
-        },
-    );
+            "owner" => {
+                check_owner_key(name, value).map_err(|e| ParamError::new(name, e.to_string()))?;
+                if !value.starts_with(&format!("homeseek/{}/", cfg.home)) {
+                    return Err(ParamError::new(
+                        name,
+                        format!("`{value}` is not a token of home {}", cfg.home),
+                    ));
+                }
+                cfg.owner = Some(value.to_owned());
+                cfg.owner_name = format!("the owner of {value}");
+            }
+            "look" => match value {
+                "" | "true" => cfg.look = true,
+                "false" => cfg.look = false,
+                _ => {
+                    return Err(ParamError::new(
+                        name,
+                        format!("`{value}`: give true or false"),
+                    ))
+                }
+            },
+            "wait_s" => match value.parse::<f64>() {
+                Ok(v) if v.is_finite() && v > 0.0 && v <= MAX_SEARCH_S => {
+                    cfg.wait = Duration::from_secs_f64(v)
+                }
+                _ => {
+                    return Err(ParamError::new(
+                        name,
+                        format!("`{value}`: give seconds, more than 0 and at most {MAX_SEARCH_S}"),
+                    ))
+                }
+            },
+            _ => match value.parse::<f64>() {
+                Ok(v) if v.is_finite() && v >= 0.0 => cfg.stale_after_s = v,
+                _ => {
+                    return Err(ParamError::new(
+                        name,
+                        format!("`{value}`: give seconds, 0 or more"),
+                    ))
+                }
+            },
+        }
+        Ok(())
+    });
     if let Err(e) = parsed {
         let _ = homeseek_zenoh::reply_error(&q, &bad(Some(&e.param), e.reason));
         return;
