@@ -461,29 +461,51 @@ async fn two_homes_one_cloud_and_a_family_member_on_real_routers() {
     )
     .await
     .expect("the household's feedback is acknowledged");
-    // Denied: the cloud commands an agent, or puts on a search session's keys.
+    // Denied: the cloud commands an agent, or puts on a search session's
+    // keys. The allowed counterpart goes first each time, so the agent's
+    // declarations have reached the routers when the denied one is tried.
     let agent = must_open(&d.device(a, "sim")).await;
-    let (_search_q, search_asked) = serve(
-        &agent,
-        &format!("homeseek/{a}/agents/robot-a/search"),
-        b"accepted".to_vec(),
-    )
-    .await;
     let search_key = format!("homeseek/{a}/agents/robot-a/search");
+    let (_search_q, search_asked) = serve(&agent, &search_key, b"accepted".to_vec()).await;
+    let gw_dev = must_open(&d.device(a, "gateway")).await;
+    let until = Instant::now() + Duration::from_secs(10);
+    while replies(&gw_dev, &search_key, Some(vec![1, 2, 3]), SHORT)
+        .await
+        .is_empty()
+    {
+        assert!(
+            Instant::now() < until,
+            "the gateway (the tier manager's identity) never reached the agent"
+        );
+    }
+    let n = search_asked.load(Ordering::SeqCst);
     no_reply(
         &replies(&svc, &search_key, Some(vec![1, 2, 3]), SHORT).await,
         "the cloud's search request to an agent",
     );
-    assert_eq!(search_asked.load(Ordering::SeqCst), 0);
-    let gw_dev = must_open(&d.device(a, "gateway")).await;
-    assert_eq!(
-        replies(&gw_dev, &search_key, Some(vec![1, 2, 3]), SHORT)
-            .await
-            .len(),
-        1,
-        "the gateway (the tier manager's identity) commands the agent"
+    assert_eq!(search_asked.load(Ordering::SeqCst), n);
+    let (_cancel_sub, cancels) = recorder(&agent, &format!("homeseek/{a}/search/*/cancel")).await;
+    let cancel_key = format!("homeseek/{a}/search/1/cancel");
+    until_recorded(&laptop, &cancel_key, &cancels).await;
+    svc.put(&cancel_key, b"from the cloud".to_vec())
+        .await
+        .unwrap();
+    svc.put(
+        format!("homeseek/{a}/search/1/poim/robot-a"),
+        b"from the cloud".to_vec(),
+    )
+    .await
+    .unwrap();
+    answered(&svc, &book, Duration::from_secs(10)).await; // the cloud's link has carried the puts
+    until_recorded(&laptop, &cancel_key, &cancels).await;
+    assert!(
+        !cancels
+            .lock()
+            .unwrap()
+            .iter()
+            .any(|p| p == "from the cloud"),
+        "the cloud's cancel reached the agent"
     );
-    assert_eq!(search_asked.load(Ordering::SeqCst), 1);
 
     // ---- Family search: only signed with the member's search token.
     let token_file = d.plan().join(format!("homes/{a}/family/ann/token"));
@@ -904,4 +926,475 @@ fn copy_bundle(from: &Path, to: &Path) -> PathBuf {
         .replace(from.to_str().unwrap(), to.to_str().unwrap());
     std::fs::write(to.join("client.json5"), text).unwrap();
     to.join("client.json5")
+}
+
+/// Every key a tap session of the gateway's identity hears under the home.
+async fn tap(
+    s: &zenoh::Session,
+    home: &str,
+) -> (
+    zenoh::pubsub::Subscriber<()>,
+    Arc<std::sync::Mutex<Vec<String>>>,
+) {
+    let seen = Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let t = seen.clone();
+    let sub = s
+        .declare_subscriber(format!("homeseek/{home}/**"))
+        .callback(move |s| t.lock().unwrap().push(s.key_expr().to_string()))
+        .await
+        .unwrap();
+    (sub, seen)
+}
+
+/// Puts `key` from `s` until the tap hears it (the tap's subscription has
+/// reached the router); returns how many keys the tap holds then.
+async fn until_heard(
+    s: &zenoh::Session,
+    key: &str,
+    seen: &Arc<std::sync::Mutex<Vec<String>>>,
+) -> usize {
+    let until = Instant::now() + Duration::from_secs(20);
+    loop {
+        s.put(key, b"ping".to_vec()).await.unwrap();
+        let round = Instant::now() + Duration::from_millis(500);
+        while Instant::now() < round {
+            if seen.lock().unwrap().iter().any(|k| k == key) {
+                return seen.lock().unwrap().len();
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        assert!(Instant::now() < until, "the tap never heard {key}");
+    }
+}
+
+/// The home network as the issue's intruder probed it, now with every device
+/// authenticated by its own certificate: each probe fails for the device that
+/// may not do it, beside the device that may.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_home_network_lets_each_device_do_only_its_own_part() {
+    let dir = TempDir::new("deploy-home");
+    let plan = dir.path("plan");
+    let ps = plan.to_str().unwrap();
+    let lan = free_port();
+    deploy(&[
+        "init",
+        "--dir",
+        ps,
+        "--cloud-host",
+        "localhost",
+        "--tls-port",
+        &free_port().to_string(),
+        "--services-port",
+        &free_port().to_string(),
+        "--in-place",
+    ]);
+    deploy(&[
+        "add-home",
+        "--dir",
+        ps,
+        "--gateway-host",
+        "localhost",
+        "--lan-bind",
+        "127.0.0.1",
+        "--lan-port",
+        &lan.to_string(),
+    ]);
+    let a = home_ids(&plan)[0].clone();
+    let a = a.as_str();
+    for (role, name, agents) in [
+        ("household", "laptop", None),
+        ("edge", "desk", None),
+        ("edge", "kitchen", None),
+        (
+            "agent",
+            "sim",
+            Some("ptz-evi-d100-0,ptz-evi-d100-1,robot-ubot5"),
+        ),
+    ] {
+        let mut args = vec![
+            "add-device",
+            "--dir",
+            ps,
+            "--home",
+            a,
+            "--role",
+            role,
+            "--name",
+            name,
+        ];
+        if let Some(ag) = agents {
+            args.extend(["--agents", ag]);
+        }
+        deploy(&args);
+    }
+    let dev = |n: &str| plan.join(format!("homes/{a}/devices/{n}/client.json5"));
+    let _router = router(
+        &plan.join(format!("homes/{a}/router/router.json5")),
+        &dir.path("router.log"),
+    );
+    let gw_bundle = plan.join(format!("homes/{a}/devices/gateway"));
+    let _gw = spawn(
+        &[
+            "--home",
+            a,
+            "--config",
+            gw_bundle.join("client.json5").to_str().unwrap(),
+            "gateway",
+            "--db",
+            dir.path("a.db").to_str().unwrap(),
+        ],
+        &dir.path("gateway.log"),
+    );
+    let laptop = must_open(&dev("laptop")).await;
+    let desk = must_open(&dev("desk")).await;
+    let kitchen = must_open(&dev("kitchen")).await;
+    let agent = must_open(&dev("sim")).await;
+    let gw_dev = must_open(&dev("gateway")).await;
+    wait_for_role(&laptop, a, "gateway", Duration::from_secs(30)).await;
+    let k = |rest: &str| format!("homeseek/{a}/{rest}");
+    let (_tap, heard) = tap(&gw_dev, a).await;
+    until_heard(&desk, &k("edge/desk/status"), &heard).await;
+
+    // A fake sighting: the kitchen publishes as the desk. Its own, after it,
+    // arrives; the fake never does.
+    let fake = sighting("desk", 77, now(), EventKind::Placed, &["keys"], None);
+    put(&kitchen, a, &fake).await;
+    homeseek_zenoh::publish(&kitchen, &k("edge/desk/event"), &fake)
+        .await
+        .unwrap();
+    sight(&kitchen, a, "kitchen", 1, &["keys"]).await;
+    let until = Instant::now() + Duration::from_secs(20);
+    let keys = loop {
+        if let Ok(l) = latest(&laptop, a, "keys").await {
+            break l;
+        }
+        assert!(
+            Instant::now() < until,
+            "the kitchen's own sighting never arrived"
+        );
+    };
+    assert_eq!(keys.sightings.len(), 1);
+    assert_eq!(
+        keys.sightings[0].node.as_str(),
+        "kitchen",
+        "not by desk #77"
+    );
+    assert!(!heard
+        .lock()
+        .unwrap()
+        .iter()
+        .any(|k| k.ends_with("/edge/desk/event")));
+
+    // The desk's book, its crop and its scene.
+    let (_roo, _) = serve(&desk, &k("edge/desk/roo/*"), jpeg(20, 30, 100)).await;
+    let (_img, img_asked) = serve(&desk, &k("edge/desk/image/*"), jpeg(640, 480, 30_000)).await;
+    sight(&desk, a, "desk", 1, &["book"]).await;
+    let until = Instant::now() + Duration::from_secs(20);
+    let book = loop {
+        if let Ok(l) = latest(&laptop, a, "book").await {
+            break l;
+        }
+        assert!(Instant::now() < until, "the store never had the book");
+    };
+    // Scenes and crops: another camera and an agent get nothing; the
+    // household does.
+    for (who, s) in [("the kitchen", &kitchen), ("an agent", &agent)] {
+        no_reply(
+            &replies(s, &k("edge/desk/image/1"), None, SHORT).await,
+            &format!("{who}'s get of the desk's scene"),
+        );
+        no_reply(
+            &replies(s, &k("edge/desk/roo/1"), None, SHORT).await,
+            &format!("{who}'s get of the desk's crop"),
+        );
+    }
+    assert_eq!(img_asked.load(Ordering::SeqCst), 0);
+    assert_eq!(
+        replies(&laptop, &k("edge/desk/image/1"), None, SHORT)
+            .await
+            .len(),
+        1
+    );
+    assert_eq!(img_asked.load(Ordering::SeqCst), 1);
+
+    // An `invalid` from a camera (get or put) changes nothing; the
+    // household's is acknowledged.
+    let invalid = verdict_on(&book, Verdict::Invalid).encode();
+    let fb = k("objects/book/feedback");
+    no_reply(
+        &replies(&kitchen, &fb, Some(invalid.clone()), SHORT).await,
+        "a camera's feedback get",
+    );
+    kitchen.put(&fb, invalid.clone()).await.unwrap();
+    let n = until_heard(&kitchen, &k("edge/kitchen/status"), &heard).await;
+    assert!(
+        !heard.lock().unwrap()[..n].iter().any(|x| x == &fb),
+        "a camera's feedback put reached the store"
+    );
+    assert_eq!(
+        latest(&laptop, a, "book").await.unwrap().event_id,
+        book.event_id,
+        "the book is not hidden"
+    );
+    homeseek_zenoh::query_one::<FeedbackAck>(
+        &laptop,
+        &fb,
+        Some(verdict_on(&book, Verdict::Valid).encode()),
+        Duration::from_secs(10),
+    )
+    .await
+    .expect("the household's feedback is acknowledged");
+
+    // Agents take requests from a tier manager only: the gateway's, or the
+    // one `homeseek search` runs on a household device; not from a camera.
+    let robot_search = k("agents/robot-ubot5/search");
+    let (_search, asked) = serve(&agent, &robot_search, b"accepted".to_vec()).await;
+    let until = Instant::now() + Duration::from_secs(10);
+    while replies(&gw_dev, &robot_search, Some(vec![1]), SHORT)
+        .await
+        .is_empty()
+    {
+        assert!(
+            Instant::now() < until,
+            "the gateway never reached the agent"
+        );
+    }
+    assert_eq!(
+        replies(&laptop, &robot_search, Some(vec![1]), SHORT)
+            .await
+            .len(),
+        1
+    );
+    let n = asked.load(Ordering::SeqCst);
+    for (who, s) in [("the kitchen camera", &kitchen), ("the desk camera", &desk)] {
+        no_reply(
+            &replies(s, &robot_search, Some(vec![1]), SHORT).await,
+            &format!("{who}'s request to the robot"),
+        );
+    }
+    assert_eq!(asked.load(Ordering::SeqCst), n);
+    drop(_search);
+
+    // A queryable posing as the store: refused, so only the store answers.
+    // Each spoofer then declares one it may; once that one answers, the
+    // router has dealt with the spoof before it.
+    let (_spoof, spoofed) = serve(&kitchen, &k("objects/**"), b"spoof".to_vec()).await;
+    let (_spoof2, spoofed2) = serve(&laptop, &k("objects/**"), b"spoof".to_vec()).await;
+    let (_spoof3, spoofed3) = serve(&agent, &k("cloud/**"), jpeg(640, 480, 30_000)).await;
+    let (_ok1, _) = serve(&kitchen, &k("edge/kitchen/status"), b"ok".to_vec()).await;
+    let (_ok2, _) = serve(&laptop, &k("search/1/looks"), b"ok".to_vec()).await;
+    let (_ok3, _) = serve(&agent, &k("agents/robot-ubot5/caps"), b"ok".to_vec()).await;
+    for key in [
+        k("edge/kitchen/status"),
+        k("search/1/looks"),
+        k("agents/robot-ubot5/caps"),
+    ] {
+        answered(&gw_dev, &key, Duration::from_secs(10)).await;
+    }
+    // (A session's own queryable answers its own gets in the process: ask
+    // from another device.)
+    let r = replies(&gw_dev, &k("objects/book"), None, SHORT).await;
+    assert_eq!(location(&r).event_id, book.event_id);
+    assert!(
+        r.iter()
+            .all(|x| x.as_ref().map_or(true, |(_, b)| b != b"spoof")),
+        "{r:?}"
+    );
+    assert_eq!(
+        spoofed.load(Ordering::SeqCst),
+        0,
+        "the kitchen's spoof was asked"
+    );
+    assert_eq!(
+        spoofed2.load(Ordering::SeqCst),
+        0,
+        "the laptop's spoof was asked"
+    );
+    // Nor may anyone but the gateway serve a key that crosses to the cloud.
+    no_reply(
+        &replies(&gw_dev, &k("cloud/x"), None, SHORT).await,
+        "a device's queryable on cloud/**",
+    );
+    assert_eq!(spoofed3.load(Ordering::SeqCst), 0);
+    drop((_ok1, _ok2, _ok3));
+
+    // Tokens: a camera may declare only its own; nobody but the gateway a
+    // gateway's; only an agent device its agents'. Each device declares the
+    // token it may after the ones it may not: once that one shows, the
+    // router has dealt with the others.
+    let _fake_desk = homeseek_zenoh::declare_alive(&kitchen, &k("nodes/edge/desk"))
+        .await
+        .unwrap();
+    let _fake_agent = homeseek_zenoh::declare_alive(&kitchen, &k("agents/fake"))
+        .await
+        .unwrap();
+    let _own = homeseek_zenoh::declare_alive(&kitchen, &k("nodes/edge/kitchen"))
+        .await
+        .unwrap();
+    let _fake_gw = homeseek_zenoh::declare_alive(&laptop, &k("nodes/gateway/fake"))
+        .await
+        .unwrap();
+    let _owner = homeseek_zenoh::declare_alive(&laptop, &k("search/1/owner"))
+        .await
+        .unwrap();
+    let _real_agent = homeseek_zenoh::declare_alive(&agent, &k("agents/robot-ubot5"))
+        .await
+        .unwrap();
+    let until = Instant::now() + Duration::from_secs(10);
+    loop {
+        // Asked by another device: a session sees its own tokens locally.
+        let alive = homeseek_zenoh::alive(&gw_dev, &k("**"), SHORT)
+            .await
+            .unwrap();
+        let want = [
+            k("nodes/edge/kitchen"),
+            k("agents/robot-ubot5"),
+            k("search/1/owner"),
+        ];
+        if want.iter().all(|w| alive.contains(w)) {
+            for bad in ["nodes/edge/desk", "nodes/gateway/fake", "agents/fake"] {
+                assert!(!alive.contains(&k(bad)), "{bad} is alive: {alive:?}");
+            }
+            break;
+        }
+        assert!(
+            Instant::now() < until,
+            "the devices' own tokens never showed: {alive:?}"
+        );
+    }
+    let o = run(
+        &[
+            "--home",
+            a,
+            "--config",
+            dev("laptop").to_str().unwrap(),
+            "nodes",
+        ],
+        None,
+    );
+    let text = stdout(&o);
+    assert!(
+        text.contains("kitchen") && text.contains("robot-ubot5") && !text.contains("fake"),
+        "{text}"
+    );
+    drop((_own, _fake_desk, _fake_gw, _fake_agent, _real_agent, _owner));
+
+    // One put on edge/*/feedback from a camera reaches no node; the
+    // gateway's to the desk does.
+    let (_fb_sub, got) = recorder(&desk, &k("edge/desk/feedback")).await;
+    until_recorded(&gw_dev, &k("edge/desk/feedback"), &got).await;
+    kitchen
+        .put(k("edge/*/feedback"), b"from the kitchen".to_vec())
+        .await
+        .unwrap();
+    kitchen
+        .put(k("edge/desk/feedback"), b"from the kitchen".to_vec())
+        .await
+        .unwrap();
+    until_heard(&kitchen, &k("edge/kitchen/status"), &heard).await;
+    // What the gateway sends after it arrives, so what came before has.
+    until_recorded(&gw_dev, &k("edge/desk/feedback"), &got).await;
+    assert!(
+        !got.lock().unwrap().iter().any(|p| p == "from the kitchen"),
+        "a camera's feedback reached the desk"
+    );
+
+    // An agent may publish only its own agents' keys.
+    agent
+        .put(k("agents/ptz-x/progress"), b"x".to_vec())
+        .await
+        .unwrap();
+    until_heard(&agent, &k("agents/robot-ubot5/progress"), &heard).await;
+    assert!(!heard.lock().unwrap().iter().any(|x| x.contains("ptz-x")));
+    drop(agent);
+
+    // The whole product under these rules: the simulated home's agents, as
+    // the agent device, find the book for the household's `homeseek search`.
+    let _sim = spawn(
+        &[
+            "--home",
+            a,
+            "--config",
+            dev("sim").to_str().unwrap(),
+            "sim",
+            "--map",
+            "deploy/maps/flat-2room.toml",
+            "--speedup",
+            "0",
+            "--seed",
+            "3",
+        ],
+        &dir.path("sim.log"),
+    );
+    wait_for_agents(&laptop, a, 3).await;
+    let o = run(
+        &[
+            "--home",
+            a,
+            "--config",
+            dev("laptop").to_str().unwrap(),
+            "search",
+            "book",
+            "--look",
+            "--wait-s",
+            "300",
+            "--json",
+        ],
+        None,
+    );
+    let text = stdout(&o);
+    assert!(
+        o.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let end = text.rfind('}').unwrap() + 1;
+    let notice: serde_json::Value = serde_json::from_str(&text[..end]).unwrap();
+    assert_eq!(notice["found"], true, "{notice}");
+    assert!(notice["tier"].as_u64().unwrap() >= 2, "{notice}");
+}
+
+/// Every payload a subscription of `s` gets, as text.
+async fn recorder(
+    s: &zenoh::Session,
+    key: &str,
+) -> (
+    zenoh::pubsub::Subscriber<()>,
+    Arc<std::sync::Mutex<Vec<String>>>,
+) {
+    let got = Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let g = got.clone();
+    let sub = s
+        .declare_subscriber(key)
+        .callback(move |x| {
+            g.lock()
+                .unwrap()
+                .push(String::from_utf8_lossy(&x.payload().to_bytes()).into_owned())
+        })
+        .await
+        .unwrap();
+    (sub, got)
+}
+
+/// Puts numbered markers on `key` from `s` until the recorder holds the
+/// last one sent: everything `s` put there before has then arrived, or
+/// never will.
+async fn until_recorded(s: &zenoh::Session, key: &str, got: &Arc<std::sync::Mutex<Vec<String>>>) {
+    static N: AtomicUsize = AtomicUsize::new(0);
+    let until = Instant::now() + Duration::from_secs(20);
+    loop {
+        let marker = format!("marker {}", N.fetch_add(1, Ordering::SeqCst));
+        s.put(key, marker.clone().into_bytes()).await.unwrap();
+        let round = Instant::now() + Duration::from_millis(500);
+        while Instant::now() < round {
+            if got.lock().unwrap().contains(&marker) {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        assert!(
+            Instant::now() < until,
+            "nothing put on {key} was ever heard"
+        );
+    }
 }

@@ -155,6 +155,10 @@ fn device_ingress(home: &str, d: &Device) -> Vec<(&'static [&'static str], Vec<S
             watch.extend([k("nodes/**"), k("agents/*"), k("search/*/owner")]);
         }
         Role::Household => {
+            // `homeseek search` runs the tier manager in the household's
+            // own process: it asks the agents, follows them, serves the
+            // search's log and cancels it. It may not publish `notify`,
+            // which crosses to the cloud (only the gateway may).
             query.extend([
                 k("objects/**"),
                 k("store/stats"),
@@ -164,16 +168,25 @@ fn device_ingress(home: &str, d: &Device) -> Vec<(&'static [&'static str], Vec<S
                 k("edge/*/image/*"),
                 k("edge/*/status"),
                 k("agents/*/caps"),
+                k("agents/*/search"),
                 k("search/*"),
                 k("search/*/looks"),
             ]);
-            put.extend([k("objects/*/feedback"), k("search/*/cancel")]);
+            put.extend([
+                k("objects/*/feedback"),
+                k("search/*/cancel"),
+                k("search/*/progress"),
+            ]);
+            serve.push(k("search/*/looks"));
             token.extend([k("search/*/owner"), k("nodes/tool/*")]);
             subscribe.extend([
                 k("notify"),
                 k("search/*/progress"),
+                k("search/*/cancel"),
+                k("search/*/orm/*"),
                 k("search/*/pose/*"),
                 k("search/*/belief/*"),
+                k("agents/*/progress"),
             ]);
             watch.extend([k("nodes/**"), k("agents/*"), k("search/*/owner")]);
         }
