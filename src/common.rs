@@ -144,6 +144,9 @@ impl Common {
     /// Where this process looks for the home: the `--connect` endpoints,
     /// or multicast scouting.
     pub fn where_(&self) -> String {
+        if let (true, Some(c)) = (self.connect.is_empty(), &self.config) {
+            return format!("where {} says to connect", c.display());
+        }
         if self.connect.is_empty() {
             if self.no_multicast {
                 "(no --connect endpoint given, and multicast scouting is off)".into()
@@ -211,7 +214,9 @@ impl Common {
                         opts.listen.join(", ")
                     );
                 }
-                if !opts.connect.is_empty() && text.contains("Unable to connect") {
+                if (!opts.connect.is_empty() || opts.config_file.is_some())
+                    && text.contains("Unable to connect")
+                {
                     return Err(self.no_gateway().into());
                 }
                 bail!(

@@ -1,65 +1,66 @@
-//! `deploy/check-configs.py` on the shipped router configs, and on a
-//! gateway config that misses what the cloud link needs.
+//! The shipped example deployment (`deploy/example/`) is exactly what
+//! `homeseek deploy` generates from its plan, so the configurations that
+//! `tests/deploy_routers.rs` starts in real routers are the shipped ones'
+//! kind, rule for rule.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::PathBuf;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+use homeseek_deploy::render::bundle_files;
+use homeseek_deploy::Deployment;
+
+fn example() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("deploy/example")
 }
 
-fn check(files: &[&Path]) -> Output {
-    Command::new("python3")
-        .arg(root().join("deploy/check-configs.py"))
-        .args(files)
-        .output()
-        .expect("python3 runs deploy/check-configs.py")
+#[test]
+fn the_shipped_example_is_what_homeseek_deploy_generates() {
+    let dir = example();
+    let plan =
+        Deployment::from_json(&std::fs::read_to_string(dir.join("deployment.json")).unwrap())
+            .unwrap();
+    let files = bundle_files(&plan, &dir.display().to_string());
+    assert!(files.iter().any(|f| f.path == "cloud/router/router.json5"));
+    for f in files {
+        let shipped = std::fs::read_to_string(dir.join(&f.path))
+            .unwrap_or_else(|e| panic!("deploy/example/{}: {e}", f.path));
+        assert!(
+            shipped == f.text,
+            "deploy/example/{} is not what the plan generates: run `homeseek deploy render --dir deploy/example`",
+            f.path
+        );
+    }
 }
 
 /// The shipped gateway config set no `enable_mtls`: zenoh's TLS client then
-/// sends no certificate, and the cloud router drops the link ("peer sent
-/// no certificates"), while the check passed it.
+/// sent no certificate, and the cloud router dropped the link ("peer sent
+/// no certificates"), while a syntax check passed it. Every generated
+/// configuration that dials with a certificate sets it.
 #[test]
 fn regression_a_gateway_config_without_client_mtls_is_refused() {
-    let shipped = root().join("deploy/zenohd/gateway.json5");
-    let ok = check(&[&shipped, &root().join("deploy/zenohd/cloud.json5")]);
-    assert!(
-        ok.status.success(),
-        "{}",
-        String::from_utf8_lossy(&ok.stderr)
-    );
-    let text = std::fs::read_to_string(&shipped).unwrap();
-    let line = "        enable_mtls: true,\n";
-    assert_eq!(
-        text.matches(line).count(),
-        1,
-        "the shipped file sets it once"
-    );
-    let dir = tempfile::tempdir().unwrap();
-    let without = dir.path().join("gateway.json5");
-    std::fs::write(&without, text.replace(line, "")).unwrap();
-    let bad = check(&[&without]);
-    assert_eq!(bad.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&bad.stderr);
-    assert!(
-        err.contains("transport/link/tls/enable_mtls must be true")
-            && err.contains("peer sent no certificates"),
-        "{err}"
-    );
-    // Nor may the client certificate be left out.
-    std::fs::write(
-        &without,
-        text.replace(
-            "connect_certificate: \"/etc/homeseek/tls/gateway.pem\",",
-            "",
-        ),
-    )
-    .unwrap();
-    let bad = check(&[&without]);
-    assert!(
-        String::from_utf8_lossy(&bad.stderr)
-            .contains("transport/link/tls/connect_certificate is not set"),
-        "{}",
-        String::from_utf8_lossy(&bad.stderr)
-    );
+    let dir = example();
+    let plan =
+        Deployment::from_json(&std::fs::read_to_string(dir.join("deployment.json")).unwrap())
+            .unwrap();
+    for f in bundle_files(&plan, "/x")
+        .iter()
+        .filter(|f| f.path.ends_with(".json5"))
+    {
+        let v: serde_json::Value = serde_json::from_str(
+            &f.text
+                .lines()
+                .filter(|l| !l.starts_with("//"))
+                .collect::<Vec<_>>()
+                .join("\n"),
+        )
+        .unwrap();
+        let tls = &v["transport"]["link"]["tls"];
+        if tls.get("connect_certificate").is_some() || tls.get("listen_certificate").is_some() {
+            assert_eq!(tls["enable_mtls"], true, "{}", f.path);
+        }
+        assert_eq!(
+            v["scouting"]["multicast"]["enabled"], false,
+            "{}: no multicast scouting",
+            f.path
+        );
+    }
 }

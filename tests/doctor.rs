@@ -75,7 +75,14 @@ async fn doctor_names_what_to_fix_in_a_running_home() {
         .await
         .unwrap();
     let mut args = gw.cli_flags();
-    args.extend(["doctor", "--tls-config", "deploy/zenohd/gateway.json5"].map(String::from));
+    args.extend(
+        [
+            "doctor",
+            "--tls-config",
+            "deploy/example/homes/h-0example/router/router.json5",
+        ]
+        .map(String::from),
+    );
     let refs: Vec<&str> = args.iter().map(String::as_str).collect();
     let out = run(&refs, None);
     let text = stdout(&out);
@@ -88,7 +95,7 @@ async fn doctor_names_what_to_fix_in_a_running_home() {
         "fix: check its camera and source `/dev/video2`",
         "ok    camera cam-hall clock",
         "FAIL  agent robot-ubot5: searches map flat-2room, but the gateway says places with map lpr-1",
-        "FAIL  certificate /etc/homeseek/tls/ca.pem: cannot be read",
+        "FAIL  certificate /etc/homeseek/tls/router/ca.pem: cannot be read",
     ] {
         assert!(text.contains(line), "no `{line}` in:\n{text}");
     }

@@ -55,6 +55,11 @@ async fn what_people_type_finds_what_the_store_holds() {
         assert!(text.starts_with(answer), "get {typed}: {text}");
     }
 
+    // Regression: a word spelt right was "corrected" to itself.
+    let o = cli(&gw, &["get", "phone"]);
+    assert_eq!(o.status.code(), Some(3));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("did you mean"), "{err}");
     let o = cli(&gw, &["get", "bok"]);
     assert_eq!(o.status.code(), Some(3));
     let err = String::from_utf8_lossy(&o.stderr);

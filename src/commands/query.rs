@@ -134,8 +134,11 @@ pub async fn get(common: &Common, a: &GetArgs) -> Result<()> {
         };
         println!("{}", serde_json::to_string_pretty(&out)?);
     }
+    // A suggestion only when it is another word than the one asked
+    // (regression: `get book` of an empty store said "did you mean book?").
     let slip = vocabulary
         .nearest(&a.tag)
+        .filter(|n| !n.eq_ignore_ascii_case(a.tag.trim()))
         .map(|n| format!("; did you mean {n}?"))
         .unwrap_or_default();
     match failed {

@@ -193,10 +193,11 @@ fn a_pem_certificate_gives_its_subject_and_expiry() {
 
 #[test]
 fn the_shipped_gateway_config_names_its_tls_files() {
-    let cfg = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../zenohd/gateway.json5");
+    let cfg = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../example/homes/h-0example/router/router.json5");
     let files = tls_files(&cfg).unwrap();
     assert!(
-        files.contains(&std::path::PathBuf::from("/etc/homeseek/tls/ca.pem")),
+        files.contains(&std::path::PathBuf::from("/etc/homeseek/tls/router/ca.pem")),
         "{files:?}"
     );
 }

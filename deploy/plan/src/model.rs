@@ -283,6 +283,12 @@ impl Deployment {
                         format!("`{}` is already a device of {}", d.name, h.id),
                     ));
                 }
+                if d.name == "router" {
+                    return Err(PlanError::new(
+                        g("name"),
+                        "`router` is the home router's bundle; give the device another name",
+                    ));
+                }
                 gateways += usize::from(d.role == Role::Gateway);
                 match d.role {
                     Role::Agent if d.agents.is_empty() => {
