@@ -64,3 +64,139 @@ fn regression_a_gateway_config_without_client_mtls_is_refused() {
         );
     }
 }
+
+/// The shipped example's own router configurations, run in real routers:
+/// only what names this machine changes (the certificate files, issued
+/// here for the example's CNs, and loopback endpoints); the link must come
+/// up and carry what crosses, and not a scene.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn the_shipped_example_links_up_on_real_routers() {
+    use homeseek_deploy::{Ca, Usage};
+    use std::time::{Duration, Instant};
+
+    let tmp = tempfile::tempdir().unwrap();
+    let now_s = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs();
+    let ca = Ca::generate("test CA", now_s).unwrap();
+    let issue = |name: &str, cn: &str, sans: &[&str], usage: Usage| {
+        let d = tmp.path().join(name);
+        std::fs::create_dir_all(&d).unwrap();
+        let sans: Vec<String> = sans.iter().map(|s| s.to_string()).collect();
+        let i = ca.issue(cn, &sans, usage, now_s).unwrap();
+        std::fs::write(d.join("ca.pem"), ca.cert_pem()).unwrap();
+        std::fs::write(d.join("cert.pem"), &i.cert_pem).unwrap();
+        std::fs::write(d.join("key.pem"), &i.key_pem).unwrap();
+        d
+    };
+    let cloud_tls = issue("cloud", "homeseek-cloud", &["localhost"], Usage::Server);
+    let home_tls = issue("home", "h-0example", &["localhost"], Usage::Both);
+    let gw_tls = issue("gateway", "h-0example.gateway.gateway", &[], Usage::Client);
+    let free = || {
+        std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    };
+    let (cloud_port, services_port, lan_port) = (free(), free(), free());
+    let load = |rel: &str, tls: &std::path::Path, listen: &str, connect: &str| {
+        let mut c = zenoh::Config::from_file(example().join(rel)).unwrap();
+        for (k, f) in [
+            ("root_ca_certificate", "ca.pem"),
+            ("listen_certificate", "cert.pem"),
+            ("listen_private_key", "key.pem"),
+            ("connect_certificate", "cert.pem"),
+            ("connect_private_key", "key.pem"),
+        ] {
+            let key = format!("transport/link/tls/{k}");
+            if c.get_json(&key).is_ok_and(|v| v != "null") {
+                c.insert_json5(&key, &format!("\"{}\"", tls.join(f).display()))
+                    .unwrap();
+            }
+        }
+        c.insert_json5("listen/endpoints", listen).unwrap();
+        c.insert_json5("connect/endpoints", connect).unwrap();
+        c
+    };
+    let cloud = zenoh::open(load(
+        "cloud/router/router.json5",
+        &cloud_tls,
+        &format!("[\"tls/127.0.0.1:{cloud_port}\", \"tcp/127.0.0.1:{services_port}\"]"),
+        "[]",
+    ))
+    .await
+    .unwrap();
+    let home = zenoh::open(load(
+        "homes/h-0example/router/router.json5",
+        &home_tls,
+        &format!("[\"tls/127.0.0.1:{lan_port}\"]"),
+        &format!("[\"tls/localhost:{cloud_port}\"]"),
+    ))
+    .await
+    .unwrap();
+    let gateway = zenoh::open(load(
+        "homes/h-0example/devices/gateway/client.json5",
+        &gw_tls,
+        "[]",
+        &format!("[\"tls/localhost:{lan_port}\"]"),
+    ))
+    .await
+    .unwrap();
+    let service = zenoh::open(load(
+        "cloud/service/client.json5",
+        &cloud_tls,
+        "[]",
+        &format!("[\"tcp/127.0.0.1:{services_port}\"]"),
+    ))
+    .await
+    .unwrap();
+    let _book = gateway
+        .declare_queryable("homeseek/h-0example/objects/book")
+        .callback(|q| {
+            let _ = zenoh::Wait::wait(q.reply(q.key_expr().clone(), b"here".to_vec()));
+        })
+        .await
+        .unwrap();
+    let _scene = gateway
+        .declare_queryable("homeseek/h-0example/edge/desk/image/1")
+        .callback(|q| {
+            let _ = zenoh::Wait::wait(q.reply(q.key_expr().clone(), b"scene".to_vec()));
+        })
+        .await
+        .unwrap();
+    let ask = |key: &'static str| {
+        let service = service.clone();
+        async move {
+            let r = service
+                .get(key)
+                .timeout(Duration::from_millis(1500))
+                .await
+                .unwrap();
+            let mut got = Vec::new();
+            while let Ok(x) = r.recv_async().await {
+                if let Ok(s) = x.result() {
+                    got.push(s.payload().to_bytes().into_owned());
+                }
+            }
+            got
+        }
+    };
+    let until = Instant::now() + Duration::from_secs(30);
+    while ask("homeseek/h-0example/objects/book").await != vec![b"here".to_vec()] {
+        assert!(
+            Instant::now() < until,
+            "the shipped routers' link never carried a get to the home"
+        );
+    }
+    assert!(
+        ask("homeseek/h-0example/edge/desk/image/1")
+            .await
+            .is_empty(),
+        "a scene crossed"
+    );
+    for s in [service, gateway, home, cloud] {
+        s.close().await.unwrap();
+    }
+}

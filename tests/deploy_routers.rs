@@ -372,6 +372,12 @@ async fn two_homes_one_cloud_and_a_family_member_on_real_routers() {
         crop,
         "the crop crosses, as the gateway's copy"
     );
+    let r = answered(&ann, &store_roo, Duration::from_secs(10)).await;
+    assert_eq!(
+        r[0].as_ref().unwrap().1,
+        crop,
+        "the family member gets the crop too"
+    );
     // The gateway's code passes on crops only: a node that answers a scene
     // for its crop gets nothing out, though the household at home sees it.
     let kitchen = must_open(&d.device(a, "kitchen")).await;
@@ -988,10 +994,42 @@ async fn a_home_network_lets_each_device_do_only_its_own_part() {
         &free_port().to_string(),
         "--in-place",
     ]);
+    // The home's key is made where it lives (here, its router's bundle) and
+    // only its certificate request goes to the installer.
+    let a = "h-5eca1ed0";
+    let key_dir = plan.join(format!("homes/{a}/router"));
+    let out = deploy(&["request", "--cn", a, "--out", key_dir.to_str().unwrap()]);
+    assert!(out.contains("request.pem"), "{out}");
+    let key_before = std::fs::read_to_string(key_dir.join("key.pem")).unwrap();
+    let csr = key_dir.join("request.pem");
+    // A request for another name is refused.
+    let o = run(
+        &[
+            "deploy",
+            "add-home",
+            "--dir",
+            ps,
+            "--id",
+            "h-0ther000",
+            "--csr",
+            csr.to_str().unwrap(),
+        ],
+        None,
+    );
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("must be `h-0ther000`"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     deploy(&[
         "add-home",
         "--dir",
         ps,
+        "--id",
+        a,
+        "--csr",
+        csr.to_str().unwrap(),
         "--gateway-host",
         "localhost",
         "--lan-bind",
@@ -999,8 +1037,12 @@ async fn a_home_network_lets_each_device_do_only_its_own_part() {
         "--lan-port",
         &lan.to_string(),
     ]);
-    let a = home_ids(&plan)[0].clone();
-    let a = a.as_str();
+    assert_eq!(home_ids(&plan), vec![a.to_string()]);
+    assert_eq!(
+        std::fs::read_to_string(key_dir.join("key.pem")).unwrap(),
+        key_before,
+        "the home's own key is kept"
+    );
     for (role, name, agents) in [
         ("household", "laptop", None),
         ("edge", "desk", None),
@@ -1028,7 +1070,7 @@ async fn a_home_network_lets_each_device_do_only_its_own_part() {
         deploy(&args);
     }
     let dev = |n: &str| plan.join(format!("homes/{a}/devices/{n}/client.json5"));
-    let _router = router(
+    let home_router = router(
         &plan.join(format!("homes/{a}/router/router.json5")),
         &dir.path("router.log"),
     );
@@ -1299,6 +1341,18 @@ async fn a_home_network_lets_each_device_do_only_its_own_part() {
         "a camera's feedback reached the desk"
     );
 
+    // Only the gateway publishes what crosses to the cloud: a household
+    // device's `notify` never reaches the router's subscribers.
+    laptop
+        .put(k("notify"), b"from the laptop".to_vec())
+        .await
+        .unwrap();
+    until_heard(&laptop, &k("search/9/cancel"), &heard).await;
+    assert!(
+        !heard.lock().unwrap().iter().any(|x| x == &k("notify")),
+        "a household device's notify"
+    );
+
     // An agent may publish only its own agents' keys.
     agent
         .put(k("agents/ptz-x/progress"), b"x".to_vec())
@@ -1352,6 +1406,34 @@ async fn a_home_network_lets_each_device_do_only_its_own_part() {
     let notice: serde_json::Value = serde_json::from_str(&text[..end]).unwrap();
     assert_eq!(notice["found"], true, "{notice}");
     assert!(notice["tier"].as_u64().unwrap() >= 2, "{notice}");
+
+    // Revoking the laptop: the home router restarts with the new rules; the
+    // laptop's certificate still connects and its link carries nothing; the
+    // gateway reconnects by itself and the other devices still work.
+    let laptop_copy = copy_bundle(
+        &plan.join(format!("homes/{a}/devices/laptop")),
+        &dir.path("laptop-copy"),
+    );
+    let out = deploy(&["revoke", "--dir", ps, "--home", a, "--device", "laptop"]);
+    assert!(out.contains(&format!("{a}.household.laptop")), "{out}");
+    drop(laptop);
+    let mut home_router = home_router;
+    home_router.term();
+    let _router = router(
+        &plan.join(format!("homes/{a}/router/router.json5")),
+        &dir.path("router-2.log"),
+    );
+    let gw_dev = must_open(&dev("gateway")).await;
+    location(&answered(&gw_dev, &k("objects/book"), Duration::from_secs(60)).await);
+    let revoked = must_open(&laptop_copy).await;
+    no_reply(
+        &replies(&revoked, &k("objects/book"), None, SHORT).await,
+        "a revoked laptop's get",
+    );
+    assert!(homeseek_zenoh::alive(&revoked, &k("nodes/**"), SHORT)
+        .await
+        .unwrap()
+        .is_empty());
 }
 
 /// Every payload a subscription of `s` gets, as text.

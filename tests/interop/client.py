@@ -14,6 +14,8 @@ only when nothing failed.
 """
 
 import argparse
+import hashlib
+import hmac
 import json
 import math
 import os
@@ -46,6 +48,8 @@ SEC = 1_000_000_000
 READY_TIMEOUT_S = 30.0
 WAIT_S = 15.0
 QUERY_TIMEOUT_S = 5.0
+FAMILY_MEMBER = "py-ann"
+FAMILY_TOKEN = "5eca1ed0" * 8
 
 
 class Fatal(Exception):
@@ -126,6 +130,13 @@ class Gateway:
         self.runs = 0
         self.log = None
 
+    def family_file(self):
+        """The gateway's family file, as `homeseek deploy add-member` writes it."""
+        path = os.path.join(self.logdir, "family.json")
+        with open(path, "w") as f:
+            json.dump({"v": 1, "home": HOME, "members": [{"name": FAMILY_MEMBER, "token": FAMILY_TOKEN}]}, f)
+        return path
+
     def start(self):
         self.runs += 1
         path = os.path.join(self.logdir, f"gateway-{self.runs}.log")
@@ -134,7 +145,7 @@ class Gateway:
         env.setdefault("HOMESEEK_LOG", "info")
         self.proc = subprocess.Popen(
             [self.binary, "--home", HOME, "--listen", f"tcp/127.0.0.1:{self.port}",
-             "--no-multicast", "gateway", "--db", self.db],
+             "--no-multicast", "gateway", "--db", self.db, "--family", self.family_file()],
             stdin=subprocess.DEVNULL, stdout=self.log, stderr=self.log, env=env)
         print(f"   gateway pid {self.proc.pid}, log {path}", flush=True)
 
@@ -434,6 +445,7 @@ class Interop:
 
         self.events_and_merge()
         self.queries()
+        self.family()
         self.feedback()
         self.history()
         if self.recorder is not None:
@@ -709,6 +721,34 @@ class Interop:
         t.check("objects/*: every reply's tag matches its key",
                 all(isinstance(v, dict) and k == f"{P}/objects/{v.get('tag')}" for k, v in oks.items()),
                 short(oks))
+
+    def family(self):
+        """WIRE.md, FamilyAuth: a family member's search, signed as the contract
+        says (HMAC-SHA256 keyed with the token's 32 bytes), is answered with a
+        Notice; a wrong signature and a repeat are `unauthorised`."""
+        t = self.t
+        section(f"family/search/{TAG}: a signed request")
+        params = "wait_s=5"
+
+        def auth(token_hex, stamp_ns, tag=TAG):
+            text = f"homeseek family search v1\n{HOME}\n{tag}\n{FAMILY_MEMBER}\n{stamp_ns}\n{params}"
+            mac = hmac.new(bytes.fromhex(token_hex), text.encode(), hashlib.sha256).hexdigest()
+            return cbor2.dumps({"v": 1, "member": FAMILY_MEMBER, "stamp_ns": stamp_ns, "mac": mac})
+
+        sel = f"{P}/family/search/{TAG}?{params}"
+        good = auth(FAMILY_TOKEN, time.time_ns())
+        replies = query(self.session, sel, good, timeout=20.0)
+        ok = [value for kind, _key, value, _enc in replies if kind == "ok"]
+        notice = ok[0] if ok else None
+        t.check("family: a signed request is answered with a Notice",
+                isinstance(notice, dict) and "found" in notice and notice.get("tag") == TAG, short(replies))
+        for name, payload in [
+            ("a repeat", good),
+            ("another token", auth("00" * 32, time.time_ns())),
+            ("signed for another tag", auth(FAMILY_TOKEN, time.time_ns(), tag="keyring")),
+            ("a stale stamp", auth(FAMILY_TOKEN, time.time_ns() - 120 * SEC)),
+        ]:
+            self.expect_err(f"family: {name} is unauthorised", sel, "unauthorised", payload=payload)
 
     def feedback(self):
         t = self.t
