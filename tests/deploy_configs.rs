@@ -80,7 +80,8 @@ async fn the_shipped_example_links_up_on_real_routers() {
         .unwrap()
         .as_secs();
     let ca = Ca::generate("test CA", now_s).unwrap();
-    let issue = |name: &str, cn: &str, sans: &[&str], usage: Usage| {
+    let home_ca = Ca::generate("test home CA", now_s).unwrap();
+    let issue = |ca: &Ca, name: &str, cn: &str, sans: &[&str], usage: Usage| {
         let d = tmp.path().join(name);
         std::fs::create_dir_all(&d).unwrap();
         let sans: Vec<String> = sans.iter().map(|s| s.to_string()).collect();
@@ -90,9 +91,44 @@ async fn the_shipped_example_links_up_on_real_routers() {
         std::fs::write(d.join("key.pem"), &i.key_pem).unwrap();
         d
     };
-    let cloud_tls = issue("cloud", "homeseek-cloud", &["localhost"], Usage::Server);
-    let home_tls = issue("home", "h-0example", &["localhost"], Usage::Both);
-    let gw_tls = issue("gateway", "h-0example.gateway.gateway", &[], Usage::Client);
+    let cloud_tls = issue(
+        &ca,
+        "cloud",
+        "homeseek-cloud",
+        &["localhost"],
+        Usage::Server,
+    );
+    let gw_tls = issue(
+        &home_ca,
+        "gateway",
+        "h-0example.gateway.gateway",
+        &[],
+        Usage::Client,
+    );
+    // The home router: one key, a certificate from each CA, trusting both.
+    let home_tls = tmp.path().join("home");
+    std::fs::create_dir_all(&home_tls).unwrap();
+    let (csr, key) = homeseek_deploy::pki::request("h-0example").unwrap();
+    let to_cloud = ca
+        .sign_request(&csr, "h-0example", &[], Usage::Client, now_s)
+        .unwrap();
+    let to_home = home_ca
+        .sign_request(
+            &csr,
+            "h-0example",
+            &["localhost".into()],
+            Usage::Server,
+            now_s,
+        )
+        .unwrap();
+    std::fs::write(
+        home_tls.join("ca.pem"),
+        format!("{}{}", home_ca.cert_pem(), ca.cert_pem()),
+    )
+    .unwrap();
+    std::fs::write(home_tls.join("cert.pem"), to_cloud).unwrap();
+    std::fs::write(home_tls.join("listen-cert.pem"), to_home).unwrap();
+    std::fs::write(home_tls.join("key.pem"), key).unwrap();
     let free = || {
         std::net::TcpListener::bind("127.0.0.1:0")
             .unwrap()
@@ -103,18 +139,22 @@ async fn the_shipped_example_links_up_on_real_routers() {
     let (cloud_port, services_port, lan_port) = (free(), free(), free());
     let load = |rel: &str, tls: &std::path::Path, listen: &str, connect: &str| {
         let mut c = zenoh::Config::from_file(example().join(rel)).unwrap();
-        for (k, f) in [
-            ("root_ca_certificate", "ca.pem"),
-            ("listen_certificate", "cert.pem"),
-            ("listen_private_key", "key.pem"),
-            ("connect_certificate", "cert.pem"),
-            ("connect_private_key", "key.pem"),
+        // Each file the configuration names, from this test's folder.
+        for k in [
+            "root_ca_certificate",
+            "listen_certificate",
+            "listen_private_key",
+            "connect_certificate",
+            "connect_private_key",
         ] {
             let key = format!("transport/link/tls/{k}");
-            if c.get_json(&key).is_ok_and(|v| v != "null") {
-                c.insert_json5(&key, &format!("\"{}\"", tls.join(f).display()))
-                    .unwrap();
-            }
+            let Ok(v) = c.get_json(&key) else { continue };
+            let Ok(serde_json::Value::String(path)) = serde_json::from_str(&v) else {
+                continue;
+            };
+            let name = std::path::Path::new(&path).file_name().unwrap().to_owned();
+            c.insert_json5(&key, &format!("\"{}\"", tls.join(name).display()))
+                .unwrap();
         }
         c.insert_json5("listen/endpoints", listen).unwrap();
         c.insert_json5("connect/endpoints", connect).unwrap();

@@ -48,7 +48,18 @@ fn home_ids(dir: &Path) -> Vec<String> {
 /// A router from a generated configuration, up once it says so.
 fn router(config: &Path, log: &Path) -> Proc {
     let out = log.with_extension("out");
-    let p = spawn_with_stdout(&["router", "--config", config.to_str().unwrap()], log, &out);
+    // zenoh's own words on links, for a failure's message.
+    let p = Proc {
+        child: std::process::Command::new(BIN)
+            .args(["router", "--config", config.to_str().unwrap()])
+            .env("HOMESEEK_LOG", "info,zenoh=info")
+            .stdin(std::process::Stdio::null())
+            .stdout(std::fs::File::create(&out).unwrap())
+            .stderr(std::fs::File::create(log).unwrap())
+            .spawn()
+            .unwrap(),
+        log: log.to_owned(),
+    };
     let until = Instant::now() + Duration::from_secs(30);
     while !std::fs::read_to_string(&out)
         .unwrap_or_default()
@@ -97,6 +108,40 @@ async fn replies(
     query_raw(s, key, payload, within).await.unwrap()
 }
 
+/// [`answered`], or the routers' logs when nobody does.
+async fn answered_or_logs(
+    s: &zenoh::Session,
+    key: &str,
+    within: Duration,
+    logs: &[PathBuf],
+) -> Vec<Result<(String, Vec<u8>), QueryError>> {
+    let until = Instant::now() + within;
+    loop {
+        let r = replies(s, key, None, SHORT).await;
+        if !r.is_empty() {
+            return r;
+        }
+        if Instant::now() > until {
+            let text: Vec<String> = logs
+                .iter()
+                .map(|l| {
+                    let t = std::fs::read_to_string(l).unwrap_or_default();
+                    let tail: Vec<&str> = t.lines().rev().take(40).collect();
+                    format!(
+                        "== {}\n{}",
+                        l.display(),
+                        tail.into_iter().rev().collect::<Vec<_>>().join("\n")
+                    )
+                })
+                .collect();
+            panic!(
+                "nobody answered {key} within {within:?}\n{}",
+                text.join("\n")
+            );
+        }
+    }
+}
+
 /// Asks until someone answers (a router link may still be coming up).
 async fn answered(
     s: &zenoh::Session,
@@ -135,6 +180,8 @@ fn jpeg(w: u16, h: u16, filler: usize) -> Vec<u8> {
     b.extend_from_slice(&h.to_be_bytes());
     b.extend_from_slice(&w.to_be_bytes());
     b.extend_from_slice(&[3, 1, 0x22, 0, 2, 0x11, 1, 3, 0x11, 1]);
+    // One scan: its header, then `filler` bytes of entropy-coded data.
+    b.extend_from_slice(&[0xFF, 0xDA, 0x00, 0x08, 0x01, 0x01, 0x00, 0x00, 0x3F, 0x00]);
     b.extend(std::iter::repeat_n(0x55, filler));
     b.extend_from_slice(&[0xFF, 0xD9]);
     b
@@ -146,6 +193,7 @@ struct Deployment {
     b: String,
     cloud_port: u16,
     a_port: u16,
+    b_port: u16,
 }
 
 impl Deployment {
@@ -221,6 +269,7 @@ impl Deployment {
             b,
             cloud_port,
             a_port,
+            b_port,
         }
     }
 
@@ -491,8 +540,11 @@ async fn two_homes_one_cloud_and_a_family_member_on_real_routers() {
     );
     assert_eq!(search_asked.load(Ordering::SeqCst), n);
     let (_cancel_sub, cancels) = recorder(&agent, &format!("homeseek/{a}/search/*/cancel")).await;
+    let (_poim_sub, poims) = recorder(&agent, &format!("homeseek/{a}/search/*/poim/*")).await;
     let cancel_key = format!("homeseek/{a}/search/1/cancel");
+    let poim_key = format!("homeseek/{a}/search/1/poim/robot-a");
     until_recorded(&laptop, &cancel_key, &cancels).await;
+    until_recorded(&gw_dev, &poim_key, &poims).await;
     svc.put(&cancel_key, b"from the cloud".to_vec())
         .await
         .unwrap();
@@ -504,6 +556,11 @@ async fn two_homes_one_cloud_and_a_family_member_on_real_routers() {
     .unwrap();
     answered(&svc, &book, Duration::from_secs(10)).await; // the cloud's link has carried the puts
     until_recorded(&laptop, &cancel_key, &cancels).await;
+    until_recorded(&gw_dev, &poim_key, &poims).await;
+    assert!(
+        !poims.lock().unwrap().iter().any(|p| p == "from the cloud"),
+        "the cloud's intent reached the agent"
+    );
     assert!(
         !cancels
             .lock()
@@ -550,11 +607,6 @@ async fn two_homes_one_cloud_and_a_family_member_on_real_routers() {
         }
         .encode()
     };
-    // The cloud's services cannot reach it at all (the cloud router).
-    no_reply(
-        &replies(&svc, &fam, Some(signed(&token, now(), "")), SHORT).await,
-        "a cloud service's family search",
-    );
     // Through Ann's link: a made-up token, none, or a request the cloud
     // replays, are refused by the tier manager.
     let refused = |r: Vec<Result<(String, Vec<u8>), QueryError>>, what: &str| match r.as_slice() {
@@ -583,9 +635,21 @@ async fn two_homes_one_cloud_and_a_family_member_on_real_routers() {
         replies(&ann, &sel, Some(once), Duration::from_secs(5)).await,
         "the same request again",
     );
-    // The cloud's services cannot reach the home's own search key either.
+    // Ann's request has come through: the cloud's services cannot reach
+    // it at all (the cloud router), nor the home's own search key, which
+    // the household reaches.
     no_reply(
-        &replies(&svc, &format!("homeseek/{a}/search/book"), None, SHORT).await,
+        &replies(&svc, &fam, Some(signed(&token, now(), "")), SHORT).await,
+        "a cloud service's family search",
+    );
+    let home_search = format!("homeseek/{a}/search/book?wait_s=20");
+    let r = replies(&laptop, &home_search, None, Duration::from_secs(30)).await;
+    assert!(
+        r.len() == 1 && r[0].is_ok(),
+        "the household's search/<tag>: {r:?}"
+    );
+    no_reply(
+        &replies(&svc, &home_search, None, SHORT).await,
         "the cloud's search/<tag> get",
     );
     // Ann's own command: `homeseek search --as-member`, the Notice, and the
@@ -722,7 +786,12 @@ async fn two_homes_one_cloud_and_a_family_member_on_real_routers() {
         heard(before + 1).await,
         "the desk's sighting never reached the tap"
     );
-    answered(&svc, &book, Duration::from_secs(10)).await;
+    // The cloud's own keys cross: a marker the cloud's service puts after
+    // its fake reaches the gateway's session over the same links (service →
+    // cloud router → home router → gateway session), so the fake, had it
+    // been let through, would have come first.
+    let (_cloud_tap, cloud_heard) = recorder(&gw_dev, &format!("homeseek/{a}/cloud/**")).await;
+    until_recorded(&svc, &format!("homeseek/{a}/cloud/marker"), &cloud_heard).await;
     answered(
         &b_cloud,
         &format!("homeseek/{b}/objects/book"),
@@ -783,6 +852,33 @@ async fn two_homes_one_cloud_and_a_family_member_on_real_routers() {
     assert!(
         open_as(&eve_home).await.is_err(),
         "a certificate of another CA reached the home router"
+    );
+    // Each home's devices trust their home's CA alone: home B's router
+    // cannot pass for home A's, nor B's phone get into A's router.
+    let to_b = d.dir.path("laptop-to-b.json5");
+    std::fs::write(
+        &to_b,
+        std::fs::read_to_string(d.device(a, "laptop"))
+            .unwrap()
+            .replace(
+                &format!("localhost:{}", d.a_port),
+                &format!("localhost:{}", d.b_port),
+            ),
+    )
+    .unwrap();
+    assert!(
+        open_as(&to_b).await.is_err(),
+        "home A's laptop accepted home B's router"
+    );
+    // (B's phone's certificate, presented with A's laptop's trust in A's router.)
+    let to_a = d.with_cert_of(
+        &d.device(a, "laptop"),
+        &d.plan().join(format!("homes/{b}/devices/phone")),
+        "phone-to-a.json5",
+    );
+    assert!(
+        open_as(&to_a).await.is_err(),
+        "home A's router accepted home B's phone"
     );
     for (port, what) in [(d.cloud_port, "cloud"), (d.a_port, "home")] {
         // No certificate at all.
@@ -880,13 +976,43 @@ async fn two_homes_one_cloud_and_a_family_member_on_real_routers() {
         out.contains("revoked: ") && out.contains(".family.ann"),
         "{out}"
     );
+    // Her name is never given again: her certificate still chains to the CA.
+    let o = run(
+        &[
+            "deploy",
+            "add-member",
+            "--dir",
+            d.plan().to_str().unwrap(),
+            "--home",
+            a,
+            "--name",
+            "ann",
+        ],
+        None,
+    );
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("was revoked"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        out.contains("family.json"),
+        "the gateway's copy is named: {out}"
+    );
     // The member's bundle is gone from the plan; she keeps her copy.
     assert!(!d.member(a, "ann").exists());
     drop(ann);
     cloud.term();
     let _cloud = router(&d.cloud_router(), &d.dir.path("cloud-3.log"));
     let svc = must_open(&d.service()).await;
-    answered(&svc, &book, Duration::from_secs(60)).await;
+    answered_or_logs(
+        &svc,
+        &book,
+        Duration::from_secs(60),
+        &[d.dir.path("router-a.log"), d.dir.path("cloud-3.log")],
+    )
+    .await;
     let ann_again = must_open(&ann_copy).await;
     no_reply(
         &replies(&ann_again, &book, None, SHORT).await,
@@ -1121,6 +1247,19 @@ async fn a_home_network_lets_each_device_do_only_its_own_part() {
         "kitchen",
         "not by desk #77"
     );
+    // The tap (its own session) has heard the kitchen's own sighting, put
+    // after the fakes on the same link: had a fake been let through, the
+    // tap would hold it.
+    let until = Instant::now() + Duration::from_secs(10);
+    while !heard
+        .lock()
+        .unwrap()
+        .iter()
+        .any(|x| x.ends_with("/edge/kitchen/event"))
+    {
+        assert!(Instant::now() < until, "the tap never heard the kitchen");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
     assert!(!heard
         .lock()
         .unwrap()
@@ -1387,6 +1526,10 @@ async fn a_home_network_lets_each_device_do_only_its_own_part() {
             a,
             "--config",
             dev("laptop").to_str().unwrap(),
+            // Agents plan their offers while two routers and the other
+            // test run beside them: give their answers time.
+            "--timeout",
+            "30",
             "search",
             "book",
             "--look",

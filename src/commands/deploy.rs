@@ -11,10 +11,13 @@
 //!
 //! ```text
 //! deployment.json               the plan
-//! ca/ca.pem ca/ca-key.pem       the CA (the key never leaves this folder)
+//! ca/ca.pem ca/ca-key.pem       the deployment's CA (the key never leaves this folder):
+//!                               the cloud router, the home routers' cloud links, family members
+//! homes/<home>/ca/              the home's own CA: its router's server certificate, its devices
 //! cloud/router/                 the cloud router: router.json5, ca.pem, cert.pem, key.pem
 //! cloud/service/                a cloud service's client.json5 (loopback TCP)
-//! homes/<home>/router/          the home gateway's router
+//! homes/<home>/router/          the home gateway's router (cert.pem to the cloud,
+//!                               listen-cert.pem to the home's devices, one key)
 //! homes/<home>/devices/<name>/  one device: client.json5, ca.pem, cert.pem, key.pem
 //!                               (the gateway device also gets family.json)
 //! homes/<home>/family/<name>/   one family member: client.json5, certificate, token
@@ -175,6 +178,13 @@ fn write(path: &Path, text: &str, secret: bool) -> Result<()> {
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
     }
     let tmp = path.with_extension("tmp");
+    // A leftover from an interrupted run keeps its own mode when opened:
+    // start afresh, so a secret is never written into a readable file.
+    match std::fs::remove_file(&tmp) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => return Err(e).with_context(|| format!("removing {}", tmp.display())),
+    }
     let mut f = std::fs::OpenOptions::new()
         .write(true)
         .create(true)
@@ -227,12 +237,22 @@ impl Folder {
         self.dir.join(rel)
     }
 
-    /// Writes a certificate and key into a bundle, with the CA's certificate.
-    fn put_cert(&self, rel: &str, issued: &homeseek_deploy::Issued) -> Result<()> {
+    /// Writes a certificate and key into a bundle, with the certificate of
+    /// the CA its peers are checked against.
+    fn put_cert(&self, rel: &str, trust: &str, issued: &homeseek_deploy::Issued) -> Result<()> {
         let b = self.bundle(rel);
-        write(&b.join("ca.pem"), self.ca.cert_pem(), false)?;
+        write(&b.join("ca.pem"), trust, false)?;
         write(&b.join("cert.pem"), &issued.cert_pem, false)?;
         write(&b.join("key.pem"), &issued.key_pem, true)
+    }
+
+    /// A home's own CA: it signs the home router's server certificate and
+    /// the home's devices' certificates, and the home's devices trust it
+    /// alone, so no other home's certificate passes for this home's router.
+    fn home_ca(&self, home: &str) -> Result<Ca> {
+        let d = self.bundle(&format!("homes/{home}/ca"));
+        Ca::load(&read(&d.join("ca.pem"))?, &read(&d.join("ca-key.pem"))?)
+            .with_context(|| format!("home {home}'s CA in {}", d.display()))
     }
 
     /// Writes every configuration from the plan (certificates are issued
@@ -332,7 +352,7 @@ fn init(a: &InitArgs) -> Result<()> {
         Usage::Server,
         now_s(),
     )?;
-    f.put_cert("cloud/router", &cloud)?;
+    f.put_cert("cloud/router", f.ca.cert_pem(), &cloud)?;
     f.render()?;
     println!("deployment started in {}", f.dir.display());
     println!(
@@ -375,24 +395,54 @@ fn add_home(a: &AddHomeArgs) -> Result<()> {
     f.plan.validate()?;
     let rel = format!("homes/{id}/router");
     let sans = vec![a.gateway_host.clone()];
+    // The home's own CA, kept here beside the deployment's.
+    let home_ca = Ca::generate(&format!("homeseek home {id} CA"), now_s())?;
+    write(
+        &f.bundle(&format!("homes/{id}/ca/ca.pem")),
+        home_ca.cert_pem(),
+        false,
+    )?;
+    write(
+        &f.bundle(&format!("homes/{id}/ca/ca-key.pem")),
+        &home_ca.key_pem(),
+        true,
+    )?;
+    // The home router: a server certificate from the home's CA for its
+    // devices (subjectAltName its LAN name), and a client certificate from
+    // the deployment's CA for the cloud link (CN the home id), one key.
+    // It trusts both CAs: its devices' and the cloud's.
+    let b = f.bundle(&rel);
+    let trust = format!("{}{}", home_ca.cert_pem(), f.ca.cert_pem());
     match &a.csr {
         Some(csr) => {
-            let cert =
-                f.ca.sign_request(&read(csr)?, &id, &sans, Usage::Both, now_s())
+            let text = read(csr)?;
+            let to_cloud =
+                f.ca.sign_request(&text, &id, &[], Usage::Client, now_s())
                     .with_context(|| format!("--csr {}", csr.display()))?;
-            let b = f.bundle(&rel);
-            write(&b.join("ca.pem"), f.ca.cert_pem(), false)?;
-            write(&b.join("cert.pem"), &cert, false)?;
+            let to_home = home_ca
+                .sign_request(&text, &id, &sans, Usage::Server, now_s())
+                .with_context(|| format!("--csr {}", csr.display()))?;
+            write(&b.join("ca.pem"), &trust, false)?;
+            write(&b.join("cert.pem"), &to_cloud, false)?;
+            write(&b.join("listen-cert.pem"), &to_home, false)?;
         }
         None => {
-            let issued = f.ca.issue(&id, &sans, Usage::Both, now_s())?;
-            f.put_cert(&rel, &issued)?;
+            let (csr, key) = pki::request(&id)?;
+            let to_cloud = f.ca.sign_request(&csr, &id, &[], Usage::Client, now_s())?;
+            let to_home = home_ca.sign_request(&csr, &id, &sans, Usage::Server, now_s())?;
+            write(&b.join("ca.pem"), &trust, false)?;
+            write(&b.join("cert.pem"), &to_cloud, false)?;
+            write(&b.join("listen-cert.pem"), &to_home, false)?;
+            write(&b.join("key.pem"), &key, true)?;
         }
     }
     let gw = f.plan.home(&id).expect("just added").gateway().clone();
-    let issued =
-        f.ca.issue(&device_cn(&id, &gw), &[], Usage::Client, now_s())?;
-    f.put_cert(&format!("homes/{id}/devices/gateway"), &issued)?;
+    let issued = home_ca.issue(&device_cn(&id, &gw), &[], Usage::Client, now_s())?;
+    f.put_cert(
+        &format!("homes/{id}/devices/gateway"),
+        home_ca.cert_pem(),
+        &issued,
+    )?;
     f.render()?;
     println!("home {id} added");
     println!("Copy to its gateway:");
@@ -408,7 +458,7 @@ fn add_home(a: &AddHomeArgs) -> Result<()> {
     }
     println!(
         "{}",
-        copy_line(&f.bundle(&format!("homes/{id}/devices/gateway")), "/etc/homeseek/tls/gateway/ (run: homeseek --home <id> --config client.json5 gateway --family family.json)")
+        copy_line(&f.bundle(&format!("homes/{id}/devices/gateway")), &format!("/etc/homeseek/tls/gateway/ (run: homeseek --home {id} --config client.json5 gateway --family family.json)"))
     );
     println!("{}", restart_cloud(&f));
     println!("Add its devices: homeseek deploy add-device --dir {} --home {id} --role edge --name <node>", f.dir.display());
@@ -440,9 +490,9 @@ fn add_device(a: &AddDeviceArgs) -> Result<()> {
     home.devices.push(device.clone());
     f.plan.validate()?;
     let rel = format!("homes/{}/devices/{}", a.home, a.name);
-    let issued =
-        f.ca.issue(&device_cn(&a.home, &device), &[], Usage::Client, now_s())?;
-    f.put_cert(&rel, &issued)?;
+    let home_ca = f.home_ca(&a.home)?;
+    let issued = home_ca.issue(&device_cn(&a.home, &device), &[], Usage::Client, now_s())?;
+    f.put_cert(&rel, home_ca.cert_pem(), &issued)?;
     f.render()?;
     println!(
         "device {} ({}) added to home {}",
@@ -480,7 +530,7 @@ fn add_member(a: &AddMemberArgs) -> Result<()> {
     let rel = format!("homes/{}/family/{}", a.home, a.name);
     let issued =
         f.ca.issue(&member_cn(&a.home, &a.name), &[], Usage::Client, now_s())?;
-    f.put_cert(&rel, &issued)?;
+    f.put_cert(&rel, f.ca.cert_pem(), &issued)?;
     f.render()?;
     println!("family member {} enrolled in home {}", a.name, a.home);
     println!("Give the member (privately):");
@@ -536,7 +586,12 @@ fn revoke(a: &RevokeArgs) -> Result<()> {
             .expect("exists")
             .family
             .retain(|m| &m.name != name);
-        restart = restart_cloud(&f);
+        restart = format!(
+            "{}\nOn home {}'s gateway: install {} (the member's search token is gone from it; it is read at every request).",
+            restart_cloud(&f),
+            a.home,
+            f.bundle(&format!("homes/{}/devices/gateway/family.json", a.home)).display()
+        );
     } else if a.whole_home {
         cns.push(home.id.clone());
         cns.extend(home.devices.iter().map(|d| device_cn(&a.home, d)));

@@ -20,6 +20,12 @@ pub async fn run(common: &Common) -> Result<()> {
     println!("router {zid} running");
     let signal = signal.await;
     tracing::info!("{signal}: stopping");
-    session.close().await.ok();
-    Ok(())
+    // At once, without zenoh's graceful close: a router keeps nothing, and
+    // while a closing router still accepts links, a router that reconnects
+    // to it in that moment can lose the link before zenoh records where it
+    // dialled, and then never dials again (seen: a home whose cloud router
+    // restarted stayed cut off). Exiting closes every socket now; the peers'
+    // retries then meet a refusal until the new router listens.
+    let _ = &session;
+    std::process::exit(0)
 }

@@ -331,6 +331,28 @@ impl Deployment {
                 }
             }
         }
+        // A revoked certificate still chains to the CA: its CN may never be
+        // named by a rule again, or the old certificate would work again.
+        for (i, h) in self.homes.iter().enumerate() {
+            let mut cns = vec![(format!("homes[{i}].id"), h.id.clone())];
+            for (j, d) in h.devices.iter().enumerate() {
+                cns.push((format!("homes[{i}].devices[{j}].name"), device_cn(&h.id, d)));
+            }
+            for (j, m) in h.family.iter().enumerate() {
+                cns.push((
+                    format!("homes[{i}].family[{j}].name"),
+                    member_cn(&h.id, &m.name),
+                ));
+            }
+            for (field, cn) in cns {
+                if self.revoked.iter().any(|r| r.cn == cn) {
+                    return Err(PlanError::new(
+                        field,
+                        format!("`{cn}` was revoked, and its certificate still chains to the CA: give another name"),
+                    ));
+                }
+            }
+        }
         Ok(())
     }
 
@@ -444,5 +466,14 @@ mod tests {
         d.homes.push(d.homes[0].clone());
         assert_eq!(d.validate().unwrap_err().field, "homes[1].id");
         assert!(Deployment::from_json("{\"v\": 1, \"x\": 2}").is_err());
+        // A revoked name is never given again.
+        let mut d = plan();
+        d.revoked.push(Revoked {
+            cn: "h-1a2b.gateway.gateway".into(),
+            stamp_s: 1,
+        });
+        let e = d.validate().unwrap_err();
+        assert_eq!(e.field, "homes[0].devices[0].name");
+        assert!(e.why.contains("revoked"), "{e}");
     }
 }

@@ -1,12 +1,14 @@
 //! The deployment's private CA and the certificates it signs (P-256 ECDSA).
 //!
-//! One CA signs everything: the cloud router's server certificate (CN
-//! [`crate::CLOUD_CN`], SAN the cloud's DNS name), each home router's
-//! certificate (CN the home id: a client on the cloud link, a server for the
-//! home's devices, SAN the gateway's LAN name), each device's and each family
-//! member's client certificate. zenoh's TLS checks a peer's chain against
-//! this CA, its host name against the SAN, and its access control matches the
-//! CN exactly.
+//! The deployment's CA signs what the cloud router sees: its own server
+//! certificate (CN [`crate::CLOUD_CN`], SAN the cloud's DNS name), each home
+//! router's client certificate for the cloud link (CN the home id), each
+//! family member's client certificate. Each home has a CA of its own for
+//! its LAN: its router's server certificate (SAN the gateway's LAN name) and
+//! its devices' client certificates; the devices trust that CA alone, so no
+//! other home's certificate passes for their router. zenoh's TLS checks a
+//! peer's chain against the CA its configuration names, its host name
+//! against the SAN, and its access control matches the CN exactly.
 //!
 //! Clocks are injected: validity starts at the `now_s` given.
 

@@ -138,6 +138,8 @@ fn device_ingress(home: &str, d: &Device) -> Vec<(&'static [&'static str], Vec<S
                     k(&format!("search/*/leave/{a}")),
                     k(&format!("search/*/pose/{a}")),
                     k(&format!("search/*/belief/{a}")),
+                    // Its onboard reader's TagReads.
+                    k(&format!("agents/{a}/rfid")),
                 ]);
                 serve.extend([
                     k(&format!("agents/{a}/caps")),
@@ -233,11 +235,14 @@ fn access_control(rules: Rules, subjects: Vec<Value>, policies: Vec<Value>) -> V
     })
 }
 
-/// The home gateway's router: listens for the home's devices on mutual TLS,
-/// dials the cloud router with the home's certificate, and lets each device
-/// and the cloud do only what its role allows.
+/// The home gateway's router: listens for the home's devices on mutual TLS
+/// (its server certificate `listen-cert.pem`, from the home's own CA),
+/// dials the cloud router with the home's certificate (`cert.pem`, from the
+/// deployment's CA; CN the home id), and lets each device and the cloud do
+/// only what its role allows. Its `ca.pem` holds both CAs.
 pub fn gateway_router(d: &Deployment, h: &Home, tls_dir: &str) -> Value {
     let (ca, cert, key) = tls_files(tls_dir);
+    let listen_cert = format!("{}/listen-cert.pem", tls_dir.trim_end_matches('/'));
     let home = &h.id;
     let mut rules = Rules::new();
     let mut subjects = Vec::new();
@@ -339,7 +344,7 @@ pub fn gateway_router(d: &Deployment, h: &Home, tls_dir: &str) -> Value {
         "access_control": access_control(rules, subjects, policies),
         "transport": { "link": { "tls": {
             "root_ca_certificate": ca,
-            "listen_certificate": cert,
+            "listen_certificate": listen_cert,
             "listen_private_key": key,
             "connect_certificate": cert,
             "connect_private_key": key,

@@ -88,59 +88,94 @@ pub fn check_crop(bytes: &[u8]) -> Result<(), CropError> {
     Ok(())
 }
 
-/// A JPEG's size, width × height pixels, read from its frame header (no
-/// decoding); `None` when it has none before the image data.
-pub fn jpeg_size(bytes: &[u8]) -> Option<(u32, u32)> {
+/// A JPEG reduced to its image: the start marker, the segments that make the
+/// picture (JFIF, tables, frame and scan headers, the scans), the end
+/// marker, and nothing else: no APP1–APP15 segment (EXIF and its thumbnail,
+/// ICC, vendor data), no comment, nothing after the end. With the frame's
+/// width × height, read from its header (no decoding). `None` when the bytes
+/// are not such a JPEG (no frame header before the scan, no end marker).
+pub fn jpeg_image(bytes: &[u8]) -> Option<(Vec<u8>, u32, u32)> {
     if !bytes.starts_with(&[0xFF, 0xD8]) {
         return None;
     }
+    let mut out = Vec::with_capacity(bytes.len());
+    out.extend_from_slice(&[0xFF, 0xD8]);
+    let mut size = None;
     let mut at = 2;
-    while at + 4 <= bytes.len() {
+    while at + 1 < bytes.len() {
         if bytes[at] != 0xFF {
             return None;
         }
         let marker = bytes[at + 1];
-        // Fill bytes, and markers without a length.
-        if marker == 0xFF {
-            at += 1;
-            continue;
+        match marker {
+            // Fill byte.
+            0xFF => at += 1,
+            // End of image: everything after it is dropped.
+            0xD9 => {
+                out.extend_from_slice(&[0xFF, 0xD9]);
+                let (w, h) = size?;
+                return Some((out, w, h));
+            }
+            // Markers without a length.
+            0x01 | 0xD0..=0xD7 => {
+                out.extend_from_slice(&bytes[at..at + 2]);
+                at += 2;
+            }
+            _ => {
+                let len = u16::from_be_bytes([*bytes.get(at + 2)?, *bytes.get(at + 3)?]) as usize;
+                if len < 2 {
+                    return None;
+                }
+                let segment = bytes.get(at..at + 2 + len)?;
+                // Start of frame (baseline, progressive, …; not DHT, JPG, DAC).
+                if (0xC0..=0xCF).contains(&marker) && ![0xC4, 0xC8, 0xCC].contains(&marker) {
+                    let f = segment.get(4..9)?;
+                    let h = u16::from_be_bytes([f[1], f[2]]) as u32;
+                    let w = u16::from_be_bytes([f[3], f[4]]) as u32;
+                    size = Some((w, h));
+                }
+                // A scan needs its frame header first.
+                if marker == 0xDA && size.is_none() {
+                    return None;
+                }
+                let dropped = (0xE1..=0xEF).contains(&marker) || marker == 0xFE;
+                if !dropped {
+                    out.extend_from_slice(segment);
+                }
+                at += 2 + len;
+                if marker == 0xDA {
+                    // The entropy-coded data: up to the next marker that is
+                    // neither a stuffed 0xFF00 nor a restart.
+                    let start = at;
+                    while at + 1 < bytes.len()
+                        && !(bytes[at] == 0xFF
+                            && bytes[at + 1] != 0x00
+                            && !(0xD0..=0xD7).contains(&bytes[at + 1]))
+                    {
+                        at += 1;
+                    }
+                    out.extend_from_slice(&bytes[start..at]);
+                }
+            }
         }
-        if marker == 0x01 || (0xD0..=0xD7).contains(&marker) {
-            at += 2;
-            continue;
-        }
-        let len = u16::from_be_bytes([bytes[at + 2], bytes[at + 3]]) as usize;
-        if len < 2 {
-            return None;
-        }
-        // Start of frame (baseline, progressive, …; not DHT, JPG, DAC).
-        if (0xC0..=0xCF).contains(&marker) && ![0xC4, 0xC8, 0xCC].contains(&marker) {
-            let f = bytes.get(at + 4..at + 9)?;
-            let h = u16::from_be_bytes([f[1], f[2]]) as u32;
-            let w = u16::from_be_bytes([f[3], f[4]]) as u32;
-            return Some((w, h));
-        }
-        // Start of scan: image data follows, and no frame header came.
-        if marker == 0xDA {
-            return None;
-        }
-        at += 2 + len;
     }
     None
 }
 
-/// Whether `bytes` is the crop of a sighting whose region is `roo`: a
-/// JPEG ([`check_crop`]) no larger than the region and the node's margin
+/// The bytes to pass on as the crop of a sighting whose region is `roo`: a
+/// JPEG ([`check_crop`]) reduced to its image ([`jpeg_image`]), no larger
+/// than the region and the node's margin
 /// ([`MAX_CROP_MARGIN_PX`](homeseek_keyexprs::wire::MAX_CROP_MARGIN_PX) each
 /// side) in either side: a node may scale a crop down, never send more of
-/// its image. This is what keeps
-/// a node's full scene, answered in place of a crop, from leaving the home
-/// through the gateway's copies.
-pub fn check_crop_of(bytes: &[u8], roo: &homeseek_keyexprs::Roo) -> Result<(), CropError> {
+/// its image. This keeps a scene a node answers in place of a crop, and
+/// whatever rides in a JPEG's other segments or after its end, from
+/// leaving the home through the gateway's copies. It trusts the region the
+/// node reported: a node that lies about its own region is not stopped here.
+pub fn check_crop_of(bytes: &[u8], roo: &homeseek_keyexprs::Roo) -> Result<Vec<u8>, CropError> {
     check_crop(bytes)?;
-    let Some((w, h)) = jpeg_size(bytes) else {
+    let Some((image, w, h)) = jpeg_image(bytes) else {
         return Err(CropError::NotACrop(
-            "its JPEG frame header is missing or damaged".into(),
+            "not a whole JPEG (its frame header or its end is missing or damaged)".into(),
         ));
     };
     let m = 2 * homeseek_keyexprs::wire::MAX_CROP_MARGIN_PX;
@@ -150,7 +185,7 @@ pub fn check_crop_of(bytes: &[u8], roo: &homeseek_keyexprs::Roo) -> Result<(), C
             roo.w, roo.h
         )));
     }
-    Ok(())
+    Ok(image)
 }
 
 impl CropCache {
@@ -350,9 +385,29 @@ fn fetch_crop(shared: &super::Shared, node: &Id, local_id: u64) -> Option<Vec<u8
     let roo = homeseek_store::read_core(&shared.core).roo_of(node, local_id)?;
     let bytes = fetch(&shared.session, &shared.home, node, local_id)?;
     match check_crop_of(&bytes, &roo) {
-        Ok(()) => Some(bytes),
+        Ok(image) => Some(image),
         Err(e) => {
             tracing::warn!(node = %node, local_id, "refused what the node sent as a crop: {e}");
+            None
+        }
+    }
+}
+
+/// The gateway's copy of a sighting's crop, checked again against the
+/// sighting's region as it is passed on (a copy an older gateway kept, or a
+/// file put there by hand, goes through the same check as a fetched one).
+fn cached_crop(
+    shared: &super::Shared,
+    cache: &CropCache,
+    node: &Id,
+    local_id: u64,
+) -> Option<Vec<u8>> {
+    let bytes = cache.get(node, local_id)?;
+    let roo = homeseek_store::read_core(&shared.core).roo_of(node, local_id)?;
+    match check_crop_of(&bytes, &roo) {
+        Ok(image) => Some(image),
+        Err(e) => {
+            tracing::warn!(node = %node, local_id, "a kept copy is not that sighting's crop, not passed on: {e}");
             None
         }
     }
@@ -377,7 +432,7 @@ fn work(shared: &super::Shared, cache: &CropCache, rx: std::sync::mpsc::Receiver
     while let Ok(job) = rx.recv() {
         match job {
             Job::Serve(q, node, local_id) => {
-                let bytes = cache.get(&node, local_id).or_else(|| {
+                let bytes = cached_crop(shared, cache, &node, local_id).or_else(|| {
                     let bytes = fetch_crop(shared, &node, local_id)?;
                     if let Err(e) = cache.put(&node, local_id, &bytes) {
                         tracing::warn!(node = %node, local_id, "crop not kept: {e}");
@@ -437,7 +492,7 @@ pub(crate) async fn serve(
         )
     };
     let roo = {
-        let (tx, cache) = (tx.clone(), cache.clone());
+        let (tx, cache, shared) = (tx.clone(), cache.clone(), shared.clone());
         session
             .declare_queryable(StoreRooAll::new(shared.home.clone()).to_string())
             .callback(move |q| {
@@ -450,7 +505,7 @@ pub(crate) async fn serve(
                         )
                     }
                 };
-                match cache.get(&k.node, k.local_id) {
+                match cached_crop(&shared, &cache, &k.node, k.local_id) {
                     Some(bytes) => send_jpeg(&q, bytes),
                     None => {
                         if let Err(std::sync::mpsc::TrySendError::Full(Job::Serve(q, ..))) =
@@ -508,17 +563,55 @@ mod tests {
             w: 150,
             h: 70,
         };
-        assert_eq!(jpeg_size(&sized(150, 70)), Some((150, 70)));
-        check_crop_of(&sized(150, 70), &roo).unwrap();
+        assert_eq!(
+            jpeg_image(&sized(150, 70)).map(|(_, w, h)| (w, h)),
+            Some((150, 70))
+        );
+        assert_eq!(
+            check_crop_of(&sized(150, 70), &roo).unwrap(),
+            sized(150, 70)
+        );
         check_crop_of(&sized(158, 78), &roo).unwrap(); // a margin of 4 px
         check_crop_of(&sized(75, 35), &roo).unwrap(); // scaled down
         let e = check_crop_of(&sized(640, 480), &roo).unwrap_err();
         assert!(e.to_string().contains("640×480"), "{e}");
         // No frame header before the scan: refused.
-        let e = check_crop_of(&[0xFF, 0xD8, 0xFF, 0xDA, 0, 2, 1, 2, 3], &roo).unwrap_err();
-        assert!(e.to_string().contains("frame header"), "{e}");
-        assert_eq!(jpeg_size(b"GIF89a"), None);
-        assert_eq!(jpeg_size(&[0xFF, 0xD8, 0xFF, 0xE0, 0xFF]), None);
+        let e = check_crop_of(&[0xFF, 0xD8, 0xFF, 0xDA, 0, 2, 1, 2, 0xFF, 0xD9], &roo).unwrap_err();
+        assert!(e.to_string().contains("not a whole JPEG"), "{e}");
+        assert_eq!(jpeg_image(b"GIF89a"), None);
+        assert_eq!(jpeg_image(&[0xFF, 0xD8, 0xFF, 0xE0, 0xFF]), None);
+        // No end marker: refused.
+        let mut cut = sized(150, 70);
+        cut.truncate(cut.len() - 2);
+        assert!(check_crop_of(&cut, &roo).is_err());
+    }
+
+    #[test]
+    fn what_rides_beside_the_image_stays_home() {
+        let roo = homeseek_keyexprs::Roo {
+            x: 10,
+            y: 10,
+            w: 150,
+            h: 70,
+        };
+        let clean = sized(150, 70);
+        // An EXIF segment (a thumbnail of the scene), a comment, and a whole
+        // scene after the end marker.
+        let mut loaded = clean[..2].to_vec();
+        loaded.extend_from_slice(&[0xFF, 0xE1, 0x00, 0x08]);
+        loaded.extend_from_slice(b"Exif\0\0");
+        loaded.extend_from_slice(&[0xFF, 0xFE, 0x00, 0x05]);
+        loaded.extend_from_slice(b"hi!");
+        loaded.extend_from_slice(&clean[2..]);
+        loaded.extend_from_slice(&sized(640, 480));
+        assert_eq!(check_crop_of(&loaded, &roo).unwrap(), clean);
+        // Scan data with stuffed bytes and a restart marker is kept whole.
+        let mut scan = clean[..clean.len() - 2].to_vec();
+        scan.extend_from_slice(&[
+            0xFF, 0xDA, 0x00, 0x04, 0x01, 0x02, 0x12, 0xFF, 0x00, 0x34, 0xFF, 0xD0, 0x56,
+        ]);
+        scan.extend_from_slice(&[0xFF, 0xD9]);
+        assert_eq!(check_crop_of(&scan, &roo).unwrap(), scan);
     }
 
     fn jpeg(n: usize) -> Vec<u8> {

@@ -13,7 +13,7 @@
 //! every request, so enrolling or revoking a member needs no restart. Pure:
 //! the caller reads the file and the clock.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 
 use homeseek_keyexprs::agents::FamilyAuth;
 use homeseek_keyexprs::{Id, Tag};
@@ -26,9 +26,10 @@ pub const FAMILY_FILE_VERSION: u32 = 1;
 /// How far a request's `stamp_ns` may be from the gateway's clock, ns.
 pub const FRESH_NS: u64 = 60_000_000_000;
 
-/// Most requests remembered against replays (more within [`FRESH_NS`] are
-/// refused until older ones age out).
-pub const MAX_REMEMBERED: usize = 4096;
+/// Most requests of one member remembered against replays (more within
+/// [`FRESH_NS`] are refused until older ones age out): one member cannot
+/// crowd out the others.
+pub const MAX_REMEMBERED: usize = 256;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -57,8 +58,11 @@ pub enum Refusal {
     Stale,
     /// Seen before.
     Replayed,
-    /// Too many requests within the freshness window.
+    /// Too many requests of this member within the freshness window.
     Busy,
+    /// The family file gives this member a token that is not 64 hex digits
+    /// (the file's fault: answered as [`Refusal::NotAllowed`] is, and logged).
+    BadToken(String),
 }
 
 /// What the MAC covers, one field a line.
@@ -66,18 +70,24 @@ fn signed_text(home: &Id, tag: &Tag, member: &Id, stamp_ns: u64, parameters: &st
     format!("homeseek family search v1\n{home}\n{tag}\n{member}\n{stamp_ns}\n{parameters}")
 }
 
+/// The bytes of hex digits, two a byte; `None` for anything else (a sign,
+/// a space, an odd count).
 fn hex_bytes(hex: &str) -> Option<Vec<u8>> {
-    if hex.len() % 2 != 0 {
+    if hex.len() % 2 != 0 || !hex.bytes().all(|b| b.is_ascii_hexdigit()) {
         return None;
     }
     (0..hex.len())
         .step_by(2)
-        .map(|i| u8::from_str_radix(hex.get(i..i + 2)?, 16).ok())
+        .map(|i| u8::from_str_radix(&hex[i..i + 2], 16).ok())
         .collect()
 }
 
+/// A search token's length, bytes (64 hex digits).
+pub const TOKEN_BYTES: usize = 32;
+
 fn key_of(token_hex: &str) -> Option<hmac::Key> {
-    Some(hmac::Key::new(hmac::HMAC_SHA256, &hex_bytes(token_hex)?))
+    let bytes = hex_bytes(token_hex)?;
+    (bytes.len() == TOKEN_BYTES).then(|| hmac::Key::new(hmac::HMAC_SHA256, &bytes))
 }
 
 /// The MAC a member sends: HMAC-SHA256 keyed with their token (hex) over
@@ -106,11 +116,14 @@ pub fn mac(
     )
 }
 
-/// Requests seen within the freshness window, against replays.
+/// Requests seen within the freshness window, against replays. Kept in
+/// memory: for a minute after the gateway restarts, a request it accepted
+/// just before could be replayed once more.
 #[derive(Debug, Default)]
 pub struct Replays {
-    by_stamp: BTreeMap<u64, Vec<String>>,
+    by_stamp: BTreeMap<u64, Vec<(String, String)>>,
     seen: HashSet<String>,
+    per_member: HashMap<String, usize>,
 }
 
 impl Replays {
@@ -119,8 +132,11 @@ impl Replays {
         let keep_from = now_ns.saturating_sub(FRESH_NS);
         let old: Vec<u64> = self.by_stamp.range(..keep_from).map(|(k, _)| *k).collect();
         for k in old {
-            for m in self.by_stamp.remove(&k).unwrap_or_default() {
-                self.seen.remove(&m);
+            for (member, mac) in self.by_stamp.remove(&k).unwrap_or_default() {
+                self.seen.remove(&mac);
+                if let Some(n) = self.per_member.get_mut(&member) {
+                    *n = n.saturating_sub(1);
+                }
             }
         }
     }
@@ -155,33 +171,42 @@ pub fn authorise(
     if auth.stamp_ns.abs_diff(now_ns) > FRESH_NS {
         return Err(Refusal::Stale);
     }
-    let Some(m) = f.members.iter().find(|m| m.name == auth.member.as_str()) else {
-        return Err(Refusal::NotAllowed);
+    // A stranger's request is checked against a key all the same, so the
+    // time taken says nothing of who is enrolled.
+    let member = f.members.iter().find(|m| m.name == auth.member.as_str());
+    let key = match member {
+        Some(m) => match key_of(&m.token) {
+            Some(k) => Some(k),
+            // Refused as a stranger is; the gateway logs the file's fault.
+            None => return Err(Refusal::BadToken(m.name.clone())),
+        },
+        None => None,
     };
-    let Some(key) = key_of(&m.token) else {
-        return Err(Refusal::BadFile(format!(
-            "member {}'s token is not hex",
-            m.name
-        )));
-    };
+    let stranger = hmac::Key::new(hmac::HMAC_SHA256, &[0u8; TOKEN_BYTES]);
     let Some(sent) = hex_bytes(&auth.mac) else {
         return Err(Refusal::NotAllowed);
     };
     let text = signed_text(home, tag, &auth.member, auth.stamp_ns, parameters);
-    hmac::verify(&key, text.as_bytes(), &sent).map_err(|_| Refusal::NotAllowed)?;
+    let verified = hmac::verify(key.as_ref().unwrap_or(&stranger), text.as_bytes(), &sent).is_ok();
+    if !verified || key.is_none() {
+        return Err(Refusal::NotAllowed);
+    }
     replays.expire(now_ns);
     if replays.seen.contains(&auth.mac) {
         return Err(Refusal::Replayed);
     }
-    if replays.seen.len() >= MAX_REMEMBERED {
+    let member = auth.member.as_str().to_owned();
+    let n = replays.per_member.entry(member.clone()).or_default();
+    if *n >= MAX_REMEMBERED {
         return Err(Refusal::Busy);
     }
+    *n += 1;
     replays.seen.insert(auth.mac.clone());
     replays
         .by_stamp
         .entry(auth.stamp_ns)
         .or_default()
-        .push(auth.mac.clone());
+        .push((member, auth.mac.clone()));
     Ok(())
 }
 
@@ -270,6 +295,27 @@ mod tests {
             Err(Refusal::NotAllowed)
         );
         assert_eq!(check(&ok, "book", "wait_s=60", &mut r), Ok(()));
+    }
+
+    #[test]
+    fn a_token_is_64_hex_digits_and_nothing_else() {
+        assert_eq!(hex_bytes("0a+b"), None);
+        assert_eq!(hex_bytes("+1"), None);
+        assert_eq!(hex_bytes("0A1b"), Some(vec![0x0a, 0x1b]));
+        assert!(key_of(&T[..62]).is_none());
+        let home = Id::new("h-1").unwrap();
+        let short = file().replace(T, &T[..62]);
+        let ok = signed("ann", T, "book", "", NOW);
+        let got = authorise(
+            &short,
+            &home,
+            &Tag::new("book").unwrap(),
+            "",
+            &ok,
+            NOW,
+            &mut Replays::default(),
+        );
+        assert_eq!(got, Err(Refusal::BadToken("ann".into())));
     }
 
     #[test]

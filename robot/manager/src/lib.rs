@@ -1130,6 +1130,10 @@ fn family_check(
                 "the gateway's family file is damaged",
             ))
         }
+        Err(family::Refusal::BadToken(m)) => {
+            warn!(file = %file.display(), "family file: member {m}'s token is not 64 hex digits; refusing them");
+            Err(refuse("unauthorised", unauthorised))
+        }
         Err(family::Refusal::NotAllowed) => {
             refused("not a member, or the MAC does not match");
             Err(refuse("unauthorised", unauthorised))
