@@ -161,6 +161,29 @@ async fn answered(
     }
 }
 
+/// The store's answer for `t` once it has one.
+async fn stored(s: &zenoh::Session, home: &str, t: &str) -> Location {
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        if let Ok(l) = latest(s, home, t).await {
+            return l;
+        }
+        assert!(Instant::now() < until, "the store never had the {t}");
+    }
+}
+
+/// The household's `valid` for the location's first sighting, acknowledged.
+async fn valid_feedback(s: &zenoh::Session, key: &str, loc: &Location) {
+    homeseek_zenoh::query_one::<FeedbackAck>(
+        s,
+        key,
+        Some(verdict_on(loc, Verdict::Valid).encode()),
+        Duration::from_secs(10),
+    )
+    .await
+    .expect("the household's feedback is acknowledged");
+}
+
 fn location(r: &[Result<(String, Vec<u8>), QueryError>]) -> Location {
     let (_, bytes) = r
         .iter()
@@ -402,10 +425,7 @@ async fn two_homes_one_cloud_and_a_family_member_on_real_routers() {
     .await;
     sight(&desk, a, "desk", 1, &["book"]).await;
     let book = format!("homeseek/{a}/objects/book");
-    let until = Instant::now() + Duration::from_secs(30);
-    while latest(&laptop, a, "book").await.is_err() {
-        assert!(Instant::now() < until, "the store never had the book");
-    }
+    stored(&laptop, a, "book").await;
 
     // ---- Through the cloud: what crosses, and what does not.
     // Allowed: the cloud's services and the family member get the book.
@@ -437,10 +457,7 @@ async fn two_homes_one_cloud_and_a_family_member_on_real_routers() {
     )
     .await;
     sight(&kitchen, a, "kitchen", 5, &["cup"]).await;
-    let until = Instant::now() + Duration::from_secs(30);
-    while latest(&laptop, a, "cup").await.is_err() {
-        assert!(Instant::now() < until, "the store never had the cup");
-    }
+    stored(&laptop, a, "cup").await;
     let r = answered(
         &svc,
         &format!("homeseek/{a}/store/roo/kitchen/5"),
@@ -508,14 +525,7 @@ async fn two_homes_one_cloud_and_a_family_member_on_real_routers() {
         "the book is still where it was"
     );
     // Allowed: the household's feedback get is acknowledged.
-    homeseek_zenoh::query_one::<FeedbackAck>(
-        &laptop,
-        &fb,
-        Some(verdict_on(&loc, Verdict::Valid).encode()),
-        Duration::from_secs(10),
-    )
-    .await
-    .expect("the household's feedback is acknowledged");
+    valid_feedback(&laptop, &fb, &loc).await;
     // Denied: the cloud commands an agent, or puts on a search session's
     // keys. The allowed counterpart goes first each time, so the agent's
     // declarations have reached the routers when the denied one is tried.
@@ -928,10 +938,7 @@ async fn two_homes_one_cloud_and_a_family_member_on_real_routers() {
     assert!(out.contains("restart"), "{out}");
     cloud.term();
     sight(&desk, a, "desk", 3, &["phone"]).await; // the home is whole without the cloud
-    let until = Instant::now() + Duration::from_secs(30);
-    while latest(&laptop, a, "phone").await.is_err() {
-        assert!(Instant::now() < until, "home A's store never had the phone");
-    }
+    stored(&laptop, a, "phone").await;
     cloud = router(&d.cloud_router(), &d.dir.path("cloud-2.log"));
     let svc = must_open(&d.service()).await;
     let phone_loc = location(
@@ -1231,16 +1238,7 @@ async fn a_home_network_lets_each_device_do_only_its_own_part() {
         .await
         .unwrap();
     sight(&kitchen, a, "kitchen", 1, &["keys"]).await;
-    let until = Instant::now() + Duration::from_secs(20);
-    let keys = loop {
-        if let Ok(l) = latest(&laptop, a, "keys").await {
-            break l;
-        }
-        assert!(
-            Instant::now() < until,
-            "the kitchen's own sighting never arrived"
-        );
-    };
+    let keys = stored(&laptop, a, "keys").await;
     assert_eq!(keys.sightings.len(), 1);
     assert_eq!(
         keys.sightings[0].node.as_str(),
@@ -1270,13 +1268,7 @@ async fn a_home_network_lets_each_device_do_only_its_own_part() {
     let (_roo, _) = serve(&desk, &k("edge/desk/roo/*"), jpeg(20, 30, 100)).await;
     let (_img, img_asked) = serve(&desk, &k("edge/desk/image/*"), jpeg(640, 480, 30_000)).await;
     sight(&desk, a, "desk", 1, &["book"]).await;
-    let until = Instant::now() + Duration::from_secs(20);
-    let book = loop {
-        if let Ok(l) = latest(&laptop, a, "book").await {
-            break l;
-        }
-        assert!(Instant::now() < until, "the store never had the book");
-    };
+    let book = stored(&laptop, a, "book").await;
     // Scenes and crops: another camera and an agent get nothing; the
     // household does.
     for (who, s) in [("the kitchen", &kitchen), ("an agent", &agent)] {
@@ -1317,14 +1309,7 @@ async fn a_home_network_lets_each_device_do_only_its_own_part() {
         book.event_id,
         "the book is not hidden"
     );
-    homeseek_zenoh::query_one::<FeedbackAck>(
-        &laptop,
-        &fb,
-        Some(verdict_on(&book, Verdict::Valid).encode()),
-        Duration::from_secs(10),
-    )
-    .await
-    .expect("the household's feedback is acknowledged");
+    valid_feedback(&laptop, &fb, &book).await;
 
     // Agents take requests from a tier manager only: the gateway's, or the
     // one `homeseek search` runs on a household device; not from a camera.

@@ -148,20 +148,26 @@ async fn family_search(common: &Common, a: &SearchArgs, member: &str) -> Result<
         }
         Err(e) => return Err(e.into()),
     };
-    if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&homeseek_words::json::cbor_to_json(
-                &homeseek_keyexprs::Message::encode(&notice)
-            )?)?
-        );
-    } else {
-        print!("{}", describe_notice(&notice, cfg.home.as_str()));
-    }
+    print_notice(&notice, a.json, cfg.home.as_str())?;
     match notice.outcome {
         Outcome::Found => Ok(()),
         _ => Err(Exit::not_found("").into()),
     }
+}
+
+/// The notice for a person, or as JSON (its wire fields).
+fn print_notice(notice: &Notice, json: bool, home: &str) -> Result<()> {
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&homeseek_words::json::cbor_to_json(
+                &homeseek_keyexprs::Message::encode(notice)
+            )?)?
+        );
+    } else {
+        print!("{}", describe_notice(notice, home));
+    }
+    Ok(())
 }
 
 /// The tier configuration the flags give.
@@ -300,16 +306,7 @@ pub async fn run(common: &Common, a: &SearchArgs) -> Result<()> {
         }
     };
     drop(token);
-    if a.json {
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&homeseek_words::json::cbor_to_json(
-                &homeseek_keyexprs::Message::encode(&notice)
-            )?)?
-        );
-    } else {
-        print!("{}", describe_notice(&notice, cfg.home.as_str()));
-    }
+    print_notice(&notice, a.json, cfg.home.as_str())?;
     if let (Some(path), Some(s)) = (&a.save_image, &notice.sighting) {
         let key = ImageKey::new(cfg.home.clone(), s.node.clone(), s.local_id).to_string();
         let replies = query_raw(&session, &key, None, cfg.query_timeout).await?;
