@@ -1486,55 +1486,6 @@ async fn a_home_network_lets_each_device_do_only_its_own_part() {
     assert!(!heard.lock().unwrap().iter().any(|x| x.contains("ptz-x")));
     drop(agent);
 
-    // The whole product under these rules: the simulated home's agents, as
-    // the agent device, find the book for the household's `homeseek search`.
-    let _sim = spawn(
-        &[
-            "--home",
-            a,
-            "--config",
-            dev("sim").to_str().unwrap(),
-            "sim",
-            "--map",
-            "deploy/maps/flat-2room.toml",
-            "--speedup",
-            "0",
-            "--seed",
-            "3",
-        ],
-        &dir.path("sim.log"),
-    );
-    wait_for_agents(&laptop, a, 3).await;
-    let o = run(
-        &[
-            "--home",
-            a,
-            "--config",
-            dev("laptop").to_str().unwrap(),
-            // Agents plan their offers while two routers and the other
-            // test run beside them: give their answers time.
-            "--timeout",
-            "30",
-            "search",
-            "book",
-            "--look",
-            "--wait-s",
-            "300",
-            "--json",
-        ],
-        None,
-    );
-    let text = stdout(&o);
-    assert!(
-        o.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let end = text.rfind('}').unwrap() + 1;
-    let notice: serde_json::Value = serde_json::from_str(&text[..end]).unwrap();
-    assert_eq!(notice["found"], true, "{notice}");
-    assert!(notice["tier"].as_u64().unwrap() >= 2, "{notice}");
-
     // Revoking the laptop: the home router restarts with the new rules; the
     // laptop's certificate still connects and its link carries nothing; the
     // gateway reconnects by itself and the other devices still work.
@@ -1607,4 +1558,134 @@ async fn until_recorded(s: &zenoh::Session, key: &str, got: &Arc<std::sync::Mute
             "nothing put on {key} was ever heard"
         );
     }
+}
+
+/// The whole product under the home's rules: `homeseek sim`, as the agent
+/// device, finds the book for the household's `homeseek search`, every
+/// process on its own certificate through the home router (a home of its
+/// own, so nothing another test left bears on it).
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_search_under_the_home_rules_finds_the_book() {
+    let dir = TempDir::new("deploy-search");
+    let plan = dir.path("plan");
+    let ps = plan.to_str().unwrap();
+    let lan = free_port().to_string();
+    let (tls, services) = (free_port().to_string(), free_port().to_string());
+    deploy(&[
+        "init",
+        "--dir",
+        ps,
+        "--cloud-host",
+        "localhost",
+        "--tls-port",
+        &tls,
+        "--services-port",
+        &services,
+        "--in-place",
+    ]);
+    deploy(&[
+        "add-home",
+        "--dir",
+        ps,
+        "--gateway-host",
+        "localhost",
+        "--lan-bind",
+        "127.0.0.1",
+        "--lan-port",
+        &lan,
+    ]);
+    let a = home_ids(&plan)[0].clone();
+    let a = a.as_str();
+    deploy(&[
+        "add-device",
+        "--dir",
+        ps,
+        "--home",
+        a,
+        "--role",
+        "household",
+        "--name",
+        "laptop",
+    ]);
+    deploy(&[
+        "add-device",
+        "--dir",
+        ps,
+        "--home",
+        a,
+        "--role",
+        "agent",
+        "--name",
+        "sim",
+        "--agents",
+        "ptz-evi-d100-0,ptz-evi-d100-1,robot-ubot5",
+    ]);
+    let dev = |n: &str| plan.join(format!("homes/{a}/devices/{n}/client.json5"));
+    let _router = router(
+        &plan.join(format!("homes/{a}/router/router.json5")),
+        &dir.path("router.log"),
+    );
+    let gw_bundle = plan.join(format!("homes/{a}/devices/gateway"));
+    let _gw = spawn(
+        &[
+            "--home",
+            a,
+            "--config",
+            gw_bundle.join("client.json5").to_str().unwrap(),
+            "gateway",
+            "--db",
+            dir.path("a.db").to_str().unwrap(),
+        ],
+        &dir.path("gateway.log"),
+    );
+    let laptop = must_open(&dev("laptop")).await;
+    wait_for_role(&laptop, a, "gateway", Duration::from_secs(30)).await;
+    let sim = spawn(
+        &[
+            "--home",
+            a,
+            "--config",
+            dev("sim").to_str().unwrap(),
+            "sim",
+            "--map",
+            "deploy/maps/flat-2room.toml",
+            "--speedup",
+            "0",
+            "--seed",
+            "3",
+        ],
+        &dir.path("sim.log"),
+    );
+    wait_for_agents(&laptop, a, 3).await;
+    let o = run(
+        &[
+            "--home",
+            a,
+            "--config",
+            dev("laptop").to_str().unwrap(),
+            "search",
+            "book",
+            "--wait-s",
+            "300",
+            "--json",
+        ],
+        None,
+    );
+    let text = stdout(&o);
+    let tail = |p: &Path| {
+        let t = std::fs::read_to_string(p).unwrap_or_default();
+        let lines: Vec<&str> = t.lines().collect();
+        lines[lines.len().saturating_sub(40)..].join("\n")
+    };
+    assert!(
+        o.status.success(),
+        "{text}\n{}\n== sim\n{}\n== gateway\n{}",
+        String::from_utf8_lossy(&o.stderr),
+        tail(&sim.log),
+        tail(&dir.path("gateway.log"))
+    );
+    let end = text.rfind('}').unwrap() + 1;
+    let notice: serde_json::Value = serde_json::from_str(&text[..end]).unwrap();
+    assert_eq!(notice["found"], true, "{notice}");
+    assert!(notice["tier"].as_u64().unwrap() >= 2, "{notice}");
 }
