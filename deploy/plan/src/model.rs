@@ -388,22 +388,22 @@ pub fn member_cn(home: &str, member: &str) -> String {
     format!("{home}.family.{member}")
 }
 
+/// A plan for tests: a cloud at cloud.example.org and, for each id, a
+/// home whose only device is its gateway.
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn plan() -> Deployment {
-        let mut d = Deployment::new(
-            Cloud {
-                host: "cloud.example.org".into(),
-                tls_port: 7448,
-                services_port: 7447,
-            },
-            TlsPaths::Installed,
-        )
-        .unwrap();
+pub(crate) fn test_plan(homes: &[&str]) -> Deployment {
+    let mut d = Deployment::new(
+        Cloud {
+            host: "cloud.example.org".into(),
+            tls_port: 7448,
+            services_port: 7447,
+        },
+        TlsPaths::Installed,
+    )
+    .unwrap();
+    for id in homes {
         d.homes.push(Home {
-            id: "h-1a2b".into(),
+            id: (*id).into(),
             gateway_host: "gateway.local".into(),
             lan_bind: "0.0.0.0".into(),
             lan_port: 7447,
@@ -414,7 +414,16 @@ mod tests {
             }],
             family: vec![],
         });
-        d
+    }
+    d
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan() -> Deployment {
+        test_plan(&["h-1a2b"])
     }
 
     #[test]

@@ -660,37 +660,16 @@ pub fn to_json5(header: &str, config: &Value) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::{Cloud, Device, Home, TlsPaths};
+    use crate::model::{test_plan, Device};
 
+    /// Two homes, each with its gateway and a desk camera.
     fn plan() -> Deployment {
-        let mut d = Deployment::new(
-            Cloud {
-                host: "cloud.example.org".into(),
-                tls_port: 7448,
-                services_port: 7447,
-            },
-            TlsPaths::Installed,
-        )
-        .unwrap();
-        for id in ["h-aaaa", "h-bbbb"] {
-            d.homes.push(Home {
-                id: id.into(),
-                gateway_host: "gateway.local".into(),
-                lan_bind: "0.0.0.0".into(),
-                lan_port: 7447,
-                devices: vec![
-                    Device {
-                        name: "gateway".into(),
-                        role: Role::Gateway,
-                        agents: vec![],
-                    },
-                    Device {
-                        name: "desk".into(),
-                        role: Role::Edge,
-                        agents: vec![],
-                    },
-                ],
-                family: vec![],
+        let mut d = test_plan(&["h-aaaa", "h-bbbb"]);
+        for h in &mut d.homes {
+            h.devices.push(Device {
+                name: "desk".into(),
+                role: Role::Edge,
+                agents: vec![],
             });
         }
         d.validate().unwrap();
