@@ -1,9 +1,16 @@
 //! The two features of section 4.3.1: the 32-bin hue histogram of a region
 //! (global colour), and SIFT descriptors (local texture), with the match
 //! count that scores two regions' similarity.
+//!
+//! The match count is geometrically verified, as Lowe's recogniser does:
+//! descriptors are paired by the ratio test, then a RANSAC homography
+//! between the keypoints' positions keeps only the pairs that agree on one
+//! view of one surface. What two unrelated regions share by chance rarely
+//! agrees on a homography, so it counts 0 rather than a few.
 
 use homeseek_vision::ChannelOrder;
-use opencv::core::{self, DMatch, KeyPoint, Mat, Vector};
+use opencv::calib3d;
+use opencv::core::{self, DMatch, KeyPoint, Mat, Point2f, Vector};
 use opencv::features2d::{BFMatcher, SIFT};
 use opencv::imgproc;
 use opencv::prelude::*;
@@ -63,6 +70,23 @@ pub struct SiftParams {
     /// Regions are upscaled to at least this many pixels on the shorter side
     /// before SIFT (small crops have too few keypoints otherwise).
     pub min_side_px: i32,
+    /// RANSAC's reprojection threshold: a pair is an inlier of a homography
+    /// when it maps within this many pixels (of the region as described,
+    /// after any upscaling).
+    #[serde(default = "default_ransac_px")]
+    pub ransac_px: f64,
+    /// Fewest inliers a verified match counts: fewer count as 0 (a
+    /// homography fits any 4 pairs exactly, so a handful is chance).
+    #[serde(default = "default_min_inliers")]
+    pub min_inliers: u32,
+}
+
+fn default_ransac_px() -> f64 {
+    SiftParams::default().ransac_px
+}
+
+fn default_min_inliers() -> u32 {
+    SiftParams::default().min_inliers
 }
 
 impl Default for SiftParams {
@@ -71,6 +95,8 @@ impl Default for SiftParams {
             max_features: 300,
             ratio: 0.75,
             min_side_px: 96,
+            ransac_px: 4.0,
+            min_inliers: 6,
         }
     }
 }
@@ -105,6 +131,21 @@ impl Sift {
                 "max_features must be ≥ 0 and min_side_px ≥ 1",
             ));
         }
+        if !(params.ransac_px.is_finite() && params.ransac_px > 0.0) {
+            return Err(bad_param(
+                "sift.ransac_px",
+                format!("{} is not a positive number of pixels", params.ransac_px),
+            ));
+        }
+        if params.min_inliers < 4 {
+            return Err(bad_param(
+                "sift.min_inliers",
+                format!(
+                    "{} is below 4, the pairs any homography fits",
+                    params.min_inliers
+                ),
+            ));
+        }
         let sift = SIFT::create(params.max_features, 3, 0.04, 10.0, 1.6)?;
         let matcher = BFMatcher::create(core::NORM_L2, false)?;
         Ok(Self {
@@ -125,7 +166,8 @@ impl Sift {
         Ok((kps, desc))
     }
 
-    /// The descriptors of a region (BGR), upscaled first when small.
+    /// The descriptors of a region (BGR), upscaled first when small; the
+    /// keypoints' positions are those of the image described (upscaled).
     pub fn describe(&mut self, region: &Mat) -> Result<Descriptors> {
         check_bgr(region, "region")?;
         let short = region.rows().min(region.cols());
@@ -146,16 +188,24 @@ impl Sift {
         } else {
             region
         };
-        let (_, desc) = self.keypoints(img)?;
+        let (kps, desc) = self.keypoints(img)?;
         if desc.empty() {
-            return Ok(Descriptors {
-                rows: 0,
-                data: Vec::new(),
-            });
+            return Ok(Descriptors::empty());
         }
         let rows = desc.rows() as usize;
         let data = desc.data_typed::<f32>()?.to_vec();
-        Ok(Descriptors { rows, data })
+        let points_px = kps.iter().map(|k| [k.pt().x, k.pt().y]).collect::<Vec<_>>();
+        if points_px.len() != rows {
+            return Err(bad_param(
+                "sift",
+                format!("{} keypoints for {rows} descriptors", points_px.len()),
+            ));
+        }
+        Ok(Descriptors {
+            rows,
+            data,
+            points_px,
+        })
     }
 
     /// Matches between two descriptor sets that pass the ratio test.
@@ -176,13 +226,63 @@ impl Sift {
             .collect())
     }
 
-    /// How many SIFT matches two regions share (the `M_ij` of Algorithm 1).
+    /// How many verified SIFT matches two regions share (the `M_ij` of
+    /// Algorithm 1): the ratio-test pairs that are inliers of a RANSAC
+    /// homography from `a`'s keypoints to `b`'s, or 0 when fewer than
+    /// [`SiftParams::min_inliers`] agree.
     pub fn match_count(&self, a: &Descriptors, b: &Descriptors) -> Result<u32> {
-        if a.rows == 0 || b.rows < 2 {
-            return Ok(0);
+        Ok(self.verified_matches(a, b)?.len() as u32)
+    }
+
+    /// The ratio-test pairs of `a` and `b` that a RANSAC homography keeps
+    /// (as `match_count` counts them); empty when fewer than
+    /// [`SiftParams::min_inliers`] agree.
+    pub fn verified_matches(&self, a: &Descriptors, b: &Descriptors) -> Result<Vec<DMatch>> {
+        let min = self.params.min_inliers as usize;
+        if a.rows < min || b.rows < 2 {
+            return Ok(Vec::new());
         }
         let (ma, mb) = (descriptors_mat(a)?, descriptors_mat(b)?);
-        Ok(self.ratio_matches(&ma, &mb)?.len() as u32)
+        let pairs = self.ratio_matches(&ma, &mb)?;
+        if pairs.len() < min {
+            return Ok(Vec::new());
+        }
+        let point = |d: &Descriptors, i: i32| -> Result<Point2f> {
+            let p = usize::try_from(i)
+                .ok()
+                .and_then(|i| d.points_px.get(i))
+                .ok_or_else(|| bad_param("sift", format!("keypoint {i} has no position")))?;
+            Ok(Point2f::new(p[0], p[1]))
+        };
+        let mut src = Vector::<Point2f>::with_capacity(pairs.len());
+        let mut dst = Vector::<Point2f>::with_capacity(pairs.len());
+        for m in &pairs {
+            src.push(point(a, m.query_idx)?);
+            dst.push(point(b, m.train_idx)?);
+        }
+        let mut mask = Mat::default();
+        let h = calib3d::find_homography(
+            &src,
+            &dst,
+            &mut mask,
+            calib3d::RANSAC,
+            self.params.ransac_px,
+        )?;
+        if h.empty() || mask.total() != pairs.len() {
+            return Ok(Vec::new());
+        }
+        let keep = mask.data_bytes()?;
+        let inliers: Vec<DMatch> = pairs
+            .into_iter()
+            .zip(keep)
+            .filter(|(_, k)| **k != 0)
+            .map(|(m, _)| m)
+            .collect();
+        Ok(if inliers.len() >= min {
+            inliers
+        } else {
+            Vec::new()
+        })
     }
 }
 

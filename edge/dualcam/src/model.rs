@@ -32,7 +32,7 @@ pub const DESCRIPTOR_COLS: usize = 128;
 /// The `format` string of the model file.
 pub const FORMAT: &str = "homeseek-dualcam-model";
 /// The file format version this build reads and writes.
-pub const FORMAT_VERSION: u64 = 1;
+pub const FORMAT_VERSION: u64 = 2;
 /// Maximum number of samples a freshly trained model keeps (see
 /// [`Model::set_max_samples`]).
 pub const DEFAULT_MAX_SAMPLES: usize = 1000;
@@ -55,7 +55,10 @@ pub enum ModelError {
         found: String,
     },
     /// The file has a version this build does not read.
-    #[error("unsupported model file: version {found}, this build reads 1")]
+    #[error(
+        "unsupported model file: version {found}, this build reads {FORMAT_VERSION} \
+         (version 1 kept no keypoint positions: train the model again)"
+    )]
     Version {
         /// Version found in the file.
         found: u64,
@@ -88,13 +91,28 @@ fn invalid(field: impl Into<String>, detail: impl Into<String>) -> ModelError {
 }
 
 /// SIFT descriptors of one sample: `rows` rows of [`DESCRIPTOR_COLS`] values,
-/// row-major. Opaque here; only the caller's matcher reads them.
+/// row-major, and where each keypoint lies in the region (for geometric
+/// verification). Opaque here; only the caller's matcher reads them.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Descriptors {
     /// Number of keypoints.
     pub rows: usize,
     /// `rows * 128` values, row-major.
     pub data: Vec<f32>,
+    /// Each keypoint's position in the region, pixels from its top-left
+    /// corner (x, y), one per row.
+    pub points_px: Vec<[f32; 2]>,
+}
+
+impl Descriptors {
+    /// No keypoints.
+    pub fn empty() -> Self {
+        Self {
+            rows: 0,
+            data: Vec::new(),
+            points_px: Vec::new(),
+        }
+    }
 }
 
 /// One observation kept by the model.
@@ -247,6 +265,19 @@ fn check_descriptors(field: &str, d: &Descriptors) -> Result<(), ModelError> {
     }
     if let Some(i) = d.data.iter().position(|v| !v.is_finite()) {
         return Err(invalid(format!("{field}.data[{i}]"), "not finite"));
+    }
+    if d.points_px.len() != d.rows {
+        return Err(invalid(
+            format!("{field}.points_px"),
+            format!("{} points for {} keypoints", d.points_px.len(), d.rows),
+        ));
+    }
+    if let Some(i) = d
+        .points_px
+        .iter()
+        .position(|p| !(p[0].is_finite() && p[1].is_finite()))
+    {
+        return Err(invalid(format!("{field}.points_px[{i}]"), "not finite"));
     }
     Ok(())
 }

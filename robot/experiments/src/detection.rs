@@ -29,7 +29,7 @@ use homeseek_sim::dualcam::{truth_box, DualCamRig, SimRoom};
 use homeseek_sim::household::{household_objects, ObjectKind, OPENCV_SAMPLES};
 use homeseek_sim::people::Walker;
 use homeseek_sim::photo::texture_from_file;
-use homeseek_sim::render::{PlacedObject, Scene, Texture};
+use homeseek_sim::render::{PlacedObject, Scene, Skin};
 use indicatif::{ProgressBar, ProgressStyle};
 use opencv::core::Mat;
 use rand::{Rng, RngExt, SeedableRng};
@@ -311,7 +311,7 @@ struct Bench<'a> {
     a: &'a DetectionArgs,
     kinds: &'a [ObjectKind],
     map: &'a HomeMap,
-    rug_texture: std::sync::Arc<Texture>,
+    rug_skin: Skin,
     sift: Sift,
     frames_per_round: u64,
     bar: ProgressBar,
@@ -337,12 +337,12 @@ pub fn run(a: &DetectionArgs) -> Result<()> {
         max_features: 0,
         ..SiftParams::default()
     })?;
-    let rug_texture = std::sync::Arc::new(texture_from_file(&a.photos.join(RUG_PHOTO))?);
+    let rug_skin = Skin::top(&texture_from_file(&a.photos.join(RUG_PHOTO))?);
     let mut bench = Bench {
         a,
         kinds: &kinds,
         map: &map,
-        rug_texture,
+        rug_skin,
         sift,
         frames_per_round,
         bar,
@@ -467,7 +467,7 @@ impl Bench<'_> {
             size_m: [0.9, 0.6, 0.003],
             yaw_rad: 0.0,
             rgb: [128, 128, 128],
-            texture: Some(self.rug_texture.clone()),
+            skin: self.rug_skin.clone(),
         });
         let (low0, high0) = room.render(rig, 0.0);
         room.take(sheet);

@@ -2,10 +2,15 @@
 //! section 4.6.3–4.6.4, on rendered data.
 //!
 //! The five objects of section 4.6.3 (book, cup, key ring, PDA, TV remote,
-//! photo-textured; cup and TV remote share an orange hue) are put down on
-//! the desks and the table of LPR-1 in seeded places and turns and shot by
-//! the 640 × 480 high-power camera from seeded distances and angles; the
-//! crop around each object's true box is one sample. The three ceiling
+//! photo-textured on every face; cup and TV remote share an orange hue) are
+//! put down on the table of LPR-1 in seeded places and turns, as the paper's
+//! samples were, and shot by the 640 × 480 high-power cameras of the two
+//! dual-camera nodes that watch that table ([`RIGS`]); the crop around each
+//! object's true box, with a detector's error on each edge, is one sample.
+//! The crops' sizes and keypoints are reported (`crops`), and so are the
+//! sizes the five retrieval rigs of LPR-1 would crop from their own
+//! distances (`deployed_rigs`): a crop too small for SIFT is a fact of a
+//! rig, and the summary says how many there were. The three ceiling
 //! lights carry different tints (warm, neutral, cool, as mixed bulbs do):
 //! the training set (50) and FIXED-ILLUM (100) are lit by all three,
 //! VARY-ILLUM and VARY-ILLUM-1 (100 each) with one of them off, which shifts
@@ -80,20 +85,26 @@ const NOISE_SIGMA: f64 = 9.0;
 const CROP_MARGIN_PX: f64 = 8.0;
 /// Most error of each edge of the cropped region, px either way.
 const CROP_JITTER_PX: f64 = 14.0;
-/// Camera distance from the object, m (horizontal).
-const DISTANCE_M: [f64; 2] = [0.6, 1.6];
-/// Camera elevation over the object's top, degrees: low views (the sides,
-/// which show the photo's mean colour, dominate) to steep ones.
-const ELEVATION_DEG: [f64; 2] = [4.0, 65.0];
-/// Skew of the elevation towards low views (`lo + (hi − lo) · u^skew`):
-/// a camera on a shelf or a wall sees a table mostly from low down.
-const ELEVATION_SKEW: f64 = 1.6;
-/// High-power camera's horizontal field of view.
-const HFOV_DEG: f64 = 50.0;
+/// The two dual-camera nodes over LPR-1's table (on the shelf and the
+/// wall beside it), as the paper's node watched its table: name, the
+/// high-power camera's eye and what it looks at (metres), and its
+/// horizontal field of view (degrees). Both see the whole table top.
+pub const RIGS: [(&str, [f64; 3], [f64; 3], f64); 2] = [
+    ("table-south", [5.4, 3.75, 1.95], [5.4, 4.45, 0.74], 50.0),
+    ("table-east", [6.25, 4.45, 1.95], [5.4, 4.45, 0.74], 50.0),
+];
 /// Hue mask of the histograms.
 const HUE_MASK: HueMask = HueMask {
     min_saturation: 70,
     min_value: 40,
+};
+/// SIFT as the node runs it.
+const SIFT_PARAMS: SiftParams = SiftParams {
+    max_features: 300,
+    ratio: 0.75,
+    min_side_px: 96,
+    ransac_px: 4.0,
+    min_inliers: 6,
 };
 /// Clusters of the model (one per object).
 const K: usize = 5;
@@ -136,6 +147,21 @@ fn lit_scene(map: &HomeMap, off: Option<usize>) -> Scene {
     s
 }
 
+/// From `eye` to the nearest and the farthest corner of `tops`, m.
+fn distances_m(eye: [f64; 3], tops: &[Surface]) -> [f64; 2] {
+    let mut out = [f64::INFINITY, 0.0f64];
+    for t in tops {
+        for x in [t.lo[0], t.hi[0]] {
+            for y in [t.lo[1], t.hi[1]] {
+                let d =
+                    ((eye[0] - x).powi(2) + (eye[1] - y).powi(2) + (eye[2] - t.z).powi(2)).sqrt();
+                out = [out[0].min(d), out[1].max(d)];
+            }
+        }
+    }
+    out
+}
+
 fn between(rng: &mut Xoshiro256PlusPlus, lo: f64, hi: f64) -> f64 {
     lo + (hi - lo) * rng.random::<f64>()
 }
@@ -153,10 +179,10 @@ struct SampleSet {
 }
 
 /// Renders one object somewhere on a surface and crops it from `views`
-/// cameras around it; `None` when a drawn pose does not show it whole.
+/// rigs ([`RIGS`], the first drawn at random); `None` when a drawn place
+/// does not show it whole in each.
 fn shoot(
     scene: &mut Scene,
-    room: [f64; 3],
     tops: &[Surface],
     kind: &ObjectKind,
     views: usize,
@@ -172,31 +198,11 @@ fn shoot(
     scene.clear_objects();
     scene.place(object.clone());
     let centre = [base[0], base[1], base[2] + kind.size_m[2]];
-    let azimuth0 = between(rng, 0.0, std::f64::consts::TAU);
+    let first = (rng.next_u64() % RIGS.len() as u64) as usize;
     let mut crops = Vec::with_capacity(views);
     for v in 0..views {
-        let azimuth = azimuth0 + v as f64 * between(rng, 1.6, 2.6);
-        let r = between(rng, DISTANCE_M[0], DISTANCE_M[1]);
-        let [elo, ehi] = ELEVATION_DEG;
-        let elev = (elo + (ehi - elo) * rng.random::<f64>().powf(ELEVATION_SKEW)).to_radians();
-        let h = r * elev.tan();
-        let eye = [
-            centre[0] + r * azimuth.cos(),
-            centre[1] + r * azimuth.sin(),
-            centre[2] + h,
-        ];
-        if !(0.2..room[0] - 0.2).contains(&eye[0])
-            || !(0.2..room[1] - 0.2).contains(&eye[1])
-            || eye[2] > room[2] - 0.15
-        {
-            return Ok(None);
-        }
-        let target = [
-            centre[0] + between(rng, -0.08, 0.08),
-            centre[1] + between(rng, -0.08, 0.08),
-            centre[2],
-        ];
-        let view = View::looking_at(eye, target, HFOV_DEG.to_radians(), 640, 480);
+        let (_, eye, target, hfov_deg) = RIGS[(first + v) % RIGS.len()];
+        let view = View::looking_at(eye, target, hfov_deg.to_radians(), 640, 480);
         let Some(b) = truth_box(&view, &object) else {
             return Ok(None);
         };
@@ -253,7 +259,6 @@ fn make_set(
     bar: &ProgressBar,
 ) -> Result<SampleSet> {
     let mut scene = lit_scene(map, off);
-    let room = [map.room.width_m, map.room.depth_m, map.room.height_m];
     let tops = surfaces(map);
     if tops.is_empty() {
         refuse!("{} has no desk or table to put objects on", map.name);
@@ -272,7 +277,7 @@ fn make_set(
             if tries > 200 {
                 refuse!("could not find a view of {} in 200 tries", kinds[truth].tag);
             }
-            if let Some(c) = shoot(&mut scene, room, &tops, &kinds[truth], views, &mut rng)? {
+            if let Some(c) = shoot(&mut scene, &tops, &kinds[truth], views, &mut rng)? {
                 break c;
             }
         };
@@ -397,14 +402,24 @@ pub struct Setup {
     pub noise_sigma: f64,
     pub crop_margin_px: f64,
     pub crop_jitter_px: f64,
-    pub distance_m: [f64; 2],
-    pub elevation_deg: [f64; 2],
-    pub elevation_skew: f64,
-    pub hfov_deg: f64,
+    /// The high-power cameras the samples were shot with.
+    pub rigs: Vec<RigSetup>,
+    pub sift: SiftParams,
     pub hue_mask: HueMaskSetup,
     pub k: usize,
     pub recognize: RecogniseParams,
     pub max_user_labels: usize,
+}
+
+/// A camera the samples were shot with.
+#[derive(Debug, Serialize)]
+pub struct RigSetup {
+    pub name: &'static str,
+    pub eye_m: [f64; 3],
+    pub target_m: [f64; 3],
+    pub hfov_deg: f64,
+    /// From the eye to the table top's nearest and farthest corners, m.
+    pub distance_m: [f64; 2],
 }
 
 /// The hue mask's thresholds.
@@ -862,7 +877,7 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
 
     // Latency is single-threaded, as on the node's one core.
     opencv::core::set_num_threads(1)?;
-    let mut sift = Sift::new(SiftParams::default())?;
+    let mut sift = Sift::new(SIFT_PARAMS)?;
     let model0 = train(&mut sift, &kinds, &training, a.seed)?;
     // Warm up OpenCV's buffers before timing anything.
     for shot in training.shots.iter().take(3) {
@@ -953,10 +968,17 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
             noise_sigma: NOISE_SIGMA,
             crop_margin_px: CROP_MARGIN_PX,
             crop_jitter_px: CROP_JITTER_PX,
-            distance_m: DISTANCE_M,
-            elevation_deg: ELEVATION_DEG,
-            elevation_skew: ELEVATION_SKEW,
-            hfov_deg: HFOV_DEG,
+            rigs: RIGS
+                .iter()
+                .map(|&(name, eye_m, target_m, hfov_deg)| RigSetup {
+                    name,
+                    eye_m,
+                    target_m,
+                    hfov_deg,
+                    distance_m: distances_m(eye_m, &surfaces(&map)),
+                })
+                .collect(),
+            sift: SIFT_PARAMS,
             hue_mask: HueMaskSetup {
                 min_saturation: HUE_MASK.min_saturation,
                 min_value: HUE_MASK.min_value,

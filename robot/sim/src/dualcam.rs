@@ -220,6 +220,7 @@ impl SimRoom {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::render::Skin;
     use homeseek_search::map::HomeMap;
 
     /// The renderer tests' box room.
@@ -235,7 +236,7 @@ mod tests {
             size_m: [0.22, 0.16, 0.04],
             yaw_rad: 0.3,
             rgb: [200, 30, 40],
-            texture: None,
+            skin: Skin::none(),
         };
         let id = room.put(book.clone());
         let rig = DualCamRig::new("n1", [2.0, 0.6, 1.9], [2.0, 2.0, 0.75], 1.0);

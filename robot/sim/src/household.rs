@@ -1,8 +1,15 @@
 //! The five household objects of the dissertation's experiments
-//! (section 4.6.3: book, cup, key ring, PDA, TV remote), their top faces
-//! textured from real photographs in Debian's `opencv-doc` samples. The cup
-//! and the TV remote share a dominant hue (orange), so colour alone confuses
-//! them and SIFT has to tell them apart.
+//! (section 4.6.3: book, cup, key ring, PDA, TV remote), every face
+//! textured from real photographs in Debian's `opencv-doc` samples, as the
+//! real objects are: a book's cover, back, spine and page edges, a cup's
+//! print all around, a remote's and a PDA's casing, a key ring's metal. The
+//! cup and the TV remote share a dominant hue (orange), so colour alone
+//! confuses them and SIFT has to tell them apart.
+//!
+//! Each face's picture is cut from its photo at the face's own proportions
+//! and scaled alike on both axes ([`TEXELS_PER_M`]), so nothing is
+//! stretched; a side's picture may be a band of the photo wrapped around
+//! all four sides, as a print around a cup is.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -16,11 +23,11 @@ use homeseek_dualcam::DualcamError;
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
-use crate::render::{PlacedObject, Texture};
+use crate::render::{Face, PlacedObject, Skin, Texture};
 use opencv::core::Mat;
 use thiserror::Error;
 
-use crate::photo::{texture_from_file, PhotoError};
+use crate::photo::{texture_from_file, texture_from_mat, PhotoError};
 
 /// Where Debian's `opencv-doc` puts its sample photos and videos.
 pub const OPENCV_SAMPLES: &str = "/usr/share/doc/opencv-doc/examples/data";
@@ -57,48 +64,222 @@ pub struct ObjectKind {
     pub tag: &'static str,
     /// Size along x, along y, height, metres.
     pub size_m: [f64; 3],
-    /// The photo its top face shows.
+    /// The photo its top face shows (the one a user's first labelled
+    /// crops come from: [`photo_crops`]).
     pub photo: PathBuf,
     /// That photo.
     pub texture: Arc<Texture>,
+    /// What it wears on every face.
+    pub skin: Skin,
 }
 
 impl ObjectKind {
     /// The object put down at `base_m`, turned `yaw_rad`.
     pub fn placed(&self, base_m: [f64; 3], yaw_rad: f64) -> PlacedObject {
-        let m = self.texture.mean_rgb();
+        let m = self
+            .skin
+            .mean_rgb()
+            .unwrap_or_else(|| self.texture.mean_rgb());
         PlacedObject {
             class: self.tag.to_string(),
             base_m,
             size_m: self.size_m,
             yaw_rad,
             rgb: m.map(|c| c.round().clamp(0.0, 255.0) as u8),
-            texture: Some(self.texture.clone()),
+            skin: self.skin.clone(),
         }
     }
 }
 
-const KINDS: [(&str, [f64; 3], &str); 5] = [
-    ("book", [0.22, 0.16, 0.04], "starry_night.jpg"),
-    ("cup", [0.09, 0.09, 0.10], "orange.jpg"),
-    ("keyring", [0.08, 0.06, 0.02], "board.jpg"),
-    ("pda", [0.12, 0.075, 0.015], "chicky_512.png"),
-    ("tv_remote", [0.20, 0.06, 0.025], "fruits.jpg"),
+/// Texels of a face's picture per metre of the face, on both axes (a
+/// 22 cm cover is 660 texels across: finer than any view of it).
+pub const TEXELS_PER_M: f64 = 3000.0;
+
+/// Where a face's picture is cut from its photo: the largest region of
+/// the face's proportions, shrunk by `zoom` (0..1], centred as near
+/// (`cx`, `cy`) (fractions of the photo's width and height) as the photo
+/// allows.
+#[derive(Debug, Clone, Copy)]
+struct Cut {
+    photo: &'static str,
+    cx: f64,
+    cy: f64,
+    zoom: f64,
+}
+
+const fn cut(photo: &'static str, cx: f64, cy: f64, zoom: f64) -> Cut {
+    Cut {
+        photo,
+        cx,
+        cy,
+        zoom,
+    }
+}
+
+/// What the four sides wear.
+#[derive(Debug, Clone, Copy)]
+enum Sides {
+    /// One band of the photo, as long as the four sides together, wrapped
+    /// around them counter-clockwise from the −y side.
+    Wrap(Cut),
+    /// A picture each: −y, +x, +y, −x.
+    Each([Cut; 4]),
+}
+
+/// One object's look.
+struct Look {
+    tag: &'static str,
+    size_m: [f64; 3],
+    top: Cut,
+    bottom: Cut,
+    sides: Sides,
+}
+
+const LOOKS: [Look; 5] = [
+    Look {
+        // Cover and back from the painting, the spine (−y, the long side)
+        // a strip of it, page edges (fine lines of print) on the others.
+        tag: "book",
+        size_m: [0.22, 0.16, 0.04],
+        top: cut("starry_night.jpg", 0.5, 0.5, 1.0),
+        bottom: cut("starry_night.jpg", 0.75, 0.7, 0.45),
+        sides: Sides::Each([
+            cut("starry_night.jpg", 0.5, 0.1, 1.0),
+            cut("notes.png", 0.2, 0.5, 0.9),
+            cut("notes.png", 0.5, 0.5, 1.0),
+            cut("notes.png", 0.8, 0.5, 0.9),
+        ]),
+    },
+    Look {
+        tag: "cup",
+        size_m: [0.09, 0.09, 0.10],
+        top: cut("orange.jpg", 0.5, 0.5, 0.35),
+        bottom: cut("orange.jpg", 0.5, 0.5, 0.6),
+        sides: Sides::Wrap(cut("orange.jpg", 0.5, 0.5, 1.0)),
+    },
+    Look {
+        tag: "keyring",
+        size_m: [0.08, 0.06, 0.02],
+        top: cut("board.jpg", 0.5, 0.5, 0.6),
+        bottom: cut("board.jpg", 0.25, 0.3, 0.5),
+        sides: Sides::Wrap(cut("board.jpg", 0.5, 0.8, 1.0)),
+    },
+    Look {
+        tag: "pda",
+        size_m: [0.12, 0.075, 0.015],
+        top: cut("chicky_512.png", 0.5, 0.5, 1.0),
+        bottom: cut("chicky_512.png", 0.3, 0.7, 0.5),
+        sides: Sides::Wrap(cut("chicky_512.png", 0.5, 0.85, 1.0)),
+    },
+    Look {
+        tag: "tv_remote",
+        size_m: [0.20, 0.06, 0.025],
+        top: cut("fruits.jpg", 0.5, 0.5, 1.0),
+        bottom: cut("fruits.jpg", 0.4, 0.6, 0.6),
+        sides: Sides::Wrap(cut("fruits.jpg", 0.5, 0.3, 1.0)),
+    },
 ];
+
+/// The picture of a face `size_m` (width, height) cut from `photo` at the
+/// face's proportions ([`Cut`]) and scaled to [`TEXELS_PER_M`].
+fn face_picture(photo: &Mat, c: &Cut, size_m: [f64; 2]) -> Result<Mat, DualcamError> {
+    let [w, h] = size_px(photo).map(f64::from);
+    let aspect = size_m[0] / size_m[1];
+    let (mut cw, mut ch) = if w / h > aspect {
+        (h * aspect, h)
+    } else {
+        (w, w / aspect)
+    };
+    cw *= c.zoom;
+    ch *= c.zoom;
+    let x = (c.cx * w - cw / 2.0).clamp(0.0, w - cw);
+    let y = (c.cy * h - ch / 2.0).clamp(0.0, h - ch);
+    let region = crop(photo, &PxRect { x, y, w: cw, h: ch })?;
+    let px = size_m.map(|m| (m * TEXELS_PER_M).round().max(2.0) as i32);
+    resized(&region, px[0], px[1])
+}
+
+/// One object's skin, its photos read from `dir`.
+fn skin_of(look: &Look, dir: &Path) -> Result<Skin, HouseholdError> {
+    let mut photos: Vec<(&str, Mat)> = Vec::new();
+    let mut photo = |name: &'static str| -> Result<Mat, HouseholdError> {
+        if let Some((_, m)) = photos.iter().find(|(n, _)| *n == name) {
+            return Ok(m.clone());
+        }
+        let m = read(&dir.join(name)).map_err(PhotoError::from)?;
+        photos.push((name, m.clone()));
+        Ok(m)
+    };
+    let picture = |m: &Mat, name: &str| -> Result<Texture, HouseholdError> {
+        texture_from_mat(m).map_err(|source| {
+            HouseholdError::from(PhotoError::Texture {
+                path: dir.join(name),
+                source,
+            })
+        })
+    };
+    let [sx, sy, sz] = look.size_m;
+    let face = |photo: &mut dyn FnMut(&'static str) -> Result<Mat, HouseholdError>,
+                c: &Cut,
+                size: [f64; 2]|
+     -> Result<Texture, HouseholdError> {
+        let m = face_picture(&photo(c.photo)?, c, size).map_err(PhotoError::from)?;
+        picture(&m, c.photo)
+    };
+    let mut skin = Skin::none()
+        .with(Face::Top, &face(&mut photo, &look.top, [sx, sy])?)
+        .with(Face::Bottom, &face(&mut photo, &look.bottom, [sx, sy])?);
+    // Counter-clockwise seen from above, as the renderer lays them out.
+    let sides = [
+        (Face::MinusY, sx),
+        (Face::PlusX, sy),
+        (Face::PlusY, sx),
+        (Face::MinusX, sy),
+    ];
+    match look.sides {
+        Sides::Each(cuts) => {
+            for ((f, width), c) in sides.iter().zip(&cuts) {
+                skin = skin.with(*f, &face(&mut photo, c, [*width, sz])?);
+            }
+        }
+        Sides::Wrap(c) => {
+            let band = face_picture(&photo(c.photo)?, &c, [2.0 * (sx + sy), sz])
+                .map_err(PhotoError::from)?;
+            let mut x_px = 0.0;
+            for (f, width) in sides {
+                let w_px = width * TEXELS_PER_M;
+                let part = crop(
+                    &band,
+                    &PxRect {
+                        x: x_px,
+                        y: 0.0,
+                        w: w_px,
+                        h: f64::from(size_px(&band)[1]),
+                    },
+                )
+                .map_err(PhotoError::from)?;
+                skin = skin.with(f, &picture(&part, c.photo)?);
+                x_px += w_px;
+            }
+        }
+    }
+    Ok(skin)
+}
 
 /// The five objects, their photos read from `dir` (normally
 /// [`OPENCV_SAMPLES`]); an error names a missing photo.
 pub fn household_objects(dir: &Path) -> Result<Vec<ObjectKind>, HouseholdError> {
-    KINDS
+    LOOKS
         .iter()
-        .map(|(tag, size_m, file)| {
-            let photo = dir.join(file);
+        .map(|look| {
+            let photo = dir.join(look.top.photo);
             let texture = texture_from_file(&photo)?;
             Ok(ObjectKind {
-                tag,
-                size_m: *size_m,
+                tag: look.tag,
+                size_m: look.size_m,
                 photo,
                 texture: Arc::new(texture),
+                skin: skin_of(look, dir)?,
             })
         })
         .collect()
@@ -178,6 +359,41 @@ mod tests {
         let kinds = household_objects(Path::new(OPENCV_SAMPLES)).unwrap();
         assert_eq!(kinds.len(), 5);
         assert!(kinds.iter().all(|k| k.texture.width > 100));
+        for k in &kinds {
+            let [sx, sy, sz] = k.size_m;
+            for f in Face::ALL {
+                let t = k
+                    .skin
+                    .face(f)
+                    .unwrap_or_else(|| panic!("{} has no picture on {f:?}", k.tag));
+                // Cut at the face's proportions, scaled alike on both axes.
+                let [w, h] = match f {
+                    Face::Top | Face::Bottom => [sx, sy],
+                    Face::MinusY | Face::PlusY => [sx, sz],
+                    Face::PlusX | Face::MinusX => [sy, sz],
+                };
+                let (tw, th) = (f64::from(t.width), f64::from(t.height));
+                assert!(
+                    (tw - w * TEXELS_PER_M).abs() <= 1.0,
+                    "{} {f:?}: {tw}",
+                    k.tag
+                );
+                assert!(
+                    (th - h * TEXELS_PER_M).abs() <= 1.0,
+                    "{} {f:?}: {th}",
+                    k.tag
+                );
+                // A picture, not a flat colour.
+                let m = t.mean_rgb();
+                let spread = t
+                    .rgb
+                    .chunks_exact(3)
+                    .map(|p| (f64::from(p[1]) - m[1]).abs())
+                    .sum::<f64>()
+                    / (t.rgb.len() / 3) as f64;
+                assert!(spread > 4.0, "{} {f:?} is nearly flat ({spread:.1})", k.tag);
+            }
+        }
         let e = household_objects(Path::new("/nonexistent"))
             .unwrap_err()
             .to_string();

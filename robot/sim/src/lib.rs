@@ -40,7 +40,7 @@ use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use thiserror::Error;
 
-use crate::render::{PlacedObject, Scene};
+use crate::render::{PlacedObject, Scene, Skin};
 
 /// Why the simulation could not be set up.
 #[derive(Debug, Error)]
@@ -142,7 +142,7 @@ impl SimHome {
             size_m: size,
             yaw_rad: 0.0,
             rgb: look.rgb,
-            texture: None,
+            skin: Skin::none(),
         });
         let t = Truth {
             class: class.into(),

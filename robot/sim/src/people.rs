@@ -6,7 +6,7 @@
 //! Pure: no clocks. Time is seconds on whatever timeline the caller keeps,
 //! and a walker is deterministic for its seed.
 
-use crate::render::PlacedObject;
+use crate::render::{PlacedObject, Skin};
 use rand::{Rng, RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use thiserror::Error;
@@ -296,7 +296,7 @@ fn body(xy: [f64; 2], heading: f64, rgb: [u8; 3]) -> PlacedObject {
         size_m: BODY_M,
         yaw_rad: heading,
         rgb,
-        texture: None,
+        skin: Skin::none(),
     }
 }
 

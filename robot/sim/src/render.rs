@@ -7,8 +7,12 @@
 //! robot's range sensor.
 //!
 //! Objects are boxes turned about the vertical through their base
-//! ([`PlacedObject::yaw_rad`]), flat-coloured or with a [`Texture`] on their
-//! top face; furniture stays axis-aligned. Each light and the ambient level
+//! ([`PlacedObject::yaw_rad`]), flat-coloured or wearing a [`Skin`]: a
+//! [`Texture`] on any of their six faces. A texture is sampled where each
+//! pixel's ray meets the face, so a face at an angle shows it in true
+//! perspective, and filtered to the pixel's footprint on the face (a
+//! mipmap, trilinear), as a camera's pixel integrates what it sees instead
+//! of picking one texel; furniture stays axis-aligned. Each light and the ambient level
 //! have an RGB tint ([`Scene::set_light_tint`], [`Scene::set_ambient_tint`]),
 //! white unless set, so switching one light of several changes the hue of
 //! what the others still light. There are no shadows.
@@ -52,14 +56,14 @@ pub enum TextureError {
     },
 }
 
-/// A picture for an object's top face: row-major RGB, 3 bytes a pixel, row 0
-/// at the top of the picture.
+/// A picture for a face of an object ([`Skin`]): row-major RGB, 3 bytes a
+/// pixel, row 0 at the top of the picture.
 ///
-/// On the face, columns run along the object's local x and rows against its
-/// local y (row 0 at the +y edge), so a top-down view with x to the right and
-/// y up shows it upright when the object is not turned. Build it with
-/// [`Texture::new`]; a texture whose fields disagree (built by hand) renders
-/// as its object's flat colour.
+/// On the top face, columns run along the object's local x and rows against
+/// its local y (row 0 at the +y edge), so a top-down view with x to the right
+/// and y up shows it upright when the object is not turned; [`Face`] says
+/// how the other faces show theirs. Build it with [`Texture::new`]; a
+/// texture whose fields disagree (built by hand) is not put on.
 #[derive(Clone, PartialEq, Eq)]
 pub struct Texture {
     /// Width, px.
@@ -153,10 +157,210 @@ pub struct PlacedObject {
     /// seen from above: local x points along (cos, sin) of it in the home
     /// frame. 0 is axis-aligned; a non-finite turn counts as 0.
     pub yaw_rad: f64,
-    /// Colour (of an untextured object, or of one whose texture is invalid).
+    /// Colour (of an untextured object, or of one whose textures are invalid).
     pub rgb: [u8; 3],
-    /// A picture on its top face; its sides show the picture's mean colour.
-    pub texture: Option<Arc<Texture>>,
+    /// Pictures on its faces; a face without one shows the mean colour of
+    /// those it has (or `rgb` when it has none).
+    pub skin: Skin,
+}
+
+/// A face of an object's box, in its own frame (before the turn).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Face {
+    /// The face up (+z).
+    Top,
+    /// The face it stands on (−z).
+    Bottom,
+    /// The side facing its local +x.
+    PlusX,
+    /// The side facing its local −x.
+    MinusX,
+    /// The side facing its local +y.
+    PlusY,
+    /// The side facing its local −y.
+    MinusY,
+}
+
+impl Face {
+    /// Every face.
+    pub const ALL: [Face; 6] = [
+        Face::Top,
+        Face::Bottom,
+        Face::PlusX,
+        Face::MinusX,
+        Face::PlusY,
+        Face::MinusY,
+    ];
+
+    fn index(self) -> usize {
+        self as usize
+    }
+
+    /// The face a ray along `dl` (object frame) enters through, given the
+    /// axis of the face it hit.
+    fn hit(axis: usize, dl: [f64; 3]) -> Face {
+        match (axis, dl[axis] < 0.0) {
+            (2, true) => Face::Top,
+            (2, false) => Face::Bottom,
+            (0, true) => Face::PlusX,
+            (0, false) => Face::MinusX,
+            (1, true) => Face::PlusY,
+            _ => Face::MinusY,
+        }
+    }
+
+    /// Texture coordinates (`u` from the picture's left edge, `v` from its
+    /// bottom edge, each 0..1) of the point `l` (object frame, origin at
+    /// the base's centre) on this face of a box of `size`, and the face's
+    /// width and height, metres.
+    ///
+    /// The top shows its picture upright seen from above with local x to
+    /// the right; the bottom mirrors it, seen from below. A side shows its
+    /// picture upright seen from outside, its bottom edge on the base, so
+    /// the four sides run on counter-clockwise seen from above (−y, +x,
+    /// +y, −x): a picture cut in four along its width wraps around.
+    fn uv(self, l: [f64; 3], size: [f64; 3]) -> ([f64; 2], [f64; 2]) {
+        let [sx, sy, sz] = size;
+        let (x, y) = (l[0] / sx + 0.5, l[1] / sy + 0.5);
+        let z = l[2] / sz;
+        match self {
+            Face::Top => ([x, y], [sx, sy]),
+            Face::Bottom => ([x, 1.0 - y], [sx, sy]),
+            Face::MinusY => ([x, z], [sx, sz]),
+            Face::PlusX => ([y, z], [sy, sz]),
+            Face::PlusY => ([1.0 - x, z], [sx, sz]),
+            Face::MinusX => ([1.0 - y, z], [sy, sz]),
+        }
+    }
+}
+
+/// What an object wears: a texture on each face that has one. Cheap to
+/// clone (the pictures are shared); each picture is kept with its
+/// mipmap, made once when it is put on.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Skin {
+    faces: [Option<Arc<Mipmap>>; 6],
+}
+
+impl Skin {
+    /// No pictures: a flat-coloured object.
+    pub fn none() -> Self {
+        Self::default()
+    }
+
+    /// `texture` on the top face only.
+    pub fn top(texture: &Texture) -> Self {
+        Self::none().with(Face::Top, texture)
+    }
+
+    /// This skin with `texture` on `face` (an invalid texture, built by
+    /// hand with fields that disagree, leaves the face bare).
+    pub fn with(mut self, face: Face, texture: &Texture) -> Self {
+        self.faces[face.index()] = texture.is_valid().then(|| Arc::new(Mipmap::of(texture)));
+        self
+    }
+
+    /// The picture on `face`, if it has one.
+    pub fn face(&self, face: Face) -> Option<&Texture> {
+        self.faces[face.index()].as_deref().map(|m| &m.levels[0])
+    }
+
+    /// The mean colour of the pictures, 0..255 a channel, weighing each
+    /// picture alike; `None` without any.
+    pub fn mean_rgb(&self) -> Option<[f64; 3]> {
+        let means: Vec<[f64; 3]> = self.faces.iter().flatten().map(|m| m.mean_rgb).collect();
+        if means.is_empty() {
+            return None;
+        }
+        let n = means.len() as f64;
+        Some([0, 1, 2].map(|c| means.iter().map(|m| m[c]).sum::<f64>() / n))
+    }
+}
+
+/// A texture and its halvings down to one pixel (each texel the mean of
+/// the 2 × 2 it covers).
+#[derive(Debug, Clone, PartialEq)]
+struct Mipmap {
+    levels: Vec<Texture>,
+    mean_rgb: [f64; 3],
+}
+
+impl Mipmap {
+    fn of(texture: &Texture) -> Self {
+        let mut levels = vec![texture.clone()];
+        loop {
+            let last = &levels[levels.len() - 1];
+            if last.width == 1 && last.height == 1 {
+                break;
+            }
+            let next = halved(last);
+            levels.push(next);
+        }
+        Self {
+            mean_rgb: texture.mean_rgb(),
+            levels,
+        }
+    }
+
+    /// The colour at (`u`, `v`) for a pixel covering `texels` texels of
+    /// the full picture across: bilinear within the two levels around that
+    /// footprint, blended between them.
+    fn sample(&self, u: f64, v: f64, texels: f64) -> [f32; 3] {
+        let lod = texels.max(1.0).log2().min((self.levels.len() - 1) as f64);
+        let lo = lod.floor() as usize;
+        let f = (lod - lo as f64) as f32;
+        let a = bilinear(&self.levels[lo], u, v);
+        if f == 0.0 || lo + 1 >= self.levels.len() {
+            return a;
+        }
+        let b = bilinear(&self.levels[lo + 1], u, v);
+        [0, 1, 2].map(|c| a[c] + (b[c] - a[c]) * f)
+    }
+}
+
+/// `t` halved (rounding up) on each side longer than 1 px.
+fn halved(t: &Texture) -> Texture {
+    let (w, h) = (t.width as usize, t.height as usize);
+    let (nw, nh) = (w.div_ceil(2), h.div_ceil(2));
+    let mut rgb = Vec::with_capacity(nw * nh * 3);
+    for y in 0..nh {
+        for x in 0..nw {
+            let mut sum = [0u32; 3];
+            let mut n = 0u32;
+            for yy in (2 * y)..(2 * y + 2).min(h) {
+                for xx in (2 * x)..(2 * x + 2).min(w) {
+                    let o = (yy * w + xx) * 3;
+                    for (s, v) in sum.iter_mut().zip(&t.rgb[o..o + 3]) {
+                        *s += u32::from(*v);
+                    }
+                    n += 1;
+                }
+            }
+            rgb.extend(sum.map(|s| ((s + n / 2) / n) as u8));
+        }
+    }
+    Texture {
+        width: nw as u32,
+        height: nh as u32,
+        rgb,
+    }
+}
+
+/// Bilinear sample of `t` at (`u`, `v`) (as [`Texture::sample`] takes
+/// them), 0..1 a channel; clamped at the edges.
+fn bilinear(t: &Texture, u: f64, v: f64) -> [f32; 3] {
+    let (w, h) = (t.width as usize, t.height as usize);
+    let fx = (u.clamp(0.0, 1.0) * w as f64 - 0.5).max(0.0);
+    let fy = ((1.0 - v.clamp(0.0, 1.0)) * h as f64 - 0.5).max(0.0);
+    let (x0, y0) = ((fx as usize).min(w - 1), (fy as usize).min(h - 1));
+    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
+    let (ax, ay) = ((fx - x0 as f64) as f32, (fy - y0 as f64) as f32);
+    let at = |x: usize, y: usize, c: usize| f32::from(t.rgb[(y * w + x) * 3 + c]);
+    [0, 1, 2].map(|c| {
+        let top = at(x0, y0, c) + (at(x1, y0, c) - at(x0, y0, c)) * ax;
+        let bottom = at(x0, y1, c) + (at(x1, y1, c) - at(x0, y1, c)) * ax;
+        (top + (bottom - top) * ay) / 255.0
+    })
 }
 
 #[derive(Debug, Clone)]
@@ -178,9 +382,9 @@ struct ObjectBox<'a> {
     eye: [f64; 3],
     base: [f64; 3],
     size: [f64; 3],
-    /// The flat colour, or the texture's mean (sides and bottom).
+    /// The flat colour, or the skin's mean (bare faces).
     albedo: [f32; 3],
-    texture: Option<&'a Texture>,
+    skin: &'a Skin,
 }
 
 impl ObjectBox<'_> {
@@ -391,6 +595,8 @@ impl Scene {
         let mut depth_m = vec![f32::INFINITY; w * h];
         let e = view.eye_m;
         let boxes: Vec<ObjectBox<'_>> = self.objects.iter().map(|o| object_box(o, e)).collect();
+        // The angle one pixel spans at the image's centre.
+        let px_rad = 2.0 * (view.hfov_rad / 2.0).tan() / f64::from(view.width.max(1));
         for py in 0..h {
             for px in 0..w {
                 let d = view.ray(px as f64 + 0.5, py as f64 + 0.5);
@@ -419,18 +625,26 @@ impl Scene {
                         }
                     }
                 }
-                if let (Some((b, dl)), (2, true)) = (object, face) {
-                    if let Some(tex) = b.texture {
-                        // The top face, in the object's frame about its base.
-                        let lx = b.eye[0] + dl[0] * t_hit;
-                        let ly = b.eye[1] + dl[1] * t_hit;
-                        let (lx, ly) = match b.turn {
-                            Some(_) => (lx, ly),
-                            None => (lx - b.base[0], ly - b.base[1]),
-                        };
-                        let u = lx / b.size[0] + 0.5;
-                        let v = ly / b.size[1] + 0.5;
-                        colour = albedo(tex.sample(u, v));
+                if let Some((b, dl)) = object {
+                    let hit = Face::hit(face.0, dl);
+                    if let Some(tex) = b.skin.faces[hit.index()].as_deref() {
+                        // The point hit, in the object's frame about its base.
+                        let mut l = [0.0; 3];
+                        for k in 0..3 {
+                            l[k] = b.eye[k] + dl[k] * t_hit;
+                        }
+                        if b.turn.is_none() {
+                            l = sub(l, b.base);
+                        }
+                        let ([u, v], [fw, fh]) = hit.uv(l, b.size);
+                        // The pixel's footprint on the face, metres: the
+                        // geometric mean of its two axes (across, and
+                        // along the slant).
+                        let slant = dl[face.0].abs().max(0.05);
+                        let across_m = t_hit * px_rad / slant.sqrt();
+                        let top = &tex.levels[0];
+                        let per_m = (f64::from(top.width) / fw).max(f64::from(top.height) / fh);
+                        colour = tex.sample(u, v, across_m * per_m);
                     }
                 }
                 let p = [
@@ -492,9 +706,8 @@ fn inverse(d: [f64; 3]) -> [f64; 3] {
 /// in the home frame (exactly as before turns existed), a turned one is
 /// intersected in its own frame, origin at its base.
 fn object_box(o: &PlacedObject, eye: [f64; 3]) -> ObjectBox<'_> {
-    let texture = o.texture.as_deref().filter(|t| t.is_valid());
-    let albedo = match texture {
-        Some(t) => t.mean_rgb().map(|c| (c / 255.0) as f32),
+    let albedo = match o.skin.mean_rgb() {
+        Some(m) => m.map(|c| (c / 255.0) as f32),
         None => albedo(o.rgb),
     };
     let (half_x, half_y) = (o.size_m[0] / 2.0, o.size_m[1] / 2.0);
@@ -508,7 +721,7 @@ fn object_box(o: &PlacedObject, eye: [f64; 3]) -> ObjectBox<'_> {
             base,
             size: o.size_m,
             albedo,
-            texture,
+            skin: &o.skin,
         };
     }
     let (s, c) = o.yaw_rad.sin_cos();
@@ -521,7 +734,7 @@ fn object_box(o: &PlacedObject, eye: [f64; 3]) -> ObjectBox<'_> {
         base,
         size: o.size_m,
         albedo,
-        texture,
+        skin: &o.skin,
     }
 }
 

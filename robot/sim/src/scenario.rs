@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use crate::render::{PlacedObject, Scene, Texture};
+use crate::render::{PlacedObject, Scene, Skin, Texture};
 use homeseek_dualcam::image::bgr_from_rgb;
 use homeseek_dualcam::node_source::NodeSource;
 use homeseek_dualcam::source::{Frame, SourceError, SourceStats};
@@ -280,11 +280,11 @@ impl SimNode {
                     "put[{i}]: at_s, base_m and yaw_deg must be finite"
                 )));
             }
-            let texture = match &p.texture {
-                Some(path) => Some(std::sync::Arc::new(
-                    texture_from_file(path).map_err(|e| err(format!("put[{i}]: {e}")))?,
-                )),
-                None => None,
+            let skin = match &p.texture {
+                Some(path) => {
+                    Skin::top(&texture_from_file(path).map_err(|e| err(format!("put[{i}]: {e}")))?)
+                }
+                None => Skin::none(),
             };
             timeline.push((
                 p.at_s,
@@ -294,7 +294,7 @@ impl SimNode {
                     size_m: look.size_m,
                     yaw_rad: p.yaw_deg.to_radians(),
                     rgb: look.rgb,
-                    texture,
+                    skin,
                 })),
             ));
         }
@@ -379,7 +379,7 @@ impl SimNode {
             size_m: [0.9, 0.6, 0.003],
             yaw_rad: 0.0,
             rgb: [200, 200, 200],
-            texture: Some(poster),
+            skin: Skin::top(&poster),
         });
         // Before the first walker enters.
         let t = -1.0;

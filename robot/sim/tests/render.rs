@@ -7,7 +7,7 @@ use std::sync::Arc;
 use homeseek_search::camera::{Frame, View};
 use homeseek_search::map::HomeMap;
 use homeseek_search::vec3::{dot, sub};
-use homeseek_sim::render::{PlacedObject, Scene, Texture, TextureError};
+use homeseek_sim::render::{Face, PlacedObject, Scene, Skin, Texture, TextureError};
 use rand::SeedableRng;
 use rand_xoshiro::Xoshiro256PlusPlus;
 
@@ -25,7 +25,7 @@ fn book(base: [f64; 3]) -> PlacedObject {
         size_m: [0.22, 0.16, 0.04],
         yaw_rad: 0.0,
         rgb: [200, 30, 40],
-        texture: None,
+        skin: Skin::none(),
     }
 }
 
@@ -125,7 +125,7 @@ fn a_turned_object_covers_a_turned_footprint() {
         size_m: [0.8, 0.08, 0.04],
         yaw_rad: yaw,
         rgb: [220, 20, 20],
-        texture: None,
+        skin: Skin::none(),
     };
     // The red pixels' extent across (u) and down (v) the image.
     let extent = |yaw: f64| {
@@ -171,7 +171,7 @@ fn tile(yaw: f64, texture: Arc<Texture>) -> PlacedObject {
         size_m: [0.4, 0.4, 0.1],
         yaw_rad: yaw,
         rgb: [128, 128, 128],
-        texture: Some(texture),
+        skin: Skin::top(&texture),
     }
 }
 
@@ -271,21 +271,110 @@ fn a_texture_must_fit_its_buffer() {
     assert_eq!(huge.sample(0.0, 1.0), [1, 1, 1]);
     assert_eq!(huge.sample(1.0, 0.0), [0, 0, 0]);
     // Built by hand with the wrong length: the object's flat colour instead.
-    let bad = Arc::new(Texture {
+    let bad = Texture {
         width: 3,
         height: 3,
         rgb: vec![0; 5],
-    });
+    };
+    assert_eq!(Skin::top(&bad).face(Face::Top), None);
     let v = top_down(2.0, 0.6);
-    let flat = |texture| {
+    let flat = |skin| {
         let mut s = scene();
         s.place(PlacedObject {
-            texture,
+            skin,
             ..tile(0.0, quadrants())
         });
         s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(8))
     };
-    assert_eq!(flat(Some(bad)), flat(None));
+    assert_eq!(flat(Skin::top(&bad)), flat(Skin::none()));
+}
+
+#[test]
+fn a_side_shows_its_own_picture_upright_and_in_perspective() {
+    // Red left half, blue right half on the −y side; yellow top half, green
+    // bottom half on the +x side; nothing on top.
+    let halves = Texture::new(
+        16,
+        1,
+        (0..16)
+            .flat_map(|i| if i < 8 { [255, 0, 0] } else { [0, 0, 255] })
+            .collect(),
+    )
+    .unwrap();
+    let rows = Texture::new(
+        1,
+        16,
+        (0..16)
+            .flat_map(|i| if i < 8 { [255, 255, 0] } else { [0, 255, 0] })
+            .collect(),
+    )
+    .unwrap();
+    let skin = Skin::none()
+        .with(Face::MinusY, &halves)
+        .with(Face::PlusX, &rows);
+    let mut s = scene();
+    s.place(PlacedObject {
+        size_m: [0.4, 0.4, 0.2],
+        skin,
+        ..tile(0.0, quadrants())
+    });
+    // Level with the side, from −y and well to the left: the side at a
+    // steep angle, its near (left) half wider in the image than its far half.
+    let v = View::looking_at([1.3, 1.3, 0.85], [2.0, 1.8, 0.85], 1.2, 320, 240);
+    let f = s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(9));
+    let at = |p: [f64; 3]| hue_name(pixel_at(&f, &v, p));
+    assert_eq!((at([1.9, 1.8, 0.85]), at([2.1, 1.8, 0.85])), ('r', 'b'));
+    let (l, _) = v.project([1.8, 1.8, 0.85]).unwrap();
+    let (m, _) = v.project([2.0, 1.8, 0.85]).unwrap();
+    let (r, _) = v.project([2.2, 1.8, 0.85]).unwrap();
+    // Where red gives way to blue along the middle row: at the image of the
+    // side's middle, not halfway between its ends as a flat stretch would put it.
+    let (_, row) = v.project([2.0, 1.8, 0.85]).unwrap();
+    let boundary = (l.round() as u32..r.round() as u32)
+        .find(|&u| {
+            let [pr, _, pb] = pixel(&f, u, row as u32);
+            pb > pr
+        })
+        .unwrap() as f64;
+    assert!((m - (l + r) / 2.0).abs() > 6.0, "{l} {m} {r}");
+    assert!((boundary - m).abs() <= 1.5, "{boundary} vs {m} ({l}..{r})");
+    // The +x side from +x: its top row on top.
+    let v = View::looking_at([3.0, 2.0, 0.85], [2.0, 2.0, 0.85], 0.6, 120, 90);
+    let f = s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(10));
+    let at = |p: [f64; 3]| hue_name(pixel_at(&f, &v, p));
+    assert_eq!((at([2.2, 2.0, 0.9]), at([2.2, 2.0, 0.8])), ('y', 'g'));
+}
+
+#[test]
+fn a_fine_picture_seen_from_afar_blends_as_a_camera_would() {
+    // A 1 px checkerboard of black and white on a 40 cm top, 256 texels
+    // across, seen from 6 m: each pixel covers many texels and shows their
+    // grey, not one texel's black or white.
+    let n = 256u32;
+    let rgb: Vec<u8> = (0..n * n)
+        .flat_map(|i| {
+            let v = if (i % n + i / n) % 2 == 0 { 255 } else { 0 };
+            [v, v, v]
+        })
+        .collect();
+    let board = Texture::new(n, n, rgb).unwrap();
+    let mut s = scene();
+    s.noise_sigma = 0.0;
+    s.place(PlacedObject {
+        skin: Skin::top(&board),
+        ..tile(0.0, quadrants())
+    });
+    let v = top_down(6.0, 0.5);
+    let f = s.render(&v, &mut Xoshiro256PlusPlus::seed_from_u64(11));
+    let mut seen = Vec::new();
+    for dx in [-0.1, 0.0, 0.1] {
+        for dy in [-0.1, 0.0, 0.1] {
+            seen.push(i32::from(pixel_at(&f, &v, [2.0 + dx, 2.0 + dy, 0.85])[0]));
+        }
+    }
+    let (lo, hi) = (*seen.iter().min().unwrap(), *seen.iter().max().unwrap());
+    assert!(hi - lo < 30, "{seen:?}");
+    assert!(lo > 40, "{seen:?}");
 }
 
 const TWO_LIGHTS: &str = r#"
@@ -354,7 +443,7 @@ fn switching_off_the_warm_light_shifts_the_hue_to_the_cool_one() {
         size_m: [1.0, 1.0, 0.02],
         yaw_rad: 0.0,
         rgb: [200, 200, 200],
-        texture: None,
+        skin: Skin::none(),
     });
     assert!(s.set_light_tint(0, [1.0, 0.6, 0.3]));
     assert!(s.set_light_tint(1, [0.4, 0.7, 1.0]));
@@ -378,7 +467,7 @@ fn switching_off_the_warm_light_shifts_the_hue_to_the_cool_one() {
         size_m: [1.0, 1.0, 0.02],
         yaw_rad: 0.0,
         rgb: [200, 200, 200],
-        texture: None,
+        skin: Skin::none(),
     });
     s.set_light(0, false);
     let [r, g, b] = grey_tile_mean(&s);

@@ -22,34 +22,75 @@ fn hue_histograms_put_colours_in_their_bins_and_ignore_grey() {
 }
 
 #[test]
-fn sift_finds_the_box_in_the_scene() {
-    let boxed = read(&testdata("box.png")).unwrap();
-    let scene = read(&testdata("box_in_scene.png")).unwrap();
-    let other = read(&testdata("graf1.png")).unwrap();
+fn sift_finds_the_box_in_the_scene_and_not_in_other_photos() {
+    // The matcher the cascade uses (ratio test, then a RANSAC homography),
+    // on real photographs: the box is in box_in_scene.png, and in none of
+    // three other photos of opencv-doc.
     let mut sift = Sift::new(SiftParams {
         max_features: 0,
         ..SiftParams::default()
     })
     .unwrap();
-    let b = sift.describe(&boxed).unwrap();
-    let s = sift.describe(&scene).unwrap();
-    let o = sift.describe(&other).unwrap();
-    let with_scene = sift.match_count(&b, &s).unwrap();
-    let with_other = sift.match_count(&b, &o).unwrap();
-    assert!(with_scene >= 40, "{with_scene}");
-    assert!(
-        with_scene > 4 * with_other.max(1),
-        "{with_scene} vs {with_other}"
-    );
-    assert_eq!(
-        sift.match_count(
-            &b,
-            &Descriptors {
-                rows: 0,
-                data: Vec::new()
-            }
-        )
-        .unwrap(),
-        0
-    );
+    let b = sift.describe(&read(&testdata("box.png")).unwrap()).unwrap();
+    let s = sift
+        .describe(&read(&testdata("box_in_scene.png")).unwrap())
+        .unwrap();
+    let inliers = sift.verified_matches(&b, &s).unwrap();
+    assert!(inliers.len() >= 20, "{} inliers", inliers.len());
+    assert_eq!(sift.match_count(&b, &s).unwrap() as usize, inliers.len());
+    // Every inlier is a ratio-test pair, so there are no more of them.
+    let ratio = sift
+        .ratio_matches(&descriptors_mat(&b).unwrap(), &descriptors_mat(&s).unwrap())
+        .unwrap();
+    assert!(inliers.len() <= ratio.len());
+    for other in ["graf1.png", "building.jpg", "home.jpg"] {
+        let o = sift.describe(&read(&testdata(other)).unwrap()).unwrap();
+        assert!(o.rows > 100, "{other}: {} keypoints", o.rows);
+        let chance = sift
+            .ratio_matches(&descriptors_mat(&b).unwrap(), &descriptors_mat(&o).unwrap())
+            .unwrap();
+        assert_eq!(
+            sift.match_count(&b, &o).unwrap(),
+            0,
+            "{other}: {} ratio pairs",
+            chance.len()
+        );
+    }
+    assert_eq!(sift.match_count(&b, &Descriptors::empty()).unwrap(), 0);
+}
+
+#[test]
+fn keypoint_positions_are_those_of_the_region_described() {
+    let boxed = read(&testdata("box.png")).unwrap();
+    let mut sift = Sift::new(SiftParams::default()).unwrap();
+    let d = sift.describe(&boxed).unwrap();
+    assert_eq!(d.points_px.len(), d.rows);
+    let [w, h] = [boxed.cols() as f32, boxed.rows() as f32];
+    assert!(d
+        .points_px
+        .iter()
+        .all(|p| (0.0..w).contains(&p[0]) && (0.0..h).contains(&p[1])));
+}
+
+#[test]
+fn sift_parameters_out_of_range_are_refused_by_name() {
+    for (params, field) in [
+        (
+            SiftParams {
+                ransac_px: 0.0,
+                ..SiftParams::default()
+            },
+            "sift.ransac_px",
+        ),
+        (
+            SiftParams {
+                min_inliers: 3,
+                ..SiftParams::default()
+            },
+            "sift.min_inliers",
+        ),
+    ] {
+        let e = Sift::new(params).unwrap_err().to_string();
+        assert!(e.contains(field), "{e}");
+    }
 }

@@ -72,7 +72,8 @@ struct ModelFile {
 
 impl Model {
     /// Encodes the model as CBOR: a map with `format`
-    /// (`"homeseek-dualcam-model"`), `version` (1) and the model's fields.
+    /// (`"homeseek-dualcam-model"`), `version` ([`FORMAT_VERSION`]) and the
+    /// model's fields.
     pub fn to_bytes(&self) -> Result<Vec<u8>, ModelError> {
         let file = ModelFileRef {
             format: FORMAT,

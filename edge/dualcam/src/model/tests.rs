@@ -37,6 +37,7 @@ fn descriptors(rows: usize) -> Descriptors {
     Descriptors {
         rows,
         data: vec![0.5; rows * DESCRIPTOR_COLS],
+        points_px: (0..rows).map(|i| [i as f32, 1.0]).collect(),
     }
 }
 
@@ -259,7 +260,7 @@ fn add_sample_and_constraint_intake() {
         Err(ModelError::Invalid { field, .. }) if field == "hist"
     ));
     assert!(matches!(
-        model.add_sample(hist(1.0, &mut noise), Some(Descriptors { rows: 2, data: vec![0.0; 5] }), 0, None),
+        model.add_sample(hist(1.0, &mut noise), Some(Descriptors { rows: 2, data: vec![0.0; 5], points_px: vec![[0.0; 2]; 2] }), 0, None),
         Err(ModelError::Invalid { field, .. }) if field == "sift.data"
     ));
     assert!(matches!(
@@ -528,10 +529,14 @@ fn from_bytes_checks_format_and_version() {
         Model::from_bytes(&missing),
         Err(ModelError::Format { .. })
     ));
-    let v2 = edit_value(&model, |e| set_entry(e, "version", 2.into()));
-    let err = Model::from_bytes(&v2).expect_err("version 2");
-    assert_eq!(err, ModelError::Version { found: 2 });
-    assert!(err.to_string().contains("version 2, this build reads 1"));
+    let v3 = edit_value(&model, |e| set_entry(e, "version", 3.into()));
+    let err = Model::from_bytes(&v3).expect_err("version 3");
+    assert_eq!(err, ModelError::Version { found: 3 });
+    assert!(err.to_string().contains("version 3, this build reads 2"));
+    // A version 1 file kept no keypoint positions: it is refused, saying so.
+    let v1 = edit_value(&model, |e| set_entry(e, "version", 1.into()));
+    let err = Model::from_bytes(&v1).expect_err("version 1").to_string();
+    assert!(err.contains("train the model again"), "{err}");
     let text_version = edit_value(&model, |e| set_entry(e, "version", "1".into()));
     assert!(
         matches!(Model::from_bytes(&text_version), Err(ModelError::Invalid { field, .. }) if field == "version")
@@ -625,6 +630,7 @@ fn from_bytes_validation_rules() {
             m.samples[0].sift = Some(Descriptors {
                 rows: 2,
                 data: vec![0.0; 255],
+                points_px: vec![[0.0; 2]; 2],
             })
         },
         "samples[0].sift.data",
@@ -634,6 +640,7 @@ fn from_bytes_validation_rules() {
             m.samples[0].sift = Some(Descriptors {
                 rows: usize::MAX,
                 data: vec![],
+                points_px: vec![],
             })
         },
         "samples[0].sift.data",
@@ -645,6 +652,22 @@ fn from_bytes_validation_rules() {
             m.samples[1].sift = Some(d);
         },
         "samples[1].sift.data[3]",
+    );
+    expect_invalid(
+        |m| {
+            let mut d = descriptors(2);
+            d.points_px.pop();
+            m.samples[1].sift = Some(d);
+        },
+        "samples[1].sift.points_px",
+    );
+    expect_invalid(
+        |m| {
+            let mut d = descriptors(2);
+            d.points_px[1][0] = f32::INFINITY;
+            m.samples[1].sift = Some(d);
+        },
+        "samples[1].sift.points_px[1]",
     );
     expect_invalid(|m| m.params.t_r = 2.0, "params.t_r");
     expect_invalid(|m| m.params.alpha = f64::NAN, "params.alpha");
