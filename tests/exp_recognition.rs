@@ -89,8 +89,36 @@ fn recognition_small_writes_every_rate_and_latency() {
         let single = s["table_4_4"][model]["cascade"]["rate"].as_f64().unwrap();
         assert_eq!(v["view_a_rate"].as_f64(), Some(single), "{model}");
     }
+    // The crops' sizes and keypoints, every crop of every set and view.
+    let c = &s["crops"];
+    assert_eq!(c["crops"].as_u64(), Some(25 + 20 + 20 + 2 * 20));
+    let short = &c["short_side_px"];
+    let (lo, mid, hi) = (
+        short["min"].as_f64().unwrap(),
+        short["p50"].as_f64().unwrap(),
+        short["max"].as_f64().unwrap(),
+    );
+    assert!(
+        8.0 <= lo && lo <= mid && mid <= hi && hi <= 480.0,
+        "{short}"
+    );
+    let objects = c["by_object"].as_object().unwrap();
+    assert_eq!(objects.len(), 5);
+    let per: u64 = objects.values().map(|o| o["crops"].as_u64().unwrap()).sum();
+    assert_eq!(per, 105);
+    // The retrieval rigs, each over the surface it watches, farther off:
+    // their boxes are smaller than the table rigs' median crop.
+    let rigs = s["deployed_rigs"].as_array().unwrap();
+    assert_eq!(rigs.len(), 5);
+    for r in rigs {
+        assert!(r["boxes"].as_u64().unwrap() > 0, "{r}");
+        let [near, far] = [0, 1].map(|i| r["distance_m"][i].as_f64().unwrap());
+        assert!(1.0 < near && near <= far && far < 4.0, "{r}");
+        let book = r["short_side_px"]["book"]["p50"].as_f64().unwrap();
+        assert!(book > 10.0 && book < mid + 30.0, "{r}");
+    }
     let targets = s["targets"].as_object().expect("targets");
-    assert_eq!(targets.len(), 8);
+    assert_eq!(targets.len(), 11);
     assert!(targets.values().all(|v| v.is_boolean()));
     assert!(dir.join("samples.csv").exists());
     let _ = std::fs::remove_dir_all(&dir);

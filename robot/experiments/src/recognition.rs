@@ -106,6 +106,9 @@ const SIFT_PARAMS: SiftParams = SiftParams {
     ransac_px: 4.0,
     min_inliers: 6,
 };
+/// The shorter side below which a crop is reported as too small for SIFT
+/// (the keypoints on either side of it are reported beside it).
+const SIFT_FLOOR_PX: f64 = 40.0;
 /// Clusters of the model (one per object).
 const K: usize = 5;
 /// Most user labels for Table 4.4.
@@ -376,6 +379,10 @@ pub struct Summary {
     /// Samples per set.
     pub sets: Sets,
     pub setup: Setup,
+    /// The sizes and keypoints of the crops recognised.
+    pub crops: CropReport,
+    /// What the five retrieval rigs of LPR-1 would crop from their mounts.
+    pub deployed_rigs: Vec<DeployedRig>,
     pub table_4_3: Table43,
     pub table_4_4: Table44,
     pub two_views: TwoViewsBoth,
@@ -409,6 +416,80 @@ pub struct Setup {
     pub k: usize,
     pub recognize: RecogniseParams,
     pub max_user_labels: usize,
+}
+
+/// Percentiles of one measure (linear between ranks).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Spread {
+    pub min: f64,
+    pub p10: f64,
+    pub p50: f64,
+    pub p90: f64,
+    pub max: f64,
+}
+
+impl Spread {
+    fn of(mut v: Vec<f64>) -> Self {
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| -> f64 {
+            if v.is_empty() {
+                return f64::NAN;
+            }
+            let x = q * (v.len() - 1) as f64;
+            let (lo, hi) = (x.floor() as usize, x.ceil() as usize);
+            v[lo] + (v[hi] - v[lo]) * (x - lo as f64)
+        };
+        Self {
+            min: at(0.0),
+            p10: at(0.1),
+            p50: at(0.5),
+            p90: at(0.9),
+            max: at(1.0),
+        }
+    }
+}
+
+/// The crops of every set and view, as the recogniser got them.
+#[derive(Debug, Serialize)]
+pub struct CropReport {
+    pub crops: usize,
+    pub short_side_px: Spread,
+    pub long_side_px: Spread,
+    /// SIFT keypoints found on a crop (after upscaling to `min_side_px`).
+    pub keypoints: Spread,
+    /// Crops with fewer keypoints than a verified match needs
+    /// (`sift.min_inliers`): no representative can be matched to them.
+    pub too_few_keypoints: usize,
+    /// Crops whose shorter side is under [`SIFT_FLOOR_PX`], and the median
+    /// keypoints of those and of the others.
+    pub under_floor: usize,
+    pub keypoints_under_floor_p50: f64,
+    pub keypoints_over_floor_p50: f64,
+    pub floor_px: f64,
+    pub by_object: BTreeMap<&'static str, ObjectCrops>,
+}
+
+/// One object's crops.
+#[derive(Debug, Serialize)]
+pub struct ObjectCrops {
+    pub crops: usize,
+    pub short_side_px: Spread,
+    pub keypoints: Spread,
+    pub too_few_keypoints: usize,
+}
+
+/// What one retrieval rig crops of each object on the surface it watches:
+/// its true boxes at a grid of places and three turns, whole in frame.
+#[derive(Debug, Serialize)]
+pub struct DeployedRig {
+    pub name: &'static str,
+    pub surface: String,
+    pub distance_m: [f64; 2],
+    /// Shorter side of each object's box, px.
+    pub short_side_px: BTreeMap<&'static str, Spread>,
+    /// Of the boxes, those under [`SIFT_FLOOR_PX`].
+    pub under_floor: usize,
+    pub boxes: usize,
 }
 
 /// A camera the samples were shot with.
@@ -480,6 +561,11 @@ pub struct TwoViewsBoth {
 /// The dissertation's claims, checked on this run.
 #[derive(Debug, Serialize)]
 pub struct Targets {
+    pub sift_fixed_ge_70: bool,
+    pub sift_vary_ge_65: bool,
+    /// With constraints (Table 4.4), the cascade beats colour with
+    /// constraints and SIFT only (under the same light, Table 4.3).
+    pub cascade_best_with_constraints: bool,
     pub colour_fixed_in_75_90: bool,
     pub colour_vary_drop_ge_15: bool,
     pub cascade_ge_sift_vary: bool,
@@ -497,7 +583,12 @@ impl Targets {
         let rate = |t: &Table, m: &str| get(t, m, |s| s.rate);
         let lat = |t: &Table, m: &str| get(t, m, |s| s.latency_ms);
         let (f, v) = (&t43.fixed_illum, &t43.vary_illum);
+        let with = &t44.using_constraint;
         Self {
+            sift_fixed_ge_70: rate(f, "sift") >= 0.70 - 1e-9,
+            sift_vary_ge_65: rate(v, "sift") >= 0.65 - 1e-9,
+            cascade_best_with_constraints: rate(with, "cascade") >= rate(with, "colour")
+                && rate(with, "cascade") >= rate(v, "sift"),
             colour_fixed_in_75_90: (0.75..=0.90).contains(&rate(f, "colour")),
             colour_vary_drop_ge_15: rate(f, "colour") - rate(v, "colour") >= 0.15 - 1e-9,
             cascade_ge_sift_vary: rate(v, "cascade") >= rate(v, "sift"),
@@ -835,6 +926,120 @@ fn refine(
     Ok((labels, soft))
 }
 
+/// The sizes and keypoints of every crop of `sets`.
+fn crop_report(sift: &mut Sift, kinds: &[ObjectKind], sets: &[&SampleSet]) -> Result<CropReport> {
+    let min = SIFT_PARAMS.min_inliers as usize;
+    let (mut short, mut long, mut kps) = (Vec::new(), Vec::new(), Vec::new());
+    let mut per: BTreeMap<&'static str, (Vec<f64>, Vec<f64>, usize)> = BTreeMap::new();
+    let (mut under, mut over) = (Vec::new(), Vec::new());
+    let mut too_few = 0;
+    for set in sets {
+        for shot in &set.shots {
+            for c in &shot.crops {
+                let [w, h] = homeseek_dualcam::image::size_px(c).map(f64::from);
+                let n = sift.describe(c)?.rows;
+                short.push(w.min(h));
+                long.push(w.max(h));
+                kps.push(n as f64);
+                too_few += usize::from(n < min);
+                if w.min(h) < SIFT_FLOOR_PX {
+                    under.push(n as f64);
+                } else {
+                    over.push(n as f64);
+                }
+                let e = per.entry(kinds[shot.truth].tag).or_default();
+                e.0.push(w.min(h));
+                e.1.push(n as f64);
+                e.2 += usize::from(n < min);
+            }
+        }
+    }
+    Ok(CropReport {
+        crops: short.len(),
+        short_side_px: Spread::of(short),
+        long_side_px: Spread::of(long),
+        keypoints: Spread::of(kps),
+        too_few_keypoints: too_few,
+        under_floor: under.len(),
+        keypoints_under_floor_p50: crate::summary::median(under).unwrap_or(f64::NAN),
+        keypoints_over_floor_p50: crate::summary::median(over).unwrap_or(f64::NAN),
+        floor_px: SIFT_FLOOR_PX,
+        by_object: per
+            .into_iter()
+            .map(|(tag, (s, k, few))| {
+                (
+                    tag,
+                    ObjectCrops {
+                        crops: s.len(),
+                        short_side_px: Spread::of(s),
+                        keypoints: Spread::of(k),
+                        too_few_keypoints: few,
+                    },
+                )
+            })
+            .collect(),
+    })
+}
+
+/// What each retrieval rig of LPR-1 ([`crate::retrieval::RIGS`]) crops of
+/// each object on the surface under its aim: true boxes on a 5 × 5 grid
+/// of the surface (inset as samples are) at three turns.
+fn deployed_rigs(map: &HomeMap, kinds: &[ObjectKind]) -> Vec<DeployedRig> {
+    const INSET_M: f64 = 0.15;
+    let mut out = Vec::new();
+    for &(name, eye, target, hfov_deg) in &crate::retrieval::RIGS {
+        let Some(f) = map.furniture.iter().find(|f| {
+            (f.x_m..=f.x_m + f.w_m).contains(&target[0])
+                && (f.y_m..=f.y_m + f.d_m).contains(&target[1])
+        }) else {
+            continue;
+        };
+        let top = Surface {
+            lo: [f.x_m + INSET_M, f.y_m + INSET_M],
+            hi: [f.x_m + f.w_m - INSET_M, f.y_m + f.d_m - INSET_M],
+            z: f.height_m,
+        };
+        let view = View::looking_at(eye, target, hfov_deg.to_radians(), 640, 480);
+        let (mut boxes, mut under) = (0, 0);
+        let mut short_side_px = BTreeMap::new();
+        for k in kinds {
+            let mut sides = Vec::new();
+            for i in 0..5 {
+                for j in 0..5 {
+                    let x = top.lo[0] + (top.hi[0] - top.lo[0]) * f64::from(i) / 4.0;
+                    let y = top.lo[1] + (top.hi[1] - top.lo[1]) * f64::from(j) / 4.0;
+                    for yaw in [
+                        0.0,
+                        std::f64::consts::FRAC_PI_4,
+                        std::f64::consts::FRAC_PI_2,
+                    ] {
+                        let o = k.placed([x, y, top.z], yaw);
+                        let Some(b) = truth_box(&view, &o) else {
+                            continue;
+                        };
+                        if b[0] > 1.0 && b[1] > 1.0 && b[0] + b[2] < 639.0 && b[1] + b[3] < 479.0 {
+                            let s = b[2].min(b[3]);
+                            sides.push(s);
+                            boxes += 1;
+                            under += usize::from(s < SIFT_FLOOR_PX);
+                        }
+                    }
+                }
+            }
+            short_side_px.insert(k.tag, Spread::of(sides));
+        }
+        out.push(DeployedRig {
+            name,
+            surface: f.name.clone(),
+            distance_m: distances_m(eye, &[top]),
+            short_side_px,
+            under_floor: under,
+            boxes,
+        });
+    }
+    out
+}
+
 fn pct(r: f64) -> String {
     format!("{:5.1} %", 100.0 * r)
 }
@@ -932,6 +1137,7 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
         "constrained",
         &mut csv,
     )?;
+    let crops = crop_report(&mut sift, &kinds, &[&training, &fixed, &vary, &vary1])?;
     let views_none = two_views(&model0, &mut sift, &kinds, &vary1)?;
     let views_with = two_views(&model_c, &mut sift, &kinds, &vary1)?;
     csv.finish()?;
@@ -987,6 +1193,8 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
             recognize: *model0.params(),
             max_user_labels: MAX_USER_LABELS,
         },
+        crops,
+        deployed_rigs: deployed_rigs(&map, &kinds),
         table_4_3,
         table_4_4,
         two_views: TwoViewsBoth {
@@ -1050,6 +1258,41 @@ fn print_tables(s: &Summary, out: &Path) {
             pct(v.view_b_rate),
             pct(v.two_views_sum_rate),
             pct(v.two_views_intersection_rate),
+        );
+    }
+    let c = &s.crops;
+    println!(
+        "  crops: shorter side {:.0} / {:.0} / {:.0} px (p10 / median / p90), keypoints {:.0} / {:.0} / {:.0}; \
+         {} of {} under {:.0} px (median {:.0} keypoints, {:.0} above), {} with too few keypoints to verify",
+        c.short_side_px.p10,
+        c.short_side_px.p50,
+        c.short_side_px.p90,
+        c.keypoints.p10,
+        c.keypoints.p50,
+        c.keypoints.p90,
+        c.under_floor,
+        c.crops,
+        c.floor_px,
+        c.keypoints_under_floor_p50,
+        c.keypoints_over_floor_p50,
+        c.too_few_keypoints,
+    );
+    for r in &s.deployed_rigs {
+        let sides: Vec<String> = r
+            .short_side_px
+            .iter()
+            .map(|(t, sp)| format!("{t} {:.0}", sp.p50))
+            .collect();
+        println!(
+            "  rig {} over {} at {:.1}–{:.1} m: median shorter side {} px; {} of {} boxes under {:.0} px",
+            r.name,
+            r.surface,
+            r.distance_m[0],
+            r.distance_m[1],
+            sides.join(", "),
+            r.under_floor,
+            r.boxes,
+            c.floor_px,
         );
     }
     println!("  targets: {}", crate::summary::js(&s.targets));

@@ -105,7 +105,7 @@ const PAPER: [(&str, u32, u32, f64, f64); 2] = [
 
 /// The five rigs: (name, eye, target, horizontal field of view in degrees).
 /// n1 and n2 both watch desk-1, n4 and n5 both watch the table.
-const RIGS: [(&str, [f64; 3], [f64; 3], f64); 5] = [
+pub(crate) const RIGS: [(&str, [f64; 3], [f64; 3], f64); 5] = [
     ("n1", [1.75, 0.15, 2.2], [1.75, 1.375, 0.75], 60.0),
     ("n2", [0.15, 1.9, 2.2], [1.75, 1.375, 0.75], 58.0),
     ("n3", [4.75, 0.15, 2.2], [4.75, 1.375, 0.75], 60.0),

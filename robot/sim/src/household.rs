@@ -3,8 +3,9 @@
 //! textured from real photographs in Debian's `opencv-doc` samples, as the
 //! real objects are: a book's cover, back, spine and page edges, a cup's
 //! print all around, a remote's and a PDA's casing, a key ring's metal. The
-//! cup and the TV remote share a dominant hue (orange), so colour alone
-//! confuses them and SIFT has to tell them apart.
+//! cup (a fish printed in orange and yellow) and the TV remote (fruit,
+//! mostly oranges) share a dominant hue, so colour alone confuses them and
+//! SIFT has to tell them apart.
 //!
 //! Each face's picture is cut from its photo at the face's own proportions
 //! and scaled alike on both axes ([`TEXELS_PER_M`]), so nothing is
@@ -151,11 +152,12 @@ const LOOKS: [Look; 5] = [
         ]),
     },
     Look {
+        // A child's cup: the same fish printed on each side and on its lid.
         tag: "cup",
         size_m: [0.09, 0.09, 0.10],
-        top: cut("orange.jpg", 0.5, 0.5, 0.35),
-        bottom: cut("orange.jpg", 0.5, 0.5, 0.6),
-        sides: Sides::Wrap(cut("orange.jpg", 0.5, 0.5, 1.0)),
+        top: cut("HappyFish.jpg", 0.3, 0.45, 0.6),
+        bottom: cut("HappyFish.jpg", 0.75, 0.5, 0.5),
+        sides: Sides::Each([cut("HappyFish.jpg", 0.5, 0.5, 1.0); 4]),
     },
     Look {
         tag: "keyring",
