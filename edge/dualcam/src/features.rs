@@ -51,6 +51,55 @@ pub fn hue_histogram(bgr: &Mat, mask: HueMask) -> Result<Vec<f32>> {
     Ok(out)
 }
 
+/// The level [`light_adapted`] brings the surround's channels to.
+pub const ADAPTED_LEVEL: f64 = 128.0;
+/// Width of the ring around a region's edge that [`light_adapted`] takes
+/// for the surface the object lies on, px.
+pub const SURROUND_PX: i32 = 4;
+
+/// `bgr` as under one white light of one level: each channel scaled so
+/// that the median of the region's outer ring ([`SURROUND_PX`] wide, the
+/// surface around the object, which a detector's region takes in) is
+/// [`ADAPTED_LEVEL`]. A tinted or dimmer light scales the channels of
+/// everything it lights, the surface's and the object's alike, so this
+/// undoes it wherever the light on the object is the light on its
+/// surround: the colour constancy of a known surface, with the surface's
+/// own colour learnt with the clusters (training adapts the same way). A
+/// region with a channel all but black around it is returned as it is.
+pub fn light_adapted(bgr: &Mat) -> Result<Mat> {
+    check_bgr(bgr, "region")?;
+    let (w, h) = (bgr.cols(), bgr.rows());
+    let ring = SURROUND_PX.min(w / 4).min(h / 4).max(1);
+    let mut channels: [Vec<u8>; 3] = Default::default();
+    for y in 0..h {
+        for x in 0..w {
+            if x < ring || y < ring || x >= w - ring || y >= h - ring {
+                let p = bgr.at_2d::<core::Vec3b>(y, x)?;
+                for (c, v) in channels.iter_mut().zip(p.0) {
+                    c.push(v);
+                }
+            }
+        }
+    }
+    let medians = channels.map(|mut c| {
+        c.sort_unstable();
+        c.get(c.len() / 2).map_or(0.0, |&v| f64::from(v))
+    });
+    if medians.iter().any(|&c| c < 1.0) {
+        return Ok(bgr.try_clone()?);
+    }
+    let gains = medians.map(|c| ADAPTED_LEVEL / c);
+    let mut out = Mat::default();
+    core::multiply(
+        bgr,
+        &core::Scalar::new(gains[0], gains[1], gains[2], 1.0),
+        &mut out,
+        1.0,
+        -1,
+    )?;
+    Ok(out)
+}
+
 pub use crate::model::Descriptors;
 
 /// Descriptors as an OpenCV matrix.

@@ -17,13 +17,21 @@
 //! the hues the objects show.
 //!
 //! Table 4.3: rate and latency of colour only, SIFT only (the clusters'
-//! representatives, as the cascade uses) and the cascade (Algorithm 1).
+//! representatives, as the cascade uses; every match verified by a RANSAC
+//! homography) and the cascade (Algorithm 1). Colour comes two ways: as the
+//! camera gave it (`colour`, `cascade_raw`: the paper's, and the baseline
+//! the data is made as hard for as the paper's), and adapted to the light
+//! by the surface around the object ([`light_adapted`]: `colour_adapted`,
+//! and `cascade`, the recogniser). Under VARY-ILLUM almost no camera colour
+//! clears T_R, so the unadapted cascade consults SIFT on nearly every
+//! sample; adapted, it consults it where colour is truly in doubt.
 //! Latency is the wall time of feature extraction and recognition of one
 //! region, single-threaded; the cascade extracts SIFT descriptors only when
 //! it consults SIFT. A sample is correct only when its best tag is its own;
 //! a discard is an error.
 //!
-//! Table 4.4: the VARY-ILLUM samples join the model with the cascade's SIFT
+//! Table 4.4: the VARY-ILLUM samples join each model (camera colour, adapted
+//! colour) with its cascade's SIFT
 //! soft links and at most 20 user labels (on the wrongly recognised samples
 //! first, then the least confident), Algorithm 2 runs, and VARY-ILLUM-1 is
 //! recognised with and without that refinement. Two rigs see every
@@ -37,7 +45,43 @@ use std::time::Instant;
 use crate::error::{refuse, During, Result};
 use clap::Args;
 use homeseek_dualcam::cluster::SampleId;
-use homeseek_dualcam::features::{hue_histogram, HueMask, Sift, SiftParams};
+use homeseek_dualcam::features::{hue_histogram, light_adapted, HueMask, Sift, SiftParams};
+
+/// Which colour a model is trained on and recognises with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Colour {
+    /// The region's hues as the camera gave them (the paper's).
+    Raw,
+    /// The region's hues after [`light_adapted`] (grey world): a tint of the
+    /// light, uniform over the region, is undone first.
+    Adapted,
+}
+
+impl Colour {
+    /// The region's hue histogram.
+    fn hist(self, region: &Mat) -> Result<Vec<f32>> {
+        Ok(match self {
+            Colour::Raw => hue_histogram(region, HUE_MASK)?,
+            Colour::Adapted => hue_histogram(&light_adapted(region)?, HUE_MASK)?,
+        })
+    }
+}
+
+/// A model trained on each colour.
+#[derive(Clone)]
+struct Models {
+    raw: Model,
+    adapted: Model,
+}
+
+impl Models {
+    fn of(&self, c: Colour) -> &Model {
+        match c {
+            Colour::Raw => &self.raw,
+            Colour::Adapted => &self.adapted,
+        }
+    }
+}
 use homeseek_dualcam::image::{bgr_from_rgb, crop, PxRect};
 use homeseek_dualcam::model::{Descriptors, LabelledSample, Model};
 use homeseek_dualcam::recognise::{Method, Outcome, RecogniseParams, Recognition};
@@ -300,9 +344,16 @@ struct Timed {
 
 /// Feature extraction and recognition of one region, timed: the histogram
 /// always, SIFT descriptors only once the recogniser first asks for a match.
-fn recognise_timed(model: &Model, sift: &mut Sift, region: &Mat, method: Method) -> Result<Timed> {
+fn recognise_timed(
+    models: &Models,
+    sift: &mut Sift,
+    region: &Mat,
+    method: Method,
+    colour: Colour,
+) -> Result<Timed> {
+    let model = models.of(colour);
     let started = Instant::now();
-    let hist = hue_histogram(region, HUE_MASK)?;
+    let hist = colour.hist(region)?;
     let mut desc: Option<Descriptors> = None;
     let mut err = None;
     let rec = {
@@ -412,6 +463,10 @@ pub struct Setup {
     /// The high-power cameras the samples were shot with.
     pub rigs: Vec<RigSetup>,
     pub sift: SiftParams,
+    /// Light adaptation of `colour_adapted` and `cascade`: the level the
+    /// surround is brought to, and the surround ring's width, px.
+    pub adapted_level: f64,
+    pub surround_px: i32,
     pub hue_mask: HueMaskSetup,
     pub k: usize,
     pub recognize: RecogniseParams,
@@ -538,8 +593,12 @@ pub struct Table44 {
     pub no_constraint: Table,
     pub samples_only: Table,
     pub using_constraint: Table,
+    /// Labels and soft links given to the cascade's (light-adapted) model.
     pub user_labels: usize,
     pub soft_links: usize,
+    /// Those given to the model on the camera's colour.
+    pub user_labels_raw: usize,
+    pub soft_links_raw: usize,
 }
 
 /// Fused recognition of two views.
@@ -736,29 +795,38 @@ impl Score {
     }
 }
 
-const METHODS: [(Method, &str); 3] = [
-    (Method::Colour, "colour"),
-    (Method::Sift, "sift"),
-    (Method::Cascade, "cascade"),
+/// Table 4.3's methods: the paper's three on the camera's colour, and
+/// colour and the cascade on light-adapted colour. `cascade` is the
+/// recogniser (Algorithm 1 on light-adapted colour); `colour` is the
+/// paper's baseline, so that the data stays as hard for it as the paper's.
+const METHODS: [(Method, &str, Colour); 5] = [
+    (Method::Colour, "colour", Colour::Raw),
+    (Method::Sift, "sift", Colour::Raw),
+    (Method::Cascade, "cascade_raw", Colour::Raw),
+    (Method::Colour, "colour_adapted", Colour::Adapted),
+    (Method::Cascade, "cascade", Colour::Adapted),
 ];
 
 /// Every method on every sample of `set` (view 0): the scores and each
 /// sample's cascade recognition. Methods alternate sample by sample so they
 /// see the same machine.
 fn evaluate(
-    model: &Model,
+    models: &Models,
     sift: &mut Sift,
     kinds: &[ObjectKind],
     set: &SampleSet,
-    methods: &[(Method, &'static str)],
+    methods: &[(Method, &'static str, Colour)],
     label: &str,
     csv: &mut CsvFile,
-) -> Result<(BTreeMap<&'static str, Score>, Vec<Timed>)> {
+) -> Result<(BTreeMap<&'static str, Score>, Cascades)> {
     let mut scores: BTreeMap<&'static str, Score> = BTreeMap::new();
-    let mut cascades = Vec::with_capacity(set.shots.len());
+    let mut cascades = Cascades {
+        raw: Vec::with_capacity(set.shots.len()),
+        adapted: Vec::with_capacity(set.shots.len()),
+    };
     for (i, shot) in set.shots.iter().enumerate() {
-        for &(method, name) in methods {
-            let t = recognise_timed(model, sift, &shot.crops[0], method)?;
+        for &(method, name, colour) in methods {
+            let t = recognise_timed(models, sift, &shot.crops[0], method, colour)?;
             let best = t.rec.best_tag().unwrap_or("");
             let ok = best == kinds[shot.truth].tag;
             scores.entry(name).or_default().add(ok, &t);
@@ -773,30 +841,42 @@ fn evaluate(
                 format!("{:.4}", t.latency_s * 1e3),
                 t.rec.sift_calls.to_string(),
             ])?;
-            if method == Method::Cascade {
-                cascades.push(t);
+            match (method, colour) {
+                (Method::Cascade, Colour::Raw) => cascades.raw.push(t),
+                (Method::Cascade, Colour::Adapted) => cascades.adapted.push(t),
+                _ => {}
             }
         }
     }
     Ok((scores, cascades))
 }
 
+/// Each sample's cascade recognition, on each colour (empty where the
+/// methods had no cascade on it).
+struct Cascades {
+    raw: Vec<Timed>,
+    adapted: Vec<Timed>,
+}
+
 /// Fused recognition of the two views of every sample of `set` (cascade):
 /// single-view rates of each, summed-similarity rate and tag-intersection
 /// rate.
 fn two_views(
-    model: &Model,
+    models: &Models,
     sift: &mut Sift,
     kinds: &[ObjectKind],
     set: &SampleSet,
 ) -> Result<TwoViews> {
+    let model = &models.adapted;
     let (mut a, mut b, mut sum, mut inter) = (0usize, 0usize, 0usize, 0usize);
     for shot in &set.shots {
         let truth = kinds[shot.truth].tag;
         let recs: Vec<Recognition> = shot
             .crops
             .iter()
-            .map(|c| recognise_timed(model, sift, c, Method::Cascade).map(|t| t.rec))
+            .map(|c| {
+                recognise_timed(models, sift, c, Method::Cascade, Colour::Adapted).map(|t| t.rec)
+            })
             .collect::<Result<_>>()?;
         a += usize::from(recs[0].best_tag() == Some(truth));
         b += usize::from(recs.get(1).and_then(|r| r.best_tag()) == Some(truth));
@@ -834,7 +914,13 @@ fn two_views(
 }
 
 /// The model trained on `train` (histograms and descriptors of view 0).
-fn train(sift: &mut Sift, kinds: &[ObjectKind], set: &SampleSet, seed: u64) -> Result<Model> {
+fn train(
+    sift: &mut Sift,
+    kinds: &[ObjectKind],
+    set: &SampleSet,
+    colour: Colour,
+    seed: u64,
+) -> Result<Model> {
     let labelled = set
         .shots
         .iter()
@@ -842,7 +928,7 @@ fn train(sift: &mut Sift, kinds: &[ObjectKind], set: &SampleSet, seed: u64) -> R
         .map(|(i, s)| {
             Ok(LabelledSample {
                 tag: kinds[s.truth].tag.to_string(),
-                hist: hue_histogram(&s.crops[0], HUE_MASK)?,
+                hist: colour.hist(&s.crops[0])?,
                 sift: Some(sift.describe(&s.crops[0])?),
                 stamp_ns: i as u64,
             })
@@ -864,6 +950,7 @@ fn train(sift: &mut Sift, kinds: &[ObjectKind], set: &SampleSet, seed: u64) -> R
 /// Then Algorithm 2. Returns the number of labels and soft links given.
 fn refine(
     model: &mut Model,
+    colour: Colour,
     sift: &mut Sift,
     kinds: &[ObjectKind],
     set: &SampleSet,
@@ -874,7 +961,7 @@ fn refine(
     let mut added = Vec::with_capacity(set.shots.len());
     let mut soft = 0;
     for (i, (shot, t)) in set.shots.iter().zip(recs).enumerate() {
-        let hist = hue_histogram(&shot.crops[0], HUE_MASK)?;
+        let hist = colour.hist(&shot.crops[0])?;
         let desc = match &t.desc {
             Some(d) => d.clone(),
             None => sift.describe(&shot.crops[0])?,
@@ -1083,10 +1170,19 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
     // Latency is single-threaded, as on the node's one core.
     opencv::core::set_num_threads(1)?;
     let mut sift = Sift::new(SIFT_PARAMS)?;
-    let model0 = train(&mut sift, &kinds, &training, a.seed)?;
+    let models0 = Models {
+        raw: train(&mut sift, &kinds, &training, Colour::Raw, a.seed)?,
+        adapted: train(&mut sift, &kinds, &training, Colour::Adapted, a.seed)?,
+    };
     // Warm up OpenCV's buffers before timing anything.
     for shot in training.shots.iter().take(3) {
-        let _ = recognise_timed(&model0, &mut sift, &shot.crops[0], Method::Sift)?;
+        let _ = recognise_timed(
+            &models0,
+            &mut sift,
+            &shot.crops[0],
+            Method::Sift,
+            Colour::Raw,
+        )?;
     }
 
     let mut csv = CsvFile::create(
@@ -1104,21 +1200,48 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
         ],
     )?;
     let (fixed_scores, _) = evaluate(
-        &model0, &mut sift, &kinds, &fixed, &METHODS, "trained", &mut csv,
+        &models0, &mut sift, &kinds, &fixed, &METHODS, "trained", &mut csv,
     )?;
     let (vary_scores, vary_recs) = evaluate(
-        &model0, &mut sift, &kinds, &vary, &METHODS, "trained", &mut csv,
+        &models0, &mut sift, &kinds, &vary, &METHODS, "trained", &mut csv,
     )?;
 
-    // Table 4.4.
-    let t44 = [(Method::Colour, "colour"), (Method::Cascade, "cascade")];
+    // Table 4.4: each model refined with what its own cascade said of
+    // VARY-ILLUM.
+    let t44: Vec<(Method, &'static str, Colour)> = METHODS
+        .iter()
+        .copied()
+        .filter(|(m, _, _)| *m != Method::Sift)
+        .collect();
     let (none_scores, _) = evaluate(
-        &model0, &mut sift, &kinds, &vary1, &t44, "trained", &mut csv,
+        &models0, &mut sift, &kinds, &vary1, &t44, "trained", &mut csv,
     )?;
-    let mut model_s = model0.clone();
-    refine(&mut model_s, &mut sift, &kinds, &vary, &vary_recs, false)?;
+    let mut refined = |constraints: bool| -> Result<(Models, [(usize, usize); 2])> {
+        let mut m = models0.clone();
+        let raw = refine(
+            &mut m.raw,
+            Colour::Raw,
+            &mut sift,
+            &kinds,
+            &vary,
+            &vary_recs.raw,
+            constraints,
+        )?;
+        let adapted = refine(
+            &mut m.adapted,
+            Colour::Adapted,
+            &mut sift,
+            &kinds,
+            &vary,
+            &vary_recs.adapted,
+            constraints,
+        )?;
+        Ok((m, [raw, adapted]))
+    };
+    let (models_s, _) = refined(false)?;
+    let (models_c, [(labels_raw, soft_raw), (labels, soft)]) = refined(true)?;
     let (samples_scores, _) = evaluate(
-        &model_s,
+        &models_s,
         &mut sift,
         &kinds,
         &vary1,
@@ -1126,10 +1249,8 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
         "samples_only",
         &mut csv,
     )?;
-    let mut model_c = model0.clone();
-    let (labels, soft) = refine(&mut model_c, &mut sift, &kinds, &vary, &vary_recs, true)?;
     let (with_scores, _) = evaluate(
-        &model_c,
+        &models_c,
         &mut sift,
         &kinds,
         &vary1,
@@ -1138,8 +1259,8 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
         &mut csv,
     )?;
     let crops = crop_report(&mut sift, &kinds, &[&training, &fixed, &vary, &vary1])?;
-    let views_none = two_views(&model0, &mut sift, &kinds, &vary1)?;
-    let views_with = two_views(&model_c, &mut sift, &kinds, &vary1)?;
+    let views_none = two_views(&models0, &mut sift, &kinds, &vary1)?;
+    let views_with = two_views(&models_c, &mut sift, &kinds, &vary1)?;
     csv.finish()?;
 
     let table = |sc: &BTreeMap<&'static str, Score>| -> Table {
@@ -1155,6 +1276,8 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
         using_constraint: table(&with_scores),
         user_labels: labels,
         soft_links: soft,
+        user_labels_raw: labels_raw,
+        soft_links_raw: soft_raw,
     };
     let targets = Targets::of(&table_4_3, &table_4_4);
     let summary = Summary {
@@ -1185,12 +1308,14 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
                 })
                 .collect(),
             sift: SIFT_PARAMS,
+            adapted_level: homeseek_dualcam::features::ADAPTED_LEVEL,
+            surround_px: homeseek_dualcam::features::SURROUND_PX,
             hue_mask: HueMaskSetup {
                 min_saturation: HUE_MASK.min_saturation,
                 min_value: HUE_MASK.min_value,
             },
             k: K,
-            recognize: *model0.params(),
+            recognize: *models0.raw.params(),
             max_user_labels: MAX_USER_LABELS,
         },
         crops,
@@ -1216,12 +1341,12 @@ fn print_tables(s: &Summary, out: &Path) {
         s.sets.train,
         s.sets.fixed_illum
     );
-    println!("  Table 4.3          FIXED-ILLUM              VARY-ILLUM");
-    for m in ["colour", "sift", "cascade"] {
+    println!("  Table 4.3                FIXED-ILLUM              VARY-ILLUM");
+    for m in ["colour", "sift", "cascade_raw", "colour_adapted", "cascade"] {
         let f = &s.table_4_3.fixed_illum[m];
         let v = &s.table_4_3.vary_illum[m];
         println!(
-            "  {m:<8} rate {} {:8.3} ms   rate {} {:8.3} ms  (SIFT on {} / {})",
+            "  {m:<14} rate {} {:8.3} ms   rate {} {:8.3} ms  (SIFT on {} / {})",
             pct(f.rate),
             f.latency_ms,
             pct(v.rate),
@@ -1232,9 +1357,9 @@ fn print_tables(s: &Summary, out: &Path) {
     }
     println!("  Table 4.4 (VARY-ILLUM-1)   no constraint   samples only   using constraint");
     let t = &s.table_4_4;
-    for m in ["colour", "cascade"] {
+    for m in ["colour", "cascade_raw", "colour_adapted", "cascade"] {
         println!(
-            "  {m:<8} rate               {}         {}        {}",
+            "  {m:<14} rate         {}         {}        {}",
             pct(t.no_constraint[m].rate),
             pct(t.samples_only[m].rate),
             pct(t.using_constraint[m].rate),

@@ -99,13 +99,15 @@ pub const TEXELS_PER_M: f64 = 3000.0;
 /// Where a face's picture is cut from its photo: the largest region of
 /// the face's proportions, shrunk by `zoom` (0..1], centred as near
 /// (`cx`, `cy`) (fractions of the photo's width and height) as the photo
-/// allows.
+/// allows; its colours kept in proportion `saturation` (1: as
+/// photographed, 0: grey).
 #[derive(Debug, Clone, Copy)]
 struct Cut {
     photo: &'static str,
     cx: f64,
     cy: f64,
     zoom: f64,
+    saturation: f64,
 }
 
 const fn cut(photo: &'static str, cx: f64, cy: f64, zoom: f64) -> Cut {
@@ -114,8 +116,24 @@ const fn cut(photo: &'static str, cx: f64, cy: f64, zoom: f64) -> Cut {
         cx,
         cy,
         zoom,
+        saturation: 1.0,
     }
 }
+
+/// [`cut`], its colours faded to `saturation`: metal, which shows the
+/// photo's structure in greys.
+const fn metal(photo: &'static str, cx: f64, cy: f64, zoom: f64, saturation: f64) -> Cut {
+    Cut {
+        photo,
+        cx,
+        cy,
+        zoom,
+        saturation,
+    }
+}
+
+/// How much of its photo's colour the key ring's metal keeps.
+const KEY_METAL: f64 = 0.15;
 
 /// What the four sides wear.
 #[derive(Debug, Clone, Copy)]
@@ -160,11 +178,12 @@ const LOOKS: [Look; 5] = [
         sides: Sides::Each([cut("HappyFish.jpg", 0.5, 0.5, 1.0); 4]),
     },
     Look {
+        // Keys and a fob: metal, the board's fine structure in greys.
         tag: "keyring",
         size_m: [0.08, 0.06, 0.02],
-        top: cut("board.jpg", 0.5, 0.5, 0.6),
-        bottom: cut("board.jpg", 0.25, 0.3, 0.5),
-        sides: Sides::Wrap(cut("board.jpg", 0.5, 0.8, 1.0)),
+        top: metal("board.jpg", 0.5, 0.5, 0.6, KEY_METAL),
+        bottom: metal("board.jpg", 0.25, 0.3, 0.5, KEY_METAL),
+        sides: Sides::Wrap(metal("board.jpg", 0.5, 0.8, 1.0, KEY_METAL)),
     },
     Look {
         tag: "pda",
@@ -176,7 +195,7 @@ const LOOKS: [Look; 5] = [
     Look {
         tag: "tv_remote",
         size_m: [0.20, 0.06, 0.025],
-        top: cut("fruits.jpg", 0.5, 0.5, 1.0),
+        top: cut("fruits.jpg", 0.37, 0.5, 0.55),
         bottom: cut("fruits.jpg", 0.4, 0.6, 0.6),
         sides: Sides::Wrap(cut("fruits.jpg", 0.5, 0.3, 1.0)),
     },
@@ -198,7 +217,23 @@ fn face_picture(photo: &Mat, c: &Cut, size_m: [f64; 2]) -> Result<Mat, DualcamEr
     let y = (c.cy * h - ch / 2.0).clamp(0.0, h - ch);
     let region = crop(photo, &PxRect { x, y, w: cw, h: ch })?;
     let px = size_m.map(|m| (m * TEXELS_PER_M).round().max(2.0) as i32);
-    resized(&region, px[0], px[1])
+    let out = resized(&region, px[0], px[1])?;
+    if c.saturation >= 1.0 {
+        return Ok(out);
+    }
+    faded(&out, c.saturation)
+}
+
+/// `bgr` with its colours kept in proportion `saturation` (0: grey).
+fn faded(bgr: &Mat, saturation: f64) -> Result<Mat, DualcamError> {
+    let mut grey = Mat::default();
+    opencv::imgproc::cvt_color_def(bgr, &mut grey, opencv::imgproc::COLOR_BGR2GRAY)?;
+    let mut grey3 = Mat::default();
+    opencv::imgproc::cvt_color_def(&grey, &mut grey3, opencv::imgproc::COLOR_GRAY2BGR)?;
+    let mut out = Mat::default();
+    let s = saturation.clamp(0.0, 1.0);
+    opencv::core::add_weighted_def(bgr, s, &grey3, 1.0 - s, 0.0, &mut out)?;
+    Ok(out)
 }
 
 /// One object's skin, its photos read from `dir`.
@@ -396,6 +431,39 @@ mod tests {
                 assert!(spread > 4.0, "{} {f:?} is nearly flat ({spread:.1})", k.tag);
             }
         }
+        // The cup and the remote share their dominant hue over all their
+        // faces (so does the PDA's yellow chick, nearly); the book's is blue.
+        let dominant = |tag: &str| -> usize {
+            let k = kinds.iter().find(|k| k.tag == tag).unwrap();
+            let mut sum = [0.0f32; homeseek_dualcam::features::HUE_BINS];
+            for f in Face::ALL {
+                let t = k.skin.face(f).unwrap();
+                let bgr = homeseek_dualcam::image::bgr_from_rgb(t.width, t.height, &t.rgb).unwrap();
+                let h = homeseek_dualcam::features::hue_histogram(
+                    &bgr,
+                    homeseek_dualcam::features::RECOGNITION_HUE_MASK,
+                )
+                .unwrap();
+                for (s, v) in sum.iter_mut().zip(h) {
+                    *s += v;
+                }
+            }
+            (0..sum.len())
+                .max_by(|&a, &b| sum[a].total_cmp(&sum[b]))
+                .unwrap()
+        };
+        // Orange: OpenCV hues 5.6–22.5 of 180 (11–45°), bins 1 to 3.
+        let orange = 1..=3;
+        let got: Vec<(&str, usize)> = ["cup", "tv_remote", "book"]
+            .iter()
+            .map(|t| (*t, dominant(t)))
+            .collect();
+        assert!(
+            orange.contains(&got[0].1) && orange.contains(&got[1].1),
+            "{got:?}"
+        );
+        assert!(got[0].1.abs_diff(got[1].1) <= 1, "{got:?}");
+        assert!(!orange.contains(&got[2].1), "{got:?}");
         let e = household_objects(Path::new("/nonexistent"))
             .unwrap_err()
             .to_string();

@@ -94,3 +94,62 @@ fn sift_parameters_out_of_range_are_refused_by_name() {
         assert!(e.contains(field), "{e}");
     }
 }
+
+#[test]
+fn light_adaptation_undoes_a_tint_over_the_object_and_its_surround() {
+    // A brown table around an orange object, under white light and under a
+    // bluish, dimmer one (the same scale on every pixel of a channel).
+    let scene = |gain: [f64; 3]| -> Mat {
+        let table = [96.0, 124.0, 150.0];
+        let object = [30.0, 120.0, 230.0];
+        let mut m = Mat::new_rows_cols_with_default(
+            40,
+            60,
+            core::CV_8UC3,
+            Scalar::new(
+                table[0] * gain[0],
+                table[1] * gain[1],
+                table[2] * gain[2],
+                0.0,
+            ),
+        )
+        .unwrap();
+        let mut inner = Mat::roi_mut(&mut m, core::Rect::new(15, 10, 30, 20)).unwrap();
+        inner
+            .set_to_def(&Scalar::new(
+                object[0] * gain[0],
+                object[1] * gain[1],
+                object[2] * gain[2],
+                0.0,
+            ))
+            .unwrap();
+        m
+    };
+    let white = scene([1.0, 1.0, 1.0]);
+    let tinted = scene([0.9, 0.7, 0.5]);
+    let h = |m: &Mat| hue_histogram(m, RECOGNITION_HUE_MASK).unwrap();
+    // The camera's hues move with the light; adapted, they stay.
+    assert_ne!(h(&white), h(&tinted));
+    let (a, b) = (
+        light_adapted(&white).unwrap(),
+        light_adapted(&tinted).unwrap(),
+    );
+    assert_eq!(h(&a), h(&b));
+    // The surround is brought to the one level.
+    let corner = *a.at_2d::<core::Vec3b>(0, 0).unwrap();
+    assert!(
+        corner
+            .0
+            .iter()
+            .all(|&c| c.abs_diff(ADAPTED_LEVEL as u8) <= 1),
+        "{corner:?}"
+    );
+    // An all-but-black surround is left as it is; a grey image is refused.
+    let black = Mat::new_rows_cols_with_default(8, 8, core::CV_8UC3, Scalar::all(0.0)).unwrap();
+    assert_eq!(
+        light_adapted(&black).unwrap().data_bytes().unwrap(),
+        black.data_bytes().unwrap()
+    );
+    let grey = Mat::new_rows_cols_with_default(8, 8, core::CV_8UC1, Scalar::all(9.0)).unwrap();
+    assert!(light_adapted(&grey).is_err());
+}
