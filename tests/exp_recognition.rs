@@ -118,7 +118,7 @@ fn recognition_small_writes_every_rate_and_latency() {
         assert!(book > 10.0 && book < mid + 30.0, "{r}");
     }
     let targets = s["targets"].as_object().expect("targets");
-    assert_eq!(targets.len(), 11);
+    assert_eq!(targets.len(), 12);
     assert!(targets.values().all(|v| v.is_boolean()));
     assert!(dir.join("samples.csv").exists());
     let _ = std::fs::remove_dir_all(&dir);

@@ -387,7 +387,8 @@ fn a_demo_stopped_by_sigterm_leaves_no_temporary_store_behind() {
     let out = child.stdout.take().unwrap();
     let mut seen = String::new();
     // Read until the demo's nodes report (its store and nodes are up).
-    for line in std::io::BufReader::new(out).lines() {
+    let mut lines = std::io::BufReader::new(out).lines();
+    for line in lines.by_ref() {
         let line = line.unwrap();
         seen.push_str(&line);
         seen.push('\n');
@@ -395,6 +396,10 @@ fn a_demo_stopped_by_sigterm_leaves_no_temporary_store_behind() {
             break;
         }
     }
+    // Keep reading what it prints until it ends: a closed pipe would end
+    // the demo by SIGPIPE if it printed again before SIGTERM came
+    // (regression: under load the demo's next report won that race).
+    let drain = std::thread::spawn(move || lines.map_while(Result::ok).count());
     let scratch = demo_scratch(&seen);
     assert!(scratch.join("store.db").exists(), "{seen}");
     let pid = child.id().to_string();
@@ -403,6 +408,7 @@ fn a_demo_stopped_by_sigterm_leaves_no_temporary_store_behind() {
         .status()
         .unwrap();
     let status = child.wait().unwrap();
+    drain.join().unwrap();
     assert_eq!(status.code(), Some(130), "{seen}");
     assert!(
         !scratch.exists(),

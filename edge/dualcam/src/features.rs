@@ -53,6 +53,8 @@ pub fn hue_histogram(bgr: &Mat, mask: HueMask) -> Result<Vec<f32>> {
 
 /// The level [`light_adapted`] brings the surround's channels to.
 pub const ADAPTED_LEVEL: f64 = 128.0;
+/// The darkest surround [`light_adapted`] adapts to, in each channel.
+pub const MIN_SURROUND_LEVEL: f64 = 16.0;
 /// Width of the ring around a region's edge that [`light_adapted`] takes
 /// for the surface the object lies on, px.
 pub const SURROUND_PX: i32 = 4;
@@ -63,9 +65,12 @@ pub const SURROUND_PX: i32 = 4;
 /// [`ADAPTED_LEVEL`]. A tinted or dimmer light scales the channels of
 /// everything it lights, the surface's and the object's alike, so this
 /// undoes it wherever the light on the object is the light on its
-/// surround: the colour constancy of a known surface, with the surface's
-/// own colour learnt with the clusters (training adapts the same way). A
-/// region with a channel all but black around it is returned as it is.
+/// surround: the colour constancy of a known surface, whose own colour is
+/// learnt with the clusters when the model is trained on adapted regions
+/// too (as `homeseek experiments recognition` trains its `cascade`). A
+/// region whose surround is all but black in a channel (below
+/// [`MIN_SURROUND_LEVEL`], where the gain would be mostly noise) is
+/// returned as it is.
 pub fn light_adapted(bgr: &Mat) -> Result<Mat> {
     check_bgr(bgr, "region")?;
     let (w, h) = (bgr.cols(), bgr.rows());
@@ -85,7 +90,7 @@ pub fn light_adapted(bgr: &Mat) -> Result<Mat> {
         c.sort_unstable();
         c.get(c.len() / 2).map_or(0.0, |&v| f64::from(v))
     });
-    if medians.iter().any(|&c| c < 1.0) {
+    if medians.iter().any(|&c| c < MIN_SURROUND_LEVEL) {
         return Ok(bgr.try_clone()?);
     }
     let gains = medians.map(|c| ADAPTED_LEVEL / c);
@@ -108,8 +113,9 @@ fn descriptors_mat(d: &Descriptors) -> Result<Mat> {
     Ok(flat.reshape(1, d.rows as i32)?.try_clone()?)
 }
 
-/// SIFT settings.
+/// SIFT settings (every field defaults; unknown fields are refused).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct SiftParams {
     /// Most keypoints kept per region (0: all).
     pub max_features: i32,
@@ -122,20 +128,10 @@ pub struct SiftParams {
     /// RANSAC's reprojection threshold: a pair is an inlier of a homography
     /// when it maps within this many pixels (of the region as described,
     /// after any upscaling).
-    #[serde(default = "default_ransac_px")]
     pub ransac_px: f64,
     /// Fewest inliers a verified match counts: fewer count as 0 (a
     /// homography fits any 4 pairs exactly, so a handful is chance).
-    #[serde(default = "default_min_inliers")]
     pub min_inliers: u32,
-}
-
-fn default_ransac_px() -> f64 {
-    SiftParams::default().ransac_px
-}
-
-fn default_min_inliers() -> u32 {
-    SiftParams::default().min_inliers
 }
 
 impl Default for SiftParams {
@@ -174,10 +170,16 @@ impl Sift {
                 format!("{} is not in (0, 1]", params.ratio),
             ));
         }
-        if params.max_features < 0 || params.min_side_px < 1 {
+        if params.max_features < 0 {
             return Err(bad_param(
-                "sift",
-                "max_features must be ≥ 0 and min_side_px ≥ 1",
+                "sift.max_features",
+                format!("{} is below 0", params.max_features),
+            ));
+        }
+        if params.min_side_px < 1 {
+            return Err(bad_param(
+                "sift.min_side_px",
+                format!("{} is below 1", params.min_side_px),
             ));
         }
         if !(params.ransac_px.is_finite() && params.ransac_px > 0.0) {
@@ -192,6 +194,16 @@ impl Sift {
                 format!(
                     "{} is below 4, the pairs any homography fits",
                     params.min_inliers
+                ),
+            ));
+        }
+        if params.max_features > 0 && i64::from(params.min_inliers) > i64::from(params.max_features)
+        {
+            return Err(bad_param(
+                "sift.min_inliers",
+                format!(
+                    "{} is more than the {} keypoints kept (max_features): nothing could match",
+                    params.min_inliers, params.max_features
                 ),
             ));
         }
@@ -283,16 +295,29 @@ impl Sift {
         Ok(self.verified_matches(a, b)?.len() as u32)
     }
 
-    /// The ratio-test pairs of `a` and `b` that a RANSAC homography keeps
-    /// (as `match_count` counts them); empty when fewer than
-    /// [`SiftParams::min_inliers`] agree.
+    /// The ratio-test pairs of `a` and `b`, one per keypoint of `b` and per
+    /// place in `a`, that a RANSAC homography keeps (as `match_count`
+    /// counts them); empty when fewer than [`SiftParams::min_inliers`] agree.
     pub fn verified_matches(&self, a: &Descriptors, b: &Descriptors) -> Result<Vec<DMatch>> {
         let min = self.params.min_inliers as usize;
         if a.rows < min || b.rows < 2 {
             return Ok(Vec::new());
         }
         let (ma, mb) = (descriptors_mat(a)?, descriptors_mat(b)?);
-        let pairs = self.ratio_matches(&ma, &mb)?;
+        // One pair per keypoint of `b` and per place in `a` (SIFT gives a
+        // place several keypoints when it has several orientations): the
+        // closest. Otherwise one place matched thrice counts as three.
+        let mut pairs = self.ratio_matches(&ma, &mb)?;
+        pairs.sort_by(|x, y| x.distance.total_cmp(&y.distance));
+        let mut trains = std::collections::HashSet::new();
+        let mut places = std::collections::HashSet::new();
+        pairs.retain(|m| {
+            let place = usize::try_from(m.query_idx)
+                .ok()
+                .and_then(|i| a.points_px.get(i))
+                .map(|p| ((p[0] * 2.0).round() as i64, (p[1] * 2.0).round() as i64));
+            trains.insert(m.train_idx) && place.is_none_or(|p| places.insert(p))
+        });
         if pairs.len() < min {
             return Ok(Vec::new());
         }

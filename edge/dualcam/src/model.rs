@@ -55,10 +55,7 @@ pub enum ModelError {
         found: String,
     },
     /// The file has a version this build does not read.
-    #[error(
-        "unsupported model file: version {found}, this build reads {FORMAT_VERSION} \
-         (version 1 kept no keypoint positions: train the model again)"
-    )]
+    #[error("{}", version_message(*found))]
     Version {
         /// Version found in the file.
         found: u64,
@@ -83,6 +80,15 @@ pub enum ModelError {
     Cluster(#[from] ClusterError),
 }
 
+fn version_message(found: u64) -> String {
+    let mut m =
+        format!("unsupported model file: version {found}, this build reads {FORMAT_VERSION}");
+    if found == 1 {
+        m.push_str(" (version 1 kept no keypoint positions: train the model again)");
+    }
+    m
+}
+
 fn invalid(field: impl Into<String>, detail: impl Into<String>) -> ModelError {
     ModelError::Invalid {
         field: field.into(),
@@ -99,8 +105,9 @@ pub struct Descriptors {
     pub rows: usize,
     /// `rows * 128` values, row-major.
     pub data: Vec<f32>,
-    /// Each keypoint's position in the region, pixels from its top-left
-    /// corner (x, y), one per row.
+    /// Each keypoint's position, pixels from the top-left corner (x, y) of
+    /// the image described (the region, upscaled when it was small), one
+    /// per row.
     pub points_px: Vec<[f32; 2]>,
 }
 

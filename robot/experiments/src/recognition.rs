@@ -47,13 +47,30 @@ use clap::Args;
 use homeseek_dualcam::cluster::SampleId;
 use homeseek_dualcam::features::{hue_histogram, light_adapted, HueMask, Sift, SiftParams};
 
+use homeseek_dualcam::image::{bgr_from_rgb, crop, PxRect};
+use homeseek_dualcam::model::{Descriptors, LabelledSample, Model};
+use homeseek_dualcam::recognise::{Method, Outcome, RecogniseParams, Recognition};
+use homeseek_search::camera::View;
+use homeseek_search::map::{FurnitureKind, HomeMap};
+use homeseek_sim::dualcam::truth_box;
+use homeseek_sim::household::{household_objects, ObjectKind, OPENCV_SAMPLES};
+use homeseek_sim::render::Scene;
+use indicatif::{ProgressBar, ProgressStyle};
+use opencv::core::Mat;
+use rand::{Rng, RngExt, SeedableRng};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use serde::Serialize;
+
+use crate::csv_out::CsvFile;
+
 /// Which colour a model is trained on and recognises with.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Colour {
     /// The region's hues as the camera gave them (the paper's).
     Raw,
-    /// The region's hues after [`light_adapted`] (grey world): a tint of the
-    /// light, uniform over the region, is undone first.
+    /// The region's hues after [`light_adapted`]: a tint or dimming of the
+    /// light, the same on the object and the surface around it, is undone
+    /// first.
     Adapted,
 }
 
@@ -82,21 +99,6 @@ impl Models {
         }
     }
 }
-use homeseek_dualcam::image::{bgr_from_rgb, crop, PxRect};
-use homeseek_dualcam::model::{Descriptors, LabelledSample, Model};
-use homeseek_dualcam::recognise::{Method, Outcome, RecogniseParams, Recognition};
-use homeseek_search::camera::View;
-use homeseek_search::map::{FurnitureKind, HomeMap};
-use homeseek_sim::dualcam::truth_box;
-use homeseek_sim::household::{household_objects, ObjectKind, OPENCV_SAMPLES};
-use homeseek_sim::render::Scene;
-use indicatif::{ProgressBar, ProgressStyle};
-use opencv::core::Mat;
-use rand::{Rng, RngExt, SeedableRng};
-use rand_xoshiro::Xoshiro256PlusPlus;
-use serde::Serialize;
-
-use crate::csv_out::CsvFile;
 
 /// `homeseek experiments recognition`
 #[derive(Debug, Args)]
@@ -577,7 +579,8 @@ pub struct MethodScore {
     pub discarded: usize,
 }
 
-/// Method name (`colour`, `sift`, `cascade`) → its score.
+/// Method name ([`METHODS`]: `colour`, `sift`, `cascade_raw`,
+/// `colour_adapted`, `cascade`) → its score.
 pub type Table = BTreeMap<&'static str, MethodScore>;
 
 /// Table 4.3: every method under fixed and varying illumination.
@@ -622,9 +625,12 @@ pub struct TwoViewsBoth {
 pub struct Targets {
     pub sift_fixed_ge_70: bool,
     pub sift_vary_ge_65: bool,
-    /// With constraints (Table 4.4), the cascade beats colour with
-    /// constraints and SIFT only (under the same light, Table 4.3).
+    /// With constraints (Table 4.4), the cascade at least colour and SIFT
+    /// only, each refined the same way.
     pub cascade_best_with_constraints: bool,
+    /// The paper's cascade, on the camera's colour: at least colour + 10
+    /// points under VARY-ILLUM (the claim without light adaptation).
+    pub cascade_raw_ge_colour_plus_10_vary: bool,
     pub colour_fixed_in_75_90: bool,
     pub colour_vary_drop_ge_15: bool,
     pub cascade_ge_sift_vary: bool,
@@ -647,7 +653,9 @@ impl Targets {
             sift_fixed_ge_70: rate(f, "sift") >= 0.70 - 1e-9,
             sift_vary_ge_65: rate(v, "sift") >= 0.65 - 1e-9,
             cascade_best_with_constraints: rate(with, "cascade") >= rate(with, "colour")
-                && rate(with, "cascade") >= rate(v, "sift"),
+                && rate(with, "cascade") >= rate(with, "sift"),
+            cascade_raw_ge_colour_plus_10_vary: rate(v, "cascade_raw")
+                >= rate(v, "colour") + 0.10 - 1e-9,
             colour_fixed_in_75_90: (0.75..=0.90).contains(&rate(f, "colour")),
             colour_vary_drop_ge_15: rate(f, "colour") - rate(v, "colour") >= 0.15 - 1e-9,
             cascade_ge_sift_vary: rate(v, "cascade") >= rate(v, "sift"),
@@ -1207,12 +1215,9 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
     )?;
 
     // Table 4.4: each model refined with what its own cascade said of
-    // VARY-ILLUM.
-    let t44: Vec<(Method, &'static str, Colour)> = METHODS
-        .iter()
-        .copied()
-        .filter(|(m, _, _)| *m != Method::Sift)
-        .collect();
+    // VARY-ILLUM; every method recognises VARY-ILLUM-1 (SIFT only with the
+    // refined clusters' representatives).
+    let t44 = METHODS;
     let (none_scores, _) = evaluate(
         &models0, &mut sift, &kinds, &vary1, &t44, "trained", &mut csv,
     )?;
@@ -1357,7 +1362,7 @@ fn print_tables(s: &Summary, out: &Path) {
     }
     println!("  Table 4.4 (VARY-ILLUM-1)   no constraint   samples only   using constraint");
     let t = &s.table_4_4;
-    for m in ["colour", "cascade_raw", "colour_adapted", "cascade"] {
+    for m in ["colour", "sift", "cascade_raw", "colour_adapted", "cascade"] {
         println!(
             "  {m:<14} rate         {}         {}        {}",
             pct(t.no_constraint[m].rate),

@@ -282,21 +282,24 @@ fn skin_of(look: &Look, dir: &Path) -> Result<Skin, HouseholdError> {
         Sides::Wrap(c) => {
             let band = face_picture(&photo(c.photo)?, &c, [2.0 * (sx + sy), sz])
                 .map_err(PhotoError::from)?;
-            let mut x_px = 0.0;
+            // Whole texels each, the boundaries rounded from the running
+            // length, so no texel is shown on two sides.
+            let mut along_m = 0.0;
             for (f, width) in sides {
-                let w_px = width * TEXELS_PER_M;
+                let x0 = (along_m * TEXELS_PER_M).round();
+                along_m += width;
+                let x1 = (along_m * TEXELS_PER_M).round();
                 let part = crop(
                     &band,
                     &PxRect {
-                        x: x_px,
+                        x: x0,
                         y: 0.0,
-                        w: w_px,
+                        w: (x1 - x0).max(1.0),
                         h: f64::from(size_px(&band)[1]),
                     },
                 )
                 .map_err(PhotoError::from)?;
                 skin = skin.with(f, &picture(&part, c.photo)?);
-                x_px += w_px;
             }
         }
     }

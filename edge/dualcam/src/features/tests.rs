@@ -38,11 +38,11 @@ fn sift_finds_the_box_in_the_scene_and_not_in_other_photos() {
     let inliers = sift.verified_matches(&b, &s).unwrap();
     assert!(inliers.len() >= 20, "{} inliers", inliers.len());
     assert_eq!(sift.match_count(&b, &s).unwrap() as usize, inliers.len());
-    // Every inlier is a ratio-test pair, so there are no more of them.
-    let ratio = sift
-        .ratio_matches(&descriptors_mat(&b).unwrap(), &descriptors_mat(&s).unwrap())
-        .unwrap();
-    assert!(inliers.len() <= ratio.len());
+    // No keypoint of the scene is counted twice.
+    let mut trains: Vec<i32> = inliers.iter().map(|m| m.train_idx).collect();
+    trains.sort_unstable();
+    trains.dedup();
+    assert_eq!(trains.len(), inliers.len());
     for other in ["graf1.png", "building.jpg", "home.jpg"] {
         let o = sift.describe(&read(&testdata(other)).unwrap()).unwrap();
         assert!(o.rows > 100, "{other}: {} keypoints", o.rows);
@@ -73,6 +73,20 @@ fn keypoint_positions_are_those_of_the_region_described() {
 }
 
 #[test]
+fn a_small_region_is_described_upscaled_and_its_positions_are_the_upscaled_ones() {
+    let boxed = read(&testdata("box.png")).unwrap();
+    let small = crate::image::resized(&boxed, 80, 60).unwrap();
+    let mut sift = Sift::new(SiftParams::default()).unwrap();
+    let d = sift.describe(&small).unwrap();
+    assert!(d.rows > 10, "{} keypoints", d.rows);
+    // Upscaled to 96 px on the shorter side: 128 × 96.
+    let xs = d.points_px.iter().map(|p| p[0]).fold(0.0f32, f32::max);
+    let ys = d.points_px.iter().map(|p| p[1]).fold(0.0f32, f32::max);
+    assert!(xs < 128.0 && ys < 96.0, "{xs} {ys}");
+    assert!(xs > 80.0 || ys > 60.0, "{xs} {ys}: not upscaled");
+}
+
+#[test]
 fn sift_parameters_out_of_range_are_refused_by_name() {
     for (params, field) in [
         (
@@ -88,6 +102,27 @@ fn sift_parameters_out_of_range_are_refused_by_name() {
                 ..SiftParams::default()
             },
             "sift.min_inliers",
+        ),
+        (
+            SiftParams {
+                max_features: 5,
+                ..SiftParams::default()
+            },
+            "sift.min_inliers",
+        ),
+        (
+            SiftParams {
+                max_features: -1,
+                ..SiftParams::default()
+            },
+            "sift.max_features",
+        ),
+        (
+            SiftParams {
+                min_side_px: 0,
+                ..SiftParams::default()
+            },
+            "sift.min_side_px",
         ),
     ] {
         let e = Sift::new(params).unwrap_err().to_string();
@@ -152,4 +187,20 @@ fn light_adaptation_undoes_a_tint_over_the_object_and_its_surround() {
     );
     let grey = Mat::new_rows_cols_with_default(8, 8, core::CV_8UC1, Scalar::all(9.0)).unwrap();
     assert!(light_adapted(&grey).is_err());
+}
+
+#[test]
+fn sift_settings_from_a_file_default_what_they_leave_out_and_refuse_a_misspelt_one() {
+    let partial: SiftParams = toml::from_str("ratio = 0.7").unwrap();
+    assert_eq!(
+        partial,
+        SiftParams {
+            ratio: 0.7,
+            ..SiftParams::default()
+        }
+    );
+    let e = toml::from_str::<SiftParams>("min_inlier = 8")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("min_inlier"), "{e}");
 }
