@@ -51,7 +51,7 @@ use homeseek_dualcam::image::{bgr_from_rgb, crop, PxRect};
 use homeseek_dualcam::model::{Descriptors, LabelledSample, Model};
 use homeseek_dualcam::recognise::{Method, Outcome, RecogniseParams, Recognition};
 use homeseek_search::camera::View;
-use homeseek_search::map::{FurnitureKind, HomeMap};
+use homeseek_search::map::{Furniture, FurnitureKind, HomeMap};
 use homeseek_sim::dualcam::truth_box;
 use homeseek_sim::household::{household_objects, ObjectKind, OPENCV_SAMPLES};
 use homeseek_sim::render::Scene;
@@ -168,18 +168,25 @@ struct Surface {
     z: f64,
 }
 
-/// The tables of `map` (the paper's samples were all put down on one
-/// table), inset so objects stand well on them.
-fn surfaces(map: &HomeMap) -> Vec<Surface> {
-    const INSET_M: f64 = 0.15;
-    map.furniture
-        .iter()
-        .filter(|f| f.kind == FurnitureKind::Table)
-        .map(|f| Surface {
+impl Surface {
+    /// The top of `f`, inset so objects stand well on it.
+    fn of(f: &Furniture) -> Self {
+        const INSET_M: f64 = 0.15;
+        Self {
             lo: [f.x_m + INSET_M, f.y_m + INSET_M],
             hi: [f.x_m + f.w_m - INSET_M, f.y_m + f.d_m - INSET_M],
             z: f.height_m,
-        })
+        }
+    }
+}
+
+/// The tables of `map` (the paper's samples were all put down on one
+/// table), inset so objects stand well on them.
+fn surfaces(map: &HomeMap) -> Vec<Surface> {
+    map.furniture
+        .iter()
+        .filter(|f| f.kind == FurnitureKind::Table)
+        .map(Surface::of)
         .collect()
 }
 
@@ -1080,7 +1087,6 @@ fn crop_report(sift: &mut Sift, kinds: &[ObjectKind], sets: &[&SampleSet]) -> Re
 /// each object on the surface under its aim: true boxes on a 5 × 5 grid
 /// of the surface (inset as samples are) at three turns.
 fn deployed_rigs(map: &HomeMap, kinds: &[ObjectKind]) -> Vec<DeployedRig> {
-    const INSET_M: f64 = 0.15;
     let mut out = Vec::new();
     for &(name, eye, target, hfov_deg) in &crate::retrieval::RIGS {
         let Some(f) = map.furniture.iter().find(|f| {
@@ -1089,11 +1095,7 @@ fn deployed_rigs(map: &HomeMap, kinds: &[ObjectKind]) -> Vec<DeployedRig> {
         }) else {
             continue;
         };
-        let top = Surface {
-            lo: [f.x_m + INSET_M, f.y_m + INSET_M],
-            hi: [f.x_m + f.w_m - INSET_M, f.y_m + f.d_m - INSET_M],
-            z: f.height_m,
-        };
+        let top = Surface::of(f);
         let view = View::looking_at(eye, target, hfov_deg.to_radians(), 640, 480);
         let (mut boxes, mut under) = (0, 0);
         let mut short_side_px = BTreeMap::new();
