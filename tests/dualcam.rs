@@ -11,6 +11,7 @@ mod support;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use homeseek_dualcam::features::Colour;
 use homeseek_dualcam::model::Model;
 use homeseek_keyexprs::edge::EdgeStatus;
 use homeseek_keyexprs::keys::{EdgeStatusKey, NodeAliveKey, ObjectKey, RooKey, StoreRooKey};
@@ -454,6 +455,43 @@ fn edge_train_saves_the_algorithm_1_parameters_it_is_given_and_refuses_bad_ones(
     let trained = Model::from_bytes(&std::fs::read(&model).unwrap()).unwrap();
     assert_eq!(trained.params().th_tag, 0.45);
     assert_eq!(trained.params().alpha, 1.5);
+    assert_eq!(trained.colour(), Colour::Camera);
+    let o = run(
+        &[
+            "edge",
+            "train",
+            "--samples",
+            s,
+            "--out",
+            m,
+            "--colour",
+            "light_adapted",
+        ],
+        None,
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let adapted = Model::from_bytes(&std::fs::read(&model).unwrap()).unwrap();
+    assert_eq!(adapted.colour(), Colour::LightAdapted);
+    assert!(String::from_utf8_lossy(&o.stdout).contains("light_adapted colour"));
+    let o = run(
+        &[
+            "edge",
+            "train",
+            "--samples",
+            s,
+            "--out",
+            m,
+            "--colour",
+            "sepia",
+        ],
+        None,
+    );
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("`sepia` is not a colour"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let o = run(
         &["edge", "train", "--samples", s, "--out", m, "--t-r", "1.5"],
         None,

@@ -14,6 +14,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use homeseek_dualcam::calib::{Calibration, ImagePairFit, PointsFile};
 use homeseek_dualcam::energy::{Design, PowerProfile};
+use homeseek_dualcam::features::Colour;
 use homeseek_dualcam::model::Model;
 use homeseek_dualcam::node_source::NodeSource;
 use homeseek_dualcam::pipeline::PipelineParams;
@@ -138,6 +139,13 @@ pub struct TrainArgs {
     /// Where to save the model.
     #[arg(long, value_name = "MODEL", default_value = "model.cbor")]
     pub out: PathBuf,
+    /// The colour the histograms are taken in: `camera`, or
+    /// `light_adapted` to the surface around each object, for crops as a
+    /// node saves them (the region with at least 4 px of its surround).
+    /// The model records it, and the node recognises in it. The household
+    /// photos have no surround: they train in the camera's colour.
+    #[arg(long, default_value = "camera", conflicts_with = "household")]
+    pub colour: Colour,
     /// Clusters (default: one per tag).
     #[arg(long)]
     pub k: Option<usize>,
@@ -215,7 +223,7 @@ fn train(a: &TrainArgs) -> Result<()> {
         th_tag: a.th_tag,
     };
     let (model, report) = match &a.samples {
-        Some(dir) => train_from_dir(dir, a.k, a.seed, params)?,
+        Some(dir) => train_from_dir(dir, a.colour, a.k, a.seed, params)?,
         None => {
             let kinds = household_objects(Path::new(OPENCV_SAMPLES))?;
             train_on_photos(&kinds, HOUSEHOLD_CROPS, a.seed, params)?
@@ -235,10 +243,11 @@ fn train(a: &TrainArgs) -> Result<()> {
     std::fs::write(&a.out, model.to_bytes()?)
         .with_context(|| format!("writing {}", a.out.display()))?;
     println!(
-        "saved {} ({} samples, {} clusters)",
+        "saved {} ({} samples, {} clusters, {} colour)",
         a.out.display(),
         model.samples().len(),
-        model.clusters().len()
+        model.clusters().len(),
+        model.colour().name()
     );
     Ok(())
 }
@@ -261,6 +270,14 @@ async fn dualcam(common: &Common, a: &DualcamArgs) -> Result<()> {
     params.budget_mj = a.budget_j.map(|j| j * 1000.0);
     params.update_min_constraints = a.update_after;
     let model = a.model.as_deref().map(Model::load).transpose()?;
+    if let Some(m) = &model {
+        tracing::info!(
+            clusters = m.clusters().len(),
+            samples = m.samples().len(),
+            colour = m.colour().name(),
+            "recognising with the model"
+        );
+    }
     let c2 = clock.clone();
     // What the mapping is without --calib: a simulated node calibrates
     // itself as an installer would (a printed sheet under the camera, the

@@ -67,19 +67,30 @@ pub const SURROUND_PX: i32 = 4;
 /// undoes it wherever the light on the object is the light on its
 /// surround: the colour constancy of a known surface, whose own colour is
 /// learnt with the clusters when the model is trained on adapted regions
-/// too (as `homeseek experiments recognition` trains its `cascade`). A
-/// region whose surround is all but black in a channel (below
-/// [`MIN_SURROUND_LEVEL`], where the gain would be mostly noise) is
-/// returned as it is.
+/// too ([`Colour::LightAdapted`]). A region whose surround is all but
+/// black in a channel (below [`MIN_SURROUND_LEVEL`], where the gain would
+/// be mostly noise) is returned as it is.
 pub fn light_adapted(bgr: &Mat) -> Result<Mat> {
+    match surround_gains(bgr)? {
+        Some(g) => scaled(bgr, g),
+        None => Ok(bgr.try_clone()?),
+    }
+}
+
+/// The per-channel gains (B, G, R) that bring the median of `bgr`'s outer
+/// ring ([`SURROUND_PX`] wide, narrower in a region under 16 px) to
+/// [`ADAPTED_LEVEL`]; none when a channel's median is below
+/// [`MIN_SURROUND_LEVEL`].
+pub fn surround_gains(bgr: &Mat) -> Result<Option<[f64; 3]>> {
     check_bgr(bgr, "region")?;
     let (w, h) = (bgr.cols(), bgr.rows());
     let ring = SURROUND_PX.min(w / 4).min(h / 4).max(1);
     let mut channels: [Vec<u8>; 3] = Default::default();
     for y in 0..h {
-        for x in 0..w {
+        let row = bgr.at_row::<core::Vec3b>(y)?;
+        for (x, p) in row.iter().enumerate() {
+            let x = x as i32;
             if x < ring || y < ring || x >= w - ring || y >= h - ring {
-                let p = bgr.at_2d::<core::Vec3b>(y, x)?;
                 for (c, v) in channels.iter_mut().zip(p.0) {
                     c.push(v);
                 }
@@ -91,9 +102,14 @@ pub fn light_adapted(bgr: &Mat) -> Result<Mat> {
         c.get(c.len() / 2).map_or(0.0, |&v| f64::from(v))
     });
     if medians.iter().any(|&c| c < MIN_SURROUND_LEVEL) {
-        return Ok(bgr.try_clone()?);
+        return Ok(None);
     }
-    let gains = medians.map(|c| ADAPTED_LEVEL / c);
+    Ok(Some(medians.map(|c| ADAPTED_LEVEL / c)))
+}
+
+/// `bgr` with its channels (B, G, R) multiplied by `gains`, saturating.
+pub fn scaled(bgr: &Mat, gains: [f64; 3]) -> Result<Mat> {
+    check_bgr(bgr, "region")?;
     let mut out = Mat::default();
     core::multiply(
         bgr,
@@ -103,6 +119,59 @@ pub fn light_adapted(bgr: &Mat) -> Result<Mat> {
         -1,
     )?;
     Ok(out)
+}
+
+/// Which colour a model's hue histograms are taken in. A model records it
+/// (its file's `colour`), and whatever recognises with the model takes a
+/// region's histogram the same way.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Colour {
+    /// The camera's colour, as it comes (the paper's feature). What a model
+    /// trained on crops without the surface around them must use.
+    #[default]
+    Camera,
+    /// Adapted to the light by the surface around the object
+    /// ([`surround_gains`] of a ring just outside the region).
+    LightAdapted,
+}
+
+impl Colour {
+    /// Its name in files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Colour::Camera => "camera",
+            Colour::LightAdapted => "light_adapted",
+        }
+    }
+
+    /// The hue histogram of `region` in this colour. `surround` is the
+    /// region with the surface around it, whose outer ring
+    /// ([`SURROUND_PX`]) [`Colour::LightAdapted`] adapts to; the camera's
+    /// colour ignores it.
+    pub fn histogram(self, region: &Mat, surround: &Mat, mask: HueMask) -> Result<Vec<f32>> {
+        match self {
+            Colour::Camera => hue_histogram(region, mask),
+            Colour::LightAdapted => match surround_gains(surround)? {
+                Some(g) => hue_histogram(&scaled(region, g)?, mask),
+                None => hue_histogram(region, mask),
+            },
+        }
+    }
+}
+
+impl std::str::FromStr for Colour {
+    type Err = String;
+
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "camera" => Ok(Colour::Camera),
+            "light_adapted" | "adapted" => Ok(Colour::LightAdapted),
+            other => Err(format!(
+                "`{other}` is not a colour (camera or light_adapted)"
+            )),
+        }
+    }
 }
 
 pub use crate::model::Descriptors;

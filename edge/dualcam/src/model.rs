@@ -21,6 +21,7 @@ use crate::cluster::{
     constrained_update, distance, kmeans, lloyd, nearest, squared_distance, ClusterError,
     ConstrainedParams, ConstraintSet, HardConstraint, HardLabel, Link, SampleId, SoftLink,
 };
+use crate::features::Colour;
 use crate::recognise::{
     recognise, ClusterView, Method, RecogniseError, RecogniseParams, Recognition, SiftMatcher,
 };
@@ -310,6 +311,7 @@ fn cluster_param_error(prefix: &str, e: ClusterError) -> ModelError {
 /// The recognition model (see the module docs).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Model {
+    colour: Colour,
     params: RecogniseParams,
     update_params: ConstrainedParams,
     samples: Vec<ModelSample>,
@@ -329,7 +331,23 @@ impl Model {
     /// training sample nearest its centroid). Every training sample becomes a
     /// hard `Is` constraint on the nearest cluster carrying its tag (its own
     /// cluster when that carries it), if any cluster does.
+    ///
+    /// The samples' histograms are in the camera's colour; a model of
+    /// another colour is trained by [`Model::train_in`].
     pub fn train(
+        labelled: Vec<LabelledSample>,
+        k: Option<usize>,
+        seed: u64,
+        params: RecogniseParams,
+    ) -> Result<(Model, TrainReport), ModelError> {
+        Self::train_in(Colour::Camera, labelled, k, seed, params)
+    }
+
+    /// [`Model::train`] on samples whose histograms were taken in `colour`,
+    /// which the model records: whatever recognises with it takes a
+    /// region's histogram the same way ([`Colour::histogram`]).
+    pub fn train_in(
+        colour: Colour,
         labelled: Vec<LabelledSample>,
         k: Option<usize>,
         seed: u64,
@@ -448,6 +466,7 @@ impl Model {
         }
         let next_id = samples.len() as u64;
         let model = Model {
+            colour,
             params,
             update_params: ConstrainedParams::default(),
             samples,
@@ -465,6 +484,11 @@ impl Model {
             converged: clustering.converged,
         };
         Ok((model, report))
+    }
+
+    /// The colour its histograms are taken in.
+    pub fn colour(&self) -> Colour {
+        self.colour
     }
 
     /// Recognition thresholds.

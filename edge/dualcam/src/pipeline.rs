@@ -23,13 +23,63 @@ use crate::energy::governor::TagThresholdGovernor;
 use crate::energy::meter::{EnergyMeter, EnergyReport};
 use crate::energy::model::{Design, PowerProfile, Workload};
 use crate::energy::state::{State, Transition};
-use crate::features::{hue_histogram, HueMask, Sift, SiftParams, RECOGNITION_HUE_MASK};
+use crate::features::{
+    Colour, Descriptors, HueMask, Sift, SiftParams, RECOGNITION_HUE_MASK, SURROUND_PX,
+};
 use crate::image::{crop, jpeg, resized, PxRect};
 use crate::model::{Model, UpdateReport};
 use crate::recognise::{Method, Outcome};
 use crate::source::Frame;
 use crate::wake::{Reason, WakeBatcher, WakeParams};
 use crate::{bad_param, DualcamError, Result};
+
+/// What recognition compares of the object in region `roo` of the high
+/// image `high`: the hue histogram (with `mask`, in `colour`) and the SIFT
+/// descriptors of the region's inner part, `inset` of its width and
+/// height left out on each side (where the mapping's error and the surface
+/// under the object lie). In [`Colour::LightAdapted`] the histogram is
+/// adapted to the ring [`SURROUND_PX`] wide just outside `roo`: the surface
+/// around the object, whatever the inset. The node's pipeline takes its
+/// features with this, and so should anything that trains a model on what
+/// a node sees.
+pub fn region_features(
+    sift: &mut Sift,
+    high: &Mat,
+    roo: &PxRect,
+    inset: f64,
+    colour: Colour,
+    mask: HueMask,
+) -> Result<(Vec<f32>, Descriptors)> {
+    if !(inset.is_finite() && (0.0..0.5).contains(&inset)) {
+        return Err(bad_param(
+            "feature_inset",
+            format!("{inset} is not in [0, 0.5)"),
+        ));
+    }
+    let inner = PxRect {
+        x: roo.x + roo.w * inset,
+        y: roo.y + roo.h * inset,
+        w: (roo.w * (1.0 - 2.0 * inset)).max(1.0),
+        h: (roo.h * (1.0 - 2.0 * inset)).max(1.0),
+    };
+    let region = crop(high, &inner)?;
+    let ring = f64::from(SURROUND_PX);
+    let surround = match colour {
+        Colour::Camera => Mat::default(),
+        Colour::LightAdapted => crop(
+            high,
+            &PxRect {
+                x: roo.x - ring,
+                y: roo.y - ring,
+                w: roo.w + 2.0 * ring,
+                h: roo.h + 2.0 * ring,
+            },
+        )?,
+    };
+    let hist = colour.histogram(&region, &surround, mask)?;
+    let desc = sift.describe(&region)?;
+    Ok((hist, desc))
+}
 
 /// The tag of a placed object when the node has no model.
 pub const UNKNOWN_TAG: &str = "unknown";
@@ -504,17 +554,9 @@ impl Pipeline {
             w: roo.w + 2.0 * m,
             h: roo.h + 2.0 * m,
         };
-        let inset = self.params.feature_inset;
-        let inner = PxRect {
-            x: roo.x + roo.w * inset,
-            y: roo.y + roo.h * inset,
-            w: (roo.w * (1.0 - 2.0 * inset)).max(1.0),
-            h: (roo.h * (1.0 - 2.0 * inset)).max(1.0),
-        };
-        let region = crop(high, &inner)?;
         let crop_jpeg = jpeg(&crop(high, &with_margin)?, self.params.jpeg_quality)?;
         let started = Instant::now();
-        let (tags, sift_calls, sample) = self.recognise(&region, stamp_ns)?;
+        let (tags, sift_calls, sample) = self.recognise(high, &roo, stamp_ns)?;
         let recognise_s = started.elapsed().as_secs_f64();
         // Charged as the iMote2 would take it, not as this host does.
         let _ = self
@@ -554,15 +596,22 @@ impl Pipeline {
     #[allow(clippy::type_complexity)]
     fn recognise(
         &mut self,
-        region: &Mat,
+        high: &Mat,
+        roo: &PxRect,
         stamp_ns: u64,
     ) -> Result<(Vec<(String, f64)>, usize, Option<crate::cluster::SampleId>)> {
         let th_tag = self.th_tag();
         let Some(model) = self.model.as_mut() else {
             return Ok((vec![(UNKNOWN_TAG.to_string(), 1.0)], 0, None));
         };
-        let hist = hue_histogram(region, self.params.hue_mask)?;
-        let desc = self.sift.describe(region)?;
+        let (hist, desc) = region_features(
+            &mut self.sift,
+            high,
+            roo,
+            self.params.feature_inset,
+            model.colour(),
+            self.params.hue_mask,
+        )?;
         let sift = &self.sift;
         let mut err = None;
         let rec = {

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use opencv::core::Mat;
 use thiserror::Error;
 
-use crate::features::{hue_histogram, Sift, SiftParams, RECOGNITION_HUE_MASK};
+use crate::features::{Colour, Sift, SiftParams, RECOGNITION_HUE_MASK};
 use crate::model::{is_valid_tag, LabelledSample, Model, ModelError, TrainReport};
 use crate::recognise::RecogniseParams;
 use crate::DualcamError;
@@ -104,15 +104,29 @@ pub fn labelled_crops(dir: &Path) -> Result<Vec<(String, PathBuf)>, TrainError> 
 }
 
 /// A training sample of the crop `img` (BGR) tagged `tag`: its hue
-/// histogram (with [`RECOGNITION_HUE_MASK`]) and its SIFT descriptors,
-/// none when SIFT finds no keypoint.
+/// histogram (with [`RECOGNITION_HUE_MASK`]) in the camera's colour and its
+/// SIFT descriptors, none when SIFT finds no keypoint.
 pub fn labelled_sample(
     sift: &mut Sift,
     tag: impl Into<String>,
     img: &Mat,
     stamp_ns: u64,
 ) -> Result<LabelledSample, DualcamError> {
-    let hist = hue_histogram(img, RECOGNITION_HUE_MASK)?;
+    labelled_sample_in(Colour::Camera, sift, tag, img, stamp_ns)
+}
+
+/// [`labelled_sample`] with the histogram in `colour`. In
+/// [`Colour::LightAdapted`] the crop's outer ring ([`SURROUND_PX`](crate::features::SURROUND_PX) wide) is
+/// taken for the surface around the object, as in the crops a node saves
+/// (its region with `crop_margin_px` of surround, 4 px by default).
+pub fn labelled_sample_in(
+    colour: Colour,
+    sift: &mut Sift,
+    tag: impl Into<String>,
+    img: &Mat,
+    stamp_ns: u64,
+) -> Result<LabelledSample, DualcamError> {
+    let hist = colour.histogram(img, img, RECOGNITION_HUE_MASK)?;
     let desc = sift.describe(img)?;
     Ok(LabelledSample {
         tag: tag.into(),
@@ -123,11 +137,13 @@ pub fn labelled_sample(
 }
 
 /// Trains a model on the labelled crops of `dir` ([`labelled_crops`]):
-/// `k` clusters (`None`: one per tag), k-means seeded with `seed`,
-/// recognition by `params`. The crops' stamps are their order, 0, 1, …;
-/// a folder with no crops is refused.
+/// histograms in `colour` ([`labelled_sample_in`]), `k` clusters (`None`:
+/// one per tag), k-means seeded with `seed`, recognition by `params`. The
+/// crops' stamps are their order, 0, 1, …; a folder with no crops is
+/// refused.
 pub fn train_from_dir(
     dir: &Path,
+    colour: Colour,
     k: Option<usize>,
     seed: u64,
     params: RecogniseParams,
@@ -142,9 +158,9 @@ pub fn train_from_dir(
     let mut samples = Vec::with_capacity(crops.len());
     for (i, (tag, path)) in crops.into_iter().enumerate() {
         let img = crate::image::read(&path)?;
-        samples.push(labelled_sample(&mut sift, tag, &img, i as u64)?);
+        samples.push(labelled_sample_in(colour, &mut sift, tag, &img, i as u64)?);
     }
-    Model::train(samples, k, seed, params).map_err(|source| TrainError::Train {
+    Model::train_in(colour, samples, k, seed, params).map_err(|source| TrainError::Train {
         path: dir.to_path_buf(),
         source,
     })

@@ -21,7 +21,7 @@
 //! homography) and the cascade (Algorithm 1). Colour comes two ways: as the
 //! camera gave it (`colour`, `cascade_raw`: the paper's, and the baseline
 //! the data is made as hard for as the paper's), and adapted to the light
-//! by the surface around the object ([`light_adapted`]: `colour_adapted`,
+//! by the surface around the object ([`light_adapted`](homeseek_dualcam::features::light_adapted): `colour_adapted`,
 //! and `cascade`, the recogniser). Under VARY-ILLUM almost no camera colour
 //! clears T_R, so the unadapted cascade consults SIFT on nearly every
 //! sample; adapted, it consults it where colour is truly in doubt.
@@ -45,7 +45,7 @@ use std::time::Instant;
 use crate::error::{refuse, During, Result};
 use clap::Args;
 use homeseek_dualcam::cluster::SampleId;
-use homeseek_dualcam::features::{hue_histogram, light_adapted, HueMask, Sift, SiftParams};
+use homeseek_dualcam::features::{Colour, HueMask, Sift, SiftParams};
 
 use homeseek_dualcam::image::{bgr_from_rgb, crop, PxRect};
 use homeseek_dualcam::model::{Descriptors, LabelledSample, Model};
@@ -63,25 +63,10 @@ use serde::Serialize;
 
 use crate::csv_out::CsvFile;
 
-/// Which colour a model is trained on and recognises with.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Colour {
-    /// The region's hues as the camera gave them (the paper's).
-    Raw,
-    /// The region's hues after [`light_adapted`]: a tint or dimming of the
-    /// light, the same on the object and the surface around it, is undone
-    /// first.
-    Adapted,
-}
-
-impl Colour {
-    /// The region's hue histogram.
-    fn hist(self, region: &Mat) -> Result<Vec<f32>> {
-        Ok(match self {
-            Colour::Raw => hue_histogram(region, HUE_MASK)?,
-            Colour::Adapted => hue_histogram(&light_adapted(region)?, HUE_MASK)?,
-        })
-    }
+/// The region's hue histogram in `colour`; the region's outer ring is the
+/// surface around the object that [`Colour::LightAdapted`] adapts to.
+fn hist(colour: Colour, region: &Mat) -> Result<Vec<f32>> {
+    Ok(colour.histogram(region, region, HUE_MASK)?)
 }
 
 /// A model trained on each colour.
@@ -94,8 +79,8 @@ struct Models {
 impl Models {
     fn of(&self, c: Colour) -> &Model {
         match c {
-            Colour::Raw => &self.raw,
-            Colour::Adapted => &self.adapted,
+            Colour::Camera => &self.raw,
+            Colour::LightAdapted => &self.adapted,
         }
     }
 }
@@ -362,7 +347,7 @@ fn recognise_timed(
 ) -> Result<Timed> {
     let model = models.of(colour);
     let started = Instant::now();
-    let hist = colour.hist(region)?;
+    let hist = hist(colour, region)?;
     let mut desc: Option<Descriptors> = None;
     let mut err = None;
     let rec = {
@@ -815,11 +800,11 @@ impl Score {
 /// recogniser (Algorithm 1 on light-adapted colour); `colour` is the
 /// paper's baseline, so that the data stays as hard for it as the paper's.
 const METHODS: [(Method, &str, Colour); 5] = [
-    (Method::Colour, "colour", Colour::Raw),
-    (Method::Sift, "sift", Colour::Raw),
-    (Method::Cascade, "cascade_raw", Colour::Raw),
-    (Method::Colour, "colour_adapted", Colour::Adapted),
-    (Method::Cascade, "cascade", Colour::Adapted),
+    (Method::Colour, "colour", Colour::Camera),
+    (Method::Sift, "sift", Colour::Camera),
+    (Method::Cascade, "cascade_raw", Colour::Camera),
+    (Method::Colour, "colour_adapted", Colour::LightAdapted),
+    (Method::Cascade, "cascade", Colour::LightAdapted),
 ];
 
 /// Every method on every sample of `set` (view 0): the scores and each
@@ -857,8 +842,8 @@ fn evaluate(
                 t.rec.sift_calls.to_string(),
             ])?;
             match (method, colour) {
-                (Method::Cascade, Colour::Raw) => cascades.raw.push(t),
-                (Method::Cascade, Colour::Adapted) => cascades.adapted.push(t),
+                (Method::Cascade, Colour::Camera) => cascades.raw.push(t),
+                (Method::Cascade, Colour::LightAdapted) => cascades.adapted.push(t),
                 _ => {}
             }
         }
@@ -890,7 +875,8 @@ fn two_views(
             .crops
             .iter()
             .map(|c| {
-                recognise_timed(models, sift, c, Method::Cascade, Colour::Adapted).map(|t| t.rec)
+                recognise_timed(models, sift, c, Method::Cascade, Colour::LightAdapted)
+                    .map(|t| t.rec)
             })
             .collect::<Result<_>>()?;
         a += usize::from(recs[0].best_tag() == Some(truth));
@@ -943,13 +929,14 @@ fn train(
         .map(|(i, s)| {
             Ok(LabelledSample {
                 tag: kinds[s.truth].tag.to_string(),
-                hist: colour.hist(&s.crops[0])?,
+                hist: hist(colour, &s.crops[0])?,
                 sift: Some(sift.describe(&s.crops[0])?),
                 stamp_ns: i as u64,
             })
         })
         .collect::<Result<Vec<_>>>()?;
-    let (model, report) = Model::train(labelled, Some(K), seed, RecogniseParams::default())?;
+    let (model, report) =
+        Model::train_in(colour, labelled, Some(K), seed, RecogniseParams::default())?;
     if !report.missing_tags.is_empty() {
         println!(
             "  (k-means left tags without a cluster: {:?})",
@@ -976,7 +963,7 @@ fn refine(
     let mut added = Vec::with_capacity(set.shots.len());
     let mut soft = 0;
     for (i, (shot, t)) in set.shots.iter().zip(recs).enumerate() {
-        let hist = colour.hist(&shot.crops[0])?;
+        let hist = hist(colour, &shot.crops[0])?;
         let desc = match &t.desc {
             Some(d) => d.clone(),
             None => sift.describe(&shot.crops[0])?,
@@ -1181,8 +1168,8 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
     opencv::core::set_num_threads(1)?;
     let mut sift = Sift::new(SIFT_PARAMS)?;
     let models0 = Models {
-        raw: train(&mut sift, &kinds, &training, Colour::Raw, a.seed)?,
-        adapted: train(&mut sift, &kinds, &training, Colour::Adapted, a.seed)?,
+        raw: train(&mut sift, &kinds, &training, Colour::Camera, a.seed)?,
+        adapted: train(&mut sift, &kinds, &training, Colour::LightAdapted, a.seed)?,
     };
     // Warm up OpenCV's buffers before timing anything.
     for shot in training.shots.iter().take(3) {
@@ -1191,7 +1178,7 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
             &mut sift,
             &shot.crops[0],
             Method::Sift,
-            Colour::Raw,
+            Colour::Camera,
         )?;
     }
 
@@ -1227,7 +1214,7 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
         let mut m = models0.clone();
         let raw = refine(
             &mut m.raw,
-            Colour::Raw,
+            Colour::Camera,
             &mut sift,
             &kinds,
             &vary,
@@ -1236,7 +1223,7 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
         )?;
         let adapted = refine(
             &mut m.adapted,
-            Colour::Adapted,
+            Colour::LightAdapted,
             &mut sift,
             &kinds,
             &vary,

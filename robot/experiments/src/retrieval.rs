@@ -28,11 +28,11 @@ use crate::error::{refuse, During, Error, Result};
 use clap::Args;
 use homeseek_dualcam::calib::{Affine, Calibration};
 use homeseek_dualcam::energy::PowerProfile;
-use homeseek_dualcam::features::{hue_histogram, Sift, SiftParams, RECOGNITION_HUE_MASK};
-use homeseek_dualcam::image::{bgr_from_rgb, crop, PxRect};
+use homeseek_dualcam::features::{Colour, Sift, SiftParams};
+use homeseek_dualcam::image::{bgr_from_rgb, PxRect};
 use homeseek_dualcam::model::{LabelledSample, Model};
 use homeseek_dualcam::pipeline::{
-    Feedback as NodeFeedback, HighCamera, Pipeline, PipelineParams, Report,
+    region_features, Feedback as NodeFeedback, HighCamera, Pipeline, PipelineParams, Report,
 };
 use homeseek_dualcam::plane::{Mark, Plane, PlanePoints};
 use homeseek_dualcam::recognise::RecogniseParams;
@@ -80,6 +80,10 @@ pub struct RetrievalArgs {
     /// with what it shows (with feedback only).
     #[arg(long, default_value_t = 0.3)]
     pub label_prob: f64,
+    /// The colour the nodes' model is trained in and recognises with:
+    /// `light_adapted` (to the surface around each object) or `camera`.
+    #[arg(long, default_value = "light_adapted")]
+    pub colour: Colour,
 }
 
 /// Low-power sampling interval, s.
@@ -122,6 +126,8 @@ pub struct Summary {
     pub map: String,
     pub th_tag: f64,
     pub label_prob: f64,
+    /// The colour the nodes' model was trained in (`--colour`).
+    pub colour: &'static str,
     pub queries: usize,
     pub rounds: u32,
     pub placements: u64,
@@ -492,7 +498,9 @@ fn train_model(
     surfaces: &[Surface],
     rigs: &[DualCamRig],
     th_tag: f64,
+    colour: Colour,
 ) -> Result<Model> {
+    let node = PipelineParams::default();
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x7EA1);
     let mut room = SimRoom::new(Scene::new(map), seed ^ 0x51);
     let mut sift = Sift::new(SiftParams::default())?;
@@ -520,9 +528,15 @@ fn train_model(
         let f = room.render_view(&rig.high_view(), 0.0);
         room.take(id);
         let bgr = bgr_from_rgb(f.width, f.height, &f.rgb)?;
-        let region = crop(&bgr, &rect(b))?;
-        let hist = hue_histogram(&region, RECOGNITION_HUE_MASK)?;
-        let desc = sift.describe(&region)?;
+        // The features a node takes of that region.
+        let (hist, desc) = region_features(
+            &mut sift,
+            &bgr,
+            &rect(b),
+            node.feature_inset,
+            colour,
+            node.hue_mask,
+        )?;
         labelled.push(LabelledSample {
             tag: kinds[k].tag.to_string(),
             hist,
@@ -530,7 +544,8 @@ fn train_model(
             stamp_ns: 0,
         });
     }
-    let (model, report) = Model::train(
+    let (model, report) = Model::train_in(
+        colour,
         labelled,
         None,
         seed,
@@ -897,7 +912,7 @@ pub fn run(a: &RetrievalArgs) -> Result<()> {
         calib_rms.push(rms);
     }
     let ths = th_tags(a);
-    let base_model = train_model(a.seed, &map, &kinds, &surfaces, &rigs, a.th_tag)?;
+    let base_model = train_model(a.seed, &map, &kinds, &surfaces, &rigs, a.th_tag, a.colour)?;
     let mut configs = configs(&base_model, &ths, &calibs)?;
 
     let mut sim = Sim::new(&map, kinds.len(), a.seed);
@@ -1507,6 +1522,7 @@ fn write_outputs(
         map: a.map.display().to_string(),
         th_tag: a.th_tag,
         label_prob: a.label_prob,
+        colour: a.colour.name(),
         queries: with.results.len(),
         rounds: s.rounds,
         placements: s.placements,

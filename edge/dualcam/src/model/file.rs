@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 use crate::cluster::{ConstrainedParams, ConstraintSet, HardLabel, SampleId};
+use crate::features::Colour;
 use crate::model::{
     check_centroid, check_descriptors, check_hist, check_tag, cluster_param_error, invalid,
     recognise_param_error, Cluster, Model, ModelError, ModelSample, FORMAT, FORMAT_VERSION,
@@ -45,6 +46,7 @@ pub enum ModelLoadError {
 struct ModelFileRef<'a> {
     format: &'a str,
     version: u64,
+    colour: Colour,
     params: &'a RecogniseParams,
     update_params: &'a ConstrainedParams,
     max_samples: usize,
@@ -59,6 +61,10 @@ struct ModelFileRef<'a> {
 /// On-disk layout (owned, for reading).
 #[derive(Deserialize)]
 struct ModelFile {
+    /// Absent from files written before models recorded it, all of which
+    /// were trained on the camera's colour.
+    #[serde(default)]
+    colour: Colour,
     params: RecogniseParams,
     update_params: ConstrainedParams,
     max_samples: usize,
@@ -78,6 +84,7 @@ impl Model {
         let file = ModelFileRef {
             format: FORMAT,
             version: FORMAT_VERSION,
+            colour: self.colour,
             params: &self.params,
             update_params: &self.update_params,
             max_samples: self.max_samples,
@@ -266,6 +273,7 @@ impl Model {
             }
         }
         Ok(Model {
+            colour: file.colour,
             params: file.params,
             update_params: file.update_params,
             samples: file.samples,

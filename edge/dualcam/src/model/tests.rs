@@ -781,3 +781,34 @@ fn small_model() -> Model {
 fn small_model_bytes() -> Vec<u8> {
     small_model().to_bytes().expect("encode")
 }
+
+#[test]
+fn a_model_keeps_the_colour_it_was_trained_in_and_an_older_file_is_the_cameras() {
+    let mut noise = Noise::new(5);
+    let (adapted, _) = Model::train_in(
+        Colour::LightAdapted,
+        training_set(4, &mut noise),
+        None,
+        3,
+        RecogniseParams::default(),
+    )
+    .expect("valid training set");
+    assert_eq!(adapted.colour(), Colour::LightAdapted);
+    assert_eq!(trained().colour(), Colour::Camera);
+    let back = Model::from_bytes(&adapted.to_bytes().expect("encode")).expect("decode");
+    assert_eq!(back.colour(), Colour::LightAdapted);
+    // Files from before models recorded their colour were all trained on
+    // the camera's.
+    let older = edit_value(&adapted, |e| {
+        e.retain(|(k, _)| k.as_text() != Some("colour"))
+    });
+    assert_eq!(
+        Model::from_bytes(&older).expect("decode").colour(),
+        Colour::Camera
+    );
+    let sepia = edit_value(&adapted, |e| set_entry(e, "colour", "sepia".into()));
+    let err = Model::from_bytes(&sepia)
+        .expect_err("unknown colour")
+        .to_string();
+    assert!(err.contains("sepia"), "{err}");
+}

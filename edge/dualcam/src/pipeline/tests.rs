@@ -173,3 +173,162 @@ fn feedback_without_a_model_or_on_an_unknown_event_is_refused_by_name() {
     )
     .is_err());
 }
+
+/// The high image of `low_box` painted `bgr` on the test's surface (as
+/// [`Big`] sees it), under a light scaling the channels by `light`.
+fn lit(low_box: Rect, bgr: [f64; 3], light: [f64; 3]) -> Mat {
+    let mut high = resized(&scene(&[], 99), 640, 480).unwrap();
+    let r = Rect::new(
+        low_box.x * 5,
+        low_box.y * 5,
+        low_box.width * 5,
+        low_box.height * 5,
+    );
+    imgproc::rectangle(
+        &mut high,
+        r,
+        Scalar::new(bgr[0], bgr[1], bgr[2], 0.0),
+        -1,
+        imgproc::LINE_8,
+        0,
+    )
+    .unwrap();
+    let mut out = Mat::default();
+    core::multiply(
+        &high,
+        &Scalar::new(light[0], light[1], light[2], 0.0),
+        &mut out,
+        1.0,
+        -1,
+    )
+    .unwrap();
+    out
+}
+
+/// A high-power camera showing one object under one light.
+struct Lit(Rect, [f64; 3], [f64; 3]);
+impl HighCamera for Lit {
+    fn capture(&mut self) -> Result<Frame> {
+        Ok(Frame {
+            bgr: lit(self.0, self.1, self.2),
+            stamp_ns: 0,
+        })
+    }
+}
+
+const WHITE: [f64; 3] = [1.0, 1.0, 1.0];
+/// A light with little green: an orange object looks coral under it.
+const MAGENTA_LIGHT: [f64; 3] = [1.0, 0.6, 1.0];
+const ORANGE: [f64; 3] = [30.0, 120.0, 220.0];
+
+fn roo_of(low_box: Rect) -> PxRect {
+    PxRect {
+        x: f64::from(low_box.x * 5),
+        y: f64::from(low_box.y * 5),
+        w: f64::from(low_box.width * 5),
+        h: f64::from(low_box.height * 5),
+    }
+}
+
+#[test]
+fn light_adapted_features_take_the_ring_just_outside_the_region() {
+    let cup = Rect::new(40, 30, 12, 10);
+    let mut sift = Sift::new(SiftParams::default()).unwrap();
+    let mut features = |light, colour| {
+        region_features(
+            &mut sift,
+            &lit(cup, ORANGE, light),
+            &roo_of(cup),
+            0.15,
+            colour,
+            RECOGNITION_HUE_MASK,
+        )
+        .unwrap()
+        .0
+    };
+    let white = features(WHITE, Colour::LightAdapted);
+    // The object fills its region: adapting to a ring inside it would grey
+    // the object out; the ring outside is the surface.
+    assert!((white.iter().sum::<f32>() - 1.0).abs() < 1e-5, "{white:?}");
+    assert_eq!(features(MAGENTA_LIGHT, Colour::LightAdapted), white);
+    assert_ne!(
+        features(MAGENTA_LIGHT, Colour::Camera),
+        features(WHITE, Colour::Camera)
+    );
+    let e = region_features(
+        &mut sift,
+        &lit(cup, ORANGE, WHITE),
+        &roo_of(cup),
+        0.5,
+        Colour::Camera,
+        RECOGNITION_HUE_MASK,
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("feature_inset"), "{e}");
+}
+
+/// A node whose model, trained in `colour` under white light on orange
+/// and coral objects, sees an orange cup under [`MAGENTA_LIGHT`]: the
+/// best tag it reports.
+fn best_tag_under_magenta_light(colour: Colour) -> String {
+    let cup = Rect::new(40, 30, 12, 10);
+    let mut sift = Sift::new(SiftParams::default()).unwrap();
+    let mut labelled = Vec::new();
+    for (tag, greens) in [
+        ("orange", [100.0, 120.0, 140.0]),
+        ("coral", [64.0, 74.0, 84.0]),
+    ] {
+        for g in greens {
+            let (hist, _) = region_features(
+                &mut sift,
+                &lit(cup, [30.0, g, 220.0], WHITE),
+                &roo_of(cup),
+                0.15,
+                colour,
+                RECOGNITION_HUE_MASK,
+            )
+            .unwrap();
+            labelled.push(crate::model::LabelledSample {
+                tag: tag.to_string(),
+                hist,
+                sift: None,
+                stamp_ns: 0,
+            });
+        }
+    }
+    let (model, _) = Model::train_in(
+        colour,
+        labelled,
+        None,
+        1,
+        crate::recognise::RecogniseParams::default(),
+    )
+    .unwrap();
+    let mut params = PipelineParams::default();
+    params.wake.batch = 1;
+    params.method = Method::Colour;
+    let calib = Calibration {
+        low_px: [128, 96],
+        high_px: [640, 480],
+        affine: Affine::scaling((128, 96), (640, 480)),
+        fit: None,
+        planes: Vec::new(),
+    };
+    let mut p = Pipeline::new(params, calib, Some(model), PowerProfile::dissertation(), 1).unwrap();
+    let mut reports = Vec::new();
+    for t in (0..40).step_by(2) {
+        let boxes = if t >= 10 { vec![cup] } else { vec![] };
+        p.feed_low(&scene(&boxes, t as i32 + 1), t * S).unwrap();
+        reports.extend(p.poll(t * S, &mut Lit(cup, ORANGE, MAGENTA_LIGHT)).unwrap());
+    }
+    assert_eq!(reports.len(), 1, "{reports:?}");
+    reports[0].tags[0].0.clone()
+}
+
+#[test]
+fn a_node_recognises_in_the_colour_its_model_was_trained_in() {
+    // In the camera's colour the light turns the orange cup coral …
+    assert_eq!(best_tag_under_magenta_light(Colour::Camera), "coral");
+    // … adapted to the surface around it, it stays orange.
+    assert_eq!(best_tag_under_magenta_light(Colour::LightAdapted), "orange");
+}

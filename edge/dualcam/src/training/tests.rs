@@ -1,4 +1,5 @@
 use super::*;
+use crate::features::hue_histogram;
 use crate::image::{crop, png, read, resized, PxRect};
 use opencv::core::{Scalar, CV_8UC3};
 use tempfile::TempDir;
@@ -95,7 +96,14 @@ fn a_missing_folder_is_named() {
 fn an_empty_folder_is_refused() {
     let dir = TempDir::new().unwrap();
     std::fs::create_dir_all(dir.path().join("keys")).unwrap();
-    let e = train_from_dir(dir.path(), None, 1, RecogniseParams::default()).unwrap_err();
+    let e = train_from_dir(
+        dir.path(),
+        Colour::Camera,
+        None,
+        1,
+        RecogniseParams::default(),
+    )
+    .unwrap_err();
     assert_eq!(
         e.to_string(),
         format!(
@@ -111,7 +119,14 @@ fn a_crop_that_is_not_an_image_is_named() {
     std::fs::create_dir_all(dir.path().join("keys")).unwrap();
     let bad = dir.path().join("keys").join("0.jpg");
     std::fs::write(&bad, b"not an image").unwrap();
-    let e = train_from_dir(dir.path(), None, 1, RecogniseParams::default()).unwrap_err();
+    let e = train_from_dir(
+        dir.path(),
+        Colour::Camera,
+        None,
+        1,
+        RecogniseParams::default(),
+    )
+    .unwrap_err();
     assert!(matches!(e, TrainError::Features(_)), "{e:?}");
     assert!(e.to_string().starts_with(&bad.display().to_string()), "{e}");
 }
@@ -143,7 +158,14 @@ fn training_on_a_folder_clusters_its_tags_in_crop_order() {
         dir.path(),
         &[("orange", "orange.jpg"), ("baboon", "baboon.jpg")],
     );
-    let (model, report) = train_from_dir(dir.path(), None, 1, RecogniseParams::default()).unwrap();
+    let (model, report) = train_from_dir(
+        dir.path(),
+        Colour::Camera,
+        None,
+        1,
+        RecogniseParams::default(),
+    )
+    .unwrap();
     assert_eq!(model.samples().len(), 6);
     assert_eq!(model.clusters().len(), 2);
     let stamps: Vec<u64> = model.samples().iter().map(|s| s.stamp_ns).collect();
@@ -163,11 +185,53 @@ fn training_on_a_folder_clusters_its_tags_in_crop_order() {
         t_r: 1.5,
         ..RecogniseParams::default()
     };
-    let e = train_from_dir(dir.path(), None, 1, bad).unwrap_err();
+    let e = train_from_dir(dir.path(), Colour::Camera, None, 1, bad).unwrap_err();
     assert!(matches!(e, TrainError::Train { .. }), "{e:?}");
     assert!(
         e.to_string()
             .starts_with(&format!("training on {}: ", dir.path().display())),
         "{e}"
+    );
+}
+
+#[test]
+fn a_light_adapted_sample_of_a_tinted_crop_is_the_untinted_ones_and_the_model_says_so() {
+    let dir = TempDir::new().unwrap();
+    write_crops(
+        dir.path(),
+        &[("orange", "orange.jpg"), ("baboon", "baboon.jpg")],
+    );
+    let (model, _) = train_from_dir(
+        dir.path(),
+        Colour::LightAdapted,
+        None,
+        1,
+        RecogniseParams::default(),
+    )
+    .unwrap();
+    assert_eq!(model.colour(), Colour::LightAdapted);
+    let mut sift = Sift::new(SiftParams::default()).unwrap();
+    let crop = &crops_of("baboon.jpg")[0];
+    let mut tinted = Mat::default();
+    opencv::core::multiply(crop, &Scalar::new(0.8, 0.6, 0.9, 0.0), &mut tinted, 1.0, -1).unwrap();
+    let mut sample = |c, m: &Mat| {
+        labelled_sample_in(c, &mut sift, "baboon", m, 0)
+            .unwrap()
+            .hist
+    };
+    let (a, b) = (
+        sample(Colour::LightAdapted, crop),
+        sample(Colour::LightAdapted, &tinted),
+    );
+    let l1: f32 = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).sum();
+    let camera_l1: f32 = sample(Colour::Camera, crop)
+        .iter()
+        .zip(&sample(Colour::Camera, &tinted))
+        .map(|(x, y)| (x - y).abs())
+        .sum();
+    // Rounding to 8 bits leaves a little; the tint itself moves far more.
+    assert!(
+        l1 < 0.1 && camera_l1 > 3.0 * l1,
+        "adapted {l1}, camera {camera_l1}"
     );
 }
