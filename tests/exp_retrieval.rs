@@ -88,6 +88,9 @@ fn retrieval_small_writes_consistent_results() {
     assert!(s["with_feedback"]["feedback_sent"].as_u64().unwrap() > 0);
     assert!(s["targets"]["rate_met"].is_boolean());
     assert!(s["targets"]["crops_met"].is_boolean());
+    // The nodes' settings the run used are said.
+    assert_eq!(s["colour"], "light_adapted");
+    assert_eq!(s["morph_px"], 1);
 
     // Every query of every configuration is in queries.csv, and sweep.csv
     // has one row per (TH_tag, feedback) agreeing with it.
@@ -118,4 +121,18 @@ fn retrieval_small_writes_consistent_results() {
     assert_eq!(table.len(), 2);
     assert_eq!(table[0][0], "without_feedback");
     assert_eq!(table[1][0], "with_feedback");
+}
+
+#[test]
+fn retrieval_refuses_a_detector_kernel_that_is_not_one() {
+    let o = Command::new(env!("CARGO_BIN_EXE_homeseek"))
+        .args(["experiments", "retrieval", "--small", "--morph-px", "2"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--morph-px 2") && err.contains("morph_px"),
+        "{err}"
+    );
 }

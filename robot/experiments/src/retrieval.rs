@@ -15,6 +15,17 @@
 //! now and then a label) go through the store to the reporting nodes as
 //! constraints, and the nodes refine their clusters with Algorithm 2.
 //!
+//! The nodes' model is trained on 50 renders of the objects alone on the
+//! surfaces, each described as a node describes a region
+//! ([`region_features`]), in the colour `--colour` names: by default adapted
+//! to the light by the surface around the object (in the camera's colour
+//! the metal key ring's greys take the hue of whatever lights it, and it
+//! goes untagged in most queries); `--colour camera` is the paper's
+//! feature. The nodes' detector cleans its mask with a 1 px kernel
+//! (`--morph-px`): mounted 1.8–2.7 m from their surfaces, the rigs see the
+//! PDA's top a few px deep in their 128 × 128 frames, and the node's default
+//! 3 px kernel erases it in about one query for it in five.
+//!
 //! The ground truth plays the user (does this crop show the queried object?)
 //! and scores (is the accepted event the object's current placement?); it is
 //! never shown to the pipelines or the store. Every configuration (TH_tag ×
@@ -84,6 +95,11 @@ pub struct RetrievalArgs {
     /// `light_adapted` (to the surface around each object) or `camera`.
     #[arg(long, default_value = "light_adapted")]
     pub colour: Colour,
+    /// The nodes' detector clean-up kernel, px (odd). These rigs see the
+    /// PDA's top 2–3 px deep in their 128 × 128 frames, which the node's
+    /// default of 3 px erases: an installer sets the kernel to the mount.
+    #[arg(long, default_value_t = 1)]
+    pub morph_px: i32,
 }
 
 /// Low-power sampling interval, s.
@@ -128,6 +144,8 @@ pub struct Summary {
     pub label_prob: f64,
     /// The colour the nodes' model was trained in (`--colour`).
     pub colour: &'static str,
+    /// The nodes' detector clean-up kernel (`--morph-px`), px.
+    pub morph_px: i32,
     pub queries: usize,
     pub rounds: u32,
     pub placements: u64,
@@ -489,18 +507,28 @@ fn pick_spot(
     None
 }
 
+/// The nodes' settings: the defaults, with the detector's kernel of
+/// `--morph-px` (refused by name when it is not one).
+fn node_params(a: &RetrievalArgs) -> Result<PipelineParams> {
+    let mut node = PipelineParams::default();
+    node.detect.morph_px = a.morph_px;
+    if let Err(e) = node.detect.validate() {
+        refuse!("--morph-px {}: {e}", a.morph_px);
+    }
+    Ok(node)
+}
+
 /// Trains the recognition model from labelled crops rendered as the nodes
 /// see them: each object alone on a surface, in varied poses.
 fn train_model(
-    seed: u64,
+    a: &RetrievalArgs,
     map: &HomeMap,
     kinds: &[ObjectKind],
     surfaces: &[Surface],
     rigs: &[DualCamRig],
-    th_tag: f64,
-    colour: Colour,
+    node: &PipelineParams,
 ) -> Result<Model> {
-    let node = PipelineParams::default();
+    let (seed, th_tag, colour) = (a.seed, a.th_tag, a.colour);
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed ^ 0x7EA1);
     let mut room = SimRoom::new(Scene::new(map), seed ^ 0x51);
     let mut sift = Sift::new(SiftParams::default())?;
@@ -892,6 +920,7 @@ pub fn run(a: &RetrievalArgs) -> Result<()> {
     if !(0.0..=1.0).contains(&a.label_prob) {
         refuse!("--label-prob {} must be in 0..1", a.label_prob);
     }
+    let node = node_params(a)?;
     std::fs::create_dir_all(&a.out).during(|| format!("creating {}", a.out.display()))?;
     let map = HomeMap::load(&a.map).during(|| format!("map {}", a.map.display()))?;
     let kinds = household_objects(&a.samples)?;
@@ -912,8 +941,8 @@ pub fn run(a: &RetrievalArgs) -> Result<()> {
         calib_rms.push(rms);
     }
     let ths = th_tags(a);
-    let base_model = train_model(a.seed, &map, &kinds, &surfaces, &rigs, a.th_tag, a.colour)?;
-    let mut configs = configs(&base_model, &ths, &calibs)?;
+    let base_model = train_model(a, &map, &kinds, &surfaces, &rigs, &node)?;
+    let mut configs = configs(&base_model, &ths, &calibs, &node)?;
 
     let mut sim = Sim::new(&map, kinds.len(), a.seed);
     let bar = ProgressBar::new(u64::from(want_queries));
@@ -1015,7 +1044,12 @@ fn th_tags(a: &RetrievalArgs) -> Vec<f64> {
 
 /// One configuration per feedback mode (without, then with) and TH_tag:
 /// every node's pipeline with the trained model at that TH_tag, and a store.
-fn configs(base_model: &Model, ths: &[f64], calibs: &[Calibration]) -> Result<Vec<Config>> {
+fn configs(
+    base_model: &Model,
+    ths: &[f64],
+    calibs: &[Calibration],
+    node: &PipelineParams,
+) -> Result<Vec<Config>> {
     let mut configs = Vec::new();
     for feedback in [false, true] {
         for &th in ths {
@@ -1030,7 +1064,7 @@ fn configs(base_model: &Model, ths: &[f64], calibs: &[Calibration]) -> Result<Ve
                 .iter()
                 .map(|c| {
                     Pipeline::new(
-                        PipelineParams::default(),
+                        *node,
                         c.clone(),
                         Some(model.clone()),
                         PowerProfile::dissertation(),
@@ -1523,6 +1557,7 @@ fn write_outputs(
         th_tag: a.th_tag,
         label_prob: a.label_prob,
         colour: a.colour.name(),
+        morph_px: a.morph_px,
         queries: with.results.len(),
         rounds: s.rounds,
         placements: s.placements,
