@@ -473,38 +473,18 @@ fn edge_train_saves_the_algorithm_1_parameters_it_is_given_and_refuses_bad_ones(
     let adapted = Model::from_bytes(&std::fs::read(&model).unwrap()).unwrap();
     assert_eq!(adapted.colour(), Colour::LightAdapted);
     assert!(String::from_utf8_lossy(&o.stdout).contains("light_adapted colour"));
-    let o = run(
-        &[
-            "edge",
-            "train",
-            "--samples",
-            s,
-            "--out",
-            m,
-            "--colour",
-            "sepia",
-        ],
-        None,
-    );
-    assert!(!o.status.success());
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("`sepia` is not a colour"),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    let o = run(
-        &["edge", "train", "--samples", s, "--out", m, "--t-r", "1.5"],
-        None,
-    );
-    assert!(!o.status.success());
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("t_r"),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    for (flag, value, says) in [
+        ("--colour", "sepia", "`sepia` is not a colour"),
+        ("--t-r", "1.5", "t_r"),
+    ] {
+        refused(
+            &["edge", "train", "--samples", s, "--out", m, flag, value],
+            says,
+        );
+    }
     // A model file that is not one is refused by name when a node loads it.
     std::fs::write(&model, b"not a model").unwrap();
-    let o = run(
+    refused(
         &[
             "edge",
             "dualcam",
@@ -513,14 +493,15 @@ fn edge_train_saves_the_algorithm_1_parameters_it_is_given_and_refuses_bad_ones(
             "--model",
             m,
         ],
-        None,
+        "m.cbor",
     );
-    assert!(!o.status.success());
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("m.cbor"),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+}
+
+/// `homeseek ARGS` fails, saying `says` on stderr.
+fn refused(args: &[&str], says: &str) {
+    let o = run(args, None);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains(says), "{args:?}: {err}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

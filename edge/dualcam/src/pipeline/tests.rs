@@ -49,18 +49,22 @@ impl HighCamera for Big {
     }
 }
 
-fn pipeline(batch: u32, budget_mj: Option<f64>) -> Pipeline {
-    let mut p = PipelineParams::default();
-    p.wake.batch = batch;
-    p.budget_mj = budget_mj;
-    let calib = Calibration {
+/// The calibration of [`Big`]: the low image scaled 5×.
+fn five_times() -> Calibration {
+    Calibration {
         low_px: [128, 96],
         high_px: [640, 480],
         affine: Affine::scaling((128, 96), (640, 480)),
         fit: None,
         planes: Vec::new(),
-    };
-    Pipeline::new(p, calib, None, PowerProfile::dissertation(), 7).unwrap()
+    }
+}
+
+fn pipeline(batch: u32, budget_mj: Option<f64>) -> Pipeline {
+    let mut p = PipelineParams::default();
+    p.wake.batch = batch;
+    p.budget_mj = budget_mj;
+    Pipeline::new(p, five_times(), None, PowerProfile::dissertation(), 7).unwrap()
 }
 
 /// Plays `boxes_at(t)` every 2 s for `secs`, returning every report.
@@ -307,14 +311,14 @@ fn best_tag_under_magenta_light(colour: Colour) -> String {
     let mut params = PipelineParams::default();
     params.wake.batch = 1;
     params.method = Method::Colour;
-    let calib = Calibration {
-        low_px: [128, 96],
-        high_px: [640, 480],
-        affine: Affine::scaling((128, 96), (640, 480)),
-        fit: None,
-        planes: Vec::new(),
-    };
-    let mut p = Pipeline::new(params, calib, Some(model), PowerProfile::dissertation(), 1).unwrap();
+    let mut p = Pipeline::new(
+        params,
+        five_times(),
+        Some(model),
+        PowerProfile::dissertation(),
+        1,
+    )
+    .unwrap();
     let mut reports = Vec::new();
     for t in (0..40).step_by(2) {
         let boxes = if t >= 10 { vec![cup] } else { vec![] };

@@ -151,21 +151,21 @@ fn a_sample_has_the_recognition_histogram_and_sift_only_when_it_has_keypoints() 
     assert!((s.hist.iter().sum::<f32>() - 1.0).abs() < 1e-5, "{s:?}");
 }
 
-#[test]
-fn training_on_a_folder_clusters_its_tags_in_crop_order() {
+/// A model trained in `colour` on a folder of orange and baboon crops.
+fn trained_on_a_folder(colour: Colour) -> (TempDir, Model, TrainReport) {
     let dir = TempDir::new().unwrap();
     write_crops(
         dir.path(),
         &[("orange", "orange.jpg"), ("baboon", "baboon.jpg")],
     );
-    let (model, report) = train_from_dir(
-        dir.path(),
-        Colour::Camera,
-        None,
-        1,
-        RecogniseParams::default(),
-    )
-    .unwrap();
+    let (model, report) =
+        train_from_dir(dir.path(), colour, None, 1, RecogniseParams::default()).unwrap();
+    (dir, model, report)
+}
+
+#[test]
+fn training_on_a_folder_clusters_its_tags_in_crop_order() {
+    let (dir, model, report) = trained_on_a_folder(Colour::Camera);
     assert_eq!(model.samples().len(), 6);
     assert_eq!(model.clusters().len(), 2);
     let stamps: Vec<u64> = model.samples().iter().map(|s| s.stamp_ns).collect();
@@ -196,19 +196,7 @@ fn training_on_a_folder_clusters_its_tags_in_crop_order() {
 
 #[test]
 fn a_light_adapted_sample_of_a_tinted_crop_is_the_untinted_ones_and_the_model_says_so() {
-    let dir = TempDir::new().unwrap();
-    write_crops(
-        dir.path(),
-        &[("orange", "orange.jpg"), ("baboon", "baboon.jpg")],
-    );
-    let (model, _) = train_from_dir(
-        dir.path(),
-        Colour::LightAdapted,
-        None,
-        1,
-        RecogniseParams::default(),
-    )
-    .unwrap();
+    let (_dir, model, _) = trained_on_a_folder(Colour::LightAdapted);
     assert_eq!(model.colour(), Colour::LightAdapted);
     let mut sift = Sift::new(SiftParams::default()).unwrap();
     let crop = &crops_of("baboon.jpg")[0];
