@@ -92,18 +92,16 @@ fn a_missing_folder_is_named() {
     );
 }
 
+/// Why training on `dir` fails.
+fn refusal(dir: &Path) -> TrainError {
+    train_from_dir(dir, Colour::Camera, None, 1, RecogniseParams::default()).unwrap_err()
+}
+
 #[test]
 fn an_empty_folder_is_refused() {
     let dir = TempDir::new().unwrap();
     std::fs::create_dir_all(dir.path().join("keys")).unwrap();
-    let e = train_from_dir(
-        dir.path(),
-        Colour::Camera,
-        None,
-        1,
-        RecogniseParams::default(),
-    )
-    .unwrap_err();
+    let e = refusal(dir.path());
     assert_eq!(
         e.to_string(),
         format!(
@@ -119,14 +117,7 @@ fn a_crop_that_is_not_an_image_is_named() {
     std::fs::create_dir_all(dir.path().join("keys")).unwrap();
     let bad = dir.path().join("keys").join("0.jpg");
     std::fs::write(&bad, b"not an image").unwrap();
-    let e = train_from_dir(
-        dir.path(),
-        Colour::Camera,
-        None,
-        1,
-        RecogniseParams::default(),
-    )
-    .unwrap_err();
+    let e = refusal(dir.path());
     assert!(matches!(e, TrainError::Features(_)), "{e:?}");
     assert!(e.to_string().starts_with(&bad.display().to_string()), "{e}");
 }
