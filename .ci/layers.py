@@ -32,6 +32,7 @@ CRATES = {
     "homeseek-ptz": "cores",
     "homeseek-rfid": "cores",
     "homeseek-deploy": "cores",
+    "homeseek-escalation": "cores",
     "homeseek-sim": "sim",
     "homeseek-zenoh": "nodes",
     "homeseek-gateway": "nodes",
