@@ -33,6 +33,7 @@ CRATES = {
     "homeseek-rfid": "cores",
     "homeseek-deploy": "cores",
     "homeseek-escalation": "cores",
+    "homeseek-cloud-recognise": "cores",
     "homeseek-sim": "sim",
     "homeseek-zenoh": "nodes",
     "homeseek-gateway": "nodes",

@@ -1,0 +1,129 @@
+use super::*;
+use opencv::imgcodecs;
+use opencv::prelude::*;
+
+fn photo(name: &str) -> Mat {
+    let p = std::path::Path::new("/usr/share/doc/opencv-doc/examples/data").join(name);
+    let m = imgcodecs::imread(p.to_str().unwrap(), imgcodecs::IMREAD_COLOR).unwrap();
+    assert!(
+        !m.empty(),
+        "{} is missing (Debian's opencv-doc)",
+        p.display()
+    );
+    m
+}
+
+fn gallery_of(samples: &[(&str, &str, &str)]) -> Gallery {
+    let mut g = Gallery::new(GalleryParams::default()).unwrap();
+    for (i, (tag, node, file)) in samples.iter().enumerate() {
+        assert!(g.add(tag, node, i as u64, &photo(file)).unwrap() > 100);
+    }
+    g
+}
+
+#[test]
+fn the_cloud_finds_the_box_in_the_scene_among_every_sample_of_the_home() {
+    let mut g = gallery_of(&[
+        ("graffiti", "hall", "graf1.png"),
+        ("box", "desk", "box.png"),
+        ("house", "hall", "building.jpg"),
+    ]);
+    let a = g.recognise(&photo("box_in_scene.png")).unwrap();
+    assert_eq!(a.tag.as_deref(), Some("box"), "{a:?}");
+    let best = a.best.unwrap();
+    assert!(best.inliers >= 20, "{best:?}");
+    assert_eq!(best.node, "desk");
+    assert_eq!(a.compared, 3);
+    assert!(
+        a.runner_up.is_none_or(|r| r.inliers == 0),
+        "nothing else matches"
+    );
+    // A photo of none of them: the cloud is not sure either.
+    let a = g.recognise(&photo("home.jpg")).unwrap();
+    assert_eq!(a.tag, None, "{a:?}");
+}
+
+#[test]
+fn two_tags_on_one_object_leave_the_cloud_unsure() {
+    let mut g = gallery_of(&[("box", "desk", "box.png"), ("carton", "hall", "box.png")]);
+    let a = g.recognise(&photo("box_in_scene.png")).unwrap();
+    assert_eq!(a.tag, None, "{a:?}");
+    let (b, r) = (a.best.unwrap(), a.runner_up.unwrap());
+    assert_eq!(b.inliers, r.inliers);
+    assert_eq!(
+        (b.tag.as_str(), r.tag.as_str()),
+        ("box", "carton"),
+        "ties by tag"
+    );
+}
+
+#[test]
+fn the_oldest_sample_goes_first_and_bad_input_is_refused_by_name() {
+    let mut g = Gallery::new(GalleryParams {
+        max_samples: 2,
+        ..GalleryParams::default()
+    })
+    .unwrap();
+    g.add("box", "desk", 5, &photo("box.png")).unwrap();
+    g.add("graffiti", "hall", 1, &photo("graf1.png")).unwrap();
+    g.add("house", "hall", 9, &photo("building.jpg")).unwrap();
+    let tags: Vec<&str> = g.samples().iter().map(|s| s.tag.as_str()).collect();
+    assert_eq!(tags, ["box", "house"]);
+    let e = g.add("Box!", "desk", 0, &photo("box.png")).unwrap_err();
+    assert!(e.to_string().starts_with("tag: "), "{e}");
+    // A flat crop has no keypoint: kept out, never an error.
+    let flat = Mat::new_rows_cols_with_default(
+        64,
+        64,
+        opencv::core::CV_8UC3,
+        opencv::core::Scalar::all(90.0),
+    )
+    .unwrap();
+    assert_eq!(g.add("cup", "desk", 0, &flat).unwrap(), 0);
+    assert_eq!(g.samples().len(), 2);
+    let grey = Mat::new_rows_cols_with_default(
+        64,
+        64,
+        opencv::core::CV_8UC1,
+        opencv::core::Scalar::all(90.0),
+    )
+    .unwrap();
+    assert!(matches!(
+        g.recognise(&grey),
+        Err(RecogniseError::Features(_))
+    ));
+}
+
+#[test]
+fn settings_default_one_by_one_and_bad_ones_are_refused_by_name() {
+    let p: GalleryParams = toml::from_str("min_margin = 2.0").unwrap();
+    assert_eq!(p.min_margin, 2.0);
+    assert_eq!(p.min_inliers, GalleryParams::default().min_inliers);
+    assert!(toml::from_str::<GalleryParams>("min_margn = 2.0").is_err());
+    for (p, field) in [
+        (
+            GalleryParams {
+                min_margin: 0.5,
+                ..GalleryParams::default()
+            },
+            "min_margin",
+        ),
+        (
+            GalleryParams {
+                min_inliers: 2,
+                ..GalleryParams::default()
+            },
+            "min_inliers",
+        ),
+        (
+            GalleryParams {
+                max_samples: 0,
+                ..GalleryParams::default()
+            },
+            "max_samples",
+        ),
+    ] {
+        let e = Gallery::new(p).unwrap_err().to_string();
+        assert!(e.starts_with(&format!("{field}: ")), "{e}");
+    }
+}
