@@ -117,6 +117,59 @@ fn recognition_small_writes_every_rate_and_latency() {
         let book = r["short_side_px"]["book"]["p50"].as_f64().unwrap();
         assert!(book > 10.0 && book < mid + 30.0, "{r}");
     }
+    // The cloud: its samples are the training set and FIXED-ILLUM (never
+    // the VARY-ILLUM crops it is tested on); never sends nothing, always
+    // sends every crop, the policy at most as many.
+    let cl = &s["cloud"];
+    assert_eq!(cl["test_set"], "vary_illum");
+    assert_eq!(
+        cl["gallery_sets"],
+        serde_json::json!(["train", "fixed_illum"])
+    );
+    let g = cl["gallery_samples"].as_u64().unwrap();
+    assert!(g > 0 && g <= 45, "{g} samples");
+    let locals = cl["locals"].as_array().unwrap();
+    let names: Vec<&str> = locals
+        .iter()
+        .map(|l| l["local"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["cascade_raw", "cascade"]);
+    for l in locals {
+        let [never, always, policy] = ["never", "always", "policy"].map(|k| &l[k]);
+        for r in [never, always, policy] {
+            rate(r, "cloud");
+            assert_eq!(r["total"].as_u64(), Some(20), "{r}");
+        }
+        assert_eq!(never["requests"].as_u64(), Some(0));
+        assert_eq!(never["bytes"].as_u64(), Some(0));
+        assert_eq!(always["requests"].as_u64(), Some(20));
+        assert!(
+            always["bytes_per_query"].as_f64().unwrap() > 100.0,
+            "{always}"
+        );
+        assert!(always["added_latency_ms_per_query"].as_f64().unwrap() >= 60.0);
+        let sent = policy["requests"].as_u64().unwrap();
+        assert!(sent <= 20);
+        let reasons: u64 = policy["reasons"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|v| v.as_u64().unwrap())
+            .sum();
+        assert_eq!(reasons, 20, "one decision per query: {policy}");
+        assert_eq!(
+            policy["reasons"]["pays"].as_u64().unwrap_or(0),
+            sent,
+            "{policy}"
+        );
+        for t in [
+            "always_gain_ge_10",
+            "policy_gain_ge_80pct",
+            "policy_requests_le_50pct",
+        ] {
+            assert!(l[t].is_boolean(), "{t}");
+        }
+    }
     let targets = s["targets"].as_object().expect("targets");
     assert_eq!(targets.len(), 12);
     assert!(targets.values().all(|v| v.is_boolean()));

@@ -64,6 +64,10 @@ pub enum Error {
     Json(#[from] serde_json::Error),
     #[error(transparent)]
     Csv(#[from] csv::Error),
+    #[error(transparent)]
+    Escalation(#[from] homeseek_escalation::InvalidParam),
+    #[error(transparent)]
+    CloudRecognise(#[from] homeseek_cloud_recognise::RecogniseError),
 }
 
 /// The experiments' results.

@@ -37,6 +37,11 @@
 //! recognised with and without that refinement. Two rigs see every
 //! VARY-ILLUM-1 object from different sides: their recognitions are fused
 //! by summed similarity per tag and by the proxy's tag intersection.
+//!
+//! The cloud tier (`summary.json`'s `cloud`, [`offload`]): the cloud's
+//! recogniser holds the home's labelled history (the training set and
+//! FIXED-ILLUM) and may answer each VARY-ILLUM sample instead of the node's
+//! cascade: never, always, or as the escalation policy decides.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -62,6 +67,8 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
 
 use crate::csv_out::CsvFile;
+
+mod offload;
 
 /// The region's hue histogram in `colour`; the region's outer ring is the
 /// surface around the object that [`Colour::LightAdapted`] adapts to.
@@ -431,6 +438,9 @@ pub struct Summary {
     pub table_4_3: Table43,
     pub table_4_4: Table44,
     pub two_views: TwoViewsBoth,
+    /// The cloud tier's recognition offload on VARY-ILLUM: never, always,
+    /// and as the escalation policy decides.
+    pub cloud: offload::CloudReport,
     /// Whether each of the dissertation's claims holds in this run.
     pub targets: Targets,
     /// The dissertation's numbers.
@@ -1255,6 +1265,7 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
     let crops = crop_report(&mut sift, &kinds, &[&training, &fixed, &vary, &vary1])?;
     let views_none = two_views(&models0, &mut sift, &kinds, &vary1)?;
     let views_with = two_views(&models_c, &mut sift, &kinds, &vary1)?;
+    let cloud = offload::compare(&models0, &mut sift, &kinds, &[&training, &fixed], &vary)?;
     csv.finish()?;
 
     let table = |sc: &BTreeMap<&'static str, Score>| -> Table {
@@ -1320,6 +1331,7 @@ pub fn run(a: &RecognitionArgs) -> Result<()> {
             no_constraint: views_none,
             using_constraint: views_with,
         },
+        cloud,
         targets,
         paper: PAPER,
     };
@@ -1413,6 +1425,31 @@ fn print_tables(s: &Summary, out: &Path) {
             r.boxes,
             c.floor_px,
         );
+    }
+    let cl = &s.cloud;
+    println!(
+        "  cloud on {} ({} samples from {}, {:.0} ms round trip, {:.1} ms to recognise):",
+        cl.test_set,
+        cl.gallery_samples,
+        cl.gallery_sets.join(" + "),
+        cl.link_rtt_ms,
+        cl.cloud_recognise_ms,
+    );
+    for l in &cl.locals {
+        for (name, r) in [
+            ("never", &l.never),
+            ("always", &l.always),
+            ("policy", &l.policy),
+        ] {
+            println!(
+                "    {:<11} {name:<6} rate {}, {:>3} requests, {:>6.0} B and {:>5.1} ms added per query",
+                l.local,
+                pct(r.rate),
+                r.requests,
+                r.bytes_per_query,
+                r.added_latency_ms_per_query,
+            );
+        }
     }
     println!("  targets: {}", crate::summary::js(&s.targets));
     println!("  wrote {}", out.display());
