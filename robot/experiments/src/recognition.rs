@@ -68,7 +68,7 @@ use serde::Serialize;
 
 use crate::csv_out::CsvFile;
 
-mod offload;
+pub mod offload;
 
 /// The region's hue histogram in `colour`; the region's outer ring is the
 /// surface around the object that [`Colour::LightAdapted`] adapts to.

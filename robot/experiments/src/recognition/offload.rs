@@ -187,7 +187,7 @@ fn with_policy(params: PolicyParams, cases: &[Case]) -> Result<Run> {
 
 /// Runs the comparison for the node's cascade on the camera's colour (the
 /// paper's node) and on light-adapted colour.
-pub fn compare(
+pub(super) fn compare(
     models: &Models,
     sift: &mut Sift,
     kinds: &[ObjectKind],
