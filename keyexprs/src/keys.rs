@@ -411,6 +411,30 @@ declare_key! {
     NotifyKey = "homeseek/{home}/notify" { home: Id }
 }
 declare_key! {
+    /// Liveliness token of a cloud recogniser worker, one per home it
+    /// serves: the workers a gateway spreads its crops over.
+    CloudWorkerKey = "homeseek/{home}/cloud/workers/{worker}" { home: Id, worker: Id }
+}
+declare_key! {
+    /// Liveliness expression for every cloud worker serving a home.
+    CloudWorkersAll = "homeseek/{home}/cloud/workers/*" { home: Id }
+}
+declare_key! {
+    /// `qbl` a cloud worker: `get` with a CloudCrop, replied with CloudAnswer.
+    /// One key per worker: the sender picks the worker (rendezvous hashing
+    /// over the live tokens), since a get cannot be load-balanced.
+    CloudRecogniseKey = "homeseek/{home}/cloud/recognise/{worker}" { home: Id, worker: Id }
+}
+declare_key! {
+    /// `qbl` the cloud: `get` with CloudSamples (labelled crops for the
+    /// home's history), replied with CloudSamplesAck once stored.
+    CloudSamplesKey = "homeseek/{home}/cloud/samples/{node}" { home: Id, node: Id }
+}
+declare_key! {
+    /// The cloud's queryable for every sender's samples.
+    CloudSamplesAll = "homeseek/{home}/cloud/samples/*" { home: Id }
+}
+declare_key! {
     /// Everything of one home (the recorder's default).
     HomeAll = "homeseek/{home}/**" { home: Id }
 }
@@ -509,6 +533,11 @@ mod tests {
             EdgeEventsAll::new(id("h")).to_string(),
             "homeseek/h/edge/*/event"
         );
+        let k = CloudRecogniseKey::new(id("h"), id("w2"));
+        assert_eq!(k.to_string(), "homeseek/h/cloud/recognise/w2");
+        assert_eq!(CloudRecogniseKey::parse(&k.to_string()).unwrap(), k);
+        let w = CloudWorkerKey::parse("homeseek/h/cloud/workers/w2").unwrap();
+        assert_eq!(w.worker, id("w2"));
     }
 
     #[test]

@@ -42,6 +42,7 @@ messages!(
     TagEdit,
     TagEdited,
     CropsKept,
+    CloudSighting,
 );
 
 /// Placed or taken.
@@ -74,6 +75,10 @@ pub enum Source {
     Tracking,
     /// An active search (Tier 2 and up).
     Search,
+    /// The cloud's recogniser named the tag from the sighting's crop: on a
+    /// Location, the tag answered is the cloud's alone (no node's sightings
+    /// of the event agree on it). Never the source of an ObjectEvent.
+    Cloud,
 }
 
 impl Source {
@@ -82,6 +87,7 @@ impl Source {
         match self {
             Source::Tracking => "tracking",
             Source::Search => "search",
+            Source::Cloud => "cloud",
         }
     }
 }
@@ -152,29 +158,70 @@ pub struct ObjectEvent {
 impl Wire for ObjectEvent {
     fn validate(&mut self, c: &mut Checks<'_>) -> Result<(), WireError> {
         c.stamp("stamp_ns", self.stamp_ns)?;
-        if self.tags.is_empty() {
-            return Err(WireError::at(
-                Reject::EmptyTags,
-                "tags",
-                "is empty; an event needs at least one tag",
-            ));
-        }
-        codec::at_most("tags", self.tags.len(), MAX_TAGS)?;
-        for (i, ts) in self.tags.iter().enumerate() {
-            if ts.score < 0.0 {
-                let detail = format!("{} is negative", ts.score);
-                return Err(bad(format!("tags[{i}].score"), detail));
-            }
-            if self.tags[..i].iter().any(|other| other.tag == ts.tag) {
-                let detail = format!("repeats tag `{}`", ts.tag);
-                return Err(bad(format!("tags[{i}]"), detail));
-            }
-        }
+        tag_scores(&self.tags, "an event needs at least one tag")?;
         if self.roo.w == 0 || self.roo.h == 0 {
             return Err(bad("roo", "has zero width or height"));
         }
+        if self.source == Source::Cloud {
+            return Err(bad(
+                "source",
+                "is `cloud`; the cloud amends a node's sighting (CloudSighting), it reports none",
+            ));
+        }
         codec::position("position_m", self.position_m.as_ref())
     }
+}
+
+/// The store's record of a cloud answer: the cloud's recogniser named
+/// `tags` from the crop of the sighting `(node, local_id)`. The store adds
+/// them to the event holding that sighting (the merge rule in WIRE.md: a
+/// cloud tag is unioned with the intersection of the nodes' tags, never
+/// intersected away). Logged as the store logs sightings; a repeat for the
+/// same sighting and worker changes nothing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CloudSighting {
+    /// The node whose sighting the cloud recognised.
+    pub node: Id,
+    /// Its id of the sighting.
+    pub local_id: u64,
+    /// The cloud worker that answered.
+    pub worker: Id,
+    /// The tags the cloud is sure of, with its score (verified SIFT
+    /// matches); 1 to 32, distinct.
+    pub tags: Vec<TagScore>,
+    /// When the answer came, UNIX ns (the gateway's clock).
+    pub stamp_ns: u64,
+}
+
+impl Wire for CloudSighting {
+    fn validate(&mut self, c: &mut Checks<'_>) -> Result<(), WireError> {
+        c.stamp("stamp_ns", self.stamp_ns)?;
+        tag_scores(&self.tags, "the cloud amends a sighting only with a tag")
+    }
+}
+
+/// The rules of a message's `tags`: 1 to [`MAX_TAGS`] distinct tags, no
+/// score negative; `why` says why an empty list is refused.
+fn tag_scores(tags: &[TagScore], why: &str) -> Result<(), WireError> {
+    if tags.is_empty() {
+        return Err(WireError::at(
+            Reject::EmptyTags,
+            "tags",
+            format!("is empty; {why}"),
+        ));
+    }
+    codec::at_most("tags", tags.len(), MAX_TAGS)?;
+    for (i, ts) in tags.iter().enumerate() {
+        if ts.score < 0.0 {
+            let detail = format!("{} is negative", ts.score);
+            return Err(bad(format!("tags[{i}].score"), detail));
+        }
+        if tags[..i].iter().any(|other| other.tag == ts.tag) {
+            let detail = format!("repeats tag `{}`", ts.tag);
+            return Err(bad(format!("tags[{i}]"), detail));
+        }
+    }
+    Ok(())
 }
 
 /// `homeseek/<home>/objects/<tag>`: where the store last knew the tag to be.

@@ -23,8 +23,17 @@ fn sighting() -> impl Strategy<Value = Sighting> {
 fn kind() -> impl Strategy<Value = EventKind> {
     prop_oneof![Just(EventKind::Placed), Just(EventKind::Taken)]
 }
+/// The sources of a sighting (an event is never the cloud's own).
 fn source() -> impl Strategy<Value = Source> {
     prop_oneof![Just(Source::Tracking), Just(Source::Search)]
+}
+/// The sources of a Location.
+fn answer_source() -> impl Strategy<Value = Source> {
+    prop_oneof![
+        Just(Source::Tracking),
+        Just(Source::Search),
+        Just(Source::Cloud)
+    ]
 }
 fn verdict() -> impl Strategy<Value = Verdict> {
     prop_oneof![
@@ -76,7 +85,13 @@ fn location() -> impl Strategy<Value = Location> {
         position(),
         proptest::collection::vec(tag(), 0..5),
         proptest::collection::vec(sighting(), 0..5),
-        (source(), kind(), any::<u64>(), any::<bool>(), any::<bool>()),
+        (
+            answer_source(),
+            kind(),
+            any::<u64>(),
+            any::<bool>(),
+            any::<bool>(),
+        ),
         (
             proptest::option::of(any::<u64>()),
             proptest::option::of("[a-z0-9 ()._-]{0,60}"),

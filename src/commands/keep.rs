@@ -74,12 +74,13 @@ pub async fn edit(common: &Common, op: TagEditOp, a: &TagArgs) -> Result<()> {
 fn said(verb: &str, c: &Copied) {
     let r = &c.report;
     println!(
-        "{verb} {} ({} bytes): {} sightings, {} feedback, {} tag edits, checked clean",
+        "{verb} {} ({} bytes): {} sightings, {} feedback, {} tag edits, {} cloud answers, checked clean",
         c.path.display(),
         c.bytes,
         r.sightings,
         r.feedback,
-        r.tag_edits
+        r.tag_edits,
+        r.cloud_answers
     );
     if let Some(k) = &c.kept {
         println!("the store it replaced is kept as {}", k.display());

@@ -54,8 +54,8 @@ pub fn run(cmd: &StoreCmd) -> Result<()> {
             let r = check(&a.db).map_err(unreadable)?;
             let db = a.db.display();
             println!(
-                "store {db}: schema {}, {} good log records ({} sightings, {} feedback, {} tag edits), {} good outbox entries",
-                r.schema, r.good_records, r.sightings, r.feedback, r.tag_edits, r.good_outbox
+                "store {db}: schema {}, {} good log records ({} sightings, {} feedback, {} tag edits, {} cloud answers), {} good outbox entries",
+                r.schema, r.good_records, r.sightings, r.feedback, r.tag_edits, r.cloud_answers, r.good_outbox
             );
             for n in &r.notes {
                 println!("note: {n}");

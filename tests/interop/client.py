@@ -283,7 +283,7 @@ LOCATION_FIELDS = {
     "tags": lambda x: isinstance(x, list) and all(isinstance(s, str) for s in x),
     "sightings": lambda x: isinstance(x, list) and all(
         isinstance(s, dict) and isinstance(s.get("node"), str) and is_u(s.get("local_id")) for s in x),
-    "source": lambda x: x in ("tracking", "search"),
+    "source": lambda x: x in ("tracking", "search", "cloud"),
     "kind": lambda x: x in ("placed", "taken"),
     "received_ns": is_u,
     "confirmed": lambda x: isinstance(x, bool),

@@ -13,6 +13,11 @@ fn photo(name: &str) -> Mat {
     m
 }
 
+/// A 64 px square of one grey, of OpenCV type `typ`.
+fn uniform(typ: i32) -> Mat {
+    Mat::new_rows_cols_with_default(64, 64, typ, opencv::core::Scalar::all(90.0)).unwrap()
+}
+
 fn gallery_of(samples: &[(&str, &str, &str)]) -> Gallery {
     let mut g = Gallery::new(GalleryParams::default()).unwrap();
     for (i, (tag, node, file)) in samples.iter().enumerate() {
@@ -72,22 +77,10 @@ fn the_oldest_sample_goes_first_and_bad_input_is_refused_by_name() {
     let e = g.add("Box!", "desk", 0, &photo("box.png")).unwrap_err();
     assert!(e.to_string().starts_with("tag: "), "{e}");
     // A flat crop has no keypoint: kept out, never an error.
-    let flat = Mat::new_rows_cols_with_default(
-        64,
-        64,
-        opencv::core::CV_8UC3,
-        opencv::core::Scalar::all(90.0),
-    )
-    .unwrap();
+    let flat = uniform(opencv::core::CV_8UC3);
     assert_eq!(g.add("cup", "desk", 0, &flat).unwrap(), 0);
     assert_eq!(g.samples().len(), 2);
-    let grey = Mat::new_rows_cols_with_default(
-        64,
-        64,
-        opencv::core::CV_8UC1,
-        opencv::core::Scalar::all(90.0),
-    )
-    .unwrap();
+    let grey = uniform(opencv::core::CV_8UC1);
     assert!(matches!(
         g.recognise(&grey),
         Err(RecogniseError::Features(_))

@@ -26,6 +26,8 @@ pub struct CheckReport {
     pub feedback: u64,
     /// Tag edits (forget, rename, merge) among them.
     pub tag_edits: u64,
+    /// Cloud answers (CloudSighting) among them.
+    pub cloud_answers: u64,
     /// Outbox entries that passed.
     pub good_outbox: u64,
     /// Damage, in order (the store is refused while there is any).
@@ -53,6 +55,7 @@ fn tally(
         LogRecord::Event(..) => report.sightings += 1,
         LogRecord::Feedback(..) => report.feedback += 1,
         LogRecord::Edit(..) => report.tag_edits += 1,
+        LogRecord::Cloud(..) => report.cloud_answers += 1,
     }
     report.good_records += 1;
     if let Some(why) = outcome {
@@ -92,6 +95,7 @@ pub fn check(path: &Path) -> Result<CheckReport, StoreError> {
     report.sightings = scratch.sightings;
     report.feedback = scratch.feedback;
     report.tag_edits = scratch.tag_edits;
+    report.cloud_answers = scratch.cloud_answers;
     report.notes.extend(scratch.notes);
     let mut good_outbox = 0;
     let outbox = db::scan_outbox(&ro.conn, checked, |_, _| good_outbox += 1);

@@ -14,8 +14,8 @@ use homeseek_keyexprs::wire::{MAX_LABELS_PER_EVENT, MAX_SIGHTINGS_PER_EVENT};
 /// reports within the merge window.
 pub const MAX_MERGE_CANDIDATES: usize = 64;
 use homeseek_keyexprs::{
-    EdgeFeedback, EventKind, Feedback, Id, Location, Message, ObjectEvent, Roo, Sighting, Source,
-    Tag, TagEdit, TagEditOp, TagScore, TakenSince, Verdict,
+    CloudSighting, EdgeFeedback, EventKind, Feedback, Id, Location, Message, ObjectEvent, Roo,
+    Sighting, Source, Tag, TagEdit, TagEditOp, TagScore, TakenSince, Verdict,
 };
 
 /// Merge parameters.
@@ -57,6 +57,9 @@ pub struct Member {
     /// show, and nothing more (the gateway checks a crop against it before
     /// it lets one out).
     pub roo: Roo,
+    /// Tags the cloud's recogniser named from this sighting's crop, with
+    /// its score (verified matches); empty unless a CloudSighting amended it.
+    pub cloud: Vec<TagScore>,
 }
 
 /// A global event: one or more sightings of the same thing happening.
@@ -74,7 +77,8 @@ pub struct Global {
     pub stamp_ns: u64,
     /// Mean of the members' known positions.
     pub position_m: Option<[f64; 3]>,
-    /// Intersection of the members' tags.
+    /// Intersection of the members' tags, united with the tags the cloud
+    /// named from any member's crop (never intersected away).
     pub tags: TagSet,
     /// The user's word on it, once there is any (most events have none,
     /// and then hold no memory for it).
@@ -204,7 +208,11 @@ impl Global {
                     local_id: m.local_id,
                 })
                 .collect(),
-            source: self.source,
+            source: if self.cloud_only(tag) {
+                Source::Cloud
+            } else {
+                self.source
+            },
             kind: self.kind,
             received_ns: self
                 .members
@@ -218,6 +226,20 @@ impl Global {
             place: None,
             taken_since: None,
         }
+    }
+
+    /// Whether `tag` is the cloud's word alone: some member's crop was
+    /// named it by the cloud, not every member's node recognised it, and
+    /// the user did not label it so.
+    fn cloud_only(&self, tag: &Tag) -> bool {
+        self.members
+            .iter()
+            .any(|m| m.cloud.iter().any(|t| t.tag == *tag))
+            && !self
+                .members
+                .iter()
+                .all(|m| m.tags.iter().any(|t| t.tag == *tag))
+            && !self.labels().contains(tag)
     }
 
     fn answerable(&self, tag: &Tag) -> bool {
@@ -249,7 +271,15 @@ impl Global {
                 Some(acc) => acc.iter().filter(|t| mine.contains(t)).cloned().collect(),
             });
         }
-        self.tags = tags.unwrap_or_default();
+        let mut tags = tags.unwrap_or_default();
+        // The cloud's tags join the intersection; a node that missed the
+        // object (or took it for another) cannot drop what the cloud verified.
+        for m in &self.members {
+            for t in &m.cloud {
+                tags.insert(t.tag.clone());
+            }
+        }
+        self.tags = tags;
     }
 }
 
@@ -262,6 +292,18 @@ pub enum Applied {
     New(u64),
     /// Joined the existing global event with this id.
     Merged(u64),
+}
+
+/// What applying a cloud answer did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CloudApplied {
+    /// The store holds no such sighting (forgotten, or never received):
+    /// nothing changed.
+    UnknownSighting,
+    /// The sighting already carried every tag of the answer: nothing changed.
+    Unchanged(u64),
+    /// The event with this id now carries the cloud's tags.
+    Amended(u64),
 }
 
 /// Why a query found nothing.
@@ -690,6 +732,17 @@ impl Core {
                     }
                     None => m.tags.retain(|t| t.tag != from),
                 }
+                match &into {
+                    Some(into) => {
+                        for t in &mut m.cloud {
+                            if t.tag == from {
+                                t.tag = into.clone();
+                            }
+                        }
+                        dedup_scores(&mut m.cloud);
+                    }
+                    None => m.cloud.retain(|t| t.tag != from),
+                }
             }
             // The event's other tags list this one in their answers.
             self.touch(id);
@@ -784,6 +837,7 @@ impl Core {
             received_ns,
             placed_local_id: e.placed_local_id,
             roo: e.roo,
+            cloud: Vec::new(),
         };
         let applied = if let Some((_, id)) = best {
             self.unindex(id);
@@ -820,6 +874,82 @@ impl Core {
             self.retire_for(e);
         }
         applied
+    }
+
+    /// The event holding the answer's sighting and the answer's tags (under
+    /// their current names) that sighting lacks from the cloud; `Err` when
+    /// applying it would change nothing.
+    fn cloud_news(&self, c: &CloudSighting) -> Result<(u64, Vec<TagScore>), CloudApplied> {
+        let member = self
+            .by_sighting
+            .get(&(c.node.clone(), c.local_id))
+            .and_then(|&id| {
+                let g = self.event(id)?;
+                let m = g
+                    .members
+                    .iter()
+                    .find(|m| m.node == c.node && m.local_id == c.local_id)?;
+                Some((id, m))
+            });
+        let Some((id, m)) = member else {
+            return Err(CloudApplied::UnknownSighting);
+        };
+        let mut news: Vec<TagScore> = c
+            .tags
+            .iter()
+            .map(|t| TagScore {
+                tag: self.current_name(&t.tag).clone(),
+                score: t.score,
+            })
+            .filter(|t| !m.cloud.iter().any(|o| o.tag == t.tag))
+            .collect();
+        dedup_scores(&mut news);
+        if news.is_empty() {
+            return Err(CloudApplied::Unchanged(id));
+        }
+        Ok((id, news))
+    }
+
+    /// What [`Core::apply_cloud`] would do, changing nothing.
+    pub fn check_cloud(&self, c: &CloudSighting) -> CloudApplied {
+        match self.cloud_news(c) {
+            Ok((id, _)) => CloudApplied::Amended(id),
+            Err(outcome) => outcome,
+        }
+    }
+
+    /// Applies a cloud answer for one sighting: its tags (under their
+    /// current names) are united with the sighting's cloud tags and so with
+    /// its event's (WIRE.md, the merge rule). Idempotent: a repeat, or an
+    /// answer naming only tags the sighting has from the cloud already,
+    /// changes nothing.
+    pub fn apply_cloud(&mut self, c: &CloudSighting) -> CloudApplied {
+        let (id, news) = match self.cloud_news(c) {
+            Ok(n) => n,
+            Err(outcome) => return outcome,
+        };
+        let news: Vec<TagScore> = news
+            .into_iter()
+            .map(|t| TagScore {
+                tag: self.names.tag(&t.tag),
+                score: t.score,
+            })
+            .collect();
+        self.unindex(id);
+        if let Some(g) = self.event_mut(id) {
+            if let Some(m) = g
+                .members
+                .iter_mut()
+                .find(|m| m.node == c.node && m.local_id == c.local_id)
+            {
+                m.cloud.extend(news);
+            }
+            g.recompute();
+        }
+        self.index(id);
+        // The event's other tags list the new ones in their answers.
+        self.touch(id);
+        CloudApplied::Amended(id)
     }
 
     /// A `taken` sighting retires the object's current location: the

@@ -12,13 +12,15 @@
 //! record, the installer's tag edits (forget, rename, merge); a schema-2
 //! store is brought to 3 on open by its settings alone, so that an older
 //! build refuses it by its schema rather than by a record it cannot read.
+//! Schema 4 adds a fourth, the cloud's answers (CloudSighting), and older
+//! stores are brought to it the same way.
 
 use std::collections::BTreeMap;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use homeseek_keyexprs::{
-    DecodeCtx, EdgeFeedback, Feedback, Id, Message, ObjectEvent, Tag, TagEdit,
+    CloudSighting, DecodeCtx, EdgeFeedback, Feedback, Id, Message, ObjectEvent, Tag, TagEdit,
 };
 use rusqlite::types::ValueRef;
 use rusqlite::{params, Connection, ErrorCode, OpenFlags, OptionalExtension};
@@ -26,8 +28,12 @@ use rusqlite::{params, Connection, ErrorCode, OpenFlags, OptionalExtension};
 use crate::lock::{dir_of, disk_error, probe_dir};
 use crate::{MergeConfig, StoreError};
 
-/// The schema this build writes: 3, which adds tag edits to the log.
-pub(crate) const SCHEMA_VERSION: i64 = 3;
+/// The schema this build writes: 4, which adds the cloud's answers
+/// (CloudSighting) to the log; 3 added tag edits.
+pub(crate) const SCHEMA_VERSION: i64 = 4;
+/// The schema before cloud answers were logged (same tables; a build that
+/// reads only schema 3 would not know a cloud record, so the version says so).
+const SCHEMA_BEFORE_CLOUD: i64 = 3;
 /// The first schema whose records carry checksums.
 pub(crate) const SCHEMA_CHECKED: i64 = 2;
 /// The schema before checksums, migrated on open.
@@ -35,6 +41,7 @@ const SCHEMA_UNCHECKED: i64 = 1;
 const KIND_EVENT: i64 = 1;
 const KIND_FEEDBACK: i64 = 2;
 const KIND_EDIT: i64 = 3;
+const KIND_CLOUD: i64 = 4;
 const SQLITE_MAGIC: &[u8; 16] = b"SQLite format 3\0";
 
 const TABLES: &str = "
@@ -59,6 +66,7 @@ pub(crate) enum LogRecord {
     Event(ObjectEvent, u64),
     Feedback(Tag, Feedback, u64),
     Edit(TagEdit, u64),
+    Cloud(CloudSighting, u64),
 }
 
 /// Where in a store a problem is.
@@ -567,6 +575,15 @@ pub(crate) fn scan_log(
                         .msg,
                     received_ns,
                 )),
+                KIND_CLOUD => Ok(LogRecord::Cloud(
+                    CloudSighting::decode(payload, &ctx)
+                        .map_err(|error| RecordFault::Undecodable {
+                            what: "cloud answer",
+                            error,
+                        })?
+                        .msg,
+                    received_ns,
+                )),
                 other => Err(RecordFault::UnknownKind(other)),
             }
         })();
@@ -853,7 +870,7 @@ impl Db {
             .ok_or_else(|| not_a_store(path))?;
         let settings = check_settings(&rows);
         match settings.schema {
-            SCHEMA_VERSION | SCHEMA_CHECKED | SCHEMA_UNCHECKED => {}
+            SCHEMA_VERSION | SCHEMA_BEFORE_CLOUD | SCHEMA_CHECKED | SCHEMA_UNCHECKED => {}
             0 => {}
             v => {
                 return Err(StoreError::Config(format!(
@@ -995,6 +1012,11 @@ impl Db {
         )])
     }
 
+    /// Appends one cloud answer, durable on return.
+    pub fn append_cloud(&mut self, c: &CloudSighting, received_ns: u64) -> Result<(), StoreError> {
+        self.append(&[(KIND_CLOUD, None, received_ns, c.encode())])
+    }
+
     /// Appends one feedback and its forwards in one transaction; returns the
     /// outbox ids of the forwards, in order.
     pub fn append_feedback(
@@ -1067,6 +1089,7 @@ impl Db {
                     *received_ns,
                     edit.encode(),
                 ),
+                LogRecord::Cloud(c, received_ns) => (KIND_CLOUD, None, *received_ns, c.encode()),
             })
             .collect();
         self.append(&rows)

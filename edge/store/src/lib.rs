@@ -23,13 +23,14 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, RwLock, RwLockReadGuard, RwLockWriteGuard};
 
 use homeseek_keyexprs::{
-    EdgeFeedback, Feedback, Id, ObjectEvent, Reject, Sighting, StoreStats, Tag, TagEdit,
+    CloudSighting, EdgeFeedback, Feedback, Id, ObjectEvent, Reject, Sighting, StoreStats, Tag,
+    TagEdit,
 };
 use thiserror::Error;
 
 pub use crate::core::{
-    Applied, Core, FeedbackError, Global, MergeConfig, Miss, Placer, ResolvedFeedback,
-    TagEditError, TimeWindow,
+    Applied, CloudApplied, Core, FeedbackError, Global, MergeConfig, Miss, Placer,
+    ResolvedFeedback, TagEditError, TimeWindow,
 };
 use crate::db::{Db, LogRecord, RecordFault, Scanned};
 pub use crate::db::{Place, Problem};
@@ -193,6 +194,17 @@ fn replay_record(core: &mut Core, rec: &LogRecord) -> Result<Option<String>, Rec
                 Err(e) => Err(RecordFault::Unresolved(e)),
             }
         }
+        LogRecord::Cloud(c, _) => Ok(match core.apply_cloud(c) {
+            CloudApplied::Amended(_) => None,
+            CloudApplied::Unchanged(_) => Some(format!(
+                "repeats the cloud's answer for sighting ({}, {}); ignored",
+                c.node, c.local_id
+            )),
+            CloudApplied::UnknownSighting => Some(format!(
+                "a cloud answer for sighting ({}, {}), which the store does not hold; ignored",
+                c.node, c.local_id
+            )),
+        }),
         LogRecord::Edit(edit, _) => match core.check_edit(edit) {
             Ok(_) => {
                 core.apply_edit(edit);
@@ -399,6 +411,25 @@ impl Store {
         let n = core.apply_edit(edit);
         core.refresh();
         Ok(Ok(n))
+    }
+
+    /// Durably records and applies a cloud answer (CloudSighting) for one
+    /// of the store's sightings, when it changes anything: an answer for a
+    /// sighting the store does not hold, or a repeat, is not logged.
+    pub fn cloud(
+        &mut self,
+        c: &CloudSighting,
+        received_ns: u64,
+    ) -> Result<CloudApplied, StoreError> {
+        let would = self.read().check_cloud(c);
+        if !matches!(would, CloudApplied::Amended(_)) {
+            return Ok(would);
+        }
+        self.db.append_cloud(c, received_ns)?;
+        let mut core = self.write();
+        let applied = core.apply_cloud(c);
+        core.refresh();
+        Ok(applied)
     }
 
     /// Forwarded feedback not yet delivered to `node`, oldest first.

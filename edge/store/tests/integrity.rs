@@ -399,7 +399,7 @@ fn a_schema_1_store_is_migrated_with_checksums_and_answers_as_before() {
     assert_eq!(l.position_m, Some([1.0, 2.0, 0.5]));
     drop(s);
     let r = check(&p).unwrap();
-    assert_eq!(r.schema, 3);
+    assert_eq!(r.schema, 4);
     assert!(r.clean(), "{:?}", r.problems);
     assert_eq!(r.good_records, 2);
     // Now a flip is caught.

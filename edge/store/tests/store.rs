@@ -870,7 +870,7 @@ fn forgetting_a_tag_leaves_the_other_tags_and_survives_reopen() {
     assert_eq!(latest(&s, "book").unwrap().stamp_ns, 400 * S);
     drop(s);
     let r = homeseek_store::check::check(&db.0).unwrap();
-    assert_eq!((r.schema, r.tag_edits, r.sightings), (3, 1, 3));
+    assert_eq!((r.schema, r.tag_edits, r.sightings), (4, 1, 3));
 }
 
 #[test]
@@ -942,4 +942,126 @@ fn merging_two_tags_answers_the_newest_of_both_and_edits_are_checked() {
     drop(s);
     // Refused edits were not logged; the merge was.
     assert_eq!(homeseek_store::check::check(&db.0).unwrap().tag_edits, 1);
+}
+
+fn cloud(node: &str, local_id: u64, tags: &[&str]) -> CloudSighting {
+    CloudSighting {
+        node: id(node),
+        local_id,
+        worker: id("w1"),
+        tags: tags
+            .iter()
+            .map(|t| TagScore {
+                tag: tag(t),
+                score: 30.0,
+            })
+            .collect(),
+        stamp_ns: 150 * S,
+    }
+}
+
+#[test]
+fn the_clouds_tag_survives_the_intersection_and_a_reopen() {
+    let db = TempDb::new("cloud");
+    let mut s = db.open();
+    // Two nodes see one thing: one takes it for a book, the other knows
+    // it not. Their intersection is `unknown`: nothing answers for `keys`.
+    s.ingest(&[
+        ev("a", 1, 100.0, &["unknown"], Some([1.0, 1.0, 1.0])),
+        ev("b", 9, 102.0, &["book", "unknown"], Some([1.1, 1.0, 1.0])),
+    ])
+    .unwrap();
+    assert_eq!(latest(&s, "keys").unwrap_err(), Miss::UnknownTag);
+    let before = latest(&s, "unknown").unwrap();
+    assert_eq!(before.sightings.len(), 2);
+    // The cloud names node a's crop.
+    let applied = s.cloud(&cloud("a", 1, &["keys"]), 160 * S).unwrap();
+    assert_eq!(applied, CloudApplied::Amended(before.event_id));
+    let answers = |s: &Store| {
+        let k = latest(s, "keys").unwrap();
+        assert_eq!(k.event_id, before.event_id);
+        assert_eq!(k.tags, vec![tag("keys"), tag("unknown")]);
+        assert_eq!(k.source, Source::Cloud, "keys is the cloud's word alone");
+        assert_eq!(k.sightings.len(), 2);
+        // What the nodes agreed on is still the nodes' word.
+        assert_eq!(latest(s, "unknown").unwrap().source, Source::Tracking);
+    };
+    answers(&s);
+    // A later sighting of another node carrying the cloud's tag merges in,
+    // and the tag stays although that node knows nothing of `unknown`.
+    s.ingest(&[ev("c", 4, 103.0, &["keys"], Some([1.0, 1.1, 1.0]))])
+        .unwrap();
+    let k = latest(&s, "keys").unwrap();
+    assert_eq!((k.event_id, k.sightings.len()), (before.event_id, 3));
+    assert_eq!(k.tags, vec![tag("keys")]);
+    assert_eq!(k.source, Source::Cloud, "node a never recognised it");
+    drop(s);
+    let s = db.open();
+    let k = latest(&s, "keys").unwrap();
+    assert_eq!((k.event_id, k.sightings.len()), (before.event_id, 3));
+    assert_eq!(k.tags, vec![tag("keys")]);
+    drop(s);
+    let r = homeseek_store::check::check(&db.0).unwrap();
+    assert!(r.clean(), "{:?}", r.problems);
+    assert_eq!((r.cloud_answers, r.sightings), (1, 3));
+}
+
+#[test]
+fn a_repeated_or_unknown_cloud_answer_changes_and_logs_nothing() {
+    let db = TempDb::new("cloud-repeat");
+    let mut s = db.open();
+    s.ingest(&[ev("a", 1, 100.0, &["unknown"], None)]).unwrap();
+    let id = latest(&s, "unknown").unwrap().event_id;
+    let c = cloud("a", 1, &["keys"]);
+    assert_eq!(s.cloud(&c, 160 * S).unwrap(), CloudApplied::Amended(id));
+    assert_eq!(s.cloud(&c, 161 * S).unwrap(), CloudApplied::Unchanged(id));
+    assert_eq!(
+        s.cloud(&cloud("a", 2, &["keys"]), 162 * S).unwrap(),
+        CloudApplied::UnknownSighting
+    );
+    assert_eq!(
+        s.cloud(&cloud("z", 1, &["keys"]), 162 * S).unwrap(),
+        CloudApplied::UnknownSighting
+    );
+    // A second tag from the cloud for the same crop is news.
+    assert_eq!(
+        s.cloud(&cloud("a", 1, &["keys", "keyring"]), 163 * S)
+            .unwrap(),
+        CloudApplied::Amended(id)
+    );
+    assert_eq!(latest(&s, "keyring").unwrap().event_id, id);
+    drop(s);
+    let r = homeseek_store::check::check(&db.0).unwrap();
+    assert_eq!(
+        r.cloud_answers, 2,
+        "only the answers that changed something"
+    );
+    assert!(r.notes.is_empty(), "{:?}", r.notes);
+}
+
+#[test]
+fn a_tag_edit_renames_and_forgets_the_clouds_tags_too() {
+    let db = TempDb::new("cloud-edit");
+    let mut s = db.open();
+    s.ingest(&[
+        ev("a", 1, 100.0, &["unknown"], None),
+        ev("a", 2, 300.0, &["unknown"], None),
+    ])
+    .unwrap();
+    s.cloud(&cloud("a", 1, &["keyring"]), 160 * S).unwrap();
+    s.cloud(&cloud("a", 2, &["phone"]), 360 * S).unwrap();
+    let edit = tag_edit(TagEditOp::Rename, "keyring", Some("keys"));
+    assert_eq!(s.edit_tags(&edit, 400 * S).unwrap(), Ok(1));
+    assert_eq!(latest(&s, "keyring").unwrap_err(), Miss::UnknownTag);
+    assert_eq!(latest(&s, "keys").unwrap().source, Source::Cloud);
+    // The cloud's later answers under the old name land under the new one.
+    s.cloud(&cloud("a", 2, &["keyring"]), 410 * S).unwrap();
+    assert_eq!(latest(&s, "keys").unwrap().stamp_ns, 300 * S);
+    let forget = tag_edit(TagEditOp::Forget, "phone", None);
+    assert_eq!(s.edit_tags(&forget, 420 * S).unwrap(), Ok(1));
+    drop(s);
+    let s = db.open();
+    assert_eq!(latest(&s, "phone").unwrap_err(), Miss::UnknownTag);
+    assert_eq!(latest(&s, "keys").unwrap().stamp_ns, 300 * S);
+    assert_eq!(latest(&s, "unknown").unwrap().tags.len(), 2);
 }

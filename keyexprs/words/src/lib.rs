@@ -149,16 +149,17 @@ pub fn describe_location(loc: &Location, now: u64) -> String {
     } else {
         format!("; also tagged {}", others.join(", "))
     };
-    let how = match loc.source {
-        homeseek_keyexprs::Source::Tracking => "seen by",
-        homeseek_keyexprs::Source::Search => "found by",
+    let (how, named) = match loc.source {
+        homeseek_keyexprs::Source::Tracking => ("seen by", ""),
+        homeseek_keyexprs::Source::Search => ("found by", ""),
+        homeseek_keyexprs::Source::Cloud => ("seen by", " (named by the cloud)"),
     };
     let since = match &loc.taken_since {
         Some(t) => format!("\n    {}", taken_since_line(t, now)),
         None => String::new(),
     };
     format!(
-        "{tag}: {place}, {ago} ({when}){flags}\n    {how} {nodes}{also}{since}",
+        "{tag}: {place}, {ago} ({when}){flags}\n    {how} {nodes}{named}{also}{since}",
         tag = loc.tag,
         ago = ago(loc.stamp_ns, now),
         when = utc(loc.stamp_ns),
