@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::codec::{self, bad, messages, Checks, Wire};
 use crate::error::WireError;
 use crate::ids::{Id, Tag};
+use crate::jpeg::{fits_region, jpeg_image};
 use crate::wire::Roo;
 
 messages!(CloudCrop, CloudAnswer, CloudSamples, CloudSamplesAck);
@@ -21,7 +22,12 @@ pub const MAX_CROP_JPEG_BYTES: usize = 60 * 1024;
 /// Most samples of one [`CloudSamples`] (their JPEGs share the payload's 64 KiB).
 pub const MAX_SAMPLES_PER_UPLOAD: usize = 64;
 
-fn jpeg(field: &str, b: &[u8]) -> Result<(), WireError> {
+/// Longest side of a sample's JPEG, px (a crop, or a photo of the object).
+pub const MAX_SAMPLE_SIDE_PX: u32 = 1024;
+
+/// The rules of a crop's bytes: 1 B to 60 KiB, a whole JPEG (its frame
+/// header read, nothing decoded); its frame's width and height.
+fn jpeg(field: &str, b: &[u8]) -> Result<(u32, u32), WireError> {
     if b.is_empty() {
         return Err(bad(field, "is empty"));
     }
@@ -29,7 +35,13 @@ fn jpeg(field: &str, b: &[u8]) -> Result<(), WireError> {
     if !b.starts_with(&[0xFF, 0xD8]) {
         return Err(bad(field, "is not a JPEG (no start-of-image marker)"));
     }
-    Ok(())
+    match jpeg_image(b) {
+        Some((_, w, h)) if w > 0 && h > 0 => Ok((w, h)),
+        _ => Err(bad(
+            field,
+            "is not a whole JPEG (its frame header or its end is missing or damaged)",
+        )),
+    }
 }
 
 /// The payload of a get on `cloud/recognise/<worker>`: one sighting's crop.
@@ -52,7 +64,17 @@ impl Wire for CloudCrop {
         if self.roo.w == 0 || self.roo.h == 0 {
             return Err(bad("roo", "has zero width or height"));
         }
-        jpeg("jpeg", &self.jpeg)
+        let (w, h) = jpeg("jpeg", &self.jpeg)?;
+        if !fits_region(w, h, &self.roo) {
+            return Err(bad(
+                "jpeg",
+                format!(
+                    "is {w}×{h} px, larger than the region's {}×{} px and a node's margin: a scene, not a crop",
+                    self.roo.w, self.roo.h
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -115,6 +137,39 @@ pub struct CloudSamples {
     pub samples: Vec<CloudSample>,
 }
 
+/// Bytes a sample adds to a CloudSamples besides its JPEG (its map, keys,
+/// id, tag and stamp), at most.
+const SAMPLE_OVERHEAD_BYTES: usize = 128;
+
+impl CloudSamples {
+    /// `samples` of `node` in uploads that each fit one payload (64 KiB,
+    /// 64 samples), in order. A sample too large for any is in one alone,
+    /// to be refused by name.
+    pub fn batches(node: Id, samples: Vec<CloudSample>) -> Vec<CloudSamples> {
+        let budget = crate::error::MAX_PAYLOAD_BYTES - 1024;
+        let mut out: Vec<CloudSamples> = Vec::new();
+        let mut size = usize::MAX;
+        for s in samples {
+            let cost = s.jpeg.len() + s.tag.as_str().len() + SAMPLE_OVERHEAD_BYTES;
+            let full = out
+                .last()
+                .is_none_or(|b| b.samples.len() >= MAX_SAMPLES_PER_UPLOAD || size + cost > budget);
+            if full {
+                out.push(CloudSamples {
+                    node: node.clone(),
+                    samples: Vec::new(),
+                });
+                size = 0;
+            }
+            size += cost;
+            if let Some(b) = out.last_mut() {
+                b.samples.push(s);
+            }
+        }
+        out
+    }
+}
+
 impl Wire for CloudSamples {
     fn validate(&mut self, c: &mut Checks<'_>) -> Result<(), WireError> {
         if self.samples.is_empty() {
@@ -126,7 +181,13 @@ impl Wire for CloudSamples {
                 return Err(bad(format!("samples[{i}].id"), format!("repeats {}", s.id)));
             }
             c.stamp(&format!("samples[{i}].stamp_ns"), s.stamp_ns)?;
-            jpeg(&format!("samples[{i}].jpeg"), &s.jpeg)?;
+            let field = format!("samples[{i}].jpeg");
+            let (w, h) = jpeg(&field, &s.jpeg)?;
+            if w.max(h) > MAX_SAMPLE_SIDE_PX {
+                let detail =
+                    format!("is {w}×{h} px; a sample is at most {MAX_SAMPLE_SIDE_PX} px a side");
+                return Err(bad(field, detail));
+            }
         }
         Ok(())
     }
@@ -162,7 +223,18 @@ mod tests {
     use crate::codec::Message;
     use crate::error::DecodeCtx;
 
-    const JPEG: &[u8] = &[0xFF, 0xD8, 0xFF, 0xE0, 0, 0, 0xFF, 0xD9];
+    /// The structure of a baseline JPEG of `w` × `h` px (markers, frame
+    /// and scan headers, two bytes of scan, the end): what the wire checks
+    /// read, nothing a decoder would draw.
+    fn jpeg_of(w: u16, h: u16) -> Vec<u8> {
+        let mut b = vec![0xFF, 0xD8, 0xFF, 0xC0, 0x00, 0x11, 8];
+        b.extend_from_slice(&h.to_be_bytes());
+        b.extend_from_slice(&w.to_be_bytes());
+        b.extend_from_slice(&[3, 1, 0x22, 0, 2, 0x11, 1, 3, 0x11, 1]);
+        b.extend_from_slice(&[0xFF, 0xDA, 0x00, 0x0C, 3, 1, 0, 2, 0x11, 3, 0x11, 0, 63, 0]);
+        b.extend_from_slice(&[0x12, 0x34, 0xFF, 0xD9]);
+        b
+    }
 
     fn id(s: &str) -> Id {
         Id::new(s).unwrap()
@@ -182,7 +254,7 @@ mod tests {
                 w: 40,
                 h: 30,
             },
-            jpeg: JPEG.to_vec(),
+            jpeg: jpeg_of(60, 40),
         }
     }
 
@@ -223,6 +295,21 @@ mod tests {
         c.jpeg.resize(MAX_CROP_JPEG_BYTES + 1, 0);
         let e = CloudCrop::decode(&c.encode(), &ctx()).unwrap_err();
         assert!(e.to_string().contains("jpeg"), "{e}");
+        // A scene sent as a crop: larger than the region and the margin.
+        c = crop();
+        c.jpeg = jpeg_of(640, 480);
+        let e = CloudCrop::decode(&c.encode(), &ctx()).unwrap_err();
+        assert!(e.to_string().contains("a scene, not a crop"), "{e}");
+        // Up to the margin is a crop (40 + 64 wide, 30 + 64 high).
+        c.jpeg = jpeg_of(104, 94);
+        assert!(CloudCrop::decode(&c.encode(), &ctx()).is_ok());
+        c.jpeg = jpeg_of(105, 94);
+        assert!(CloudCrop::decode(&c.encode(), &ctx()).is_err());
+        // Cut short: no end marker.
+        c.jpeg = jpeg_of(60, 40);
+        c.jpeg.truncate(c.jpeg.len() - 2);
+        let e = CloudCrop::decode(&c.encode(), &ctx()).unwrap_err();
+        assert!(e.to_string().contains("not a whole JPEG"), "{e}");
     }
 
     #[test]
@@ -240,12 +327,62 @@ mod tests {
     }
 
     #[test]
+    fn batches_fit_a_payload_each_and_keep_the_order() {
+        let big = |i: u64| {
+            let mut jpeg = jpeg_of(300, 200);
+            // Scan bytes (no marker inside): about 20 KB each.
+            let end = jpeg.split_off(jpeg.len() - 2);
+            jpeg.extend(std::iter::repeat_n(0x11, 20_000));
+            jpeg.extend(end);
+            CloudSample {
+                id: i,
+                tag: Tag::new("book").unwrap(),
+                stamp_ns: 5,
+                jpeg,
+            }
+        };
+        let b = CloudSamples::batches(id("installer"), (0..7).map(big).collect());
+        assert_eq!(
+            b.iter().map(|u| u.samples.len()).collect::<Vec<_>>(),
+            vec![3, 3, 1]
+        );
+        let ids: Vec<u64> = b
+            .iter()
+            .flat_map(|u| u.samples.iter().map(|s| s.id))
+            .collect();
+        assert_eq!(ids, (0..7).collect::<Vec<_>>());
+        for u in &b {
+            let bytes = u.encode();
+            assert!(
+                bytes.len() <= crate::error::MAX_PAYLOAD_BYTES,
+                "{}",
+                bytes.len()
+            );
+            assert!(CloudSamples::decode(&bytes, &ctx()).is_ok());
+        }
+        let small = CloudSamples::batches(
+            id("installer"),
+            (0..100)
+                .map(|i| CloudSample {
+                    jpeg: jpeg_of(10, 10),
+                    ..big(i)
+                })
+                .collect(),
+        );
+        assert_eq!(
+            small.iter().map(|u| u.samples.len()).collect::<Vec<_>>(),
+            vec![64, 36]
+        );
+        assert!(CloudSamples::batches(id("installer"), Vec::new()).is_empty());
+    }
+
+    #[test]
     fn samples_need_distinct_ids_jpegs_and_past_stamps() {
         let s = |i: u64| CloudSample {
             id: i,
             tag: Tag::new("book").unwrap(),
             stamp_ns: 1_000,
-            jpeg: JPEG.to_vec(),
+            jpeg: jpeg_of(60, 40),
         };
         let up = CloudSamples {
             node: id("installer"),
@@ -273,5 +410,9 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().contains("samples[1].stamp_ns"), "{e}");
+        let mut huge = up.clone();
+        huge.samples[0].jpeg = jpeg_of(4000, 3000);
+        let e = CloudSamples::decode(&huge.encode(), &ctx()).unwrap_err();
+        assert!(e.to_string().contains("samples[0].jpeg"), "{e}");
     }
 }

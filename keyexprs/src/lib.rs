@@ -18,6 +18,7 @@ mod codec;
 pub mod edge;
 mod error;
 pub mod ids;
+pub mod jpeg;
 pub mod keys;
 pub mod params;
 pub mod team;
