@@ -21,10 +21,14 @@
 //! The [`Decision`] says which, with its numbers, for logs and for
 //! `homeseek nodes`. The same seam will choose among other remote
 //! resources: nothing here knows what the request is.
+//!
+//! Where several remote workers can answer, [`rendezvous`] ranks them for
+//! each request, the same way in every sender.
 
 pub mod budget;
 pub mod gain;
 pub mod policy;
+pub mod rendezvous;
 pub mod rtt;
 
 pub use policy::{Decision, Local, Policy, PolicyParams, Request};
