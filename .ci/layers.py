@@ -42,6 +42,7 @@ CRATES = {
     "homeseek-agent": "nodes",
     "homeseek-manager": "nodes",
     "homeseek-doctor": "nodes",
+    "homeseek-cloud": "nodes",
     "homeseek-experiments": "experiments",
     "homeseek": "cli",
 }

@@ -12,8 +12,8 @@ use homeseek_keyexprs::TagEditOp;
 use tracing_subscriber::EnvFilter;
 
 use crate::commands::{
-    demo, deploy, doctor, edge, experiments, gateway, keep, nodes, query, record, router, search,
-    sim, store, things,
+    cloud, demo, deploy, doctor, edge, experiments, gateway, keep, nodes, query, record, router,
+    search, sim, store, things,
 };
 use crate::common::Common;
 
@@ -89,6 +89,9 @@ enum Command {
     /// The store's file: check it for damage, salvage a damaged one.
     #[command(subcommand)]
     Store(store::StoreCmd),
+    /// The cloud tier: recogniser workers, a home's labelled history, forgetting a home.
+    #[command(subcommand)]
+    Cloud(cloud::CloudCmd),
 }
 
 fn init_tracing(default: &str) {
@@ -143,6 +146,7 @@ fn main() -> std::process::ExitCode {
             | Command::Record(_)
             | Command::Edge(_)
             | Command::Router
+            | Command::Cloud(cloud::CloudCmd::Serve(_))
     ) {
         end_quietly_on_closed_pipe();
     }
@@ -163,7 +167,8 @@ async fn run(cli: Cli) -> std::process::ExitCode {
         | Command::Record(_)
         | Command::Replay(_)
         | Command::Sim(_)
-        | Command::Edge(edge::Edge::Dualcam(_)) => "info",
+        | Command::Edge(edge::Edge::Dualcam(_))
+        | Command::Cloud(cloud::CloudCmd::Serve(_)) => "info",
         _ => "warn",
     };
     let filter = match cli.verbose {
@@ -195,6 +200,7 @@ async fn run(cli: Cli) -> std::process::ExitCode {
         Command::Deploy(c) => deploy::run(c),
         Command::Backup(a) => keep::run_backup(a),
         Command::Restore(a) => keep::run_restore(a),
+        Command::Cloud(c) => cloud::run(&cli.common, c).await,
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -1,0 +1,357 @@
+//! A recogniser worker: one thread that answers, in turn, the crops and
+//! uploads of the homes it serves. A request waits in a bounded queue; when
+//! the queue is full the worker answers `unavailable` at once, so that the
+//! sender asks its next worker instead of timing out.
+//!
+//! Before each request it reads the rows of the home's history it has not
+//! seen yet, so that workers sharing one data directory all match against
+//! every sample any of them stored.
+
+use std::path::PathBuf;
+use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
+use std::thread::JoinHandle;
+
+use homeseek_cloud_recognise::{Gallery, GalleryParams};
+use homeseek_keyexprs::cloud::{CloudAnswer, CloudCrop, CloudSamples, CloudSamplesAck};
+use homeseek_keyexprs::keys::{
+    CloudRecogniseKey, CloudSamplesAll, CloudSamplesKey, CloudWorkerKey,
+};
+use homeseek_keyexprs::{DecodeCtx, ErrorReply, Id, Message, Tag};
+use homeseek_zenoh::{hlc_now_ns, reply, reply_error, zerr};
+use opencv::core::Mat;
+use tracing::{debug, info, warn};
+use zenoh::liveliness::LivelinessToken;
+use zenoh::query::{Query, Queryable};
+use zenoh::{Session, Wait};
+
+use crate::history::{DataLock, History, Stored};
+use crate::CloudError;
+
+/// Requests waiting for the worker; beyond this it answers `unavailable`.
+pub const QUEUE_DEPTH: usize = 64;
+
+/// How to run a worker.
+#[derive(Debug, Clone)]
+pub struct WorkerConfig {
+    /// Its name: its key `cloud/recognise/<worker>` and its tokens.
+    pub worker: Id,
+    /// The homes it serves.
+    pub homes: Vec<Id>,
+    /// Where the homes' histories are (`<data>/<home>/`).
+    pub data: PathBuf,
+    /// The recogniser's settings.
+    pub gallery: GalleryParams,
+}
+
+/// What a worker holds of one home.
+struct HomeState {
+    history: History,
+    gallery: Gallery,
+    seen_seq: i64,
+}
+
+impl HomeState {
+    fn open(cfg: &WorkerConfig, home: &Id) -> Result<Self, CloudError> {
+        let history = History::open(&cfg.data, home)?;
+        let mut s = Self {
+            history,
+            gallery: Gallery::new(cfg.gallery)?,
+            seen_seq: 0,
+        };
+        s.catch_up()?;
+        Ok(s)
+    }
+
+    /// Adds the history's rows this worker has not seen to its gallery. A
+    /// stored crop that no longer decodes is skipped (and said), never fatal.
+    fn catch_up(&mut self) -> Result<(), CloudError> {
+        for Stored {
+            seq,
+            node,
+            tag,
+            stamp_ns,
+            jpeg,
+        } in self.history.since(self.seen_seq)?
+        {
+            self.seen_seq = seq;
+            match decode_jpeg(&jpeg) {
+                Ok(m) => {
+                    if let Err(e) = self.gallery.add(tag.as_str(), node.as_str(), stamp_ns, &m) {
+                        warn!(seq, "a stored sample is not usable: {e}");
+                    }
+                }
+                Err(e) => warn!(seq, "a stored sample does not decode: {e}"),
+            }
+        }
+        Ok(())
+    }
+}
+
+fn decode_jpeg(jpeg: &[u8]) -> Result<Mat, String> {
+    homeseek_dualcam::image::decode(jpeg).map_err(|e| e.to_string())
+}
+
+enum Job {
+    Recognise(usize, Query),
+    Samples(usize, Query),
+}
+
+/// A running worker; stops when dropped or with [`Worker::stop`].
+pub struct Worker {
+    _tokens: Vec<LivelinessToken>,
+    _queryables: Vec<Queryable<()>>,
+    thread: Option<JoinHandle<()>>,
+    tx: Option<SyncSender<Job>>,
+    _lock: DataLock,
+}
+
+impl std::fmt::Debug for Worker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Worker").finish_non_exhaustive()
+    }
+}
+
+fn err(error: &str, reason: impl Into<String>) -> ErrorReply {
+    ErrorReply {
+        error: error.to_owned(),
+        param: None,
+        reason: reason.into(),
+    }
+}
+
+impl Worker {
+    /// Loads every home's history, then declares the queryables and, last,
+    /// the tokens: a live token means the worker can answer.
+    pub fn start(session: &Session, cfg: WorkerConfig) -> Result<Self, CloudError> {
+        if cfg.homes.is_empty() {
+            return Err(CloudError::Refused(
+                "a worker needs at least one home".into(),
+            ));
+        }
+        let lock = DataLock::worker(&cfg.data)?;
+        let (tx, rx) = mpsc::sync_channel::<Job>(QUEUE_DEPTH);
+        let (ready_tx, ready_rx) = mpsc::channel::<Result<(), CloudError>>();
+        let thread_cfg = cfg.clone();
+        let thread_session = session.clone();
+        let thread = std::thread::Builder::new()
+            .name(format!("cloud-{}", cfg.worker))
+            .spawn(move || {
+                let mut homes = Vec::new();
+                for h in &thread_cfg.homes {
+                    match HomeState::open(&thread_cfg, h) {
+                        Ok(s) => homes.push(s),
+                        Err(e) => {
+                            let _ = ready_tx.send(Err(e));
+                            return;
+                        }
+                    }
+                }
+                for (h, s) in thread_cfg.homes.iter().zip(&homes) {
+                    info!(home = %h, samples = s.gallery.samples().len(), "history loaded");
+                }
+                let _ = ready_tx.send(Ok(()));
+                serve(&thread_session, &thread_cfg, &mut homes, rx);
+            })
+            .map_err(|e| CloudError::Refused(format!("cannot start the worker's thread: {e}")))?;
+        match ready_rx.recv() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => {
+                let _ = thread.join();
+                return Err(e);
+            }
+            Err(_) => {
+                let _ = thread.join();
+                return Err(CloudError::Refused(
+                    "the worker's thread ended while loading".into(),
+                ));
+            }
+        }
+        let mut queryables = Vec::new();
+        for (i, home) in cfg.homes.iter().enumerate() {
+            let key = CloudRecogniseKey::new(home.clone(), cfg.worker.clone()).to_string();
+            queryables.push(declare(session, &key, tx.clone(), move |q| {
+                Job::Recognise(i, q)
+            })?);
+            let key = CloudSamplesAll::new(home.clone()).to_string();
+            queryables.push(declare(session, &key, tx.clone(), move |q| {
+                Job::Samples(i, q)
+            })?);
+        }
+        let mut tokens = Vec::new();
+        for home in &cfg.homes {
+            let key = CloudWorkerKey::new(home.clone(), cfg.worker.clone()).to_string();
+            tokens.push(
+                session
+                    .liveliness()
+                    .declare_token(key)
+                    .wait()
+                    .map_err(zerr)?,
+            );
+        }
+        info!(worker = %cfg.worker, homes = cfg.homes.len(), "cloud worker serving");
+        Ok(Self {
+            _tokens: tokens,
+            _queryables: queryables,
+            thread: Some(thread),
+            tx: Some(tx),
+            _lock: lock,
+        })
+    }
+
+    /// Withdraws the tokens and queryables, answers what is queued, and
+    /// waits for the thread.
+    pub fn stop(mut self) {
+        self.shutdown();
+    }
+
+    fn shutdown(&mut self) {
+        self._tokens.clear();
+        self._queryables.clear();
+        self.tx.take();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+impl Drop for Worker {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+fn declare(
+    session: &Session,
+    key: &str,
+    tx: SyncSender<Job>,
+    job: impl Fn(Query) -> Job + Send + Sync + 'static,
+) -> Result<Queryable<()>, CloudError> {
+    let q = session
+        .declare_queryable(key.to_owned())
+        .callback(move |q| match tx.try_send(job(q)) {
+            Ok(()) => {}
+            Err(TrySendError::Full(j) | TrySendError::Disconnected(j)) => {
+                let q = match j {
+                    Job::Recognise(_, q) | Job::Samples(_, q) => q,
+                };
+                let _ = reply_error(&q, &err("unavailable", "the worker is busy; ask the next"));
+            }
+        })
+        .wait()
+        .map_err(zerr)?;
+    Ok(q)
+}
+
+fn serve(session: &Session, cfg: &WorkerConfig, homes: &mut [HomeState], rx: Receiver<Job>) {
+    while let Ok(job) = rx.recv() {
+        let (i, q, recognise) = match job {
+            Job::Recognise(i, q) => (i, q, true),
+            Job::Samples(i, q) => (i, q, false),
+        };
+        let home = &cfg.homes[i];
+        let state = &mut homes[i];
+        let now = hlc_now_ns(session);
+        let out = if recognise {
+            recognise_one(cfg, state, &q, now)
+        } else {
+            store_samples(state, home, &q, now)
+        };
+        if let Err(e) = out {
+            debug!(home = %home, key = %q.key_expr(), "refused: {}", e.reason);
+            let _ = reply_error(&q, &e);
+        }
+    }
+}
+
+fn payload(q: &Query) -> Result<Vec<u8>, ErrorReply> {
+    q.payload()
+        .map(|p| p.to_bytes().into_owned())
+        .ok_or_else(|| err("bad_payload", "the get carries no payload"))
+}
+
+fn recognise_one(
+    cfg: &WorkerConfig,
+    state: &mut HomeState,
+    q: &Query,
+    now_ns: u64,
+) -> Result<(), ErrorReply> {
+    let bytes = payload(q)?;
+    let crop = CloudCrop::decode(&bytes, &DecodeCtx::at(now_ns))
+        .map_err(|e| err("bad_payload", format!("CloudCrop: {e}")))?
+        .msg;
+    let m =
+        decode_jpeg(&crop.jpeg).map_err(|e| err("bad_payload", format!("CloudCrop: jpeg: {e}")))?;
+    state
+        .catch_up()
+        .map_err(|e| err("internal", e.to_string()))?;
+    let a = state
+        .gallery
+        .recognise(&m)
+        .map_err(|e| err("bad_payload", format!("CloudCrop: jpeg: {e}")))?;
+    let answer = CloudAnswer {
+        worker: cfg.worker.clone(),
+        tag: a.tag.as_deref().and_then(|t| Tag::new(t).ok()),
+        inliers: a.best.as_ref().map_or(0, |b| u64::from(b.inliers)),
+        runner_up: a.runner_up.as_ref().map_or(0, |r| u64::from(r.inliers)),
+        compared: a.compared as u64,
+        keypoints: a.keypoints as u64,
+    };
+    debug!(node = %crop.node, local_id = crop.local_id, tag = ?answer.tag, inliers = answer.inliers, "recognised");
+    reply(q, q.key_expr().as_str(), &answer).map_err(|e| err("internal", e.to_string()))
+}
+
+fn store_samples(
+    state: &mut HomeState,
+    home: &Id,
+    q: &Query,
+    now_ns: u64,
+) -> Result<(), ErrorReply> {
+    let key = CloudSamplesKey::parse(q.key_expr().as_str()).map_err(|e| {
+        err(
+            "bad_key",
+            format!("{e}: give one sender, cloud/samples/<node>"),
+        )
+    })?;
+    let bytes = payload(q)?;
+    let up = CloudSamples::decode(&bytes, &DecodeCtx::at(now_ns))
+        .map_err(|e| err("bad_payload", format!("CloudSamples: {e}")))?
+        .msg;
+    if up.node != key.node {
+        return Err(ErrorReply {
+            error: "bad_payload".into(),
+            param: Some("node".into()),
+            reason: format!(
+                "CloudSamples: node `{}` is not the key's `{}`",
+                up.node, key.node
+            ),
+        });
+    }
+    // Every crop must decode before any is stored: one upload, one answer.
+    for (i, s) in up.samples.iter().enumerate() {
+        decode_jpeg(&s.jpeg).map_err(|e| {
+            err(
+                "bad_payload",
+                format!("CloudSamples: samples[{i}].jpeg: {e}"),
+            )
+        })?;
+    }
+    let new = state
+        .history
+        .store(&up.node, &up.samples)
+        .map_err(|e| err("internal", e.to_string()))?;
+    let held = state
+        .history
+        .len()
+        .map_err(|e| err("internal", e.to_string()))?;
+    state
+        .catch_up()
+        .map_err(|e| err("internal", e.to_string()))?;
+    info!(home = %home, node = %up.node, new, held, "samples stored");
+    let ack = CloudSamplesAck {
+        node: up.node.clone(),
+        ids: up.samples.iter().map(|s| s.id).collect(),
+        new,
+        held,
+    };
+    reply(q, q.key_expr().as_str(), &ack).map_err(|e| err("internal", e.to_string()))
+}
