@@ -147,3 +147,155 @@ async fn a_home_uploads_its_crops_the_cloud_recognises_and_then_forgets_them() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+/// Serves `jpeg` as the crop of `node`'s sighting `local_id`, as a node
+/// does, counting the gets.
+async fn serve_crop(
+    s: &zenoh::Session,
+    home: &str,
+    node: &str,
+    local_id: u64,
+    jpeg: Vec<u8>,
+) -> (
+    zenoh::query::Queryable<()>,
+    std::sync::Arc<std::sync::atomic::AtomicU64>,
+) {
+    let asked = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let count = asked.clone();
+    let key = homeseek_keyexprs::keys::RooKey::new(id(home), id(node), local_id).to_string();
+    let q = s
+        .declare_queryable(key)
+        .callback(move |q| {
+            use zenoh::Wait;
+            count.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+            let _ = q.reply(q.key_expr().clone(), jpeg.clone()).wait();
+        })
+        .await
+        .unwrap();
+    (q, asked)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_gateway_asks_the_cloud_about_a_crop_its_node_did_not_know_and_stores_the_answer() {
+    let dir = TempDir::new("gw-cloud");
+    let port = free_port();
+    let gw = GatewayProc::start_with(&dir, "h1", port, &dir.path("h1.db"), &["--cloud"]);
+    let ep = endpoint(port);
+    let data = dir.path("cloud-data");
+    let _worker = spawn(
+        &[
+            "--home",
+            "h1",
+            "--connect",
+            &ep,
+            "--no-multicast",
+            "cloud",
+            "serve",
+            "--worker",
+            "w1",
+            "--data",
+            data.to_str().unwrap(),
+        ],
+        &dir.path("worker.log"),
+    );
+    let s = session(&[port]).await;
+    wait_for_role(&s, "h1", "gateway", Duration::from_secs(60)).await;
+    let key = CloudWorkersAll::new(id("h1")).to_string();
+    assert!(
+        homeseek_zenoh::wait_alive(&s, &key, Duration::from_secs(60))
+            .await
+            .unwrap()
+    );
+    // The home's history: the box, the house, the graffiti.
+    let crops = dir.path("crops");
+    for (tag, file) in [
+        ("box", "box.png"),
+        ("house", "building.jpg"),
+        ("graffiti", "graf1.png"),
+    ] {
+        std::fs::create_dir_all(crops.join(tag)).unwrap();
+        std::fs::copy(photo(file), crops.join(tag).join(file)).unwrap();
+    }
+    let mut up = gw.cli_flags();
+    up.extend([
+        "cloud".into(),
+        "upload".into(),
+        crops.to_str().unwrap().into(),
+    ]);
+    let up: Vec<&str> = up.iter().map(String::as_str).collect();
+    let o = run(&up, None);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // A node that saw the box but did not know it (Algorithm 1 discarded
+    // the region), and a node sure of a cup: only the first is asked about.
+    let m = homeseek_dualcam::image::read(&photo("box_in_scene.png")).unwrap();
+    let (jpeg, w, h) = homeseek_cloud::fit_jpeg(&m, 400).unwrap();
+    let (_q7, asked7) = serve_crop(&s, "h1", "desk", 7, jpeg.clone()).await;
+    let (_q6, asked6) = serve_crop(&s, "h1", "desk", 6, jpeg).await;
+    let mut sure = sighting(
+        "desk",
+        6,
+        now(),
+        homeseek_keyexprs::EventKind::Placed,
+        &["cup"],
+        None,
+    );
+    sure.tags[0].score = 0.9;
+    sure.roo = homeseek_keyexprs::Roo { x: 0, y: 0, w, h };
+    put(&s, "h1", &sure).await;
+    let mut unsure = sighting(
+        "desk",
+        7,
+        now(),
+        homeseek_keyexprs::EventKind::Placed,
+        &["unknown"],
+        Some([1.0, 2.0, 0.7]),
+    );
+    unsure.tags[0].score = 0.0;
+    unsure.roo = homeseek_keyexprs::Roo { x: 0, y: 0, w, h };
+    put(&s, "h1", &unsure).await;
+    let until = std::time::Instant::now() + Duration::from_secs(60);
+    let loc = loop {
+        if let Ok(l) = latest(&s, "h1", "box").await {
+            break l;
+        }
+        assert!(
+            std::time::Instant::now() < until,
+            "no cloud answer; gateway log:\n{}",
+            gw.proc.log_text()
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(loc.source, homeseek_keyexprs::Source::Cloud, "{loc:?}");
+    assert_eq!(loc.tags, vec![tag("box"), tag("unknown")]);
+    assert_eq!(loc.sightings.len(), 1);
+    assert_eq!(
+        (loc.sightings[0].node.as_str(), loc.sightings[0].local_id),
+        ("desk", 7)
+    );
+    assert!(asked7.load(std::sync::atomic::Ordering::SeqCst) >= 1);
+    // The sure sighting was committed before the unsure one and decided
+    // in order: never asked about.
+    assert_eq!(asked6.load(std::sync::atomic::Ordering::SeqCst), 0);
+    assert_eq!(
+        latest(&s, "h1", "cup").await.unwrap().source,
+        homeseek_keyexprs::Source::Tracking
+    );
+    let log = gw.proc.log_text();
+    assert!(log.contains("cloud answered"), "{log}");
+    // The answer is the store's: it outlives the gateway.
+    let mut gw = gw;
+    gw.restart(&dir);
+    wait_for_role(&s, "h1", "gateway", Duration::from_secs(60)).await;
+    let until = std::time::Instant::now() + Duration::from_secs(30);
+    let again = loop {
+        if let Ok(l) = latest(&s, "h1", "box").await {
+            break l;
+        }
+        assert!(std::time::Instant::now() < until, "{}", gw.proc.log_text());
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(
+        (again.event_id, again.source),
+        (loc.event_id, homeseek_keyexprs::Source::Cloud)
+    );
+}

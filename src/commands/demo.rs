@@ -108,6 +108,7 @@ async fn demo(common: &Common, a: &DemoArgs, scratch: &Path) -> Result<()> {
             placer: Some(placer),
             map: Some(map_name),
             crop_cache_bytes: 16 << 20,
+            cloud: None,
         },
         clock.clone(),
     )

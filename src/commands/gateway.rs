@@ -38,6 +38,18 @@ pub struct GatewayArgs {
     /// `family/search/<tag>` with their search token. Read at every request.
     #[arg(long, value_name = "FILE")]
     pub family: Option<PathBuf>,
+    /// Ask the cloud's recognisers (`homeseek cloud serve`) about the crops
+    /// of placements a node was unsure of, when the escalation policy says
+    /// it pays; their answers join the sightings' tags (source `cloud`).
+    #[arg(long)]
+    pub cloud: bool,
+    /// With --cloud: a node's best score below this is unsure (fixed
+    /// before any measurement; `unknown` always is).
+    #[arg(long, default_value_t = homeseek_gateway::cloud::DEFAULT_ESCALATE_BELOW, requires = "cloud")]
+    pub cloud_below: f64,
+    /// With --cloud: most crops sent to the cloud an hour.
+    #[arg(long, default_value_t = 200, requires = "cloud")]
+    pub cloud_budget: u32,
 }
 
 pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
@@ -80,6 +92,24 @@ pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
             anyhow::bail!("--family {}: no such file (homeseek deploy writes it into the gateway's bundle as family.json)", f.display());
         }
     }
+    let cloud = if args.cloud {
+        if !(args.cloud_below.is_finite() && (0.0..=1.0).contains(&args.cloud_below)) {
+            anyhow::bail!(
+                "--cloud-below {}: give a score from 0 to 1",
+                args.cloud_below
+            );
+        }
+        let mut c = homeseek_gateway::cloud::CloudOptions::new();
+        c.escalate_below = args.cloud_below;
+        c.policy.budget.requests = args.cloud_budget;
+        c.policy
+            .validate()
+            .map_err(|e| anyhow::anyhow!("--cloud-budget: {e}"))?;
+        c.try_timeout = common.timeout()?.min(std::time::Duration::from_secs(2));
+        Some(c)
+    } else {
+        None
+    };
     let session = common.open_serving(true).await?;
     let map = args.map.as_deref();
     let map = map.map(|m| crate::common::placer("--map", m)).transpose()?;
@@ -97,6 +127,7 @@ pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
             map: map.as_ref().map(|m| m.0.clone()),
             crop_cache_bytes: args.crop_cache_mb << 20,
             placer: map.map(|m| m.1),
+            cloud,
         },
         Arc::new(SystemClock),
     )

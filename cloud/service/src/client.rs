@@ -115,16 +115,27 @@ impl CloudClient {
         w.iter().cloned().collect()
     }
 
-    /// The workers to try for `request`, best first, at most `max_tries`;
-    /// asks the network once when none is known yet (a client just opened).
+    /// The workers to try for `request`, best first, at most `max_tries`.
+    /// When none is known yet (a client just opened, its subscriber not yet
+    /// told of the tokens), it waits for one for up to a try's timeout,
+    /// asking the network too every 200 ms.
     async fn ranked(&self, request: &[u8]) -> Result<Vec<Id>, CloudError> {
         let mut known = self.workers();
-        if known.is_empty() {
-            let key = CloudWorkersAll::new(self.cfg.home.clone()).to_string();
-            for k in homeseek_zenoh::alive(&self.session, &key, self.cfg.try_timeout).await? {
+        let until = Instant::now() + self.cfg.try_timeout;
+        let key = CloudWorkersAll::new(self.cfg.home.clone()).to_string();
+        while known.is_empty() && Instant::now() < until {
+            let ask = until
+                .saturating_duration_since(Instant::now())
+                .min(Duration::from_millis(200))
+                .max(Duration::from_millis(20));
+            for k in homeseek_zenoh::alive(&self.session, &key, ask).await? {
                 if let Ok(k) = CloudWorkerKey::parse(&k) {
                     known.push(k.worker);
                 }
+            }
+            if known.is_empty() {
+                tokio::time::sleep(Duration::from_millis(20)).await;
+                known = self.workers();
             }
         }
         let names: Vec<&str> = known.iter().map(|w| w.as_str()).collect();

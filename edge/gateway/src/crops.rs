@@ -308,7 +308,7 @@ fn answered(shared: &super::Shared, node: &Id) -> Vec<u64> {
 /// The sighting's crop from its node, when the store knows the sighting and
 /// what the node sends is its crop ([`check_crop_of`]); nothing else is
 /// ever kept or passed on.
-fn fetch_crop(shared: &super::Shared, node: &Id, local_id: u64) -> Option<Vec<u8>> {
+pub(crate) fn fetch_crop(shared: &super::Shared, node: &Id, local_id: u64) -> Option<Vec<u8>> {
     let roo = homeseek_store::read_core(&shared.core).roo_of(node, local_id)?;
     let bytes = fetch(&shared.session, &shared.home, node, local_id)?;
     match check_crop_of(&bytes, &roo) {

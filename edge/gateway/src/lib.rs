@@ -19,6 +19,7 @@
 
 #![warn(missing_docs)]
 
+pub mod cloud;
 pub mod crops;
 
 use std::collections::{BTreeMap, HashSet};
@@ -97,6 +98,9 @@ pub struct GatewayConfig {
     /// Most bytes of crop copies kept beside the database (`<db>.crops/`);
     /// 0 keeps none.
     pub crop_cache_bytes: u64,
+    /// Escalation to the cloud's recogniser (needs the crop copies'
+    /// fetching, so works with any `crop_cache_bytes`); `None`: never.
+    pub cloud: Option<cloud::CloudOptions>,
 }
 
 /// Why the gateway could not start.
@@ -114,6 +118,9 @@ pub enum GatewayError {
     /// The ingest or reply thread could not start.
     #[error("ingest thread: {0}")]
     Thread(std::io::Error),
+    /// The escalation to the cloud could not start (its settings, its client).
+    #[error("cloud escalation: {0}")]
+    Cloud(String),
 }
 
 /// Why valid input was not taken (the `shed` counts of `store/stats`).
@@ -156,6 +163,8 @@ enum Input {
         query: Query,
     },
     NodeUp(Id),
+    /// The cloud's answer for a sighting's crop, received at the stamp.
+    Cloud(homeseek_keyexprs::CloudSighting, u64),
     FeedbackAcked {
         node: Id,
         forward_id: i64,
@@ -217,6 +226,9 @@ struct Shared {
     /// Why the database cannot be written now.
     write_error: Mutex<Option<String>>,
     stopping: AtomicBool,
+    /// Committed sightings the node was unsure of go here (with the
+    /// score below which it is), when the gateway escalates.
+    escalation: Option<(cloud::Escalation, f64)>,
 }
 
 impl Shared {
@@ -341,6 +353,7 @@ impl Gateway {
         let (tx, rx) = mpsc::sync_channel(QUEUE_DEPTH);
         let (reply_tx, reply_rx) = mpsc::sync_channel(REPLY_DEPTH);
         let (put_tx, put_rx) = mpsc::sync_channel(PUT_DEPTH);
+        let (esc_tx, esc_rx) = mpsc::sync_channel(cloud::CANDIDATES);
         let shared = Arc::new(Shared {
             home: cfg.home.clone(),
             db: cfg.db.clone(),
@@ -361,7 +374,15 @@ impl Gateway {
             shed_logged: AtomicBool::new(false),
             write_error: Mutex::new(None),
             stopping: AtomicBool::new(false),
+            escalation: cfg
+                .cloud
+                .as_ref()
+                .map(|c| (cloud::Escalation { tx: esc_tx }, c.escalate_below)),
         });
+        let _escalation = match &cfg.cloud {
+            Some(c) => Some(cloud::start(Arc::clone(&shared), c.clone(), esc_rx).await?),
+            None => None,
+        };
         let replier = std::thread::Builder::new()
             .name("homeseek-replies".into())
             .spawn(move || reply_loop(reply_rx))
@@ -1044,6 +1065,14 @@ fn ingest_loop(mut store: Store, rx: Receiver<Input>, shared: &Shared, batch_max
                 query,
             } => handle_tag_edit(&mut store, shared, edit, received_ns, query),
             Input::NodeUp(node) => deliver_pending(&mut store, shared, &node),
+            Input::Cloud(s, received_ns) => match store.cloud(&s, received_ns) {
+                Ok(applied) => {
+                    info!(node = %s.node, local_id = s.local_id, worker = %s.worker, ?applied, "the cloud's answer is stored")
+                }
+                Err(e) => {
+                    error!(node = %s.node, local_id = s.local_id, "the cloud's answer could not be stored: {e}")
+                }
+            },
             Input::FeedbackAcked { node, forward_id } => {
                 let mut ids = vec![forward_id];
                 while ids.len() < 4096 {
@@ -1091,6 +1120,7 @@ fn holds_input(next: &Option<Input>) -> bool {
                 | Input::AckedEvent(..)
                 | Input::Feedback { .. }
                 | Input::TagEdit { .. }
+                | Input::Cloud(..)
         )
     )
 }
@@ -1105,6 +1135,7 @@ fn give_up(shared: &Shared, rx: &Receiver<Input>, held: usize) {
                 | Input::AckedEvent(..)
                 | Input::Feedback { .. }
                 | Input::TagEdit { .. }
+                | Input::Cloud(..)
         ) {
             lost += 1;
         }
@@ -1146,6 +1177,11 @@ fn write_batch(
                     info!(db = %shared.db.display(), "the database can be written again; catching up");
                 }
                 acknowledge_events(shared, batch);
+                if let Some((esc, below)) = &shared.escalation {
+                    for inc in batch.iter() {
+                        esc.offer(&inc.event, *below);
+                    }
+                }
                 batch.clear();
                 return true;
             }

@@ -1,0 +1,319 @@
+//! Escalation to the cloud's recogniser: the gateway's side of "chosen only
+//! when it pays". After a batch of sightings is committed, each placement
+//! the node was unsure of ([`candidate`]: Algorithm 1 discarded the region,
+//! its tag is `unknown`, or its best score is below a threshold fixed
+//! before any measurement, [`DEFAULT_ESCALATE_BELOW`]) goes to one thread,
+//! which asks the escalation policy (`homeseek-escalation`: expected gain,
+//! the measured round trip, the node's radio energy for the crop's bytes,
+//! the home's budget) and logs the decision with its reason. Sent, it is
+//! the sighting's **crop only**, the one the gateway passes on
+//! (`crops::fetch_crop`: at most its region and a node's margin, nothing
+//! but its image), never a scene. An answer with a tag goes back to the
+//! ingest thread as a CloudSighting, logged and united with the event's tags.
+//!
+//! The round trip is measured continuously: every answer is a sample, and
+//! while no request goes, a liveliness query of the workers' tokens every
+//! [`PROBE_PERIOD`]; a request or probe that gets nothing counts as a miss,
+//! and after the policy's misses in a row the cloud is unreachable (every
+//! request stays local, each within the client's bounded tries) until a
+//! probe answers again.
+
+use std::collections::{HashSet, VecDeque};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use homeseek_cloud::{ClientConfig, CloudClient};
+use homeseek_escalation::{Decision, Policy, PolicyParams, Request};
+use homeseek_keyexprs::cloud::CloudCrop;
+use homeseek_keyexprs::keys::CloudWorkersAll;
+use homeseek_keyexprs::{CloudSighting, EventKind, Id, ObjectEvent, Roo, TagScore};
+use tracing::{debug, info, warn};
+
+use crate::{Input, Shared};
+
+/// The score below which a node's best tag is unsure, fixed before any
+/// measurement (the tag threshold's usual value, `TH_tag`, is above it).
+pub const DEFAULT_ESCALATE_BELOW: f64 = 0.5;
+/// How often the link is probed while no request measures it.
+pub const PROBE_PERIOD: Duration = Duration::from_secs(5);
+/// Sightings waiting to be decided; beyond this they stay local.
+pub(crate) const CANDIDATES: usize = 256;
+/// Sightings remembered as decided, so that a node's repeats are not asked again.
+const DECIDED: usize = 8192;
+
+/// How the gateway escalates.
+#[derive(Debug, Clone)]
+pub struct CloudOptions {
+    /// The policy's settings.
+    pub policy: PolicyParams,
+    /// A best score below this is unsure.
+    pub escalate_below: f64,
+    /// How long one worker has to answer before the next is asked.
+    pub try_timeout: Duration,
+}
+
+impl CloudOptions {
+    /// The policy's defaults, [`DEFAULT_ESCALATE_BELOW`], 2 s a try.
+    pub fn new() -> Self {
+        Self {
+            policy: PolicyParams::default(),
+            escalate_below: DEFAULT_ESCALATE_BELOW,
+            try_timeout: Duration::from_secs(2),
+        }
+    }
+}
+
+impl Default for CloudOptions {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// A sighting the node was unsure of.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    /// The node.
+    pub node: Id,
+    /// Its id of the sighting.
+    pub local_id: u64,
+    /// The sighting's region (what its crop may show).
+    pub roo: Roo,
+    /// The node's best score in [0, 1]; none when it discarded the region.
+    pub confidence: Option<f64>,
+}
+
+/// Whether `e` is worth asking the cloud about: a placement whose tags
+/// are only `unknown` (Algorithm 1 discarded the region), or whose best
+/// score is below `below`.
+pub fn candidate(e: &ObjectEvent, below: f64) -> Option<Candidate> {
+    if e.kind != EventKind::Placed {
+        return None;
+    }
+    let known: Vec<&TagScore> = e
+        .tags
+        .iter()
+        .filter(|t| t.tag.as_str() != "unknown")
+        .collect();
+    let confidence = known
+        .iter()
+        .map(|t| t.score)
+        .fold(None, |m: Option<f64>, s| Some(m.map_or(s, |m| m.max(s))));
+    match confidence {
+        Some(c) if c >= below => None,
+        c => Some(Candidate {
+            node: e.node.clone(),
+            local_id: e.local_id,
+            roo: e.roo,
+            confidence: c.map(|c| c.clamp(0.0, 1.0)),
+        }),
+    }
+}
+
+/// The escalation thread's handle.
+pub(crate) struct Escalation {
+    pub(crate) tx: SyncSender<Candidate>,
+}
+
+impl Escalation {
+    /// Offers a committed sighting; never waits (a full queue keeps it local).
+    pub(crate) fn offer(&self, e: &ObjectEvent, below: f64) {
+        if let Some(c) = candidate(e, below) {
+            if let Err(TrySendError::Full(c)) = self.tx.try_send(c) {
+                debug!(node = %c.node, local_id = c.local_id, "escalation queue full; the node's answer stands");
+            }
+        }
+    }
+}
+
+/// Starts the thread, on the runtime the gateway starts on.
+pub(crate) async fn start(
+    shared: Arc<Shared>,
+    opts: CloudOptions,
+    rx: Receiver<Candidate>,
+) -> Result<std::thread::JoinHandle<()>, crate::GatewayError> {
+    let policy = Policy::new(opts.policy).map_err(|e| crate::GatewayError::Cloud(e.to_string()))?;
+    let mut cfg = ClientConfig::new(shared.home.clone());
+    cfg.try_timeout = opts.try_timeout;
+    let client = CloudClient::new(&shared.session, cfg)
+        .await
+        .map_err(|e| crate::GatewayError::Cloud(e.to_string()))?;
+    let runtime = tokio::runtime::Handle::current();
+    std::thread::Builder::new()
+        .name("homeseek-cloud".into())
+        .spawn(move || run(&shared, policy, client, rx, &runtime))
+        .map_err(crate::GatewayError::Thread)
+}
+
+fn run(
+    shared: &Shared,
+    mut policy: Policy,
+    client: CloudClient,
+    rx: Receiver<Candidate>,
+    runtime: &tokio::runtime::Handle,
+) {
+    let mut decided: HashSet<(Id, u64)> = HashSet::new();
+    let mut order: VecDeque<(Id, u64)> = VecDeque::new();
+    let mut last_measured = Instant::now() - PROBE_PERIOD;
+    loop {
+        if shared.stopping.load(std::sync::atomic::Ordering::SeqCst) {
+            return;
+        }
+        let wait = PROBE_PERIOD.saturating_sub(last_measured.elapsed());
+        let c = match rx.recv_timeout(wait) {
+            Ok(c) => c,
+            Err(RecvTimeoutError::Timeout) => {
+                probe(shared, &mut policy, runtime);
+                last_measured = Instant::now();
+                continue;
+            }
+            Err(RecvTimeoutError::Disconnected) => return,
+        };
+        let key = (c.node.clone(), c.local_id);
+        if !decided.insert(key.clone()) {
+            continue;
+        }
+        order.push_back(key);
+        if order.len() > DECIDED {
+            if let Some(old) = order.pop_front() {
+                decided.remove(&old);
+            }
+        }
+        if policy.rtt().srtt_ms().is_none() {
+            probe(shared, &mut policy, runtime);
+            last_measured = Instant::now();
+        }
+        let Some(jpeg) = crate::crops::fetch_crop(shared, &c.node, c.local_id) else {
+            debug!(node = %c.node, local_id = c.local_id, "no crop to send; the node's answer stands");
+            continue;
+        };
+        let now_ns = homeseek_zenoh::hlc_now_ns(&shared.session);
+        let decision = match policy.decide(&Request {
+            home: shared.home.as_str(),
+            now_ns,
+            confidence: c.confidence,
+            bytes: jpeg.len(),
+        }) {
+            Ok(d) => d,
+            Err(e) => {
+                warn!("escalation policy: {e}");
+                continue;
+            }
+        };
+        info!(node = %c.node, local_id = c.local_id, confidence = ?c.confidence, bytes = jpeg.len(), "cloud: {decision}");
+        if !matches!(decision, Decision::Remote { .. }) {
+            continue;
+        }
+        let crop = CloudCrop {
+            node: c.node.clone(),
+            local_id: c.local_id,
+            roo: c.roo,
+            jpeg,
+        };
+        match runtime.block_on(client.recognise(&crop)) {
+            Ok(asked) => {
+                last_measured = Instant::now();
+                let _ = policy.rtt_mut().sample(asked.elapsed.as_secs_f64() * 1e3);
+                let a = asked.answer;
+                info!(node = %c.node, local_id = c.local_id, tag = ?a.tag, inliers = a.inliers, runner_up = a.runner_up, worker = %a.worker, ms = asked.elapsed.as_millis() as u64, "cloud answered");
+                let Some(tag) = a.tag else { continue };
+                let s = CloudSighting {
+                    node: c.node,
+                    local_id: c.local_id,
+                    worker: a.worker,
+                    tags: vec![TagScore {
+                        tag,
+                        score: a.inliers as f64,
+                    }],
+                    stamp_ns: homeseek_zenoh::hlc_now_ns(&shared.session),
+                };
+                let received_ns = s.stamp_ns;
+                if shared.send(Input::Cloud(s, received_ns)).is_some() {
+                    warn!("the cloud's answer was shed (the ingest queue is full)");
+                }
+            }
+            Err(homeseek_cloud::CloudError::NoWorker { detail, .. }) => {
+                policy.rtt_mut().miss();
+                warn!(node = %c.node, local_id = c.local_id, "no cloud worker answered; the node's answer stands: {detail}");
+            }
+            Err(e) => warn!(node = %c.node, local_id = c.local_id, "cloud: {e}"),
+        }
+    }
+}
+
+/// One round trip to wherever the workers' tokens are: a sample, or a miss
+/// when no worker is alive.
+fn probe(shared: &Shared, policy: &mut Policy, runtime: &tokio::runtime::Handle) {
+    let key = CloudWorkersAll::new(shared.home.clone()).to_string();
+    let timeout = Duration::from_millis(policy.rtt().timeout_ms().max(1.0) as u64);
+    let started = Instant::now();
+    match runtime.block_on(homeseek_zenoh::alive(&shared.session, &key, timeout)) {
+        Ok(w) if !w.is_empty() => {
+            let _ = policy
+                .rtt_mut()
+                .sample(started.elapsed().as_secs_f64() * 1e3);
+        }
+        _ => policy.rtt_mut().miss(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use homeseek_keyexprs::{Source, Tag};
+
+    fn event(tags: &[(&str, f64)], kind: EventKind) -> ObjectEvent {
+        ObjectEvent {
+            node: Id::new("desk").unwrap(),
+            local_id: 3,
+            kind,
+            stamp_ns: 1,
+            tags: tags
+                .iter()
+                .map(|(t, s)| TagScore {
+                    tag: Tag::new(t).unwrap(),
+                    score: *s,
+                })
+                .collect(),
+            roo: Roo {
+                x: 0,
+                y: 0,
+                w: 10,
+                h: 10,
+            },
+            position_m: None,
+            source: Source::Tracking,
+            placed_local_id: None,
+        }
+    }
+
+    #[test]
+    fn only_placements_the_node_was_unsure_of_are_candidates() {
+        let c = candidate(&event(&[("unknown", 0.0)], EventKind::Placed), 0.5).unwrap();
+        assert_eq!((c.local_id, c.confidence), (3, None));
+        let c = candidate(
+            &event(&[("book", 0.3), ("cup", 0.45)], EventKind::Placed),
+            0.5,
+        )
+        .unwrap();
+        assert_eq!(c.confidence, Some(0.45));
+        assert_eq!(
+            candidate(&event(&[("book", 0.8)], EventKind::Placed), 0.5),
+            None
+        );
+        assert_eq!(
+            candidate(&event(&[("book", 0.5)], EventKind::Placed), 0.5),
+            None
+        );
+        assert_eq!(
+            candidate(&event(&[("unknown", 0.0)], EventKind::Taken), 0.5),
+            None
+        );
+        // `unknown` beside a tag does not hide the tag's score.
+        let c = candidate(
+            &event(&[("book", 0.2), ("unknown", 0.0)], EventKind::Placed),
+            0.5,
+        );
+        assert_eq!(c.unwrap().confidence, Some(0.2));
+    }
+}
