@@ -299,3 +299,246 @@ async fn the_gateway_asks_the_cloud_about_a_crop_its_node_did_not_know_and_store
         (loc.event_id, homeseek_keyexprs::Source::Cloud)
     );
 }
+
+/// A TCP relay that can stop forwarding (holding what it has, the
+/// connections left open): a stalled link.
+struct StallRelay {
+    port: u16,
+    stalled: std::sync::Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl StallRelay {
+    fn start(to: u16) -> Self {
+        use std::io::{Read, Write};
+        use std::sync::atomic::Ordering;
+        let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = l.local_addr().unwrap().port();
+        let stalled = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = stalled.clone();
+        std::thread::spawn(move || {
+            for conn in l.incoming() {
+                let Ok(down) = conn else { return };
+                let Ok(up) = std::net::TcpStream::connect(("127.0.0.1", to)) else {
+                    continue;
+                };
+                for (mut from, mut into) in [
+                    (down.try_clone().unwrap(), up.try_clone().unwrap()),
+                    (up, down),
+                ] {
+                    let flag = flag.clone();
+                    std::thread::spawn(move || {
+                        let mut buf = [0u8; 16 * 1024];
+                        loop {
+                            while flag.load(Ordering::SeqCst) {
+                                std::thread::sleep(Duration::from_millis(5));
+                            }
+                            let n = match from.read(&mut buf) {
+                                Ok(0) | Err(_) => break,
+                                Ok(n) => n,
+                            };
+                            while flag.load(Ordering::SeqCst) {
+                                std::thread::sleep(Duration::from_millis(5));
+                            }
+                            if into.write_all(&buf[..n]).is_err() {
+                                break;
+                            }
+                        }
+                        let _ = into.shutdown(std::net::Shutdown::Both);
+                    });
+                }
+            }
+        });
+        Self { port, stalled }
+    }
+    fn stall(&self, on: bool) {
+        self.stalled.store(on, std::sync::atomic::Ordering::SeqCst);
+    }
+}
+
+/// Waits for the gateway's log line about sighting `desk/<local_id>` that says `what`.
+async fn logged(gw: &GatewayProc, local_id: u64, what: &str, within: Duration) {
+    let until = std::time::Instant::now() + within;
+    let id = format!("local_id={local_id}");
+    loop {
+        let log = gw.proc.log_text();
+        if log.lines().any(|l| l.contains(&id) && l.contains(what)) {
+            return;
+        }
+        assert!(
+            std::time::Instant::now() < until,
+            "no `{what}` for {local_id}:\n{log}"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// The answer for `t` once it is the one of sighting `desk/<local_id>`.
+async fn answer_of(
+    s: &zenoh::Session,
+    gw: &GatewayProc,
+    t: &str,
+    local_id: u64,
+) -> homeseek_keyexprs::Location {
+    let until = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        if let Ok(l) = latest(s, "h1", t).await {
+            if l.sightings.iter().any(|x| x.local_id == local_id) {
+                return l;
+            }
+        }
+        assert!(
+            std::time::Instant::now() < until,
+            "{t} never answered with {local_id}:\n{}",
+            gw.proc.log_text()
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_home_answers_alone_when_the_cloud_stalls_or_dies_and_asks_again_once_it_is_back() {
+    let dir = TempDir::new("gw-cloud-gone");
+    let port = free_port();
+    let gw = GatewayProc::start_with(&dir, "h1", port, &dir.path("h1.db"), &["--cloud"]);
+    let relay = StallRelay::start(port);
+    let data = dir.path("cloud-data");
+    let relay_ep = endpoint(relay.port);
+    let worker_args = [
+        "--home",
+        "h1",
+        "--connect",
+        &relay_ep,
+        "--no-multicast",
+        "cloud",
+        "serve",
+        "--worker",
+        "w1",
+        "--data",
+        data.to_str().unwrap(),
+    ];
+    let mut worker = spawn(&worker_args, &dir.path("worker-1.log"));
+    let s = session(&[port]).await;
+    wait_for_role(&s, "h1", "gateway", Duration::from_secs(60)).await;
+    let key = CloudWorkersAll::new(id("h1")).to_string();
+    assert!(
+        homeseek_zenoh::wait_alive(&s, &key, Duration::from_secs(60))
+            .await
+            .unwrap()
+    );
+    let crops = dir.path("crops");
+    std::fs::create_dir_all(crops.join("box")).unwrap();
+    std::fs::copy(photo("box.png"), crops.join("box").join("box.png")).unwrap();
+    let mut up = gw.cli_flags();
+    up.extend([
+        "cloud".into(),
+        "upload".into(),
+        crops.to_str().unwrap().into(),
+    ]);
+    let up: Vec<&str> = up.iter().map(String::as_str).collect();
+    assert!(run(&up, None).status.success());
+    let m = homeseek_dualcam::image::read(&photo("box_in_scene.png")).unwrap();
+    let (jpeg, w, h) = homeseek_cloud::fit_jpeg(&m, 400).unwrap();
+    let mut crops_served = Vec::new();
+    let unsure = |local_id: u64| {
+        let mut e = sighting(
+            "desk",
+            local_id,
+            now(),
+            homeseek_keyexprs::EventKind::Placed,
+            &["unknown"],
+            None,
+        );
+        e.tags[0].score = 0.0;
+        e.roo = homeseek_keyexprs::Roo { x: 0, y: 0, w, h };
+        e
+    };
+    for i in 1..=4 {
+        crops_served.push(serve_crop(&s, "h1", "desk", i, jpeg.clone()).await);
+    }
+    // The link works: the cloud names the box.
+    put(&s, "h1", &unsure(1)).await;
+    assert_eq!(
+        answer_of(&s, &gw, "box", 1).await.source,
+        homeseek_keyexprs::Source::Cloud
+    );
+    // The link stalls (the relay holds everything, the connection open):
+    // the sighting is the store's at once, as the node said it, and the
+    // cloud's try ends within its bound (one worker, 2 s), locally.
+    relay.stall(true);
+    let sent = std::time::Instant::now();
+    put(&s, "h1", &unsure(2)).await;
+    let local = answer_of(&s, &gw, "unknown", 2).await;
+    assert_eq!(local.source, homeseek_keyexprs::Source::Tracking);
+    logged(&gw, 2, "no cloud worker answered", Duration::from_secs(30)).await;
+    let bound = sent.elapsed();
+    relay.stall(false);
+    // Healed before zenoh's lease ran out: the next unsure sighting goes up.
+    put(&s, "h1", &unsure(3)).await;
+    assert_eq!(
+        answer_of(&s, &gw, "box", 3).await.source,
+        homeseek_keyexprs::Source::Cloud
+    );
+    // The worker dies: its token goes, and the home does not wait on it.
+    worker.kill9();
+    let until = std::time::Instant::now() + Duration::from_secs(60);
+    while !homeseek_zenoh::alive(&s, &key, Duration::from_secs(1))
+        .await
+        .unwrap()
+        .is_empty()
+    {
+        assert!(
+            std::time::Instant::now() < until,
+            "the dead worker's token stays"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    put(&s, "h1", &unsure(4)).await;
+    assert_eq!(
+        answer_of(&s, &gw, "unknown", 4).await.source,
+        homeseek_keyexprs::Source::Tracking
+    );
+    logged(&gw, 4, "cloud", Duration::from_secs(30)).await;
+    // Back: the history it kept is used for the next sighting.
+    let _worker = spawn(&worker_args, &dir.path("worker-2.log"));
+    assert!(
+        homeseek_zenoh::wait_alive(&s, &key, Duration::from_secs(60))
+            .await
+            .unwrap()
+    );
+    crops_served.push(serve_crop(&s, "h1", "desk", 5, jpeg.clone()).await);
+    // The gateway may have counted it unreachable while it was gone (a
+    // request, then its probes every 5 s, missed); a probe finds it again,
+    // and then an unsure sighting goes up. Each sighting is asked about
+    // once, so a new one is put until one is named by the cloud.
+    let until = std::time::Instant::now() + Duration::from_secs(60);
+    let mut local_id = 5;
+    loop {
+        put(&s, "h1", &unsure(local_id)).await;
+        answer_of(&s, &gw, "unknown", local_id).await;
+        let t = std::time::Instant::now() + Duration::from_secs(8);
+        let mut named = false;
+        while std::time::Instant::now() < t {
+            if let Ok(b) = latest(&s, "h1", "box").await {
+                if b.sightings.iter().any(|x| x.local_id == local_id) {
+                    named = true;
+                    break;
+                }
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        if named {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < until,
+            "the cloud is never asked again:\n{}",
+            gw.proc.log_text()
+        );
+        local_id += 1;
+        crops_served.push(serve_crop(&s, "h1", "desk", local_id, jpeg.clone()).await);
+    }
+    eprintln!(
+        "a stalled link's request ended locally {:.1} s after the sighting",
+        bound.as_secs_f64()
+    );
+}
