@@ -125,7 +125,10 @@ async fn serve(common: &Common, a: &ServeArgs) -> Result<()> {
         ..GalleryParams::default()
     };
     gallery.validate().context("--min-inliers / --min-margin")?;
-    let session = common.open_serving(true).await?;
+    // A worker connected to a router (the cloud host's) listens nowhere
+    // by default, so that several run on one host; one alone listens on
+    // the default endpoint for the homes to reach it.
+    let session = common.open_serving(common.connect.is_empty()).await?;
     let cfg = WorkerConfig {
         worker,
         homes,

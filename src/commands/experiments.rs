@@ -4,7 +4,8 @@
 use anyhow::{Context, Result};
 use clap::Subcommand;
 use homeseek_experiments::{
-    detection, energy, multi_agent, recognition, retrieval, single_agent, store_bench,
+    cloud_workers, detection, energy, multi_agent, recognition, retrieval, single_agent,
+    store_bench,
 };
 
 /// Experiments.
@@ -24,6 +25,9 @@ pub enum Experiments {
     Detection(detection::DetectionArgs),
     /// Power against sampling and detection intervals (Figure 4.5), with the node pipeline's meter.
     Energy(energy::EnergyArgs),
+    /// The cloud's recogniser as 1…N worker processes, three homes sending
+    /// crops: throughput and p50/p99 latency, and a worker killed under load.
+    CloudWorkers(cloud_workers::CloudWorkersArgs),
 }
 
 /// Runs an experiment.
@@ -41,6 +45,11 @@ pub async fn run(e: &Experiments) -> Result<()> {
         Experiments::Recognition(a) => tokio::task::block_in_place(|| recognition::run(a))?,
         Experiments::Detection(a) => tokio::task::block_in_place(|| detection::run(a))?,
         Experiments::Energy(a) => tokio::task::block_in_place(|| energy::run(a))?,
+        Experiments::CloudWorkers(a) => {
+            // The workers are this very binary's `cloud serve` command.
+            let this = std::env::current_exe().context("locating the homeseek binary")?;
+            cloud_workers::run(a, &this).await?;
+        }
     }
     Ok(())
 }

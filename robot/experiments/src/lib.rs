@@ -8,6 +8,7 @@
 pub mod bare;
 pub mod chapter6;
 pub mod chapter6_limits;
+pub mod cloud_workers;
 mod csv_out;
 pub mod detection;
 pub mod energy;
