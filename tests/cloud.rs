@@ -282,6 +282,25 @@ async fn the_gateway_asks_the_cloud_about_a_crop_its_node_did_not_know_and_store
     );
     let log = gw.proc.log_text();
     assert!(log.contains("cloud answered"), "{log}");
+    // `homeseek nodes` shows what the gateway knows of the cloud.
+    let mut nodes = gw.cli_flags();
+    nodes.push("nodes".into());
+    let nodes: Vec<&str> = nodes.iter().map(String::as_str).collect();
+    let o = run(&nodes, None);
+    let text = stdout(&o);
+    let cloud = text
+        .lines()
+        .find(|l| l.starts_with("cloud "))
+        .unwrap_or_else(|| panic!("{text}"));
+    assert!(cloud.contains("reachable, round trip"), "{cloud}");
+    assert!(cloud.contains("1 worker (w1); 1 crops sent"), "{cloud}");
+    assert!(cloud.contains("1 named by the cloud"), "{cloud}");
+    assert!(
+        text.lines().any(|l| l.trim_start().starts_with("desk/7 ")
+            && l.contains("remote: expected gain")
+            && l.contains("named it box")),
+        "{text}"
+    );
     // The answer is the store's: it outlives the gateway.
     let mut gw = gw;
     gw.restart(&dir);

@@ -217,6 +217,79 @@ impl Wire for CloudSamplesAck {
     }
 }
 
+/// Most workers a [`CloudStatus`] names.
+pub const MAX_STATUS_WORKERS: usize = 64;
+/// Most recent decisions a [`CloudStatus`] carries.
+pub const MAX_STATUS_DECISIONS: usize = 16;
+/// Longest text of a decision, bytes.
+pub const MAX_DECISION_BYTES: usize = 256;
+
+/// One escalation decision, for people (`homeseek nodes`).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CloudDecision {
+    /// When it was made, UNIX ns (the gateway's clock).
+    pub stamp_ns: u64,
+    /// The sighting's node.
+    pub node: Id,
+    /// Its id of the sighting.
+    pub local_id: u64,
+    /// Whether the crop went to the cloud.
+    pub remote: bool,
+    /// The reason in one word (`pays`, `small_gain`, `unreachable`,
+    /// `slow_link`, `energy`, `budget`).
+    pub reason: String,
+    /// The decision with its numbers, and what came of it.
+    pub detail: String,
+}
+
+/// What the gateway knows of the cloud (`store/stats`' `cloud`, present
+/// when it escalates).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub struct CloudStatus {
+    /// Whether the cloud answers (its last probe or request did, and it has
+    /// not missed too often in a row).
+    pub reachable: bool,
+    /// The smoothed round trip (RFC 6298), whole ms; absent before the first.
+    pub rtt_ms: Option<u64>,
+    /// The workers alive now, by name (at most 64).
+    pub workers: Vec<Id>,
+    /// Crops sent since the gateway started.
+    pub sent: u64,
+    /// Sightings kept local (the node's answer stands) since it started.
+    pub kept_local: u64,
+    /// Answers that named a tag.
+    pub named: u64,
+    /// Requests left of the home's budget in its window.
+    pub budget_left: u64,
+    /// The newest decisions, newest first (at most 16).
+    pub recent: Vec<CloudDecision>,
+}
+
+impl CloudStatus {
+    /// The checks of a status whose fields are at `at` (a path prefix).
+    pub(crate) fn check(&self, at: &str) -> Result<(), WireError> {
+        codec::at_most(
+            &format!("{at}workers"),
+            self.workers.len(),
+            MAX_STATUS_WORKERS,
+        )?;
+        codec::at_most(
+            &format!("{at}recent"),
+            self.recent.len(),
+            MAX_STATUS_DECISIONS,
+        )?;
+        for (i, d) in self.recent.iter().enumerate() {
+            codec::short(&format!("{at}recent[{i}].reason"), &d.reason, 32)?;
+            codec::short(
+                &format!("{at}recent[{i}].detail"),
+                &d.detail,
+                MAX_DECISION_BYTES,
+            )?;
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

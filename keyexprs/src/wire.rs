@@ -624,9 +624,19 @@ pub struct StoreStats {
     /// Free space on the disk holding the database, bytes.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub disk_free_bytes: Option<u64>,
+    /// What the gateway knows of the cloud, when it escalates (`--cloud`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cloud: Option<crate::cloud::CloudStatus>,
 }
 
-impl Wire for StoreStats {}
+impl Wire for StoreStats {
+    fn validate(&mut self, _c: &mut Checks<'_>) -> Result<(), WireError> {
+        match &self.cloud {
+            Some(c) => c.check("cloud."),
+            None => Ok(()),
+        }
+    }
+}
 
 /// `homeseek/<home>/store/ack/<node>`: the store has durably committed these
 /// events of `node` (new or already known), so the node may forget them.

@@ -8,6 +8,9 @@ use proptest::prelude::*;
 fn tag() -> impl Strategy<Value = Tag> {
     "[a-z0-9_-]{1,64}".prop_map(|s| Tag::new(&s).unwrap())
 }
+fn id_of(s: &str) -> Id {
+    Id::new(s).unwrap()
+}
 fn id() -> impl Strategy<Value = Id> {
     "[A-Za-z0-9_-]{1,64}".prop_map(|s| Id::new(&s).unwrap())
 }
@@ -208,7 +211,13 @@ proptest! {
         round_trip(&StoreStats { events: n, global_events: n / 2, tags: 3, merges: 1, duplicates: 0, feedback: 2,
                                   pending_feedback: 1, unknown_fields: 4, rejected: counts.clone(), shed: counts,
                                   write_error: param.map(|p| format!("disk full: {p}")), sent_ns: Some(n),
-                                  map: Some("lpr-1".into()), disk_free_bytes: Some(n / 3) });
+                                  map: Some("lpr-1".into()), disk_free_bytes: Some(n / 3),
+                                  cloud: Some(homeseek_keyexprs::cloud::CloudStatus {
+                                      reachable: n % 2 == 0, rtt_ms: Some(n % 1000), workers: vec![id_of("w1")],
+                                      sent: n / 5, kept_local: n / 7, named: n / 9, budget_left: 200,
+                                      recent: vec![homeseek_keyexprs::cloud::CloudDecision {
+                                          stamp_ns: n, node: id_of("desk"), local_id: n / 11, remote: true,
+                                          reason: "pays".into(), detail: "remote: expected gain 0.90".into() }] }) });
     }
 
     #[test]

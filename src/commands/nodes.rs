@@ -31,6 +31,22 @@ pub async fn run(common: &Common) -> Result<()> {
             Err(_) => println!("{k}"),
         }
     }
+    // What the gateway knows of the cloud, when it escalates.
+    let stats = homeseek_zenoh::query::<homeseek_keyexprs::StoreStats>(
+        &session,
+        &homeseek_keyexprs::keys::StoreStatsKey::new(home.clone()).to_string(),
+        None,
+        common.timeout()?,
+    )
+    .await?;
+    for (_, st) in stats.into_iter().flatten() {
+        if let Some(c) = &st.cloud {
+            println!(
+                "{}",
+                homeseek_words::cloud_status_lines(c, crate::common::now_ns())
+            );
+        }
+    }
     // Sensor edges, with what their status says.
     let statuses = homeseek_zenoh::query::<homeseek_keyexprs::edge::EdgeStatus>(
         &session,

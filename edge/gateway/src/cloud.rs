@@ -25,7 +25,9 @@ use std::time::{Duration, Instant};
 
 use homeseek_cloud::{ClientConfig, CloudClient};
 use homeseek_escalation::{Decision, Policy, PolicyParams, Request};
-use homeseek_keyexprs::cloud::CloudCrop;
+use homeseek_keyexprs::cloud::{
+    CloudCrop, CloudDecision, MAX_DECISION_BYTES, MAX_STATUS_DECISIONS, MAX_STATUS_WORKERS,
+};
 use homeseek_keyexprs::keys::CloudWorkersAll;
 use homeseek_keyexprs::{CloudSighting, EventKind, Id, ObjectEvent, Roo, TagScore};
 use tracing::{debug, info, warn};
@@ -155,6 +157,9 @@ fn run(
     let mut decided: HashSet<(Id, u64)> = HashSet::new();
     let mut order: VecDeque<(Id, u64)> = VecDeque::new();
     let mut last_measured = Instant::now() - PROBE_PERIOD;
+    // Crops sent, sightings kept local, answers that named a tag.
+    let (mut sent, mut kept_local, mut named) = (0u64, 0u64, 0u64);
+    report(shared, &mut policy, &client, None, (0, 0, 0));
     loop {
         if shared.stopping.load(std::sync::atomic::Ordering::SeqCst) {
             return;
@@ -165,6 +170,13 @@ fn run(
             Err(RecvTimeoutError::Timeout) => {
                 probe(shared, &mut policy, runtime);
                 last_measured = Instant::now();
+                report(
+                    shared,
+                    &mut policy,
+                    &client,
+                    None,
+                    (sent, kept_local, named),
+                );
                 continue;
             }
             Err(RecvTimeoutError::Disconnected) => return,
@@ -201,9 +213,19 @@ fn run(
             }
         };
         info!(node = %c.node, local_id = c.local_id, confidence = ?c.confidence, bytes = jpeg.len(), "cloud: {decision}");
-        if !matches!(decision, Decision::Remote { .. }) {
+        if !decision.is_remote() {
+            kept_local += 1;
+            let note = decision_note(&c, now_ns, &decision, "");
+            report(
+                shared,
+                &mut policy,
+                &client,
+                Some(note),
+                (sent, kept_local, named),
+            );
             continue;
         }
+        sent += 1;
         let crop = CloudCrop {
             node: c.node.clone(),
             local_id: c.local_id,
@@ -216,6 +238,24 @@ fn run(
                 let _ = policy.rtt_mut().sample(asked.elapsed.as_secs_f64() * 1e3);
                 let a = asked.answer;
                 info!(node = %c.node, local_id = c.local_id, tag = ?a.tag, inliers = a.inliers, runner_up = a.runner_up, worker = %a.worker, ms = asked.elapsed.as_millis() as u64, "cloud answered");
+                let outcome = match &a.tag {
+                    Some(t) => format!(
+                        "; {} named it {t} ({} matches) in {} ms",
+                        a.worker,
+                        a.inliers,
+                        asked.elapsed.as_millis()
+                    ),
+                    None => format!("; {} was not sure either ({} matches)", a.worker, a.inliers),
+                };
+                named += u64::from(a.tag.is_some());
+                let note = decision_note(&c, now_ns, &decision, &outcome);
+                report(
+                    shared,
+                    &mut policy,
+                    &client,
+                    Some(note),
+                    (sent, kept_local, named),
+                );
                 let Some(tag) = a.tag else { continue };
                 let s = CloudSighting {
                     node: c.node,
@@ -235,9 +275,79 @@ fn run(
             Err(homeseek_cloud::CloudError::NoWorker { detail, .. }) => {
                 policy.rtt_mut().miss();
                 warn!(node = %c.node, local_id = c.local_id, "no cloud worker answered; the node's answer stands: {detail}");
+                let note = decision_note(
+                    &c,
+                    now_ns,
+                    &decision,
+                    "; no worker answered, the node's answer stands",
+                );
+                report(
+                    shared,
+                    &mut policy,
+                    &client,
+                    Some(note),
+                    (sent, kept_local, named),
+                );
             }
-            Err(e) => warn!(node = %c.node, local_id = c.local_id, "cloud: {e}"),
+            Err(e) => {
+                warn!(node = %c.node, local_id = c.local_id, "cloud: {e}");
+                let note = decision_note(&c, now_ns, &decision, &format!("; {e}"));
+                report(
+                    shared,
+                    &mut policy,
+                    &client,
+                    Some(note),
+                    (sent, kept_local, named),
+                );
+            }
         }
+    }
+}
+
+/// Refreshes what `store/stats` says of the cloud; with `decision`, the
+/// newest decision first.
+fn report(
+    shared: &Shared,
+    policy: &mut Policy,
+    client: &CloudClient,
+    decision: Option<CloudDecision>,
+    counts: (u64, u64, u64),
+) {
+    let now_ns = homeseek_zenoh::hlc_now_ns(&shared.session);
+    let budget_left = u64::from(policy.remaining(shared.home.as_str(), now_ns));
+    let mut st = shared
+        .cloud_status
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    let st = st.get_or_insert_with(Default::default);
+    st.reachable = policy.rtt().reachable() && policy.rtt().srtt_ms().is_some();
+    st.rtt_ms = policy.rtt().srtt_ms().map(|r| r.round().max(0.0) as u64);
+    st.workers = client.workers();
+    st.workers.truncate(MAX_STATUS_WORKERS);
+    (st.sent, st.kept_local, st.named) = counts;
+    st.budget_left = budget_left;
+    if let Some(d) = decision {
+        st.recent.insert(0, d);
+        st.recent.truncate(MAX_STATUS_DECISIONS);
+    }
+}
+
+fn decision_note(c: &Candidate, stamp_ns: u64, d: &Decision, outcome: &str) -> CloudDecision {
+    let mut detail = format!("{d}{outcome}");
+    if detail.len() > MAX_DECISION_BYTES {
+        let mut cut = MAX_DECISION_BYTES;
+        while !detail.is_char_boundary(cut) {
+            cut -= 1;
+        }
+        detail.truncate(cut);
+    }
+    CloudDecision {
+        stamp_ns,
+        node: c.node.clone(),
+        local_id: c.local_id,
+        remote: d.is_remote(),
+        reason: d.reason().to_owned(),
+        detail,
     }
 }
 

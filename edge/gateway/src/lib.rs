@@ -229,6 +229,8 @@ struct Shared {
     /// Committed sightings the node was unsure of go here (with the
     /// score below which it is), when the gateway escalates.
     escalation: Option<(cloud::Escalation, f64)>,
+    /// What the escalation knows of the cloud (`store/stats`' `cloud`).
+    cloud_status: Mutex<Option<homeseek_keyexprs::cloud::CloudStatus>>,
 }
 
 impl Shared {
@@ -294,6 +296,11 @@ impl Shared {
         s.sent_ns = Some(hlc_now_ns(&self.session));
         s.map = self.map.clone();
         s.disk_free_bytes = homeseek_zenoh::disk_free_bytes(&self.db);
+        s.cloud = self
+            .cloud_status
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone();
         s
     }
 
@@ -378,6 +385,7 @@ impl Gateway {
                 .cloud
                 .as_ref()
                 .map(|c| (cloud::Escalation { tx: esc_tx }, c.escalate_below)),
+            cloud_status: Mutex::new(cfg.cloud.as_ref().map(|_| Default::default())),
         });
         let _escalation = match &cfg.cloud {
             Some(c) => Some(cloud::start(Arc::clone(&shared), c.clone(), esc_rx).await?),

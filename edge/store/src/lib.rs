@@ -500,5 +500,6 @@ pub fn stats_of(core: &Core, counters: &Counters, pending_feedback: u64) -> Stor
         sent_ns: None,
         map: None,
         disk_free_bytes: None,
+        cloud: None,
     }
 }

@@ -229,6 +229,37 @@ pub fn agent_caps_line(c: &AgentCaps) -> String {
     )
 }
 
+/// The gateway's view of the cloud (`store/stats`' `cloud`), for `homeseek
+/// nodes`: reachability, round trip, workers, counts, then the newest
+/// decisions one per line with how long ago.
+pub fn cloud_status_lines(c: &homeseek_keyexprs::cloud::CloudStatus, now_ns: u64) -> String {
+    let reach = match (c.reachable, c.rtt_ms) {
+        (true, Some(r)) => format!("reachable, round trip {r} ms"),
+        (false, Some(r)) => format!("UNREACHABLE (last round trip {r} ms)"),
+        (_, None) => "not reached yet".to_string(),
+    };
+    let workers: Vec<String> = c.workers.iter().map(|w| w.to_string()).collect();
+    let workers = match workers.len() {
+        0 => "no worker".to_string(),
+        1 => format!("1 worker ({})", workers[0]),
+        n => format!("{n} workers ({})", listed(&workers)),
+    };
+    let mut out = format!(
+        "{:<10} {reach}, {workers}; {} crops sent, {} kept local, {} named by the cloud; {} requests left in the budget",
+        "cloud", c.sent, c.kept_local, c.named, c.budget_left
+    );
+    for d in &c.recent {
+        out.push_str(&format!(
+            "\n           {}/{} {}: {}",
+            d.node,
+            d.local_id,
+            ago(d.stamp_ns, now_ns),
+            d.detail
+        ));
+    }
+    out
+}
+
 /// One line about a sensor edge for `homeseek nodes` (and the demo).
 pub fn edge_status_line(st: &EdgeStatus) -> String {
     let state = if st.available {
