@@ -561,3 +561,131 @@ async fn the_home_answers_alone_when_the_cloud_stalls_or_dies_and_asks_again_onc
         bound.as_secs_f64()
     );
 }
+
+/// `ExecStart` of the shipped worker unit, for worker `name` and `homes`,
+/// with its configuration and data paths moved to `config` and `data`.
+fn unit_command(
+    name: &str,
+    homes: &str,
+    config: &std::path::Path,
+    data: &std::path::Path,
+) -> Vec<String> {
+    let unit = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("deploy/systemd/homeseek-cloud@.service"),
+    )
+    .unwrap();
+    let exec = unit
+        .lines()
+        .find_map(|l| l.strip_prefix("ExecStart="))
+        .expect("the unit has an ExecStart");
+    let exec = exec
+        .replace("%i", name)
+        .replace("${HOMESEEK_CLOUD_HOMES}", homes)
+        .replace("/etc/homeseek/cloud/client.json5", config.to_str().unwrap())
+        .replace("/var/lib/homeseek-cloud", data.to_str().unwrap());
+    let mut words = exec.split_whitespace().map(str::to_owned);
+    assert_eq!(words.next().as_deref(), Some("/usr/local/bin/homeseek"));
+    words.collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn workers_on_two_linked_cloud_routers_both_answer_a_home_as_their_units_run_them() {
+    let dir = TempDir::new("cloud-two-hosts");
+    let (pa, pb) = (free_port(), free_port());
+    let write = |name: &str, text: String| {
+        let p = dir.path(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    let router = |listen: u16, connect: Option<u16>| {
+        let connect = connect.map_or(String::new(), |p| {
+            format!(r#"connect: {{ endpoints: ["tcp/127.0.0.1:{p}"] }},"#)
+        });
+        format!(
+            r#"{{ mode: "router", listen: {{ endpoints: ["tcp/127.0.0.1:{listen}"] }}, {connect}
+                scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }} }}"#
+        )
+    };
+    // Two cloud hosts: B's router links to A's, as deploy/README.md says.
+    let ra = write("router-a.json5", router(pa, None));
+    let rb = write("router-b.json5", router(pb, Some(pa)));
+    let _router_a = spawn(
+        &["--config", ra.to_str().unwrap(), "router"],
+        &dir.path("router-a.log"),
+    );
+    let _router_b = spawn(
+        &["--config", rb.to_str().unwrap(), "router"],
+        &dir.path("router-b.log"),
+    );
+    let client_of = |p: u16| {
+        format!(
+            r#"{{ mode: "client", connect: {{ endpoints: ["tcp/127.0.0.1:{p}"], timeout_ms: 10000, exit_on_failure: false }},
+                scouting: {{ multicast: {{ enabled: false }}, gossip: {{ enabled: false }} }} }}"#
+        )
+    };
+    let ca = write("client-a.json5", client_of(pa));
+    let cb = write("client-b.json5", client_of(pb));
+    // One worker on each host, each with its own data, run as its unit says.
+    let wa = unit_command("w1", "h1", &ca, &dir.path("data-a"));
+    let wb = unit_command("w2", "h1", &cb, &dir.path("data-b"));
+    let _w1 = spawn(
+        &wa.iter().map(String::as_str).collect::<Vec<_>>(),
+        &dir.path("w1.log"),
+    );
+    let _w2 = spawn(
+        &wb.iter().map(String::as_str).collect::<Vec<_>>(),
+        &dir.path("w2.log"),
+    );
+    // The home reaches host A only.
+    let s = homeseek_zenoh::SessionOptions {
+        config_file: Some(ca.clone()),
+        ..Default::default()
+    }
+    .open()
+    .await
+    .unwrap();
+    let mut cfg = homeseek_cloud::ClientConfig::new(id("h1"));
+    cfg.try_timeout = Duration::from_secs(5);
+    let c = homeseek_cloud::CloudClient::new(&s, cfg).await.unwrap();
+    let until = std::time::Instant::now() + Duration::from_secs(60);
+    while c.workers().len() < 2 {
+        assert!(
+            std::time::Instant::now() < until,
+            "workers seen: {:?}",
+            c.workers()
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    // An upload reaches every worker of the home: each host keeps a copy.
+    let m = homeseek_dualcam::image::read(&photo("box.png")).unwrap();
+    let up = homeseek_keyexprs::cloud::CloudSamples {
+        node: id("installer"),
+        samples: vec![homeseek_keyexprs::cloud::CloudSample {
+            id: 1,
+            tag: tag("box"),
+            stamp_ns: now(),
+            jpeg: homeseek_cloud::fit_jpeg(&m, 400).unwrap().0,
+        }],
+    };
+    c.upload(&up).await.unwrap();
+    let m = homeseek_dualcam::image::read(&photo("box_in_scene.png")).unwrap();
+    let (jpeg, w, h) = homeseek_cloud::fit_jpeg(&m, 400).unwrap();
+    let mut by = std::collections::BTreeSet::new();
+    for local_id in 0..40u64 {
+        let crop = homeseek_keyexprs::cloud::CloudCrop {
+            node: id("desk"),
+            local_id,
+            roo: homeseek_keyexprs::Roo { x: 0, y: 0, w, h },
+            jpeg: jpeg.clone(),
+        };
+        let a = c.recognise(&crop).await.unwrap().answer;
+        if a.tag.as_ref().map(|t| t.as_str()) == Some("box") {
+            by.insert(a.worker.to_string());
+        }
+        if by.len() == 2 {
+            break;
+        }
+    }
+    assert_eq!(by.len(), 2, "both hosts' workers name the box: {by:?}");
+}
