@@ -689,3 +689,133 @@ async fn workers_on_two_linked_cloud_routers_both_answer_a_home_as_their_units_r
     }
     assert_eq!(by.len(), 2, "both hosts' workers name the box: {by:?}");
 }
+
+/// The gateway's view of the cloud, once `ok` holds of it.
+async fn cloud_status_when(
+    s: &zenoh::Session,
+    gw: &GatewayProc,
+    what: &str,
+    ok: impl Fn(&homeseek_keyexprs::cloud::CloudStatus) -> bool,
+) -> homeseek_keyexprs::cloud::CloudStatus {
+    let until = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        if let Ok(st) = try_stats(s, "h1").await {
+            if let Some(c) = st.cloud.filter(|c| ok(c)) {
+                return c;
+            }
+        }
+        assert!(
+            std::time::Instant::now() < until,
+            "never {what}:\n{}",
+            gw.proc.log_text()
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_confirmed_sighting_reaches_the_clouds_history_once_through_a_partition_and_a_restart() {
+    let dir = TempDir::new("gw-cloud-learn");
+    let port = free_port();
+    let db = dir.path("h1.db");
+    let mut gw = GatewayProc::start_with(&dir, "h1", port, &db, &["--cloud"]);
+    let s = session(&[port]).await;
+    wait_for_role(&s, "h1", "gateway", Duration::from_secs(60)).await;
+    // A node sure of a box; the person confirms it. No cloud yet.
+    let m = homeseek_dualcam::image::read(&photo("box.png")).unwrap();
+    let (jpeg, w, h) = homeseek_cloud::fit_jpeg(&m, 400).unwrap();
+    let (_q, _) = serve_crop(&s, "h1", "desk", 3, jpeg).await;
+    let mut e = sighting(
+        "desk",
+        3,
+        now(),
+        homeseek_keyexprs::EventKind::Placed,
+        &["box"],
+        None,
+    );
+    e.tags[0].score = 0.9;
+    e.roo = homeseek_keyexprs::Roo { x: 0, y: 0, w, h };
+    put(&s, "h1", &e).await;
+    let loc = answer_of(&s, &gw, "box", 3).await;
+    homeseek_zenoh::client::give_feedback(
+        &s,
+        &id("h1"),
+        &loc,
+        homeseek_keyexprs::Verdict::Valid,
+        now(),
+        Duration::from_secs(10),
+    )
+    .await
+    .unwrap();
+    // The labelled crop waits in the gateway's outbox, on disk.
+    cloud_status_when(&s, &gw, "a sample waiting", |c| c.samples_waiting == 1).await;
+    // The gateway dies with it waiting, and comes back.
+    gw.proc.kill9();
+    let gw = GatewayProc::start_with(&dir, "h1", port, &db, &["--cloud"]);
+    wait_for_role(&s, "h1", "gateway", Duration::from_secs(60)).await;
+    cloud_status_when(&s, &gw, "the sample still waiting", |c| {
+        c.samples_waiting == 1
+    })
+    .await;
+    // The cloud comes up: the gateway's next probe finds it and the sample goes up.
+    let data = dir.path("cloud-data");
+    let ep = endpoint(port);
+    let _worker = spawn(
+        &[
+            "--home",
+            "h1",
+            "--connect",
+            &ep,
+            "--no-multicast",
+            "cloud",
+            "serve",
+            "--worker",
+            "w1",
+            "--data",
+            data.to_str().unwrap(),
+        ],
+        &dir.path("worker.log"),
+    );
+    cloud_status_when(&s, &gw, "the outbox emptied", |c| {
+        c.samples_waiting == 0 && c.reachable
+    })
+    .await;
+    // Once in the cloud's history: the box in the scene is named from it.
+    let mut ask = gw.cli_flags();
+    ask.extend([
+        "cloud".into(),
+        "recognise".into(),
+        photo("box_in_scene.png").to_str().unwrap().into(),
+    ]);
+    let ask: Vec<&str> = ask.iter().map(String::as_str).collect();
+    let o = run(&ask, None);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = stdout(&o);
+    assert!(
+        text.starts_with("box: ") && text.contains(" 1 samples compared"),
+        "{text}"
+    );
+    // Confirmed again (the same verdict, sent anew): still one sample.
+    homeseek_zenoh::client::give_feedback(
+        &s,
+        &id("h1"),
+        &loc,
+        homeseek_keyexprs::Verdict::Valid,
+        now(),
+        Duration::from_secs(10),
+    )
+    .await
+    .unwrap();
+    let until = std::time::Instant::now() + Duration::from_secs(30);
+    loop {
+        let log = gw.proc.log_text();
+        if log.matches("labelled samples stored in the cloud").count() >= 2 {
+            assert!(log.contains("new=0"), "{log}");
+            break;
+        }
+        assert!(std::time::Instant::now() < until, "{log}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let o = run(&ask, None);
+    assert!(stdout(&o).contains(" 1 samples compared"), "{}", stdout(&o));
+}

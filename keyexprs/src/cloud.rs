@@ -261,6 +261,10 @@ pub struct CloudStatus {
     pub named: u64,
     /// Requests left of the home's budget in its window.
     pub budget_left: u64,
+    /// Labelled samples (sightings the person confirmed or labelled)
+    /// waiting in the gateway's outbox for the cloud to store them.
+    #[serde(default)]
+    pub samples_waiting: u64,
     /// The newest decisions, newest first (at most 16).
     pub recent: Vec<CloudDecision>,
 }

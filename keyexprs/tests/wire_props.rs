@@ -214,7 +214,7 @@ proptest! {
                                   map: Some("lpr-1".into()), disk_free_bytes: Some(n / 3),
                                   cloud: Some(homeseek_keyexprs::cloud::CloudStatus {
                                       reachable: n % 2 == 0, rtt_ms: Some(n % 1000), workers: vec![id_of("w1")],
-                                      sent: n / 5, kept_local: n / 7, named: n / 9, budget_left: 200,
+                                      sent: n / 5, kept_local: n / 7, named: n / 9, budget_left: 200, samples_waiting: n / 13,
                                       recent: vec![homeseek_keyexprs::cloud::CloudDecision {
                                           stamp_ns: n, node: id_of("desk"), local_id: n / 11, remote: true,
                                           reason: "pays".into(), detail: "remote: expected gain 0.90".into() }] }) });

@@ -12,6 +12,8 @@
 //! - [`client`]: how a home asks: the live workers ranked by rendezvous
 //!   hashing for each crop, the first asked, the next after a timeout.
 //! - [`history::forget`]: everything the cloud holds for a home, deleted.
+//! - [`outbox`]: a home's labelled samples waiting, on disk, for the cloud
+//!   to acknowledge them.
 //!
 //! Several workers may share one data directory (one host) or each have
 //! their own (several hosts behind linked routers); see `cloud/README.md`.
@@ -20,6 +22,7 @@
 
 pub mod client;
 pub mod history;
+pub mod outbox;
 pub mod worker;
 
 use std::path::PathBuf;

@@ -23,10 +23,12 @@ use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use homeseek_cloud::outbox::Outbox;
 use homeseek_cloud::{ClientConfig, CloudClient};
 use homeseek_escalation::{Decision, Policy, PolicyParams, Request};
 use homeseek_keyexprs::cloud::{
-    CloudCrop, CloudDecision, MAX_DECISION_BYTES, MAX_STATUS_DECISIONS, MAX_STATUS_WORKERS,
+    CloudCrop, CloudDecision, CloudSample, CloudSamples, MAX_DECISION_BYTES, MAX_STATUS_DECISIONS,
+    MAX_STATUS_WORKERS,
 };
 use homeseek_keyexprs::keys::CloudWorkersAll;
 use homeseek_keyexprs::{CloudSighting, EventKind, Id, ObjectEvent, Roo, TagScore};
@@ -112,17 +114,95 @@ pub fn candidate(e: &ObjectEvent, below: f64) -> Option<Candidate> {
     }
 }
 
+/// What the escalation thread is given.
+pub(crate) enum Job {
+    /// A committed sighting the node was unsure of.
+    Escalate(Candidate),
+    /// A sighting the person confirmed as `tag`, or labelled so: its crop
+    /// is a labelled sample for the cloud's history.
+    Learn {
+        node: Id,
+        local_id: u64,
+        tag: homeseek_keyexprs::Tag,
+        stamp_ns: u64,
+    },
+}
+
 /// The escalation thread's handle.
 pub(crate) struct Escalation {
-    pub(crate) tx: SyncSender<Candidate>,
+    pub(crate) tx: SyncSender<Job>,
 }
 
 impl Escalation {
     /// Offers a committed sighting; never waits (a full queue keeps it local).
     pub(crate) fn offer(&self, e: &ObjectEvent, below: f64) {
         if let Some(c) = candidate(e, below) {
-            if let Err(TrySendError::Full(c)) = self.tx.try_send(c) {
+            if let Err(TrySendError::Full(Job::Escalate(c))) = self.tx.try_send(Job::Escalate(c)) {
                 debug!(node = %c.node, local_id = c.local_id, "escalation queue full; the node's answer stands");
+            }
+        }
+    }
+
+    /// Offers a sighting the person confirmed or labelled as `tag`.
+    pub(crate) fn learn(
+        &self,
+        node: &Id,
+        local_id: u64,
+        tag: &homeseek_keyexprs::Tag,
+        stamp_ns: u64,
+    ) {
+        let job = Job::Learn {
+            node: node.clone(),
+            local_id,
+            tag: tag.clone(),
+            stamp_ns,
+        };
+        if self.tx.try_send(job).is_err() {
+            warn!(node = %node, local_id, "the cloud's queue is full; this labelled crop is not sent");
+        }
+    }
+}
+
+/// The cloud sample id of a sighting `local_id` labelled `tag`: a fixed
+/// hash of both, so that one crop labelled twice is two samples and the
+/// same label sent again is one.
+pub fn sample_id(local_id: u64, tag: &homeseek_keyexprs::Tag) -> u64 {
+    homeseek_escalation::rendezvous::weight(tag.as_str(), &local_id.to_be_bytes()) >> 1
+}
+
+/// Most samples sent in one upload from the outbox.
+const UPLOAD_BATCH: usize = 32;
+
+/// Sends what waits in the outbox while the cloud acknowledges it; stops at
+/// the first failure (the rest waits for the next try). How many went up.
+fn flush(outbox: &mut Outbox, client: &CloudClient, runtime: &tokio::runtime::Handle) -> u64 {
+    let mut sent = 0;
+    loop {
+        let (node, batch) = match outbox.oldest(UPLOAD_BATCH) {
+            Ok((Some(n), b)) if !b.is_empty() => (n, b),
+            Ok(_) => return sent,
+            Err(e) => {
+                warn!("the cloud outbox cannot be read: {e}");
+                return sent;
+            }
+        };
+        let seqs: Vec<i64> = batch.iter().map(|(s, _)| *s).collect();
+        let up = CloudSamples {
+            node,
+            samples: batch.into_iter().map(|(_, s)| s).collect(),
+        };
+        match runtime.block_on(client.upload(&up)) {
+            Ok(a) => {
+                if let Err(e) = outbox.remove(&seqs) {
+                    warn!("the cloud outbox cannot be written (the samples go again, harmlessly): {e}");
+                    return sent;
+                }
+                sent += seqs.len() as u64;
+                info!(node = %up.node, samples = seqs.len(), new = a.answer.new, held = a.answer.held, "labelled samples stored in the cloud");
+            }
+            Err(e) => {
+                debug!("labelled samples wait for the cloud: {e}");
+                return sent;
             }
         }
     }
@@ -132,9 +212,13 @@ impl Escalation {
 pub(crate) async fn start(
     shared: Arc<Shared>,
     opts: CloudOptions,
-    rx: Receiver<Candidate>,
+    rx: Receiver<Job>,
 ) -> Result<std::thread::JoinHandle<()>, crate::GatewayError> {
     let policy = Policy::new(opts.policy).map_err(|e| crate::GatewayError::Cloud(e.to_string()))?;
+    let mut path = shared.db.as_os_str().to_owned();
+    path.push(".cloud-outbox");
+    let outbox = Outbox::open(std::path::Path::new(&path))
+        .map_err(|e| crate::GatewayError::Cloud(e.to_string()))?;
     let mut cfg = ClientConfig::new(shared.home.clone());
     cfg.try_timeout = opts.try_timeout;
     let client = CloudClient::new(&shared.session, cfg)
@@ -143,7 +227,7 @@ pub(crate) async fn start(
     let runtime = tokio::runtime::Handle::current();
     std::thread::Builder::new()
         .name("homeseek-cloud".into())
-        .spawn(move || run(&shared, policy, client, rx, &runtime))
+        .spawn(move || run(&shared, policy, client, outbox, rx, &runtime))
         .map_err(crate::GatewayError::Thread)
 }
 
@@ -151,7 +235,8 @@ fn run(
     shared: &Shared,
     mut policy: Policy,
     client: CloudClient,
-    rx: Receiver<Candidate>,
+    mut outbox: Outbox,
+    rx: Receiver<Job>,
     runtime: &tokio::runtime::Handle,
 ) {
     let mut decided: HashSet<(Id, u64)> = HashSet::new();
@@ -160,16 +245,47 @@ fn run(
     // Crops sent, sightings kept local, answers that named a tag.
     let (mut sent, mut kept_local, mut named) = (0u64, 0u64, 0u64);
     report(shared, &mut policy, &client, None, (0, 0, 0));
+    report_outbox(shared, &outbox);
     loop {
         if shared.stopping.load(std::sync::atomic::Ordering::SeqCst) {
             return;
         }
         let wait = PROBE_PERIOD.saturating_sub(last_measured.elapsed());
         let c = match rx.recv_timeout(wait) {
-            Ok(c) => c,
+            Ok(Job::Escalate(c)) => c,
+            Ok(Job::Learn {
+                node,
+                local_id,
+                tag,
+                stamp_ns,
+            }) => {
+                let Some(jpeg) = crate::crops::fetch_crop(shared, &node, local_id) else {
+                    debug!(node = %node, local_id, "no crop to learn from");
+                    continue;
+                };
+                let sample = CloudSample {
+                    id: sample_id(local_id, &tag),
+                    tag,
+                    stamp_ns,
+                    jpeg,
+                };
+                match outbox.add(&node, &sample) {
+                    Ok(_) => {
+                        flush(&mut outbox, &client, runtime);
+                    }
+                    Err(e) => {
+                        warn!(node = %node, local_id, "the labelled crop could not be kept for the cloud: {e}")
+                    }
+                }
+                report_outbox(shared, &outbox);
+                continue;
+            }
             Err(RecvTimeoutError::Timeout) => {
                 probe(shared, &mut policy, runtime);
                 last_measured = Instant::now();
+                if policy.rtt().reachable() {
+                    flush(&mut outbox, &client, runtime);
+                }
                 report(
                     shared,
                     &mut policy,
@@ -177,6 +293,7 @@ fn run(
                     None,
                     (sent, kept_local, named),
                 );
+                report_outbox(shared, &outbox);
                 continue;
             }
             Err(RecvTimeoutError::Disconnected) => return,
@@ -330,6 +447,15 @@ fn report(
         st.recent.insert(0, d);
         st.recent.truncate(MAX_STATUS_DECISIONS);
     }
+}
+
+fn report_outbox(shared: &Shared, outbox: &Outbox) {
+    let waiting = outbox.len().unwrap_or(0);
+    let mut st = shared
+        .cloud_status
+        .lock()
+        .unwrap_or_else(|p| p.into_inner());
+    st.get_or_insert_with(Default::default).samples_waiting = waiting;
 }
 
 fn decision_note(c: &Candidate, stamp_ns: u64, d: &Decision, outcome: &str) -> CloudDecision {

@@ -360,7 +360,7 @@ impl Gateway {
         let (tx, rx) = mpsc::sync_channel(QUEUE_DEPTH);
         let (reply_tx, reply_rx) = mpsc::sync_channel(REPLY_DEPTH);
         let (put_tx, put_rx) = mpsc::sync_channel(PUT_DEPTH);
-        let (esc_tx, esc_rx) = mpsc::sync_channel(cloud::CANDIDATES);
+        let (esc_tx, esc_rx) = mpsc::sync_channel::<cloud::Job>(cloud::CANDIDATES);
         let shared = Arc::new(Shared {
             home: cfg.home.clone(),
             db: cfg.db.clone(),
@@ -1297,6 +1297,24 @@ fn handle_feedback(
                     .lock()
                     .unwrap_or_else(|p| p.into_inner())
                     .clone();
+                // A sighting the person confirmed, or labelled: its crop is a
+                // labelled sample for the cloud's history of the home.
+                if let Some((esc, _)) = &shared.escalation {
+                    let learnt = match r.feedback.verdict {
+                        homeseek_keyexprs::Verdict::Valid => Some(&tag),
+                        homeseek_keyexprs::Verdict::Label => r.feedback.label.as_ref(),
+                        _ => None,
+                    };
+                    if let Some(t) = learnt {
+                        let s = &r.feedback.sighting;
+                        esc.learn(
+                            &s.node,
+                            s.local_id,
+                            t,
+                            r.feedback.stamp_ns.unwrap_or(received_ns),
+                        );
+                    }
+                }
                 for ((node, msg), id) in r.forwards.iter().zip(&outcome.outbox_ids) {
                     if online.contains(node) {
                         forward(shared, node, *id, msg);

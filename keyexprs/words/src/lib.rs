@@ -248,6 +248,12 @@ pub fn cloud_status_lines(c: &homeseek_keyexprs::cloud::CloudStatus, now_ns: u64
         "{:<10} {reach}, {workers}; {} crops sent, {} kept local, {} named by the cloud; {} requests left in the budget",
         "cloud", c.sent, c.kept_local, c.named, c.budget_left
     );
+    if c.samples_waiting > 0 {
+        out.push_str(&format!(
+            "; {} labelled samples waiting to go up",
+            c.samples_waiting
+        ));
+    }
     for d in &c.recent {
         out.push_str(&format!(
             "\n           {}/{} {}: {}",
