@@ -13,6 +13,87 @@ fn photo(name: &str) -> std::path::PathBuf {
     std::path::Path::new("/usr/share/doc/opencv-doc/examples/data").join(name)
 }
 
+/// A photo as a crop's JPEG (at most 400 px a side) and its size.
+fn crop_of(name: &str) -> (Vec<u8>, u32, u32) {
+    let m = homeseek_dualcam::image::read(&photo(name)).unwrap();
+    homeseek_cloud::fit_jpeg(&m, 400).unwrap()
+}
+
+/// An installer's folder, `DIR/crops/<tag>/<photo>` for each pair.
+fn crops_folder(dir: &TempDir, of: &[(&str, &str)]) -> std::path::PathBuf {
+    let crops = dir.path("crops");
+    for (tag, file) in of {
+        std::fs::create_dir_all(crops.join(tag)).unwrap();
+        std::fs::copy(photo(file), crops.join(tag).join(file)).unwrap();
+    }
+    crops
+}
+
+/// `homeseek ARGS`, talking to the gateway.
+fn cli_of(gw: &GatewayProc, args: &[&str]) -> std::process::Output {
+    let mut all = gw.cli_flags();
+    all.extend(args.iter().map(|a| a.to_string()));
+    let all: Vec<&str> = all.iter().map(String::as_str).collect();
+    run(&all, None)
+}
+
+/// The arguments of worker `w1` of home h1, connected to `ep`, its history in `data`.
+fn worker_args(ep: &str, data: &std::path::Path) -> Vec<String> {
+    [
+        "--home",
+        "h1",
+        "--connect",
+        ep,
+        "--no-multicast",
+        "cloud",
+        "serve",
+        "--worker",
+        "w1",
+        "--data",
+    ]
+    .iter()
+    .map(|a| a.to_string())
+    .chain([data.to_str().unwrap().to_owned()])
+    .collect()
+}
+
+/// Worker `w1` (see [`worker_args`]), its log `DIR/<log>`.
+fn worker_proc(dir: &TempDir, ep: &str, data: &std::path::Path, log: &str) -> Proc {
+    let args = worker_args(ep, data);
+    spawn(
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+        &dir.path(log),
+    )
+}
+
+/// Waits for a worker's token of home h1.
+async fn wait_worker(s: &zenoh::Session) {
+    let key = CloudWorkersAll::new(id("h1")).to_string();
+    assert!(homeseek_zenoh::wait_alive(s, &key, Duration::from_secs(60))
+        .await
+        .unwrap());
+}
+
+/// desk's placement `local_id` tagged `t` at `score`, its region `w` × `h`.
+fn placement(
+    local_id: u64,
+    t: &str,
+    score: f64,
+    (w, h): (u32, u32),
+) -> homeseek_keyexprs::ObjectEvent {
+    let mut e = sighting(
+        "desk",
+        local_id,
+        now(),
+        homeseek_keyexprs::EventKind::Placed,
+        &[t],
+        None,
+    );
+    e.tags[0].score = score;
+    e.roo = homeseek_keyexprs::Roo { x: 0, y: 0, w, h };
+    e
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_home_uploads_its_crops_the_cloud_recognises_and_then_forgets_them() {
     let dir = TempDir::new("cloud");
@@ -45,15 +126,14 @@ async fn a_home_uploads_its_crops_the_cloud_recognises_and_then_forgets_them() {
         worker.log_text()
     );
     // The installer's folder: one sub-folder per tag.
-    let crops = dir.path("crops");
-    for (tag, file) in [
-        ("box", "box.png"),
-        ("house", "building.jpg"),
-        ("graffiti", "graf1.png"),
-    ] {
-        std::fs::create_dir_all(crops.join(tag)).unwrap();
-        std::fs::copy(photo(file), crops.join(tag).join(file)).unwrap();
-    }
+    let crops = crops_folder(
+        &dir,
+        &[
+            ("box", "box.png"),
+            ("house", "building.jpg"),
+            ("graffiti", "graf1.png"),
+        ],
+    );
     let net = ["--home", "h1", "--connect", &ep, "--no-multicast"];
     let cli = |args: &[&str]| {
         let mut all: Vec<&str> = net.to_vec();
@@ -182,89 +262,29 @@ async fn the_gateway_asks_the_cloud_about_a_crop_its_node_did_not_know_and_store
     let gw = GatewayProc::start_with(&dir, "h1", port, &dir.path("h1.db"), &["--cloud"]);
     let ep = endpoint(port);
     let data = dir.path("cloud-data");
-    let _worker = spawn(
-        &[
-            "--home",
-            "h1",
-            "--connect",
-            &ep,
-            "--no-multicast",
-            "cloud",
-            "serve",
-            "--worker",
-            "w1",
-            "--data",
-            data.to_str().unwrap(),
-        ],
-        &dir.path("worker.log"),
-    );
+    let _worker = worker_proc(&dir, &ep, &data, "worker.log");
     let s = session(&[port]).await;
     wait_for_role(&s, "h1", "gateway", Duration::from_secs(60)).await;
-    let key = CloudWorkersAll::new(id("h1")).to_string();
-    assert!(
-        homeseek_zenoh::wait_alive(&s, &key, Duration::from_secs(60))
-            .await
-            .unwrap()
-    );
+    wait_worker(&s).await;
     // The home's history: the box, the house, the graffiti.
-    let crops = dir.path("crops");
-    for (tag, file) in [
-        ("box", "box.png"),
-        ("house", "building.jpg"),
-        ("graffiti", "graf1.png"),
-    ] {
-        std::fs::create_dir_all(crops.join(tag)).unwrap();
-        std::fs::copy(photo(file), crops.join(tag).join(file)).unwrap();
-    }
-    let mut up = gw.cli_flags();
-    up.extend([
-        "cloud".into(),
-        "upload".into(),
-        crops.to_str().unwrap().into(),
-    ]);
-    let up: Vec<&str> = up.iter().map(String::as_str).collect();
-    let o = run(&up, None);
+    let crops = crops_folder(
+        &dir,
+        &[
+            ("box", "box.png"),
+            ("house", "building.jpg"),
+            ("graffiti", "graf1.png"),
+        ],
+    );
+    let o = cli_of(&gw, &["cloud", "upload", crops.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // A node that saw the box but did not know it (Algorithm 1 discarded
     // the region), and a node sure of a cup: only the first is asked about.
-    let m = homeseek_dualcam::image::read(&photo("box_in_scene.png")).unwrap();
-    let (jpeg, w, h) = homeseek_cloud::fit_jpeg(&m, 400).unwrap();
+    let (jpeg, w, h) = crop_of("box_in_scene.png");
     let (_q7, asked7) = serve_crop(&s, "h1", "desk", 7, jpeg.clone()).await;
     let (_q6, asked6) = serve_crop(&s, "h1", "desk", 6, jpeg).await;
-    let mut sure = sighting(
-        "desk",
-        6,
-        now(),
-        homeseek_keyexprs::EventKind::Placed,
-        &["cup"],
-        None,
-    );
-    sure.tags[0].score = 0.9;
-    sure.roo = homeseek_keyexprs::Roo { x: 0, y: 0, w, h };
-    put(&s, "h1", &sure).await;
-    let mut unsure = sighting(
-        "desk",
-        7,
-        now(),
-        homeseek_keyexprs::EventKind::Placed,
-        &["unknown"],
-        Some([1.0, 2.0, 0.7]),
-    );
-    unsure.tags[0].score = 0.0;
-    unsure.roo = homeseek_keyexprs::Roo { x: 0, y: 0, w, h };
-    put(&s, "h1", &unsure).await;
-    let until = std::time::Instant::now() + Duration::from_secs(60);
-    let loc = loop {
-        if let Ok(l) = latest(&s, "h1", "box").await {
-            break l;
-        }
-        assert!(
-            std::time::Instant::now() < until,
-            "no cloud answer; gateway log:\n{}",
-            gw.proc.log_text()
-        );
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    };
+    put(&s, "h1", &placement(6, "cup", 0.9, (w, h))).await;
+    put(&s, "h1", &placement(7, "unknown", 0.0, (w, h))).await;
+    let loc = answer_of(&s, &gw, "box", 7).await;
     assert_eq!(loc.source, homeseek_keyexprs::Source::Cloud, "{loc:?}");
     assert_eq!(loc.tags, vec![tag("box"), tag("unknown")]);
     assert_eq!(loc.sightings.len(), 1);
@@ -283,11 +303,7 @@ async fn the_gateway_asks_the_cloud_about_a_crop_its_node_did_not_know_and_store
     let log = gw.proc.log_text();
     assert!(log.contains("cloud answered"), "{log}");
     // `homeseek nodes` shows what the gateway knows of the cloud.
-    let mut nodes = gw.cli_flags();
-    nodes.push("nodes".into());
-    let nodes: Vec<&str> = nodes.iter().map(String::as_str).collect();
-    let o = run(&nodes, None);
-    let text = stdout(&o);
+    let text = stdout(&cli_of(&gw, &["nodes"]));
     let cloud = text
         .lines()
         .find(|l| l.starts_with("cloud "))
@@ -305,14 +321,7 @@ async fn the_gateway_asks_the_cloud_about_a_crop_its_node_did_not_know_and_store
     let mut gw = gw;
     gw.restart(&dir);
     wait_for_role(&s, "h1", "gateway", Duration::from_secs(60)).await;
-    let until = std::time::Instant::now() + Duration::from_secs(30);
-    let again = loop {
-        if let Ok(l) = latest(&s, "h1", "box").await {
-            break l;
-        }
-        assert!(std::time::Instant::now() < until, "{}", gw.proc.log_text());
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    };
+    let again = answer_of(&s, &gw, "box", 7).await;
     assert_eq!(
         (again.event_id, again.source),
         (loc.event_id, homeseek_keyexprs::Source::Cloud)
@@ -374,20 +383,75 @@ impl StallRelay {
     }
 }
 
-/// Waits for the gateway's log line about sighting `desk/<local_id>` that says `what`.
-async fn logged(gw: &GatewayProc, local_id: u64, what: &str, within: Duration) {
+/// Waits for the gateway's log line about sighting `desk/<local_id>` that
+/// says one of `what`.
+async fn logged(gw: &GatewayProc, local_id: u64, what: &[&str], within: Duration) {
     let until = std::time::Instant::now() + within;
     let id = format!("local_id={local_id}");
     loop {
         let log = gw.proc.log_text();
-        if log.lines().any(|l| l.contains(&id) && l.contains(what)) {
+        if log
+            .lines()
+            .any(|l| l.contains(&id) && what.iter().any(|w| l.contains(w)))
+        {
             return;
         }
         assert!(
             std::time::Instant::now() < until,
-            "no `{what}` for {local_id}:\n{log}"
+            "no {what:?} for {local_id}:\n{log}"
         );
         tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// Puts unsure sightings of the box from `first` on, one at a time, its
+/// crop served, until the cloud names one (each is asked about once, and
+/// the gateway holds the cloud unreachable until a probe, every 5 s,
+/// answers again); the one named.
+async fn until_named(
+    s: &zenoh::Session,
+    gw: &GatewayProc,
+    first: u64,
+    served: &mut Vec<(
+        zenoh::query::Queryable<()>,
+        std::sync::Arc<std::sync::atomic::AtomicU64>,
+    )>,
+) -> u64 {
+    let (jpeg, w, h) = crop_of("box_in_scene.png");
+    let until = std::time::Instant::now() + Duration::from_secs(90);
+    let mut local_id = first;
+    loop {
+        served.push(serve_crop(s, "h1", "desk", local_id, jpeg.clone()).await);
+        put(s, "h1", &placement(local_id, "unknown", 0.0, (w, h))).await;
+        answer_of(s, gw, "unknown", local_id).await;
+        // The decision is logged once made: named, or not.
+        logged(
+            gw,
+            local_id,
+            &["cloud answered", "cloud: local", "no cloud worker answered"],
+            Duration::from_secs(60),
+        )
+        .await;
+        let t = std::time::Instant::now() + Duration::from_secs(10);
+        while std::time::Instant::now() < t {
+            if let Ok(b) = latest(s, "h1", "box").await {
+                if b.sightings.iter().any(|x| x.local_id == local_id) {
+                    return local_id;
+                }
+            }
+            if !gw.proc.log_text().lines().any(|l| {
+                l.contains(&format!("local_id={local_id}")) && l.contains("cloud answered")
+            }) {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        assert!(
+            std::time::Instant::now() < until,
+            "the cloud is never asked again:\n{}",
+            gw.proc.log_text()
+        );
+        local_id += 1;
     }
 }
 
@@ -422,56 +486,19 @@ async fn the_home_answers_alone_when_the_cloud_stalls_or_dies_and_asks_again_onc
     let relay = StallRelay::start(port);
     let data = dir.path("cloud-data");
     let relay_ep = endpoint(relay.port);
-    let worker_args = [
-        "--home",
-        "h1",
-        "--connect",
-        &relay_ep,
-        "--no-multicast",
-        "cloud",
-        "serve",
-        "--worker",
-        "w1",
-        "--data",
-        data.to_str().unwrap(),
-    ];
-    let mut worker = spawn(&worker_args, &dir.path("worker-1.log"));
+    let mut worker = worker_proc(&dir, &relay_ep, &data, "worker-1.log");
     let s = session(&[port]).await;
     wait_for_role(&s, "h1", "gateway", Duration::from_secs(60)).await;
+    wait_worker(&s).await;
+    let crops = crops_folder(&dir, &[("box", "box.png")]);
+    assert!(cli_of(&gw, &["cloud", "upload", crops.to_str().unwrap()])
+        .status
+        .success());
+    let (jpeg, w, h) = crop_of("box_in_scene.png");
     let key = CloudWorkersAll::new(id("h1")).to_string();
-    assert!(
-        homeseek_zenoh::wait_alive(&s, &key, Duration::from_secs(60))
-            .await
-            .unwrap()
-    );
-    let crops = dir.path("crops");
-    std::fs::create_dir_all(crops.join("box")).unwrap();
-    std::fs::copy(photo("box.png"), crops.join("box").join("box.png")).unwrap();
-    let mut up = gw.cli_flags();
-    up.extend([
-        "cloud".into(),
-        "upload".into(),
-        crops.to_str().unwrap().into(),
-    ]);
-    let up: Vec<&str> = up.iter().map(String::as_str).collect();
-    assert!(run(&up, None).status.success());
-    let m = homeseek_dualcam::image::read(&photo("box_in_scene.png")).unwrap();
-    let (jpeg, w, h) = homeseek_cloud::fit_jpeg(&m, 400).unwrap();
     let mut crops_served = Vec::new();
-    let unsure = |local_id: u64| {
-        let mut e = sighting(
-            "desk",
-            local_id,
-            now(),
-            homeseek_keyexprs::EventKind::Placed,
-            &["unknown"],
-            None,
-        );
-        e.tags[0].score = 0.0;
-        e.roo = homeseek_keyexprs::Roo { x: 0, y: 0, w, h };
-        e
-    };
-    for i in 1..=4 {
+    let unsure = |local_id: u64| placement(local_id, "unknown", 0.0, (w, h));
+    for i in 1..=2 {
         crops_served.push(serve_crop(&s, "h1", "desk", i, jpeg.clone()).await);
     }
     // The link works: the cloud names the box.
@@ -488,13 +515,22 @@ async fn the_home_answers_alone_when_the_cloud_stalls_or_dies_and_asks_again_onc
     put(&s, "h1", &unsure(2)).await;
     let local = answer_of(&s, &gw, "unknown", 2).await;
     assert_eq!(local.source, homeseek_keyexprs::Source::Tracking);
-    logged(&gw, 2, "no cloud worker answered", Duration::from_secs(30)).await;
+    logged(
+        &gw,
+        2,
+        &["no cloud worker answered"],
+        Duration::from_secs(30),
+    )
+    .await;
     let bound = sent.elapsed();
     relay.stall(false);
-    // Healed before zenoh's lease ran out: the next unsure sighting goes up.
-    put(&s, "h1", &unsure(3)).await;
+    // The bound: one worker, one try of 2 s (`cloud/README.md`), with room
+    // for a loaded machine. What it checks is that the try ends, locally.
+    assert!(bound < Duration::from_secs(15), "{bound:?}");
+    // Healed before zenoh's lease ran out: unsure sightings go up again.
+    let named = until_named(&s, &gw, 3, &mut crops_served).await;
     assert_eq!(
-        answer_of(&s, &gw, "box", 3).await.source,
+        answer_of(&s, &gw, "box", named).await.source,
         homeseek_keyexprs::Source::Cloud
     );
     // The worker dies: its token goes, and the home does not wait on it.
@@ -511,51 +547,31 @@ async fn the_home_answers_alone_when_the_cloud_stalls_or_dies_and_asks_again_onc
         );
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    put(&s, "h1", &unsure(4)).await;
+    let dead = named + 1;
+    crops_served.push(serve_crop(&s, "h1", "desk", dead, jpeg.clone()).await);
+    put(&s, "h1", &unsure(dead)).await;
     assert_eq!(
-        answer_of(&s, &gw, "unknown", 4).await.source,
+        answer_of(&s, &gw, "unknown", dead).await.source,
         homeseek_keyexprs::Source::Tracking
     );
-    logged(&gw, 4, "cloud", Duration::from_secs(30)).await;
+    logged(
+        &gw,
+        dead,
+        &["no cloud worker answered", "cloud: local"],
+        Duration::from_secs(30),
+    )
+    .await;
     // Back: the history it kept is used for the next sighting.
-    let _worker = spawn(&worker_args, &dir.path("worker-2.log"));
+    let _worker = worker_proc(&dir, &relay_ep, &data, "worker-2.log");
     assert!(
         homeseek_zenoh::wait_alive(&s, &key, Duration::from_secs(60))
             .await
             .unwrap()
     );
-    crops_served.push(serve_crop(&s, "h1", "desk", 5, jpeg.clone()).await);
     // The gateway may have counted it unreachable while it was gone (a
-    // request, then its probes every 5 s, missed); a probe finds it again,
-    // and then an unsure sighting goes up. Each sighting is asked about
-    // once, so a new one is put until one is named by the cloud.
-    let until = std::time::Instant::now() + Duration::from_secs(60);
-    let mut local_id = 5;
-    loop {
-        put(&s, "h1", &unsure(local_id)).await;
-        answer_of(&s, &gw, "unknown", local_id).await;
-        let t = std::time::Instant::now() + Duration::from_secs(8);
-        let mut named = false;
-        while std::time::Instant::now() < t {
-            if let Ok(b) = latest(&s, "h1", "box").await {
-                if b.sightings.iter().any(|x| x.local_id == local_id) {
-                    named = true;
-                    break;
-                }
-            }
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
-        if named {
-            break;
-        }
-        assert!(
-            std::time::Instant::now() < until,
-            "the cloud is never asked again:\n{}",
-            gw.proc.log_text()
-        );
-        local_id += 1;
-        crops_served.push(serve_crop(&s, "h1", "desk", local_id, jpeg.clone()).await);
-    }
+    // request, then its probes, missed); a probe finds it again, and then
+    // an unsure sighting goes up.
+    until_named(&s, &gw, dead + 1, &mut crops_served).await;
     eprintln!(
         "a stalled link's request ended locally {:.1} s after the sighting",
         bound.as_secs_f64()
@@ -658,19 +674,17 @@ async fn workers_on_two_linked_cloud_routers_both_answer_a_home_as_their_units_r
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     // An upload reaches every worker of the home: each host keeps a copy.
-    let m = homeseek_dualcam::image::read(&photo("box.png")).unwrap();
     let up = homeseek_keyexprs::cloud::CloudSamples {
         node: id("installer"),
         samples: vec![homeseek_keyexprs::cloud::CloudSample {
             id: 1,
             tag: tag("box"),
             stamp_ns: now(),
-            jpeg: homeseek_cloud::fit_jpeg(&m, 400).unwrap().0,
+            jpeg: crop_of("box.png").0,
         }],
     };
     c.upload(&up).await.unwrap();
-    let m = homeseek_dualcam::image::read(&photo("box_in_scene.png")).unwrap();
-    let (jpeg, w, h) = homeseek_cloud::fit_jpeg(&m, 400).unwrap();
+    let (jpeg, w, h) = crop_of("box_in_scene.png");
     let mut by = std::collections::BTreeSet::new();
     for local_id in 0..40u64 {
         let crop = homeseek_keyexprs::cloud::CloudCrop {
@@ -722,20 +736,9 @@ async fn a_confirmed_sighting_reaches_the_clouds_history_once_through_a_partitio
     let s = session(&[port]).await;
     wait_for_role(&s, "h1", "gateway", Duration::from_secs(60)).await;
     // A node sure of a box; the person confirms it. No cloud yet.
-    let m = homeseek_dualcam::image::read(&photo("box.png")).unwrap();
-    let (jpeg, w, h) = homeseek_cloud::fit_jpeg(&m, 400).unwrap();
+    let (jpeg, w, h) = crop_of("box.png");
     let (_q, _) = serve_crop(&s, "h1", "desk", 3, jpeg).await;
-    let mut e = sighting(
-        "desk",
-        3,
-        now(),
-        homeseek_keyexprs::EventKind::Placed,
-        &["box"],
-        None,
-    );
-    e.tags[0].score = 0.9;
-    e.roo = homeseek_keyexprs::Roo { x: 0, y: 0, w, h };
-    put(&s, "h1", &e).await;
+    put(&s, "h1", &placement(3, "box", 0.9, (w, h))).await;
     let loc = answer_of(&s, &gw, "box", 3).await;
     homeseek_zenoh::client::give_feedback(
         &s,
@@ -760,35 +763,15 @@ async fn a_confirmed_sighting_reaches_the_clouds_history_once_through_a_partitio
     // The cloud comes up: the gateway's next probe finds it and the sample goes up.
     let data = dir.path("cloud-data");
     let ep = endpoint(port);
-    let _worker = spawn(
-        &[
-            "--home",
-            "h1",
-            "--connect",
-            &ep,
-            "--no-multicast",
-            "cloud",
-            "serve",
-            "--worker",
-            "w1",
-            "--data",
-            data.to_str().unwrap(),
-        ],
-        &dir.path("worker.log"),
-    );
+    let _worker = worker_proc(&dir, &ep, &data, "worker.log");
     cloud_status_when(&s, &gw, "the outbox emptied", |c| {
         c.samples_waiting == 0 && c.reachable
     })
     .await;
     // Once in the cloud's history: the box in the scene is named from it.
-    let mut ask = gw.cli_flags();
-    ask.extend([
-        "cloud".into(),
-        "recognise".into(),
-        photo("box_in_scene.png").to_str().unwrap().into(),
-    ]);
-    let ask: Vec<&str> = ask.iter().map(String::as_str).collect();
-    let o = run(&ask, None);
+    let scene = photo("box_in_scene.png");
+    let ask = ["cloud", "recognise", scene.to_str().unwrap()];
+    let o = cli_of(&gw, &ask);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = stdout(&o);
     assert!(
@@ -816,6 +799,6 @@ async fn a_confirmed_sighting_reaches_the_clouds_history_once_through_a_partitio
         assert!(std::time::Instant::now() < until, "{log}");
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
-    let o = run(&ask, None);
+    let o = cli_of(&gw, &ask);
     assert!(stdout(&o).contains(" 1 samples compared"), "{}", stdout(&o));
 }

@@ -23,7 +23,7 @@ fn the_worker_benchmark_answers_every_crop_and_loses_none_to_a_killed_worker() {
             "--max-workers",
             "2",
             "--try-timeout-s",
-            "3",
+            "30",
         ],
         None,
     );

@@ -5,7 +5,8 @@
 //! What crosses to the cloud is a crop, never a scene: a [`CloudCrop`]
 //! carries its sighting's region, and its JPEG may be no larger than that
 //! region plus a node's margin ([`crate::wire::MAX_CROP_MARGIN_PX`]); the
-//! sender checks it before it sends, the recogniser again when it decodes.
+//! gateway re-encodes what it sends so, and the recogniser checks it again
+//! when it decodes.
 
 use serde::{Deserialize, Serialize};
 
@@ -199,6 +200,8 @@ impl Wire for CloudSamples {
 pub struct CloudSamplesAck {
     /// The node.
     pub node: Id,
+    /// The worker that stored them.
+    pub worker: Id,
     /// The ids now held (all the upload's).
     pub ids: Vec<u64>,
     /// Of those, the ones new to the cloud (the others were duplicates).
@@ -221,6 +224,8 @@ impl Wire for CloudSamplesAck {
 pub const MAX_STATUS_WORKERS: usize = 64;
 /// Most recent decisions a [`CloudStatus`] carries.
 pub const MAX_STATUS_DECISIONS: usize = 16;
+/// Longest reason of a decision, bytes.
+pub const MAX_REASON_BYTES: usize = 32;
 /// Longest text of a decision, bytes.
 pub const MAX_DECISION_BYTES: usize = 256;
 
@@ -283,7 +288,11 @@ impl CloudStatus {
             MAX_STATUS_DECISIONS,
         )?;
         for (i, d) in self.recent.iter().enumerate() {
-            codec::short(&format!("{at}recent[{i}].reason"), &d.reason, 32)?;
+            codec::short(
+                &format!("{at}recent[{i}].reason"),
+                &d.reason,
+                MAX_REASON_BYTES,
+            )?;
             codec::short(
                 &format!("{at}recent[{i}].detail"),
                 &d.detail,

@@ -10,7 +10,9 @@ use crate::wire::{Roo, MAX_CROP_MARGIN_PX};
 /// marker, and nothing else: no APP1–APP15 segment (EXIF and its thumbnail,
 /// ICC, vendor data), no comment, nothing after the end. With the frame's
 /// width × height, read from its header (no decoding). `None` when the bytes
-/// are not such a JPEG (no frame header before the scan, no end marker).
+/// are not such a JPEG (no frame header before the scan, a second frame
+/// header, no end marker). What the scans carry is not checked here: a
+/// sender that must be sure only pixels leave decodes and re-encodes.
 pub fn jpeg_image(bytes: &[u8]) -> Option<(Vec<u8>, u32, u32)> {
     if !bytes.starts_with(&[0xFF, 0xD8]) {
         return None;
@@ -46,6 +48,10 @@ pub fn jpeg_image(bytes: &[u8]) -> Option<(Vec<u8>, u32, u32)> {
                 let segment = bytes.get(at..at + 2 + len)?;
                 // Start of frame (baseline, progressive, …; not DHT, JPG, DAC).
                 if (0xC0..=0xCF).contains(&marker) && ![0xC4, 0xC8, 0xCC].contains(&marker) {
+                    // One frame only: a second would say another size.
+                    if size.is_some() {
+                        return None;
+                    }
                     let f = segment.get(4..9)?;
                     let h = u16::from_be_bytes([f[1], f[2]]) as u32;
                     let w = u16::from_be_bytes([f[3], f[4]]) as u32;

@@ -23,8 +23,8 @@ pub enum CloudCmd {
     Upload(UploadArgs),
     /// Ask the home's workers what an image shows (as a crop of its whole frame).
     Recognise(RecogniseArgs),
-    /// Delete everything the cloud holds for `--home` (samples, models, logs),
-    /// with the workers on `--data` stopped.
+    /// Delete everything the cloud holds for `--home` (its directory under
+    /// `--data`), with the workers on `--data` stopped.
     Forget(ForgetArgs),
 }
 

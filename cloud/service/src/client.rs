@@ -55,8 +55,12 @@ pub struct Asked<T> {
     pub worker: Id,
     /// Workers asked (1 when the first answered).
     pub tries: usize,
-    /// From the first try to the answer.
+    /// From the first try to the answer (waits for a token and failed
+    /// tries included).
     pub elapsed: Duration,
+    /// The answering try's own round trip: what the link and the worker
+    /// took for it (what a round-trip estimate should sample).
+    pub try_elapsed: Duration,
 }
 
 /// A home's handle on the cloud's workers.
@@ -163,6 +167,7 @@ impl CloudClient {
         }
         let mut tried = Vec::new();
         for (i, w) in ranked.iter().enumerate() {
+            let this_try = Instant::now();
             match query_one::<M>(
                 &self.session,
                 &key_of(w),
@@ -177,6 +182,7 @@ impl CloudClient {
                         worker: w.clone(),
                         tries: i + 1,
                         elapsed: started.elapsed(),
+                        try_elapsed: this_try.elapsed(),
                     })
                 }
                 Err(QueryError::Remote(e)) if e.error == "bad_payload" || e.error == "bad_key" => {
@@ -208,31 +214,30 @@ impl CloudClient {
 
     /// Sends labelled samples up, in as many payloads as they need
     /// ([`CloudSamples::batches`]); the answer, all batches' together,
-    /// says they are stored. On an error, the batches before it are stored
-    /// and acknowledged: sending everything again is harmless.
+    /// says they are stored. Every worker of the home serves the samples
+    /// key, so a get may reach several: any one acknowledging a batch is
+    /// enough (each stores a sample once). On an error, the batches before
+    /// it are stored and acknowledged: sending everything again is harmless.
     pub async fn upload(&self, up: &CloudSamples) -> Result<Asked<CloudSamplesAck>, CloudError> {
         let started = Instant::now();
         let key = CloudSamplesKey::new(self.cfg.home.clone(), up.node.clone()).to_string();
         let mut total = CloudSamplesAck {
             node: up.node.clone(),
+            worker: up.node.clone(),
             ids: Vec::new(),
             new: 0,
             held: 0,
         };
         let mut last = None;
         for batch in CloudSamples::batches(up.node.clone(), up.samples.clone()) {
-            let request = rendezvous::sighting(
-                batch.node.as_str(),
-                batch.samples.first().map_or(0, |s| s.id),
-            );
-            let asked: Asked<CloudSamplesAck> =
-                self.ask(&request, |_| key.clone(), batch.encode()).await?;
-            total.ids.extend(&asked.answer.ids);
-            total.new += asked.answer.new;
-            total.held = asked.answer.held;
-            last = Some((asked.worker, asked.tries));
+            let (ack, worker, tries, try_elapsed) = self.upload_batch(&key, &batch).await?;
+            total.ids.extend(&ack.ids);
+            total.new += ack.new;
+            total.held = ack.held;
+            total.worker = worker.clone();
+            last = Some((worker, tries, try_elapsed));
         }
-        let Some((worker, tries)) = last else {
+        let Some((worker, tries, try_elapsed)) = last else {
             return Err(CloudError::Refused(
                 "an upload needs at least one sample".into(),
             ));
@@ -242,6 +247,58 @@ impl CloudClient {
             worker,
             tries,
             elapsed: started.elapsed(),
+            try_elapsed,
+        })
+    }
+
+    /// One batch, until some worker acknowledges it (at most `max_tries`).
+    async fn upload_batch(
+        &self,
+        key: &str,
+        batch: &CloudSamples,
+    ) -> Result<(CloudSamplesAck, Id, usize, Duration), CloudError> {
+        if self.ranked(b"samples").await?.is_empty() {
+            return Err(CloudError::NoWorker {
+                home: self.cfg.home.to_string(),
+                detail: "no worker's token is alive".into(),
+            });
+        }
+        let payload = batch.encode();
+        let mut tried = Vec::new();
+        for attempt in 1..=self.cfg.max_tries.max(1) {
+            let this_try = Instant::now();
+            let replies = homeseek_zenoh::query::<CloudSamplesAck>(
+                &self.session,
+                key,
+                Some(payload.clone()),
+                self.cfg.try_timeout,
+            )
+            .await?;
+            let mut refused = None;
+            for r in replies {
+                match r {
+                    Ok((_, ack)) => {
+                        let worker = ack.worker.clone();
+                        return Ok((ack, worker, attempt, this_try.elapsed()));
+                    }
+                    Err(QueryError::Remote(e))
+                        if e.error == "bad_payload" || e.error == "bad_key" =>
+                    {
+                        refused = Some(e.to_string())
+                    }
+                    Err(e) => tried.push(e.to_string()),
+                }
+            }
+            if let Some(why) = refused {
+                return Err(CloudError::Refused(why));
+            }
+            if tried.is_empty() {
+                tried.push("no reply".into());
+            }
+        }
+        Err(CloudError::NoWorker {
+            home: self.cfg.home.to_string(),
+            detail: tried.join("; "),
         })
     }
 }

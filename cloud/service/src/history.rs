@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use homeseek_keyexprs::cloud::CloudSample;
 use homeseek_keyexprs::{Id, Tag};
-use rusqlite::{params, Connection, OptionalExtension};
+use rusqlite::{params, Connection};
 
 use crate::CloudError;
 
@@ -161,17 +161,6 @@ impl History {
         }
         Ok(out)
     }
-
-    /// The newest seq (0 when empty).
-    pub fn last_seq(&self) -> Result<i64, CloudError> {
-        self.conn
-            .query_row("SELECT MAX(seq) FROM samples", [], |r| {
-                r.get::<_, Option<i64>>(0)
-            })
-            .optional()
-            .map(|v| v.flatten().unwrap_or(0))
-            .map_err(|e| db_error(&self.path, e))
-    }
 }
 
 /// What [`forget`] removed.
@@ -224,7 +213,7 @@ impl DataLock {
 }
 
 /// Deletes everything the cloud holds for `home` under `data`: its
-/// directory and all in it (samples, their journal, models, logs). Refused
+/// directory and all in it (today its samples and their journal). Refused
 /// while a worker runs on `data`; a home with nothing held is not an error
 /// (forgetting twice is harmless); a home path that is a link or a file is
 /// refused rather than followed.

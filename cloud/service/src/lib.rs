@@ -65,6 +65,27 @@ pub fn fit_jpeg(m: &Mat, max_side: u32) -> Result<(Vec<u8>, u32, u32), CloudErro
     }
 }
 
+/// What a home sends as a sighting's crop: `bytes` decoded, its frame
+/// checked against the sighting's region `roo` (at most it and a node's
+/// margin), and encoded again as a JPEG of at most 60 KiB, so that nothing
+/// but the crop's pixels leaves (no segment, no trailing bytes, nothing
+/// hidden in the scans), at the same size or smaller.
+pub fn reencode_crop(
+    bytes: &[u8],
+    roo: &homeseek_keyexprs::Roo,
+) -> Result<(Vec<u8>, u32, u32), CloudError> {
+    let m = homeseek_dualcam::image::decode(bytes)
+        .map_err(|e| CloudError::Refused(format!("the crop does not decode: {e}")))?;
+    let (w, h) = (m.cols() as u32, m.rows() as u32);
+    if !homeseek_keyexprs::jpeg::fits_region(w, h, roo) {
+        return Err(CloudError::Refused(format!(
+            "the crop is {w}×{h} px, larger than its region's {}×{} px and a node's margin",
+            roo.w, roo.h
+        )));
+    }
+    fit_jpeg(&m, w.max(h))
+}
+
 /// What went wrong in a cloud service.
 #[derive(Debug, thiserror::Error)]
 pub enum CloudError {

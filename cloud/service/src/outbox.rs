@@ -20,7 +20,7 @@ const SCHEMA: &str = "
         tag TEXT NOT NULL,
         stamp_ns INTEGER NOT NULL,
         jpeg BLOB NOT NULL,
-        UNIQUE(node, id, tag));";
+        UNIQUE(node, id));";
 
 /// One node's waiting samples with their outbox seqs (no node: none wait).
 pub type Batch = (Option<Id>, Vec<(i64, CloudSample)>);
@@ -187,10 +187,10 @@ mod tests {
         let mut o = Outbox::open(&p).unwrap();
         assert!(o.add(&desk, &sample(1, "box")).unwrap());
         assert!(!o.add(&desk, &sample(1, "box")).unwrap(), "kept once");
-        assert!(
-            o.add(&desk, &sample(1, "carton")).unwrap(),
-            "a second label of one crop"
-        );
+        // The cloud keeps one sample per id: so does the outbox (a second
+        // label of one crop comes with an id of its own).
+        assert!(!o.add(&desk, &sample(1, "carton")).unwrap());
+        assert!(o.add(&desk, &sample(4, "carton")).unwrap());
         assert!(o.add(&hall, &sample(2, "cup")).unwrap());
         drop(o);
         let mut o = Outbox::open(&p).unwrap();

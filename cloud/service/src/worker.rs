@@ -29,6 +29,9 @@ use crate::CloudError;
 
 /// Requests waiting for the worker; beyond this it answers `unavailable`.
 pub const QUEUE_DEPTH: usize = 64;
+/// A request that waited longer than this is answered `unavailable`
+/// unread: its sender (2 s a try by default) has asked the next worker.
+pub const STALE_AFTER: std::time::Duration = std::time::Duration::from_secs(5);
 
 /// How to run a worker.
 #[derive(Debug, Clone)]
@@ -92,8 +95,8 @@ fn decode_jpeg(jpeg: &[u8]) -> Result<Mat, String> {
 }
 
 enum Job {
-    Recognise(usize, Query),
-    Samples(usize, Query),
+    Recognise(usize, Query, std::time::Instant),
+    Samples(usize, Query, std::time::Instant),
 }
 
 /// A running worker; stops when dropped or with [`Worker::stop`].
@@ -122,7 +125,10 @@ fn err(error: &str, reason: impl Into<String>) -> ErrorReply {
 impl Worker {
     /// Loads every home's history, then declares the queryables and, last,
     /// the tokens: a live token means the worker can answer.
-    pub fn start(session: &Session, cfg: WorkerConfig) -> Result<Self, CloudError> {
+    /// A home given twice is served once.
+    pub fn start(session: &Session, mut cfg: WorkerConfig) -> Result<Self, CloudError> {
+        let mut seen = std::collections::HashSet::new();
+        cfg.homes.retain(|h| seen.insert(h.clone()));
         if cfg.homes.is_empty() {
             return Err(CloudError::Refused(
                 "a worker needs at least one home".into(),
@@ -170,11 +176,11 @@ impl Worker {
         for (i, home) in cfg.homes.iter().enumerate() {
             let key = CloudRecogniseKey::new(home.clone(), cfg.worker.clone()).to_string();
             queryables.push(declare(session, &key, tx.clone(), move |q| {
-                Job::Recognise(i, q)
+                Job::Recognise(i, q, std::time::Instant::now())
             })?);
             let key = CloudSamplesAll::new(home.clone()).to_string();
             queryables.push(declare(session, &key, tx.clone(), move |q| {
-                Job::Samples(i, q)
+                Job::Samples(i, q, std::time::Instant::now())
             })?);
         }
         let mut tokens = Vec::new();
@@ -232,7 +238,7 @@ fn declare(
             Ok(()) => {}
             Err(TrySendError::Full(j) | TrySendError::Disconnected(j)) => {
                 let q = match j {
-                    Job::Recognise(_, q) | Job::Samples(_, q) => q,
+                    Job::Recognise(_, q, _) | Job::Samples(_, q, _) => q,
                 };
                 let _ = reply_error(&q, &err("unavailable", "the worker is busy; ask the next"));
             }
@@ -244,22 +250,45 @@ fn declare(
 
 fn serve(session: &Session, cfg: &WorkerConfig, homes: &mut [HomeState], rx: Receiver<Job>) {
     while let Ok(job) = rx.recv() {
-        let (i, q, recognise) = match job {
-            Job::Recognise(i, q) => (i, q, true),
-            Job::Samples(i, q) => (i, q, false),
+        let (i, q, recognise, queued) = match job {
+            Job::Recognise(i, q, t) => (i, q, true, t),
+            Job::Samples(i, q, t) => (i, q, false, t),
         };
+        if queued.elapsed() > STALE_AFTER {
+            let why = "the request waited too long; ask the next worker";
+            let _ = reply_error(&q, &err("unavailable", why));
+            continue;
+        }
         let home = &cfg.homes[i];
         let state = &mut homes[i];
         let now = hlc_now_ns(session);
         let out = if recognise {
             recognise_one(cfg, state, &q, now)
         } else {
-            store_samples(state, home, &q, now)
+            store_samples(&cfg.worker, state, home, &q, now)
         };
         if let Err(e) = out {
             debug!(home = %home, key = %q.key_expr(), "refused: {}", e.reason);
             let _ = reply_error(&q, &e);
         }
+    }
+}
+
+/// `bad_payload` naming the field at fault.
+fn bad_field(field: &str, reason: String) -> ErrorReply {
+    ErrorReply {
+        error: "bad_payload".into(),
+        param: Some(field.to_owned()),
+        reason,
+    }
+}
+
+/// `bad_payload` for a message that did not decode, naming its field.
+fn wire_refusal(what: &str, e: &homeseek_keyexprs::WireError) -> ErrorReply {
+    ErrorReply {
+        error: "bad_payload".into(),
+        param: e.field.clone(),
+        reason: format!("{what}: {e}"),
     }
 }
 
@@ -277,17 +306,19 @@ fn recognise_one(
 ) -> Result<(), ErrorReply> {
     let bytes = payload(q)?;
     let crop = CloudCrop::decode(&bytes, &DecodeCtx::at(now_ns))
-        .map_err(|e| err("bad_payload", format!("CloudCrop: {e}")))?
+        .map_err(|e| wire_refusal("CloudCrop", &e))?
         .msg;
     let m =
-        decode_jpeg(&crop.jpeg).map_err(|e| err("bad_payload", format!("CloudCrop: jpeg: {e}")))?;
+        decode_jpeg(&crop.jpeg).map_err(|e| bad_field("jpeg", format!("CloudCrop: jpeg: {e}")))?;
     state
         .catch_up()
         .map_err(|e| err("internal", e.to_string()))?;
-    let a = state
-        .gallery
-        .recognise(&m)
-        .map_err(|e| err("bad_payload", format!("CloudCrop: jpeg: {e}")))?;
+    let a = state.gallery.recognise(&m).map_err(|e| match e {
+        homeseek_cloud_recognise::RecogniseError::Features(_) => {
+            bad_field("jpeg", format!("CloudCrop: jpeg: {e}"))
+        }
+        e => err("internal", e.to_string()),
+    })?;
     let answer = CloudAnswer {
         worker: cfg.worker.clone(),
         tag: a.tag.as_deref().and_then(|t| Tag::new(t).ok()),
@@ -301,6 +332,7 @@ fn recognise_one(
 }
 
 fn store_samples(
+    worker: &Id,
     state: &mut HomeState,
     home: &Id,
     q: &Query,
@@ -314,7 +346,7 @@ fn store_samples(
     })?;
     let bytes = payload(q)?;
     let up = CloudSamples::decode(&bytes, &DecodeCtx::at(now_ns))
-        .map_err(|e| err("bad_payload", format!("CloudSamples: {e}")))?
+        .map_err(|e| wire_refusal("CloudSamples", &e))?
         .msg;
     if up.node != key.node {
         return Err(ErrorReply {
@@ -328,12 +360,9 @@ fn store_samples(
     }
     // Every crop must decode before any is stored: one upload, one answer.
     for (i, s) in up.samples.iter().enumerate() {
-        decode_jpeg(&s.jpeg).map_err(|e| {
-            err(
-                "bad_payload",
-                format!("CloudSamples: samples[{i}].jpeg: {e}"),
-            )
-        })?;
+        let field = format!("samples[{i}].jpeg");
+        decode_jpeg(&s.jpeg)
+            .map_err(|e| bad_field(&field, format!("CloudSamples: {field}: {e}")))?;
     }
     let new = state
         .history
@@ -349,6 +378,7 @@ fn store_samples(
     info!(home = %home, node = %up.node, new, held, "samples stored");
     let ack = CloudSamplesAck {
         node: up.node.clone(),
+        worker: worker.clone(),
         ids: up.samples.iter().map(|s| s.id).collect(),
         new,
         held,

@@ -121,7 +121,7 @@ async fn a_worker_recognises_from_the_history_it_keeps_and_refuses_a_scene() {
         .await
         .unwrap();
     let w = worker(&ws, "w1", data.path());
-    let (_cs, c) = client(port, 1).await;
+    let (cs, c) = client(port, 1).await;
     let up = samples(
         "installer",
         &[
@@ -169,7 +169,7 @@ async fn a_worker_recognises_from_the_history_it_keeps_and_refuses_a_scene() {
     wrong.node = id("desk");
     let key = homeseek_keyexprs::keys::CloudSamplesKey::new(id("h1"), id("installer")).to_string();
     let r = homeseek_zenoh::query_one::<homeseek_keyexprs::cloud::CloudSamplesAck>(
-        &_cs,
+        &cs,
         &key,
         Some(homeseek_keyexprs::Message::encode(&wrong)),
         Duration::from_secs(5),
@@ -186,6 +186,7 @@ async fn a_worker_recognises_from_the_history_it_keeps_and_refuses_a_scene() {
     }
     // What was stored outlives the worker.
     w.stop();
+    wait_workers(&c, 0).await;
     let w = worker(&ws, "w1", data.path());
     wait_workers(&c, 1).await;
     let a = c
@@ -283,6 +284,7 @@ async fn forgetting_a_home_leaves_nothing_of_it_and_waits_for_its_workers() {
         other => panic!("forget with a worker running: {other:?}"),
     }
     w.stop();
+    wait_workers(&c, 0).await;
     let gone = forget(data.path(), &id("h1")).unwrap();
     assert!(gone.files >= 1 && gone.bytes > 0, "{gone:?}");
     assert!(!home_dir(data.path(), &id("h1")).exists());

@@ -30,7 +30,7 @@ use homeseek_keyexprs::cloud::{
     CloudCrop, CloudDecision, CloudSample, CloudSamples, MAX_DECISION_BYTES, MAX_STATUS_DECISIONS,
     MAX_STATUS_WORKERS,
 };
-use homeseek_keyexprs::keys::CloudWorkersAll;
+use homeseek_keyexprs::keys::CloudRecogniseKey;
 use homeseek_keyexprs::{CloudSighting, EventKind, Id, ObjectEvent, Roo, TagScore};
 use tracing::{debug, info, warn};
 
@@ -89,9 +89,10 @@ pub struct Candidate {
 
 /// Whether `e` is worth asking the cloud about: a placement whose tags
 /// are only `unknown` (Algorithm 1 discarded the region), or whose best
-/// score is below `below`.
+/// score is below `below`, and whose region is a crop's (at most
+/// [`MAX_CROP_SIDE_PX`] a side), not most of a scene.
 pub fn candidate(e: &ObjectEvent, below: f64) -> Option<Candidate> {
-    if e.kind != EventKind::Placed {
+    if e.kind != EventKind::Placed || e.roo.w > MAX_CROP_SIDE_PX || e.roo.h > MAX_CROP_SIDE_PX {
         return None;
     }
     let known: Vec<&TagScore> = e
@@ -124,7 +125,6 @@ pub(crate) enum Job {
         node: Id,
         local_id: u64,
         tag: homeseek_keyexprs::Tag,
-        stamp_ns: u64,
     },
 }
 
@@ -144,18 +144,11 @@ impl Escalation {
     }
 
     /// Offers a sighting the person confirmed or labelled as `tag`.
-    pub(crate) fn learn(
-        &self,
-        node: &Id,
-        local_id: u64,
-        tag: &homeseek_keyexprs::Tag,
-        stamp_ns: u64,
-    ) {
+    pub(crate) fn learn(&self, node: &Id, local_id: u64, tag: &homeseek_keyexprs::Tag) {
         let job = Job::Learn {
             node: node.clone(),
             local_id,
             tag: tag.clone(),
-            stamp_ns,
         };
         if self.tx.try_send(job).is_err() {
             warn!(node = %node, local_id, "the cloud's queue is full; this labelled crop is not sent");
@@ -172,41 +165,6 @@ pub fn sample_id(local_id: u64, tag: &homeseek_keyexprs::Tag) -> u64 {
 
 /// Most samples sent in one upload from the outbox.
 const UPLOAD_BATCH: usize = 32;
-
-/// Sends what waits in the outbox while the cloud acknowledges it; stops at
-/// the first failure (the rest waits for the next try). How many went up.
-fn flush(outbox: &mut Outbox, client: &CloudClient, runtime: &tokio::runtime::Handle) -> u64 {
-    let mut sent = 0;
-    loop {
-        let (node, batch) = match outbox.oldest(UPLOAD_BATCH) {
-            Ok((Some(n), b)) if !b.is_empty() => (n, b),
-            Ok(_) => return sent,
-            Err(e) => {
-                warn!("the cloud outbox cannot be read: {e}");
-                return sent;
-            }
-        };
-        let seqs: Vec<i64> = batch.iter().map(|(s, _)| *s).collect();
-        let up = CloudSamples {
-            node,
-            samples: batch.into_iter().map(|(_, s)| s).collect(),
-        };
-        match runtime.block_on(client.upload(&up)) {
-            Ok(a) => {
-                if let Err(e) = outbox.remove(&seqs) {
-                    warn!("the cloud outbox cannot be written (the samples go again, harmlessly): {e}");
-                    return sent;
-                }
-                sent += seqs.len() as u64;
-                info!(node = %up.node, samples = seqs.len(), new = a.answer.new, held = a.answer.held, "labelled samples stored in the cloud");
-            }
-            Err(e) => {
-                debug!("labelled samples wait for the cloud: {e}");
-                return sent;
-            }
-        }
-    }
-}
 
 /// Starts the thread, on the runtime the gateway starts on.
 pub(crate) async fn start(
@@ -231,231 +189,378 @@ pub(crate) async fn start(
         .map_err(crate::GatewayError::Thread)
 }
 
+/// Largest region whose crop leaves the home, px a side (a node's whole
+/// high-power image is 640 × 480: a region as large is a scene).
+pub const MAX_CROP_SIDE_PX: u32 = 400;
+
+/// The crop of `node`'s sighting `local_id` as it may leave the home: the
+/// region the store holds for it no larger than [`MAX_CROP_SIDE_PX`], the
+/// JPEG its node serves checked against it (`crops::fetch_crop`), then
+/// decoded and encoded again ([`homeseek_cloud::reencode_crop`]) so that
+/// only the crop's pixels go. `Err` says why there is none.
+fn crop_for_cloud(shared: &Shared, node: &Id, local_id: u64) -> Result<(Vec<u8>, Roo), String> {
+    let roo = homeseek_store::read_core(&shared.core)
+        .roo_of(node, local_id)
+        .ok_or("the store holds no such sighting")?;
+    if roo.w > MAX_CROP_SIDE_PX || roo.h > MAX_CROP_SIDE_PX {
+        return Err(format!(
+            "its region is {}×{} px, more than {MAX_CROP_SIDE_PX} px a side: too much of the scene",
+            roo.w, roo.h
+        ));
+    }
+    let bytes = crate::crops::fetch_crop(shared, node, local_id)
+        .ok_or("its node serves no crop of it (or not one of its region)")?;
+    let (jpeg, _, _) = homeseek_cloud::reencode_crop(&bytes, &roo).map_err(|e| e.to_string())?;
+    Ok((jpeg, roo))
+}
+
+/// The escalation thread: its policy, the cloud's client, the outbox and
+/// what it has decided.
+struct Escalator<'a> {
+    shared: &'a Shared,
+    policy: Policy,
+    client: CloudClient,
+    outbox: Outbox,
+    runtime: &'a tokio::runtime::Handle,
+    decided: HashSet<(Id, u64)>,
+    order: VecDeque<(Id, u64)>,
+    last_measured: Instant,
+    /// Crops sent, sightings kept local, answers that named a tag.
+    sent: u64,
+    kept_local: u64,
+    named: u64,
+}
+
+impl Escalator<'_> {
+    fn reachable(&self) -> bool {
+        self.policy.rtt().reachable() && self.policy.rtt().srtt_ms().is_some()
+    }
+
+    /// Refreshes what `store/stats` says of the cloud; with `decision`,
+    /// the newest decision first.
+    fn report(&mut self, decision: Option<CloudDecision>) {
+        let now_ns = homeseek_zenoh::hlc_now_ns(&self.shared.session);
+        let budget_left = u64::from(self.policy.remaining(self.shared.home.as_str(), now_ns));
+        let waiting = match self.outbox.len() {
+            Ok(n) => n,
+            Err(e) => {
+                warn!("the cloud outbox cannot be read: {e}");
+                0
+            }
+        };
+        let reachable = self.reachable();
+        let mut st = self
+            .shared
+            .cloud_status
+            .lock()
+            .unwrap_or_else(|p| p.into_inner());
+        let st = st.get_or_insert_with(Default::default);
+        st.reachable = reachable;
+        st.rtt_ms = self
+            .policy
+            .rtt()
+            .srtt_ms()
+            .map(|r| r.round().max(0.0) as u64);
+        st.workers = self.client.workers();
+        st.workers.truncate(MAX_STATUS_WORKERS);
+        (st.sent, st.kept_local, st.named) = (self.sent, self.kept_local, self.named);
+        st.budget_left = budget_left;
+        st.samples_waiting = waiting;
+        if let Some(d) = decision {
+            st.recent.insert(0, d);
+            st.recent.truncate(MAX_STATUS_DECISIONS);
+        }
+    }
+
+    /// One round trip to a live worker (a get without payload, which it
+    /// refuses at once): a sample, or a miss when none answers or none is
+    /// alive. A reply from a router that merely knows the tokens would not
+    /// say the link to the workers works; this does.
+    fn probe(&mut self) {
+        self.last_measured = Instant::now();
+        let Some(w) = self.client.workers().into_iter().next() else {
+            self.policy.rtt_mut().miss();
+            return;
+        };
+        let key = CloudRecogniseKey::new(self.shared.home.clone(), w).to_string();
+        let timeout = Duration::from_millis(self.policy.rtt().timeout_ms().max(1.0) as u64);
+        let started = Instant::now();
+        let asked = homeseek_zenoh::query_raw(&self.shared.session, &key, None, timeout);
+        match self.runtime.block_on(asked) {
+            Ok(replies) if !replies.is_empty() => {
+                let _ = self
+                    .policy
+                    .rtt_mut()
+                    .sample(started.elapsed().as_secs_f64() * 1e3);
+            }
+            _ => self.policy.rtt_mut().miss(),
+        }
+    }
+
+    /// Probes (and sends what the outbox holds, when the cloud answers)
+    /// once [`PROBE_PERIOD`] has passed without a measurement, whether or
+    /// not requests keep coming.
+    fn measure_if_due(&mut self) {
+        if self.last_measured.elapsed() < PROBE_PERIOD {
+            return;
+        }
+        self.probe();
+        if self.reachable() {
+            self.flush();
+        }
+        self.report(None);
+    }
+
+    /// Sends what waits in the outbox while the cloud acknowledges it. A
+    /// batch the cloud refuses as bad is dropped (said once), so that it
+    /// cannot hold up the rest; any other failure stops (the rest waits for
+    /// the next try).
+    fn flush(&mut self) {
+        loop {
+            let (node, batch) = match self.outbox.oldest(UPLOAD_BATCH) {
+                Ok((Some(n), b)) if !b.is_empty() => (n, b),
+                Ok(_) => return,
+                Err(e) => {
+                    warn!("the cloud outbox cannot be read: {e}");
+                    return;
+                }
+            };
+            let seqs: Vec<i64> = batch.iter().map(|(s, _)| *s).collect();
+            let up = CloudSamples {
+                node,
+                samples: batch.into_iter().map(|(_, s)| s).collect(),
+            };
+            match self.runtime.block_on(self.client.upload(&up)) {
+                Ok(a) => {
+                    info!(node = %up.node, samples = seqs.len(), new = a.answer.new, held = a.answer.held, "labelled samples stored in the cloud");
+                }
+                Err(homeseek_cloud::CloudError::Refused(why)) => {
+                    warn!(node = %up.node, samples = seqs.len(), "the cloud refused labelled samples; they are dropped: {why}");
+                }
+                Err(e) => {
+                    debug!("labelled samples wait for the cloud: {e}");
+                    return;
+                }
+            }
+            if let Err(e) = self.outbox.remove(&seqs) {
+                warn!("the cloud outbox cannot be written (the samples go again, harmlessly): {e}");
+                return;
+            }
+        }
+    }
+
+    /// A sighting the person confirmed or labelled: its crop kept in the
+    /// outbox, then sent when it can be.
+    fn learn(&mut self, node: Id, local_id: u64, tag: homeseek_keyexprs::Tag) {
+        let jpeg = match crop_for_cloud(self.shared, &node, local_id) {
+            Ok((jpeg, _)) => jpeg,
+            Err(why) => {
+                debug!(node = %node, local_id, "no crop to learn from: {why}");
+                return;
+            }
+        };
+        let sample = CloudSample {
+            id: sample_id(local_id, &tag),
+            tag,
+            // The gateway's clock: the cloud refuses stamps ahead of its own.
+            stamp_ns: homeseek_zenoh::hlc_now_ns(&self.shared.session),
+            jpeg,
+        };
+        match self.outbox.add(&node, &sample) {
+            Ok(_) if self.reachable() => self.flush(),
+            Ok(_) => {}
+            Err(e) => {
+                warn!(node = %node, local_id, "the labelled crop could not be kept for the cloud: {e}")
+            }
+        }
+        self.report(None);
+    }
+
+    /// Whether `c` is new (a node repeats what the store has not acked).
+    fn first_time(&mut self, c: &Candidate) -> bool {
+        let key = (c.node.clone(), c.local_id);
+        if !self.decided.insert(key.clone()) {
+            return false;
+        }
+        self.order.push_back(key);
+        if self.order.len() > DECIDED {
+            if let Some(old) = self.order.pop_front() {
+                self.decided.remove(&old);
+            }
+        }
+        true
+    }
+
+    fn decide(&mut self, c: &Candidate, bytes: usize, now_ns: u64) -> Option<Decision> {
+        let req = Request {
+            home: self.shared.home.as_str(),
+            now_ns,
+            confidence: c.confidence,
+            bytes,
+        };
+        match self.policy.decide(&req) {
+            Ok(d) => Some(d),
+            Err(e) => {
+                warn!("escalation policy: {e}");
+                None
+            }
+        }
+    }
+
+    /// Keeps `c` local for `decision`, said.
+    fn keep_local(&mut self, c: &Candidate, now_ns: u64, decision: &Decision) {
+        info!(node = %c.node, local_id = c.local_id, confidence = ?c.confidence, "cloud: {decision}");
+        self.kept_local += 1;
+        let note = decision_note(c, now_ns, decision, "");
+        self.report(Some(note));
+    }
+
+    /// Decides one unsure sighting and, when it pays, asks the cloud.
+    fn escalate(&mut self, c: Candidate) {
+        if !self.first_time(&c) {
+            return;
+        }
+        if self.policy.rtt().srtt_ms().is_none() {
+            self.probe();
+        }
+        let now_ns = homeseek_zenoh::hlc_now_ns(&self.shared.session);
+        // Unreachable, or the budget spent: local, without asking the node
+        // for its crop (its radio is spent for nothing otherwise).
+        if !self.reachable() || self.policy.remaining(self.shared.home.as_str(), now_ns) == 0 {
+            if let Some(d) = self.decide(&c, 0, now_ns) {
+                if !d.is_remote() {
+                    return self.keep_local(&c, now_ns, &d);
+                }
+                // The probe above may have made it reachable; spent, so go on.
+                return self.ask(c, now_ns, d);
+            }
+            return;
+        }
+        let (jpeg, roo) = match crop_for_cloud(self.shared, &c.node, c.local_id) {
+            Ok(j) => j,
+            Err(why) => {
+                debug!(node = %c.node, local_id = c.local_id, "no crop to send, the node's answer stands: {why}");
+                return;
+            }
+        };
+        let Some(d) = self.decide(&c, jpeg.len(), now_ns) else {
+            return;
+        };
+        if !d.is_remote() {
+            return self.keep_local(&c, now_ns, &d);
+        }
+        self.send(c, now_ns, d, jpeg, roo);
+    }
+
+    /// A remote decision made before the crop was fetched.
+    fn ask(&mut self, c: Candidate, now_ns: u64, d: Decision) {
+        match crop_for_cloud(self.shared, &c.node, c.local_id) {
+            Ok((jpeg, roo)) => self.send(c, now_ns, d, jpeg, roo),
+            Err(why) => {
+                debug!(node = %c.node, local_id = c.local_id, "no crop to send, the node's answer stands: {why}")
+            }
+        }
+    }
+
+    fn send(&mut self, c: Candidate, now_ns: u64, d: Decision, jpeg: Vec<u8>, roo: Roo) {
+        info!(node = %c.node, local_id = c.local_id, confidence = ?c.confidence, bytes = jpeg.len(), "cloud: {d}");
+        self.sent += 1;
+        let crop = CloudCrop {
+            node: c.node.clone(),
+            local_id: c.local_id,
+            roo,
+            jpeg,
+        };
+        let outcome = match self.runtime.block_on(self.client.recognise(&crop)) {
+            Ok(asked) => {
+                self.last_measured = Instant::now();
+                let _ = self
+                    .policy
+                    .rtt_mut()
+                    .sample(asked.try_elapsed.as_secs_f64() * 1e3);
+                let a = asked.answer;
+                let ms = asked.elapsed.as_millis();
+                info!(node = %c.node, local_id = c.local_id, tag = ?a.tag, inliers = a.inliers, runner_up = a.runner_up, worker = %a.worker, ms = ms as u64, "cloud answered");
+                let outcome = match &a.tag {
+                    Some(t) => format!(
+                        "; {} named it {t} ({} matches) in {ms} ms",
+                        a.worker, a.inliers
+                    ),
+                    None => format!("; {} was not sure either ({} matches)", a.worker, a.inliers),
+                };
+                if let Some(tag) = a.tag {
+                    self.named += 1;
+                    let s = CloudSighting {
+                        node: c.node.clone(),
+                        local_id: c.local_id,
+                        worker: a.worker,
+                        tags: vec![TagScore {
+                            tag,
+                            score: a.inliers as f64,
+                        }],
+                        stamp_ns: homeseek_zenoh::hlc_now_ns(&self.shared.session),
+                    };
+                    let received_ns = s.stamp_ns;
+                    if self.shared.send(Input::Cloud(s, received_ns)).is_some() {
+                        warn!("the cloud's answer was shed (the ingest queue is full)");
+                    }
+                }
+                outcome
+            }
+            Err(homeseek_cloud::CloudError::NoWorker { detail, .. }) => {
+                self.policy.rtt_mut().miss();
+                warn!(node = %c.node, local_id = c.local_id, "no cloud worker answered; the node's answer stands: {detail}");
+                "; no worker answered, the node's answer stands".to_owned()
+            }
+            Err(e) => {
+                warn!(node = %c.node, local_id = c.local_id, "cloud: {e}");
+                format!("; {e}")
+            }
+        };
+        let note = decision_note(&c, now_ns, &d, &outcome);
+        self.report(Some(note));
+    }
+}
+
 fn run(
     shared: &Shared,
-    mut policy: Policy,
+    policy: Policy,
     client: CloudClient,
-    mut outbox: Outbox,
+    outbox: Outbox,
     rx: Receiver<Job>,
     runtime: &tokio::runtime::Handle,
 ) {
-    let mut decided: HashSet<(Id, u64)> = HashSet::new();
-    let mut order: VecDeque<(Id, u64)> = VecDeque::new();
-    let mut last_measured = Instant::now() - PROBE_PERIOD;
-    // Crops sent, sightings kept local, answers that named a tag.
-    let (mut sent, mut kept_local, mut named) = (0u64, 0u64, 0u64);
-    report(shared, &mut policy, &client, None, (0, 0, 0));
-    report_outbox(shared, &outbox);
+    let mut e = Escalator {
+        shared,
+        policy,
+        client,
+        outbox,
+        runtime,
+        decided: HashSet::new(),
+        order: VecDeque::new(),
+        last_measured: Instant::now() - PROBE_PERIOD,
+        sent: 0,
+        kept_local: 0,
+        named: 0,
+    };
+    e.report(None);
     loop {
         if shared.stopping.load(std::sync::atomic::Ordering::SeqCst) {
             return;
         }
-        let wait = PROBE_PERIOD.saturating_sub(last_measured.elapsed());
-        let c = match rx.recv_timeout(wait) {
-            Ok(Job::Escalate(c)) => c,
+        e.measure_if_due();
+        let wait = PROBE_PERIOD.saturating_sub(e.last_measured.elapsed());
+        match rx.recv_timeout(wait) {
+            Ok(Job::Escalate(c)) => e.escalate(c),
             Ok(Job::Learn {
                 node,
                 local_id,
                 tag,
-                stamp_ns,
-            }) => {
-                let Some(jpeg) = crate::crops::fetch_crop(shared, &node, local_id) else {
-                    debug!(node = %node, local_id, "no crop to learn from");
-                    continue;
-                };
-                let sample = CloudSample {
-                    id: sample_id(local_id, &tag),
-                    tag,
-                    stamp_ns,
-                    jpeg,
-                };
-                match outbox.add(&node, &sample) {
-                    Ok(_) => {
-                        flush(&mut outbox, &client, runtime);
-                    }
-                    Err(e) => {
-                        warn!(node = %node, local_id, "the labelled crop could not be kept for the cloud: {e}")
-                    }
-                }
-                report_outbox(shared, &outbox);
-                continue;
-            }
-            Err(RecvTimeoutError::Timeout) => {
-                probe(shared, &mut policy, runtime);
-                last_measured = Instant::now();
-                if policy.rtt().reachable() {
-                    flush(&mut outbox, &client, runtime);
-                }
-                report(
-                    shared,
-                    &mut policy,
-                    &client,
-                    None,
-                    (sent, kept_local, named),
-                );
-                report_outbox(shared, &outbox);
-                continue;
-            }
+            }) => e.learn(node, local_id, tag),
+            Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => return,
-        };
-        let key = (c.node.clone(), c.local_id);
-        if !decided.insert(key.clone()) {
-            continue;
-        }
-        order.push_back(key);
-        if order.len() > DECIDED {
-            if let Some(old) = order.pop_front() {
-                decided.remove(&old);
-            }
-        }
-        if policy.rtt().srtt_ms().is_none() {
-            probe(shared, &mut policy, runtime);
-            last_measured = Instant::now();
-        }
-        let Some(jpeg) = crate::crops::fetch_crop(shared, &c.node, c.local_id) else {
-            debug!(node = %c.node, local_id = c.local_id, "no crop to send; the node's answer stands");
-            continue;
-        };
-        let now_ns = homeseek_zenoh::hlc_now_ns(&shared.session);
-        let decision = match policy.decide(&Request {
-            home: shared.home.as_str(),
-            now_ns,
-            confidence: c.confidence,
-            bytes: jpeg.len(),
-        }) {
-            Ok(d) => d,
-            Err(e) => {
-                warn!("escalation policy: {e}");
-                continue;
-            }
-        };
-        info!(node = %c.node, local_id = c.local_id, confidence = ?c.confidence, bytes = jpeg.len(), "cloud: {decision}");
-        if !decision.is_remote() {
-            kept_local += 1;
-            let note = decision_note(&c, now_ns, &decision, "");
-            report(
-                shared,
-                &mut policy,
-                &client,
-                Some(note),
-                (sent, kept_local, named),
-            );
-            continue;
-        }
-        sent += 1;
-        let crop = CloudCrop {
-            node: c.node.clone(),
-            local_id: c.local_id,
-            roo: c.roo,
-            jpeg,
-        };
-        match runtime.block_on(client.recognise(&crop)) {
-            Ok(asked) => {
-                last_measured = Instant::now();
-                let _ = policy.rtt_mut().sample(asked.elapsed.as_secs_f64() * 1e3);
-                let a = asked.answer;
-                info!(node = %c.node, local_id = c.local_id, tag = ?a.tag, inliers = a.inliers, runner_up = a.runner_up, worker = %a.worker, ms = asked.elapsed.as_millis() as u64, "cloud answered");
-                let outcome = match &a.tag {
-                    Some(t) => format!(
-                        "; {} named it {t} ({} matches) in {} ms",
-                        a.worker,
-                        a.inliers,
-                        asked.elapsed.as_millis()
-                    ),
-                    None => format!("; {} was not sure either ({} matches)", a.worker, a.inliers),
-                };
-                named += u64::from(a.tag.is_some());
-                let note = decision_note(&c, now_ns, &decision, &outcome);
-                report(
-                    shared,
-                    &mut policy,
-                    &client,
-                    Some(note),
-                    (sent, kept_local, named),
-                );
-                let Some(tag) = a.tag else { continue };
-                let s = CloudSighting {
-                    node: c.node,
-                    local_id: c.local_id,
-                    worker: a.worker,
-                    tags: vec![TagScore {
-                        tag,
-                        score: a.inliers as f64,
-                    }],
-                    stamp_ns: homeseek_zenoh::hlc_now_ns(&shared.session),
-                };
-                let received_ns = s.stamp_ns;
-                if shared.send(Input::Cloud(s, received_ns)).is_some() {
-                    warn!("the cloud's answer was shed (the ingest queue is full)");
-                }
-            }
-            Err(homeseek_cloud::CloudError::NoWorker { detail, .. }) => {
-                policy.rtt_mut().miss();
-                warn!(node = %c.node, local_id = c.local_id, "no cloud worker answered; the node's answer stands: {detail}");
-                let note = decision_note(
-                    &c,
-                    now_ns,
-                    &decision,
-                    "; no worker answered, the node's answer stands",
-                );
-                report(
-                    shared,
-                    &mut policy,
-                    &client,
-                    Some(note),
-                    (sent, kept_local, named),
-                );
-            }
-            Err(e) => {
-                warn!(node = %c.node, local_id = c.local_id, "cloud: {e}");
-                let note = decision_note(&c, now_ns, &decision, &format!("; {e}"));
-                report(
-                    shared,
-                    &mut policy,
-                    &client,
-                    Some(note),
-                    (sent, kept_local, named),
-                );
-            }
         }
     }
-}
-
-/// Refreshes what `store/stats` says of the cloud; with `decision`, the
-/// newest decision first.
-fn report(
-    shared: &Shared,
-    policy: &mut Policy,
-    client: &CloudClient,
-    decision: Option<CloudDecision>,
-    counts: (u64, u64, u64),
-) {
-    let now_ns = homeseek_zenoh::hlc_now_ns(&shared.session);
-    let budget_left = u64::from(policy.remaining(shared.home.as_str(), now_ns));
-    let mut st = shared
-        .cloud_status
-        .lock()
-        .unwrap_or_else(|p| p.into_inner());
-    let st = st.get_or_insert_with(Default::default);
-    st.reachable = policy.rtt().reachable() && policy.rtt().srtt_ms().is_some();
-    st.rtt_ms = policy.rtt().srtt_ms().map(|r| r.round().max(0.0) as u64);
-    st.workers = client.workers();
-    st.workers.truncate(MAX_STATUS_WORKERS);
-    (st.sent, st.kept_local, st.named) = counts;
-    st.budget_left = budget_left;
-    if let Some(d) = decision {
-        st.recent.insert(0, d);
-        st.recent.truncate(MAX_STATUS_DECISIONS);
-    }
-}
-
-fn report_outbox(shared: &Shared, outbox: &Outbox) {
-    let waiting = outbox.len().unwrap_or(0);
-    let mut st = shared
-        .cloud_status
-        .lock()
-        .unwrap_or_else(|p| p.into_inner());
-    st.get_or_insert_with(Default::default).samples_waiting = waiting;
 }
 
 fn decision_note(c: &Candidate, stamp_ns: u64, d: &Decision, outcome: &str) -> CloudDecision {
@@ -474,22 +579,6 @@ fn decision_note(c: &Candidate, stamp_ns: u64, d: &Decision, outcome: &str) -> C
         remote: d.is_remote(),
         reason: d.reason().to_owned(),
         detail,
-    }
-}
-
-/// One round trip to wherever the workers' tokens are: a sample, or a miss
-/// when no worker is alive.
-fn probe(shared: &Shared, policy: &mut Policy, runtime: &tokio::runtime::Handle) {
-    let key = CloudWorkersAll::new(shared.home.clone()).to_string();
-    let timeout = Duration::from_millis(policy.rtt().timeout_ms().max(1.0) as u64);
-    let started = Instant::now();
-    match runtime.block_on(homeseek_zenoh::alive(&shared.session, &key, timeout)) {
-        Ok(w) if !w.is_empty() => {
-            let _ = policy
-                .rtt_mut()
-                .sample(started.elapsed().as_secs_f64() * 1e3);
-        }
-        _ => policy.rtt_mut().miss(),
     }
 }
 
@@ -545,6 +634,12 @@ mod tests {
             candidate(&event(&[("unknown", 0.0)], EventKind::Taken), 0.5),
             None
         );
+        // A region most of a scene wide never leaves the home.
+        let mut wide = event(&[("unknown", 0.0)], EventKind::Placed);
+        wide.roo.w = MAX_CROP_SIDE_PX + 1;
+        assert_eq!(candidate(&wide, 0.5), None);
+        wide.roo.w = MAX_CROP_SIDE_PX;
+        assert!(candidate(&wide, 0.5).is_some());
         // `unknown` beside a tag does not hide the tag's score.
         let c = candidate(
             &event(&[("book", 0.2), ("unknown", 0.0)], EventKind::Placed),

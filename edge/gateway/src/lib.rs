@@ -1307,12 +1307,7 @@ fn handle_feedback(
                     };
                     if let Some(t) = learnt {
                         let s = &r.feedback.sighting;
-                        esc.learn(
-                            &s.node,
-                            s.local_id,
-                            t,
-                            r.feedback.stamp_ns.unwrap_or(received_ns),
-                        );
+                        esc.learn(&s.node, s.local_id, t);
                     }
                 }
                 for ((node, msg), id) in r.forwards.iter().zip(&outcome.outbox_ids) {
