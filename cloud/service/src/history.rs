@@ -69,14 +69,7 @@ impl History {
             detail: format!("cannot create the directory: {e}"),
         })?;
         let path = dir.join("history.sqlite");
-        let conn = Connection::open(&path).map_err(|e| db_error(&path, e))?;
-        conn.busy_timeout(std::time::Duration::from_secs(5))
-            .map_err(|e| db_error(&path, e))?;
-        conn.pragma_update(None, "journal_mode", "WAL")
-            .map_err(|e| db_error(&path, e))?;
-        conn.pragma_update(None, "synchronous", "FULL")
-            .map_err(|e| db_error(&path, e))?;
-        conn.execute_batch(SCHEMA).map_err(|e| db_error(&path, e))?;
+        let conn = crate::open_sqlite(&path, SCHEMA)?;
         Ok(Self { conn, path })
     }
 

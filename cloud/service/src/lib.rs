@@ -86,6 +86,29 @@ pub fn reencode_crop(
     fit_jpeg(&m, w.max(h))
 }
 
+/// Opens (or creates) the SQLite file at `path` as the cloud's files are
+/// kept: write-ahead log shared by the processes that open it, every
+/// commit on disk before it returns, a 5 s wait for another writer, and
+/// `schema` applied.
+pub(crate) fn open_sqlite(
+    path: &std::path::Path,
+    schema: &str,
+) -> Result<rusqlite::Connection, CloudError> {
+    let fail = |e: rusqlite::Error| CloudError::History {
+        path: path.to_path_buf(),
+        detail: e.to_string(),
+    };
+    let conn = rusqlite::Connection::open(path).map_err(fail)?;
+    conn.busy_timeout(std::time::Duration::from_secs(5))
+        .map_err(fail)?;
+    conn.pragma_update(None, "journal_mode", "WAL")
+        .map_err(fail)?;
+    conn.pragma_update(None, "synchronous", "FULL")
+        .map_err(fail)?;
+    conn.execute_batch(schema).map_err(fail)?;
+    Ok(conn)
+}
+
 /// What went wrong in a cloud service.
 #[derive(Debug, thiserror::Error)]
 pub enum CloudError {

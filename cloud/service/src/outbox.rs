@@ -47,14 +47,7 @@ fn fail(path: &Path) -> impl Fn(rusqlite::Error) -> CloudError + '_ {
 impl Outbox {
     /// Opens (or creates) the outbox at `path`.
     pub fn open(path: &Path) -> Result<Self, CloudError> {
-        let conn = Connection::open(path).map_err(fail(path))?;
-        conn.busy_timeout(std::time::Duration::from_secs(5))
-            .map_err(fail(path))?;
-        conn.pragma_update(None, "journal_mode", "WAL")
-            .map_err(fail(path))?;
-        conn.pragma_update(None, "synchronous", "FULL")
-            .map_err(fail(path))?;
-        conn.execute_batch(SCHEMA).map_err(fail(path))?;
+        let conn = crate::open_sqlite(path, SCHEMA)?;
         Ok(Self {
             conn,
             path: path.to_path_buf(),
