@@ -119,11 +119,10 @@ impl CloudClient {
         w.iter().cloned().collect()
     }
 
-    /// The workers to try for `request`, best first, at most `max_tries`.
-    /// When none is known yet (a client just opened, its subscriber not yet
-    /// told of the tokens), it waits for one for up to a try's timeout,
-    /// asking the network too every 200 ms.
-    async fn ranked(&self, request: &[u8]) -> Result<Vec<Id>, CloudError> {
+    /// The workers alive. When none is known yet (a client just opened,
+    /// its subscriber not yet told of the tokens), it waits for one for up
+    /// to a try's timeout, asking the network too every 200 ms.
+    async fn live_workers(&self) -> Result<Vec<Id>, CloudError> {
         let mut known = self.workers();
         let until = Instant::now() + self.cfg.try_timeout;
         let key = CloudWorkersAll::new(self.cfg.home.clone()).to_string();
@@ -142,11 +141,17 @@ impl CloudClient {
                 known = self.workers();
             }
         }
+        Ok(known)
+    }
+
+    /// The live workers to try for `request`, best first, at most `max_tries`.
+    async fn ranked(&self, request: &[u8]) -> Result<Vec<Id>, CloudError> {
+        let known = self.live_workers().await?;
         let names: Vec<&str> = known.iter().map(|w| w.as_str()).collect();
         Ok(rendezvous::rank(&names, request)
             .into_iter()
             .take(self.cfg.max_tries.max(1))
-            .filter_map(|w| Id::new(w).ok())
+            .filter_map(|w| known.iter().find(|k| k.as_str() == w).cloned())
             .collect())
     }
 
@@ -257,7 +262,7 @@ impl CloudClient {
         key: &str,
         batch: &CloudSamples,
     ) -> Result<(CloudSamplesAck, Id, usize, Duration), CloudError> {
-        if self.ranked(b"samples").await?.is_empty() {
+        if self.live_workers().await?.is_empty() {
             return Err(CloudError::NoWorker {
                 home: self.cfg.home.to_string(),
                 detail: "no worker's token is alive".into(),

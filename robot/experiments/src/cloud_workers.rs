@@ -13,7 +13,6 @@
 //! cores: the workers' SIFT is CPU-bound.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -26,6 +25,7 @@ use homeseek_zenoh::SessionOptions;
 use serde::Serialize;
 
 use crate::error::{refuse, During, Result};
+use crate::store_bench::{free_port, pct, spawn, Proc};
 
 const PHOTOS: &str = "/usr/share/doc/opencv-doc/examples/data";
 /// The history every home holds: (tag, photo).
@@ -114,36 +114,26 @@ pub struct Summary {
     pub speedup: f64,
 }
 
-struct Worker(Child);
-impl Drop for Worker {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn spawn_worker(homeseek: &Path, name: &str, data: &Path, hub: &str) -> Result<Worker> {
-    let child = Command::new(homeseek)
-        .args([
-            "--home",
-            "h1",
-            "--connect",
-            hub,
-            "--no-multicast",
-            "cloud",
-            "serve",
-            "--worker",
-            name,
-        ])
-        .args(["--homes", &HOMES.join(","), "--data"])
-        .arg(data)
-        .env("HOMESEEK_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .during(|| format!("starting {} cloud serve", homeseek.display()))?;
-    Ok(Worker(child))
+fn spawn_worker(homeseek: &Path, name: &str, data: &Path, hub: &str) -> Result<Proc> {
+    let mut args: Vec<String> = [
+        "--home",
+        "h1",
+        "--connect",
+        hub,
+        "--no-multicast",
+        "cloud",
+        "serve",
+        "--worker",
+        name,
+        "--homes",
+    ]
+    .iter()
+    .map(|a| a.to_string())
+    .collect();
+    args.push(HOMES.join(","));
+    args.push("--data".into());
+    args.push(data.to_string_lossy().into_owned());
+    spawn(homeseek, &args)
 }
 
 fn jpeg_of(photo: &str) -> Result<(Vec<u8>, u32, u32)> {
@@ -255,14 +245,6 @@ async fn load(
     Ok(l)
 }
 
-fn pct(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
-}
-
 fn row(workers: usize, names: &[String], mut l: Load) -> Row {
     l.latencies_ms.sort_by(f64::total_cmp);
     let answered = l.latencies_ms.len() as u64;
@@ -301,10 +283,7 @@ pub async fn run(a: &CloudWorkersArgs, homeseek: &Path) -> Result<Summary> {
     if data.exists() {
         std::fs::remove_dir_all(&data).during(|| format!("removing {}", data.display()))?;
     }
-    let port = {
-        let l = std::net::TcpListener::bind("127.0.0.1:0")?;
-        l.local_addr()?.port()
-    };
+    let port = free_port()?;
     let hub_ep = format!("tcp/127.0.0.1:{port}");
     let hub = SessionOptions::loopback(std::slice::from_ref(&hub_ep), &[])
         .open()

@@ -131,12 +131,14 @@ fn proc_status_bytes(pid: u32, field: &str) -> Option<u64> {
     Some(kb * 1024)
 }
 
-fn free_port() -> Result<u16> {
+/// A free loopback TCP port (the cloud-workers benchmark's hub too).
+pub(crate) fn free_port() -> Result<u16> {
     let l = std::net::TcpListener::bind("127.0.0.1:0")?;
     Ok(l.local_addr()?.port())
 }
 
-struct Proc(Child);
+/// A child process, killed and reaped when dropped.
+pub(crate) struct Proc(pub(crate) Child);
 impl Drop for Proc {
     fn drop(&mut self) {
         let _ = self.0.kill();
@@ -144,7 +146,8 @@ impl Drop for Proc {
     }
 }
 
-fn spawn(program: &Path, args: &[String]) -> Result<Proc> {
+/// Starts `program args`, its log level `warn`, its stderr this one's.
+pub(crate) fn spawn(program: &Path, args: &[String]) -> Result<Proc> {
     let child = Command::new(program)
         .args(args)
         .env("HOMESEEK_LOG", "warn")
@@ -171,7 +174,8 @@ async fn wait_alive(session: &zenoh::Session, home: &Id, within: Duration) -> Re
     refuse!("no gateway for home `{home}` came up within {within:?}")
 }
 
-fn pct(sorted: &[f64], p: f64) -> f64 {
+/// The `p` quantile of `sorted` (nearest rank); NaN for none.
+pub(crate) fn pct(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
     }
