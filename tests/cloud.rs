@@ -802,3 +802,239 @@ async fn a_confirmed_sighting_reaches_the_clouds_history_once_through_a_partitio
     let o = cli_of(&gw, &ask);
     assert!(stdout(&o).contains(" 1 samples compared"), "{}", stdout(&o));
 }
+
+/// A node's status in `home`, once `ok` holds of it.
+async fn edge_status_when(
+    s: &zenoh::Session,
+    home: &str,
+    node: &Proc,
+    what: &str,
+    ok: impl Fn(&homeseek_keyexprs::edge::EdgeStatus) -> bool,
+) -> homeseek_keyexprs::edge::EdgeStatus {
+    let key = homeseek_keyexprs::keys::EdgeStatusKey::new(id(home), id("cam1")).to_string();
+    let until = std::time::Instant::now() + Duration::from_secs(90);
+    loop {
+        if let Ok(st) = homeseek_zenoh::query_one::<homeseek_keyexprs::edge::EdgeStatus>(
+            s,
+            &key,
+            None,
+            Duration::from_secs(2),
+        )
+        .await
+        {
+            if ok(&st) {
+                return st;
+            }
+        }
+        assert!(
+            std::time::Instant::now() < until,
+            "{home}'s node never {what}:\n{}",
+            node.log_text()
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_homes_nodes_take_the_models_the_cloud_trains_on_their_own_history_and_refuse_a_bad_one(
+) {
+    let dir = TempDir::new("cloud-models");
+    let data = dir.path("cloud-data");
+    let port = free_port();
+    let ep = endpoint(port);
+    let mut worker = spawn(
+        &[
+            "cloud",
+            "serve",
+            "--worker",
+            "w1",
+            "--homes",
+            "h1,h2",
+            "--data",
+            data.to_str().unwrap(),
+            "--listen",
+            &ep,
+            "--no-multicast",
+            "--retrain-every",
+            "off",
+        ],
+        &dir.path("worker.log"),
+    );
+    let s = session(&[port]).await;
+    for h in ["h1", "h2"] {
+        let key = CloudWorkersAll::new(id(h)).to_string();
+        assert!(
+            homeseek_zenoh::wait_alive(&s, &key, Duration::from_secs(60))
+                .await
+                .unwrap(),
+            "no worker token; log:\n{}",
+            worker.log_text()
+        );
+    }
+    // Each home's history: its own objects.
+    let of = |home: &str, objects: &[(&str, &str)]| {
+        let root = dir.path(&format!("crops-{home}"));
+        for (tag, file) in objects {
+            std::fs::create_dir_all(root.join(tag)).unwrap();
+            std::fs::copy(photo(file), root.join(tag).join(file)).unwrap();
+        }
+        root
+    };
+    let homes = [
+        (
+            "h1",
+            of("h1", &[("box", "box.png"), ("house", "building.jpg")]),
+        ),
+        (
+            "h2",
+            of("h2", &[("graffiti", "graf1.png"), ("fruit", "fruits.jpg")]),
+        ),
+    ];
+    let cli = |home: &str, args: &[&str]| {
+        let mut all = vec!["--home", home, "--connect", &ep, "--no-multicast"];
+        all.extend_from_slice(args);
+        run(&all, None)
+    };
+    // A node in each home, both named cam1, each with the starter model.
+    let scen = dir.path("idle.toml");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    std::fs::write(
+        &scen,
+        format!(
+            "map = \"{}\"\ncatalogue = \"{}\"\nseed = 1\nsampling_s = 2.0\nduration_s = 7200.0\nspeedup = 20.0\n\n[rig]\neye_m = [1.75, 2.5, 1.75]\ntarget_m = [1.75, 1.35, 0.75]\nhfov_deg = 60.0\n",
+            root.join("deploy/maps/lpr-1.toml").display(),
+            root.join("deploy/objects/catalogue.toml").display()
+        ),
+    )
+    .unwrap();
+    let node = |home: &str| {
+        let state = dir.path(&format!("state-{home}"));
+        spawn(
+            &[
+                "--home",
+                home,
+                "--connect",
+                &ep,
+                "--no-multicast",
+                "edge",
+                "dualcam",
+                "--name",
+                "cam1",
+                "--sim",
+                scen.to_str().unwrap(),
+                "--model",
+                "household",
+                "--state-dir",
+                state.to_str().unwrap(),
+            ],
+            &dir.path(&format!("node-{home}.log")),
+        )
+    };
+    let nodes = [node("h1"), node("h2")];
+    for ((home, crops), n) in homes.iter().zip(&nodes) {
+        let st = edge_status_when(&s, home, n, "reported", |_| true).await;
+        assert_eq!(st.model_version, None, "{st:?}");
+        let out = cli(
+            home,
+            &["cloud", "upload", crops.to_str().unwrap(), "--node", "cam1"],
+        );
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    // Every node that has asked: each home's cam1 (it asked when it started
+    // or when the worker's token appeared).
+    for (home, _) in &homes {
+        let until = std::time::Instant::now() + Duration::from_secs(60);
+        let done = loop {
+            let out = cli(home, &["cloud", "retrain"]);
+            if out.status.success() {
+                break stdout(&out);
+            }
+            assert!(
+                std::time::Instant::now() < until,
+                "{}\n{}",
+                String::from_utf8_lossy(&out.stderr),
+                worker.log_text()
+            );
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        };
+        assert!(
+            done.contains("cam1: model version 1 trained on 2 samples"),
+            "{done}"
+        );
+    }
+    for ((home, crops), n) in homes.iter().zip(&nodes) {
+        let st = edge_status_when(&s, home, n, "took model 1", |st| {
+            st.model_version == Some(1)
+        })
+        .await;
+        assert_eq!(st.clusters, 2, "{st:?}");
+        assert_eq!(st.model_refused, None);
+        // Its model is its own home's objects, kept in its state directory.
+        let kept = homeseek_dualcam::model::Model::from_bytes(
+            &std::fs::read(dir.path(&format!("state-{home}")).join("model.cbor")).unwrap(),
+        )
+        .unwrap();
+        let mut tags: Vec<String> = kept.clusters().iter().map(|c| c.tag.clone()).collect();
+        tags.sort();
+        let mut want: Vec<String> = std::fs::read_dir(crops)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        want.sort();
+        assert_eq!(tags, want, "{home}");
+        assert_eq!(kept.cloud_version(), Some(1));
+    }
+    // A model that does not read, offered as version 5: refused by name,
+    // and h1's node goes on with version 1.
+    let bad = homeseek_keyexprs::cloud::CloudModel {
+        node: id("cam1"),
+        version: 5,
+        trained_ns: now(),
+        samples: 2,
+        model: b"not a model".to_vec(),
+    };
+    let served = bad.clone();
+    let _fake = s
+        .declare_queryable("homeseek/h1/cloud/models/cam1")
+        .callback(move |q| {
+            let _ = homeseek_zenoh::reply(&q, q.key_expr().as_str(), &served);
+        })
+        .await
+        .unwrap();
+    homeseek_zenoh::publish(
+        &s,
+        "homeseek/h1/cloud/model-ready/cam1",
+        &homeseek_keyexprs::cloud::CloudModelReady {
+            node: id("cam1"),
+            version: 5,
+            bytes: 11,
+        },
+    )
+    .await
+    .unwrap();
+    let st = edge_status_when(&s, "h1", &nodes[0], "refused model 5", |st| {
+        st.model_refused.is_some()
+    })
+    .await;
+    let why = st.model_refused.clone().unwrap();
+    assert!(why.starts_with("version 5: model:"), "{why}");
+    assert_eq!(st.model_version, Some(1), "{st:?}");
+    // The home is forgotten once its worker stops: samples and models gone,
+    // the other home's kept.
+    drop(_fake);
+    worker.term();
+    let out = cli("h1", &["cloud", "forget", "--data", data.to_str().unwrap()]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!data.join("h1").exists());
+    let h2 = homeseek_cloud::history::History::open(&data, &id("h2")).unwrap();
+    assert_eq!(h2.latest_model(&id("cam1")).unwrap().unwrap().version, 1);
+    s.close().await.unwrap();
+}

@@ -65,6 +65,8 @@ async fn doctor_names_what_to_fix_in_a_running_home() {
         by_state: Vec::new(),
         sent_ns: Some(now()),
         disk_free_bytes: Some(20 << 30),
+        model_version: None,
+        model_refused: None,
     };
     let reply_key = key.clone();
     let _status = s

@@ -16,7 +16,16 @@ use crate::ids::{Id, Tag};
 use crate::jpeg::{fits_region, jpeg_image};
 use crate::wire::Roo;
 
-messages!(CloudCrop, CloudAnswer, CloudSamples, CloudSamplesAck);
+messages!(
+    CloudCrop,
+    CloudAnswer,
+    CloudSamples,
+    CloudSamplesAck,
+    CloudModel,
+    CloudModelReady,
+    CloudRetrain,
+    CloudRetrained
+);
 
 /// Most bytes of one crop's JPEG (a payload is at most 64 KiB in all).
 pub const MAX_CROP_JPEG_BYTES: usize = 60 * 1024;
@@ -215,6 +224,120 @@ impl Wire for CloudSamplesAck {
         codec::at_most("ids", self.ids.len(), MAX_SAMPLES_PER_UPLOAD)?;
         if self.new > self.ids.len() as u64 {
             return Err(bad("new", "exceeds the ids acknowledged"));
+        }
+        Ok(())
+    }
+}
+
+/// Most bytes of a [`CloudModel`]'s model file: it travels as a reply
+/// (at most [`crate::error::MAX_REPLY_BYTES`]), with room for the message.
+pub const MAX_MODEL_BYTES: usize = 15 * 1024 * 1024;
+/// Most models one [`CloudRetrained`] lists.
+pub const MAX_RETRAINED_MODELS: usize = 256;
+
+/// The reply to a get on `cloud/models/<node>`: a model the cloud trained
+/// for the node with Algorithm 2 on the home's whole labelled history. The
+/// node checks it (the file's own validation, which names the field at
+/// fault), and only then puts it in place of its own.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CloudModel {
+    /// The node it is for.
+    pub node: Id,
+    /// Its version for that node: 1, 2, …, higher is newer; the model file
+    /// records it too, and the two must agree.
+    pub version: u64,
+    /// When it was trained, UNIX ns (the cloud's clock).
+    pub trained_ns: u64,
+    /// Labelled samples of the history it was trained on.
+    pub samples: u64,
+    /// The model file (`homeseek-dualcam-model`, CBOR), at most 15 MiB.
+    #[serde(with = "codec::bytes")]
+    pub model: Vec<u8>,
+}
+
+impl Wire for CloudModel {
+    fn validate(&mut self, c: &mut Checks<'_>) -> Result<(), WireError> {
+        if self.version == 0 {
+            return Err(bad("version", "is 0; the cloud's versions start at 1"));
+        }
+        c.stamp("trained_ns", self.trained_ns)?;
+        if self.model.is_empty() {
+            return Err(bad("model", "is empty"));
+        }
+        codec::at_most("model", self.model.len(), MAX_MODEL_BYTES)
+    }
+}
+
+/// Put on `cloud/model-ready/<node>` when the cloud has a new model for the
+/// node: the node gets it from `cloud/models/<node>` if it is newer than
+/// its own.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CloudModelReady {
+    /// The node.
+    pub node: Id,
+    /// The new model's version.
+    pub version: u64,
+    /// Its size, bytes.
+    pub bytes: u64,
+}
+
+impl Wire for CloudModelReady {
+    fn validate(&mut self, _c: &mut Checks<'_>) -> Result<(), WireError> {
+        if self.version == 0 {
+            return Err(bad("version", "is 0; the cloud's versions start at 1"));
+        }
+        if self.bytes > MAX_MODEL_BYTES as u64 {
+            return Err(bad("bytes", format!("exceeds {MAX_MODEL_BYTES}")));
+        }
+        Ok(())
+    }
+}
+
+/// The payload of a get on `cloud/retrain/<worker>`: train the home's
+/// models now (every node that has sent samples, or one).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub struct CloudRetrain {
+    /// Only this node's model; absent: every node's.
+    #[serde(default)]
+    pub node: Option<Id>,
+}
+
+impl Wire for CloudRetrain {}
+
+/// One model a retraining made.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RetrainedModel {
+    /// The node.
+    pub node: Id,
+    /// Its new version.
+    pub version: u64,
+    /// Labelled samples of the history it was trained on.
+    pub samples: u64,
+    /// Samples the model keeps (a node holds at most so many).
+    pub kept: u64,
+    /// Clusters (one per object the history knows).
+    pub clusters: u64,
+    /// Size of the model file, bytes.
+    pub bytes: u64,
+}
+
+/// The reply to a [`CloudRetrain`]: the models trained, stored and
+/// announced.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CloudRetrained {
+    /// The worker that trained them.
+    pub worker: Id,
+    /// One per node, by node.
+    pub models: Vec<RetrainedModel>,
+}
+
+impl Wire for CloudRetrained {
+    fn validate(&mut self, _c: &mut Checks<'_>) -> Result<(), WireError> {
+        codec::at_most("models", self.models.len(), MAX_RETRAINED_MODELS)?;
+        for (i, m) in self.models.iter().enumerate() {
+            if m.version == 0 {
+                return Err(bad(format!("models[{i}].version"), "is 0"));
+            }
         }
         Ok(())
     }
@@ -500,5 +623,67 @@ mod tests {
         huge.samples[0].jpeg = jpeg_of(4000, 3000);
         let e = CloudSamples::decode(&huge.encode(), &ctx()).unwrap_err();
         assert!(e.to_string().contains("samples[0].jpeg"), "{e}");
+    }
+
+    #[test]
+    fn a_model_needs_a_version_bytes_and_a_past_stamp() {
+        let m = CloudModel {
+            node: id("desk"),
+            version: 3,
+            trained_ns: 1_000,
+            samples: 40,
+            model: vec![0xA0],
+        };
+        let c = DecodeCtx {
+            now_ns: Some(2_000),
+        };
+        assert_eq!(CloudModel::decode_reply(&m.encode(), &c).unwrap().msg, m);
+        let zero = CloudModel {
+            version: 0,
+            ..m.clone()
+        };
+        let e = CloudModel::decode_reply(&zero.encode(), &c).unwrap_err();
+        assert!(e.to_string().contains("version"), "{e}");
+        let empty = CloudModel {
+            model: Vec::new(),
+            ..m.clone()
+        };
+        let e = CloudModel::decode_reply(&empty.encode(), &c).unwrap_err();
+        assert!(e.to_string().contains("model"), "{e}");
+        let future = CloudModel {
+            trained_ns: u64::MAX / 2,
+            ..m.clone()
+        };
+        let e = CloudModel::decode_reply(&future.encode(), &c).unwrap_err();
+        assert!(e.to_string().contains("trained_ns"), "{e}");
+        // A model is larger than a put's 64 KiB: it comes as a reply.
+        let big = CloudModel {
+            model: vec![7; 100_000],
+            ..m.clone()
+        };
+        assert!(CloudModel::decode(&big.encode(), &c).is_err());
+        assert!(CloudModel::decode_reply(&big.encode(), &c).is_ok());
+        let ready = CloudModelReady {
+            node: id("desk"),
+            version: 0,
+            bytes: 10,
+        };
+        let e = CloudModelReady::decode(&ready.encode(), &c).unwrap_err();
+        assert!(e.to_string().contains("version"), "{e}");
+        let r = CloudRetrained {
+            worker: id("w1"),
+            models: vec![RetrainedModel {
+                node: id("desk"),
+                version: 0,
+                samples: 1,
+                kept: 1,
+                clusters: 1,
+                bytes: 1,
+            }],
+        };
+        let e = CloudRetrained::decode(&r.encode(), &c).unwrap_err();
+        assert!(e.to_string().contains("models[0].version"), "{e}");
+        let all = CloudRetrain::default();
+        assert_eq!(CloudRetrain::decode(&all.encode(), &c).unwrap().msg, all);
     }
 }

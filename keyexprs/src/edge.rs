@@ -76,6 +76,14 @@ pub struct EdgeStatus {
     /// Free space on the disk holding its ring of crops and scenes, bytes.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub disk_free_bytes: Option<u64>,
+    /// The version of the cloud's model the node recognises with (its
+    /// feedback may have refined it since); absent for a model of its own.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_version: Option<u64>,
+    /// Why the last model the cloud offered was refused (the node kept its
+    /// own), naming the version and the field at fault.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_refused: Option<String>,
 }
 
 impl Wire for EdgeStatus {
@@ -90,6 +98,15 @@ impl Wire for EdgeStatus {
         range("average_mw", self.average_mw, 0.0, f64::MAX)?;
         if let Some(r) = self.remaining {
             range("remaining", r, 0.0, 1.0)?;
+        }
+        if let Some(r) = &self.model_refused {
+            short("model_refused", r, 1024)?;
+        }
+        if self.model_version == Some(0) {
+            return Err(codec::bad(
+                "model_version",
+                "is 0; the cloud's versions start at 1",
+            ));
         }
         codec::at_most("by_state", self.by_state.len(), MAX_ENERGY_STATES)?;
         for (i, s) in self.by_state.iter().enumerate() {
@@ -131,6 +148,8 @@ mod tests {
             }],
             sent_ns: Some(1),
             disk_free_bytes: Some(1 << 30),
+            model_version: Some(2),
+            model_refused: None,
         }
     }
 
@@ -147,5 +166,9 @@ mod tests {
         bad.by_state[0].mj = -1.0;
         let e = EdgeStatus::decode(&bad.encode(), &DecodeCtx::trusting()).unwrap_err();
         assert!(e.to_string().contains("by_state[0].mj"), "{e}");
+        let mut bad = status();
+        bad.model_version = Some(0);
+        let e = EdgeStatus::decode(&bad.encode(), &DecodeCtx::trusting()).unwrap_err();
+        assert!(e.to_string().contains("model_version"), "{e}");
     }
 }

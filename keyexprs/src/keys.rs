@@ -435,6 +435,26 @@ declare_key! {
     CloudSamplesAll = "homeseek/{home}/cloud/samples/*" { home: Id }
 }
 declare_key! {
+    /// `qbl` the cloud: `get` the newest model it trained for a node,
+    /// replied with CloudModel (a reply: up to 16 MiB). With the parameter
+    /// `after=<version>` only a worker holding a newer one replies.
+    CloudModelKey = "homeseek/{home}/cloud/models/{node}" { home: Id, node: Id }
+}
+declare_key! {
+    /// The cloud's queryable for every node's model.
+    CloudModelsAll = "homeseek/{home}/cloud/models/*" { home: Id }
+}
+declare_key! {
+    /// `pub` CloudModelReady: the cloud has trained a new model for a node,
+    /// which fetches it from `cloud/models/<node>`.
+    CloudModelReadyKey = "homeseek/{home}/cloud/model-ready/{node}" { home: Id, node: Id }
+}
+declare_key! {
+    /// `qbl` a cloud worker: `get` with CloudRetrain, replied with
+    /// CloudRetrained once the models are trained, stored and announced.
+    CloudRetrainKey = "homeseek/{home}/cloud/retrain/{worker}" { home: Id, worker: Id }
+}
+declare_key! {
     /// Everything of one home (the recorder's default).
     HomeAll = "homeseek/{home}/**" { home: Id }
 }

@@ -1,7 +1,9 @@
 //! `homeseek cloud …`: the cloud tier's services. `serve` runs a recogniser
 //! worker for one or more homes; `upload` sends a folder of labelled
 //! crops to a home's history; `recognise` asks the workers about one
-//! image; `forget` deletes everything the cloud holds for a home.
+//! image; `retrain` has a worker train the nodes' models on the home's
+//! whole history now; `forget` deletes everything the cloud holds for a
+//! home.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -9,8 +11,12 @@ use std::time::Duration;
 use anyhow::{bail, Context, Result};
 use homeseek_cloud::history::forget;
 use homeseek_cloud::{ClientConfig, CloudClient, Worker, WorkerConfig};
+use homeseek_cloud_recognise::retrain::RetrainParams;
 use homeseek_cloud_recognise::GalleryParams;
-use homeseek_keyexprs::cloud::{CloudCrop, CloudSample, CloudSamples, MAX_SAMPLE_SIDE_PX};
+use homeseek_dualcam::features::Colour;
+use homeseek_keyexprs::cloud::{
+    CloudCrop, CloudRetrain, CloudSample, CloudSamples, MAX_SAMPLE_SIDE_PX,
+};
 use homeseek_keyexprs::{Id, Roo, Tag};
 
 use crate::common::{wait_for_signal, Common, Exit};
@@ -23,6 +29,9 @@ pub enum CloudCmd {
     Upload(UploadArgs),
     /// Ask the home's workers what an image shows (as a crop of its whole frame).
     Recognise(RecogniseArgs),
+    /// Have a worker train the home's nodes' models now, on the whole
+    /// history (Algorithm 2), and announce them to the nodes.
+    Retrain(RetrainArgs),
     /// Delete everything the cloud holds for `--home` (its directory under
     /// `--data`), with the workers on `--data` stopped.
     Forget(ForgetArgs),
@@ -45,6 +54,36 @@ pub struct ServeArgs {
     /// How many times the next tag's matches the best must keep.
     #[arg(long, default_value_t = GalleryParams::default().min_margin)]
     pub min_margin: f64,
+    /// Train the nodes' models again this often when the history has grown
+    /// (90s, 30m, 6h, 1d); `off`: only when asked (`homeseek cloud retrain`).
+    #[arg(long, default_value = "6h", value_name = "SPAN")]
+    pub retrain_every: String,
+    /// The colour the trained models read a region's hue in.
+    #[arg(long, value_enum, default_value_t = ColourArg::LightAdapted)]
+    pub colour: ColourArg,
+    /// Most samples a trained model keeps (a node holds the newest so many).
+    #[arg(long, default_value_t = RetrainParams::default().max_samples)]
+    pub max_samples: usize,
+}
+
+/// A model's colour, as given on the command line.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum ColourArg {
+    /// The camera's colour.
+    Camera,
+    /// Adapted to the light by the surface around the object.
+    LightAdapted,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct RetrainArgs {
+    /// Only this node's model (default: every node that has asked for one).
+    #[arg(long)]
+    pub node: Option<String>,
+    /// How long to wait for the models (90s, 5m, …): training reads the
+    /// whole history.
+    #[arg(long, default_value = "5m", value_name = "SPAN")]
+    pub within: String,
 }
 
 #[derive(Debug, clap::Args)]
@@ -86,6 +125,7 @@ pub async fn run(common: &Common, cmd: &CloudCmd) -> Result<()> {
         CloudCmd::Serve(a) => serve(common, a).await,
         CloudCmd::Upload(a) => upload(common, a).await,
         CloudCmd::Recognise(a) => recognise(common, a).await,
+        CloudCmd::Retrain(a) => retrain(common, a).await,
         CloudCmd::Forget(a) => {
             let home = common.home()?;
             let data = data_dir(&a.data)?;
@@ -125,6 +165,21 @@ async fn serve(common: &Common, a: &ServeArgs) -> Result<()> {
         ..GalleryParams::default()
     };
     gallery.validate().context("--min-inliers / --min-margin")?;
+    let retrain_every = match a.retrain_every.as_str() {
+        "off" => None,
+        t => Some(homeseek_words::parse_span("--retrain-every", t)?),
+    };
+    if a.max_samples == 0 {
+        bail!("--max-samples 0: a model keeps at least one sample");
+    }
+    let retrain = RetrainParams {
+        colour: match a.colour {
+            ColourArg::Camera => Colour::Camera,
+            ColourArg::LightAdapted => Colour::LightAdapted,
+        },
+        max_samples: a.max_samples,
+        ..RetrainParams::default()
+    };
     // A worker connected to a router (the cloud host's) listens nowhere
     // by default, so that several run on one host; one alone listens on
     // the default endpoint for the homes to reach it.
@@ -134,6 +189,8 @@ async fn serve(common: &Common, a: &ServeArgs) -> Result<()> {
         homes,
         data,
         gallery,
+        retrain,
+        retrain_every,
     };
     let s = session.clone();
     let w = tokio::task::spawn_blocking(move || Worker::start(&s, cfg))
@@ -242,5 +299,31 @@ async fn recognise(common: &Common, a: &RecogniseArgs) -> Result<()> {
         }
     }
     session.close().await.ok();
+    Ok(())
+}
+
+async fn retrain(common: &Common, a: &RetrainArgs) -> Result<()> {
+    let node = match &a.node {
+        Some(n) => Some(Id::new(n).with_context(|| format!("--node `{n}`"))?),
+        None => None,
+    };
+    let within = homeseek_words::parse_span("--within", &a.within)?;
+    let (session, c) = client(common).await?;
+    let got = c.retrain(&CloudRetrain { node }, within).await;
+    session.close().await.ok();
+    let done = match got {
+        Ok(d) => d.answer,
+        Err(homeseek_cloud::CloudError::NotFound(why)) => return Err(Exit::not_found(why).into()),
+        Err(e) => return Err(no_worker(e)),
+    };
+    for m in &done.models {
+        println!(
+            "{}: model version {} trained on {} samples ({} kept, {} objects, {} bytes) by {}, announced",
+            m.node, m.version, m.samples, m.kept, m.clusters, m.bytes, done.worker
+        );
+    }
+    if done.models.is_empty() {
+        println!("no model trained by {}", done.worker);
+    }
     Ok(())
 }

@@ -8,9 +8,15 @@
 //! next tag by [`GalleryParams::min_margin`], and otherwise the answer is
 //! that the cloud is not sure either (the node's answer stands).
 //!
+//! [`retrain`] trains a node's model on the home's whole history
+//! (Algorithm 2 on every labelled sample), for the node to use in place of
+//! its own.
+//!
 //! A [`Gallery`] is one home's samples. Nothing here knows the network:
 //! the cloud service feeds it the crops the home uploads and asks it about
 //! the crops the home sends.
+
+pub mod retrain;
 
 use homeseek_dualcam::features::{Descriptors, Sift, SiftParams};
 use homeseek_dualcam::model::is_valid_tag;

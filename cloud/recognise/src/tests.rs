@@ -120,3 +120,113 @@ fn settings_default_one_by_one_and_bad_ones_are_refused_by_name() {
         assert!(e.starts_with(&format!("{field}: ")), "{e}");
     }
 }
+
+mod retraining {
+    use super::photo;
+    use crate::retrain::{retrain, LabelledCrop, RetrainParams};
+    use homeseek_dualcam::model::Model;
+    use homeseek_dualcam::recognise::RecogniseParams;
+    use opencv::core::{Mat, Rect};
+    use opencv::prelude::*;
+
+    /// `n` crops of `file`, each a 120 px window a few px further along.
+    fn crops(tag: &str, file: &str, n: usize, first_stamp: u64) -> Vec<LabelledCrop> {
+        let m = photo(file);
+        (0..n)
+            .map(|i| {
+                let r = Rect::new(20 + 6 * i as i32, 20 + 4 * i as i32, 120, 120);
+                LabelledCrop {
+                    tag: tag.into(),
+                    stamp_ns: first_stamp + i as u64,
+                    image: Mat::roi(&m, r).unwrap().try_clone().unwrap(),
+                }
+            })
+            .collect()
+    }
+
+    fn clone(c: &LabelledCrop) -> LabelledCrop {
+        LabelledCrop {
+            tag: c.tag.clone(),
+            stamp_ns: c.stamp_ns,
+            image: c.image.try_clone().unwrap(),
+        }
+    }
+
+    fn history() -> Vec<LabelledCrop> {
+        let mut h = crops("book", "starry_night.jpg", 4, 0);
+        h.extend(crops("cup", "HappyFish.jpg", 4, 100));
+        h.extend(crops("keys", "board.jpg", 4, 200));
+        h
+    }
+
+    #[test]
+    fn the_cloud_trains_a_cluster_per_object_stamped_with_its_version() {
+        let h = history();
+        let r = retrain(
+            h.iter().map(clone),
+            RecogniseParams::default(),
+            &RetrainParams::default(),
+        )
+        .unwrap();
+        assert_eq!(r.samples, 12);
+        assert!(r.skipped.is_empty(), "{:?}", r.skipped);
+        let mut tags: Vec<&str> = r.model.clusters().iter().map(|c| c.tag.as_str()).collect();
+        tags.sort_unstable();
+        assert_eq!(tags, ["book", "cup", "keys"]);
+        assert_eq!(r.model.cloud_version(), None);
+        let mut model = r.model.clone();
+        model.set_cloud_version(3).unwrap();
+        // Every labelled crop sits in its own object's cluster.
+        for (s, &j) in r.model.samples().iter().zip(r.model.assignment()) {
+            assert_eq!(s.label.as_deref(), Some(r.model.clusters()[j].tag.as_str()));
+        }
+        // What travels is the file a node reads back whole.
+        let back = Model::from_bytes(&model.to_bytes().unwrap()).unwrap();
+        assert_eq!(back.cloud_version(), Some(3));
+        assert_eq!(back, model);
+        assert!(model.set_cloud_version(0).is_err());
+    }
+
+    #[test]
+    fn a_node_keeps_the_newest_samples_and_a_model_fits_its_bytes() {
+        let h = history();
+        let few = RetrainParams {
+            max_samples: 6,
+            ..RetrainParams::default()
+        };
+        let r = retrain(h.iter().map(clone), RecogniseParams::default(), &few).unwrap();
+        let mut stamps: Vec<u64> = r.model.samples().iter().map(|s| s.stamp_ns).collect();
+        stamps.sort_unstable();
+        assert_eq!(stamps, [102, 103, 200, 201, 202, 203]);
+        let full = retrain(
+            h.iter().map(clone),
+            RecogniseParams::default(),
+            &RetrainParams::default(),
+        )
+        .unwrap();
+        let small = RetrainParams {
+            max_bytes: full.bytes / 2,
+            ..RetrainParams::default()
+        };
+        let r = retrain(h.iter().map(clone), RecogniseParams::default(), &small).unwrap();
+        assert!(r.bytes <= small.max_bytes, "{}", r.bytes);
+        assert!(r.model.samples().len() < 12);
+        let tiny = RetrainParams {
+            max_bytes: 10,
+            ..RetrainParams::default()
+        };
+        let e = retrain(h.iter().map(clone), RecogniseParams::default(), &tiny).unwrap_err();
+        assert!(e.to_string().contains("max_bytes"), "{e}");
+    }
+
+    #[test]
+    fn a_history_with_no_usable_crop_is_refused() {
+        let e = retrain(
+            Vec::new(),
+            RecogniseParams::default(),
+            &RetrainParams::default(),
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("crops"), "{e}");
+    }
+}

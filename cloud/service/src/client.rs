@@ -11,9 +11,11 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use homeseek_escalation::rendezvous;
-use homeseek_keyexprs::cloud::{CloudAnswer, CloudCrop, CloudSamples, CloudSamplesAck};
+use homeseek_keyexprs::cloud::{
+    CloudAnswer, CloudCrop, CloudRetrain, CloudRetrained, CloudSamples, CloudSamplesAck,
+};
 use homeseek_keyexprs::keys::{
-    CloudRecogniseKey, CloudSamplesKey, CloudWorkerKey, CloudWorkersAll,
+    CloudRecogniseKey, CloudRetrainKey, CloudSamplesKey, CloudWorkerKey, CloudWorkersAll,
 };
 use homeseek_keyexprs::{Id, Message};
 use homeseek_zenoh::{query_one, zerr, QueryError};
@@ -161,6 +163,7 @@ impl CloudClient {
         request: &[u8],
         key_of: impl Fn(&Id) -> String,
         payload: Vec<u8>,
+        try_timeout: Duration,
     ) -> Result<Asked<M>, CloudError> {
         let started = Instant::now();
         let ranked = self.ranked(request).await?;
@@ -177,7 +180,7 @@ impl CloudClient {
                 &self.session,
                 &key_of(w),
                 Some(payload.clone()),
-                self.cfg.try_timeout,
+                try_timeout,
             )
             .await
             {
@@ -192,6 +195,9 @@ impl CloudClient {
                 }
                 Err(QueryError::Remote(e)) if e.error == "bad_payload" || e.error == "bad_key" => {
                     return Err(CloudError::Refused(e.to_string()))
+                }
+                Err(QueryError::Remote(e)) if e.error == "not_found" => {
+                    return Err(CloudError::NotFound(e.reason))
                 }
                 Err(e) => {
                     debug!(worker = %w, "cloud try failed: {e}");
@@ -213,6 +219,26 @@ impl CloudClient {
             &request,
             |w| CloudRecogniseKey::new(home.clone(), w.clone()).to_string(),
             crop.encode(),
+            self.cfg.try_timeout,
+        )
+        .await
+    }
+
+    /// Has a worker train the home's nodes' models now on the whole
+    /// history, waiting `within` for each try (training reads every
+    /// sample); the next worker is asked when one is already training or
+    /// does not answer. Nothing to train on is [`CloudError::NotFound`].
+    pub async fn retrain(
+        &self,
+        req: &CloudRetrain,
+        within: Duration,
+    ) -> Result<Asked<CloudRetrained>, CloudError> {
+        let home = self.cfg.home.clone();
+        self.ask(
+            home.as_str().as_bytes(),
+            |w| CloudRetrainKey::new(home.clone(), w.clone()).to_string(),
+            req.encode(),
+            within,
         )
         .await
     }

@@ -19,7 +19,18 @@ const SCHEMA: &str = "
         tag TEXT NOT NULL,
         stamp_ns INTEGER NOT NULL,
         jpeg BLOB NOT NULL,
-        UNIQUE(node, id));";
+        UNIQUE(node, id));
+    CREATE TABLE IF NOT EXISTS models(
+        node TEXT NOT NULL,
+        version INTEGER NOT NULL,
+        trained_ns INTEGER NOT NULL,
+        samples INTEGER NOT NULL,
+        upto_seq INTEGER NOT NULL,
+        model BLOB NOT NULL,
+        PRIMARY KEY(node, version));
+    CREATE TABLE IF NOT EXISTS nodes(
+        node TEXT PRIMARY KEY,
+        asked_ns INTEGER NOT NULL);";
 
 /// One stored sample.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -34,6 +45,23 @@ pub struct Stored {
     pub stamp_ns: u64,
     /// The crop.
     pub jpeg: Vec<u8>,
+}
+
+/// A model the cloud trained for a node, as kept.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StoredModel {
+    /// The node.
+    pub node: Id,
+    /// Its version for the node (1, 2, …).
+    pub version: u64,
+    /// When it was trained, UNIX ns.
+    pub trained_ns: u64,
+    /// Samples it was trained on.
+    pub samples: u64,
+    /// The history's newest sample then.
+    pub upto_seq: i64,
+    /// The model file.
+    pub model: Vec<u8>,
 }
 
 /// The directory holding everything the cloud keeps for `home`.
@@ -113,6 +141,135 @@ impl History {
     /// Whether it holds none.
     pub fn is_empty(&self) -> Result<bool, CloudError> {
         Ok(self.len()? == 0)
+    }
+
+    /// The newest sample's place in the history (0 when empty).
+    pub fn last_seq(&self) -> Result<i64, CloudError> {
+        self.conn
+            .query_row("SELECT COALESCE(MAX(seq), 0) FROM samples", [], |r| {
+                r.get(0)
+            })
+            .map_err(|e| db_error(&self.path, e))
+    }
+
+    /// Remembers that `node` asks for the cloud's models (at `now_ns`):
+    /// the nodes a retraining of every node trains for.
+    pub fn node_asked(&mut self, node: &Id, now_ns: u64) -> Result<(), CloudError> {
+        self.conn
+            .execute(
+                "INSERT INTO nodes(node, asked_ns) VALUES(?1, ?2)
+                 ON CONFLICT(node) DO UPDATE SET asked_ns = excluded.asked_ns",
+                params![node.as_str(), now_ns as i64],
+            )
+            .map(|_| ())
+            .map_err(|e| db_error(&self.path, e))
+    }
+
+    /// The nodes that have asked for models, by name.
+    pub fn model_nodes(&self) -> Result<Vec<Id>, CloudError> {
+        let fail = |e| db_error(&self.path, e);
+        let mut q = self
+            .conn
+            .prepare_cached("SELECT node FROM nodes ORDER BY node")
+            .map_err(fail)?;
+        let names = q
+            .query_map([], |r| r.get::<_, String>(0))
+            .map_err(fail)?
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(fail)?;
+        names
+            .iter()
+            .map(|n| {
+                Id::new(n).map_err(|e| CloudError::History {
+                    path: self.path.clone(),
+                    detail: format!("node `{n}`: {e}"),
+                })
+            })
+            .collect()
+    }
+
+    /// Keeps the model `model(version)` makes as the next version of
+    /// `node`'s model, unless (`force` false) a model as new (trained up to
+    /// `upto_seq` or later) is already kept, which another worker on this
+    /// history trained meanwhile: then `None`. The version is the next of
+    /// the node's, decided in the same transaction; only the newest is kept.
+    pub fn store_model(
+        &mut self,
+        node: &Id,
+        trained_ns: u64,
+        samples: u64,
+        upto_seq: i64,
+        force: bool,
+        model: impl FnOnce(u64) -> Result<Vec<u8>, CloudError>,
+    ) -> Result<Option<u64>, CloudError> {
+        let path = self.path.clone();
+        let fail = |e| db_error(&path, e);
+        let tx = self
+            .conn
+            .transaction_with_behavior(rusqlite::TransactionBehavior::Immediate)
+            .map_err(fail)?;
+        let (last, upto): (i64, i64) = tx
+            .query_row(
+                "SELECT COALESCE(MAX(version), 0), COALESCE(MAX(upto_seq), -1) FROM models WHERE node = ?1",
+                [node.as_str()],
+                |r| Ok((r.get(0)?, r.get(1)?)),
+            )
+            .map_err(fail)?;
+        if !force && upto >= upto_seq {
+            return Ok(None);
+        }
+        let version = last as u64 + 1;
+        let bytes = model(version)?;
+        tx.execute(
+            "INSERT INTO models(node, version, trained_ns, samples, upto_seq, model) VALUES(?1, ?2, ?3, ?4, ?5, ?6)",
+            params![node.as_str(), version as i64, trained_ns as i64, samples as i64, upto_seq, bytes],
+        )
+        .map_err(fail)?;
+        // Older versions are of no use to a node: only the newest is kept.
+        tx.execute(
+            "DELETE FROM models WHERE node = ?1 AND version < ?2",
+            params![node.as_str(), version as i64],
+        )
+        .map_err(fail)?;
+        tx.commit().map_err(fail)?;
+        Ok(Some(version))
+    }
+
+    /// The newest model kept for `node`, if any.
+    pub fn latest_model(&self, node: &Id) -> Result<Option<StoredModel>, CloudError> {
+        let fail = |e| db_error(&self.path, e);
+        let row = self
+            .conn
+            .query_row(
+                "SELECT version, trained_ns, samples, upto_seq, model FROM models
+                 WHERE node = ?1 ORDER BY version DESC LIMIT 1",
+                [node.as_str()],
+                |r| {
+                    Ok((
+                        r.get::<_, i64>(0)?,
+                        r.get::<_, i64>(1)?,
+                        r.get::<_, i64>(2)?,
+                        r.get::<_, i64>(3)?,
+                        r.get::<_, Vec<u8>>(4)?,
+                    ))
+                },
+            )
+            .map(Some)
+            .or_else(|e| match e {
+                rusqlite::Error::QueryReturnedNoRows => Ok(None),
+                e => Err(e),
+            })
+            .map_err(fail)?;
+        Ok(row.map(
+            |(version, trained_ns, samples, upto_seq, model)| StoredModel {
+                node: node.clone(),
+                version: version.max(0) as u64,
+                trained_ns: trained_ns.max(0) as u64,
+                samples: samples.max(0) as u64,
+                upto_seq,
+                model,
+            },
+        ))
     }
 
     /// The samples stored after `seq` (0: all), oldest first. A row that

@@ -11,6 +11,10 @@
 //!   loaded that home's history.
 //! - [`client`]: how a home asks: the live workers ranked by rendezvous
 //!   hashing for each crop, the first asked, the next after a timeout.
+//! - a worker's trainer (a second thread): Algorithm 2 on the home's whole
+//!   history, on `cloud/retrain/<worker>` and on a schedule when the history
+//!   has grown; the model kept per node (versions 1, 2, …), announced on
+//!   `cloud/model-ready/<node>` and served on `cloud/models/<node>`.
 //! - [`history::forget`]: everything the cloud holds for a home, deleted.
 //! - [`outbox`]: a home's labelled samples waiting, on disk, for the cloud
 //!   to acknowledge them.
@@ -23,6 +27,7 @@
 pub mod client;
 pub mod history;
 pub mod outbox;
+mod trainer;
 pub mod worker;
 
 use std::path::PathBuf;
@@ -137,6 +142,12 @@ pub enum CloudError {
         /// What each try gave.
         detail: String,
     },
+    /// A node's model could not be trained or kept.
+    #[error("training a model: {0}")]
+    Train(String),
+    /// A worker had nothing to do it with (no sample, no node): what it said.
+    #[error("{0}")]
+    NotFound(String),
     /// A worker refused the request (what it said).
     #[error("cloud worker refused: {0}")]
     Refused(String),

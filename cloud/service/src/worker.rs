@@ -11,10 +11,12 @@ use std::path::PathBuf;
 use std::sync::mpsc::{self, Receiver, SyncSender, TrySendError};
 use std::thread::JoinHandle;
 
+use homeseek_cloud_recognise::retrain::RetrainParams;
 use homeseek_cloud_recognise::{Gallery, GalleryParams};
-use homeseek_keyexprs::cloud::{CloudAnswer, CloudCrop, CloudSamples, CloudSamplesAck};
+use homeseek_keyexprs::cloud::{CloudAnswer, CloudCrop, CloudModel, CloudSamples, CloudSamplesAck};
 use homeseek_keyexprs::keys::{
-    CloudRecogniseKey, CloudSamplesAll, CloudSamplesKey, CloudWorkerKey,
+    CloudModelKey, CloudModelsAll, CloudRecogniseKey, CloudRetrainKey, CloudSamplesAll,
+    CloudSamplesKey, CloudWorkerKey,
 };
 use homeseek_keyexprs::{DecodeCtx, ErrorReply, Id, Message, Tag};
 use homeseek_zenoh::{hlc_now_ns, reply, reply_error, zerr};
@@ -44,6 +46,11 @@ pub struct WorkerConfig {
     pub data: PathBuf,
     /// The recogniser's settings.
     pub gallery: GalleryParams,
+    /// How the nodes' models are trained.
+    pub retrain: RetrainParams,
+    /// How often the nodes' models are trained again when the history has
+    /// grown since; `None`: only when asked (`cloud/retrain/<worker>`).
+    pub retrain_every: Option<std::time::Duration>,
 }
 
 /// What a worker holds of one home.
@@ -90,13 +97,22 @@ impl HomeState {
     }
 }
 
-fn decode_jpeg(jpeg: &[u8]) -> Result<Mat, String> {
+pub(crate) fn decode_jpeg(jpeg: &[u8]) -> Result<Mat, String> {
     homeseek_dualcam::image::decode(jpeg).map_err(|e| e.to_string())
 }
 
 enum Job {
     Recognise(usize, Query, std::time::Instant),
     Samples(usize, Query, std::time::Instant),
+    Model(usize, Query, std::time::Instant),
+}
+
+impl Job {
+    fn query(self) -> Query {
+        match self {
+            Job::Recognise(_, q, _) | Job::Samples(_, q, _) | Job::Model(_, q, _) => q,
+        }
+    }
 }
 
 /// A running worker; stops when dropped or with [`Worker::stop`].
@@ -105,6 +121,7 @@ pub struct Worker {
     _queryables: Vec<Queryable<()>>,
     thread: Option<JoinHandle<()>>,
     tx: Option<SyncSender<Job>>,
+    trainer: Option<crate::trainer::Trainer>,
     _lock: DataLock,
 }
 
@@ -114,7 +131,7 @@ impl std::fmt::Debug for Worker {
     }
 }
 
-fn err(error: &str, reason: impl Into<String>) -> ErrorReply {
+pub(crate) fn err(error: &str, reason: impl Into<String>) -> ErrorReply {
     ErrorReply {
         error: error.to_owned(),
         param: None,
@@ -172,8 +189,15 @@ impl Worker {
                 ));
             }
         }
+        let trainer = crate::trainer::Trainer::start(session, &cfg)?;
         let mut queryables = Vec::new();
         for (i, home) in cfg.homes.iter().enumerate() {
+            let key = CloudModelsAll::new(home.clone()).to_string();
+            queryables.push(declare(session, &key, tx.clone(), move |q| {
+                Job::Model(i, q, std::time::Instant::now())
+            })?);
+            let key = CloudRetrainKey::new(home.clone(), cfg.worker.clone()).to_string();
+            queryables.push(trainer.declare(session, &key, i)?);
             let key = CloudRecogniseKey::new(home.clone(), cfg.worker.clone()).to_string();
             queryables.push(declare(session, &key, tx.clone(), move |q| {
                 Job::Recognise(i, q, std::time::Instant::now())
@@ -200,6 +224,7 @@ impl Worker {
             _queryables: queryables,
             thread: Some(thread),
             tx: Some(tx),
+            trainer: Some(trainer),
             _lock: lock,
         })
     }
@@ -216,6 +241,9 @@ impl Worker {
         self.tx.take();
         if let Some(t) = self.thread.take() {
             let _ = t.join();
+        }
+        if let Some(t) = self.trainer.take() {
+            t.stop();
         }
     }
 }
@@ -237,9 +265,7 @@ fn declare(
         .callback(move |q| match tx.try_send(job(q)) {
             Ok(()) => {}
             Err(TrySendError::Full(j) | TrySendError::Disconnected(j)) => {
-                let q = match j {
-                    Job::Recognise(_, q, _) | Job::Samples(_, q, _) => q,
-                };
+                let q = j.query();
                 let _ = reply_error(&q, &err("unavailable", "the worker is busy; ask the next"));
             }
         })
@@ -250,9 +276,10 @@ fn declare(
 
 fn serve(session: &Session, cfg: &WorkerConfig, homes: &mut [HomeState], rx: Receiver<Job>) {
     while let Ok(job) = rx.recv() {
-        let (i, q, recognise, queued) = match job {
-            Job::Recognise(i, q, t) => (i, q, true, t),
-            Job::Samples(i, q, t) => (i, q, false, t),
+        let (i, q, kind, queued) = match job {
+            Job::Recognise(i, q, t) => (i, q, Kind::Recognise, t),
+            Job::Samples(i, q, t) => (i, q, Kind::Samples, t),
+            Job::Model(i, q, t) => (i, q, Kind::Model, t),
         };
         if queued.elapsed() > STALE_AFTER {
             let why = "the request waited too long; ask the next worker";
@@ -262,10 +289,10 @@ fn serve(session: &Session, cfg: &WorkerConfig, homes: &mut [HomeState], rx: Rec
         let home = &cfg.homes[i];
         let state = &mut homes[i];
         let now = hlc_now_ns(session);
-        let out = if recognise {
-            recognise_one(cfg, state, &q, now)
-        } else {
-            store_samples(&cfg.worker, state, home, &q, now)
+        let out = match kind {
+            Kind::Recognise => recognise_one(cfg, state, &q, now),
+            Kind::Samples => store_samples(&cfg.worker, state, home, &q, now),
+            Kind::Model => send_model(state, &q, now),
         };
         if let Err(e) = out {
             debug!(home = %home, key = %q.key_expr(), "refused: {}", e.reason);
@@ -274,8 +301,69 @@ fn serve(session: &Session, cfg: &WorkerConfig, homes: &mut [HomeState], rx: Rec
     }
 }
 
+#[derive(Clone, Copy)]
+enum Kind {
+    Recognise,
+    Samples,
+    Model,
+}
+
+/// Answers a get on `cloud/models/<node>` with the newest model kept for
+/// the node; with `after=<version>`, only when it is newer (no reply
+/// otherwise). The node is remembered as one that takes models.
+fn send_model(state: &mut HomeState, q: &Query, now_ns: u64) -> Result<(), ErrorReply> {
+    let key = CloudModelKey::parse(q.key_expr().as_str()).map_err(|e| {
+        err(
+            "bad_key",
+            format!("{e}: give one node, cloud/models/<node>"),
+        )
+    })?;
+    let mut after = 0u64;
+    for (k, v) in q.parameters().iter() {
+        match k {
+            "after" => {
+                after = v.parse().map_err(|_| ErrorReply {
+                    error: "bad_param".into(),
+                    param: Some("after".into()),
+                    reason: format!("after `{v}` is not a version (0, 1, 2, …)"),
+                })?
+            }
+            other => {
+                return Err(ErrorReply {
+                    error: "bad_param".into(),
+                    param: Some(other.to_owned()),
+                    reason: format!("cloud/models takes only `after`, not `{other}`"),
+                })
+            }
+        }
+    }
+    state
+        .history
+        .node_asked(&key.node, now_ns)
+        .map_err(|e| err("internal", e.to_string()))?;
+    let Some(m) = state
+        .history
+        .latest_model(&key.node)
+        .map_err(|e| err("internal", e.to_string()))?
+    else {
+        return Ok(());
+    };
+    if m.version <= after {
+        return Ok(());
+    }
+    let msg = CloudModel {
+        node: m.node,
+        version: m.version,
+        trained_ns: m.trained_ns,
+        samples: m.samples,
+        model: m.model,
+    };
+    debug!(node = %msg.node, version = msg.version, bytes = msg.model.len(), "model sent");
+    reply(q, q.key_expr().as_str(), &msg).map_err(|e| err("internal", e.to_string()))
+}
+
 /// `bad_payload` naming the field at fault.
-fn bad_field(field: &str, reason: String) -> ErrorReply {
+pub(crate) fn bad_field(field: &str, reason: String) -> ErrorReply {
     ErrorReply {
         error: "bad_payload".into(),
         param: Some(field.to_owned()),
@@ -284,7 +372,7 @@ fn bad_field(field: &str, reason: String) -> ErrorReply {
 }
 
 /// `bad_payload` for a message that did not decode, naming its field.
-fn wire_refusal(what: &str, e: &homeseek_keyexprs::WireError) -> ErrorReply {
+pub(crate) fn wire_refusal(what: &str, e: &homeseek_keyexprs::WireError) -> ErrorReply {
     ErrorReply {
         error: "bad_payload".into(),
         param: e.field.clone(),
@@ -292,7 +380,7 @@ fn wire_refusal(what: &str, e: &homeseek_keyexprs::WireError) -> ErrorReply {
     }
 }
 
-fn payload(q: &Query) -> Result<Vec<u8>, ErrorReply> {
+pub(crate) fn payload(q: &Query) -> Result<Vec<u8>, ErrorReply> {
     q.payload()
         .map(|p| p.to_bytes().into_owned())
         .ok_or_else(|| err("bad_payload", "the get carries no payload"))

@@ -7,9 +7,13 @@ use std::time::{Duration, Instant};
 
 use homeseek_cloud::history::{forget, home_dir, History};
 use homeseek_cloud::{ClientConfig, CloudClient, CloudError, Worker, WorkerConfig};
+use homeseek_cloud_recognise::retrain::RetrainParams;
 use homeseek_cloud_recognise::GalleryParams;
+use homeseek_dualcam::model::Model;
 use homeseek_escalation::rendezvous;
-use homeseek_keyexprs::cloud::{CloudCrop, CloudSample, CloudSamples};
+use homeseek_keyexprs::cloud::{
+    CloudCrop, CloudModel, CloudModelReady, CloudRetrain, CloudSample, CloudSamples,
+};
 use homeseek_keyexprs::keys::{CloudRecogniseKey, CloudWorkerKey};
 use homeseek_keyexprs::{Id, Roo, Tag};
 use homeseek_zenoh::SessionOptions;
@@ -86,6 +90,8 @@ fn worker(session: &zenoh::Session, name: &str, data: &Path) -> Worker {
             homes: vec![id("h1")],
             data: data.to_path_buf(),
             gallery: GalleryParams::default(),
+            retrain: RetrainParams::default(),
+            retrain_every: None,
         },
     )
     .unwrap()
@@ -326,4 +332,209 @@ fn walk(dir: &Path) -> Vec<String> {
         }
     }
     out
+}
+
+/// Every reply to a get on a node's models key, decoded.
+async fn models(s: &zenoh::Session, node: &str, after: u64) -> Vec<CloudModel> {
+    let key = homeseek_keyexprs::keys::CloudModelKey::new(id("h1"), id(node));
+    homeseek_zenoh::query::<CloudModel>(
+        s,
+        &format!("{key}?after={after}"),
+        None,
+        Duration::from_secs(5),
+    )
+    .await
+    .unwrap()
+    .into_iter()
+    .map(|r| r.unwrap().1)
+    .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_cloud_trains_each_nodes_model_on_the_whole_history_and_serves_the_newest() {
+    let data = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let ws = SessionOptions::loopback(&[endpoint(port)], &[])
+        .open()
+        .await
+        .unwrap();
+    let w = worker(&ws, "w1", data.path());
+    let (cs, c) = client(port, 1).await;
+    let within = Duration::from_secs(60);
+    // Nothing to train on yet: said as such, by name.
+    match c
+        .retrain(
+            &CloudRetrain {
+                node: Some(id("desk")),
+            },
+            within,
+        )
+        .await
+    {
+        Err(CloudError::NotFound(why)) => assert!(why.contains("no labelled sample"), "{why}"),
+        other => panic!("{other:?}"),
+    }
+    // No node has asked for a model: a retraining of every node has none.
+    c.upload(&samples(
+        "desk",
+        &[(1, "box", "box.png"), (2, "graffiti", "graf1.png")],
+    ))
+    .await
+    .unwrap();
+    match c.retrain(&CloudRetrain::default(), within).await {
+        Err(CloudError::NotFound(why)) => assert!(why.contains("asked"), "{why}"),
+        other => panic!("{other:?}"),
+    }
+    // Two nodes ask (nothing is held for them yet: no reply at all).
+    assert!(models(&cs, "desk", 0).await.is_empty());
+    assert!(models(&cs, "hall", 0).await.is_empty());
+    let ready: std::sync::Arc<std::sync::Mutex<Vec<CloudModelReady>>> = Default::default();
+    let got = ready.clone();
+    let _sub = homeseek_zenoh::subscribe::<CloudModelReady, _>(
+        &cs,
+        "homeseek/h1/cloud/model-ready/*",
+        std::sync::Arc::new(homeseek_keyexprs::SystemClock),
+        move |r| {
+            if let homeseek_zenoh::Received::Msg { msg, .. } = r {
+                got.lock().unwrap().push(msg);
+            }
+        },
+    )
+    .await
+    .unwrap();
+    // The hall's view is in the history too: each node's model learns from all.
+    c.upload(&samples("hall", &[(1, "house", "building.jpg")]))
+        .await
+        .unwrap();
+    let done = c
+        .retrain(&CloudRetrain::default(), within)
+        .await
+        .unwrap()
+        .answer;
+    let by_node: Vec<(&str, u64, u64, u64)> = done
+        .models
+        .iter()
+        .map(|m| (m.node.as_str(), m.version, m.samples, m.clusters))
+        .collect();
+    assert_eq!(by_node, [("desk", 1, 3, 3), ("hall", 1, 3, 3)]);
+    let m = models(&cs, "desk", 0).await;
+    assert_eq!(m.len(), 1);
+    let model = Model::from_bytes(&m[0].model).unwrap();
+    assert_eq!(model.cloud_version(), Some(1));
+    let mut tags: Vec<&str> = model.clusters().iter().map(|c| c.tag.as_str()).collect();
+    tags.sort_unstable();
+    assert_eq!(tags, ["box", "graffiti", "house"]);
+    // A node holding version 1 is sent nothing until a newer one exists.
+    assert!(models(&cs, "desk", 1).await.is_empty());
+    let again = c
+        .retrain(
+            &CloudRetrain {
+                node: Some(id("desk")),
+            },
+            within,
+        )
+        .await
+        .unwrap()
+        .answer;
+    assert_eq!(again.models.len(), 1);
+    assert_eq!(
+        (again.models[0].node.as_str(), again.models[0].version),
+        ("desk", 2)
+    );
+    assert_eq!(models(&cs, "desk", 1).await[0].version, 2);
+    // Each model is announced once it is kept.
+    let until = Instant::now() + Duration::from_secs(10);
+    while ready.lock().unwrap().len() < 3 {
+        assert!(Instant::now() < until, "{:?}", ready.lock().unwrap());
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let mut seen: Vec<(String, u64)> = ready
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|r| (r.node.to_string(), r.version))
+        .collect();
+    seen.sort();
+    assert_eq!(
+        seen,
+        [("desk".into(), 1), ("desk".into(), 2), ("hall".into(), 1)]
+    );
+    // Only the newest is kept; a bad parameter is refused by name.
+    let h = History::open(data.path(), &id("h1")).unwrap();
+    assert_eq!(h.latest_model(&id("desk")).unwrap().unwrap().version, 2);
+    let key = homeseek_keyexprs::keys::CloudModelKey::new(id("h1"), id("desk"));
+    let bad = homeseek_zenoh::query::<CloudModel>(
+        &cs,
+        &format!("{key}?after=soon"),
+        None,
+        Duration::from_secs(5),
+    )
+    .await
+    .unwrap();
+    match &bad[..] {
+        [Err(homeseek_zenoh::QueryError::Remote(e))] => {
+            assert_eq!(e.param.as_deref(), Some("after"), "{e:?}")
+        }
+        other => panic!("{other:?}"),
+    }
+    drop(w);
+    cs.close().await.unwrap();
+    ws.close().await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn on_a_schedule_a_model_is_trained_only_when_the_history_has_grown() {
+    let data = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let ws = SessionOptions::loopback(&[endpoint(port)], &[])
+        .open()
+        .await
+        .unwrap();
+    let w = Worker::start(
+        &ws,
+        WorkerConfig {
+            worker: id("w1"),
+            homes: vec![id("h1")],
+            data: data.path().to_path_buf(),
+            gallery: GalleryParams::default(),
+            retrain: RetrainParams::default(),
+            retrain_every: Some(Duration::from_millis(200)),
+        },
+    )
+    .unwrap();
+    let (cs, c) = client(port, 1).await;
+    assert!(models(&cs, "desk", 0).await.is_empty());
+    c.upload(&samples(
+        "desk",
+        &[(1, "box", "box.png"), (2, "house", "building.jpg")],
+    ))
+    .await
+    .unwrap();
+    let wait_for = |version: u64| {
+        let cs = cs.clone();
+        async move {
+            let until = Instant::now() + Duration::from_secs(30);
+            loop {
+                let m = models(&cs, "desk", version - 1).await;
+                if let Some(m) = m.into_iter().find(|m| m.version == version) {
+                    return m;
+                }
+                assert!(Instant::now() < until, "no model version {version}");
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        }
+    };
+    assert_eq!(wait_for(1).await.samples, 2);
+    // Rounds of the schedule with nothing new train nothing: the next
+    // version is the one the grown history makes, and the last.
+    let h = History::open(data.path(), &id("h1")).unwrap();
+    c.upload(&samples("desk", &[(3, "graffiti", "graf1.png")]))
+        .await
+        .unwrap();
+    let v2 = wait_for(2).await;
+    assert_eq!(v2.samples, 3);
+    assert_eq!(h.latest_model(&id("desk")).unwrap().unwrap().version, 2);
+    drop(w);
+    cs.close().await.unwrap();
+    ws.close().await.unwrap();
 }

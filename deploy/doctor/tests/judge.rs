@@ -31,6 +31,8 @@ fn status(node: &str, available: bool, sent_ns: u64, free: u64) -> Timed<EdgeSta
         by_state: Vec::new(),
         sent_ns: Some(sent_ns),
         disk_free_bytes: Some(free),
+        model_version: None,
+        model_refused: None,
     };
     Timed {
         value,

@@ -106,7 +106,10 @@ fn device_ingress(home: &str, d: &Device) -> Vec<(&'static [&'static str], Vec<S
         query.extend([
             k(&format!("store/events/{n}")),
             k(&format!("store/crops/{n}")),
+            // The models the cloud trains for it, announced and fetched.
+            k(&format!("cloud/models/{n}")),
         ]);
+        subscribe.push(k(&format!("cloud/model-ready/{n}")));
     };
     match d.role {
         Role::Gateway => unreachable!("the gateway may do everything in its home"),
@@ -119,7 +122,7 @@ fn device_ingress(home: &str, d: &Device) -> Vec<(&'static [&'static str], Vec<S
                 &mut subscribe,
                 &mut query,
             );
-            watch.push(k("nodes/gateway/*"));
+            watch.extend([k("nodes/gateway/*"), k("cloud/workers/*")]);
         }
         Role::Agent => {
             for a in &d.agents {

@@ -7,12 +7,14 @@
 //! - [`capture`]: OpenCV cameras, files and streams;
 //! - [`config`]: a node's settings and its errors;
 //! - [`node`]: the node (events out, crops and scenes served, feedback in,
-//!   liveliness and status with energy), around its sensing thread;
+//!   liveliness and status with energy), around its sensing thread; the
+//!   models the cloud trains for it, fetched, checked and swapped in;
 //! - [`ring`]: the bounded on-disk ring of crops and scenes;
 //! - [`unacked`]: the events the store has not acknowledged yet, on disk.
 
 pub mod capture;
-pub mod config;
+mod cloud_model;
+mod config;
 pub mod node;
 pub mod ring;
 mod sensing;

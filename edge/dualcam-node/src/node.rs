@@ -25,10 +25,12 @@ use homeseek_dualcam::cluster::SampleId;
 use homeseek_dualcam::model::Model;
 use homeseek_dualcam::node_source::NodeSource;
 use homeseek_dualcam::pipeline::Pipeline;
+use homeseek_keyexprs::cloud::CloudModelReady;
 use homeseek_keyexprs::edge::EdgeStatus;
 use homeseek_keyexprs::keys::{
-    gateway_role, EdgeEventKey, EdgeFeedbackKey, EdgeStatusKey, ImageAllOfNode, ImageKey,
-    NodesOfRole, RooAllOfNode, RooKey, StoreAckKey,
+    gateway_role, CloudModelKey, CloudModelReadyKey, CloudWorkersAll, EdgeEventKey,
+    EdgeFeedbackKey, EdgeStatusKey, ImageAllOfNode, ImageKey, NodesOfRole, RooAllOfNode, RooKey,
+    StoreAckKey,
 };
 use homeseek_keyexprs::{Clock, EdgeFeedback, ErrorReply, Id, StoreAck};
 use homeseek_zenoh::{publish_wait, reply, reply_error, Received};
@@ -59,6 +61,7 @@ pub struct DualcamNode {
     _feedback: zenoh::pubsub::Subscriber<()>,
     _acks: zenoh::pubsub::Subscriber<()>,
     _gateways: zenoh::pubsub::Subscriber<()>,
+    _cloud: (zenoh::pubsub::Subscriber<()>, zenoh::pubsub::Subscriber<()>),
 }
 
 impl Drop for DualcamNode {
@@ -208,7 +211,9 @@ pub async fn start(
         cfg.profile,
         first_id,
     )?;
-    for m in ring.metas() {
+    // Events before the cloud's model came added their samples to an older one.
+    let since = crate::cloud_model::model_since(&cfg.state_dir);
+    for m in ring.metas().filter(|m| m.local_id >= since) {
         if let Some(s) = m.sample {
             pipeline.remember_sample(m.local_id, SampleId(s));
         }
@@ -236,6 +241,8 @@ pub async fn start(
         by_state: Vec::new(),
         sent_ns: None,
         disk_free_bytes: None,
+        model_version: cfg.model.as_ref().and_then(Model::cloud_version),
+        model_refused: None,
     };
     let shared = Arc::new(Shared {
         ring: Mutex::new(ring),
@@ -247,6 +254,12 @@ pub async fn start(
         gateways: Mutex::new(std::collections::BTreeSet::new()),
         gateway_back: AtomicBool::new(false),
         closing: AtomicBool::new(false),
+        model_after: std::sync::atomic::AtomicU64::new(
+            cfg.model
+                .as_ref()
+                .and_then(Model::cloud_version)
+                .unwrap_or(0),
+        ),
     });
     let (home, node) = (cfg.home.clone(), cfg.node.clone());
     let mut queryables = Vec::new();
@@ -343,6 +356,54 @@ pub async fn start(
             .spawn(move || resend_loop(&s, &session, &key))
             .map_err(|e| NodeError::Source(e.to_string()))?;
     }
+    // The cloud's models: asked for now, when announced, when a worker
+    // appears, and every few minutes.
+    let (fetch_tx, fetch_rx) = mpsc::channel::<()>();
+    let _ = fetch_tx.send(());
+    let s = shared.clone();
+    let (ready_node, ready_tx) = (node.clone(), fetch_tx.clone());
+    let model_ready = homeseek_zenoh::subscribe::<CloudModelReady, _>(
+        session,
+        &CloudModelReadyKey::new(home.clone(), node.clone()).to_string(),
+        clock.clone(),
+        move |r| match r {
+            Received::Msg { msg, .. } if msg.node == ready_node => {
+                if msg.version > s.model_after.load(Ordering::SeqCst) {
+                    let _ = ready_tx.send(());
+                }
+            }
+            Received::Msg { key, msg, .. } => {
+                warn!(node = %ready_node, "ignoring a CloudModelReady on {key} naming node {}", msg.node)
+            }
+            Received::Bad { key, error } => {
+                warn!(node = %ready_node, "bad CloudModelReady on {key}: {error}")
+            }
+        },
+    )
+    .await?;
+    let workers_tx = std::sync::Mutex::new(fetch_tx);
+    let cloud_workers = session
+        .liveliness()
+        .declare_subscriber(CloudWorkersAll::new(home.clone()).to_string())
+        .callback(move |sample| {
+            if sample.kind() == SampleKind::Put {
+                let _ = workers_tx
+                    .lock()
+                    .unwrap_or_else(|p| p.into_inner())
+                    .send(());
+            }
+        })
+        .await
+        .map_err(homeseek_zenoh::zerr)?;
+    {
+        let s = shared.clone();
+        let session = session.clone();
+        let key = CloudModelKey::new(home.clone(), node.clone()).to_string();
+        std::thread::Builder::new()
+            .name("dualcam-models".into())
+            .spawn(move || crate::cloud_model::fetch_loop(&s, &session, &key, &fetch_rx))
+            .map_err(|e| NodeError::Source(e.to_string()))?;
+    }
     let sensing = Sensing {
         session: session.clone(),
         cfg,
@@ -372,6 +433,7 @@ pub async fn start(
         _feedback: feedback,
         _acks: acks,
         _gateways: gateways,
+        _cloud: (model_ready, cloud_workers),
     })
 }
 

@@ -15,6 +15,7 @@ use homeseek_dualcam::node_source::NodeSource;
 use homeseek_dualcam::pipeline::{Feedback, HighCamera, Pipeline, Report};
 use homeseek_dualcam::source::Frame;
 use homeseek_dualcam::DualcamError;
+use homeseek_keyexprs::cloud::CloudModel;
 use homeseek_keyexprs::edge::StateEnergy;
 use homeseek_keyexprs::keys::{edge_role, EdgeEventKey, EdgeFeedbackAckKey, NodeAliveKey};
 use homeseek_keyexprs::{
@@ -177,6 +178,15 @@ impl Sensing {
         while let Ok(c) = self.rx.try_recv() {
             match c {
                 Cmd::Feedback(fb) => self.apply(fb),
+                Cmd::Model(m) => self.take_model(m),
+                Cmd::ModelRefused(why) => {
+                    self.shared
+                        .status
+                        .lock()
+                        .unwrap_or_else(|p| p.into_inner())
+                        .model_refused = Some(why);
+                    self.publish_status(None);
+                }
                 Cmd::QueryWake { bytes } => {
                     let now = self.clock.now_ns();
                     let reports = {
@@ -295,12 +305,51 @@ impl Sensing {
         }
         if changed {
             if let Some(m) = self.pipeline.model() {
-                if let Err(e) = save_model(&self.cfg.state_dir, m) {
+                if let Err(e) = save_model(&self.cfg.state_dir, m, None) {
                     warn!(node = %self.cfg.node, "keeping the refined model: {e}");
                 }
             }
             self.publish_status(None);
         }
+    }
+
+    /// Puts a model the cloud trained in place of the node's own, once
+    /// checked whole and kept in the state directory; a refused one leaves
+    /// the node's model as it was, and the status says why.
+    fn take_model(&mut self, m: CloudModel) {
+        let after = self
+            .shared
+            .model_after
+            .fetch_max(m.version, Ordering::SeqCst);
+        if m.version <= after {
+            return;
+        }
+        let taken = crate::cloud_model::accept(&self.cfg.node, &m).and_then(|model| {
+            save_model(
+                &self.cfg.state_dir,
+                &model,
+                Some(self.pipeline.next_local_id()),
+            )
+            .map_err(|e| format!("cannot keep it: {e}"))?;
+            Ok(model)
+        });
+        let refused = match taken {
+            Ok(model) => {
+                info!(node = %self.cfg.node, version = m.version, samples = m.samples, clusters = model.clusters().len(), colour = ?model.colour(), "recognising with the cloud's model");
+                self.pipeline.replace_model(model);
+                None
+            }
+            Err(why) => {
+                warn!(node = %self.cfg.node, "the cloud's model version {} refused, keeping the one in use: {why}", m.version);
+                Some(format!("version {}: {why}", m.version))
+            }
+        };
+        self.shared
+            .status
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .model_refused = refused;
+        self.publish_status(None);
     }
 
     fn handle(&mut self, reports: Vec<Report>) {
@@ -389,6 +438,7 @@ impl Sensing {
                 .model()
                 .map_or(0, |m| m.clusters().len() as u64);
             st.th_tag = self.pipeline.th_tag();
+            st.model_version = self.pipeline.model().and_then(Model::cloud_version);
             st.energy_mj = energy.total_mj.max(0.0);
             st.average_mw = energy.average_mw.max(0.0);
             st.remaining = energy.remaining_fraction.map(|f| f.clamp(0.0, 1.0));
@@ -465,9 +515,22 @@ enum SaveModelError {
     },
 }
 
-fn save_model(state_dir: &Path, m: &Model) -> Result<(), SaveModelError> {
+/// Keeps `m` in the state directory (written whole, then put in place);
+/// with `since`, a model from the cloud that events from that local id on
+/// add their samples to (kept first: a crash between the two leaves the
+/// older model with fewer events it can refine, never the wrong ones).
+fn save_model(state_dir: &Path, m: &Model, since: Option<u64>) -> Result<(), SaveModelError> {
     let bytes = m.to_bytes()?;
     std::fs::create_dir_all(state_dir).map_err(SaveModelError::Dir)?;
+    if let Some(first) = since {
+        let path = crate::cloud_model::since_file(state_dir);
+        let tmp = path.with_extension("since-tmp");
+        std::fs::write(&tmp, first.to_string()).map_err(|source| SaveModelError::File {
+            path: tmp.clone(),
+            source,
+        })?;
+        std::fs::rename(&tmp, &path).map_err(|source| SaveModelError::File { path, source })?;
+    }
     let path = model_file(state_dir);
     let tmp = path.with_extension("tmp");
     std::fs::write(&tmp, bytes).map_err(|source| SaveModelError::File {

@@ -2,10 +2,11 @@
 //! status, the unacknowledged events, the gateways alive, and the commands
 //! queued for the sensing thread.
 
-use std::sync::atomic::AtomicBool;
+use std::sync::atomic::{AtomicBool, AtomicU64};
 use std::sync::mpsc;
 use std::sync::Mutex;
 
+use homeseek_keyexprs::cloud::CloudModel;
 use homeseek_keyexprs::edge::EdgeStatus;
 use homeseek_keyexprs::EdgeFeedback;
 
@@ -14,7 +15,13 @@ use crate::unacked::Unacked;
 
 pub(crate) enum Cmd {
     Feedback(EdgeFeedback),
-    QueryWake { bytes: usize },
+    QueryWake {
+        bytes: usize,
+    },
+    /// A model the cloud trained for this node.
+    Model(CloudModel),
+    /// A reply to the model fetch that was not a model, with why.
+    ModelRefused(String),
 }
 
 pub(crate) struct Shared {
@@ -32,6 +39,9 @@ pub(crate) struct Shared {
     pub(crate) gateway_back: AtomicBool,
     /// The node is being dropped: the resend thread ends.
     pub(crate) closing: AtomicBool,
+    /// The newest version of the cloud's model taken or refused: the
+    /// fetch asks only for newer ones.
+    pub(crate) model_after: AtomicU64,
 }
 
 impl Shared {

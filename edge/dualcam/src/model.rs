@@ -321,6 +321,7 @@ pub struct Model {
     max_samples: usize,
     next_id: u64,
     pending_constraints: usize,
+    cloud_version: Option<u64>,
 }
 
 impl Model {
@@ -476,6 +477,7 @@ impl Model {
             max_samples: DEFAULT_MAX_SAMPLES,
             next_id,
             pending_constraints: 0,
+            cloud_version: None,
         };
         let report = TrainReport {
             clusters: reports,
@@ -567,6 +569,25 @@ impl Model {
     /// The id the next added sample will get.
     pub fn next_id(&self) -> u64 {
         self.next_id
+    }
+
+    /// The version the cloud gave this model when it trained it (its
+    /// node's feedback may have refined it since); `None` for a model
+    /// trained or refined only at home.
+    pub fn cloud_version(&self) -> Option<u64> {
+        self.cloud_version
+    }
+
+    /// Records the cloud's version of this model (1, 2, …).
+    pub fn set_cloud_version(&mut self, version: u64) -> Result<(), ModelError> {
+        if version == 0 {
+            return Err(invalid(
+                "cloud_version",
+                "is 0; the cloud's versions start at 1",
+            ));
+        }
+        self.cloud_version = Some(version);
+        Ok(())
     }
 
     /// Constraints added since the last update.

@@ -360,6 +360,15 @@ impl Pipeline {
         base + (governed - self.params.governor.base).max(0.0)
     }
 
+    /// Puts `model` (one the cloud trained, already checked) in place of
+    /// the one it recognises with. The samples earlier events added belong
+    /// to the old model: feedback on those events refines nothing now (it
+    /// is refused, naming the event).
+    pub fn replace_model(&mut self, model: Model) {
+        self.model = Some(model);
+        self.samples.clear();
+    }
+
     /// Remembers that event `local_id` added model sample `sample` (after a
     /// restart, from the node's stored index).
     pub fn remember_sample(&mut self, local_id: u64, sample: crate::cluster::SampleId) {

@@ -37,27 +37,46 @@ pub fn parse_time(flag: &str, text: &str, now_ns: u64) -> Result<u64, TimeError>
             why: "does not fit in u64 nanoseconds",
         });
     }
-    let age = text
+    let age = span(
+        flag,
+        text,
+        "give UNIX nanoseconds or an age like 90s, 30m, 2h, 3d",
+    )?;
+    let age_ns = u64::try_from(age.as_nanos()).unwrap_or(u64::MAX);
+    Ok(now_ns.saturating_sub(age_ns))
+}
+
+/// A length of time given as a flag (`90s`, `30m`, `2h`, `3d`), positive.
+pub fn parse_span(flag: &str, text: &str) -> Result<std::time::Duration, TimeError> {
+    let d = span(flag, text, "give a length of time like 90s, 30m, 2h, 3d")?;
+    if d.is_zero() {
+        return Err(TimeError {
+            flag: flag.to_owned(),
+            text: text.to_owned(),
+            why: "the length must be more than 0",
+        });
+    }
+    Ok(d)
+}
+
+fn span(flag: &str, text: &str, hint: &'static str) -> Result<std::time::Duration, TimeError> {
+    let fail = |why| TimeError {
+        flag: flag.to_owned(),
+        text: text.to_owned(),
+        why,
+    };
+    let d = text
         .parse::<jiff::Span>()
         .ok()
         .and_then(|s| {
             s.to_duration(jiff::SpanRelativeTo::days_are_24_hours())
                 .ok()
         })
-        .ok_or_else(|| TimeError {
-            flag: flag.to_owned(),
-            text: text.to_owned(),
-            why: "give UNIX nanoseconds or an age like 90s, 30m, 2h, 3d",
-        })?;
-    if age.is_negative() {
-        return Err(TimeError {
-            flag: flag.to_owned(),
-            text: text.to_owned(),
-            why: "the age must be positive",
-        });
+        .ok_or_else(|| fail(hint))?;
+    if d.is_negative() {
+        return Err(fail("the age must be positive"));
     }
-    let age_ns = u64::try_from(age.as_nanos()).unwrap_or(u64::MAX);
-    Ok(now_ns.saturating_sub(age_ns))
+    std::time::Duration::try_from(d).map_err(|_| fail(hint))
 }
 
 /// `2026-12-14 11:30:05 UTC`
@@ -458,6 +477,22 @@ mod tests {
         assert_eq!(names(&["a"]), "a");
         assert_eq!(names(&["a", "b"]), "a and b");
         assert_eq!(names(&["a", "b", "c"]), "a, b and c");
+    }
+
+    #[test]
+    fn a_length_of_time_is_positive_and_named_when_bad() {
+        assert_eq!(
+            parse_span("--every", "90s").unwrap(),
+            std::time::Duration::from_secs(90)
+        );
+        assert_eq!(
+            parse_span("--every", "2h").unwrap(),
+            std::time::Duration::from_secs(7200)
+        );
+        let e = parse_span("--every", "0s").unwrap_err();
+        assert!(e.to_string().contains("--every"), "{e}");
+        assert!(parse_span("--every", "soon").is_err());
+        assert!(parse_span("--every", "-5m").is_err());
     }
 
     #[test]

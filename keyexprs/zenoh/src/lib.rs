@@ -311,6 +311,9 @@ pub enum QueryError {
     NoReply(String),
 }
 
+/// Every reply of a get, each its key and message or why it is not one.
+pub type Replies<M> = Vec<Result<(String, M), QueryError>>;
+
 /// Sends a get (with an optional payload) and returns every reply's raw payload.
 pub async fn query_raw(
     session: &Session,
@@ -354,7 +357,7 @@ pub async fn query<M: Message>(
     selector: &str,
     payload: Option<Vec<u8>>,
     timeout: Duration,
-) -> Result<Vec<Result<(String, M), QueryError>>, Error> {
+) -> Result<Replies<M>, Error> {
     Ok(query_raw(session, selector, payload, timeout)
         .await?
         .into_iter()
@@ -366,6 +369,46 @@ pub async fn query<M: Message>(
             })
         })
         .collect())
+}
+
+/// [`query`] for a thread outside the async runtime: blocks until every
+/// queryable has answered or the timeout, and decodes each reply as `M`.
+pub fn query_wait<M: Message>(
+    session: &Session,
+    selector: &str,
+    payload: Option<Vec<u8>>,
+    timeout: Duration,
+) -> Result<Replies<M>, Error> {
+    let mut get = session
+        .get(selector)
+        .target(QueryTarget::BestMatching)
+        .consolidation(ConsolidationMode::None)
+        .timeout(timeout);
+    if let Some(p) = payload {
+        get = get.payload(p).encoding(cbor_encoding());
+    }
+    let replies = get.wait().map_err(zerr)?;
+    let mut out = Vec::new();
+    while let Ok(reply) = replies.recv() {
+        out.push(match reply.result() {
+            Ok(sample) => {
+                let key = sample.key_expr().as_str().to_owned();
+                M::decode_reply(&sample.payload().to_bytes(), &DecodeCtx::trusting())
+                    .map(|d| (key.clone(), d.msg))
+                    .map_err(|error| QueryError::BadReply { key, error })
+            }
+            Err(err) => Err(
+                match ErrorReply::decode_reply(&err.payload().to_bytes(), &DecodeCtx::trusting()) {
+                    Ok(d) => QueryError::Remote(d.msg),
+                    Err(error) => QueryError::BadReply {
+                        key: selector.to_owned(),
+                        error,
+                    },
+                },
+            ),
+        });
+    }
+    Ok(out)
 }
 
 /// [`query_one`] for a thread outside the async runtime: blocks until the

@@ -56,6 +56,8 @@ struct ModelFileRef<'a> {
     clusters: &'a [Cluster],
     assignment: &'a [usize],
     constraints: &'a ConstraintSet,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    cloud_version: Option<u64>,
 }
 
 /// On-disk layout (owned, for reading).
@@ -74,6 +76,10 @@ struct ModelFile {
     clusters: Vec<Cluster>,
     assignment: Vec<usize>,
     constraints: ConstraintSet,
+    /// Absent from a model trained at home, and from files written before
+    /// the cloud trained models.
+    #[serde(default)]
+    cloud_version: Option<u64>,
 }
 
 impl Model {
@@ -94,6 +100,7 @@ impl Model {
             clusters: &self.clusters,
             assignment: &self.assignment,
             constraints: &self.constraints,
+            cloud_version: self.cloud_version,
         };
         let mut out = Vec::new();
         ciborium::into_writer(&file, &mut out).map_err(|e| ModelError::Encode(e.to_string()))?;
@@ -177,6 +184,12 @@ impl Model {
         file.update_params
             .validate()
             .map_err(|e| cluster_param_error("update_params", e))?;
+        if file.cloud_version == Some(0) {
+            return Err(invalid(
+                "cloud_version",
+                "is 0; the cloud's versions start at 1",
+            ));
+        }
         if file.max_samples == 0 {
             return Err(invalid("max_samples", "must be at least 1"));
         }
@@ -283,6 +296,7 @@ impl Model {
             max_samples: file.max_samples,
             next_id: file.next_id,
             pending_constraints: file.pending_constraints,
+            cloud_version: file.cloud_version,
         })
     }
 }
