@@ -102,6 +102,10 @@ pub async fn run(common: &Common, args: &GatewayArgs) -> Result<()> {
         let mut c = homeseek_gateway::cloud::CloudOptions::new();
         c.escalate_below = args.cloud_below;
         c.policy.budget.requests = args.cloud_budget;
+        // A crop the gateway has no copy of is fetched from its node: the
+        // node's radio pays for its bytes (the dissertation's energy model).
+        c.policy.radio_uj_per_byte =
+            homeseek_dualcam::energy::PowerProfile::dissertation().radio_tx_uj_per_byte;
         c.policy
             .validate()
             .map_err(|e| anyhow::anyhow!("--cloud-budget: {e}"))?;

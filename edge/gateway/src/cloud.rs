@@ -126,6 +126,8 @@ pub(crate) enum Job {
         local_id: u64,
         tag: homeseek_keyexprs::Tag,
     },
+    /// The gateway stops: keep what waits to be learnt, then end.
+    Stop,
 }
 
 /// The escalation thread's handle.
@@ -352,11 +354,20 @@ impl Escalator<'_> {
     /// A sighting the person confirmed or labelled: its crop kept in the
     /// outbox, then sent when it can be.
     fn learn(&mut self, node: Id, local_id: u64, tag: homeseek_keyexprs::Tag) {
+        if self.keep(node, local_id, tag) && self.reachable() {
+            self.flush();
+        }
+        self.report(None);
+    }
+
+    /// Keeps the labelled crop of `node`'s sighting `local_id` in the
+    /// outbox; whether it is there.
+    fn keep(&mut self, node: Id, local_id: u64, tag: homeseek_keyexprs::Tag) -> bool {
         let jpeg = match crop_for_cloud(self.shared, &node, local_id) {
             Ok((jpeg, _)) => jpeg,
             Err(why) => {
                 debug!(node = %node, local_id, "no crop to learn from: {why}");
-                return;
+                return false;
             }
         };
         let sample = CloudSample {
@@ -367,13 +378,34 @@ impl Escalator<'_> {
             jpeg,
         };
         match self.outbox.add(&node, &sample) {
-            Ok(_) if self.reachable() => self.flush(),
-            Ok(_) => {}
+            Ok(_) => true,
             Err(e) => {
-                warn!(node = %node, local_id, "the labelled crop could not be kept for the cloud: {e}")
+                warn!(node = %node, local_id, "the labelled crop could not be kept for the cloud: {e}");
+                false
             }
         }
-        self.report(None);
+    }
+
+    /// At the gateway's stop: what waits to be learnt goes into the outbox
+    /// (sent after the next start); crops waiting for a decision stay local.
+    fn stop(&mut self, rx: &Receiver<Job>) {
+        let mut kept = 0;
+        while let Ok(job) = rx.try_recv() {
+            if let Job::Learn {
+                node,
+                local_id,
+                tag,
+            } = job
+            {
+                kept += usize::from(self.keep(node, local_id, tag));
+            }
+        }
+        if kept > 0 {
+            info!(
+                samples = kept,
+                "labelled crops kept in the outbox for the next start"
+            );
+        }
     }
 
     /// Whether `c` is new (a node repeats what the store has not acked).
@@ -546,7 +578,7 @@ fn run(
     e.report(None);
     loop {
         if shared.stopping.load(std::sync::atomic::Ordering::SeqCst) {
-            return;
+            return e.stop(&rx);
         }
         e.measure_if_due();
         let wait = PROBE_PERIOD.saturating_sub(e.last_measured.elapsed());
@@ -557,6 +589,7 @@ fn run(
                 local_id,
                 tag,
             }) => e.learn(node, local_id, tag),
+            Ok(Job::Stop) => return e.stop(&rx),
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => return,
         }

@@ -327,6 +327,7 @@ impl Shared {
 pub struct Gateway {
     shared: Arc<Shared>,
     ingest: Option<JoinHandle<()>>,
+    escalation: Option<JoinHandle<()>>,
     _replier: JoinHandle<()>,
     _publisher: JoinHandle<()>,
     _subscribers: Vec<Subscriber<()>>,
@@ -387,7 +388,7 @@ impl Gateway {
                 .map(|c| (cloud::Escalation { tx: esc_tx }, c.escalate_below)),
             cloud_status: Mutex::new(cfg.cloud.as_ref().map(|_| Default::default())),
         });
-        let _escalation = match &cfg.cloud {
+        let escalation = match &cfg.cloud {
             Some(c) => Some(cloud::start(Arc::clone(&shared), c.clone(), esc_rx).await?),
             None => None,
         };
@@ -527,6 +528,7 @@ impl Gateway {
         Ok(Self {
             shared,
             ingest: Some(ingest),
+            escalation,
             _replier: replier,
             _publisher: publisher,
             _subscribers: vec![events, feedback, feedback_acks],
@@ -558,6 +560,9 @@ impl Gateway {
             self.shared.stopping.store(true, Ordering::SeqCst);
             // With a full queue the ingest thread sees `stopping` instead.
             let _ = self.shared.tx.try_send(Input::Stop);
+            if let Some((esc, _)) = &self.shared.escalation {
+                let _ = esc.tx.try_send(cloud::Job::Stop);
+            }
             let until = Instant::now() + STOP_LIMIT;
             while !h.is_finished() && Instant::now() < until {
                 std::thread::sleep(Duration::from_millis(10));
@@ -567,6 +572,20 @@ impl Gateway {
             } else {
                 error!(
                     "the ingest thread did not stop within {} s; leaving it",
+                    STOP_LIMIT.as_secs()
+                );
+            }
+        }
+        if let Some(h) = self.escalation.take() {
+            let until = Instant::now() + STOP_LIMIT;
+            while !h.is_finished() && Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            if h.is_finished() {
+                let _ = h.join();
+            } else {
+                error!(
+                    "the cloud's escalation thread did not stop within {} s; leaving it",
                     STOP_LIMIT.as_secs()
                 );
             }

@@ -299,8 +299,14 @@ pub fn edge_status_line(st: &EdgeStatus) -> String {
         .remaining
         .map(|r| format!(", battery {:.0} %", r * 100.0))
         .unwrap_or_default();
+    let model = match (st.model_version, &st.model_refused) {
+        (Some(v), None) => format!(" (the cloud's model {v})"),
+        (Some(v), Some(why)) => format!(" (the cloud's model {v}; refused {why})"),
+        (None, Some(why)) => format!(" (its own model; the cloud's refused: {why})"),
+        (None, None) => String::new(),
+    };
     format!(
-        "{:<10} {} ({state}; {} frames, {} skipped, {} placed, {} taken, {} waiting, {} wakes; {} clusters, TH_tag {:.2}; {:.1} J, {:.2} mW average{battery})",
+        "{:<10} {} ({state}; {} frames, {} skipped, {} placed, {} taken, {} waiting, {} wakes; {} clusters{model}, TH_tag {:.2}; {:.1} J, {:.2} mW average{battery})",
         "edge-cam",
         st.node,
         st.frames,
@@ -398,6 +404,44 @@ mod tests {
     use homeseek_keyexprs::{Id, Sighting, Source, Tag};
 
     use super::*;
+
+    #[test]
+    fn an_edge_line_says_which_model_it_recognises_with_and_a_refusal() {
+        let mut st = EdgeStatus {
+            node: Id::new("cam1").unwrap(),
+            stamp_ns: 1,
+            available: true,
+            source: "sim".into(),
+            reason: None,
+            frames: 1,
+            skipped: 0,
+            reopens: 0,
+            placed: 0,
+            taken: 0,
+            pending: 0,
+            wakes: 0,
+            stored: 0,
+            clusters: 3,
+            th_tag: 0.3,
+            energy_mj: 0.0,
+            average_mw: 0.0,
+            remaining: None,
+            by_state: Vec::new(),
+            sent_ns: None,
+            disk_free_bytes: None,
+            model_version: None,
+            model_refused: None,
+        };
+        assert!(edge_status_line(&st).contains("3 clusters, TH_tag"));
+        st.model_version = Some(4);
+        assert!(edge_status_line(&st).contains("3 clusters (the cloud's model 4), TH_tag"));
+        st.model_refused = Some("version 5: model: cannot decode".into());
+        assert!(
+            edge_status_line(&st).contains("refused version 5: model: cannot decode"),
+            "{}",
+            edge_status_line(&st)
+        );
+    }
 
     #[test]
     fn an_agent_line_says_what_it_learned_of_its_team_or_why_not() {
