@@ -563,33 +563,27 @@ impl Gateway {
             if let Some((esc, _)) = &self.shared.escalation {
                 let _ = esc.tx.try_send(cloud::Job::Stop);
             }
-            let until = Instant::now() + STOP_LIMIT;
-            while !h.is_finished() && Instant::now() < until {
-                std::thread::sleep(Duration::from_millis(10));
-            }
-            if h.is_finished() {
-                let _ = h.join();
-            } else {
-                error!(
-                    "the ingest thread did not stop within {} s; leaving it",
-                    STOP_LIMIT.as_secs()
-                );
-            }
+            join_within(h, "the ingest thread");
         }
         if let Some(h) = self.escalation.take() {
-            let until = Instant::now() + STOP_LIMIT;
-            while !h.is_finished() && Instant::now() < until {
-                std::thread::sleep(Duration::from_millis(10));
-            }
-            if h.is_finished() {
-                let _ = h.join();
-            } else {
-                error!(
-                    "the cloud's escalation thread did not stop within {} s; leaving it",
-                    STOP_LIMIT.as_secs()
-                );
-            }
+            join_within(h, "the cloud's escalation thread");
         }
+    }
+}
+
+/// Joins `h` if it ends within [`STOP_LIMIT`]; says so and leaves it otherwise.
+fn join_within(h: JoinHandle<()>, what: &str) {
+    let until = Instant::now() + STOP_LIMIT;
+    while !h.is_finished() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    if h.is_finished() {
+        let _ = h.join();
+    } else {
+        error!(
+            "{what} did not stop within {} s; leaving it",
+            STOP_LIMIT.as_secs()
+        );
     }
 }
 

@@ -314,6 +314,17 @@ pub enum QueryError {
 /// Every reply of a get, each its key and message or why it is not one.
 pub type Replies<M> = Vec<Result<(String, M), QueryError>>;
 
+/// An error reply to a get on `selector`, as the queryable said it.
+fn remote_error(selector: &str, payload: &[u8]) -> QueryError {
+    match ErrorReply::decode_reply(payload, &DecodeCtx::trusting()) {
+        Ok(d) => QueryError::Remote(d.msg),
+        Err(error) => QueryError::BadReply {
+            key: selector.to_owned(),
+            error,
+        },
+    }
+}
+
 /// Sends a get (with an optional payload) and returns every reply's raw payload.
 pub async fn query_raw(
     session: &Session,
@@ -337,15 +348,7 @@ pub async fn query_raw(
                 sample.key_expr().as_str().to_owned(),
                 sample.payload().to_bytes().into_owned(),
             )),
-            Err(err) => Err(
-                match ErrorReply::decode_reply(&err.payload().to_bytes(), &DecodeCtx::trusting()) {
-                    Ok(d) => QueryError::Remote(d.msg),
-                    Err(error) => QueryError::BadReply {
-                        key: selector.to_owned(),
-                        error,
-                    },
-                },
-            ),
+            Err(err) => Err(remote_error(selector, &err.payload().to_bytes())),
         });
     }
     Ok(out)
@@ -397,15 +400,7 @@ pub fn query_wait<M: Message>(
                     .map(|d| (key.clone(), d.msg))
                     .map_err(|error| QueryError::BadReply { key, error })
             }
-            Err(err) => Err(
-                match ErrorReply::decode_reply(&err.payload().to_bytes(), &DecodeCtx::trusting()) {
-                    Ok(d) => QueryError::Remote(d.msg),
-                    Err(error) => QueryError::BadReply {
-                        key: selector.to_owned(),
-                        error,
-                    },
-                },
-            ),
+            Err(err) => Err(remote_error(selector, &err.payload().to_bytes())),
         });
     }
     Ok(out)
@@ -438,15 +433,7 @@ pub fn query_one_wait<M: Message>(
                 key: sample.key_expr().as_str().to_owned(),
                 error,
             }),
-        Err(err) => Err(
-            match ErrorReply::decode_reply(&err.payload().to_bytes(), &DecodeCtx::trusting()) {
-                Ok(d) => QueryError::Remote(d.msg),
-                Err(error) => QueryError::BadReply {
-                    key: selector.to_owned(),
-                    error,
-                },
-            },
-        ),
+        Err(err) => Err(remote_error(selector, &err.payload().to_bytes())),
     }
 }
 
