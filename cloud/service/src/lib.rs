@@ -42,7 +42,7 @@ pub use homeseek_keyexprs::cloud::CloudAnswer;
 pub use worker::{Worker, WorkerConfig};
 
 fn cv(e: opencv::Error) -> CloudError {
-    CloudError::Refused(format!("OpenCV: {e}"))
+    CloudError::Image(format!("OpenCV: {e}"))
 }
 
 /// `m` as a JPEG of at most `max_side` px a side and 60 KiB (the quality
@@ -62,7 +62,7 @@ pub fn fit_jpeg(m: &Mat, max_side: u32) -> Result<(Vec<u8>, u32, u32), CloudErro
             }
         }
         if side <= 32 {
-            return Err(CloudError::Refused(
+            return Err(CloudError::Image(
                 "the image does not fit a crop's 60 KiB even at 32 px".into(),
             ));
         }
@@ -80,10 +80,10 @@ pub fn reencode_crop(
     roo: &homeseek_keyexprs::Roo,
 ) -> Result<(Vec<u8>, u32, u32), CloudError> {
     let m = homeseek_dualcam::image::decode(bytes)
-        .map_err(|e| CloudError::Refused(format!("the crop does not decode: {e}")))?;
+        .map_err(|e| CloudError::Image(format!("the crop does not decode: {e}")))?;
     let (w, h) = (m.cols() as u32, m.rows() as u32);
     if !homeseek_keyexprs::jpeg::fits_region(w, h, roo) {
-        return Err(CloudError::Refused(format!(
+        return Err(CloudError::Image(format!(
             "the crop is {w}×{h} px, larger than its region's {}×{} px and a node's margin",
             roo.w, roo.h
         )));
@@ -148,7 +148,15 @@ pub enum CloudError {
     /// A worker had nothing to do it with (no sample, no node): what it said.
     #[error("{0}")]
     NotFound(String),
-    /// A worker refused the request (what it said).
+    /// An image could not be read, fitted or checked as a crop (what was
+    /// wrong with it).
+    #[error("image: {0}")]
+    Image(String),
+    /// A worker could not start (its settings, its thread).
+    #[error("cloud worker: {0}")]
+    Setup(String),
+    /// A worker refused the request (what it said), or a request that no
+    /// worker could take (an upload of no sample).
     #[error("cloud worker refused: {0}")]
     Refused(String),
 }

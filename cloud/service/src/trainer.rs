@@ -45,7 +45,7 @@ impl Trainer {
         let thread = std::thread::Builder::new()
             .name(format!("train-{}", cfg.worker))
             .spawn(move || run(&session, &cfg, histories, rx))
-            .map_err(|e| CloudError::Train(format!("cannot start the trainer's thread: {e}")))?;
+            .map_err(|e| CloudError::Setup(format!("cannot start the trainer's thread: {e}")))?;
         Ok(Self {
             tx: Some(tx),
             thread: Some(thread),

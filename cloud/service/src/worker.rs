@@ -147,9 +147,7 @@ impl Worker {
         let mut seen = std::collections::HashSet::new();
         cfg.homes.retain(|h| seen.insert(h.clone()));
         if cfg.homes.is_empty() {
-            return Err(CloudError::Refused(
-                "a worker needs at least one home".into(),
-            ));
+            return Err(CloudError::Setup("a worker needs at least one home".into()));
         }
         let lock = DataLock::worker(&cfg.data)?;
         let (tx, rx) = mpsc::sync_channel::<Job>(QUEUE_DEPTH);
@@ -175,7 +173,7 @@ impl Worker {
                 let _ = ready_tx.send(Ok(()));
                 serve(&thread_session, &thread_cfg, &mut homes, rx);
             })
-            .map_err(|e| CloudError::Refused(format!("cannot start the worker's thread: {e}")))?;
+            .map_err(|e| CloudError::Setup(format!("cannot start the worker's thread: {e}")))?;
         match ready_rx.recv() {
             Ok(Ok(())) => {}
             Ok(Err(e)) => {
@@ -184,7 +182,7 @@ impl Worker {
             }
             Err(_) => {
                 let _ = thread.join();
-                return Err(CloudError::Refused(
+                return Err(CloudError::Setup(
                     "the worker's thread ended while loading".into(),
                 ));
             }

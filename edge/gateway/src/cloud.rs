@@ -126,8 +126,55 @@ pub(crate) enum Job {
         local_id: u64,
         tag: homeseek_keyexprs::Tag,
     },
+    /// What the person's verdict says of each recogniser's answer.
+    Outcome(Outcome),
     /// The gateway stops: keep what waits to be learnt, then end.
     Stop,
+}
+
+/// Whether each recogniser named a sighting rightly, by the person's
+/// verdict: what the escalation policy's accuracies learn from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outcome {
+    /// The node's best score (its confidence, in [0, 1]) and whether its
+    /// best tag was right; `None` when it named nothing (only `unknown`)
+    /// or the verdict does not say.
+    pub local: Option<(f64, bool)>,
+    /// Whether the cloud's tag was right; `None` when the cloud named
+    /// nothing for it or the verdict does not say.
+    pub remote: Option<bool>,
+}
+
+/// What `verdict` on `sighting` (tagged `tag`, relabelled `label`) says
+/// of its node's best tag and of the cloud's: `valid` makes `tag` the
+/// truth, `label` makes `label` the truth, `invalid` says `tag` is wrong
+/// (so each recogniser that named `tag` was wrong, and of one that named
+/// something else it says nothing).
+pub fn outcome(
+    sighting: &homeseek_store::core::Member,
+    verdict: homeseek_keyexprs::Verdict,
+    tag: &homeseek_keyexprs::Tag,
+    label: Option<&homeseek_keyexprs::Tag>,
+) -> Option<Outcome> {
+    use homeseek_keyexprs::Verdict;
+    let best = |tags: &[TagScore]| {
+        tags.iter()
+            .filter(|t| t.tag.as_str() != "unknown")
+            .max_by(|a, b| a.score.total_cmp(&b.score))
+            .map(|t| (t.tag.clone(), t.score))
+    };
+    let judge = |named: &homeseek_keyexprs::Tag| -> Option<bool> {
+        match verdict {
+            Verdict::Valid => Some(named == tag),
+            Verdict::Label => label.map(|l| named == l),
+            Verdict::Invalid => (named == tag).then_some(false),
+            Verdict::Same | Verdict::Different => None,
+        }
+    };
+    let local = best(&sighting.tags)
+        .and_then(|(t, score)| judge(&t).map(|right| (score.clamp(0.0, 1.0), right)));
+    let remote = best(&sighting.cloud).and_then(|(t, _)| judge(&t));
+    (local.is_some() || remote.is_some()).then_some(Outcome { local, remote })
 }
 
 /// The escalation thread's handle.
@@ -142,6 +189,13 @@ impl Escalation {
             if let Err(TrySendError::Full(Job::Escalate(c))) = self.tx.try_send(Job::Escalate(c)) {
                 debug!(node = %c.node, local_id = c.local_id, "escalation queue full; the node's answer stands");
             }
+        }
+    }
+
+    /// Tells the policy how each recogniser did on a sighting.
+    pub(crate) fn outcome(&self, o: Outcome) {
+        if self.tx.try_send(Job::Outcome(o)).is_err() {
+            debug!("the cloud's queue is full; an outcome is not counted");
         }
     }
 
@@ -174,16 +228,13 @@ pub(crate) async fn start(
     opts: CloudOptions,
     rx: Receiver<Job>,
 ) -> Result<std::thread::JoinHandle<()>, crate::GatewayError> {
-    let policy = Policy::new(opts.policy).map_err(|e| crate::GatewayError::Cloud(e.to_string()))?;
+    let policy = Policy::new(opts.policy)?;
     let mut path = shared.db.as_os_str().to_owned();
     path.push(".cloud-outbox");
-    let outbox = Outbox::open(std::path::Path::new(&path))
-        .map_err(|e| crate::GatewayError::Cloud(e.to_string()))?;
+    let outbox = Outbox::open(std::path::Path::new(&path))?;
     let mut cfg = ClientConfig::new(shared.home.clone());
     cfg.try_timeout = opts.try_timeout;
-    let client = CloudClient::new(&shared.session, cfg)
-        .await
-        .map_err(|e| crate::GatewayError::Cloud(e.to_string()))?;
+    let client = CloudClient::new(&shared.session, cfg).await?;
     let runtime = tokio::runtime::Handle::current();
     std::thread::Builder::new()
         .name("homeseek-cloud".into())
@@ -197,7 +248,8 @@ pub const MAX_CROP_SIDE_PX: u32 = 400;
 
 /// The crop of `node`'s sighting `local_id` as it may leave the home: the
 /// region the store holds for it no larger than [`MAX_CROP_SIDE_PX`], the
-/// JPEG its node serves checked against it (`crops::fetch_crop`), then
+/// gateway's copy or the JPEG its node serves, checked against it
+/// (`crops::crop_of_sighting`, kept as a copy when fetched), then
 /// decoded and encoded again ([`homeseek_cloud::reencode_crop`]) so that
 /// only the crop's pixels go. `Err` says why there is none.
 fn crop_for_cloud(shared: &Shared, node: &Id, local_id: u64) -> Result<(Vec<u8>, Roo), String> {
@@ -210,8 +262,9 @@ fn crop_for_cloud(shared: &Shared, node: &Id, local_id: u64) -> Result<(Vec<u8>,
             roo.w, roo.h
         ));
     }
-    let bytes = crate::crops::fetch_crop(shared, node, local_id)
-        .ok_or("its node serves no crop of it (or not one of its region)")?;
+    let bytes = crate::crops::crop_of_sighting(shared, node, local_id).ok_or(
+        "the gateway keeps no copy of it and its node serves none (or not one of its region)",
+    )?;
     let (jpeg, _, _) = homeseek_cloud::reencode_crop(&bytes, &roo).map_err(|e| e.to_string())?;
     Ok((jpeg, roo))
 }
@@ -349,6 +402,25 @@ impl Escalator<'_> {
                 return;
             }
         }
+    }
+
+    /// Learns each recogniser's accuracy from a verdict.
+    fn count(&mut self, o: Outcome) {
+        let acc = self.policy.accuracy_mut();
+        if let Some((confidence, right)) = o.local {
+            if let Err(e) = acc.record_local(confidence, right) {
+                debug!("an outcome not counted: {e}");
+            }
+        }
+        if let Some(right) = o.remote {
+            acc.record_remote(right);
+        }
+        debug!(
+            local = ?o.local,
+            remote = ?o.remote,
+            remote_accuracy = acc.remote(),
+            "recognisers' accuracy learnt from a verdict"
+        );
     }
 
     /// A sighting the person confirmed or labelled: its crop kept in the
@@ -589,6 +661,7 @@ fn run(
                 local_id,
                 tag,
             }) => e.learn(node, local_id, tag),
+            Ok(Job::Outcome(o)) => e.count(o),
             Ok(Job::Stop) => return e.stop(&rx),
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => return,
@@ -679,5 +752,60 @@ mod tests {
             0.5,
         );
         assert_eq!(c.unwrap().confidence, Some(0.2));
+    }
+
+    fn member(local: &[(&str, f64)], cloud: &[(&str, f64)]) -> homeseek_store::core::Member {
+        let scored = |v: &[(&str, f64)]| {
+            v.iter()
+                .map(|(t, s)| TagScore {
+                    tag: Tag::new(t).unwrap(),
+                    score: *s,
+                })
+                .collect()
+        };
+        homeseek_store::core::Member {
+            node: Id::new("desk").unwrap(),
+            local_id: 3,
+            stamp_ns: 1,
+            position_m: None,
+            tags: scored(local),
+            received_ns: 1,
+            placed_local_id: None,
+            roo: Roo {
+                x: 0,
+                y: 0,
+                w: 10,
+                h: 10,
+            },
+            cloud: scored(cloud),
+        }
+    }
+
+    #[test]
+    fn a_verdict_says_which_recogniser_was_right() {
+        use homeseek_keyexprs::Verdict;
+        let t = |s: &str| Tag::new(s).unwrap();
+        // The node thought book (0.3), the cloud said cup; the person says cup.
+        let m = member(&[("book", 0.3), ("cup", 0.1)], &[("cup", 40.0)]);
+        let o = outcome(&m, Verdict::Label, &t("book"), Some(&t("cup"))).unwrap();
+        assert_eq!(o.local, Some((0.3, false)));
+        assert_eq!(o.remote, Some(true));
+        let o = outcome(&m, Verdict::Valid, &t("book"), None).unwrap();
+        assert_eq!((o.local, o.remote), (Some((0.3, true)), Some(false)));
+        // `invalid` for book: the node was wrong; of the cloud's cup it says nothing.
+        let o = outcome(&m, Verdict::Invalid, &t("book"), None).unwrap();
+        assert_eq!((o.local, o.remote), (Some((0.3, false)), None));
+        // A discarded region has no local answer; with no cloud answer, no outcome.
+        let unsure = member(&[("unknown", 0.0)], &[]);
+        assert_eq!(outcome(&unsure, Verdict::Valid, &t("book"), None), None);
+        let asked = member(&[("unknown", 0.0)], &[("book", 12.0)]);
+        let o = outcome(&asked, Verdict::Valid, &t("book"), None).unwrap();
+        assert_eq!((o.local, o.remote), (None, Some(true)));
+        // Same and different say nothing of either.
+        assert_eq!(outcome(&m, Verdict::Same, &t("book"), None), None);
+        // A score above 1 counts as full confidence.
+        let sure = member(&[("book", 1.7)], &[]);
+        let o = outcome(&sure, Verdict::Valid, &t("book"), None).unwrap();
+        assert_eq!(o.local, Some((1.0, true)));
     }
 }

@@ -340,6 +340,28 @@ fn cached_crop(
     }
 }
 
+/// A sighting's crop as the gateway passes it on: its copy when it keeps
+/// one, else fetched from the node (and kept, with a cache); each checked
+/// against the sighting's region. The one way a crop leaves the gateway,
+/// to the household or to the cloud.
+pub(crate) fn crop_of_sighting(
+    shared: &super::Shared,
+    node: &Id,
+    local_id: u64,
+) -> Option<Vec<u8>> {
+    let cache = shared.crops.as_deref();
+    if let Some(bytes) = cache.and_then(|c| cached_crop(shared, c, node, local_id)) {
+        return Some(bytes);
+    }
+    let bytes = fetch_crop(shared, node, local_id)?;
+    if let Some(c) = cache {
+        if let Err(e) = c.put(node, local_id, &bytes) {
+            tracing::warn!(node = %node, local_id, "crop not kept: {e}");
+        }
+    }
+    Some(bytes)
+}
+
 fn work(shared: &super::Shared, cache: &CropCache, rx: std::sync::mpsc::Receiver<Job>) {
     let keep = |node: &Id, local_id: u64| -> bool {
         if cache.has(node, local_id) {
@@ -359,14 +381,7 @@ fn work(shared: &super::Shared, cache: &CropCache, rx: std::sync::mpsc::Receiver
     while let Ok(job) = rx.recv() {
         match job {
             Job::Serve(q, node, local_id) => {
-                let bytes = cached_crop(shared, cache, &node, local_id).or_else(|| {
-                    let bytes = fetch_crop(shared, &node, local_id)?;
-                    if let Err(e) = cache.put(&node, local_id, &bytes) {
-                        tracing::warn!(node = %node, local_id, "crop not kept: {e}");
-                    }
-                    Some(bytes)
-                });
-                match bytes {
+                match crop_of_sighting(shared, &node, local_id) {
                     Some(b) => send_jpeg(&q, b),
                     None => super::send_error(
                         &q,

@@ -118,9 +118,12 @@ pub enum GatewayError {
     /// The ingest or reply thread could not start.
     #[error("ingest thread: {0}")]
     Thread(std::io::Error),
-    /// The escalation to the cloud could not start (its settings, its client).
+    /// The escalation to the cloud could not start (its client, its outbox).
     #[error("cloud escalation: {0}")]
-    Cloud(String),
+    Cloud(#[from] homeseek_cloud::CloudError),
+    /// The escalation policy refused its settings.
+    #[error("cloud escalation policy: {0}")]
+    CloudPolicy(#[from] homeseek_escalation::InvalidParam),
 }
 
 /// Why valid input was not taken (the `shed` counts of `store/stats`).
@@ -209,6 +212,8 @@ impl RejectLog {
 
 struct Shared {
     home: Id,
+    /// The gateway's copies of crops (`crop_cache_bytes` > 0).
+    crops: Option<Arc<CropCache>>,
     db: PathBuf,
     map: Option<String>,
     session: Session,
@@ -362,8 +367,18 @@ impl Gateway {
         let (reply_tx, reply_rx) = mpsc::sync_channel(REPLY_DEPTH);
         let (put_tx, put_rx) = mpsc::sync_channel(PUT_DEPTH);
         let (esc_tx, esc_rx) = mpsc::sync_channel::<cloud::Job>(cloud::CANDIDATES);
+        let crop_cache = if cfg.crop_cache_bytes > 0 {
+            let mut dir = cfg.db.as_os_str().to_owned();
+            dir.push(".crops");
+            let cache = CropCache::open(std::path::Path::new(&dir), cfg.crop_cache_bytes)
+                .map_err(|e| GatewayError::Crops(e.to_string()))?;
+            Some(Arc::new(cache))
+        } else {
+            None
+        };
         let shared = Arc::new(Shared {
             home: cfg.home.clone(),
+            crops: crop_cache,
             db: cfg.db.clone(),
             map: cfg.map.clone(),
             session: session.clone(),
@@ -518,12 +533,8 @@ impl Gateway {
         )
         .await?;
         let mut queryables = vec![objects, acked_events, tags, stats];
-        if cfg.crop_cache_bytes > 0 {
-            let mut dir = cfg.db.as_os_str().to_owned();
-            dir.push(".crops");
-            let cache = CropCache::open(std::path::Path::new(&dir), cfg.crop_cache_bytes)
-                .map_err(|e| GatewayError::Crops(e.to_string()))?;
-            queryables.extend(crops::serve(&session, &shared, Arc::new(cache)).await?);
+        if let Some(cache) = &shared.crops {
+            queryables.extend(crops::serve(&session, &shared, cache.clone()).await?);
         }
         Ok(Self {
             shared,
@@ -1313,6 +1324,15 @@ fn handle_feedback(
                 // A sighting the person confirmed, or labelled: its crop is a
                 // labelled sample for the cloud's history of the home.
                 if let Some((esc, _)) = &shared.escalation {
+                    let s = &r.feedback.sighting;
+                    let judged = read_core(&shared.core)
+                        .member_of(&s.node, s.local_id)
+                        .and_then(|m| {
+                            cloud::outcome(m, r.feedback.verdict, &tag, r.feedback.label.as_ref())
+                        });
+                    if let Some(o) = judged {
+                        esc.outcome(o);
+                    }
                     let learnt = match r.feedback.verdict {
                         homeseek_keyexprs::Verdict::Valid => Some(&tag),
                         homeseek_keyexprs::Verdict::Label => r.feedback.label.as_ref(),

@@ -562,11 +562,14 @@ impl Core {
     }
     /// The region of a sighting's crop, when the store knows the sighting.
     pub fn roo_of(&self, node: &Id, local_id: u64) -> Option<Roo> {
+        self.member_of(node, local_id).map(|m| m.roo)
+    }
+    /// A sighting as the store holds it (its node's tags, the cloud's).
+    pub fn member_of(&self, node: &Id, local_id: u64) -> Option<&Member> {
         let g = self.event(*self.by_sighting.get(&(node.clone(), local_id))?)?;
         g.members
             .iter()
             .find(|m| &m.node == node && m.local_id == local_id)
-            .map(|m| m.roo)
     }
     /// The event holding a sighting.
     pub fn event_of(&self, s: &Sighting) -> Option<u64> {
