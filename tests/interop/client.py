@@ -452,8 +452,112 @@ class Interop:
             self.stop_recorder()
         # After the recording: it puts garbage on the session's keys.
         self.team()
+        self.cloud()
         self.garbage()
         self.restart()
+
+    def cloud(self):
+        """The cloud tier (WIRE.md, "Cloud tier"): a worker process on the
+        home's keys; labelled samples uploaded and acknowledged, a crop
+        recognised, a scene refused, a model trained, announced and fetched."""
+        t = self.t
+        section("cloud tier: a worker, samples, a crop, a model")
+        data = os.path.join(self.workdir, "cloud-data")
+        log = open(os.path.join(self.workdir, "cloud-worker.log"), "wb")
+        worker = subprocess.Popen(
+            [self.binary, "--home", HOME, "--connect", f"tcp/127.0.0.1:{self.port}",
+             "--no-multicast", "cloud", "serve", "--worker", "pyw", "--data", data,
+             "--retrain-every", "off"],
+            stdin=subprocess.DEVNULL, stdout=log, stderr=log)
+        try:
+            self.cloud_with_worker()
+        finally:
+            worker.terminate()
+            try:
+                worker.wait(10)
+            except subprocess.TimeoutExpired:
+                worker.kill()
+                worker.wait(10)
+            log.close()
+
+    def cloud_with_worker(self):
+        t = self.t
+        keys = wait_until(lambda: alive_keys(self.session, f"{P}/cloud/workers/*"), READY_TIMEOUT_S, 0.2)
+        t.require("cloud: the worker's token cloud/workers/pyw", f"{P}/cloud/workers/pyw" in (keys or []),
+                  f"got {keys}")
+        photos = "/usr/share/doc/opencv-doc/examples/data"
+        with open(os.path.join(photos, "HappyFish.jpg"), "rb") as f:
+            fish = f.read()
+        with open(os.path.join(photos, "blox.jpg"), "rb") as f:
+            blox = f.read()
+        now = time.time_ns()
+        up = {"v": 1, "node": "pycam", "samples": [
+            {"id": 1, "tag": "fish", "stamp_ns": now, "jpeg": fish},
+            {"id": 2, "tag": "blocks", "stamp_ns": now, "jpeg": blox}]}
+        # Every worker of the home serves the samples key: a get may reach
+        # several; one acknowledgement is enough.
+        acks = [r for r in query(self.session, f"{P}/cloud/samples/pycam", enc_min(up), 30.0) if r[0] == "ok"]
+        t.require("cloud: samples acknowledged", len(acks) >= 1, short(acks))
+        ack = acks[0][2]
+        t.check("cloud: CloudSamplesAck names the node, the worker and every id",
+                isinstance(ack, dict) and ack.get("node") == "pycam" and ack.get("worker") == "pyw"
+                and ack.get("ids") == [1, 2], short(ack))
+        t.check("cloud: both samples new, two held", ack.get("new") == 2 and ack.get("held") == 2, short(ack))
+        again = [r for r in query(self.session, f"{P}/cloud/samples/pycam", enc_min(up), 30.0) if r[0] == "ok"]
+        t.check("cloud: the same upload again is all duplicates",
+                len(again) >= 1 and again[0][2].get("new") == 0 and again[0][2].get("held") == 2, short(again))
+        wrong = dict(up, node="other")
+        self.expect_err("cloud: samples whose node is not the key's", f"{P}/cloud/samples/pycam",
+                        "bad_payload", param="node", payload=enc_min(wrong))
+        crop = {"v": 1, "node": "pycam", "local_id": 9, "roo": {"x": 0, "y": 0, "w": 259, "h": 194},
+                "jpeg": fish}
+        r = query_one(t, "cloud: recognise a crop", self.session, f"{P}/cloud/recognise/pyw", enc_min(crop), 30.0)
+        if r is not None and t.check("cloud: CloudAnswer is ok", r[0] == "ok", short(r)):
+            a = r[2]
+            t.check("cloud: CloudAnswer fields and types",
+                    isinstance(a, dict) and a.get("v") == 1 and a.get("worker") == "pyw"
+                    and all(is_u(a.get(k)) for k in ("inliers", "runner_up", "compared", "keypoints")),
+                    short(a))
+            t.check("cloud: the crop is the fish, by verified matches",
+                    a.get("tag") == "fish" and a.get("inliers", 0) >= 8 and a.get("compared") == 2, short(a))
+        scene = dict(crop, roo={"x": 10, "y": 10, "w": 40, "h": 30})
+        self.expect_err("cloud: a scene sent as a crop", f"{P}/cloud/recognise/pyw", "bad_payload",
+                        param="jpeg", payload=enc_min(scene))
+        # A node asks for its model (none yet: no reply), and so is trained for.
+        t.check("cloud: no model yet, no reply",
+                query(self.session, f"{P}/cloud/models/pycam", None, 5.0) == [])
+        ready = queue.Queue()
+        sub = self.session.declare_subscriber(f"{P}/cloud/model-ready/pycam",
+                                              lambda s: ready.put(decode(s.payload.to_bytes())))
+        r = query_one(t, "cloud: retrain", self.session, f"{P}/cloud/retrain/pyw", enc_min({"v": 1}), 120.0)
+        if r is not None and t.check("cloud: CloudRetrained is ok", r[0] == "ok", short(r)):
+            models = r[2].get("models") if isinstance(r[2], dict) else None
+            t.check("cloud: one model for pycam, version 1, on 2 samples, 2 objects",
+                    isinstance(models, list) and len(models) == 1 and models[0].get("node") == "pycam"
+                    and models[0].get("version") == 1 and models[0].get("samples") == 2
+                    and models[0].get("clusters") == 2 and is_u(models[0].get("bytes")), short(r[2]))
+        try:
+            note = ready.get(timeout=WAIT_S)
+        except queue.Empty:
+            note = None
+        t.check("cloud: CloudModelReady announces version 1",
+                isinstance(note, dict) and note.get("node") == "pycam" and note.get("version") == 1, short(note))
+        sub.undeclare()
+        r = query_one(t, "cloud: fetch the model", self.session, f"{P}/cloud/models/pycam?after=0", None, 10.0)
+        if r is not None and t.check("cloud: CloudModel is ok", r[0] == "ok", short(r)):
+            m = r[2]
+            t.check("cloud: CloudModel fields", isinstance(m, dict) and m.get("node") == "pycam"
+                    and m.get("version") == 1 and is_u(m.get("trained_ns")) and m.get("samples") == 2
+                    and isinstance(m.get("model"), bytes), short(m, 200))
+            f = decode(m.get("model", b""))
+            t.check("cloud: the model file is a homeseek-dualcam-model of cloud_version 1",
+                    isinstance(f, dict) and f.get("format") == "homeseek-dualcam-model"
+                    and f.get("cloud_version") == 1 and len(f.get("clusters", [])) == 2,
+                    short({k: f.get(k) for k in ("format", "version", "cloud_version")} if isinstance(f, dict) else f))
+        t.check("cloud: a node holding version 1 gets no reply",
+                query(self.session, f"{P}/cloud/models/pycam?after=1", None, 5.0) == [])
+        self.expect_err("cloud: after that is not a version", f"{P}/cloud/models/pycam?after=soon",
+                        "bad_parameter", param="after")
 
     def team(self):
         """Tier 3 (WIRE.md, "Team search"): two simulated PTZ agents search as a

@@ -316,25 +316,36 @@ fn send_model(state: &mut HomeState, q: &Query, now_ns: u64) -> Result<(), Error
             format!("{e}: give one node, cloud/models/<node>"),
         )
     })?;
-    let mut after = 0u64;
+    let mut after = None;
+    let bad = |param: &str, reason: String| ErrorReply {
+        error: "bad_parameter".into(),
+        param: Some(param.to_owned()),
+        reason,
+    };
     for (k, v) in q.parameters().iter() {
         match k {
+            // zenoh's own.
+            k if k.starts_with('_') => {}
+            "after" if after.is_some() => {
+                return Err(bad("after", "`after` is given twice".into()));
+            }
             "after" => {
-                after = v.parse().map_err(|_| ErrorReply {
-                    error: "bad_param".into(),
-                    param: Some("after".into()),
-                    reason: format!("after `{v}` is not a version (0, 1, 2, …)"),
-                })?
+                after = Some(v.parse::<u64>().map_err(|_| {
+                    bad(
+                        "after",
+                        format!("after `{v}` is not a version (0, 1, 2, …)"),
+                    )
+                })?)
             }
             other => {
-                return Err(ErrorReply {
-                    error: "bad_param".into(),
-                    param: Some(other.to_owned()),
-                    reason: format!("cloud/models takes only `after`, not `{other}`"),
-                })
+                return Err(bad(
+                    other,
+                    format!("cloud/models takes only `after`, not `{other}`"),
+                ))
             }
         }
     }
+    let after = after.unwrap_or(0);
     state
         .history
         .node_asked(&key.node, now_ns)
