@@ -803,6 +803,51 @@ async fn a_confirmed_sighting_reaches_the_clouds_history_once_through_a_partitio
     assert!(stdout(&o).contains(" 1 samples compared"), "{}", stdout(&o));
 }
 
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_sighting_confirmed_before_its_crop_can_be_had_reaches_the_cloud_though_the_gateway_is_killed_at_once(
+) {
+    let dir = TempDir::new("gw-cloud-wanted");
+    let port = free_port();
+    let db = dir.path("h1.db");
+    let mut gw = GatewayProc::start_with(&dir, "h1", port, &db, &["--cloud"]);
+    let s = session(&[port]).await;
+    wait_for_role(&s, "h1", "gateway", Duration::from_secs(60)).await;
+    // A node sure of a box, not serving its crop (asleep); the person confirms it.
+    let (jpeg, w, h) = crop_of("box.png");
+    put(&s, "h1", &placement(5, "box", 0.9, (w, h))).await;
+    let loc = answer_of(&s, &gw, "box", 5).await;
+    homeseek_zenoh::client::give_feedback(
+        &s,
+        &id("h1"),
+        &loc,
+        homeseek_keyexprs::Verdict::Valid,
+        now(),
+        Duration::from_secs(10),
+    )
+    .await
+    .unwrap();
+    // Killed the moment the feedback is acknowledged: the sample was on
+    // disk before the acknowledgement.
+    gw.proc.kill9();
+    let (_q, _) = serve_crop(&s, "h1", "desk", 5, jpeg).await;
+    let gw = GatewayProc::start_with(&dir, "h1", port, &db, &["--cloud"]);
+    wait_for_role(&s, "h1", "gateway", Duration::from_secs(60)).await;
+    let data = dir.path("cloud-data");
+    let _worker = worker_proc(&dir, &endpoint(port), &data, "worker.log");
+    cloud_status_when(&s, &gw, "the outbox emptied", |c| {
+        c.samples_waiting == 0 && c.reachable
+    })
+    .await;
+    let scene = photo("box_in_scene.png");
+    let o = cli_of(&gw, &["cloud", "recognise", scene.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = stdout(&o);
+    assert!(
+        text.starts_with("box: ") && text.contains(" 1 samples compared"),
+        "{text}"
+    );
+}
+
 /// A node's status in `home`, once `ok` holds of it.
 async fn edge_status_when(
     s: &zenoh::Session,

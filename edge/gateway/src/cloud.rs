@@ -119,13 +119,9 @@ pub fn candidate(e: &ObjectEvent, below: f64) -> Option<Candidate> {
 pub(crate) enum Job {
     /// A committed sighting the node was unsure of.
     Escalate(Candidate),
-    /// A sighting the person confirmed as `tag`, or labelled so: its crop
-    /// is a labelled sample for the cloud's history.
-    Learn {
-        node: Id,
-        local_id: u64,
-        tag: homeseek_keyexprs::Tag,
-    },
+    /// A sighting the person confirmed, or labelled, is wanted in the
+    /// outbox: its crop is a labelled sample for the cloud's history.
+    Learn,
     /// What the person's verdict says of each recogniser's answer.
     Outcome(Outcome),
     /// The gateway stops: keep what waits to be learnt, then end.
@@ -180,6 +176,8 @@ pub fn outcome(
 /// The escalation thread's handle.
 pub(crate) struct Escalation {
     pub(crate) tx: SyncSender<Job>,
+    /// The outbox, for the ingest thread to want crops in.
+    pub(crate) wanted: std::sync::Mutex<Outbox>,
 }
 
 impl Escalation {
@@ -199,18 +197,39 @@ impl Escalation {
         }
     }
 
-    /// Offers a sighting the person confirmed or labelled as `tag`.
-    pub(crate) fn learn(&self, node: &Id, local_id: u64, tag: &homeseek_keyexprs::Tag) {
-        let job = Job::Learn {
-            node: node.clone(),
-            local_id,
-            tag: tag.clone(),
-        };
-        if self.tx.try_send(job).is_err() {
-            warn!(node = %node, local_id, "the cloud's queue is full; this labelled crop is not sent");
+    /// Wants the crop of a sighting the person confirmed or labelled as
+    /// `tag` (at `stamp_ns`), durably, then wakes the escalation thread to
+    /// take it: called before the feedback is acknowledged, so that a
+    /// gateway killed after the acknowledgement still has it to send.
+    pub(crate) fn learn(
+        &self,
+        node: &Id,
+        local_id: u64,
+        tag: &homeseek_keyexprs::Tag,
+        stamp_ns: u64,
+    ) {
+        let mut o = self.wanted.lock().unwrap_or_else(|p| p.into_inner());
+        if let Err(e) = o.want(node, local_id, tag, stamp_ns) {
+            warn!(node = %node, local_id, "the labelled crop could not be kept for the cloud: {e}");
+            return;
         }
+        // A full queue is no loss: the thread takes what is wanted anyway.
+        let _ = self.tx.try_send(Job::Learn);
     }
 }
+
+/// Where the gateway's outbox for the cloud is: beside its store.
+pub(crate) fn outbox_path(db: &std::path::Path) -> std::path::PathBuf {
+    let mut path = db.as_os_str().to_owned();
+    path.push(".cloud-outbox");
+    path.into()
+}
+
+/// A wanted crop not taken after this long is given up (its node has
+/// long forgotten it).
+const WANTED_FOR_NS: u64 = 24 * 3600 * 1_000_000_000;
+/// Wanted crops not taken yet are tried again this often.
+const WANTED_RETRY: Duration = Duration::from_secs(30);
 
 /// The cloud sample id of a sighting `local_id` labelled `tag`: a fixed
 /// hash of both, so that one crop labelled twice is two samples and the
@@ -229,9 +248,7 @@ pub(crate) async fn start(
     rx: Receiver<Job>,
 ) -> Result<std::thread::JoinHandle<()>, crate::GatewayError> {
     let policy = Policy::new(opts.policy)?;
-    let mut path = shared.db.as_os_str().to_owned();
-    path.push(".cloud-outbox");
-    let outbox = Outbox::open(std::path::Path::new(&path))?;
+    let outbox = Outbox::open(&outbox_path(&shared.db))?;
     let mut cfg = ClientConfig::new(shared.home.clone());
     cfg.try_timeout = opts.try_timeout;
     let client = CloudClient::new(&shared.session, cfg).await?;
@@ -280,6 +297,8 @@ struct Escalator<'a> {
     decided: HashSet<(Id, u64)>,
     order: VecDeque<(Id, u64)>,
     last_measured: Instant,
+    /// When wanted crops were last taken.
+    last_wanted: Instant,
     /// Crops sent, sightings kept local, answers that named a tag.
     sent: u64,
     kept_local: u64,
@@ -296,7 +315,11 @@ impl Escalator<'_> {
     fn report(&mut self, decision: Option<CloudDecision>) {
         let now_ns = homeseek_zenoh::hlc_now_ns(&self.shared.session);
         let budget_left = u64::from(self.policy.remaining(self.shared.home.as_str(), now_ns));
-        let waiting = match self.outbox.len() {
+        let waiting = match self
+            .outbox
+            .len()
+            .and_then(|n| Ok(n + self.outbox.wanted_len()?))
+        {
             Ok(n) => n,
             Err(e) => {
                 warn!("the cloud outbox cannot be read: {e}");
@@ -360,6 +383,9 @@ impl Escalator<'_> {
             return;
         }
         self.probe();
+        if self.last_wanted.elapsed() >= WANTED_RETRY {
+            self.take_wanted();
+        }
         if self.reachable() {
             self.flush();
         }
@@ -423,60 +449,50 @@ impl Escalator<'_> {
         );
     }
 
-    /// A sighting the person confirmed or labelled: its crop kept in the
-    /// outbox, then sent when it can be.
-    fn learn(&mut self, node: Id, local_id: u64, tag: homeseek_keyexprs::Tag) {
-        if self.keep(node, local_id, tag) && self.reachable() {
+    /// Sightings the person confirmed or labelled: their crops taken into
+    /// the outbox, then sent when they can be.
+    fn learn(&mut self) {
+        self.take_wanted();
+        if self.reachable() {
             self.flush();
         }
         self.report(None);
     }
 
-    /// Keeps the labelled crop of `node`'s sighting `local_id` in the
-    /// outbox; whether it is there.
-    fn keep(&mut self, node: Id, local_id: u64, tag: homeseek_keyexprs::Tag) -> bool {
-        let jpeg = match crop_for_cloud(self.shared, &node, local_id) {
-            Ok((jpeg, _)) => jpeg,
-            Err(why) => {
-                debug!(node = %node, local_id, "no crop to learn from: {why}");
-                return false;
-            }
+    /// Takes the crop of every wanted sighting whose crop the gateway can
+    /// get now (its copy, or its node's) into the outbox's samples; one it
+    /// cannot waits for the next try, and is given up after a day.
+    fn take_wanted(&mut self) {
+        self.last_wanted = Instant::now();
+        let wanted = match self.outbox.wanted(UPLOAD_BATCH) {
+            Ok(w) => w,
+            Err(e) => return warn!("the cloud outbox cannot be read: {e}"),
         };
-        let sample = CloudSample {
-            id: sample_id(local_id, &tag),
-            tag,
-            // The gateway's clock: the cloud refuses stamps ahead of its own.
-            stamp_ns: homeseek_zenoh::hlc_now_ns(&self.shared.session),
-            jpeg,
-        };
-        match self.outbox.add(&node, &sample) {
-            Ok(_) => true,
-            Err(e) => {
-                warn!(node = %node, local_id, "the labelled crop could not be kept for the cloud: {e}");
-                false
+        let now_ns = homeseek_zenoh::hlc_now_ns(&self.shared.session);
+        for w in wanted {
+            let taken = match crop_for_cloud(self.shared, &w.node, w.local_id) {
+                Ok((jpeg, _)) => {
+                    let sample = CloudSample {
+                        id: sample_id(w.local_id, &w.tag),
+                        tag: w.tag.clone(),
+                        // The gateway's clock: the cloud refuses stamps ahead of its own.
+                        stamp_ns: w.stamp_ns,
+                        jpeg,
+                    };
+                    self.outbox.fulfil(&w, &sample)
+                }
+                Err(why) if now_ns.saturating_sub(w.stamp_ns) > WANTED_FOR_NS => {
+                    warn!(node = %w.node, local_id = w.local_id, "a labelled crop given up after a day: {why}");
+                    self.outbox.unwant(&w)
+                }
+                Err(why) => {
+                    debug!(node = %w.node, local_id = w.local_id, "a labelled crop waits for its crop: {why}");
+                    Ok(())
+                }
+            };
+            if let Err(e) = taken {
+                warn!(node = %w.node, local_id = w.local_id, "the cloud outbox: {e}");
             }
-        }
-    }
-
-    /// At the gateway's stop: what waits to be learnt goes into the outbox
-    /// (sent after the next start); crops waiting for a decision stay local.
-    fn stop(&mut self, rx: &Receiver<Job>) {
-        let mut kept = 0;
-        while let Ok(job) = rx.try_recv() {
-            if let Job::Learn {
-                node,
-                local_id,
-                tag,
-            } = job
-            {
-                kept += usize::from(self.keep(node, local_id, tag));
-            }
-        }
-        if kept > 0 {
-            info!(
-                samples = kept,
-                "labelled crops kept in the outbox for the next start"
-            );
         }
     }
 
@@ -643,6 +659,7 @@ fn run(
         decided: HashSet::new(),
         order: VecDeque::new(),
         last_measured: Instant::now() - PROBE_PERIOD,
+        last_wanted: Instant::now() - WANTED_RETRY,
         sent: 0,
         kept_local: 0,
         named: 0,
@@ -650,19 +667,16 @@ fn run(
     e.report(None);
     loop {
         if shared.stopping.load(std::sync::atomic::Ordering::SeqCst) {
-            return e.stop(&rx);
+            return;
         }
         e.measure_if_due();
         let wait = PROBE_PERIOD.saturating_sub(e.last_measured.elapsed());
         match rx.recv_timeout(wait) {
             Ok(Job::Escalate(c)) => e.escalate(c),
-            Ok(Job::Learn {
-                node,
-                local_id,
-                tag,
-            }) => e.learn(node, local_id, tag),
+            Ok(Job::Learn) => e.learn(),
             Ok(Job::Outcome(o)) => e.count(o),
-            Ok(Job::Stop) => return e.stop(&rx),
+            // What waits to be learnt is on disk: it is taken after the next start.
+            Ok(Job::Stop) => return,
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => return,
         }

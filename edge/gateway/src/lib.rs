@@ -397,10 +397,18 @@ impl Gateway {
             shed_logged: AtomicBool::new(false),
             write_error: Mutex::new(None),
             stopping: AtomicBool::new(false),
-            escalation: cfg
-                .cloud
-                .as_ref()
-                .map(|c| (cloud::Escalation { tx: esc_tx }, c.escalate_below)),
+            escalation: match &cfg.cloud {
+                Some(c) => Some((
+                    cloud::Escalation {
+                        tx: esc_tx,
+                        wanted: Mutex::new(homeseek_cloud::outbox::Outbox::open(
+                            &cloud::outbox_path(&cfg.db),
+                        )?),
+                    },
+                    c.escalate_below,
+                )),
+                None => None,
+            },
             cloud_status: Mutex::new(cfg.cloud.as_ref().map(|_| Default::default())),
         });
         let escalation = match &cfg.cloud {
@@ -1289,6 +1297,21 @@ fn handle_feedback(
     match store.feedback(&tag, fb, received_ns) {
         Ok(Ok(outcome)) => {
             let r = &outcome.resolved;
+            // A sighting the person confirmed, or labelled: its crop is a
+            // labelled sample for the cloud's history of the home, wanted
+            // on disk before the feedback is acknowledged (feedback sent
+            // again after a lost acknowledgement wants it again: kept once).
+            if let Some((esc, _)) = &shared.escalation {
+                let learnt = match r.feedback.verdict {
+                    homeseek_keyexprs::Verdict::Valid => Some(&tag),
+                    homeseek_keyexprs::Verdict::Label => r.feedback.label.as_ref(),
+                    _ => None,
+                };
+                if let Some(t) = learnt {
+                    let s = &r.feedback.sighting;
+                    esc.learn(&s.node, s.local_id, t, received_ns);
+                }
+            }
             if let Some(q) = query {
                 shared.reply_later(Outgoing::Ack(
                     q,
@@ -1321,8 +1344,7 @@ fn handle_feedback(
                     .lock()
                     .unwrap_or_else(|p| p.into_inner())
                     .clone();
-                // A sighting the person confirmed, or labelled: its crop is a
-                // labelled sample for the cloud's history of the home.
+                // What the verdict says of each recogniser's answer.
                 if let Some((esc, _)) = &shared.escalation {
                     let s = &r.feedback.sighting;
                     let judged = read_core(&shared.core)
@@ -1332,15 +1354,6 @@ fn handle_feedback(
                         });
                     if let Some(o) = judged {
                         esc.outcome(o);
-                    }
-                    let learnt = match r.feedback.verdict {
-                        homeseek_keyexprs::Verdict::Valid => Some(&tag),
-                        homeseek_keyexprs::Verdict::Label => r.feedback.label.as_ref(),
-                        _ => None,
-                    };
-                    if let Some(t) = learnt {
-                        let s = &r.feedback.sighting;
-                        esc.learn(&s.node, s.local_id, t);
                     }
                 }
                 for ((node, msg), id) in r.forwards.iter().zip(&outcome.outbox_ids) {
