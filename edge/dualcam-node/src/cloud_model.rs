@@ -22,8 +22,9 @@ use crate::shared::{Cmd, Shared};
 
 /// The node asks again this often even when nothing is announced.
 const RECHECK: Duration = Duration::from_secs(600);
-/// How long a fetch waits for the workers' replies.
-const FETCH_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long a fetch waits for the workers' replies (a model may be
+/// several MiB over a home's downlink).
+const FETCH_TIMEOUT: Duration = Duration::from_secs(60);
 
 /// Where the first local id recognised with the cloud's model is kept:
 /// events before it added their samples to an older model.
