@@ -12,8 +12,8 @@ use homeseek_keyexprs::TagEditOp;
 use tracing_subscriber::EnvFilter;
 
 use crate::commands::{
-    cloud, demo, deploy, doctor, edge, experiments, gateway, keep, nodes, query, record, router,
-    search, sim, store, things,
+    cloud, demo, deploy, doctor, edge, experiments, gateway, keep, map, nodes, query, record,
+    router, search, sim, store, things,
 };
 use crate::common::Common;
 
@@ -92,6 +92,9 @@ enum Command {
     /// The cloud tier: recogniser workers, a home's labelled history, forgetting a home.
     #[command(subcommand)]
     Cloud(cloud::CloudCmd),
+    /// The installer's map: check and draw it, import a ROS occupancy grid.
+    #[command(subcommand)]
+    Map(map::MapCmd),
 }
 
 fn init_tracing(default: &str) {
@@ -192,6 +195,7 @@ async fn run(cli: Cli) -> std::process::ExitCode {
         Command::Sim(a) => sim::run(&cli.common, a).await,
         Command::Experiments(e) => experiments::run(e).await,
         Command::Store(c) => store::run(c),
+        Command::Map(c) => map::run(c),
         Command::Doctor(a) => doctor::run(&cli.common, a).await,
         Command::Forget(a) => keep::edit(&cli.common, TagEditOp::Forget, a).await,
         Command::Rename(a) => keep::edit(&cli.common, TagEditOp::Rename, a).await,

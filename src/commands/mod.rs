@@ -9,6 +9,7 @@ pub mod edge;
 pub mod experiments;
 pub mod gateway;
 pub mod keep;
+pub mod map;
 pub mod nodes;
 pub mod query;
 pub mod record;

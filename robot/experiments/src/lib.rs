@@ -13,6 +13,7 @@ mod csv_out;
 pub mod detection;
 pub mod energy;
 pub mod error;
+pub mod map_png;
 pub mod multi_agent;
 mod plot;
 pub mod recognition;

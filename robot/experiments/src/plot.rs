@@ -17,7 +17,7 @@ const H: u32 = 560;
 pub const FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
 
 /// The family name the font is registered under.
-const FAMILY: &str = "sans-serif";
+pub(crate) const FAMILY: &str = "sans-serif";
 
 /// A series: name, colour and points.
 pub struct Series<'a> {
@@ -27,7 +27,7 @@ pub struct Series<'a> {
 }
 
 /// Registers the plots' font once per process.
-fn font() -> Result<()> {
+pub(crate) fn font() -> Result<()> {
     static LOADED: OnceLock<std::result::Result<(), String>> = OnceLock::new();
     LOADED
         .get_or_init(|| {
