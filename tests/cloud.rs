@@ -66,6 +66,27 @@ fn worker_proc(dir: &TempDir, ep: &str, data: &std::path::Path, log: &str) -> Pr
     )
 }
 
+/// Worker `w1` of homes h1 and h2 listening on `ep` (the only peer the
+/// others connect to), its history in `data`, with `extra` flags.
+fn serving_worker(dir: &TempDir, data: &std::path::Path, ep: &str, extra: &[&str]) -> Proc {
+    let data = data.to_str().unwrap();
+    let mut args = vec![
+        "cloud",
+        "serve",
+        "--worker",
+        "w1",
+        "--homes",
+        "h1,h2",
+        "--data",
+        data,
+        "--listen",
+        ep,
+        "--no-multicast",
+    ];
+    args.extend_from_slice(extra);
+    spawn(&args, &dir.path("worker.log"))
+}
+
 /// Waits for a worker's token of home h1.
 async fn wait_worker(s: &zenoh::Session) {
     let key = CloudWorkersAll::new(id("h1")).to_string();
@@ -100,22 +121,7 @@ async fn a_home_uploads_its_crops_the_cloud_recognises_and_then_forgets_them() {
     let data = dir.path("cloud-data");
     let port = free_port();
     let ep = endpoint(port);
-    let mut worker = spawn(
-        &[
-            "cloud",
-            "serve",
-            "--worker",
-            "w1",
-            "--homes",
-            "h1,h2",
-            "--data",
-            data.to_str().unwrap(),
-            "--listen",
-            &ep,
-            "--no-multicast",
-        ],
-        &dir.path("worker.log"),
-    );
+    let mut worker = serving_worker(&dir, &data, &ep, &[]);
     let s = session(&[port]).await;
     let key = CloudWorkersAll::new(id("h1")).to_string();
     assert!(
@@ -887,24 +893,7 @@ async fn two_homes_nodes_take_the_models_the_cloud_trains_on_their_own_history_a
     let data = dir.path("cloud-data");
     let port = free_port();
     let ep = endpoint(port);
-    let mut worker = spawn(
-        &[
-            "cloud",
-            "serve",
-            "--worker",
-            "w1",
-            "--homes",
-            "h1,h2",
-            "--data",
-            data.to_str().unwrap(),
-            "--listen",
-            &ep,
-            "--no-multicast",
-            "--retrain-every",
-            "off",
-        ],
-        &dir.path("worker.log"),
-    );
+    let mut worker = serving_worker(&dir, &data, &ep, &["--retrain-every", "off"]);
     let s = session(&[port]).await;
     for h in ["h1", "h2"] {
         let key = CloudWorkersAll::new(id(h)).to_string();

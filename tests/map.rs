@@ -34,6 +34,12 @@ fn write_grid(dir: &TempDir, door: bool) -> std::path::PathBuf {
     yaml
 }
 
+/// `homeseek map import-ros YAML --out OUT`.
+fn import(yaml: &std::path::Path, out: &std::path::Path) -> std::process::Output {
+    let (yaml, out) = (yaml.to_str().unwrap(), out.to_str().unwrap());
+    run(&["map", "import-ros", yaml, "--out", out], None)
+}
+
 #[test]
 fn a_shipped_map_is_checked_and_drawn() {
     let dir = TempDir::new("map-check");
@@ -58,16 +64,7 @@ fn a_ros_occupancy_grid_becomes_a_home_map_the_installer_can_check() {
     let dir = TempDir::new("map-ros");
     let yaml = write_grid(&dir, true);
     let out = dir.path("flat.toml");
-    let o = run(
-        &[
-            "map",
-            "import-ros",
-            yaml.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        None,
-    );
+    let o = import(&yaml, &out);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let said = stdout(&o);
     assert!(said.contains("4.0 × 3.0 m from 80 × 60 cells"), "{said}");
@@ -105,46 +102,19 @@ fn a_ros_occupancy_grid_becomes_a_home_map_the_installer_can_check() {
     let shut = TempDir::new("map-ros-shut");
     let yaml = write_grid(&shut, false);
     let out = shut.path("shut.toml");
-    let o = run(
-        &[
-            "map",
-            "import-ros",
-            yaml.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        None,
-    );
+    let o = import(&yaml, &out);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let o = run(&["map", "check", out.to_str().unwrap()], None);
     assert!(stdout(&o).contains("cut off from it"), "{}", stdout(&o));
     // An existing file is kept unless --force; a rotated grid is refused by name.
-    let o = run(
-        &[
-            "map",
-            "import-ros",
-            yaml.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        None,
-    );
+    let o = import(&yaml, &out);
     assert!(String::from_utf8_lossy(&o.stderr).contains("--force"));
     std::fs::write(
         &yaml,
         "image: flat.pgm\nresolution: 0.05\norigin: [0.0, 0.0, 1.57]\n",
     )
     .unwrap();
-    let o = run(
-        &[
-            "map",
-            "import-ros",
-            yaml.to_str().unwrap(),
-            "--out",
-            shut.path("r.toml").to_str().unwrap(),
-        ],
-        None,
-    );
+    let o = import(&yaml, &shut.path("r.toml"));
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(
         !o.status.success() && e.contains("`origin`") && e.contains("yaw"),

@@ -82,6 +82,16 @@ fn endpoint(port: u16) -> String {
     format!("tcp/127.0.0.1:{port}")
 }
 
+/// The workers' peer, listening on a free loopback port.
+async fn listening() -> (u16, zenoh::Session) {
+    let port = free_port();
+    let s = SessionOptions::loopback(&[endpoint(port)], &[])
+        .open()
+        .await
+        .unwrap();
+    (port, s)
+}
+
 fn worker(session: &zenoh::Session, name: &str, data: &Path) -> Worker {
     Worker::start(
         session,
@@ -121,11 +131,7 @@ async fn wait_workers(c: &CloudClient, n: usize) {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_worker_recognises_from_the_history_it_keeps_and_refuses_a_scene() {
     let data = tempfile::tempdir().unwrap();
-    let port = free_port();
-    let ws = SessionOptions::loopback(&[endpoint(port)], &[])
-        .open()
-        .await
-        .unwrap();
+    let (port, ws) = listening().await;
     let w = worker(&ws, "w1", data.path());
     let (cs, c) = client(port, 1).await;
     let up = samples(
@@ -207,11 +213,7 @@ async fn a_worker_recognises_from_the_history_it_keeps_and_refuses_a_scene() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_stalled_worker_is_passed_over_and_workers_sharing_data_see_every_sample() {
     let data = tempfile::tempdir().unwrap();
-    let port = free_port();
-    let ws = SessionOptions::loopback(&[endpoint(port)], &[])
-        .open()
-        .await
-        .unwrap();
+    let (port, ws) = listening().await;
     let _a = worker(&ws, "wa", data.path());
     let _b = worker(&ws, "wb", data.path());
     // A third "worker" whose token is alive but which never answers: a
@@ -266,11 +268,7 @@ async fn a_stalled_worker_is_passed_over_and_workers_sharing_data_see_every_samp
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn forgetting_a_home_leaves_nothing_of_it_and_waits_for_its_workers() {
     let data = tempfile::tempdir().unwrap();
-    let port = free_port();
-    let ws = SessionOptions::loopback(&[endpoint(port)], &[])
-        .open()
-        .await
-        .unwrap();
+    let (port, ws) = listening().await;
     let w = worker(&ws, "w1", data.path());
     let (_cs, c) = client(port, 1).await;
     c.upload(&samples("installer", &[(1, "box", "box.png")]))
@@ -353,11 +351,7 @@ async fn models(s: &zenoh::Session, node: &str, after: u64) -> Vec<CloudModel> {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_cloud_trains_each_nodes_model_on_the_whole_history_and_serves_the_newest() {
     let data = tempfile::tempdir().unwrap();
-    let port = free_port();
-    let ws = SessionOptions::loopback(&[endpoint(port)], &[])
-        .open()
-        .await
-        .unwrap();
+    let (port, ws) = listening().await;
     let w = worker(&ws, "w1", data.path());
     let (cs, c) = client(port, 1).await;
     let within = Duration::from_secs(60);
@@ -485,11 +479,7 @@ async fn the_cloud_trains_each_nodes_model_on_the_whole_history_and_serves_the_n
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn on_a_schedule_a_model_is_trained_only_when_the_history_has_grown() {
     let data = tempfile::tempdir().unwrap();
-    let port = free_port();
-    let ws = SessionOptions::loopback(&[endpoint(port)], &[])
-        .open()
-        .await
-        .unwrap();
+    let (port, ws) = listening().await;
     let w = Worker::start(
         &ws,
         WorkerConfig {

@@ -374,14 +374,13 @@ pub async fn query<M: Message>(
         .collect())
 }
 
-/// [`query`] for a thread outside the async runtime: blocks until every
-/// queryable has answered or the timeout, and decodes each reply as `M`.
-pub fn query_wait<M: Message>(
+/// Sends a get from synchronous code (with an optional payload); its replies.
+fn get_wait(
     session: &Session,
     selector: &str,
     payload: Option<Vec<u8>>,
     timeout: Duration,
-) -> Result<Replies<M>, Error> {
+) -> Result<zenoh::handlers::FifoChannelHandler<zenoh::query::Reply>, Error> {
     let mut get = session
         .get(selector)
         .target(QueryTarget::BestMatching)
@@ -390,18 +389,37 @@ pub fn query_wait<M: Message>(
     if let Some(p) = payload {
         get = get.payload(p).encoding(cbor_encoding());
     }
-    let replies = get.wait().map_err(zerr)?;
+    get.wait().map_err(zerr)
+}
+
+/// One reply to a get on `selector`, decoded as `M` with its key, or why not.
+fn decoded<M: Message>(
+    selector: &str,
+    reply: &zenoh::query::Reply,
+) -> Result<(String, M), QueryError> {
+    match reply.result() {
+        Ok(sample) => {
+            let key = sample.key_expr().as_str().to_owned();
+            M::decode_reply(&sample.payload().to_bytes(), &DecodeCtx::trusting())
+                .map(|d| (key.clone(), d.msg))
+                .map_err(|error| QueryError::BadReply { key, error })
+        }
+        Err(err) => Err(remote_error(selector, &err.payload().to_bytes())),
+    }
+}
+
+/// [`query`] for a thread outside the async runtime: blocks until every
+/// queryable has answered or the timeout, and decodes each reply as `M`.
+pub fn query_wait<M: Message>(
+    session: &Session,
+    selector: &str,
+    payload: Option<Vec<u8>>,
+    timeout: Duration,
+) -> Result<Replies<M>, Error> {
+    let replies = get_wait(session, selector, payload, timeout)?;
     let mut out = Vec::new();
     while let Ok(reply) = replies.recv() {
-        out.push(match reply.result() {
-            Ok(sample) => {
-                let key = sample.key_expr().as_str().to_owned();
-                M::decode_reply(&sample.payload().to_bytes(), &DecodeCtx::trusting())
-                    .map(|d| (key.clone(), d.msg))
-                    .map_err(|error| QueryError::BadReply { key, error })
-            }
-            Err(err) => Err(remote_error(selector, &err.payload().to_bytes())),
-        });
+        out.push(decoded(selector, &reply));
     }
     Ok(out)
 }
@@ -414,27 +432,11 @@ pub fn query_one_wait<M: Message>(
     payload: Option<Vec<u8>>,
     timeout: Duration,
 ) -> Result<M, QueryError> {
-    let mut get = session
-        .get(selector)
-        .target(QueryTarget::BestMatching)
-        .consolidation(ConsolidationMode::None)
-        .timeout(timeout);
-    if let Some(p) = payload {
-        get = get.payload(p).encoding(cbor_encoding());
-    }
-    let replies = get.wait().map_err(zerr)?;
+    let replies = get_wait(session, selector, payload, timeout)?;
     let reply = replies
         .recv()
         .map_err(|_| QueryError::NoReply(selector.to_owned()))?;
-    match reply.result() {
-        Ok(sample) => M::decode_reply(&sample.payload().to_bytes(), &DecodeCtx::trusting())
-            .map(|d| d.msg)
-            .map_err(|error| QueryError::BadReply {
-                key: sample.key_expr().as_str().to_owned(),
-                error,
-            }),
-        Err(err) => Err(remote_error(selector, &err.payload().to_bytes())),
-    }
+    decoded(selector, &reply).map(|(_, m)| m)
 }
 
 /// A query expecting exactly one answer.
