@@ -733,6 +733,29 @@ async fn cloud_status_when(
     }
 }
 
+/// desk's placement `local_id` of a box (its region `w` × `h`), stored by
+/// the gateway and confirmed by the person; its answer.
+async fn confirm_box(
+    s: &zenoh::Session,
+    gw: &GatewayProc,
+    local_id: u64,
+    (w, h): (u32, u32),
+) -> homeseek_keyexprs::Location {
+    put(s, "h1", &placement(local_id, "box", 0.9, (w, h))).await;
+    let loc = answer_of(s, gw, "box", local_id).await;
+    homeseek_zenoh::client::give_feedback(
+        s,
+        &id("h1"),
+        &loc,
+        homeseek_keyexprs::Verdict::Valid,
+        now(),
+        Duration::from_secs(10),
+    )
+    .await
+    .unwrap();
+    loc
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_confirmed_sighting_reaches_the_clouds_history_once_through_a_partition_and_a_restart() {
     let dir = TempDir::new("gw-cloud-learn");
@@ -744,18 +767,7 @@ async fn a_confirmed_sighting_reaches_the_clouds_history_once_through_a_partitio
     // A node sure of a box; the person confirms it. No cloud yet.
     let (jpeg, w, h) = crop_of("box.png");
     let (_q, _) = serve_crop(&s, "h1", "desk", 3, jpeg).await;
-    put(&s, "h1", &placement(3, "box", 0.9, (w, h))).await;
-    let loc = answer_of(&s, &gw, "box", 3).await;
-    homeseek_zenoh::client::give_feedback(
-        &s,
-        &id("h1"),
-        &loc,
-        homeseek_keyexprs::Verdict::Valid,
-        now(),
-        Duration::from_secs(10),
-    )
-    .await
-    .unwrap();
+    let loc = confirm_box(&s, &gw, 3, (w, h)).await;
     // The labelled crop waits in the gateway's outbox, on disk.
     cloud_status_when(&s, &gw, "a sample waiting", |c| c.samples_waiting == 1).await;
     // The gateway dies with it waiting, and comes back.
@@ -820,18 +832,7 @@ async fn a_sighting_confirmed_before_its_crop_can_be_had_reaches_the_cloud_thoug
     wait_for_role(&s, "h1", "gateway", Duration::from_secs(60)).await;
     // A node sure of a box, not serving its crop (asleep); the person confirms it.
     let (jpeg, w, h) = crop_of("box.png");
-    put(&s, "h1", &placement(5, "box", 0.9, (w, h))).await;
-    let loc = answer_of(&s, &gw, "box", 5).await;
-    homeseek_zenoh::client::give_feedback(
-        &s,
-        &id("h1"),
-        &loc,
-        homeseek_keyexprs::Verdict::Valid,
-        now(),
-        Duration::from_secs(10),
-    )
-    .await
-    .unwrap();
+    confirm_box(&s, &gw, 5, (w, h)).await;
     // Killed the moment the feedback is acknowledged: the sample was on
     // disk before the acknowledgement.
     gw.proc.kill9();
@@ -930,17 +931,7 @@ async fn two_homes_nodes_take_the_models_the_cloud_trains_on_their_own_history_a
         run(&all, None)
     };
     // A node in each home, both named cam1, each with the starter model.
-    let scen = dir.path("idle.toml");
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    std::fs::write(
-        &scen,
-        format!(
-            "map = \"{}\"\ncatalogue = \"{}\"\nseed = 1\nsampling_s = 2.0\nduration_s = 7200.0\nspeedup = 20.0\n\n[rig]\neye_m = [1.75, 2.5, 1.75]\ntarget_m = [1.75, 1.35, 0.75]\nhfov_deg = 60.0\n",
-            root.join("deploy/maps/lpr-1.toml").display(),
-            root.join("deploy/objects/catalogue.toml").display()
-        ),
-    )
-    .unwrap();
+    let scen = desk_scenario(&dir, "idle.toml", 7200.0, 20.0, "");
     let node = |home: &str| {
         let state = dir.path(&format!("state-{home}"));
         spawn(

@@ -616,17 +616,13 @@ async fn the_readme_recipe_a_simulated_desk_with_the_starter_model_answers_get_b
 #[test]
 fn a_node_without_a_model_says_what_to_do_and_logs_its_start_and_end() {
     let dir = TempDir::new("dualcam-nomodel");
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let scen = dir.path("short.toml");
-    std::fs::write(
-        &scen,
-        format!(
-            "map = \"{}\"\ncatalogue = \"{}\"\nseed = 1\nsampling_s = 2.0\nduration_s = 30.0\nspeedup = 0.0\n\n[rig]\neye_m = [1.75, 2.5, 1.75]\ntarget_m = [1.75, 1.35, 0.75]\nhfov_deg = 60.0\n\n[[put]]\nat_s = 4.0\nclass = \"book\"\nbase_m = [1.45, 1.3, 0.75]\nyaw_deg = 15.0\n",
-            root.join("deploy/maps/lpr-1.toml").display(),
-            root.join("deploy/objects/catalogue.toml").display()
-        ),
-    )
-    .unwrap();
+    let scen = desk_scenario(
+        &dir,
+        "short.toml",
+        30.0,
+        0.0,
+        "\n[[put]]\nat_s = 4.0\nclass = \"book\"\nbase_m = [1.45, 1.3, 0.75]\nyaw_deg = 15.0\n",
+    );
     let state = dir.path("state");
     let o = run(
         &[

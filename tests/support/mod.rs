@@ -43,6 +43,30 @@ impl TempDir {
     }
 }
 
+/// A scenario file `DIR/<file>` of a desk rig in LPR-1 (seed 1, a frame
+/// each 2 s) playing `duration_s` at `speedup` (0: as fast as it renders),
+/// with `extra` TOML (puts, walks) after its rig.
+pub fn desk_scenario(
+    dir: &TempDir,
+    file: &str,
+    duration_s: f64,
+    speedup: f64,
+    extra: &str,
+) -> PathBuf {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let path = dir.path(file);
+    std::fs::write(
+        &path,
+        format!(
+            "map = \"{}\"\ncatalogue = \"{}\"\nseed = 1\nsampling_s = 2.0\nduration_s = {duration_s:.1}\nspeedup = {speedup:.1}\n\n[rig]\neye_m = [1.75, 2.5, 1.75]\ntarget_m = [1.75, 1.35, 0.75]\nhfov_deg = 60.0\n{extra}",
+            root.join("deploy/maps/lpr-1.toml").display(),
+            root.join("deploy/objects/catalogue.toml").display()
+        ),
+    )
+    .unwrap();
+    path
+}
+
 /// A child process killed (SIGKILL) on drop.
 pub struct Proc {
     pub child: Child,

@@ -237,13 +237,33 @@ impl History {
 
     /// The newest model kept for `node`, if any.
     pub fn latest_model(&self, node: &Id) -> Result<Option<StoredModel>, CloudError> {
+        self.model_after(node, 0)
+    }
+
+    /// The history's newest sample when `node`'s newest model was trained
+    /// (its `upto_seq`), without reading the model; `None` with no model.
+    pub fn model_upto(&self, node: &Id) -> Result<Option<i64>, CloudError> {
+        self.conn
+            .query_row(
+                "SELECT MAX(upto_seq) FROM models WHERE node = ?1",
+                [node.as_str()],
+                |r| r.get::<_, Option<i64>>(0),
+            )
+            .map_err(|e| db_error(&self.path, e))
+    }
+
+    /// The newest model kept for `node` if its version is above `after`:
+    /// the model's bytes are read only then (a node that holds the newest
+    /// asks often, and a model is megabytes).
+    pub fn model_after(&self, node: &Id, after: u64) -> Result<Option<StoredModel>, CloudError> {
         let fail = |e| db_error(&self.path, e);
+        let after = i64::try_from(after).unwrap_or(i64::MAX);
         let row = self
             .conn
             .query_row(
                 "SELECT version, trained_ns, samples, upto_seq, model FROM models
-                 WHERE node = ?1 ORDER BY version DESC LIMIT 1",
-                [node.as_str()],
+                 WHERE node = ?1 AND version > ?2 ORDER BY version DESC LIMIT 1",
+                params![node.as_str(), after],
                 |r| {
                     Ok((
                         r.get::<_, i64>(0)?,

@@ -189,9 +189,7 @@ fn train(
     }
     let mut due = Vec::new();
     for n in nodes {
-        let current = history
-            .latest_model(&n)?
-            .is_some_and(|m| m.upto_seq >= upto);
+        let current = history.model_upto(&n)?.is_some_and(|u| u >= upto);
         if force || !current {
             due.push(n);
         }

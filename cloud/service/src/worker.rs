@@ -352,14 +352,11 @@ fn send_model(state: &mut HomeState, q: &Query, now_ns: u64) -> Result<(), Error
         .map_err(|e| err("internal", e.to_string()))?;
     let Some(m) = state
         .history
-        .latest_model(&key.node)
+        .model_after(&key.node, after)
         .map_err(|e| err("internal", e.to_string()))?
     else {
         return Ok(());
     };
-    if m.version <= after {
-        return Ok(());
-    }
     let msg = CloudModel {
         node: m.node,
         version: m.version,
