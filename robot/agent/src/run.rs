@@ -407,27 +407,31 @@ impl Shared {
             let point_m = grid.point(cell);
             let mut step_s = agent.visit(cell);
             looks += 1;
+            let fail = |reason: String| {
+                ts.leave(&reason);
+                let mut p = self.progress(
+                    req,
+                    SearchState::Failed,
+                    elapsed_s,
+                    Some(&member),
+                    looks,
+                    visible_mass,
+                );
+                p.detail = reason;
+                warn!(agent = %self.cfg.agent, "search {} failed: {}", req.search_id, p.detail);
+                self.publish(&p);
+            };
             let moved = match self.command_head(agent.as_ref(), cell) {
                 Ok(m) => m,
-                Err(reason) => {
-                    ts.leave(&reason);
-                    let mut p = self.progress(
-                        req,
-                        SearchState::Failed,
-                        elapsed_s,
-                        Some(&member),
-                        looks,
-                        visible_mass,
-                    );
-                    p.detail = reason;
-                    warn!(agent = %self.cfg.agent, "search {} failed: {}", req.search_id, p.detail);
-                    self.publish(&p);
-                    return;
-                }
+                Err(reason) => return fail(reason),
             };
             let field = planner_field(grid, agent.light(), &AgentModel(agent.as_ref()), cell);
             let outcomes = match observer.look(agent.as_ref(), cell, point_m, &field) {
                 Look::Miss => vec![Observation::Miss],
+                // A look that saw nothing must not count as a miss.
+                Look::Blind { reason } => {
+                    return fail(format!("its camera gave no frame: {reason}"));
+                }
                 Look::Detected { position_m } => {
                     // A second look confirms before reporting.
                     step_s += agent.observe_time_s();

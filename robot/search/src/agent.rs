@@ -16,6 +16,7 @@ use crate::map::{CameraMount, HomeMap};
 use crate::nav::{Harmonic, NavGrid};
 use crate::planner::ActionModel;
 use crate::planner::Candidate;
+use crate::ptz::{MountPose, PtzGeometry, ZoomTable};
 use crate::sensor::DetectionModel;
 
 /// Fastest robot accepted, m/s.
@@ -80,6 +81,50 @@ pub struct PtzSpec {
     pub observe_time_s: f64,
     /// Detection model.
     pub detection: DetectionModel,
+    /// The lens's measured zoom to horizontal field of view, `[zoom,
+    /// hfov_deg]` points from `[0, hfov_wide_deg]` to `[1, hfov_tele_deg]`
+    /// (straight lines between them); none: the field narrows linearly.
+    #[serde(default)]
+    pub zoom_fov: Option<Vec<[f64; 2]>>,
+    /// Seconds a real head's picture lags its report of having arrived:
+    /// frames from sooner after a move are not looked at.
+    #[serde(default = "default_settle_s")]
+    pub settle_s: f64,
+    /// The mount's calibrated pose (`homeseek agent calibrate-ptz` writes
+    /// it): it replaces the map mount's position, the heading towards the
+    /// room's centre and `base_pitch_deg`.
+    #[serde(default)]
+    pub mount: Option<MountPose>,
+}
+
+fn default_settle_s() -> f64 {
+    0.25
+}
+
+impl PtzSpec {
+    /// Its lens's zoom to field of view (checked on load).
+    pub fn zoom_table(&self) -> ZoomTable {
+        self.zoom_fov
+            .as_deref()
+            .and_then(|p| ZoomTable::new(p).ok())
+            .unwrap_or_else(|| ZoomTable::linear(self.hfov_wide_deg, self.hfov_tele_deg))
+    }
+
+    /// The head's geometry on `mount` of `map`: the calibrated pose if the
+    /// file has one, else the map mount's position facing the room's
+    /// centre at `base_pitch_deg`.
+    pub fn geometry(&self, mount: &CameraMount, map: &HomeMap) -> PtzGeometry {
+        match &self.mount {
+            Some(pose) => PtzGeometry::new(pose, self.zoom_table()),
+            None => PtzGeometry {
+                eye_m: [mount.x_m, mount.y_m, mount.z_m],
+                yaw_rad: (map.room.depth_m / 2.0 - mount.y_m)
+                    .atan2(map.room.width_m / 2.0 - mount.x_m),
+                pitch_rad: self.base_pitch_deg.to_radians(),
+                zoom: self.zoom_table(),
+            },
+        }
+    }
 }
 
 /// A mobile robot (uBot-5 like).
@@ -209,6 +254,33 @@ impl AgentSpec {
                     pos(s.hfov_tele_deg) && s.hfov_tele_deg <= s.hfov_wide_deg,
                     "give (0, hfov_wide_deg]",
                 )?;
+                if let Some(points) = &s.zoom_fov {
+                    let t = ZoomTable::new(points).map_err(|reason| AgentError::Limit {
+                        path: origin.into(),
+                        field: "zoom_fov".into(),
+                        reason,
+                    })?;
+                    limit(
+                        origin,
+                        "zoom_fov",
+                        (t.wide_deg() - s.hfov_wide_deg).abs() < 1e-9
+                            && (t.tele_deg() - s.hfov_tele_deg).abs() < 1e-9,
+                        "must run from hfov_wide_deg at zoom 0 to hfov_tele_deg at zoom 1",
+                    )?;
+                }
+                limit(
+                    origin,
+                    "settle_s",
+                    s.settle_s.is_finite() && (0.0..=10.0).contains(&s.settle_s),
+                    "give [0, 10] s",
+                )?;
+                if let Some(m) = &s.mount {
+                    m.check().map_err(|(field, reason)| AgentError::Limit {
+                        path: origin.into(),
+                        field: format!("mount.{field}"),
+                        reason,
+                    })?;
+                }
                 positive(&[
                     ("pan_rate_deg_s", s.pan_rate_deg_s),
                     ("tilt_rate_deg_s", s.tilt_rate_deg_s),
@@ -320,8 +392,7 @@ fn wrap(a: f64) -> f64 {
 /// A PTZ camera agent on one mount.
 pub struct PtzAgent {
     spec: PtzSpec,
-    eye: [f64; 3],
-    yaw: f64,
+    geom: PtzGeometry,
     /// Per surface cell: pan, tilt (rad) and zoom to centre on it.
     aim: Vec<[f64; 3]>,
     visible: Vec<bool>,
@@ -336,7 +407,8 @@ pub struct PtzAgent {
 }
 
 impl PtzAgent {
-    /// Places the head on `mount`, facing the room's centre.
+    /// Places the head on `mount` ([`PtzSpec::geometry`]: as calibrated,
+    /// or facing the room's centre).
     pub fn new(
         spec: PtzSpec,
         mount: &CameraMount,
@@ -344,15 +416,14 @@ impl PtzAgent {
         grid: &Grid,
         lights_on: &[bool],
     ) -> Self {
-        let eye = [mount.x_m, mount.y_m, mount.z_m];
-        let yaw = (map.room.depth_m / 2.0 - eye[1]).atan2(map.room.width_m / 2.0 - eye[0]);
+        let geom = spec.geometry(mount, map);
+        let eye = geom.eye_m;
         let scene = Scene::new(grid, map, lights_on);
         let mut agent = Self {
             half_cells: ((spec.footprint_m / 2.0) / grid.res_m).round() as usize,
             light: light_factor(&scene, &spec.detection),
             spec,
-            eye,
-            yaw,
+            geom,
             visible: vec![false; grid.len()],
             visitable: Vec::new(),
             aim: vec![[0.0; 3]; grid.len()],
@@ -379,11 +450,12 @@ impl PtzAgent {
     }
 
     fn angles(&self, p: [f64; 3]) -> (f64, f64, f64) {
-        let (dx, dy, dz) = (p[0] - self.eye[0], p[1] - self.eye[1], p[2] - self.eye[2]);
-        let horiz = (dx * dx + dy * dy).sqrt();
-        let pan = wrap(dy.atan2(dx) - self.yaw);
-        let tilt = dz.atan2(horiz) - self.spec.base_pitch_deg.to_radians();
-        (pan, tilt, (horiz * horiz + dz * dz).sqrt())
+        self.geom.angles(p)
+    }
+
+    /// Its head's geometry: mount pose and lens.
+    pub fn geometry(&self) -> &PtzGeometry {
+        &self.geom
     }
 
     /// Pan, tilt (relative to the bracket) and zoom (0 wide … 1 tele) to centre on cell `i` (section 5.2.2).
@@ -395,7 +467,7 @@ impl PtzAgent {
     /// The viewpoint of a look centred on cell `i`.
     pub fn viewpoint(&self, i: usize) -> Viewpoint {
         Viewpoint {
-            eye_m: self.eye,
+            eye_m: self.geom.eye_m,
             centre: i,
             half_cells: self.half_cells,
             zoom01: self.aim[i][2],
@@ -406,14 +478,7 @@ impl PtzAgent {
     fn zoom_for(&self, dist: f64) -> f64 {
         // Zoom proportional to distance: keep `footprint_m` in view.
         let need = 2.0 * (self.spec.footprint_m / 2.0 / dist.max(1e-6)).atan();
-        let (wide, tele) = (
-            self.spec.hfov_wide_deg.to_radians(),
-            self.spec.hfov_tele_deg.to_radians(),
-        );
-        if wide <= tele {
-            return 0.0;
-        }
-        ((wide - need.clamp(tele, wide)) / (wide - tele)).clamp(0.0, 1.0)
+        self.geom.zoom.zoom_for_hfov(need)
     }
 }
 
@@ -496,11 +561,10 @@ impl SearchAgent for PtzAgent {
     fn aim(&self, target_m: [f64; 3]) -> Aim {
         let (_, _, dist) = self.angles(target_m);
         let zoom = self.zoom_for(dist);
-        let (wide, tele) = (self.spec.hfov_wide_deg, self.spec.hfov_tele_deg);
         Aim {
-            eye_m: self.eye,
+            eye_m: self.geom.eye_m,
             target_m,
-            hfov_rad: (wide - zoom * (wide - tele)).to_radians(),
+            hfov_rad: self.geom.zoom.hfov_rad(zoom),
         }
     }
 }

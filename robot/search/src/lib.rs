@@ -13,6 +13,7 @@
 
 pub mod agent;
 pub mod belief;
+pub mod calibrate;
 pub mod camera;
 pub mod grid;
 pub mod limits;
@@ -22,6 +23,7 @@ pub mod map;
 pub mod nav;
 pub mod objects;
 pub mod planner;
+pub mod ptz;
 pub mod ros_map;
 pub mod sensor;
 pub mod session;

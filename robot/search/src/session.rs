@@ -43,7 +43,7 @@ impl SearchEnd {
 }
 
 /// What one look saw.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Look {
     /// Not the target.
     Miss,
@@ -51,6 +51,12 @@ pub enum Look {
     Detected {
         /// Where the look places it (LOCALIZE), if it could.
         position_m: Option<[f64; 3]>,
+    },
+    /// The sensor gave nothing to look at (a camera's stream lost, its
+    /// head unanswering): nothing may be concluded, and a real agent stops.
+    Blind {
+        /// Why.
+        reason: String,
     },
 }
 
@@ -273,6 +279,8 @@ impl<'g> Search<'g> {
         record(&mut self.curve, self.t.min(self.limit_s), before);
         let point_m = self.grid.point(choice.cell);
         let look = observer.look(agent, choice.cell, point_m, &obs);
+        // Nothing seen is nothing learned: a blind look leaves the belief.
+        let blind = matches!(look, Look::Blind { .. });
         let detected = matches!(look, Look::Detected { .. });
         if let Look::Detected { position_m } = look {
             // A second look confirms before reporting (OBSERVE, then LOCALIZE).
@@ -294,7 +302,9 @@ impl<'g> Search<'g> {
             // viewpoint, missed: both are evidence.
             belief.update(&obs, Observation::Hit, agent.false_alarm());
         }
-        belief.update(&obs, Observation::Miss, agent.false_alarm());
+        if !blind {
+            belief.update(&obs, Observation::Miss, agent.false_alarm());
+        }
         if let Some(last) = self.curve.last_mut() {
             *last = belief.residual();
         }

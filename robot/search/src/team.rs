@@ -634,6 +634,7 @@ pub fn simulate(
             };
             let outcomes = match sensors[i].look(&*agent, cell, point, world) {
                 Look::Miss => vec![Observation::Miss],
+                Look::Blind { .. } => Vec::new(),
                 Look::Detected { position_m } => {
                     looks[i] += 1;
                     clock_s[i] += agent.observe_time_s();

@@ -57,7 +57,9 @@ fn main() {
     let aim = agent.aim(look_at.unwrap_or(p));
     println!("cell {cell} point {p:?} aim {aim:?}");
     let mut cam = SimCamera::new(std::sync::Arc::new(home), 320, 240, 1);
-    let f = cam.grab(&aim);
+    let f = cam
+        .grab(&aim)
+        .expect("a simulated camera always gives a frame");
     let det = Detector::new(
         ColourModel::from_colour([200, 30, 40], CAMSHIFT_HUE_MASK).unwrap(),
         DetectorParams::default(),

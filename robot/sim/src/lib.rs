@@ -35,7 +35,7 @@ use homeseek_search::grid::{Grid, Place};
 use homeseek_search::map::{HomeMap, MapError};
 use homeseek_search::objects::Catalogue;
 use homeseek_search::vec3::{dot, norm, sub};
-use homeseek_vision::observe::{Camera, RfidRead, RfidReader};
+use homeseek_vision::observe::{Camera, CameraFault, RfidRead, RfidReader};
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use thiserror::Error;
@@ -193,9 +193,9 @@ impl SimCamera {
 }
 
 impl Camera for SimCamera {
-    fn grab(&mut self, aim: &Aim) -> Frame {
+    fn grab(&mut self, aim: &Aim) -> Result<Frame, CameraFault> {
         let view = self.view(aim);
-        self.home.scene.render(&view, &mut self.rng)
+        Ok(self.home.scene.render(&view, &mut self.rng))
     }
     fn view(&self, aim: &Aim) -> View {
         View::looking_at(

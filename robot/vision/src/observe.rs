@@ -19,10 +19,16 @@ use crate::{
     ColourModel, Detection, Detector, DetectorParams, Image, VisionError, CAMSHIFT_HUE_MASK,
 };
 
+/// Why a camera gave no frame (its stream lost, its head not answering).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct CameraFault(pub String);
+
 /// A camera that can be aimed and grabs frames.
 pub trait Camera {
-    /// Aims (pan, tilt, zoom, or turns the robot's head) and grabs a frame.
-    fn grab(&mut self, aim: &Aim) -> Frame;
+    /// Aims (pan, tilt, zoom, or turns the robot's head) and grabs a frame
+    /// taken once it got there.
+    fn grab(&mut self, aim: &Aim) -> Result<Frame, CameraFault>;
     /// The view a frame of `aim` was taken with (pixel to ray).
     fn view(&self, aim: &Aim) -> View;
 }
@@ -169,17 +175,18 @@ impl<C: Camera> CameraObserver<C> {
         }
     }
 
-    fn detect(&mut self, aim: &Aim) -> Option<(Frame, Detection, [f64; 3])> {
-        let frame = self.camera.grab(aim);
+    fn detect(&mut self, aim: &Aim) -> Result<Option<(Frame, Detection, [f64; 3])>, CameraFault> {
+        let frame = self.camera.grab(aim)?;
         self.counts.frames += 1;
         let image = Image {
             width: frame.width,
             height: frame.height,
             rgb: &frame.rgb,
         };
-        let d = self.detector.detect(image).ok()??;
-        let p = self.localise(aim, &frame, &d)?;
-        Some((frame, d, p))
+        let Some(d) = self.detector.detect(image).ok().flatten() else {
+            return Ok(None);
+        };
+        Ok(self.localise(aim, &frame, &d).map(|p| (frame, d, p)))
     }
 }
 
@@ -209,12 +216,16 @@ impl<C: Camera> Observer for CameraObserver<C> {
         let mut aim = agent.aim(point_m);
         for h in heights {
             aim = agent.aim([point_m[0], point_m[1], h]);
-            if let Some((_, d, p)) = self.detect(&aim) {
-                self.counts.detections += 1;
-                self.first = Some(d);
-                return Look::Detected {
-                    position_m: Some(p),
-                };
+            match self.detect(&aim) {
+                Ok(Some((_, d, p))) => {
+                    self.counts.detections += 1;
+                    self.first = Some(d);
+                    return Look::Detected {
+                        position_m: Some(p),
+                    };
+                }
+                Ok(None) => {}
+                Err(CameraFault(reason)) => return Look::Blind { reason },
             }
         }
         if let Some((reader, epc)) = self.rfid.as_mut() {
@@ -240,7 +251,9 @@ impl<C: Camera> Observer for CameraObserver<C> {
             aim.hfov_rad = aim.hfov_rad.min(tight).max(3f64.to_radians());
         }
         let first = self.first.take();
-        let (frame, d, p) = self.detect(&aim)?;
+        // A camera lost on the second look confirms nothing; the next look
+        // finds it lost and stops the search.
+        let (frame, d, p) = self.detect(&aim).ok()??;
         if first.is_some() && norm(sub(p, at_m)) > self.agree_m {
             return None;
         }
