@@ -101,3 +101,61 @@ fn the_driver_works_over_a_serial_line_too() {
         Err(LinkError::Visca(_))
     ));
 }
+
+/// The simulated camera's picture: an MJPEG stream over HTTP that OpenCV's
+/// `VideoCapture` opens as it would an IP camera's, showing where the head
+/// points now.
+#[test]
+fn the_stream_opens_in_opencv_and_follows_the_head() {
+    use homeseek_dualcam::source::{CaptureSource, FrameSource, SourceSpec};
+    use homeseek_search::map::HomeMap;
+    use homeseek_search::objects::Catalogue;
+    use homeseek_search::ptz::{MountPose, PtzGeometry, ZoomTable};
+    use homeseek_sim::devices::stream::{SimStream, StreamScene};
+    use homeseek_sim::SimHome;
+    use opencv::prelude::*;
+
+    let deploy = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy");
+    let map = HomeMap::load(&deploy.join("maps/lpr-1.toml")).unwrap();
+    let cat = Catalogue::load(&deploy.join("objects/catalogue.toml")).unwrap();
+    let m = map.camera_mounts[0].clone();
+    let sim = SimVisca::start("127.0.0.1:0").unwrap();
+    let stream = SimStream::start(
+        "127.0.0.1:0",
+        StreamScene {
+            home: std::sync::Arc::new(SimHome::new(map, cat)),
+            geometry: PtzGeometry::new(
+                &MountPose::new([m.x_m, m.y_m, m.z_m], 0.8, -0.8),
+                ZoomTable::linear(60.0, 6.6),
+            ),
+            head: sim.watch(),
+            size_px: (160, 120),
+            fps: 10.0,
+            seed: 1,
+        },
+    )
+    .unwrap();
+    let mut src =
+        CaptureSource::open(SourceSpec::parse(&stream.url()).unwrap(), Box::new(|| 1)).unwrap();
+    let first = src.next().unwrap().unwrap();
+    assert_eq!(homeseek_dualcam::image::size_px(&first.bgr), [160, 120]);
+    let bytes = |m: &opencv::core::Mat| m.data_bytes().unwrap().to_vec();
+    let before = bytes(&first.bgr);
+    sim.set(60.0, 20.0, 0.0);
+    let mut changed = false;
+    for _ in 0..100 {
+        let f = src.next().unwrap().unwrap();
+        let now = bytes(&f.bgr);
+        let mean_diff = now
+            .iter()
+            .zip(&before)
+            .map(|(a, b)| (i32::from(*a) - i32::from(*b)).abs() as f64)
+            .sum::<f64>()
+            / now.len() as f64;
+        if mean_diff > 6.0 {
+            changed = true;
+            break;
+        }
+    }
+    assert!(changed, "the stream did not follow the head");
+}

@@ -33,10 +33,29 @@ pub struct HeadState {
     pub errors: u64,
 }
 
+/// Where a simulated head is, readable from other threads (the simulated
+/// stream renders through it).
+#[derive(Clone)]
+pub struct HeadWatch(Arc<Mutex<HeadState>>);
+
+impl HeadWatch {
+    /// Pan and tilt, degrees, and zoom, 0..1.
+    pub fn position(&self) -> (f64, f64, f64) {
+        let st = *self.0.lock().unwrap_or_else(|p| p.into_inner());
+        (
+            homeseek_ptz::visca::counts_deg(st.pan),
+            homeseek_ptz::visca::counts_deg(st.tilt),
+            f64::from(st.zoom) / f64::from(ZOOM_TELE),
+        )
+    }
+}
+
 /// A running simulated camera.
 pub struct SimVisca {
     addr: SocketAddr,
     state: Arc<Mutex<HeadState>>,
+    /// Its position after every command it completed.
+    trail: Arc<Mutex<Vec<(i16, i16, u16)>>>,
     stop: Arc<AtomicBool>,
     thread: Option<JoinHandle<()>>,
 }
@@ -48,16 +67,18 @@ impl SimVisca {
         socket.set_read_timeout(Some(Duration::from_millis(50)))?;
         let addr = socket.local_addr()?;
         let state = Arc::new(Mutex::new(HeadState::default()));
+        let trail = Arc::new(Mutex::new(Vec::new()));
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
-            let (state, stop) = (Arc::clone(&state), Arc::clone(&stop));
+            let (state, stop, trail) = (Arc::clone(&state), Arc::clone(&stop), Arc::clone(&trail));
             std::thread::Builder::new()
                 .name("sim-visca".into())
-                .spawn(move || serve(&socket, &state, &stop))?
+                .spawn(move || serve(&socket, &state, &stop, &trail))?
         };
         Ok(Self {
             addr,
             state,
+            trail,
             stop,
             thread: Some(thread),
         })
@@ -71,6 +92,29 @@ impl SimVisca {
     /// Its state now.
     pub fn state(&self) -> HeadState {
         *self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Where it is, for other threads.
+    pub fn watch(&self) -> HeadWatch {
+        HeadWatch(self.state.clone())
+    }
+
+    /// Its position (pan, tilt, zoom counts) after each command it completed.
+    pub fn trail(&self) -> Vec<(i16, i16, u16)> {
+        self.trail.lock().unwrap_or_else(|p| p.into_inner()).clone()
+    }
+
+    /// Moves it as its remote control would (an installer centring it on
+    /// a mark): pan and tilt in degrees, zoom 0..1, clamped to its range.
+    pub fn set(&self, pan_deg: f64, tilt_deg: f64, zoom01: f64) {
+        let mut st = self.state.lock().unwrap_or_else(|p| p.into_inner());
+        let counts = |deg: f64, max: i16| {
+            ((deg / homeseek_ptz::visca::counts_deg(1)).round() as i64)
+                .clamp(-i64::from(max), i64::from(max)) as i16
+        };
+        st.pan = counts(pan_deg, 0x05A0);
+        st.tilt = counts(tilt_deg, 0x0168);
+        st.zoom = (zoom01.clamp(0.0, 1.0) * f64::from(ZOOM_TELE)).round() as u16;
     }
 }
 
@@ -149,7 +193,12 @@ fn handle(st: &mut HeadState, payload: &[u8], is_inquiry: bool) -> Vec<Reply> {
     }
 }
 
-fn serve(socket: &UdpSocket, state: &Mutex<HeadState>, stop: &AtomicBool) {
+fn serve(
+    socket: &UdpSocket,
+    state: &Mutex<HeadState>,
+    stop: &AtomicBool,
+    trail: &Mutex<Vec<(i16, i16, u16)>>,
+) {
     let mut buf = [0u8; 128];
     while !stop.load(Ordering::Relaxed) {
         let Ok((n, from)) = socket.recv_from(&mut buf) else {
@@ -167,6 +216,7 @@ fn serve(socket: &UdpSocket, state: &Mutex<HeadState>, stop: &AtomicBool) {
             continue;
         }
         let mut st = state.lock().unwrap_or_else(|p| p.into_inner());
+        let done = st.commands;
         let replies = match kind {
             TYPE_COMMAND | TYPE_INQUIRY => handle(&mut st, payload, kind == TYPE_INQUIRY),
             _ => {
@@ -177,6 +227,13 @@ fn serve(socket: &UdpSocket, state: &Mutex<HeadState>, stop: &AtomicBool) {
                 }]
             }
         };
+        if st.commands > done {
+            trail
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .push((st.pan, st.tilt, st.zoom));
+        }
+        drop(st);
         for r in replies {
             send(TYPE_REPLY, &r.encode(ADDRESS));
         }
