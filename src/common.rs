@@ -263,6 +263,18 @@ pub fn wait_for_signal() -> impl std::future::Future<Output = &'static str> {
     }
 }
 
+/// Makes each folder a flag names (`("--state-dir", &dir)`), saying which
+/// flag's folder could not be made.
+pub fn make_dirs(dirs: &[(&str, &Option<std::path::PathBuf>)]) -> Result<()> {
+    for (flag, dir) in dirs {
+        if let Some(dir) = dir {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("{flag} {}: cannot make the folder", dir.display()))?;
+        }
+    }
+    Ok(())
+}
+
 pub fn now_ns() -> u64 {
     SystemClock.now_ns()
 }

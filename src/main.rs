@@ -12,8 +12,8 @@ use homeseek_keyexprs::TagEditOp;
 use tracing_subscriber::EnvFilter;
 
 use crate::commands::{
-    cloud, demo, deploy, doctor, edge, experiments, gateway, keep, map, nodes, query, record,
-    router, search, sim, store, things,
+    agent, cloud, demo, deploy, doctor, edge, experiments, gateway, keep, map, nodes, query,
+    record, router, search, sim, store, things,
 };
 use crate::common::Common;
 
@@ -59,6 +59,9 @@ enum Command {
     Search(search::SearchArgs),
     /// Run the simulated home with its search agents (PTZ cameras, a robot).
     Sim(sim::SimArgs),
+    /// Search agents on real hardware: a PTZ camera, and its installer's calibration.
+    #[command(subcommand)]
+    Agent(agent::AgentCmd),
     /// The whole system in one process on an embedded zenoh peer, with a scripted home session.
     Demo(demo::DemoArgs),
     /// Sensor edges: the dual-camera node, its calibration and its training.
@@ -146,6 +149,7 @@ fn main() -> std::process::ExitCode {
         cli.command,
         Command::Gateway(_)
             | Command::Sim(_)
+            | Command::Agent(agent::AgentCmd::Ptz(_))
             | Command::Record(_)
             | Command::Edge(_)
             | Command::Router
@@ -170,6 +174,7 @@ async fn run(cli: Cli) -> std::process::ExitCode {
         | Command::Record(_)
         | Command::Replay(_)
         | Command::Sim(_)
+        | Command::Agent(agent::AgentCmd::Ptz(_))
         | Command::Edge(edge::Edge::Dualcam(_))
         | Command::Cloud(cloud::CloudCmd::Serve(_)) => "info",
         _ => "warn",
@@ -193,6 +198,8 @@ async fn run(cli: Cli) -> std::process::ExitCode {
         Command::Edge(e) => edge::run(&cli.common, e).await,
         Command::Search(a) => search::run(&cli.common, a).await,
         Command::Sim(a) => sim::run(&cli.common, a).await,
+        Command::Agent(agent::AgentCmd::Ptz(a)) => agent::run_ptz(&cli.common, a).await,
+        Command::Agent(agent::AgentCmd::CalibratePtz(a)) => agent::run_calibrate(a),
         Command::Experiments(e) => experiments::run(e).await,
         Command::Store(c) => store::run(c),
         Command::Map(c) => map::run(c),

@@ -1,6 +1,7 @@
 //! One module per subcommand: each parses its own flags and wires the
 //! library crates together.
 
+pub mod agent;
 pub mod cloud;
 pub mod demo;
 pub mod deploy;

@@ -165,15 +165,10 @@ pub async fn start(session: &Session, home: Id, a: &SimArgs) -> Result<Sim> {
 /// `homeseek sim`: runs until Ctrl-C or SIGTERM.
 pub async fn run(common: &Common, a: &SimArgs) -> Result<()> {
     let home = common.home()?;
-    for (flag, dir) in [
+    crate::common::make_dirs(&[
         ("--belief-out", &a.belief_out),
         ("--state-dir", &a.state_dir),
-    ] {
-        if let Some(dir) = dir {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("{flag} {}: cannot make the folder", dir.display()))?;
-        }
-    }
+    ])?;
     let session = common.open_serving(false).await?;
     let sim = start(&session, home.clone(), a).await?;
     for t in &sim.truth {

@@ -27,7 +27,9 @@
 //! own thread (`run`) and stop switch (`control`), its team session
 //! (`team`) and belief dump (`dump`), what it learns of its team across
 //! searches (`learned`: section 6.2's limits in its state directory), and
-//! found objects' reports and evidence (`evidence`).
+//! found objects' reports and evidence (`evidence`); and a real PTZ
+//! camera as a sensing backend (`ptz_camera`: its head over VISCA, its
+//! picture from a stream).
 //!
 //! [`Backend`]: homeseek_vision::backend::Backend
 //! [`AgentCaps`]: homeseek_keyexprs::agents::AgentCaps
@@ -45,6 +47,7 @@ mod evidence;
 pub mod learned;
 mod node;
 mod offer;
+pub mod ptz_camera;
 mod request;
 mod run;
 mod team;

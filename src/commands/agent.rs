@@ -1,0 +1,460 @@
+//! `homeseek agent …`: search agents on real hardware. `ptz` runs a PTZ
+//! camera as a search agent (its head over VISCA, its picture from a
+//! stream); `calibrate-ptz` solves a PTZ mount's pose from marks of the
+//! map and writes it to the agent file.
+
+use std::io::{BufRead, Write};
+use std::net::ToSocketAddrs;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use homeseek_agent::ptz_camera::{FrameFeed, PtzBackend, SharedHead};
+use homeseek_agent::AgentConfig;
+use homeseek_dualcam::source::SourceSpec;
+use homeseek_keyexprs::{Id, SystemClock};
+use homeseek_ptz::PtzHead;
+use homeseek_search::agent::{AgentSpec, Pose, PtzSpec};
+use homeseek_search::calibrate::{self, Bounds, Mark, MarkEntry, Seen};
+use homeseek_search::grid::HistoryKernelParams;
+use homeseek_search::map::HomeMap;
+use homeseek_search::objects::Catalogue;
+use homeseek_search::ptz::MountPose;
+
+use crate::common::Common;
+
+#[derive(Debug, clap::Subcommand)]
+pub enum AgentCmd {
+    /// Run a real PTZ camera as a search agent: its head over VISCA, its
+    /// picture from a stream, device or file.
+    Ptz(PtzArgs),
+    /// Solve a PTZ mount's pose from marks of the map the head was
+    /// pointed at, and write it to the agent file's [mount].
+    CalibratePtz(CalibrateArgs),
+}
+
+/// The VISCA over IP port cameras listen on.
+const VISCA_IP_PORT: u16 = 52381;
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct HeadArgs {
+    /// The head's VISCA link: `HOST[:PORT]` or `udp://HOST[:PORT]` (VISCA
+    /// over IP, port 52381 by default), or `serial:/dev/ttyUSB0[@BAUD]`
+    /// (RS-232, 9600 baud by default).
+    #[arg(long, value_name = "ADDR")]
+    pub visca: Option<String>,
+    /// How long the head may take to answer, e.g. `2s`.
+    #[arg(long, default_value = "2s", value_parser = |t: &str| homeseek_words::parse_span("--visca-timeout", t), value_name = "SPAN")]
+    pub visca_timeout: Duration,
+}
+
+impl HeadArgs {
+    fn open(&self) -> Result<Option<Box<dyn PtzHead + Send>>> {
+        let Some(addr) = self.visca.as_deref() else {
+            return Ok(None);
+        };
+        let t = self.visca_timeout;
+        if let Some(rest) = addr.strip_prefix("serial:") {
+            let (path, baud) = match rest.rsplit_once('@') {
+                Some((p, b)) => (
+                    p,
+                    b.parse::<u32>()
+                        .ok()
+                        .filter(|b| [9600, 19200, 38400].contains(b))
+                        .with_context(|| {
+                            format!("--visca {addr}: baud `{b}` is not 9600, 19200 or 38400")
+                        })?,
+                ),
+                None => (rest, 9600),
+            };
+            let link = homeseek_ptz::serial::ViscaSerial::open(path, baud, t)
+                .with_context(|| format!("--visca {addr}"))?;
+            return Ok(Some(Box::new(homeseek_ptz::ViscaHead::new(link))));
+        }
+        let host = addr.strip_prefix("udp://").unwrap_or(addr);
+        if host.contains("://") {
+            bail!("--visca {addr}: expected HOST[:PORT], udp://HOST[:PORT] or serial:DEVICE");
+        }
+        let with_port = if host
+            .rsplit_once(':')
+            .is_some_and(|(_, p)| p.parse::<u16>().is_ok())
+        {
+            host.to_string()
+        } else {
+            format!("{host}:{VISCA_IP_PORT}")
+        };
+        let peer = with_port
+            .to_socket_addrs()
+            .with_context(|| format!("--visca {addr}: not an address"))?
+            .next()
+            .with_context(|| format!("--visca {addr}: the name has no address"))?;
+        let link = homeseek_ptz::ip::ViscaIp::connect(peer, t)
+            .with_context(|| format!("--visca {addr}: VISCA over IP to {peer}"))?;
+        Ok(Some(Box::new(homeseek_ptz::ViscaHead::new(link))))
+    }
+}
+
+/// The agent file, the map and the mount a PTZ agent stands on.
+#[derive(Debug, Clone, clap::Args)]
+pub struct MountArgs {
+    /// The home map: a file, or a shipped map's name.
+    #[arg(long, default_value = "lpr-1")]
+    pub map: PathBuf,
+    /// The camera mount it stands on: its name in the map, or its index.
+    #[arg(long)]
+    pub mount: String,
+}
+
+impl MountArgs {
+    fn load(&self) -> Result<(HomeMap, usize)> {
+        let map = HomeMap::load(&self.map)?;
+        let i = map
+            .camera_mounts
+            .iter()
+            .position(|m| m.name == self.mount)
+            .or_else(|| {
+                self.mount
+                    .parse::<usize>()
+                    .ok()
+                    .filter(|i| *i < map.camera_mounts.len())
+            })
+            .with_context(|| {
+                format!(
+                    "--mount {}: map {} has no such mount (it has {})",
+                    self.mount,
+                    map.name,
+                    homeseek_words::listed(
+                        &map.camera_mounts
+                            .iter()
+                            .map(|m| m.name.clone())
+                            .collect::<Vec<_>>()
+                    )
+                )
+            })?;
+        Ok((map, i))
+    }
+}
+
+fn ptz_spec(path: &std::path::Path) -> Result<PtzSpec> {
+    match AgentSpec::load(path)? {
+        AgentSpec::Ptz(s) => Ok(s),
+        AgentSpec::Robot(_) => bail!(
+            "{}: a robot's agent file, not a PTZ camera's",
+            path.display()
+        ),
+    }
+}
+
+/// `homeseek agent ptz`
+#[derive(Debug, clap::Args)]
+pub struct PtzArgs {
+    /// The PTZ agent file (its [mount] as `calibrate-ptz` wrote it), or a
+    /// shipped agent's name.
+    #[arg(long)]
+    pub agent: PathBuf,
+    #[command(flatten)]
+    pub mount: MountArgs,
+    #[command(flatten)]
+    pub head: HeadArgs,
+    /// Its picture: `rtsp://…`, `http://…` (MJPEG), `/dev/videoN`, or a video file.
+    #[arg(long, value_name = "SOURCE")]
+    pub source: String,
+    /// The agent's id in the home (default: the agent file's name).
+    #[arg(long)]
+    pub id: Option<String>,
+    /// What objects look like: a catalogue file, or the shipped one.
+    #[arg(long, default_value = "catalogue")]
+    pub catalogue: PathBuf,
+    /// Probability grid cell size, metres.
+    #[arg(long, default_value_t = 0.05)]
+    pub res_m: f64,
+    /// A search ends as exhausted when the residual falls to this.
+    #[arg(long, default_value_t = 0.01)]
+    pub stop_below: f64,
+    /// Write each search's fused belief and every look into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub belief_out: Option<PathBuf>,
+    /// Where it keeps what it learns of its team across searches.
+    #[arg(long, value_name = "DIR")]
+    pub state_dir: Option<PathBuf>,
+}
+
+/// `homeseek agent ptz`: runs until Ctrl-C or SIGTERM.
+pub async fn run_ptz(common: &Common, a: &PtzArgs) -> Result<()> {
+    let home = common.home()?;
+    let spec = ptz_spec(&a.agent)?;
+    let (map, mount) = a.mount.load()?;
+    if !(a.res_m > 0.0 && a.res_m <= 0.5) {
+        bail!("--res-m {}: give (0, 0.5] m", a.res_m);
+    }
+    if !(0.0..1.0).contains(&a.stop_below) {
+        bail!("--stop-below {}: give [0, 1)", a.stop_below);
+    }
+    let catalogue = Catalogue::load(&a.catalogue)?;
+    let id = Id::new(a.id.as_deref().unwrap_or(&spec.name))
+        .with_context(|| format!("--id {}", a.id.as_deref().unwrap_or(&spec.name)))?;
+    let Some(mut head) = a.head.open()? else {
+        bail!("--visca: a PTZ agent needs its head's VISCA link");
+    };
+    let (p, t, z) = head
+        .position()
+        .context("the head did not report its position over VISCA")?;
+    tracing::info!("head at pan {p:.1}°, tilt {t:.1}°, zoom {z:.2}");
+    let source = SourceSpec::parse(&a.source).with_context(|| format!("--source {}", a.source))?;
+    let feed = FrameFeed::start(source).with_context(|| format!("--source {}", a.source))?;
+    let geometry = spec.geometry(&map.camera_mounts[mount], &map);
+    match &spec.mount {
+        Some(m) => tracing::info!(
+            "mount as calibrated: at ({:.2}, {:.2}, {:.2}) m, heading {:.1}°, pitch {:.1}°",
+            m.x_m,
+            m.y_m,
+            m.z_m,
+            m.yaw_deg,
+            m.pitch_deg
+        ),
+        None => tracing::warn!(
+            "{} has no calibrated [mount]: the head is taken to face the room's centre at base_pitch_deg; run homeseek agent calibrate-ptz",
+            a.agent.display()
+        ),
+    }
+    crate::common::make_dirs(&[
+        ("--belief-out", &a.belief_out),
+        ("--state-dir", &a.state_dir),
+    ])?;
+    let head = SharedHead::new(head);
+    let backend = PtzBackend::new(
+        head.clone(),
+        feed,
+        geometry,
+        spec.clone(),
+        map.clone(),
+        catalogue,
+    );
+    let cfg = AgentConfig {
+        home: home.clone(),
+        agent: id.clone(),
+        spec: AgentSpec::Ptz(spec),
+        map,
+        res_m: a.res_m,
+        pose: Pose::Mount(mount),
+        // Real time: the head's moves and the frames take what they take.
+        speedup: 0.0,
+        stop_below: a.stop_below,
+        history: HistoryKernelParams::default(),
+        belief_out: a.belief_out.clone(),
+        state_dir: a.state_dir.clone(),
+    };
+    let session = common.open_serving(false).await?;
+    let node = homeseek_agent::start(
+        &session,
+        cfg,
+        Arc::new(backend),
+        Arc::new(SystemClock),
+        Some(Box::new(head)),
+    )
+    .await
+    .with_context(|| format!("starting agent {id}"))?;
+    eprintln!(
+        "agent {id} up in home {home} (PTZ over VISCA, picture from {}); Ctrl-C to stop",
+        a.source
+    );
+    crate::common::wait_for_signal().await;
+    drop(node);
+    session.close().await.ok();
+    Ok(())
+}
+
+/// `homeseek agent calibrate-ptz`
+#[derive(Debug, clap::Args)]
+pub struct CalibrateArgs {
+    /// The PTZ agent file to calibrate (its [mount] is written).
+    pub agent: PathBuf,
+    #[command(flatten)]
+    pub mount: MountArgs,
+    /// The marks: a TOML file of `[[mark]]`s, each `name` and `at_m` (where
+    /// it is in the map), with `pan_deg` and `tilt_deg` read when the head
+    /// was centred on it, or `pixel`, `frame_px`, `zoom` and the frame's
+    /// `pan_deg`/`tilt_deg`; a mark with neither is read from the head now
+    /// (with --visca: centre the head on it, then press Enter).
+    #[arg(long, value_name = "FILE")]
+    pub marks: PathBuf,
+    #[command(flatten)]
+    pub head: HeadArgs,
+    /// Refuse a fit whose root-mean-square pointing error passes this, degrees.
+    #[arg(long, default_value_t = 1.0)]
+    pub max_residual_deg: f64,
+    /// Refuse a fit that moves the camera farther than this from the map's mount, metres.
+    #[arg(long, default_value_t = 1.0)]
+    pub max_shift_m: f64,
+    /// Print the fit without writing the agent file.
+    #[arg(long)]
+    pub dry_run: bool,
+}
+
+/// `homeseek agent calibrate-ptz`
+pub fn run_calibrate(a: &CalibrateArgs) -> Result<()> {
+    if !a.agent.is_file() {
+        bail!(
+            "{}: not a file (calibration writes the agent file, so give its path)",
+            a.agent.display()
+        );
+    }
+    if !(a.max_residual_deg > 0.0 && a.max_residual_deg <= 10.0) {
+        bail!("--max-residual-deg {}: give (0, 10]", a.max_residual_deg);
+    }
+    if !(a.max_shift_m > 0.0 && a.max_shift_m <= 10.0) {
+        bail!("--max-shift-m {}: give (0, 10]", a.max_shift_m);
+    }
+    let spec = ptz_spec(&a.agent)?;
+    let (map, mount) = a.mount.load()?;
+    let text = std::fs::read_to_string(&a.marks)
+        .with_context(|| format!("--marks {}", a.marks.display()))?;
+    let entries = calibrate::parse_marks(&text, &a.marks.display().to_string())
+        .map_err(anyhow::Error::msg)?;
+    let to_read = entries
+        .iter()
+        .filter(|e| matches!(e.seen(), Ok(None)))
+        .count();
+    let mut head = a.head.open()?;
+    if to_read > 0 && head.is_none() {
+        bail!(
+            "{to_read} of the marks have no pan_deg/tilt_deg: give --visca to read them from the head"
+        );
+    }
+    let marks = read_marks(&entries, &mut head)?;
+    let m = &map.camera_mounts[mount];
+    // Start from the map's mount facing the room's centre at the bracket's pitch.
+    let nominal = {
+        let mut s = spec.clone();
+        s.mount = None;
+        s.geometry(m, &map).pose()
+    };
+    let fit = calibrate::solve(
+        &marks,
+        &spec.zoom_table(),
+        &nominal,
+        Bounds {
+            max_rms_deg: a.max_residual_deg,
+            max_shift_m: a.max_shift_m,
+        },
+    );
+    let fit = match fit {
+        Ok(f) => f,
+        Err(e) => bail!(
+            "calibration refused: {e}; {} not changed",
+            a.agent.display()
+        ),
+    };
+    println!("pointing error at each mark:");
+    for e in &fit.marks {
+        println!(
+            "  {:<32} {:>5.2}°  {:>5.3} m",
+            e.name, e.error_deg, e.error_m
+        );
+    }
+    let p = &fit.pose;
+    println!(
+        "mount {}: at ({:.3}, {:.3}, {:.3}) m, heading {:.2}°, pitch {:.2}°; residual {:.3}° rms over {} marks",
+        m.name,
+        p.x_m,
+        p.y_m,
+        p.z_m,
+        p.yaw_deg,
+        p.pitch_deg,
+        fit.rms_deg,
+        fit.marks.len()
+    );
+    if a.dry_run {
+        println!("dry run: {} not changed", a.agent.display());
+        return Ok(());
+    }
+    write_mount(&a.agent, p)?;
+    println!("written to {} [mount]", a.agent.display());
+    Ok(())
+}
+
+/// The marks, those without a reading read from the head as the installer
+/// centres it on each.
+fn read_marks(
+    entries: &[MarkEntry],
+    head: &mut Option<Box<dyn PtzHead + Send>>,
+) -> Result<Vec<Mark>> {
+    let stdin = std::io::stdin();
+    let mut lines = stdin.lock().lines();
+    let mut out = Vec::new();
+    for (i, e) in entries.iter().enumerate() {
+        let seen = match e.seen().map_err(anyhow::Error::msg)? {
+            Some(s) => s,
+            None => {
+                let head = head.as_mut().context("no --visca head to read")?;
+                println!(
+                    "mark {}/{} `{}` at ({:.2}, {:.2}, {:.2}) m: centre the head on it, then press Enter",
+                    i + 1,
+                    entries.len(),
+                    e.name,
+                    e.at_m[0],
+                    e.at_m[1],
+                    e.at_m[2]
+                );
+                std::io::stdout().flush().ok();
+                match lines.next() {
+                    Some(Ok(_)) => {}
+                    _ => bail!("stdin ended before mark `{}` was read", e.name),
+                }
+                let (p, t, _) = head
+                    .position()
+                    .with_context(|| format!("reading the head for mark `{}`", e.name))?;
+                println!("  read pan {p:.2}°, tilt {t:.2}°");
+                Seen::Centred {
+                    pan_rad: p.to_radians(),
+                    tilt_rad: t.to_radians(),
+                }
+            }
+        };
+        out.push(Mark {
+            name: e.name.clone(),
+            at_m: e.at_m,
+            seen,
+        });
+    }
+    Ok(out)
+}
+
+/// Writes `pose` as the agent file's `[mount]`, keeping the rest of the
+/// file (its comments too) as it was; written beside it, then renamed.
+fn write_mount(path: &std::path::Path, pose: &MountPose) -> Result<()> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut doc: toml_edit::DocumentMut = text
+        .parse()
+        .with_context(|| format!("{}: not TOML", path.display()))?;
+    let round = |v: f64, places: i32| {
+        let k = 10f64.powi(places);
+        (v * k).round() / k
+    };
+    let mut t = toml_edit::Table::new();
+    t.decor_mut().set_prefix(
+        "\n# The mount's pose, solved by `homeseek agent calibrate-ptz` from the\n# installer's marks (replaces the map mount's position, the heading to the\n# room's centre and base_pitch_deg).\n",
+    );
+    t["x_m"] = toml_edit::value(round(pose.x_m, 4));
+    t["y_m"] = toml_edit::value(round(pose.y_m, 4));
+    t["z_m"] = toml_edit::value(round(pose.z_m, 4));
+    t["yaw_deg"] = toml_edit::value(round(pose.yaw_deg, 3));
+    t["pitch_deg"] = toml_edit::value(round(pose.pitch_deg, 3));
+    if let Some(r) = pose.residual_deg {
+        t["residual_deg"] = toml_edit::value(round(r, 4));
+    }
+    if let Some(n) = pose.marks {
+        t["marks"] = toml_edit::value(i64::from(n));
+    }
+    doc["mount"] = toml_edit::Item::Table(t);
+    let out = doc.to_string();
+    // What is written must load as it did, with the new pose.
+    AgentSpec::parse(&out, &path.display().to_string())
+        .context("the calibrated agent file would not load")?;
+    let part = path.with_extension("toml.part");
+    std::fs::write(&part, &out).with_context(|| format!("writing {}", part.display()))?;
+    std::fs::rename(&part, path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
