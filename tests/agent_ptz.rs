@@ -436,3 +436,87 @@ async fn regression_a_ptz_agent_whose_stream_is_lost_fails_its_search_saying_so_
     // The agent is still up, for when its camera comes back.
     assert_eq!(wait_for_agents(&rig.s, "home", 1).await.len(), 1);
 }
+
+/// What an installer mistypes is refused naming the flag, before anything
+/// starts: the mount, the VISCA address, a head that does not answer, the
+/// picture's source.
+#[test]
+fn homeseek_agent_ptz_refuses_bad_flags_by_name() {
+    let dir = TempDir::new("ptz-flags");
+    let agent = agent_file(&dir);
+    let sim = SimVisca::start("127.0.0.1:0").unwrap();
+    let silent = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let head = sim.addr().to_string();
+    let quiet = silent.local_addr().unwrap().to_string();
+    let a = agent.to_str().unwrap();
+    for (args, want) in [
+        (
+            vec!["--mount", "attic", "--visca", &head, "--source", "x.mp4"],
+            "ptz-living and ptz-bedroom",
+        ),
+        (
+            vec![
+                "--mount",
+                MOUNT,
+                "--visca",
+                "ftp://cam",
+                "--source",
+                "x.mp4",
+            ],
+            "--visca ftp://cam",
+        ),
+        (
+            vec![
+                "--mount",
+                MOUNT,
+                "--visca",
+                "serial:/dev/ttyUSB9@1234",
+                "--source",
+                "x.mp4",
+            ],
+            "baud `1234`",
+        ),
+        (
+            vec![
+                "--mount",
+                MOUNT,
+                "--visca",
+                &quiet,
+                "--visca-timeout",
+                "1s",
+                "--source",
+                "x.mp4",
+            ],
+            "no camera answered VISCA over IP",
+        ),
+        (
+            vec![
+                "--mount",
+                MOUNT,
+                "--visca",
+                &head,
+                "--source",
+                "gopher://cam",
+            ],
+            "--source gopher://cam",
+        ),
+        (
+            vec![
+                "--mount",
+                MOUNT,
+                "--visca",
+                &head,
+                "--source",
+                "/nonexistent.mp4",
+            ],
+            "no such file",
+        ),
+    ] {
+        let mut all = vec!["agent", "ptz", "--agent", a, "--map", MAP];
+        all.extend(args);
+        let out = run(&all, None);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{all:?}: {err}");
+        assert!(err.contains(want), "{all:?}: {err}");
+    }
+}

@@ -89,8 +89,9 @@ impl HeadArgs {
             .with_context(|| format!("--visca {addr}: not an address"))?
             .next()
             .with_context(|| format!("--visca {addr}: the name has no address"))?;
-        let link = homeseek_ptz::ip::ViscaIp::connect(peer, t)
-            .with_context(|| format!("--visca {addr}: VISCA over IP to {peer}"))?;
+        let link = homeseek_ptz::ip::ViscaIp::connect(peer, t).with_context(|| {
+            format!("--visca {addr}: no camera answered VISCA over IP at {peer}")
+        })?;
         Ok(Some(Box::new(homeseek_ptz::ViscaHead::new(link))))
     }
 }

@@ -213,6 +213,47 @@ fn shipped_agent_files_load_and_limits_are_enforced() {
 }
 
 #[test]
+fn a_ptz_agent_files_lens_mount_and_settle_are_checked_naming_the_field() {
+    use homeseek_search::agent::AgentSpec;
+    let text = std::fs::read_to_string(
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../deploy/agents/ptz-evi-d100.toml"),
+    )
+    .unwrap();
+    let at = text.find("\n[detection]").unwrap();
+    let with = |extra: &str| format!("{}\n{extra}\n{}", &text[..at], &text[at..]);
+    let mount = "\n[mount]\nx_m = 0.2\ny_m = 4.3\nz_m = 2.4\nyaw_deg = -30.0\npitch_deg = -45.0\n";
+    let good = with("zoom_fov = [[0.0, 60.0], [0.5, 20.0], [1.0, 6.6]]")
+        .replace("settle_s = 0.25", "settle_s = 0.5")
+        + mount;
+    let AgentSpec::Ptz(s) = AgentSpec::parse(&good, "ptz.toml").unwrap() else {
+        panic!("a PTZ file")
+    };
+    assert_eq!(s.settle_s, 0.5);
+    assert_eq!(s.mount.unwrap().yaw_deg, -30.0);
+    assert!((s.zoom_table().hfov_rad(0.5).to_degrees() - 20.0).abs() < 1e-9);
+    for (bad, field) in [
+        (
+            with("zoom_fov = [[0.0, 60.0], [0.5, 70.0], [1.0, 6.6]]"),
+            "zoom_fov",
+        ),
+        // Not from the file's own wide and tele fields of view.
+        (with("zoom_fov = [[0.0, 50.0], [1.0, 6.6]]"), "zoom_fov"),
+        (
+            text.replace("settle_s = 0.25", "settle_s = -1.0"),
+            "settle_s",
+        ),
+        (
+            good.replace("pitch_deg = -45.0", "pitch_deg = -120.0"),
+            "mount.pitch_deg",
+        ),
+        (good.replace("x_m = 0.2", "x_m = nan"), "mount.x_m"),
+    ] {
+        let e = AgentSpec::parse(&bad, "ptz.toml").unwrap_err().to_string();
+        assert!(e.contains(field), "{field}: {e}");
+    }
+}
+
+#[test]
 fn trials_find_the_target_and_s2_travels_less() {
     use homeseek_search::agent::{AgentSpec, RobotAgent, SearchAgent};
     use homeseek_search::planner::Strategy;
