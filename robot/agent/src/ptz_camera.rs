@@ -214,10 +214,12 @@ impl FrameFeed {
 
 impl Drop for FrameFeed {
     fn drop(&mut self) {
+        // The reader stops at its next frame, or when a stalled stream's
+        // read times out (OpenCV's FFmpeg backend gives up after 30 s); it
+        // is not waited for, so that a stalled camera cannot hold up the
+        // agent's shutdown.
         self.stop.store(true, Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        drop(self.thread.take());
     }
 }
 
