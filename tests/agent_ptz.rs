@@ -169,6 +169,16 @@ struct Rig {
 
 impl Rig {
     async fn start(dir: &TempDir, agent: &Path, truth: &PtzGeometry) -> Self {
+        Self::start_with(dir, agent, truth, &[]).await
+    }
+
+    /// With `extra` flags for `homeseek agent ptz`.
+    async fn start_with(
+        dir: &TempDir,
+        agent: &Path,
+        truth: &PtzGeometry,
+        extra: &[String],
+    ) -> Self {
         // The home: the book on the coffee table, seen by a camera on the true mount.
         let map = map();
         let grid = Grid::new(&map, 0.05).unwrap();
@@ -216,6 +226,7 @@ impl Rig {
             ]
             .map(String::from),
         );
+        args.extend(extra.iter().cloned());
         let agent = spawn(
             &args.iter().map(String::as_str).collect::<Vec<_>>(),
             &dir.path("agent.log"),
@@ -369,14 +380,7 @@ async fn homeseek_agent_ptz_finds_the_book_over_visca_and_a_stream_pointing_wher
         &grid,
         &vec![true; map.lights.len()],
     );
-    let file = std::fs::read_dir(&beliefs)
-        .unwrap()
-        .next()
-        .expect("a belief dump")
-        .unwrap()
-        .path();
-    let dump: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(file).unwrap()).unwrap();
+    let dump = belief_dump(&beliefs);
     let looks = dump["looks"].as_array().unwrap();
     assert!(!looks.is_empty());
     let trail = sim.trail();
@@ -519,4 +523,132 @@ fn homeseek_agent_ptz_refuses_bad_flags_by_name() {
         assert_eq!(out.status.code(), Some(1), "{all:?}: {err}");
         assert!(err.contains(want), "{all:?}: {err}");
     }
+}
+
+/// The agent's belief dump of its search, once it has written it (the
+/// search's answer may come before the agent's end of it).
+fn belief_dump(beliefs: &Path) -> serde_json::Value {
+    let until = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        let file = std::fs::read_dir(beliefs).ok().and_then(|mut d| {
+            d.find_map(|e| {
+                let p = e.ok()?.path();
+                (p.extension()? == "json").then_some(p)
+            })
+        });
+        if let Some(v) = file
+            .and_then(|f| std::fs::read_to_string(f).ok())
+            .and_then(|t| serde_json::from_str(&t).ok())
+        {
+            return v;
+        }
+        assert!(
+            std::time::Instant::now() < until,
+            "no belief dump in {}",
+            beliefs.display()
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// The camera's looks of its own in a search (its belief dump), and how
+/// many of its reports were RFID rounds that read the tag.
+fn own_looks(beliefs: &Path) -> (usize, usize) {
+    let dump = belief_dump(beliefs);
+    let looks = dump["looks"].as_array().unwrap();
+    let camera = looks.iter().filter(|l| l["rfid"].is_null()).count();
+    let reads = looks
+        .iter()
+        .filter(|l| !l["rfid"].is_null() && l["outcome"] == "hit")
+        .count();
+    (camera, reads)
+}
+
+/// Runs `homeseek search book` on the rig; where it was found.
+fn search_book(rig: &Rig) -> [f64; 3] {
+    let mut args = rig.gw.cli_flags();
+    args.extend(["search", "book", "--json", "--wait-s", "300"].map(String::from));
+    let out = run(&args.iter().map(String::as_str).collect::<Vec<_>>(), None);
+    let text = stdout(&out);
+    assert!(out.status.success(), "{text}");
+    let json_end = text.rfind('}').unwrap() + 1;
+    let notice: serde_json::Value = serde_json::from_str(&text[..json_end]).unwrap();
+    assert_eq!(notice["found"], true, "{notice}");
+    let p = &notice["position_m"];
+    [0, 1, 2].map(|i| p[i].as_f64().unwrap())
+}
+
+/// Section 2: a fixed UHF reader under the coffee table, over LLRP (the
+/// simulated reader), reads the book's tag; the read, fused as a
+/// likelihood over the antenna's field before any camera sees the book,
+/// draws the PTZ camera's search there: it finds the book in fewer looks
+/// than without the reader.
+#[tokio::test(flavor = "multi_thread")]
+async fn an_rfid_read_over_llrp_draws_the_ptz_search_to_the_antennas_field() {
+    use homeseek_search::rfid::RfidModel;
+    use homeseek_sim::devices::rfid::{SimReader, SimTag};
+    let dir = TempDir::new("ptz-rfid");
+    let agent = agent_file(&dir);
+    let truth = true_mount(&ptz(&agent));
+    let marks = marks_file(&dir, "marks.toml", Some(&truth), None);
+    assert!(calibrate(&agent, &marks).status.success());
+    // Without a reader.
+    let (without, _) = {
+        let rig = Rig::start(&dir, &agent, &truth).await;
+        let at = search_book(&rig);
+        assert!(dist(at, rig.book) < 0.35, "{at:?}");
+        own_looks(&dir.path("beliefs"))
+    };
+    // A fresh home (its store has not heard of the find), same camera file.
+    let dir = TempDir::new("ptz-rfid-reader");
+    // With a reader whose field takes in the coffee table (and the book).
+    let (at, toward) = ([1.25, 1.2, 0.3], [1.3, 2.0, 0.45]);
+    let model = RfidModel::default();
+    let grid = Grid::new(&map(), 0.05).unwrap();
+    let mut field = Vec::new();
+    model.field(&grid, at, toward, &mut field);
+    let book_cell = grid.cell_at([1.3, 1.85, 0.45]);
+    assert!(
+        field.iter().any(|(k, _)| *k == book_cell),
+        "the book is in the field"
+    );
+    let epc = Catalogue::load(Path::new("deploy/objects/catalogue.toml"))
+        .unwrap()
+        .get("book")
+        .unwrap()
+        .epc
+        .clone();
+    let reader = SimReader::start("127.0.0.1:0", 0.0, 5).unwrap();
+    reader.set_in_range(vec![SimTag {
+        epc: (0..epc.len())
+            .step_by(2)
+            .map(|i| u8::from_str_radix(&epc[i..i + 2], 16).unwrap())
+            .collect(),
+        rssi_dbm: -55,
+    }]);
+    let extra = [
+        "--rfid".to_string(),
+        reader.addr().to_string(),
+        "--rfid-antenna".into(),
+        format!(
+            "{},{},{}:{},{},{}",
+            at[0], at[1], at[2], toward[0], toward[1], toward[2]
+        ),
+    ];
+    let rig = Rig::start_with(&dir, &agent, &truth, &extra).await;
+    let found = search_book(&rig);
+    assert!(dist(found, rig.book) < 0.35, "{found:?}");
+    let (with, reads) = own_looks(&dir.path("beliefs"));
+    eprintln!(
+        "camera looks: {without} without the reader, {with} with it ({reads} RFID reads fused)"
+    );
+    assert!(reads >= 1, "no RFID read was fused");
+    assert!(
+        with < without,
+        "with the reader {with} looks, without it {without}"
+    );
+}
+
+fn dist(a: [f64; 3], b: [f64; 3]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }

@@ -64,6 +64,41 @@ pub struct Detection {
     pub false_alarm: f64,
 }
 
+/// An RFID antenna as one inventory round used it: a report carrying one
+/// is that round's evidence (its `outcome` whether the target's tag was
+/// read), its field the antenna's range and beam, not the look's view.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RfidAntenna {
+    /// The antenna, metres.
+    pub at_m: [f64; 3],
+    /// A point on its axis, metres.
+    pub toward_m: [f64; 3],
+    /// Read range, metres (0 to 20).
+    pub range_m: f64,
+    /// Half the beam's width around the axis, degrees (0 to 180).
+    pub half_beam_deg: f64,
+    /// Chance a tag in the field is read in one round (0 to 0.99).
+    pub p_read: f64,
+    /// Chance of a read from outside the field (above 0, below `p_read`).
+    pub false_read: f64,
+}
+
+fn check_rfid(r: &RfidAntenna) -> Result<(), WireError> {
+    position("rfid.at_m", Some(&r.at_m))?;
+    position("rfid.toward_m", Some(&r.toward_m))?;
+    if r.at_m.iter().chain(&r.toward_m).any(|x| !x.is_finite()) {
+        return Err(bad("rfid.at_m", "every coordinate must be finite"));
+    }
+    range("rfid.range_m", r.range_m, 1e-9, 20.0)?;
+    range("rfid.half_beam_deg", r.half_beam_deg, 1e-9, 180.0)?;
+    range("rfid.p_read", r.p_read, 1e-9, 0.99)?;
+    range("rfid.false_read", r.false_read, 1e-9, 0.99)?;
+    if r.false_read >= r.p_read {
+        return Err(bad("rfid.false_read", "must be below p_read"));
+    }
+    Ok(())
+}
+
 /// What a look saw.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -179,6 +214,11 @@ pub struct TeamLook {
     /// For `found`: where the object is, metres.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub position_m: Option<[f64; 3]>,
+    /// For an RFID round taken with the look: its antenna (the report's
+    /// field is the antenna's; `outcome` is `hit` for a read of the
+    /// target's tag, `miss` for none, never `found`).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub rfid: Option<RfidAntenna>,
 }
 
 impl Wire for TeamLook {
@@ -187,6 +227,15 @@ impl Wire for TeamLook {
         c.stamp("stamp_ns", self.stamp_ns)?;
         check_view(&self.view)?;
         check_detection(&self.detection)?;
+        if let Some(r) = &self.rfid {
+            check_rfid(r)?;
+            if self.outcome == LookOutcome::Found {
+                return Err(bad(
+                    "outcome",
+                    "an RFID round is a hit or a miss, never found",
+                ));
+            }
+        }
         position("position_m", self.position_m.as_ref())
     }
 }
@@ -357,7 +406,39 @@ mod tests {
             },
             outcome: LookOutcome::Miss,
             position_m: None,
+            rfid: None,
         }
+    }
+
+    #[test]
+    fn an_rfid_round_is_a_hit_or_a_miss_with_a_sane_antenna() {
+        let mut l = look();
+        l.rfid = Some(RfidAntenna {
+            at_m: [1.0, 1.0, 0.5],
+            toward_m: [1.0, 2.0, 0.5],
+            range_m: 1.2,
+            half_beam_deg: 35.0,
+            p_read: 0.7,
+            false_read: 0.02,
+        });
+        let back = TeamLook::decode(&l.encode(), &DecodeCtx::trusting())
+            .unwrap()
+            .msg;
+        assert_eq!(back, l);
+        let refused = |l: &TeamLook| {
+            TeamLook::decode(&l.encode(), &DecodeCtx::trusting())
+                .unwrap_err()
+                .to_string()
+        };
+        let mut found = l.clone();
+        found.outcome = LookOutcome::Found;
+        assert!(refused(&found).contains("outcome"));
+        let mut wide = l.clone();
+        wide.rfid.as_mut().unwrap().p_read = 1.0;
+        assert!(refused(&wide).contains("rfid.p_read"));
+        let mut sure = l;
+        sure.rfid.as_mut().unwrap().false_read = 0.8;
+        assert!(refused(&sure).contains("rfid.false_read"));
     }
 
     #[test]

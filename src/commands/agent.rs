@@ -11,6 +11,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use homeseek_agent::ptz_camera::{FrameFeed, PtzBackend, SharedHead};
+use homeseek_agent::rfid_reader::LlrpReader;
 use homeseek_agent::AgentConfig;
 use homeseek_dualcam::source::SourceSpec;
 use homeseek_keyexprs::{Id, SystemClock};
@@ -21,6 +22,7 @@ use homeseek_search::grid::HistoryKernelParams;
 use homeseek_search::map::HomeMap;
 use homeseek_search::objects::Catalogue;
 use homeseek_search::ptz::MountPose;
+use homeseek_search::rfid::RfidModel;
 
 use crate::common::Common;
 
@@ -179,6 +181,110 @@ pub struct PtzArgs {
     /// Where it keeps what it learns of its team across searches.
     #[arg(long, value_name = "DIR")]
     pub state_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub rfid: RfidArgs,
+}
+
+/// The LLRP port readers listen on.
+const LLRP_PORT: u16 = 5084;
+
+/// A fixed RFID reader beside the camera (a shelf, a doorway).
+#[derive(Debug, Clone, clap::Args)]
+pub struct RfidArgs {
+    /// A fixed UHF reader over LLRP whose rounds, one with each look, narrow
+    /// the search (`HOST[:PORT]`, port 5084 by default); give its antenna.
+    #[arg(long, value_name = "ADDR", requires = "rfid_antenna")]
+    pub rfid: Option<String>,
+    /// Where the reader's antenna is in the map and a point on its axis,
+    /// metres: `X,Y,Z:TX,TY,TZ`.
+    #[arg(long, value_name = "X,Y,Z:TX,TY,TZ", requires = "rfid")]
+    pub rfid_antenna: Option<String>,
+    /// Its read range, metres.
+    #[arg(long, default_value_t = 1.2)]
+    pub rfid_range_m: f64,
+    /// Half its beam's width, degrees.
+    #[arg(long, default_value_t = 35.0)]
+    pub rfid_half_beam_deg: f64,
+    /// The chance it reads a tag in its field in one round.
+    #[arg(long, default_value_t = 0.7)]
+    pub rfid_p_read: f64,
+    /// One round's length, milliseconds.
+    #[arg(long, default_value_t = 200)]
+    pub rfid_round_ms: u32,
+}
+
+impl RfidArgs {
+    /// The reader (connected) and its model, if one is given.
+    fn open(&self, map: &HomeMap) -> Result<Option<(LlrpReader, RfidModel)>> {
+        let (Some(addr), Some(antenna)) = (&self.rfid, &self.rfid_antenna) else {
+            return Ok(None);
+        };
+        let point = |s: &str| -> Result<[f64; 3]> {
+            let v: Vec<f64> = s
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .ok()
+                .filter(|v: &Vec<f64>| v.len() == 3 && v.iter().all(|x| x.is_finite()))
+                .with_context(|| {
+                    format!("--rfid-antenna {antenna}: `{s}` is not X,Y,Z in metres")
+                })?;
+            Ok([v[0], v[1], v[2]])
+        };
+        let (at, toward) = antenna
+            .split_once(':')
+            .with_context(|| format!("--rfid-antenna {antenna}: give X,Y,Z:TX,TY,TZ"))?;
+        let (at, toward) = (point(at)?, point(toward)?);
+        let r = &map.room;
+        if !(0.0..=r.width_m).contains(&at[0])
+            || !(0.0..=r.depth_m).contains(&at[1])
+            || !(0.0..=r.height_m).contains(&at[2])
+        {
+            bail!(
+                "--rfid-antenna {antenna}: the antenna is outside map {} ({} × {} × {} m)",
+                map.name,
+                r.width_m,
+                r.depth_m,
+                r.height_m
+            );
+        }
+        if at == toward {
+            bail!("--rfid-antenna {antenna}: the axis point is the antenna itself");
+        }
+        let model = RfidModel {
+            range_m: self.rfid_range_m,
+            half_beam_deg: self.rfid_half_beam_deg,
+            p_read: self.rfid_p_read,
+            ..RfidModel::default()
+        };
+        model
+            .check()
+            .map_err(|(field, why)| anyhow::anyhow!("--rfid-{}: {why}", field.replace('_', "-")))?;
+        if !(20..=10_000).contains(&self.rfid_round_ms) {
+            bail!("--rfid-round-ms {}: give 20 to 10000", self.rfid_round_ms);
+        }
+        let with_port = if addr
+            .rsplit_once(':')
+            .is_some_and(|(_, p)| p.parse::<u16>().is_ok())
+        {
+            addr.clone()
+        } else {
+            format!("{addr}:{LLRP_PORT}")
+        };
+        let peer = with_port
+            .to_socket_addrs()
+            .with_context(|| format!("--rfid {addr}: not an address"))?
+            .next()
+            .with_context(|| format!("--rfid {addr}: the name has no address"))?;
+        let reader = LlrpReader::connect(
+            peer,
+            Duration::from_secs(3),
+            self.rfid_round_ms,
+            Some((at, toward)),
+        )
+        .with_context(|| format!("--rfid {addr}: no LLRP reader answered at {peer}"))?;
+        Ok(Some((reader, model)))
+    }
 }
 
 /// `homeseek agent ptz`: runs until Ctrl-C or SIGTERM.
@@ -223,8 +329,9 @@ pub async fn run_ptz(common: &Common, a: &PtzArgs) -> Result<()> {
         ("--belief-out", &a.belief_out),
         ("--state-dir", &a.state_dir),
     ])?;
+    let rfid = a.rfid.open(&map)?;
     let head = SharedHead::new(head);
-    let backend = PtzBackend::new(
+    let mut backend = PtzBackend::new(
         head.clone(),
         feed,
         geometry,
@@ -232,6 +339,16 @@ pub async fn run_ptz(common: &Common, a: &PtzArgs) -> Result<()> {
         map.clone(),
         catalogue,
     );
+    if let Some((reader, model)) = rfid {
+        tracing::info!(
+            "RFID reader at {} ({} m, ±{}°, reads {:.0}% a round)",
+            a.rfid.rfid.as_deref().unwrap_or_default(),
+            model.range_m,
+            model.half_beam_deg,
+            model.p_read * 100.0
+        );
+        backend = backend.with_rfid(reader, model);
+    }
     let cfg = AgentConfig {
         home: home.clone(),
         agent: id.clone(),

@@ -253,6 +253,23 @@ impl LlrpClient {
         )
     }
 
+    /// One inventory round of `round_ms`: starts the ROSpec, takes its first
+    /// report, stops it, and drops any report that came after, so that the
+    /// next round reads only what is in range then.
+    pub fn inventory_round(
+        &mut self,
+        rospec_id: u32,
+        round_ms: u32,
+    ) -> Result<Vec<TagRead>, RfidError> {
+        self.start_inventory(rospec_id, round_ms)?;
+        let reads = self.next_report(self.timeout + Duration::from_millis(u64::from(round_ms)));
+        let stopped = self.stop_inventory(rospec_id);
+        self.reports.clear();
+        let reads = reads?;
+        stopped?;
+        Ok(reads)
+    }
+
     /// The next tag report (possibly empty: nothing in range this round).
     pub fn next_report(&mut self, timeout: Duration) -> Result<Vec<TagRead>, RfidError> {
         if let Some(r) = self.reports.pop_front() {

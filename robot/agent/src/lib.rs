@@ -29,7 +29,8 @@
 //! searches (`learned`: section 6.2's limits in its state directory), and
 //! found objects' reports and evidence (`evidence`); and a real PTZ
 //! camera as a sensing backend (`ptz_camera`: its head over VISCA, its
-//! picture from a stream).
+//! picture from a stream), with a real RFID reader over LLRP if it has one
+//! (`rfid_reader`).
 //!
 //! [`Backend`]: homeseek_vision::backend::Backend
 //! [`AgentCaps`]: homeseek_keyexprs::agents::AgentCaps
@@ -49,6 +50,7 @@ mod node;
 mod offer;
 pub mod ptz_camera;
 mod request;
+pub mod rfid_reader;
 mod run;
 mod team;
 

@@ -29,11 +29,14 @@ use homeseek_search::grid::Grid;
 use homeseek_search::map::HomeMap;
 use homeseek_search::objects::Catalogue;
 use homeseek_search::ptz::PtzGeometry;
+use homeseek_search::rfid::RfidModel;
 use homeseek_vision::backend::{Backend, BackendError, EvidenceObserver, RfidSink};
 use homeseek_vision::observe::{Camera, CameraFault, CameraObserver, Ranging};
 use opencv::core::Mat;
 use opencv::prelude::*;
 use tracing::{info, warn};
+
+use crate::rfid_reader::{LlrpReader, SharedReader};
 
 /// A head shared by the node (which commands it to each cell the planner
 /// chose, and reports where it is) and the camera (which commands it to
@@ -285,6 +288,8 @@ pub struct PtzBackend {
     spec: PtzSpec,
     map: HomeMap,
     catalogue: Catalogue,
+    /// A reader whose rounds go with each look, and its read model.
+    rfid: Option<(Arc<Mutex<LlrpReader>>, RfidModel)>,
 }
 
 impl PtzBackend {
@@ -305,7 +310,15 @@ impl PtzBackend {
             spec,
             map,
             catalogue,
+            rfid: None,
         }
+    }
+
+    /// Adds an RFID reader of `model` (a fixed one at a doorway or shelf):
+    /// a round with each look, fused as a likelihood over its field.
+    pub fn with_rfid(mut self, reader: LlrpReader, model: RfidModel) -> Self {
+        self.rfid = Some((Arc::new(Mutex::new(reader)), model));
+        self
     }
 }
 
@@ -316,7 +329,7 @@ impl Backend for PtzBackend {
         _kind: AgentKind,
         grid: &Grid,
         _seed: u64,
-        _reads: RfidSink,
+        reads: RfidSink,
     ) -> Result<Box<dyn EvidenceObserver>, BackendError> {
         let look = self.catalogue.get(class)?.clone();
         let camera = PtzCamera {
@@ -327,9 +340,15 @@ impl Backend for PtzBackend {
             settle: Duration::from_secs_f64(self.spec.settle_s),
             last: None,
         };
-        Ok(Box::new(
-            CameraObserver::new(camera, &look, self.map.clone(), Ranging::Surface)?
-                .with_grid(grid.clone()),
-        ))
+        let mut obs = CameraObserver::new(camera, &look, self.map.clone(), Ranging::Surface)?
+            .with_grid(grid.clone());
+        if let Some((reader, model)) = &self.rfid {
+            obs = obs.with_rfid(
+                SharedReader::new(reader.clone(), reads),
+                look.epc.clone(),
+                *model,
+            );
+        }
+        Ok(Box::new(obs))
     }
 }

@@ -446,15 +446,20 @@ impl Shared {
                 }
             };
             elapsed_s += step_s;
-            let reports =
+            let mut reports =
                 member.looked(grid, scene, &planned, &outcomes, hlc_now_ns(&self.session));
+            // The RFID round taken with the look is evidence of its own.
+            if let Some(round) = observer.rfid() {
+                let now = hlc_now_ns(&self.session);
+                reports.push(member.sensed(grid, scene, &planned, &round, now));
+            }
             for r in &reports {
                 let o = match (r.outcome, found_at) {
-                    (Observation::Hit, Some(_)) => LookOutcome::Found,
-                    (Observation::Hit, None) => LookOutcome::Hit,
+                    (Observation::Hit, Some(_)) if r.rfid.is_none() => LookOutcome::Found,
+                    (Observation::Hit, _) => LookOutcome::Hit,
                     (Observation::Miss, _) => LookOutcome::Miss,
                 };
-                ts.look(r, o, found_at);
+                ts.look(r, o, found_at.filter(|_| o == LookOutcome::Found));
             }
             ts.pose(agent.aim(point_m).eye_m, radius_m);
             if last_snapshot.is_none_or(|t| t.elapsed() >= SNAPSHOT_EVERY) {

@@ -132,6 +132,16 @@ pub fn report(l: &TeamLook, grid: &Grid) -> Result<Report, String> {
             LookOutcome::Miss => Observation::Miss,
             LookOutcome::Hit | LookOutcome::Found => Observation::Hit,
         },
+        rfid: l.rfid.map(|a| homeseek_search::rfid::RfidAntenna {
+            at_m: a.at_m,
+            toward_m: a.toward_m,
+            model: homeseek_search::rfid::RfidModel {
+                range_m: a.range_m,
+                half_beam_deg: a.half_beam_deg,
+                p_read: a.p_read,
+                false_read: a.false_read,
+            },
+        }),
     })
 }
 
@@ -151,6 +161,14 @@ pub(crate) fn team_look(
         detection: detection(&r.detection),
         outcome,
         position_m,
+        rfid: r.rfid.map(|a| homeseek_keyexprs::team::RfidAntenna {
+            at_m: a.at_m,
+            toward_m: a.toward_m,
+            range_m: a.model.range_m,
+            half_beam_deg: a.model.half_beam_deg,
+            p_read: a.model.p_read,
+            false_read: a.model.false_read,
+        }),
     })
 }
 

@@ -130,6 +130,7 @@ fn fuse_one_look(c: &mut Criterion) {
                 viewpoint: robot.viewpoint_of(cell).expect("a viewpoint"),
                 detection: robot.detection().clone(),
                 outcome: Observation::Miss,
+                rfid: None,
             };
             team.fuse(&grid, &scene, &r)
         })

@@ -24,6 +24,7 @@ pub mod nav;
 pub mod objects;
 pub mod planner;
 pub mod ptz;
+pub mod rfid;
 pub mod ros_map;
 pub mod sensor;
 pub mod session;

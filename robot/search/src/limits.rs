@@ -309,7 +309,8 @@ impl Learned {
     ) {
         let mut field = Vec::new();
         let mut missed: BTreeMap<&str, Vec<f64>> = BTreeMap::new();
-        for r in looks {
+        // RFID rounds say nothing of where a camera can see, or how well.
+        for r in looks.iter().filter(|r| r.rfid.is_none()) {
             scene.field(grid, &r.detection, &r.viewpoint, &mut field);
             self.reach
                 .entry(r.agent.clone())

@@ -14,6 +14,7 @@ use crate::belief::{Belief, Observation};
 use crate::grid::Grid;
 use crate::planner::{field, Planner, Strategy};
 use crate::planner::{Candidate, Choice};
+use crate::rfid::RfidRound;
 use rand::{Rng, RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
@@ -76,6 +77,12 @@ pub trait Observer {
     /// placed the target). The localised position if the detection holds.
     fn confirm(&mut self, agent: &dyn SearchAgent, cell: usize, at_m: [f64; 3])
         -> Option<[f64; 3]>;
+    /// The RFID round taken with the last look, once, when it is new
+    /// evidence (not a repeat of the round before: a fixed reader's rounds
+    /// repeat while nothing moves); none for a sensor without a reader.
+    fn rfid(&mut self) -> Option<RfidRound> {
+        None
+    }
 }
 
 /// Looks drawn from the agent's detection model against a known target
@@ -304,6 +311,16 @@ impl<'g> Search<'g> {
         }
         if !blind {
             belief.update(&obs, Observation::Miss, agent.false_alarm());
+        }
+        if let Some(round) = observer.rfid() {
+            let mut field = Vec::new();
+            round.antenna.field(self.grid, &mut field);
+            let z = if round.read {
+                Observation::Hit
+            } else {
+                Observation::Miss
+            };
+            belief.update(&field, z, round.antenna.model.false_read);
         }
         if let Some(last) = self.curve.last_mut() {
             *last = belief.residual();

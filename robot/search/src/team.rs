@@ -28,6 +28,7 @@ use crate::grid::Grid;
 use crate::limits::LimitTerm;
 use crate::look::{Scene, Viewpoint};
 use crate::planner::{Choice, Mask, Planner, Strategy};
+use crate::rfid::{RfidAntenna, RfidRound};
 use crate::sensor::DetectionModel;
 use crate::session::{AgentModel, Look, ModelSensor, Observer};
 
@@ -55,6 +56,11 @@ pub struct Report {
     pub detection: DetectionModel,
     /// What it saw.
     pub outcome: Observation,
+    /// For an RFID round taken with the look: its antenna. The report's
+    /// field is then the antenna's (range and beam), and its outcome
+    /// whether the target's tag was read; `viewpoint` and `detection` are
+    /// the look's it came with.
+    pub rfid: Option<RfidAntenna>,
 }
 
 /// A look an agent has committed to (the POIM).
@@ -161,9 +167,17 @@ impl Team {
             self.duplicates += 1;
             return Fused::Duplicate;
         }
-        scene.field(grid, &r.detection, &r.viewpoint, &mut self.field);
-        self.belief
-            .update(&self.field, r.outcome, r.detection.false_alarm);
+        let false_alarm = match &r.rfid {
+            Some(antenna) => {
+                antenna.field(grid, &mut self.field);
+                antenna.model.false_read
+            }
+            None => {
+                scene.field(grid, &r.detection, &r.viewpoint, &mut self.field);
+                r.detection.false_alarm
+            }
+        };
+        self.belief.update(&self.field, r.outcome, false_alarm);
         if self.claims.get(&r.agent).is_some_and(|c| c.seq <= r.seq) {
             self.claims.remove(&r.agent);
         }
@@ -407,11 +421,40 @@ impl Member {
                 viewpoint: planned.intent.viewpoint,
                 detection: planned.intent.detection.clone(),
                 outcome: *z,
+                rfid: None,
             };
             self.team.fuse(grid, scene, &r);
             out.push(r);
         }
         out
+    }
+
+    /// Fuses and reports the RFID round taken with the look `planned`
+    /// (its own sequence number, after the look's).
+    pub fn sensed(
+        &mut self,
+        grid: &Grid,
+        scene: &Scene,
+        planned: &Planned,
+        round: &RfidRound,
+        now_ns: u64,
+    ) -> Report {
+        self.seq += 1;
+        let r = Report {
+            agent: self.team.me().to_owned(),
+            seq: self.seq,
+            stamp_ns: now_ns,
+            viewpoint: planned.intent.viewpoint,
+            detection: planned.intent.detection.clone(),
+            outcome: if round.read {
+                Observation::Hit
+            } else {
+                Observation::Miss
+            },
+            rfid: Some(round.antenna),
+        };
+        self.team.fuse(grid, scene, &r);
+        r
     }
 }
 
@@ -656,7 +699,10 @@ pub fn simulate(
                     vec![Observation::Hit, Observation::Miss]
                 }
             };
-            let reports = member.looked(grid, scene, &planned, &outcomes, ns(clock_s[i]));
+            let mut reports = member.looked(grid, scene, &planned, &outcomes, ns(clock_s[i]));
+            if let Some(round) = sensors[i].rfid() {
+                reports.push(member.sensed(grid, scene, &planned, &round, ns(clock_s[i])));
+            }
             record(&mut curve, clock_s[i], observer.belief().residual());
             for r in &reports {
                 observer.fuse(grid, scene, r);

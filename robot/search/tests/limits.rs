@@ -171,6 +171,7 @@ fn look(agent: &str, seq: u64, at: usize, outcome: Observation) -> homeseek_sear
         },
         detection: camera(),
         outcome,
+        rfid: None,
     }
 }
 

@@ -83,6 +83,7 @@ fn reports(h: &Home) -> Vec<Report> {
                 } else {
                     Observation::Miss
                 },
+                rfid: None,
             });
         }
     }

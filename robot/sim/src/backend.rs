@@ -48,6 +48,7 @@ impl Backend for SimBackend {
                     r
                 },
                 look.epc.clone(),
+                field.model(),
             );
         }
         Ok(Box::new(obs))

@@ -35,7 +35,7 @@ use homeseek_search::grid::{Grid, Place};
 use homeseek_search::map::{HomeMap, MapError};
 use homeseek_search::objects::Catalogue;
 use homeseek_search::vec3::{dot, norm, sub};
-use homeseek_vision::observe::{Camera, CameraFault, RfidRead, RfidReader};
+use homeseek_vision::observe::{Camera, CameraFault, RfidFault, RfidRead, RfidReader};
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use thiserror::Error;
@@ -220,6 +220,19 @@ pub struct RfidField {
     pub miss_probability: f64,
 }
 
+impl RfidField {
+    /// The field as the search's read model (what an agent with this
+    /// reader fuses each round with).
+    pub fn model(&self) -> homeseek_search::rfid::RfidModel {
+        homeseek_search::rfid::RfidModel {
+            range_m: self.range_m,
+            half_beam_deg: self.half_beam_rad.to_degrees(),
+            p_read: (1.0 - self.miss_probability).clamp(0.01, 0.99),
+            ..homeseek_search::rfid::RfidModel::default()
+        }
+    }
+}
+
 impl Default for RfidField {
     fn default() -> Self {
         Self {
@@ -276,7 +289,7 @@ impl SimRfid {
 }
 
 impl RfidReader for SimRfid {
-    fn round(&mut self, at_m: [f64; 3], toward_m: [f64; 3]) -> Vec<RfidRead> {
-        SimRfid::round(self, at_m, toward_m)
+    fn round(&mut self, at_m: [f64; 3], toward_m: [f64; 3]) -> Result<Vec<RfidRead>, RfidFault> {
+        Ok(SimRfid::round(self, at_m, toward_m))
     }
 }

@@ -4,7 +4,10 @@
 //! (`homeseek_search::session::Observer`) through them. A detection is
 //! decided from the pixels alone, confirmed by a second look, and localised
 //! from the image: the depth image (the robot's range sensor) or the known
-//! height of the surface the camera's ray meets ([`Ranging`]).
+//! height of the surface the camera's ray meets ([`Ranging`]). An RFID
+//! reader takes a round with each look; whether it read the target's tag is
+//! evidence of its own, fused by the search as a likelihood over the
+//! antenna's field (`Observer::rfid`), not a detection to confirm.
 
 use homeseek_search::agent::{Aim, SearchAgent};
 use homeseek_search::camera::{Frame, View};
@@ -12,6 +15,7 @@ use homeseek_search::grid::Grid;
 use homeseek_search::localize::{along_ray, ray_to_surface};
 use homeseek_search::map::HomeMap;
 use homeseek_search::objects::Appearance;
+use homeseek_search::rfid::{RfidAntenna, RfidModel, RfidRound};
 use homeseek_search::session::{Look, Observer};
 use homeseek_search::vec3::{norm, sub};
 
@@ -42,18 +46,31 @@ pub struct RfidRead {
     pub rssi_dbm: i8,
 }
 
-/// An RFID reader on the agent: one inventory round with the antenna at a
-/// point, pointing at another.
+/// An RFID reader: one inventory round with the antenna at a point,
+/// pointing at another. A reader on the agent is pointed where it looks; a
+/// fixed one (at a doorway, on a shelf) has its own antenna pose.
 pub trait RfidReader {
-    /// The tags read in one round with the antenna at `at_m` pointing at `toward_m`.
-    fn round(&mut self, at_m: [f64; 3], toward_m: [f64; 3]) -> Vec<RfidRead>;
+    /// The tags read in one round with the antenna at `at_m` pointing at
+    /// `toward_m` (a fixed reader reads from its own pose).
+    fn round(&mut self, at_m: [f64; 3], toward_m: [f64; 3]) -> Result<Vec<RfidRead>, RfidFault>;
+    /// A fixed reader's antenna (where it is, a point on its axis, metres);
+    /// none for one that rides on the agent.
+    fn fixed_antenna(&self) -> Option<([f64; 3], [f64; 3])> {
+        None
+    }
 }
 
 impl<F: FnMut([f64; 3], [f64; 3]) -> Vec<RfidRead>> RfidReader for F {
-    fn round(&mut self, at_m: [f64; 3], toward_m: [f64; 3]) -> Vec<RfidRead> {
-        self(at_m, toward_m)
+    fn round(&mut self, at_m: [f64; 3], toward_m: [f64; 3]) -> Result<Vec<RfidRead>, RfidFault> {
+        Ok(self(at_m, toward_m))
     }
 }
+
+/// Why a reader's round read nothing at all (the reader unreachable): no
+/// evidence either way, unlike a round that read no tag.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct RfidFault(pub String);
 
 /// Heights closer than this are taken in by one frame of a tilting head, metres.
 const TILT_BAND_M: f64 = 0.3;
@@ -94,7 +111,7 @@ pub struct CameraObserver<C: Camera> {
     confirm_width_m: f64,
     /// Two looks agree when their positions are this close, metres.
     agree_m: f64,
-    rfid: Option<(Box<dyn RfidReader + Send>, String)>,
+    rfid: Option<RfidSensor>,
     /// The grid the planner's fields index (for the heights a look spans).
     grid: Option<Grid>,
     /// The last confirmed detection.
@@ -103,6 +120,17 @@ pub struct CameraObserver<C: Camera> {
     first: Option<Detection>,
     /// Looks taken and detections made (for reports).
     pub counts: ObserveCounts,
+}
+
+/// An RFID reader with the target's tag and the reader's model.
+struct RfidSensor {
+    reader: Box<dyn RfidReader + Send>,
+    epc: String,
+    model: RfidModel,
+    /// The last round fused (a repeat of it is not fused again).
+    last: Option<RfidRound>,
+    /// The last look's round, until the search loop takes it.
+    pending: Option<RfidRound>,
 }
 
 /// What the observer has done.
@@ -116,6 +144,8 @@ pub struct ObserveCounts {
     pub confirmed: u64,
     /// RFID reads of the target.
     pub rfid_hits: u64,
+    /// RFID rounds that failed (the reader unreachable).
+    pub rfid_faults: u64,
 }
 
 impl<C: Camera> CameraObserver<C> {
@@ -151,11 +181,55 @@ impl<C: Camera> CameraObserver<C> {
         self
     }
 
-    /// Adds an RFID reader: each of its rounds ([`RfidReader::round`]) that
-    /// reads `epc` counts as a detection that the camera must then confirm.
-    pub fn with_rfid(mut self, reader: impl RfidReader + Send + 'static, epc: String) -> Self {
-        self.rfid = Some((Box::new(reader), epc));
+    /// Adds an RFID reader of `model` looking for the tag `epc`: with
+    /// each look it takes one round ([`RfidReader::round`]), whose outcome
+    /// (read or not) the search fuses as a likelihood over the antenna's
+    /// field ([`Observer::rfid`]); a read the camera does not confirm still
+    /// draws the belief there.
+    pub fn with_rfid(
+        mut self,
+        reader: impl RfidReader + Send + 'static,
+        epc: String,
+        model: RfidModel,
+    ) -> Self {
+        self.rfid = Some(RfidSensor {
+            reader: Box::new(reader),
+            epc,
+            model,
+            last: None,
+            pending: None,
+        });
         self
+    }
+
+    /// One RFID round for a look from `eye_m` at `point_m`, kept for the
+    /// search loop when it is new evidence.
+    fn rfid_round(&mut self, eye_m: [f64; 3], point_m: [f64; 3]) {
+        let Some(s) = self.rfid.as_mut() else {
+            return;
+        };
+        let (at_m, toward_m) = s.reader.fixed_antenna().unwrap_or((eye_m, point_m));
+        let Ok(reads) = s.reader.round(at_m, toward_m) else {
+            // An unreachable reader tells nothing, either way.
+            self.counts.rfid_faults += 1;
+            return;
+        };
+        let read = reads.iter().any(|r| r.epc.eq_ignore_ascii_case(&s.epc));
+        if read {
+            self.counts.rfid_hits += 1;
+        }
+        let round = RfidRound {
+            antenna: RfidAntenna {
+                at_m,
+                toward_m,
+                model: s.model,
+            },
+            read,
+        };
+        if s.last.is_none_or(|l| !l.repeats(&round)) {
+            s.last = Some(round);
+            s.pending = Some(round);
+        }
     }
 
     fn localise(&self, aim: &Aim, frame: &Frame, d: &Detection) -> Option<[f64; 3]> {
@@ -214,6 +288,7 @@ impl<C: Camera> Observer for CameraObserver<C> {
             }
         }
         let mut aim = agent.aim(point_m);
+        self.rfid_round(aim.eye_m, point_m);
         for h in heights {
             aim = agent.aim([point_m[0], point_m[1], h]);
             match self.detect(&aim) {
@@ -228,17 +303,11 @@ impl<C: Camera> Observer for CameraObserver<C> {
                 Err(CameraFault(reason)) => return Look::Blind { reason },
             }
         }
-        if let Some((reader, epc)) = self.rfid.as_mut() {
-            if reader
-                .round(aim.eye_m, point_m)
-                .iter()
-                .any(|r| r.epc.eq_ignore_ascii_case(epc))
-            {
-                self.counts.rfid_hits += 1;
-                return Look::Detected { position_m: None };
-            }
-        }
         Look::Miss
+    }
+
+    fn rfid(&mut self) -> Option<RfidRound> {
+        self.rfid.as_mut().and_then(|s| s.pending.take())
     }
 
     fn confirm(&mut self, agent: &dyn SearchAgent, _: usize, at_m: [f64; 3]) -> Option<[f64; 3]> {
