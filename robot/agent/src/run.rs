@@ -333,27 +333,7 @@ impl Shared {
             std::collections::BTreeMap::new();
         info!(agent = %self.cfg.agent, tag = %req.tag, "search {} started", req.search_id);
         while !self.stop.load(Ordering::SeqCst) && !must_stop() {
-            for heard in inbox.as_ref().map(Inbox::drain).unwrap_or_default() {
-                match heard {
-                    Heard::Intent(i) => {
-                        member.team_mut().hear(grid, scene, &i, self.clock.now_ns());
-                    }
-                    Heard::Look(r, o, at) => {
-                        member.team_mut().fuse(grid, scene, &r);
-                        if o == LookOutcome::Found {
-                            mate_found = Some((r.agent.clone(), at));
-                        }
-                    }
-                    Heard::Left(who, why) => {
-                        debug!(agent = %self.cfg.agent, "{who} left the search: {why}");
-                        // Its intents go; its body stays where it last was.
-                        member.team_mut().leave(&who);
-                    }
-                    Heard::Pose(who, at, radius_m) => {
-                        others.insert(who, (at, radius_m));
-                    }
-                }
-            }
+            self.take_in(inbox.as_ref(), &mut member, &mut mate_found, &mut others);
             // A teammate's look numbered past one not heard: the lost ones
             // (a partition, a dropped put) are in the session's log.
             let missing = member.team().missing();
@@ -493,6 +473,9 @@ impl Shared {
             p.detail = format!("looked at {}{moved}", self.cfg.map.describe(point_m));
             self.publish(&p);
         }
+        // What teammates sent while its last step ran is evidence too: the
+        // belief it ends with (and its dump) holds it.
+        self.take_in(inbox.as_ref(), &mut member, &mut mate_found, &mut others);
         let cancelled = run.stopped().filter(|_| outcome.is_none());
         let mut p = self.progress(
             req,
@@ -603,6 +586,39 @@ impl Shared {
             }
         }
         self.publish(&p);
+    }
+
+    /// Takes in what the team sent since the last time: intents held,
+    /// looks fused (a teammate's find noted), leaves, poses.
+    fn take_in(
+        &self,
+        inbox: Option<&Inbox>,
+        member: &mut Member,
+        mate_found: &mut Option<(String, Option<[f64; 3]>)>,
+        others: &mut std::collections::BTreeMap<String, ([f64; 3], f64)>,
+    ) {
+        let (grid, scene) = (&self.grid, &self.scene);
+        for heard in inbox.map(Inbox::drain).unwrap_or_default() {
+            match heard {
+                Heard::Intent(i) => {
+                    member.team_mut().hear(grid, scene, &i, self.clock.now_ns());
+                }
+                Heard::Look(r, o, at) => {
+                    member.team_mut().fuse(grid, scene, &r);
+                    if o == LookOutcome::Found {
+                        *mate_found = Some((r.agent.clone(), at));
+                    }
+                }
+                Heard::Left(who, why) => {
+                    debug!(agent = %self.cfg.agent, "{who} left the search: {why}");
+                    // Its intents go; its body stays where it last was.
+                    member.team_mut().leave(&who);
+                }
+                Heard::Pose(who, at, radius_m) => {
+                    others.insert(who, (at, radius_m));
+                }
+            }
+        }
     }
 
     /// Commands the PTZ head, if there is one, to centre on `cell`; says
