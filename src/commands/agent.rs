@@ -78,24 +78,29 @@ impl HeadArgs {
         if host.contains("://") {
             bail!("--visca {addr}: expected HOST[:PORT], udp://HOST[:PORT] or serial:DEVICE");
         }
-        let with_port = if host
-            .rsplit_once(':')
-            .is_some_and(|(_, p)| p.parse::<u16>().is_ok())
-        {
-            host.to_string()
-        } else {
-            format!("{host}:{VISCA_IP_PORT}")
-        };
-        let peer = with_port
-            .to_socket_addrs()
-            .with_context(|| format!("--visca {addr}: not an address"))?
-            .next()
-            .with_context(|| format!("--visca {addr}: the name has no address"))?;
+        let peer = socket_addr("--visca", host, VISCA_IP_PORT)?;
         let link = homeseek_ptz::ip::ViscaIp::connect(peer, t).with_context(|| {
             format!("--visca {addr}: no camera answered VISCA over IP at {peer}")
         })?;
         Ok(Some(Box::new(homeseek_ptz::ViscaHead::new(link))))
     }
+}
+
+/// `HOST[:PORT]` as the flag `flag` gave it, `default_port` when it names none.
+fn socket_addr(flag: &str, host: &str, default_port: u16) -> Result<std::net::SocketAddr> {
+    let with_port = if host
+        .rsplit_once(':')
+        .is_some_and(|(_, p)| p.parse::<u16>().is_ok())
+    {
+        host.to_string()
+    } else {
+        format!("{host}:{default_port}")
+    };
+    with_port
+        .to_socket_addrs()
+        .with_context(|| format!("{flag} {host}: not an address"))?
+        .next()
+        .with_context(|| format!("{flag} {host}: the name has no address"))
 }
 
 /// The agent file, the map and the mount a PTZ agent stands on.
@@ -257,25 +262,19 @@ impl RfidArgs {
             p_read: self.rfid_p_read,
             ..RfidModel::default()
         };
-        model
-            .check()
-            .map_err(|(field, why)| anyhow::anyhow!("--rfid-{}: {why}", field.replace('_', "-")))?;
+        model.check().map_err(|(field, why)| match field {
+            // Not a flag of its own: the default bounds what --rfid-p-read may be.
+            "false_read" => anyhow::anyhow!(
+                "--rfid-p-read {}: give more than the false-read chance {}",
+                self.rfid_p_read,
+                model.false_read
+            ),
+            _ => anyhow::anyhow!("--rfid-{}: {why}", field.replace('_', "-")),
+        })?;
         if !(20..=10_000).contains(&self.rfid_round_ms) {
             bail!("--rfid-round-ms {}: give 20 to 10000", self.rfid_round_ms);
         }
-        let with_port = if addr
-            .rsplit_once(':')
-            .is_some_and(|(_, p)| p.parse::<u16>().is_ok())
-        {
-            addr.clone()
-        } else {
-            format!("{addr}:{LLRP_PORT}")
-        };
-        let peer = with_port
-            .to_socket_addrs()
-            .with_context(|| format!("--rfid {addr}: not an address"))?
-            .next()
-            .with_context(|| format!("--rfid {addr}: the name has no address"))?;
+        let peer = socket_addr("--rfid", addr, LLRP_PORT)?;
         let reader = LlrpReader::connect(
             peer,
             Duration::from_secs(3),

@@ -86,7 +86,16 @@ impl RfidModel {
         let axis = sub(toward_m, at_m);
         let axis_len = norm(axis);
         let cos_beam = self.half_beam_deg.to_radians().cos();
-        for k in 0..grid.len() {
+        // Only the columns within range of the antenna, in index order (as
+        // a scan of the whole grid would give them, at a fraction of it).
+        let r = self.range_m;
+        let (x0, y0) = grid.column_of(at_m[0] - r, at_m[1] - r);
+        let (x1, y1) = grid.column_of(at_m[0] + r, at_m[1] + r);
+        let cells = (0..grid.layers).flat_map(|layer| {
+            (y0..=y1).flat_map(move |iy| (x0..=x1).map(move |ix| (layer, ix, iy)))
+        });
+        for (layer, ix, iy) in cells {
+            let k = grid.index(layer, ix, iy);
             let d = sub(grid.point(k), at_m);
             let r = norm(d);
             if r > self.range_m {
