@@ -4,6 +4,7 @@
 //! - `agent_to_manager`: [`AgentCaps`] (`agents/<agent>/caps`), [`SearchAccepted`]
 //!   (the reply to a request), [`SearchProgress`] (`agents/<agent>/progress`);
 //! - `agent_to_all`: [`TagReads`] (`agents/<agent>/rfid`);
+//! - `person_to_agent`: [`EStop`] (`agents/<agent>/estop`, `estop`);
 //! - `home_to_person`: [`Notice`] (`notify`, and the reply to `search/<tag>`).
 //!
 //! Every decoder validates ranges and sizes and names the field at fault.
@@ -38,6 +39,7 @@ messages!(
     SearchCancel,
     TagReads,
     FamilyAuth,
+    EStop,
 );
 
 /// What kind of agent.
@@ -635,6 +637,33 @@ impl Wire for TagReads {
     }
 }
 
+/// Longest `by` an [`EStop`] may carry, bytes.
+pub const MAX_ESTOP_BY: usize = 128;
+
+/// `homeseek/<home>/agents/<agent>/estop` (one robot) and
+/// `homeseek/<home>/estop` (every robot of the home): stop now, or
+/// release a stop. A robot agent obeys within 100 ms: zero velocity, its
+/// goal cancelled, its search failed; it stays stopped until released.
+/// A payload that does not decode on an e-stop key stops it too: an
+/// e-stop is never ignored for being malformed.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EStop {
+    /// Stop (true) or release (false).
+    pub engaged: bool,
+    /// Who or what asked (a person, a console, a bumper), for the log.
+    #[serde(default)]
+    pub by: String,
+    /// When, UNIX ns.
+    pub stamp_ns: u64,
+}
+
+impl Wire for EStop {
+    fn validate(&mut self, c: &mut Checks<'_>) -> Result<(), WireError> {
+        c.stamp("stamp_ns", self.stamp_ns)?;
+        short("by", &self.by, MAX_ESTOP_BY)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -981,5 +1010,21 @@ mod tests {
         };
         let e = TagReads::decode(&reads.encode(), &DecodeCtx::trusting()).unwrap_err();
         assert!(e.to_string().contains("reads[0].epc"), "{e}");
+    }
+
+    #[test]
+    fn an_estop_roundtrips_and_an_overlong_by_is_refused_by_name() {
+        let stop = EStop {
+            engaged: true,
+            by: "the kitchen button".into(),
+            stamp_ns: 1,
+        };
+        roundtrip(&stop);
+        let long = EStop {
+            by: "x".repeat(MAX_ESTOP_BY + 1),
+            ..stop
+        };
+        let e = EStop::decode(&long.encode(), &DecodeCtx::trusting()).unwrap_err();
+        assert!(e.to_string().contains("by"), "{e}");
     }
 }

@@ -322,6 +322,14 @@ declare_key! {
     AgentRfidKey = "homeseek/{home}/agents/{agent}/rfid" { home: Id, agent: Id }
 }
 declare_key! {
+    /// `put` EStop: stop (or release) one robot agent, obeyed within 100 ms.
+    AgentEstopKey = "homeseek/{home}/agents/{agent}/estop" { home: Id, agent: Id }
+}
+declare_key! {
+    /// `put` EStop: stop (or release) every robot agent of the home.
+    HomeEstopKey = "homeseek/{home}/estop" { home: Id }
+}
+declare_key! {
     /// `qbl` the tier manager: find a tag (Tier 1, then Tier 2); the final reply is a Notice.
     SearchTagKey = "homeseek/{home}/search/{tag}" { home: Id, tag: Tag }
 }

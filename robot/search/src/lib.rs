@@ -3,7 +3,8 @@
 //! sensor and visibility models ([`sensor`]), the Bayes update ([`belief`]),
 //! harmonic-function navigation ([`nav`]), camera geometry and frames
 //! ([`camera`]), the object catalogue ([`objects`]), localisation
-//! ([`localize`]) and the search loop ([`session`]), which draws from the
+//! ([`localize`]), driving a base by velocity commands ([`drive`]) and the
+//! search loop ([`session`]), which draws from the
 //! project's one seeded generator (`rand_xoshiro::Xoshiro256PlusPlus`);
 //! team search (chapter 6: [`team`], and teammates' learned limits,
 //! [`limits`]). No zenoh and no async runtime: agents and the simulator
@@ -15,6 +16,7 @@ pub mod agent;
 pub mod belief;
 pub mod calibrate;
 pub mod camera;
+pub mod drive;
 pub mod grid;
 pub mod limits;
 pub mod localize;
