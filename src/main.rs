@@ -150,6 +150,7 @@ fn main() -> std::process::ExitCode {
         Command::Gateway(_)
             | Command::Sim(_)
             | Command::Agent(agent::AgentCmd::Ptz(_))
+            | Command::Agent(agent::AgentCmd::Ros2(_))
             | Command::Record(_)
             | Command::Edge(_)
             | Command::Router
@@ -175,6 +176,7 @@ async fn run(cli: Cli) -> std::process::ExitCode {
         | Command::Replay(_)
         | Command::Sim(_)
         | Command::Agent(agent::AgentCmd::Ptz(_))
+        | Command::Agent(agent::AgentCmd::Ros2(_))
         | Command::Edge(edge::Edge::Dualcam(_))
         | Command::Cloud(cloud::CloudCmd::Serve(_)) => "info",
         _ => "warn",
@@ -200,6 +202,7 @@ async fn run(cli: Cli) -> std::process::ExitCode {
         Command::Sim(a) => sim::run(&cli.common, a).await,
         Command::Agent(agent::AgentCmd::Ptz(a)) => agent::run_ptz(&cli.common, a).await,
         Command::Agent(agent::AgentCmd::CalibratePtz(a)) => agent::run_calibrate(a),
+        Command::Agent(agent::AgentCmd::Ros2(a)) => agent::run_ros2(&cli.common, a).await,
         Command::Experiments(e) => experiments::run(e).await,
         Command::Store(c) => store::run(c),
         Command::Map(c) => map::run(c),

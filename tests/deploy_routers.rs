@@ -1477,6 +1477,27 @@ async fn a_home_network_lets_each_device_do_only_its_own_part() {
         "a household device's notify"
     );
 
+    // A robot is stopped by the household (a person's phone, a console),
+    // on its own key or the home's; not by a camera.
+    for key in [k("estop"), k("agents/robot-ubot5/estop")] {
+        let (_stop_sub, stops) = recorder(&agent, &key).await;
+        until_recorded(&laptop, &key, &stops).await;
+        kitchen
+            .put(&key, b"from the kitchen".to_vec())
+            .await
+            .unwrap();
+        until_heard(&kitchen, &k("edge/kitchen/status"), &heard).await;
+        until_recorded(&laptop, &key, &stops).await;
+        assert!(
+            !stops
+                .lock()
+                .unwrap()
+                .iter()
+                .any(|p| p == "from the kitchen"),
+            "a camera's e-stop on {key} reached the robot"
+        );
+    }
+
     // An agent may publish only its own agents' keys.
     agent
         .put(k("agents/ptz-x/progress"), b"x".to_vec())

@@ -1,7 +1,8 @@
 //! `homeseek agent …`: search agents on real hardware. `ptz` runs a PTZ
 //! camera as a search agent (its head over VISCA, its picture from a
 //! stream); `calibrate-ptz` solves a PTZ mount's pose from marks of the
-//! map and writes it to the agent file.
+//! map and writes it to the agent file; `ros2` runs a ROS 2 mobile robot
+//! (its velocity commands, odometry and camera over zenoh) as one.
 
 use std::io::{BufRead, Write};
 use std::net::ToSocketAddrs;
@@ -34,6 +35,10 @@ pub enum AgentCmd {
     /// Solve a PTZ mount's pose from marks of the map the head was
     /// pointed at, and write it to the agent file's [mount].
     CalibratePtz(CalibrateArgs),
+    /// Run a ROS 2 mobile robot as a search agent over zenoh (the
+    /// zenoh-bridge-ros2dds keys): Twist on cmd_vel, Odometry for its
+    /// pose, its camera for OBSERVE; stopped by an e-stop or silence.
+    Ros2(Ros2Args),
 }
 
 /// The VISCA over IP port cameras listen on.
@@ -573,5 +578,220 @@ fn write_mount(path: &std::path::Path, pose: &MountPose) -> Result<()> {
     let part = path.with_extension("toml.part");
     std::fs::write(&part, &out).with_context(|| format!("writing {}", part.display()))?;
     std::fs::rename(&part, path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// How a ROS 2 robot's picture is sent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ImageArg {
+    /// sensor_msgs/msg/CompressedImage (JPEG or PNG).
+    Compressed,
+    /// sensor_msgs/msg/Image (rgb8, bgr8 or mono8).
+    Raw,
+}
+
+fn span_arg(flag: &'static str) -> impl Fn(&str) -> Result<Duration, String> + Clone {
+    move |t: &str| homeseek_words::parse_span(flag, t).map_err(|e| e.to_string())
+}
+
+/// `homeseek agent ros2`
+#[derive(Debug, clap::Args)]
+pub struct Ros2Args {
+    /// The robot's agent file (kind = "robot": its speed and turn rate are
+    /// the limits of every command), or a shipped agent's name.
+    #[arg(long)]
+    pub agent: PathBuf,
+    /// The home map: a file, or a shipped map's name.
+    #[arg(long, default_value = "lpr-1")]
+    pub map: PathBuf,
+    /// The zenoh-bridge-ros2dds namespace its topics are under (none by default).
+    #[arg(long, default_value = "")]
+    pub namespace: String,
+    /// Its velocity command topic (geometry_msgs/msg/Twist).
+    #[arg(long, default_value = "cmd_vel")]
+    pub cmd_vel: String,
+    /// Its odometry topic (nav_msgs/msg/Odometry).
+    #[arg(long, default_value = "odom")]
+    pub odom: String,
+    /// Its camera topic.
+    #[arg(long, default_value = "camera/image_raw/compressed")]
+    pub camera: String,
+    /// How the camera topic's picture is sent.
+    #[arg(long, value_enum, default_value = "compressed")]
+    pub image: ImageArg,
+    /// The home map's origin in the odometry's frame, metres (the `origin`
+    /// of the map_server YAML the home map was imported from): a point
+    /// (x, y) of the robot's frame is (x − X, y − Y) in the home.
+    #[arg(
+        long,
+        default_value = "0,0",
+        value_name = "X,Y",
+        allow_hyphen_values = true
+    )]
+    pub ros_origin: String,
+    /// The camera's pitch on the base, degrees (below the horizon negative).
+    #[arg(long, default_value_t = -20.0, allow_negative_numbers = true)]
+    pub camera_pitch_deg: f64,
+    /// The robot stops when odometry is older than this.
+    #[arg(long, default_value = "500ms", value_parser = span_arg("--odom-silence"), value_name = "SPAN")]
+    pub odom_silence: Duration,
+    /// The robot stops when its newest frame is older than this.
+    #[arg(long, default_value = "2s", value_parser = span_arg("--camera-silence"), value_name = "SPAN")]
+    pub camera_silence: Duration,
+    /// How long after it stops a frame is taken.
+    #[arg(long, default_value = "300ms", value_parser = span_arg("--settle"), value_name = "SPAN")]
+    pub settle: Duration,
+    /// How long to wait for its first odometry before giving up.
+    #[arg(long, default_value = "10s", value_parser = span_arg("--wait-odom"), value_name = "SPAN")]
+    pub wait_odom: Duration,
+    /// The agent's id in the home (default: the agent file's name).
+    #[arg(long)]
+    pub id: Option<String>,
+    /// What objects look like: a catalogue file, or the shipped one.
+    #[arg(long, default_value = "catalogue")]
+    pub catalogue: PathBuf,
+    /// Probability grid cell size, metres.
+    #[arg(long, default_value_t = 0.05)]
+    pub res_m: f64,
+    /// A search ends as exhausted when the residual falls to this.
+    #[arg(long, default_value_t = 0.01)]
+    pub stop_below: f64,
+    /// Write each search's fused belief and every look into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub belief_out: Option<PathBuf>,
+    /// Where it keeps what it learns of its team across searches.
+    #[arg(long, value_name = "DIR")]
+    pub state_dir: Option<PathBuf>,
+}
+
+/// `homeseek agent ros2`: runs until Ctrl-C or SIGTERM, then stops the robot.
+pub async fn run_ros2(common: &Common, a: &Ros2Args) -> Result<()> {
+    use homeseek_agent::ros2_robot::{
+        ImageKind, RosBackend, RosBase, RosFrame, RosRobotConfig, RosTopics,
+    };
+    use homeseek_keyexprs::keys::{AgentEstopKey, HomeEstopKey};
+    use homeseek_search::drive::{BaseCamera, DriveLimits};
+
+    let home = common.home()?;
+    let spec = match AgentSpec::load(&a.agent)? {
+        AgentSpec::Robot(s) => s,
+        AgentSpec::Ptz(_) => bail!(
+            "{}: a PTZ camera's agent file, not a robot's",
+            a.agent.display()
+        ),
+    };
+    let map = HomeMap::load(&a.map)?;
+    if !(a.res_m > 0.0 && a.res_m <= 0.5) {
+        bail!("--res-m {}: give (0, 0.5] m", a.res_m);
+    }
+    if !(0.0..1.0).contains(&a.stop_below) {
+        bail!("--stop-below {}: give [0, 1)", a.stop_below);
+    }
+    if !(a.camera_pitch_deg.is_finite() && a.camera_pitch_deg.abs() <= 80.0) {
+        bail!("--camera-pitch-deg {}: give -80 to 80", a.camera_pitch_deg);
+    }
+    let origin: Vec<f64> = a
+        .ros_origin
+        .split(',')
+        .map(|v| v.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .ok()
+        .filter(|v: &Vec<f64>| v.len() == 2 && v.iter().all(|x| x.is_finite()))
+        .with_context(|| format!("--ros-origin {}: give X,Y in metres", a.ros_origin))?;
+    let catalogue = Catalogue::load(&a.catalogue)?;
+    let name = a.id.as_deref().unwrap_or(&spec.name);
+    let id = Id::new(name).with_context(|| format!("--id {name}"))?;
+    crate::common::make_dirs(&[
+        ("--belief-out", &a.belief_out),
+        ("--state-dir", &a.state_dir),
+    ])?;
+    let topics = RosTopics {
+        namespace: a.namespace.clone(),
+        cmd_vel: a.cmd_vel.clone(),
+        odom: a.odom.clone(),
+        camera: a.camera.clone(),
+        image: match a.image {
+            ImageArg::Compressed => ImageKind::Compressed,
+            ImageArg::Raw => ImageKind::Raw,
+        },
+    };
+    let cfg = RosRobotConfig {
+        topics: topics.clone(),
+        frame: RosFrame {
+            origin_m: [origin[0], origin[1]],
+        },
+        limits: DriveLimits {
+            speed_m_s: spec.speed_m_s,
+            turn_rate_rad_s: spec.turn_rate_deg_s.to_radians(),
+        },
+        odom_silence: a.odom_silence,
+        camera_silence: a.camera_silence,
+        camera: BaseCamera {
+            height_m: spec.camera_height_m,
+            pitch_rad: a.camera_pitch_deg.to_radians(),
+            hfov_rad: spec.hfov_deg.to_radians(),
+        },
+        settle: a.settle,
+        radius_m: spec.radius_m,
+        estop_keys: vec![
+            AgentEstopKey::new(home.clone(), id.clone()).to_string(),
+            HomeEstopKey::new(home.clone()).to_string(),
+        ],
+    };
+    let session = common.open_serving(false).await?;
+    let base = RosBase::start(&session, cfg, Arc::new(SystemClock))
+        .await
+        .context("the ROS 2 robot")?;
+    let base = Arc::new(base);
+    let b2 = base.clone();
+    let wait = a.wait_odom;
+    let start = tokio::task::spawn_blocking(move || b2.wait_for_pose(wait))
+        .await
+        .context("waiting for odometry")?
+        .with_context(|| format!("--odom {}", a.odom))?;
+    tracing::info!(
+        "robot at ({:.2}, {:.2}) m, heading {:.0}° in map {}",
+        start.x_m,
+        start.y_m,
+        start.yaw_rad.to_degrees(),
+        map.name
+    );
+    let backend = RosBackend::new(base.clone(), map.clone(), catalogue);
+    let agent_cfg = AgentConfig {
+        home: home.clone(),
+        agent: id.clone(),
+        spec: AgentSpec::Robot(spec),
+        map,
+        res_m: a.res_m,
+        pose: Pose::At(start.x_m, start.y_m),
+        // Real time: the robot drives as fast as it drives.
+        speedup: 0.0,
+        stop_below: a.stop_below,
+        history: HistoryKernelParams::default(),
+        belief_out: a.belief_out.clone(),
+        state_dir: a.state_dir.clone(),
+    };
+    let node = homeseek_agent::start(
+        &session,
+        agent_cfg,
+        Arc::new(backend),
+        Arc::new(SystemClock),
+        None,
+    )
+    .await
+    .with_context(|| format!("starting agent {id}"))?;
+    eprintln!(
+        "agent {id} up in home {home} (ROS 2 robot: {} → {}, {} and {}); Ctrl-C to stop",
+        topics.key(&topics.cmd_vel),
+        topics.key(&topics.odom),
+        topics.key(&topics.camera),
+        HomeEstopKey::new(home.clone())
+    );
+    crate::common::wait_for_signal().await;
+    // Stop the base before anything else goes: a drive under way ends now.
+    base.engage("the agent stopping");
+    drop(node);
+    drop(base);
+    session.close().await.ok();
     Ok(())
 }

@@ -518,3 +518,29 @@ pub fn verdict_on(
         stamp_ns: None,
     }
 }
+
+/// The agent's belief dump of its search, once it has written it (the
+/// search's answer may come before the agent's end of it).
+pub fn belief_dump(beliefs: &Path) -> serde_json::Value {
+    let until = std::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        let file = std::fs::read_dir(beliefs).ok().and_then(|mut d| {
+            d.find_map(|e| {
+                let p = e.ok()?.path();
+                (p.extension()? == "json").then_some(p)
+            })
+        });
+        if let Some(v) = file
+            .and_then(|f| std::fs::read_to_string(f).ok())
+            .and_then(|t| serde_json::from_str(&t).ok())
+        {
+            return v;
+        }
+        assert!(
+            std::time::Instant::now() < until,
+            "no belief dump in {}",
+            beliefs.display()
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}

@@ -149,7 +149,11 @@ fn device_ingress(home: &str, d: &Device) -> Vec<(&'static [&'static str], Vec<S
                     k(&format!("agents/{a}/search")),
                 ]);
                 token.extend([k(&format!("agents/{a}")), k(&format!("nodes/agent/{a}"))]);
-                subscribe.push(k(&format!("agents/{a}/rfid")));
+                subscribe.extend([
+                    k(&format!("agents/{a}/rfid")),
+                    // A robot obeys its own e-stop and the home's.
+                    k(&format!("agents/{a}/estop")),
+                ]);
             }
             subscribe.extend([
                 k("search/*/poim/*"),
@@ -157,6 +161,7 @@ fn device_ingress(home: &str, d: &Device) -> Vec<(&'static [&'static str], Vec<S
                 k("search/*/leave/*"),
                 k("search/*/pose/*"),
                 k("search/*/cancel"),
+                k("estop"),
             ]);
             query.extend([k("search/*/looks"), k("agents/*/caps")]);
             watch.extend([k("nodes/**"), k("agents/*"), k("search/*/owner")]);
@@ -183,6 +188,9 @@ fn device_ingress(home: &str, d: &Device) -> Vec<(&'static [&'static str], Vec<S
                 k("objects/*/feedback"),
                 k("search/*/cancel"),
                 k("search/*/progress"),
+                // A person stops a robot, or every robot of the home.
+                k("agents/*/estop"),
+                k("estop"),
             ]);
             serve.push(k("search/*/looks"));
             token.extend([k("search/*/owner"), k("nodes/tool/*")]);

@@ -30,7 +30,10 @@
 //! found objects' reports and evidence (`evidence`); and a real PTZ
 //! camera as a sensing backend (`ptz_camera`: its head over VISCA, its
 //! picture from a stream), with a real RFID reader over LLRP if it has one
-//! (`rfid_reader`).
+//! (`rfid_reader`); and any ROS 2 mobile robot as body and eyes
+//! (`ros2_robot`: velocity commands, odometry and its camera over the
+//! zenoh-bridge-ros2dds keys, with its e-stop and silence stops), its
+//! messages CDR-encoded as ROS 2 does (`ros2_msgs`).
 //!
 //! [`Backend`]: homeseek_vision::backend::Backend
 //! [`AgentCaps`]: homeseek_keyexprs::agents::AgentCaps
@@ -51,6 +54,8 @@ mod offer;
 pub mod ptz_camera;
 mod request;
 pub mod rfid_reader;
+pub mod ros2_msgs;
+pub mod ros2_robot;
 mod run;
 mod team;
 

@@ -139,14 +139,11 @@ pub async fn start(
         AgentSpec::Robot(_) => AgentKind::Robot,
     };
     let (home, id) = (cfg.home.clone(), cfg.agent.clone());
-    let (speed_m_s, hfov_deg, sensors) = match &cfg.spec {
-        AgentSpec::Ptz(s) => (0.0, s.hfov_wide_deg, vec!["camera".to_string()]),
-        AgentSpec::Robot(s) => (
-            s.speed_m_s,
-            s.hfov_deg,
-            vec!["camera".into(), "depth".into(), "rfid".into()],
-        ),
+    let (speed_m_s, hfov_deg) = match &cfg.spec {
+        AgentSpec::Ptz(s) => (0.0, s.hfov_wide_deg),
+        AgentSpec::Robot(s) => (s.speed_m_s, s.hfov_deg),
     };
+    let sensors = backend.sensors(kind);
     let caps = AgentCaps {
         agent: id.clone(),
         kind,

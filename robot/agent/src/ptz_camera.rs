@@ -89,7 +89,7 @@ pub struct FrameFeed {
 }
 
 /// RGB rows from an 8-bit BGR frame.
-fn rgb_frame(bgr: &Mat) -> opencv::Result<Frame> {
+pub(crate) fn rgb_frame(bgr: &Mat) -> opencv::Result<Frame> {
     let mut rgb = Mat::default();
     opencv::imgproc::cvt_color_def(bgr, &mut rgb, opencv::imgproc::COLOR_BGR2RGB)?;
     let size = rgb.size()?;
@@ -350,5 +350,13 @@ impl Backend for PtzBackend {
             );
         }
         Ok(Box::new(obs))
+    }
+
+    fn sensors(&self, _kind: AgentKind) -> Vec<String> {
+        let mut s = vec!["camera".to_string()];
+        if self.rfid.is_some() {
+            s.push("rfid".into());
+        }
+        s
     }
 }

@@ -53,4 +53,16 @@ pub trait Backend: Send + Sync + 'static {
         seed: u64,
         reads: RfidSink,
     ) -> Result<Box<dyn EvidenceObserver>, BackendError>;
+
+    /// The sensors an agent of `kind` has through it, as its capabilities
+    /// announce them: by default a PTZ camera's camera, and a robot's
+    /// camera, depth image and RFID reader (the simulated uBot-5's), a
+    /// fixed reader's reader.
+    fn sensors(&self, kind: AgentKind) -> Vec<String> {
+        match kind {
+            AgentKind::Ptz => vec!["camera".into()],
+            AgentKind::Robot => vec!["camera".into(), "depth".into(), "rfid".into()],
+            AgentKind::Rfid => vec!["rfid".into()],
+        }
+    }
 }
