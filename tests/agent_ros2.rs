@@ -17,8 +17,11 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use homeseek_agent::ros2_msgs::{self, Twist};
-use homeseek_keyexprs::agents::{EStop, SearchProgress, SearchState};
-use homeseek_keyexprs::keys::{AgentEstopKey, AgentProgressKey, HomeEstopKey};
+use homeseek_keyexprs::agents::{
+    EStop, SearchAccepted, SearchProgress, SearchRequest, SearchState, StrategyName,
+};
+use homeseek_keyexprs::keys::{AgentEstopKey, AgentProgressKey, AgentSearchKey, HomeEstopKey};
+use homeseek_keyexprs::Message;
 use homeseek_search::drive::BaseCamera;
 use homeseek_search::grid::Grid;
 use homeseek_search::map::HomeMap;
@@ -500,6 +503,75 @@ async fn the_robot_stops_when_its_odometry_or_its_camera_go_silent() {
         rig.s.put("sim/robot/control", "resume").await.unwrap();
         rig.sent.lock().unwrap().clear();
     }
+}
+
+/// A dry run's offer from the robot as it stands.
+async fn offer(rig: &Rig, search_id: u64) -> SearchAccepted {
+    let req = SearchRequest {
+        search_id,
+        tag: tag("book"),
+        class: tag("book"),
+        history: Vec::new(),
+        strategy: StrategyName::S2,
+        limit_s: 600.0,
+        dry_run: true,
+        no_limits: false,
+        stamp_ns: now(),
+        owner: None,
+        wait_s: Some(60.0),
+    };
+    let key = AgentSearchKey::new(id("home"), id("robot-ubot5")).to_string();
+    homeseek_zenoh::query_one(&rig.s, &key, Some(req.encode()), Duration::from_secs(60))
+        .await
+        .unwrap()
+}
+
+/// Offers from the robot, each a new search's, until one differs from
+/// `from` (`differ`) or matches it; that one.
+async fn offer_until(rig: &Rig, dir: &TempDir, n: &mut u64, from: f64, differ: bool) -> f64 {
+    let until = Instant::now() + Duration::from_secs(20);
+    loop {
+        *n += 1;
+        let t = offer(rig, *n).await.expected_time_s;
+        if ((t - from).abs() > 1e-9) == differ {
+            return t;
+        }
+        assert!(
+            Instant::now() < until,
+            "its offer stayed {t} s (differ from {from}: {differ})\n{}",
+            rig.logs(dir)
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// A robot carried to the bedroom between searches (a person moved it;
+/// it docked there) is planned for from where its odometry says it is,
+/// not from where its model last left it: its offer changes, and carried
+/// back it is again what it was.
+#[tokio::test(flavor = "multi_thread")]
+async fn regression_a_robot_moved_between_searches_is_planned_for_from_where_it_is() {
+    let dir = TempDir::new("ros2-moved");
+    let rig = Rig::start(&dir, "compressed").await;
+    let here = offer(&rig, 1).await.expected_time_s;
+    assert!(here.is_finite() && here > 0.0, "{here}");
+    let teleport = |x: f64, y: f64| format!("teleport {},{},0.0", x + ORIGIN[0], y + ORIGIN[1]);
+    let mut n = 1;
+    rig.s
+        .put("sim/robot/control", teleport(5.6, 2.6))
+        .await
+        .unwrap();
+    let there = offer_until(&rig, &dir, &mut n, here, true).await;
+    let log = std::fs::read_to_string(dir.path("agent.log")).unwrap();
+    assert!(log.contains("planning from there"), "{log}");
+    rig.s
+        .put("sim/robot/control", teleport(START[0], START[1]))
+        .await
+        .unwrap();
+    let back = offer_until(&rig, &dir, &mut n, here, false).await;
+    eprintln!(
+        "offers: {here:.1} s from the start, {there:.1} s from the bedroom, {back:.1} s back"
+    );
 }
 
 /// What an installer mistypes is refused naming the flag, before anything

@@ -17,7 +17,8 @@ Physics is a unicycle with no obstacles; a velocity command older than
 --cmd-timeout-s counts as zero. Each camera frame is fetched from the test's
 HTTP renderer, `GET URL?x=..&y=..&yaw=..&format=jpeg|rgb8`, with the robot's
 pose in its own frame. Test hooks on plain zenoh keys: --control-key takes
-`silence-odom`, `silence-camera` or `resume`; --estop-key is only logged; a
+`silence-odom`, `silence-camera`, `resume` or `teleport X,Y,YAW` (carried
+elsewhere, in its own frame); --estop-key is only logged; a
 liveliness token on --alive-key is declared once everything else is.
 Exits 0 on SIGTERM, SIGINT or end of stdin. --log writes JSON lines.
 """
@@ -121,6 +122,12 @@ class Robot:
                 self.camera_on = False
             elif what == "resume":
                 self.odom_on = self.camera_on = True
+            elif what.startswith("teleport "):
+                # Carried elsewhere by a person: `teleport X,Y,YAW`.
+                try:
+                    self.x, self.y, self.yaw = parse_start(what[len("teleport "):])
+                except (ValueError, argparse.ArgumentTypeError) as exc:
+                    warn(f"bad teleport {what!r}: {exc}")
             else:
                 warn(f"unknown control {what!r}")
         self.log("control", what=what)

@@ -60,6 +60,35 @@ pub(crate) struct Shared {
     pub(crate) learned: Mutex<Option<LearnedLimits>>,
 }
 
+/// A model further than this from where its robot really is is moved
+/// there, metres (two navigation cells).
+const MOVED_M: f64 = 0.1;
+
+impl Shared {
+    /// The agent, its model first moved to where its backend says it
+    /// really is (a real robot pushed aside, docked, or stopped on its way
+    /// since its model last moved); why not, if it cannot search from there.
+    pub(crate) fn agent_here(
+        &self,
+    ) -> Result<std::sync::MutexGuard<'_, Box<dyn SearchAgent + Send>>, String> {
+        let mut agent = self.agent.lock().unwrap_or_else(|p| p.into_inner());
+        if let (Some(real), Some(model)) = (self.backend.position_m(), agent.base_m()) {
+            if (real.0 - model.0).hypot(real.1 - model.1) > MOVED_M {
+                let mut cfg = self.cfg.clone();
+                cfg.pose = Pose::At(real.0, real.1);
+                *agent = make_agent(&cfg, &self.grid)
+                    .map_err(|e| format!("it is at ({:.2}, {:.2}) m: {e}", real.0, real.1))?;
+                info!(
+                    agent = %self.cfg.agent,
+                    "it is at ({:.2}, {:.2}) m, not where it last went ({:.2}, {:.2}) m: planning from there",
+                    real.0, real.1, model.0, model.1
+                );
+            }
+        }
+        Ok(agent)
+    }
+}
+
 /// A running agent node; dropping it stops its search and undeclares it.
 pub struct AgentNode {
     shared: Arc<Shared>,

@@ -121,7 +121,14 @@ impl Shared {
         let estimate = match cached {
             Some((_, e)) => e,
             None => {
-                let agent = this.agent.lock().unwrap_or_else(|p| p.into_inner());
+                let agent = match this.agent_here() {
+                    Ok(a) => a,
+                    Err(why) => {
+                        let why = format!("it cannot search from where it is: {why}");
+                        let _ = reply_error(&q, &err("unavailable", None, why));
+                        return;
+                    }
+                };
                 match this.estimate(agent.as_ref(), &req) {
                     Ok(e) => e,
                     Err(e) => {

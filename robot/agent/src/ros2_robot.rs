@@ -447,6 +447,14 @@ impl RosBase {
         }
     }
 
+    /// The base's pose (home frame) while odometry is fresh.
+    pub fn pose(&self) -> Option<Pose2> {
+        let st = self.shared.lock();
+        st.odom
+            .filter(|(_, at)| at.elapsed() <= self.shared.cfg.odom_silence)
+            .map(|(p, _)| p)
+    }
+
     /// Holds the e-stop (the agent stopping, say).
     pub fn engage(&self, by: &str) {
         self.shared.engage(by.to_string());
@@ -741,6 +749,10 @@ impl Backend for RosBackend {
 
     fn sensors(&self, _kind: AgentKind) -> Vec<String> {
         vec!["camera".into()]
+    }
+
+    fn position_m(&self) -> Option<(f64, f64)> {
+        self.base.pose().map(|p| (p.x_m, p.y_m))
     }
 }
 

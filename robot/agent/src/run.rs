@@ -203,7 +203,15 @@ impl Shared {
             run.stopped().is_some()
         };
         let seed = self.seeds.fetch_add(1, Ordering::SeqCst) ^ req.search_id.rotate_left(17);
-        let mut agent = self.agent.lock().unwrap_or_else(|p| p.into_inner());
+        let mut agent = match self.agent_here() {
+            Ok(a) => a,
+            Err(why) => {
+                let mut p = self.progress(req, SearchState::Failed, 0.0, None, 0, 1.0);
+                p.detail = format!("it cannot search from where it is: {why}");
+                self.publish(&p);
+                return;
+            }
+        };
         let (session, reader) = (self.session.clone(), self.cfg.agent.clone());
         let rfid_key = AgentRfidKey::new(self.cfg.home.clone(), reader.clone()).to_string();
         let sink: RfidSink = Arc::new(move |reads: &[RfidRead]| {

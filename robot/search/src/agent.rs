@@ -363,6 +363,11 @@ pub trait SearchAgent: ActionModel {
     fn reached(&self) -> bool {
         true
     }
+    /// Where a mobile agent's base is in its model, metres; none for one
+    /// that does not move.
+    fn base_m(&self) -> Option<(f64, f64)> {
+        None
+    }
 }
 
 /// A camera pose for one look: the eye, the point it centres on and the
@@ -959,6 +964,9 @@ impl SearchAgent for RobotAgent {
     }
     fn reached(&self) -> bool {
         self.reached
+    }
+    fn base_m(&self) -> Option<(f64, f64)> {
+        Some(self.position())
     }
     fn aim(&self, target_m: [f64; 3]) -> Aim {
         let (x, y) = self.nav.center(self.at);

@@ -54,6 +54,14 @@ pub trait Backend: Send + Sync + 'static {
         reads: RfidSink,
     ) -> Result<Box<dyn EvidenceObserver>, BackendError>;
 
+    /// Where a moving agent really is now, metres in the home frame (a
+    /// real robot's odometry), so that its node moves its model there
+    /// before it plans; none where the model's place is the truth (a
+    /// simulated robot moves only as its model does, a camera not at all).
+    fn position_m(&self) -> Option<(f64, f64)> {
+        None
+    }
+
     /// The sensors an agent of `kind` has through it, as its capabilities
     /// announce them: by default a PTZ camera's camera, and a robot's
     /// camera, depth image and RFID reader (the simulated uBot-5's), a
