@@ -18,9 +18,11 @@ use std::time::{Duration, Instant};
 
 use homeseek_agent::ros2_msgs::{self, Twist};
 use homeseek_keyexprs::agents::{
-    EStop, SearchAccepted, SearchProgress, SearchRequest, SearchState, StrategyName,
+    EStop, SearchAccepted, SearchCancel, SearchProgress, SearchRequest, SearchState, StrategyName,
 };
-use homeseek_keyexprs::keys::{AgentEstopKey, AgentProgressKey, AgentSearchKey, HomeEstopKey};
+use homeseek_keyexprs::keys::{
+    AgentEstopKey, AgentProgressKey, AgentSearchKey, HomeEstopKey, SearchCancelKey,
+};
 use homeseek_keyexprs::Message;
 use homeseek_search::drive::BaseCamera;
 use homeseek_search::grid::Grid;
@@ -267,24 +269,55 @@ impl Rig {
         (got, sub)
     }
 
-    /// The first zero command sent at or after `since`, and whether any
-    /// command after it moved the robot again.
-    fn zero_after(&self, since: Instant) -> Option<(Instant, bool)> {
+    /// The first zero command sent at or after `since`.
+    fn zero_after(&self, since: Instant) -> Option<Instant> {
         let sent = self.sent.lock().unwrap();
-        let k = sent
+        sent.iter()
+            .find(|(at, t)| *at >= since && *t == Twist::default())
+            .map(|(at, _)| *at)
+    }
+
+    /// Within `within` of `since` the robot was sent zero and nothing
+    /// moved it after: stopped, and left so.
+    fn assert_stopped_within(&self, since: Instant, within: Duration) {
+        let sent = self.sent.lock().unwrap();
+        let still = |t: &Twist| *t == Twist::default();
+        let last_moving = sent
             .iter()
-            .position(|(at, t)| *at >= since && t.linear.x == 0.0 && t.angular.z == 0.0)?;
-        let moved = sent[k + 1..]
+            .rev()
+            .find(|(_, t)| !still(t))
+            .map(|(at, _)| *at)
+            .filter(|at| *at > since);
+        let from = last_moving.unwrap_or(since);
+        let zero = sent
             .iter()
-            .any(|(_, t)| t.linear.x != 0.0 || t.angular.z != 0.0);
-        Some((sent[k].0, moved))
+            .find(|(at, t)| *at >= from && still(t))
+            .map(|(at, _)| *at)
+            .unwrap_or_else(|| panic!("never left still after {sent:?}"));
+        let took = zero.duration_since(since);
+        assert!(
+            took <= within,
+            "still only {took:?} after, not within {within:?}"
+        );
+        assert!(sent.last().is_some_and(|(_, t)| still(t)), "not left still");
+    }
+
+    /// Nothing moved the robot after `since`.
+    fn assert_no_motion_since(&self, since: Instant) {
+        let sent = self.sent.lock().unwrap();
+        if let Some((at, t)) = sent
+            .iter()
+            .find(|(at, t)| *at >= since && *t != Twist::default())
+        {
+            panic!("{t:?} was sent {:?} after", at.duration_since(since));
+        }
     }
 
     /// Waits until a zero command follows `since`.
     async fn wait_zero(&self, since: Instant, dir: &TempDir) -> Instant {
         let until = Instant::now() + Duration::from_secs(30);
         loop {
-            if let Some((at, _)) = self.zero_after(since) {
+            if let Some(at) = self.zero_after(since) {
                 return at;
             }
             assert!(
@@ -388,32 +421,33 @@ async fn homeseek_agent_ros2_finds_the_book_through_a_simulated_ros2_robot_withi
     );
 }
 
-/// The camera sent as raw rgb8 Image frames serves as well as JPEG ones:
-/// the robot's first look is read, then an e-stop on the home's key
-/// (every robot's) stops it at once, and a search while it is held fails
-/// naming it; a release lets it drive again.
+/// The camera sent as raw rgb8 Image frames serves as well as JPEG ones.
+/// An e-stop on the home's key (every robot's) stops the robot within
+/// 100 ms and for good: nothing moves it after, its search fails naming
+/// the stop, and a search while it is held fails at once. Each key's hold
+/// is lifted only by a release on that key; a malformed e-stop stops it too.
 #[tokio::test(flavor = "multi_thread")]
 async fn an_estop_stops_the_robot_within_100_ms_cancels_its_drive_and_holds_until_released() {
     let dir = TempDir::new("ros2-estop");
     let rig = Rig::start(&dir, "raw").await;
     let (steps, _sub) = rig.progress().await;
-    let search = rig.search(120);
-    rig.wait_moving(&dir).await;
-    let stop = EStop {
-        engaged: true,
-        by: "the test's button".into(),
+    let home_key = HomeEstopKey::new(id("home")).to_string();
+    let own_key = AgentEstopKey::new(id("home"), id("robot-ubot5")).to_string();
+    let estop = |engaged: bool, by: &str| EStop {
+        engaged,
+        by: by.into(),
         stamp_ns: now(),
     };
+    let search = rig.search(120);
+    rig.wait_moving(&dir).await;
     let pressed = Instant::now();
-    homeseek_zenoh::publish(&rig.s, &HomeEstopKey::new(id("home")).to_string(), &stop)
+    homeseek_zenoh::publish(&rig.s, &home_key, &estop(true, "the test's button"))
         .await
         .unwrap();
     let stopped = rig.wait_zero(pressed, &dir).await;
-    let took = stopped.duration_since(pressed);
-    eprintln!("e-stop to zero velocity: {took:?}");
-    assert!(
-        took < Duration::from_millis(100),
-        "stopped {took:?} after the e-stop"
+    eprintln!(
+        "e-stop to zero velocity: {:?}",
+        stopped.duration_since(pressed)
     );
     let out = search.join().unwrap();
     assert!(!out.status.success(), "{}", stdout(&out));
@@ -422,69 +456,120 @@ async fn an_estop_stops_the_robot_within_100_ms_cancels_its_drive_and_holds_unti
         f.detail.contains("e-stop engaged by the test's button"),
         "{f:?}"
     );
-    // Nothing moved it after the stop.
-    let (_, moved) = rig.zero_after(pressed).unwrap();
-    assert!(!moved, "{:?}", rig.sent.lock().unwrap());
+    rig.assert_stopped_within(pressed, Duration::from_millis(100));
 
-    // Held: the next search fails at once, without a command that moves it.
+    // Held by the robot's own key too, then released on the home's: the
+    // robot's own hold stays, and a search fails at once without moving it.
+    homeseek_zenoh::publish(&rig.s, &own_key, &estop(true, "the kitchen button"))
+        .await
+        .unwrap();
+    homeseek_zenoh::publish(&rig.s, &home_key, &estop(false, "the test"))
+        .await
+        .unwrap();
     steps.lock().unwrap().clear();
     let before = Instant::now();
     let out = rig.search(60).join().unwrap();
     assert!(!out.status.success(), "{}", stdout(&out));
     let f = wait_failed(&steps, &rig, &dir).await;
-    assert!(f.detail.contains("e-stop"), "{f:?}");
     assert!(
-        !rig.sent
-            .lock()
-            .unwrap()
-            .iter()
-            .any(|(at, t)| *at >= before && t.linear.x != 0.0),
-        "it drove while the e-stop was held"
+        f.detail.contains("e-stop engaged by the kitchen button"),
+        "{f:?}"
     );
+    rig.assert_no_motion_since(before);
 
-    // Released on the robot's own key, it drives again.
-    let release = EStop {
-        engaged: false,
+    // Released on its own key, it drives again; garbage on an e-stop key
+    // stops it as an e-stop does.
+    homeseek_zenoh::publish(&rig.s, &own_key, &estop(false, "the test"))
+        .await
+        .unwrap();
+    rig.sent.lock().unwrap().clear();
+    let search = rig.search(60);
+    rig.wait_moving(&dir).await;
+    let pressed = Instant::now();
+    rig.s
+        .put(own_key.clone(), b"not an e-stop".to_vec())
+        .await
+        .unwrap();
+    rig.wait_zero(pressed, &dir).await;
+    let _ = search.join();
+    rig.assert_stopped_within(pressed, Duration::from_millis(100));
+}
+
+/// A search cancelled while the robot drives to its next look stops the
+/// robot there and then, not at the end of that drive, and ends cancelled.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_search_cancelled_mid_drive_stops_the_robot_at_once() {
+    let dir = TempDir::new("ros2-cancel");
+    let rig = Rig::start(&dir, "compressed").await;
+    let (steps, _sub) = rig.progress().await;
+    let search = rig.search(120);
+    rig.wait_moving(&dir).await;
+    // The search's id, from its owner's token.
+    let owners = homeseek_zenoh::alive(
+        &rig.s,
+        "homeseek/home/search/*/owner",
+        Duration::from_secs(2),
+    )
+    .await
+    .unwrap();
+    let search_id: u64 = owners
+        .first()
+        .and_then(|k| k.split('/').nth(3))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no search owner among {owners:?}"));
+    let cut = Instant::now();
+    let cancel = SearchCancel {
+        search_id,
         by: "the test".into(),
+        reason: "changed its mind".into(),
         stamp_ns: now(),
     };
     homeseek_zenoh::publish(
         &rig.s,
-        &AgentEstopKey::new(id("home"), id("robot-ubot5")).to_string(),
-        &release,
+        &SearchCancelKey::new(id("home"), search_id).to_string(),
+        &cancel,
     )
     .await
     .unwrap();
-    rig.sent.lock().unwrap().clear();
-    let search = rig.search(60);
-    rig.wait_moving(&dir).await;
-    // Garbage on an e-stop key stops it too.
-    let pressed = Instant::now();
-    rig.s
-        .put(
-            AgentEstopKey::new(id("home"), id("robot-ubot5")).to_string(),
-            b"not an e-stop".to_vec(),
-        )
-        .await
-        .unwrap();
-    let stopped = rig.wait_zero(pressed, &dir).await;
-    assert!(stopped.duration_since(pressed) < Duration::from_millis(100));
+    let stopped = rig.wait_zero(cut, &dir).await;
+    eprintln!("cancel to zero velocity: {:?}", stopped.duration_since(cut));
     let _ = search.join();
+    rig.assert_stopped_within(cut, Duration::from_millis(500));
+    let until = Instant::now() + Duration::from_secs(30);
+    loop {
+        let last = steps.lock().unwrap().last().cloned();
+        if let Some(p) = last.filter(|p| p.state != SearchState::Running) {
+            assert_eq!(p.state, SearchState::Cancelled, "{p:?}");
+            assert!(p.detail.contains("changed its mind"), "{p:?}");
+            break;
+        }
+        assert!(
+            Instant::now() < until,
+            "the search never ended\n{}",
+            rig.logs(&dir)
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
 }
 
 /// Silence stops it: odometry that stops coming, then (released from
 /// that) a camera that stops sending; each fails the search naming what
-/// went silent.
+/// went silent, within its bound.
 #[tokio::test(flavor = "multi_thread")]
 async fn the_robot_stops_when_its_odometry_or_its_camera_go_silent() {
     let dir = TempDir::new("ros2-silent");
     let rig = Rig::start(&dir, "compressed").await;
     let (steps, _sub) = rig.progress().await;
-    for (what, says) in [
-        ("silence-odom", "odometry on `odom` silent"),
+    for (what, says, bound) in [
+        (
+            "silence-odom",
+            "odometry on `odom` silent",
+            Duration::from_millis(500),
+        ),
         (
             "silence-camera",
             "camera on `camera/image_raw/compressed` silent",
+            Duration::from_secs(2),
         ),
     ] {
         steps.lock().unwrap().clear();
@@ -498,8 +583,8 @@ async fn the_robot_stops_when_its_odometry_or_its_camera_go_silent() {
         assert!(!out.status.success(), "{what}: {}", stdout(&out));
         let f = wait_failed(&steps, &rig, &dir).await;
         assert!(f.detail.contains(says), "{what}: {f:?}");
-        let (_, moved) = rig.zero_after(cut).unwrap();
-        assert!(!moved, "{what}: it moved again");
+        // A control tick past the bound, and leeway for a loaded machine.
+        rig.assert_stopped_within(cut, bound + Duration::from_millis(500));
         rig.s.put("sim/robot/control", "resume").await.unwrap();
         rig.sent.lock().unwrap().clear();
     }

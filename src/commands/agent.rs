@@ -687,8 +687,26 @@ pub async fn run_ros2(common: &Common, a: &Ros2Args) -> Result<()> {
     if !(0.0..1.0).contains(&a.stop_below) {
         bail!("--stop-below {}: give [0, 1)", a.stop_below);
     }
-    if !(a.camera_pitch_deg.is_finite() && a.camera_pitch_deg.abs() <= 80.0) {
-        bail!("--camera-pitch-deg {}: give -80 to 80", a.camera_pitch_deg);
+    let max_pitch = homeseek_agent::ros2_robot::MAX_PITCH_DEG;
+    if !(a.camera_pitch_deg.is_finite() && a.camera_pitch_deg.abs() <= max_pitch) {
+        bail!(
+            "--camera-pitch-deg {}: give -{max_pitch} to {max_pitch}",
+            a.camera_pitch_deg
+        );
+    }
+    // A robot that may drive on for longer than these without seeing is
+    // not stopped by silence at all.
+    for (flag, span, most_s) in [
+        ("--odom-silence", a.odom_silence, 5),
+        ("--camera-silence", a.camera_silence, 30),
+        ("--settle", a.settle, 10),
+    ] {
+        if span > Duration::from_secs(most_s) {
+            bail!(
+                "{flag} {:.1} s: give at most {most_s} s",
+                span.as_secs_f64()
+            );
+        }
     }
     let origin: Vec<f64> = a
         .ros_origin

@@ -15,6 +15,8 @@ pub(crate) struct RunControl {
     pub(crate) tag: homeseek_keyexprs::Tag,
     why: Mutex<Option<String>>,
     wake: Condvar,
+    /// Told once when the search is stopped (the backend's interrupt).
+    on_stop: Option<Box<dyn Fn() + Send + Sync>>,
 }
 
 impl RunControl {
@@ -24,16 +26,30 @@ impl RunControl {
             tag: req.tag.clone(),
             why: Mutex::new(None),
             wake: Condvar::new(),
+            on_stop: None,
         }
+    }
+
+    /// Calls `f` once, when the search is stopped.
+    pub(crate) fn on_stop(mut self, f: impl Fn() + Send + Sync + 'static) -> Self {
+        self.on_stop = Some(Box::new(f));
+        self
     }
 
     /// Stops the search for `why`; the first reason given stays.
     pub(crate) fn cancel(&self, why: impl Into<String>) {
         let mut g = self.why.lock().unwrap_or_else(|p| p.into_inner());
-        if g.is_none() {
+        let first = g.is_none();
+        if first {
             *g = Some(why.into());
         }
         self.wake.notify_all();
+        drop(g);
+        if first {
+            if let Some(f) = &self.on_stop {
+                f();
+            }
+        }
     }
 
     /// Why the search must stop, once it must.

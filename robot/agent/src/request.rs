@@ -155,7 +155,10 @@ impl Shared {
             let _ = reply_error(&q, &err("busy", None, "another search started first"));
             return;
         }
-        let run = (!req.dry_run && offer.started).then(|| Arc::new(RunControl::new(&req)));
+        let run = (!req.dry_run && offer.started).then(|| {
+            let backend = this.backend.clone();
+            Arc::new(RunControl::new(&req).on_stop(move || backend.interrupt()))
+        });
         if !req.dry_run && run.is_none() {
             // It sees nothing of the prior: the offer says so, and it stays free.
             this.busy.store(false, Ordering::SeqCst);

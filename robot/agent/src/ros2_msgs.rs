@@ -31,6 +31,43 @@ fn refused(what: impl Into<String>, detail: impl Into<String>) -> RosMsgError {
     }
 }
 
+/// CDR strings read as the sequence of bytes they are on the wire (a
+/// u32 length counting the NUL, the bytes, the NUL), so that a length
+/// prefix larger than the message is refused when the bytes run out
+/// instead of being allocated first (the `cdr` crate's own string reader
+/// allocates the length it is given before it checks it).
+mod ros_string {
+    use serde::de::{Deserializer, Error, SeqAccess, Visitor};
+    use serde::Serializer;
+
+    pub fn serialize<S: Serializer>(v: &str, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(v)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+        struct Bytes;
+        impl<'de> Visitor<'de> for Bytes {
+            type Value = String;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a CDR string")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut a: A) -> Result<String, A::Error> {
+                // At most what serde's own cautious preallocation allows.
+                let mut b = Vec::with_capacity(a.size_hint().unwrap_or(0).min(4096));
+                while let Some(c) = a.next_element::<u8>()? {
+                    b.push(c);
+                }
+                if b.pop() != Some(0) {
+                    return Err(A::Error::custom("a string without its NUL"));
+                }
+                String::from_utf8(b)
+                    .map_err(|e| A::Error::custom(format!("a string that is not UTF-8: {e}")))
+            }
+        }
+        d.deserialize_seq(Bytes)
+    }
+}
+
 /// The largest message it decodes, bytes (a 4K RGB frame fits).
 pub const MAX_MSG_BYTES: usize = 64 << 20;
 
@@ -59,6 +96,7 @@ pub struct Header {
     /// When.
     pub stamp: Time,
     /// The frame it is in.
+    #[serde(with = "ros_string")]
     pub frame_id: String,
 }
 
@@ -143,10 +181,11 @@ impl Quaternion {
         }
     }
 
-    /// Its rotation about +z, radians (a base's heading).
+    /// Its rotation about +z, radians (a base's heading); the same for
+    /// any length of the quaternion.
     pub fn to_yaw(self) -> f64 {
         let Self { x, y, z, w } = self;
-        (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z))
+        (2.0 * (w * z + x * y)).atan2(w * w + x * x - y * y - z * z)
     }
 }
 
@@ -229,6 +268,7 @@ pub struct Odometry {
     /// Stamp and the pose's frame (`odom`, or `map` where the robot localises).
     pub header: Header,
     /// The base's frame.
+    #[serde(with = "ros_string")]
     pub child_frame_id: String,
     /// Where the base is.
     pub pose: PoseWithCovariance,
@@ -273,6 +313,7 @@ pub struct Image {
     /// Columns.
     pub width: u32,
     /// Pixel encoding (`rgb8`, `bgr8`, `mono8`, … of `sensor_msgs/image_encodings`).
+    #[serde(with = "ros_string")]
     pub encoding: String,
     /// Whether multi-byte pixels are big-endian.
     pub is_bigendian: u8,
@@ -355,6 +396,7 @@ pub struct CompressedImage {
     /// Stamp and the camera's frame.
     pub header: Header,
     /// `jpeg` or `png` (image_transport may add what it compressed).
+    #[serde(with = "ros_string")]
     pub format: String,
     /// The compressed bytes.
     pub data: Vec<u8>,
@@ -444,6 +486,14 @@ mod tests {
         let p = back.planar().unwrap();
         assert_eq!((p.x_m, p.y_m), (1.5, -0.25));
         assert!((p.yaw_rad - 2.0).abs() < 1e-12);
+        // A quaternion a little long still gives its heading.
+        let q = Quaternion::yaw(1.2);
+        let long = Quaternion {
+            z: q.z * 1.2,
+            w: q.w * 1.2,
+            ..q
+        };
+        assert!((long.to_yaw() - 1.2).abs() < 1e-9);
         let mut bad = o.clone();
         bad.pose.pose.orientation = Quaternion {
             x: 0.0,
@@ -488,6 +538,32 @@ mod tests {
         assert_eq!(&b[..2], &[0, 0]);
         let t: Twist = decode(&b, "geometry_msgs/msg/Twist").unwrap();
         assert_eq!(t, Twist::planar(0.1, 0.2));
+    }
+
+    /// A string's length prefix says 4 GiB in a 30-byte message: refused
+    /// when the bytes run out (`tests/ros2_alloc.rs` checks nothing large
+    /// was allocated).
+    #[test]
+    fn regression_a_string_longer_than_its_message_is_refused() {
+        let mut b = vec![0, 1, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0, 0xff, 0xff, 0xff, 0xff];
+        b.extend_from_slice(b"odom\0\0\0\0\0\0\0\0\0\0");
+        let e = decode::<Odometry>(&b, "nav_msgs/msg/Odometry").unwrap_err();
+        assert!(e.to_string().starts_with("nav_msgs/msg/Odometry"), "{e}");
+        // A string without its NUL, or not UTF-8, is refused too.
+        let h = |s: &[u8]| {
+            let mut b = vec![0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0];
+            b.extend_from_slice(&(s.len() as u32).to_le_bytes());
+            b.extend_from_slice(s);
+            b
+        };
+        assert!(decode::<Header>(&h(b"odom"), "std_msgs/msg/Header").is_err());
+        assert!(decode::<Header>(&h(b"\xff\0"), "std_msgs/msg/Header").is_err());
+        assert_eq!(
+            decode::<Header>(&h(b"odom\0"), "std_msgs/msg/Header")
+                .unwrap()
+                .frame_id,
+            "odom"
+        );
     }
 
     #[test]

@@ -32,11 +32,22 @@
 //! **Safety.** Every command is clamped to the agent file's limits. An
 //! e-stop (`EStop` on `agents/<agent>/estop` or the home's `estop`)
 //! sends zero velocity from the subscriber itself, ends the drive (its goal
-//! cancelled) and fails the search; the robot stays stopped until the stop
-//! is released. Odometry or camera silent for longer than their bounds
-//! stops it the same way. Commands and the stop are sent under one lock,
-//! so no command computed before a stop can follow it.
+//! cancelled) and fails the search; the robot stays stopped until each
+//! key that stopped it is released on that key (a release on the home's
+//! key does not lift a stop put on the robot's own). A stop is flagged
+//! before it is sent, and commands are sent under one lock that checks
+//! the flag, so no command computed before a stop can follow it; motion
+//! commands are dropped under congestion rather than queued, stops never.
+//! Odometry or the camera silent for longer than their bounds, or the
+//! search stopped (cancelled, its owner gone), stop the drive the same
+//! way and fail or end the search; the next search drives again once they
+//! are back. Holds are not remembered across a restart of the agent, and
+//! an agent that dies leaves the base its last command: the base's own
+//! `cmd_vel` timeout (every ROS 2 base controller has one) must stop it,
+//! as the agent sends a command at least every 50 ms while it drives.
 
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
@@ -52,7 +63,7 @@ use homeseek_search::objects::Catalogue;
 use homeseek_vision::backend::{Backend, BackendError, EvidenceObserver, RfidSink};
 use homeseek_vision::observe::{Camera, CameraFault, CameraObserver, Ranging};
 use homeseek_zenoh::Received;
-use tracing::{info, warn};
+use tracing::{error, info, warn};
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
 use zenoh::{Session, Wait};
@@ -172,6 +183,11 @@ impl RosFrame {
     }
 }
 
+/// The steepest camera pitch taken, degrees either way.
+pub const MAX_PITCH_DEG: f64 = 80.0;
+/// The widest camera taken, degrees.
+pub const MAX_HFOV_DEG: f64 = 170.0;
+
 /// How a ROS 2 robot is driven and watched.
 #[derive(Debug, Clone)]
 pub struct RosRobotConfig {
@@ -198,6 +214,10 @@ pub struct RosRobotConfig {
 /// The fastest control tick.
 const TICK: Duration = Duration::from_millis(50);
 
+/// The hold the agent itself puts on the base (it is stopping): no e-stop
+/// key can release it.
+const OWN_HOLD: &str = "the agent";
+
 /// The newest frame as it arrived: still encoded, with the base's pose then.
 struct RawFrame {
     bytes: Vec<u8>,
@@ -210,9 +230,7 @@ struct State {
     /// The newest odometry pose (home frame) and when it arrived.
     odom: Option<(Pose2, Instant)>,
     frame: Option<RawFrame>,
-    /// Who holds the e-stop, while it is held.
-    estop: Option<String>,
-    /// Messages refused, and the last reason.
+    /// Messages refused.
     refused: u64,
     odoms: u64,
     frames: u64,
@@ -220,7 +238,22 @@ struct State {
 
 struct Shared {
     cfg: RosRobotConfig,
-    cmd_vel: Publisher<'static>,
+    /// Motion commands: dropped under congestion rather than queued (a
+    /// late one is worse than none; the base's own timeout stops it).
+    moving: Publisher<'static>,
+    /// Zero velocity: never dropped.
+    stopping: Publisher<'static>,
+    /// Held while a command is sent: a stop is never overtaken by a
+    /// command computed before it.
+    send: Mutex<()>,
+    /// Whether any hold is in place; set before the stop is sent.
+    held: AtomicBool,
+    /// The holds in place, by where they came from (an e-stop key, or the
+    /// agent's own), with who asked.
+    holds: Mutex<BTreeMap<String, String>>,
+    /// Bumped when the running search is stopped: a drive of an earlier
+    /// epoch ends.
+    epoch: AtomicU64,
     state: Mutex<State>,
     changed: Condvar,
 }
@@ -230,40 +263,66 @@ impl Shared {
         self.state.lock().unwrap_or_else(|p| p.into_inner())
     }
 
-    /// Sends `t`, clamped to the limits, unless the e-stop is held (then
-    /// zero). Called with the state locked, so a stop cannot slip between
-    /// the check and the send.
-    fn send_locked(&self, state: &State, t: Twist2) {
-        let t = if state.estop.is_some() {
-            Twist2::ZERO
+    /// Sends `t` clamped to the limits, or zero while a hold is in place.
+    /// A motion command that could not be sent is an error (the caller
+    /// stops); a stop that could not be sent is logged loudly.
+    fn send(&self, t: Twist2) -> Result<(), String> {
+        let _sending = self.send.lock().unwrap_or_else(|p| p.into_inner());
+        let t = self.cfg.limits.clamp(t);
+        let stop = t == Twist2::ZERO || self.held.load(Ordering::SeqCst);
+        let (publisher, t) = if stop {
+            (&self.stopping, Twist2::ZERO)
         } else {
-            self.cfg.limits.clamp(t)
+            (&self.moving, t)
         };
         let bytes = ros2_msgs::encode(&Twist::planar(t.v_m_s, t.w_rad_s));
-        if let Err(e) = self.cmd_vel.put(bytes).wait() {
-            warn!("cmd_vel: {e}");
-        }
+        publisher.put(bytes).wait().map_err(|e| {
+            let why = format!("cmd_vel could not be sent: {e}");
+            if stop {
+                error!("zero velocity: {why}");
+            }
+            why
+        })
     }
 
-    fn stop_locked(&self, state: &State) {
-        self.send_locked(state, Twist2::ZERO);
+    fn stop(&self) {
+        let _ = self.send(Twist2::ZERO);
     }
 
-    fn engage(&self, by: String) {
-        let mut s = self.lock();
-        if s.estop.is_none() {
-            warn!("e-stop engaged by {by}: stopping");
+    /// The first hold in place: who asked.
+    fn hold(&self) -> Option<String> {
+        if !self.held.load(Ordering::SeqCst) {
+            return None;
         }
-        s.estop = Some(by);
-        self.stop_locked(&s);
-        drop(s);
+        let holds = self.holds.lock().unwrap_or_else(|p| p.into_inner());
+        holds.values().next().cloned()
+    }
+
+    /// Holds the base still for `source` (an e-stop key, or [`OWN_HOLD`]).
+    fn engage(&self, source: &str, by: String) {
+        {
+            let mut holds = self.holds.lock().unwrap_or_else(|p| p.into_inner());
+            if holds.is_empty() {
+                warn!("e-stop engaged by {by}: stopping");
+            }
+            holds.insert(source.to_string(), by);
+            self.held.store(true, Ordering::SeqCst);
+        }
+        self.stop();
         self.changed.notify_all();
     }
 
-    fn release(&self, by: &str) {
-        let mut s = self.lock();
-        if s.estop.take().is_some() {
-            info!("e-stop released by {by}");
+    /// Releases the hold of `source` alone; the base may move once no
+    /// hold is left.
+    fn release(&self, source: &str, by: &str) {
+        let mut holds = self.holds.lock().unwrap_or_else(|p| p.into_inner());
+        if holds.remove(source).is_some() {
+            info!("e-stop on {source} released by {by}");
+        }
+        if holds.is_empty() {
+            self.held.store(false, Ordering::SeqCst);
+        } else {
+            info!("still held by {}", listed(holds.values()));
         }
     }
 
@@ -275,6 +334,57 @@ impl Shared {
             warn!("{what}: refused ({} so far): {e}", s.refused);
         }
     }
+
+    /// The key a topic is on, for messages.
+    fn key(&self, topic: &str) -> String {
+        self.cfg.topics.key(topic)
+    }
+
+    /// Why the camera counts as silent, if it does.
+    fn camera_silent(&self, st: &State) -> Option<String> {
+        let cfg = &self.cfg;
+        let age = st.frame.as_ref().map(|f| f.at.elapsed());
+        age.is_none_or(|a| a > cfg.camera_silence).then(|| {
+            format!(
+                "the camera on `{}` silent for {} (the bound is {:.2} s)",
+                self.key(&cfg.topics.camera),
+                age.map_or("ever".to_string(), |a| format!("{:.2} s", a.as_secs_f64())),
+                cfg.camera_silence.as_secs_f64()
+            )
+        })
+    }
+
+    /// What a look may not go on through: a hold, the search stopped,
+    /// silent odometry or camera. The pose while all is well.
+    fn check(&self, st: &State, epoch: u64) -> Result<Pose2, String> {
+        if let Some(by) = self.hold() {
+            return Err(format!("e-stop engaged by {by}"));
+        }
+        if self.epoch.load(Ordering::SeqCst) != epoch {
+            return Err("its search was stopped".into());
+        }
+        let cfg = &self.cfg;
+        let odom = self.key(&cfg.topics.odom);
+        let Some((pose, at)) = st.odom else {
+            return Err(format!("no odometry on `{odom}`"));
+        };
+        let age = at.elapsed();
+        if age > cfg.odom_silence {
+            return Err(format!(
+                "odometry on `{odom}` silent for {:.2} s (the bound is {:.2} s)",
+                age.as_secs_f64(),
+                cfg.odom_silence.as_secs_f64()
+            ));
+        }
+        if let Some(why) = self.camera_silent(st) {
+            return Err(why);
+        }
+        Ok(pose)
+    }
+}
+
+fn listed<'a>(v: impl Iterator<Item = &'a String>) -> String {
+    v.map(String::as_str).collect::<Vec<_>>().join(", ")
 }
 
 /// A ROS 2 robot's base and camera over zenoh; dropping it stops the base.
@@ -285,8 +395,7 @@ pub struct RosBase {
 
 impl Drop for RosBase {
     fn drop(&mut self) {
-        let s = self.shared.lock();
-        self.shared.stop_locked(&s);
+        self.shared.stop();
     }
 }
 
@@ -295,8 +404,11 @@ fn fault(what: String) -> CameraFault {
     CameraFault(what)
 }
 
+/// The most a look's drive may take, however slow the base.
+const MAX_DRIVE: Duration = Duration::from_secs(600);
+
 impl RosBase {
-    /// Declares its command publisher and its subscribers on `session`;
+    /// Declares its command publishers and its subscribers on `session`;
     /// refuses a config that does not make sense, naming what.
     pub async fn start(
         session: &Session,
@@ -319,26 +431,40 @@ impl RosBase {
         let c = cfg.camera;
         let fits = c.height_m.is_finite()
             && c.height_m > 0.0
-            && c.pitch_rad.abs() < 1.5
+            && c.pitch_rad.abs() <= MAX_PITCH_DEG.to_radians()
             && c.hfov_rad > 0.0
-            && c.hfov_rad < 3.0;
+            && c.hfov_rad < MAX_HFOV_DEG.to_radians();
         if !fits {
             return Err(RosError::Config(format!(
-                "camera at {} m, pitch {} rad, field of view {} rad: give a height above 0, a pitch within ±85° and a field of view in (0, 170°)",
-                c.height_m, c.pitch_rad, c.hfov_rad
+                "camera at {} m, pitch {:.1}°, field of view {:.1}°: give a height above 0, a pitch within ±{MAX_PITCH_DEG}° and a field of view in (0, {MAX_HFOV_DEG}°)",
+                c.height_m,
+                c.pitch_rad.to_degrees(),
+                c.hfov_rad.to_degrees()
             )));
         }
         let topics = cfg.topics.clone();
         let z = |e: zenoh::Error| RosError::Zenoh(e.to_string());
-        let cmd_vel = session
-            .declare_publisher(topics.key(&topics.cmd_vel))
+        let cmd_key = topics.key(&topics.cmd_vel);
+        let moving = session
+            .declare_publisher(cmd_key.clone())
+            .congestion_control(CongestionControl::Drop)
+            .express(true)
+            .await
+            .map_err(z)?;
+        let stopping = session
+            .declare_publisher(cmd_key)
             .congestion_control(CongestionControl::Block)
             .express(true)
             .await
             .map_err(z)?;
         let shared = Arc::new(Shared {
             cfg,
-            cmd_vel,
+            moving,
+            stopping,
+            send: Mutex::new(()),
+            held: AtomicBool::new(false),
+            holds: Mutex::new(BTreeMap::new()),
+            epoch: AtomicU64::new(0),
             state: Mutex::new(State::default()),
             changed: Condvar::new(),
         });
@@ -350,12 +476,17 @@ impl RosBase {
                 .declare_subscriber(odom_key.clone())
                 .callback(move |sample| {
                     let bytes = sample.payload().to_bytes();
-                    let pose = ros2_msgs::decode::<Odometry>(&bytes, "nav_msgs/msg/Odometry")
-                        .and_then(|o| o.planar());
-                    match pose {
-                        Ok(p) => {
+                    let odom = ros2_msgs::decode::<Odometry>(&bytes, "nav_msgs/msg/Odometry");
+                    match odom.and_then(|o| o.planar().map(|p| (o, p))) {
+                        Ok((o, p)) => {
                             let home = s.cfg.frame.to_home(p);
                             let mut st = s.lock();
+                            if st.odoms == 0 {
+                                info!(
+                                    "odometry on `{odom_key}`: frame `{}`, base `{}`, at ({:.2}, {:.2}) m in the home map",
+                                    o.header.frame_id, o.child_frame_id, home.x_m, home.y_m
+                                );
+                            }
                             st.odom = Some((home, Instant::now()));
                             st.odoms += 1;
                             drop(st);
@@ -394,20 +525,21 @@ impl RosBase {
                     match r {
                         Received::Msg { msg, key, .. } => {
                             let by = if msg.by.is_empty() {
-                                key
+                                key.clone()
                             } else {
                                 format!("{} (on {key})", msg.by)
                             };
                             if msg.engaged {
-                                s.engage(by);
+                                s.engage(&key, by);
                             } else {
-                                s.release(&by);
+                                s.release(&key, &by);
                             }
                         }
                         // A stop is never ignored for being malformed.
-                        Received::Bad { key, error } => {
-                            s.engage(format!("an e-stop on {key} that did not decode ({error})"))
-                        }
+                        Received::Bad { key, error } => s.engage(
+                            &key,
+                            format!("an e-stop on {key} that did not decode ({error})"),
+                        ),
                     }
                 })
                 .await
@@ -455,81 +587,77 @@ impl RosBase {
             .map(|(p, _)| p)
     }
 
-    /// Holds the e-stop (the agent stopping, say).
+    /// Holds the base still for good (the agent stopping): no e-stop
+    /// release lifts it.
     pub fn engage(&self, by: &str) {
-        self.shared.engage(by.to_string());
+        self.shared.engage(OWN_HOLD, by.to_string());
     }
 
-    /// What a look's drive may not go on through: the e-stop, silent
-    /// odometry or camera. `None` while all is well, with the pose.
-    fn check(&self, st: &State) -> Result<Pose2, String> {
-        let cfg = &self.shared.cfg;
-        if let Some(by) = &st.estop {
-            return Err(format!("e-stop engaged by {by}"));
-        }
-        let t = &cfg.topics;
-        let Some((pose, at)) = st.odom else {
-            return Err(format!("no odometry on `{}`", t.key(&t.odom)));
-        };
-        let age = at.elapsed();
-        if age > cfg.odom_silence {
-            return Err(format!(
-                "odometry on `{}` silent for {:.2} s (the bound is {:.2} s)",
-                t.key(&t.odom),
-                age.as_secs_f64(),
-                cfg.odom_silence.as_secs_f64()
-            ));
-        }
-        let camera_age = st.frame.as_ref().map(|f| f.at.elapsed());
-        if camera_age.is_none_or(|a| a > cfg.camera_silence) {
-            return Err(format!(
-                "the camera on `{}` silent for {} (the bound is {:.2} s)",
-                t.key(&t.camera),
-                camera_age.map_or("ever".to_string(), |a| format!("{:.2} s", a.as_secs_f64())),
-                cfg.camera_silence.as_secs_f64()
-            ));
-        }
-        Ok(pose)
+    /// Ends the drive under way (its search was stopped) and stops the base.
+    pub fn interrupt(&self) {
+        self.shared.epoch.fetch_add(1, Ordering::SeqCst);
+        self.shared.stop();
+        self.shared.changed.notify_all();
+    }
+
+    /// The current epoch: a drive begun in it ends at the next [`RosBase::interrupt`].
+    fn epoch(&self) -> u64 {
+        self.shared.epoch.load(Ordering::SeqCst)
     }
 
     /// Drives `follower` until it arrives, ticking on each odometry (at
     /// most every [`TICK`] apart, and at once on a stop). Any fault sends
     /// zero and ends the drive.
-    pub fn drive(&self, mut follower: Follower, within: Duration) -> Result<Pose2, CameraFault> {
+    pub fn drive(
+        &self,
+        mut follower: Follower,
+        within: Duration,
+        epoch: u64,
+    ) -> Result<Pose2, CameraFault> {
         let sh = &self.shared;
-        let until = Instant::now() + within;
-        let mut st = sh.lock();
+        let until = Instant::now() + within.min(MAX_DRIVE);
+        let stopped = |why: String| {
+            sh.stop();
+            Err(fault(format!("the robot stopped: {why}")))
+        };
         loop {
-            let pose = match self.check(&st) {
+            let (pose, odoms) = {
+                let st = sh.lock();
+                (sh.check(&st, epoch), st.odoms)
+            };
+            let pose = match pose {
                 Ok(p) => p,
-                Err(why) => {
-                    sh.stop_locked(&st);
-                    return Err(fault(format!("the robot stopped: {why}")));
-                }
+                Err(why) => return stopped(why),
             };
             if Instant::now() >= until {
-                sh.stop_locked(&st);
                 let g = follower.goal();
-                return Err(fault(format!(
-                    "the robot stopped: it did not reach ({:.2}, {:.2}) m within {:.0} s (it is at ({:.2}, {:.2}) m)",
+                return stopped(format!(
+                    "it did not reach ({:.2}, {:.2}) m within {:.0} s (it is at ({:.2}, {:.2}) m)",
                     g.0,
                     g.1,
                     within.as_secs_f64(),
                     pose.x_m,
                     pose.y_m
-                )));
+                ));
             }
             match follower.step(pose) {
                 Step::Arrived => {
-                    sh.stop_locked(&st);
+                    sh.stop();
                     return Ok(pose);
                 }
-                Step::Drive(t) => sh.send_locked(&st, t),
+                Step::Drive(t) => {
+                    if let Err(why) = sh.send(t) {
+                        return stopped(why);
+                    }
+                }
             }
-            let odoms = st.odoms;
-            let next = Instant::now() + TICK;
             // The next odometry, or the tick, or a stop: whichever is first.
-            while st.odoms == odoms && st.estop.is_none() {
+            let next = Instant::now() + TICK;
+            let mut st = sh.lock();
+            while st.odoms == odoms
+                && !sh.held.load(Ordering::SeqCst)
+                && sh.epoch.load(Ordering::SeqCst) == epoch
+            {
                 let now = Instant::now();
                 if now >= next {
                     break;
@@ -544,15 +672,24 @@ impl RosBase {
     }
 
     /// The first frame that arrived at or after `since`, decoded, with the
-    /// base's pose when it arrived; waiting up to `within`.
-    fn frame_after(&self, since: Instant, within: Duration) -> Result<(Frame, Pose2), CameraFault> {
+    /// base's pose when it arrived; waiting up to `within`, or less when
+    /// the base is held, its search stopped or its camera silent.
+    fn frame_after(
+        &self,
+        since: Instant,
+        within: Duration,
+        epoch: u64,
+    ) -> Result<(Frame, Pose2), CameraFault> {
         let sh = &self.shared;
         let until = Instant::now() + within;
         let t = &sh.cfg.topics;
         let mut st = sh.lock();
         loop {
-            if let Some(by) = &st.estop {
+            if let Some(by) = sh.hold() {
                 return Err(fault(format!("the robot stopped: e-stop engaged by {by}")));
+            }
+            if sh.epoch.load(Ordering::SeqCst) != epoch {
+                return Err(fault("the robot stopped: its search was stopped".into()));
             }
             if let Some(f) = st.frame.as_ref().filter(|f| f.at >= since) {
                 let pose = f
@@ -579,6 +716,12 @@ impl RosBase {
                     }
                 };
             }
+            // Waiting for the frame after `since`, the camera may go silent.
+            if Instant::now() >= since {
+                if let Some(why) = sh.camera_silent(&st) {
+                    return Err(fault(format!("the robot stopped: {why}")));
+                }
+            }
             let now = Instant::now();
             if now >= until {
                 return Err(fault(format!(
@@ -590,15 +733,41 @@ impl RosBase {
             }
             st = sh
                 .changed
-                .wait_timeout(st, until - now)
+                .wait_timeout(st, (until - now).min(TICK))
                 .unwrap_or_else(|p| p.into_inner())
                 .0;
         }
     }
 }
 
+/// The largest compressed frame it decodes, pixels (4K is 8.3 million).
+const MAX_COMPRESSED_PX: u64 = 40_000_000;
+
+/// The frame size a JPEG or PNG declares, read from its header.
+fn declared_size(data: &[u8]) -> Option<(u32, u32)> {
+    if data.starts_with(&[0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A]) && data.len() >= 24 {
+        let be =
+            |at: usize| u32::from_be_bytes([data[at], data[at + 1], data[at + 2], data[at + 3]]);
+        return Some((be(16), be(20)));
+    }
+    homeseek_keyexprs::jpeg::jpeg_image(data).map(|(_, w, h)| (w, h))
+}
+
 /// A `CompressedImage` (JPEG or PNG) as an RGB frame.
 fn decode_compressed(m: &CompressedImage) -> Result<Frame, String> {
+    let what = "sensor_msgs/msg/CompressedImage data";
+    let (w, h) = declared_size(&m.data).ok_or_else(|| {
+        format!(
+            "{what} ({} bytes, format `{}`): not a JPEG or PNG",
+            m.data.len(),
+            m.format
+        )
+    })?;
+    if w == 0 || h == 0 || u64::from(w) * u64::from(h) > MAX_COMPRESSED_PX {
+        return Err(format!(
+            "{what}: a {w} × {h} px frame (at most {MAX_COMPRESSED_PX} px are decoded)"
+        ));
+    }
     let bgr = homeseek_dualcam::image::decode(&m.data).map_err(|e| {
         format!(
             "sensor_msgs/msg/CompressedImage data ({} bytes, format `{}`): {e}",
@@ -614,6 +783,8 @@ fn decode_compressed(m: &CompressedImage) -> Result<Frame, String> {
 pub struct RosCamera {
     base: Arc<RosBase>,
     nav: Arc<NavGrid>,
+    /// The epoch of its search: when the search is stopped, its drive ends.
+    epoch: u64,
     /// The last grab: its aim, the base's pose for its frame, its size.
     last: Option<(Aim, Pose2, (u32, u32))>,
 }
@@ -655,9 +826,9 @@ impl Camera for RosCamera {
     fn grab(&mut self, aim: &Aim) -> Result<Frame, CameraFault> {
         let cfg = &self.base.shared.cfg;
         let pose = {
-            let st = self.base.shared.lock();
-            self.base
-                .check(&st)
+            let sh = &self.base.shared;
+            let st = sh.lock();
+            sh.check(&st, self.epoch)
                 .map_err(|why| fault(format!("the robot cannot move: {why}")))?
         };
         let goal = (aim.eye_m[0], aim.eye_m[1]);
@@ -671,17 +842,20 @@ impl Camera for RosCamera {
             .windows(2)
             .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1))
             .sum();
-        let within = Duration::from_secs_f64(
+        let within = Duration::try_from_secs_f64(
             3.0 * (length_m / cfg.limits.speed_m_s
                 + std::f64::consts::TAU / cfg.limits.turn_rate_rad_s),
-        ) + DRIVE_SLACK;
+        )
+        .unwrap_or(MAX_DRIVE)
+        .saturating_add(DRIVE_SLACK);
         let follower = Follower::new(path, Some(face), cfg.limits)
             .map_err(|e| fault(format!("no drive to the viewpoint: {e}")))?;
-        self.base.drive(follower, within)?;
+        self.base.drive(follower, within, self.epoch)?;
         let since = Instant::now() + cfg.settle;
         let (frame, at) = self.base.frame_after(
             since,
             cfg.settle + cfg.camera_silence + Duration::from_secs(2),
+            self.epoch,
         )?;
         self.last = Some((*aim, at, (frame.width, frame.height)));
         Ok(frame)
@@ -740,6 +914,7 @@ impl Backend for RosBackend {
         let camera = RosCamera {
             base: self.base.clone(),
             nav: self.nav.clone(),
+            epoch: self.base.epoch(),
             last: None,
         };
         let obs = CameraObserver::new(camera, &look, self.map.clone(), Ranging::Surface)?
@@ -753,6 +928,10 @@ impl Backend for RosBackend {
 
     fn position_m(&self) -> Option<(f64, f64)> {
         self.base.pose().map(|p| (p.x_m, p.y_m))
+    }
+
+    fn interrupt(&self) {
+        self.base.interrupt();
     }
 }
 
@@ -780,6 +959,32 @@ mod tests {
         assert!(t.check().is_err());
         t.odom = String::new();
         assert!(t.check().unwrap_err().to_string().contains("give a topic"));
+    }
+
+    /// A few bytes of PNG that declare a 100 000 px square are refused
+    /// from their header, not decoded.
+    #[test]
+    fn regression_a_compressed_frame_declaring_gigapixels_is_refused_unread() {
+        let mut png = vec![0x89, b'P', b'N', b'G', 0x0D, 0x0A, 0x1A, 0x0A, 0, 0, 0, 13];
+        png.extend_from_slice(b"IHDR");
+        png.extend_from_slice(&100_000u32.to_be_bytes());
+        png.extend_from_slice(&100_000u32.to_be_bytes());
+        png.extend_from_slice(&[8, 2, 0, 0, 0]);
+        let m = CompressedImage {
+            format: "png".into(),
+            data: png,
+            ..CompressedImage::default()
+        };
+        let e = decode_compressed(&m).unwrap_err();
+        assert!(e.contains("100000 × 100000 px"), "{e}");
+        let m = CompressedImage {
+            format: "jpeg".into(),
+            data: b"not an image".to_vec(),
+            ..CompressedImage::default()
+        };
+        assert!(decode_compressed(&m)
+            .unwrap_err()
+            .contains("not a JPEG or PNG"));
     }
 
     #[test]

@@ -418,6 +418,11 @@ impl Shared {
                 Look::Miss => vec![Observation::Miss],
                 // A look that saw nothing must not count as a miss.
                 Look::Blind { reason } => {
+                    // Stopped while it looked (its drive interrupted): it
+                    // ends as cancelled, below, not failed.
+                    if run.stopped().is_some() {
+                        break;
+                    }
                     return fail(format!("its camera gave no frame: {reason}"));
                 }
                 Look::Detected { position_m } => {

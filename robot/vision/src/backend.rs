@@ -62,6 +62,11 @@ pub trait Backend: Send + Sync + 'static {
         None
     }
 
+    /// The running search was stopped (cancelled, its owner gone, the
+    /// agent shutting down): end at once what its observer is doing (a
+    /// robot's drive to its next look), so the stop does not wait for it.
+    fn interrupt(&self) {}
+
     /// The sensors an agent of `kind` has through it, as its capabilities
     /// announce them: by default a PTZ camera's camera, and a robot's
     /// camera, depth image and RFID reader (the simulated uBot-5's), a
