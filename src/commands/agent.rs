@@ -159,20 +159,9 @@ fn ptz_spec(path: &std::path::Path) -> Result<PtzSpec> {
     }
 }
 
-/// `homeseek agent ptz`
-#[derive(Debug, clap::Args)]
-pub struct PtzArgs {
-    /// The PTZ agent file (its [mount] as `calibrate-ptz` wrote it), or a
-    /// shipped agent's name.
-    #[arg(long)]
-    pub agent: PathBuf,
-    #[command(flatten)]
-    pub mount: MountArgs,
-    #[command(flatten)]
-    pub head: HeadArgs,
-    /// Its picture: `rtsp://…`, `http://…` (MJPEG), `/dev/videoN`, or a video file.
-    #[arg(long, value_name = "SOURCE")]
-    pub source: String,
+/// What every agent node on real hardware is run with.
+#[derive(Debug, Clone, clap::Args)]
+pub struct NodeArgs {
     /// The agent's id in the home (default: the agent file's name).
     #[arg(long)]
     pub id: Option<String>,
@@ -191,6 +180,64 @@ pub struct PtzArgs {
     /// Where it keeps what it learns of its team across searches.
     #[arg(long, value_name = "DIR")]
     pub state_dir: Option<PathBuf>,
+}
+
+impl NodeArgs {
+    /// Its id (the agent file's `name` by default) and catalogue, its
+    /// folders made; what is wrong named by flag.
+    fn check(&self, name: &str) -> Result<(Id, Catalogue)> {
+        if !(self.res_m > 0.0 && self.res_m <= 0.5) {
+            bail!("--res-m {}: give (0, 0.5] m", self.res_m);
+        }
+        if !(0.0..1.0).contains(&self.stop_below) {
+            bail!("--stop-below {}: give [0, 1)", self.stop_below);
+        }
+        let catalogue = Catalogue::load(&self.catalogue)?;
+        let name = self.id.as_deref().unwrap_or(name);
+        let id = Id::new(name).with_context(|| format!("--id {name}"))?;
+        crate::common::make_dirs(&[
+            ("--belief-out", &self.belief_out),
+            ("--state-dir", &self.state_dir),
+        ])?;
+        Ok((id, catalogue))
+    }
+
+    /// The node's configuration: agent `id` of `home`, `spec` at `pose` in `map`.
+    fn config(&self, home: Id, id: Id, spec: AgentSpec, map: HomeMap, pose: Pose) -> AgentConfig {
+        AgentConfig {
+            home,
+            agent: id,
+            spec,
+            map,
+            res_m: self.res_m,
+            pose,
+            // Real time: a head's moves, a robot's drives and the frames
+            // take what they take.
+            speedup: 0.0,
+            stop_below: self.stop_below,
+            history: HistoryKernelParams::default(),
+            belief_out: self.belief_out.clone(),
+            state_dir: self.state_dir.clone(),
+        }
+    }
+}
+
+/// `homeseek agent ptz`
+#[derive(Debug, clap::Args)]
+pub struct PtzArgs {
+    /// The PTZ agent file (its [mount] as `calibrate-ptz` wrote it), or a
+    /// shipped agent's name.
+    #[arg(long)]
+    pub agent: PathBuf,
+    #[command(flatten)]
+    pub mount: MountArgs,
+    #[command(flatten)]
+    pub head: HeadArgs,
+    /// Its picture: `rtsp://…`, `http://…` (MJPEG), `/dev/videoN`, or a video file.
+    #[arg(long, value_name = "SOURCE")]
+    pub source: String,
+    #[command(flatten)]
+    pub node: NodeArgs,
     #[command(flatten)]
     pub rfid: RfidArgs,
 }
@@ -296,15 +343,7 @@ pub async fn run_ptz(common: &Common, a: &PtzArgs) -> Result<()> {
     let home = common.home()?;
     let spec = ptz_spec(&a.agent)?;
     let (map, mount) = a.mount.load()?;
-    if !(a.res_m > 0.0 && a.res_m <= 0.5) {
-        bail!("--res-m {}: give (0, 0.5] m", a.res_m);
-    }
-    if !(0.0..1.0).contains(&a.stop_below) {
-        bail!("--stop-below {}: give [0, 1)", a.stop_below);
-    }
-    let catalogue = Catalogue::load(&a.catalogue)?;
-    let id = Id::new(a.id.as_deref().unwrap_or(&spec.name))
-        .with_context(|| format!("--id {}", a.id.as_deref().unwrap_or(&spec.name)))?;
+    let (id, catalogue) = a.node.check(&spec.name)?;
     let Some(mut head) = a.head.open()? else {
         bail!("--visca: a PTZ agent needs its head's VISCA link");
     };
@@ -329,10 +368,6 @@ pub async fn run_ptz(common: &Common, a: &PtzArgs) -> Result<()> {
             a.agent.display()
         ),
     }
-    crate::common::make_dirs(&[
-        ("--belief-out", &a.belief_out),
-        ("--state-dir", &a.state_dir),
-    ])?;
     let rfid = a.rfid.open(&map)?;
     let head = SharedHead::new(head);
     let mut backend = PtzBackend::new(
@@ -353,20 +388,13 @@ pub async fn run_ptz(common: &Common, a: &PtzArgs) -> Result<()> {
         );
         backend = backend.with_rfid(reader, model);
     }
-    let cfg = AgentConfig {
-        home: home.clone(),
-        agent: id.clone(),
-        spec: AgentSpec::Ptz(spec),
+    let cfg = a.node.config(
+        home.clone(),
+        id.clone(),
+        AgentSpec::Ptz(spec),
         map,
-        res_m: a.res_m,
-        pose: Pose::Mount(mount),
-        // Real time: the head's moves and the frames take what they take.
-        speedup: 0.0,
-        stop_below: a.stop_below,
-        history: HistoryKernelParams::default(),
-        belief_out: a.belief_out.clone(),
-        state_dir: a.state_dir.clone(),
-    };
+        Pose::Mount(mount),
+    );
     let session = common.open_serving(false).await?;
     let node = homeseek_agent::start(
         &session,
@@ -644,24 +672,8 @@ pub struct Ros2Args {
     /// How long to wait for its first odometry before giving up.
     #[arg(long, default_value = "10s", value_parser = span_arg("--wait-odom"), value_name = "SPAN")]
     pub wait_odom: Duration,
-    /// The agent's id in the home (default: the agent file's name).
-    #[arg(long)]
-    pub id: Option<String>,
-    /// What objects look like: a catalogue file, or the shipped one.
-    #[arg(long, default_value = "catalogue")]
-    pub catalogue: PathBuf,
-    /// Probability grid cell size, metres.
-    #[arg(long, default_value_t = 0.05)]
-    pub res_m: f64,
-    /// A search ends as exhausted when the residual falls to this.
-    #[arg(long, default_value_t = 0.01)]
-    pub stop_below: f64,
-    /// Write each search's fused belief and every look into this folder.
-    #[arg(long, value_name = "DIR")]
-    pub belief_out: Option<PathBuf>,
-    /// Where it keeps what it learns of its team across searches.
-    #[arg(long, value_name = "DIR")]
-    pub state_dir: Option<PathBuf>,
+    #[command(flatten)]
+    pub node: NodeArgs,
 }
 
 /// `homeseek agent ros2`: runs until Ctrl-C or SIGTERM, then stops the robot.
@@ -681,12 +693,7 @@ pub async fn run_ros2(common: &Common, a: &Ros2Args) -> Result<()> {
         ),
     };
     let map = HomeMap::load(&a.map)?;
-    if !(a.res_m > 0.0 && a.res_m <= 0.5) {
-        bail!("--res-m {}: give (0, 0.5] m", a.res_m);
-    }
-    if !(0.0..1.0).contains(&a.stop_below) {
-        bail!("--stop-below {}: give [0, 1)", a.stop_below);
-    }
+    let (id, catalogue) = a.node.check(&spec.name)?;
     let max_pitch = homeseek_agent::ros2_robot::MAX_PITCH_DEG;
     if !(a.camera_pitch_deg.is_finite() && a.camera_pitch_deg.abs() <= max_pitch) {
         bail!(
@@ -716,13 +723,6 @@ pub async fn run_ros2(common: &Common, a: &Ros2Args) -> Result<()> {
         .ok()
         .filter(|v: &Vec<f64>| v.len() == 2 && v.iter().all(|x| x.is_finite()))
         .with_context(|| format!("--ros-origin {}: give X,Y in metres", a.ros_origin))?;
-    let catalogue = Catalogue::load(&a.catalogue)?;
-    let name = a.id.as_deref().unwrap_or(&spec.name);
-    let id = Id::new(name).with_context(|| format!("--id {name}"))?;
-    crate::common::make_dirs(&[
-        ("--belief-out", &a.belief_out),
-        ("--state-dir", &a.state_dir),
-    ])?;
     let topics = RosTopics {
         namespace: a.namespace.clone(),
         cmd_vel: a.cmd_vel.clone(),
@@ -775,20 +775,13 @@ pub async fn run_ros2(common: &Common, a: &Ros2Args) -> Result<()> {
         map.name
     );
     let backend = RosBackend::new(base.clone(), map.clone(), catalogue);
-    let agent_cfg = AgentConfig {
-        home: home.clone(),
-        agent: id.clone(),
-        spec: AgentSpec::Robot(spec),
+    let agent_cfg = a.node.config(
+        home.clone(),
+        id.clone(),
+        AgentSpec::Robot(spec),
         map,
-        res_m: a.res_m,
-        pose: Pose::At(start.x_m, start.y_m),
-        // Real time: the robot drives as fast as it drives.
-        speedup: 0.0,
-        stop_below: a.stop_below,
-        history: HistoryKernelParams::default(),
-        belief_out: a.belief_out.clone(),
-        state_dir: a.state_dir.clone(),
-    };
+        Pose::At(start.x_m, start.y_m),
+    );
     let node = homeseek_agent::start(
         &session,
         agent_cfg,

@@ -11,7 +11,7 @@
 //! or one that is not a number, is answered 400 saying which.
 
 use std::io::{BufRead, BufReader, Write};
-use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::net::{SocketAddr, TcpStream};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -50,33 +50,14 @@ pub struct SimRender {
 impl SimRender {
     /// Serves `scene` on `bind` (port 0 for a free one) until dropped.
     pub fn start(bind: &str, scene: RenderScene) -> std::io::Result<Self> {
-        let listener = TcpListener::bind(bind)?;
-        listener.set_nonblocking(true)?;
-        let addr = listener.local_addr()?;
         let stop = Arc::new(AtomicBool::new(false));
         let served = Arc::new(AtomicU64::new(0));
-        let (s2, n2) = (stop.clone(), served.clone());
-        let thread = std::thread::Builder::new()
-            .name("sim-render".into())
-            .spawn(move || {
-                let mut n = 0u64;
-                while !s2.load(Ordering::Relaxed) {
-                    match listener.accept() {
-                        Ok((conn, _)) => {
-                            n += 1;
-                            let (scene, served) = (scene.clone(), n2.clone());
-                            let _ = std::thread::Builder::new()
-                                .name("sim-render-client".into())
-                                .spawn(move || {
-                                    if serve(conn, &scene, n).is_ok() {
-                                        served.fetch_add(1, Ordering::Relaxed);
-                                    }
-                                });
-                        }
-                        Err(_) => std::thread::sleep(Duration::from_millis(5)),
-                    }
-                }
-            })?;
+        let counted = served.clone();
+        let (addr, thread) = super::serve_tcp(bind, "sim-render", stop.clone(), move |conn, n| {
+            if serve(conn, &scene, n).is_ok() {
+                counted.fetch_add(1, Ordering::Relaxed);
+            }
+        })?;
         Ok(Self {
             addr,
             stop,

@@ -7,7 +7,7 @@
 //! camera on that mount would.
 
 use std::io::{BufRead, BufReader, Write};
-use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::net::{SocketAddr, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
@@ -49,30 +49,11 @@ const BOUNDARY: &str = "homeseekframe";
 impl SimStream {
     /// Serves `scene` on `bind` (port 0 for a free one) until dropped.
     pub fn start(bind: &str, scene: StreamScene) -> std::io::Result<Self> {
-        let listener = TcpListener::bind(bind)?;
-        listener.set_nonblocking(true)?;
-        let addr = listener.local_addr()?;
         let stop = Arc::new(AtomicBool::new(false));
         let s2 = stop.clone();
-        let thread = std::thread::Builder::new()
-            .name("sim-stream".into())
-            .spawn(move || {
-                let mut n = 0u64;
-                while !s2.load(Ordering::Relaxed) {
-                    match listener.accept() {
-                        Ok((conn, _)) => {
-                            n += 1;
-                            let (scene, stop) = (scene.clone(), s2.clone());
-                            let _ = std::thread::Builder::new()
-                                .name("sim-stream-client".into())
-                                .spawn(move || {
-                                    let _ = serve(conn, &scene, &stop, n);
-                                });
-                        }
-                        Err(_) => std::thread::sleep(Duration::from_millis(20)),
-                    }
-                }
-            })?;
+        let (addr, thread) = super::serve_tcp(bind, "sim-stream", stop.clone(), move |conn, n| {
+            let _ = serve(conn, &scene, &s2, n);
+        })?;
         Ok(Self {
             addr,
             stop,
