@@ -78,25 +78,6 @@ impl Drop for Rig {
     }
 }
 
-/// Waits until `key`'s liveliness token is up.
-async fn wait_alive(s: &zenoh::Session, key: &str, within: Duration, log: &Path) {
-    let until = Instant::now() + within;
-    loop {
-        let alive = homeseek_zenoh::alive(s, key, Duration::from_millis(500))
-            .await
-            .unwrap();
-        if !alive.is_empty() {
-            return;
-        }
-        assert!(
-            Instant::now() < until,
-            "{key} did not come up: {}",
-            std::fs::read_to_string(log).unwrap_or_default()
-        );
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-}
-
 impl Rig {
     async fn start(dir: &TempDir, image: &str) -> Rig {
         let map = HomeMap::load(Path::new(MAP)).unwrap();
@@ -162,7 +143,13 @@ impl Rig {
             .stderr(std::fs::File::create(&robot_log).unwrap())
             .spawn()
             .expect("python3 with tests/interop/requirements.txt installed");
-        wait_alive(&s, "sim/robot/alive", Duration::from_secs(60), &robot_log).await;
+        wait_alive(&s, "sim/robot/alive", Duration::from_secs(60), || {
+            format!(
+                "the simulated robot did not come up: {}",
+                std::fs::read_to_string(&robot_log).unwrap_or_default()
+            )
+        })
+        .await;
 
         let mut args = gw.cli_flags();
         let camera = if image == "raw" {

@@ -211,18 +211,24 @@ pub async fn session(ports: &[u16]) -> zenoh::Session {
 /// Waits until a liveliness token of `role` is visible under `home`.
 pub async fn wait_for_role(s: &zenoh::Session, home: &str, role: &str, within: Duration) {
     let key = NodesOfRole::new(Id::new(home).unwrap(), Id::new(role).unwrap()).to_string();
+    wait_alive(s, &key, within, || {
+        format!("no {role} token under {home} within {within:?}")
+    })
+    .await;
+}
+
+/// Waits until a liveliness token matching `key` is visible; `why` says
+/// what failed if none comes within `within`.
+pub async fn wait_alive(s: &zenoh::Session, key: &str, within: Duration, why: impl Fn() -> String) {
     let until = Instant::now() + within;
     loop {
-        let alive = homeseek_zenoh::alive(s, &key, Duration::from_millis(300))
+        let alive = homeseek_zenoh::alive(s, key, Duration::from_millis(300))
             .await
             .unwrap();
         if !alive.is_empty() {
             return;
         }
-        assert!(
-            Instant::now() < until,
-            "no {role} token under {home} within {within:?}"
-        );
+        assert!(Instant::now() < until, "{}", why());
         tokio::time::sleep(Duration::from_millis(50)).await;
     }
 }

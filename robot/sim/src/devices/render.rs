@@ -10,12 +10,11 @@
 //! their size in `X-Width` and `X-Height`. A request that names no pose,
 //! or one that is not a number, is answered 400 saying which.
 
-use std::io::{BufRead, BufReader, Write};
+use std::io::Write;
 use std::net::{SocketAddr, TcpStream};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::thread::JoinHandle;
-use std::time::Duration;
 
 use homeseek_search::drive::{BaseCamera, Pose2};
 use rand::SeedableRng;
@@ -138,20 +137,7 @@ fn parse(line: &str) -> Result<Request, String> {
 }
 
 fn serve(conn: TcpStream, scene: &RenderScene, n: u64) -> std::io::Result<()> {
-    conn.set_nonblocking(false)?;
-    conn.set_write_timeout(Some(Duration::from_secs(5)))?;
-    conn.set_read_timeout(Some(Duration::from_secs(5)))?;
-    let mut reader = BufReader::new(conn.try_clone()?);
-    let mut first = String::new();
-    reader.read_line(&mut first)?;
-    let mut line = String::new();
-    loop {
-        line.clear();
-        if reader.read_line(&mut line)? == 0 || line == "\r\n" || line == "\n" {
-            break;
-        }
-    }
-    let mut out = conn;
+    let (first, mut out) = super::read_request(conn)?;
     let req = match parse(&first) {
         Ok(r) => r,
         Err(why) => {
@@ -175,10 +161,7 @@ fn serve(conn: TcpStream, scene: &RenderScene, n: u64) -> std::io::Result<()> {
     let (kind, body) = if req.rgb8 {
         ("application/octet-stream", frame.rgb)
     } else {
-        let jpeg = homeseek_dualcam::image::bgr_from_rgb(frame.width, frame.height, &frame.rgb)
-            .and_then(|bgr| homeseek_dualcam::image::jpeg(&bgr, 90))
-            .map_err(|e| std::io::Error::other(e.to_string()))?;
-        ("image/jpeg", jpeg)
+        ("image/jpeg", super::frame_jpeg(&frame)?)
     };
     write!(
         out,

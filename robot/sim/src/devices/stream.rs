@@ -6,7 +6,7 @@
 //! its stream URL here and its VISCA link at the device, and sees what a
 //! camera on that mount would.
 
-use std::io::{BufRead, BufReader, Write};
+use std::io::Write;
 use std::net::{SocketAddr, TcpStream};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -86,25 +86,12 @@ pub fn render_jpeg(scene: &StreamScene, rng: &mut Xoshiro256PlusPlus) -> Option<
         scene.size_px.0,
         scene.size_px.1,
     );
-    let frame = scene.home.scene.render(&view, rng);
-    let bgr = homeseek_dualcam::image::bgr_from_rgb(frame.width, frame.height, &frame.rgb).ok()?;
-    homeseek_dualcam::image::jpeg(&bgr, 90).ok()
+    super::frame_jpeg(&scene.home.scene.render(&view, rng)).ok()
 }
 
 fn serve(conn: TcpStream, scene: &StreamScene, stop: &AtomicBool, n: u64) -> std::io::Result<()> {
-    conn.set_nonblocking(false)?;
-    conn.set_write_timeout(Some(Duration::from_secs(5)))?;
-    conn.set_read_timeout(Some(Duration::from_secs(5)))?;
     // The request: its line and headers, up to the blank line.
-    let mut reader = BufReader::new(conn.try_clone()?);
-    let mut line = String::new();
-    loop {
-        line.clear();
-        if reader.read_line(&mut line)? == 0 || line == "\r\n" || line == "\n" {
-            break;
-        }
-    }
-    let mut out = conn;
+    let (_, mut out) = super::read_request(conn)?;
     write!(
         out,
         "HTTP/1.0 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary={BOUNDARY}\r\nCache-Control: no-cache\r\nConnection: close\r\n\r\n"
