@@ -153,11 +153,29 @@ async fn search_finds_the_book(map: &str, agents: usize) {
         n.found && n.tier == 1 && n.by.as_deref() == Some("store"),
         "{n:?}"
     );
-    let sighting = n.sighting.unwrap();
-    let image = ImageKey::new(id("home"), sighting.node, sighting.local_id).to_string();
+    // The saved image is the evidence its finder serves for the find the
+    // search announced. (Two agents of a team may both confirm the book
+    // before the first's find stops the other: the store then answers
+    // with the later find, whose evidence is its own.)
+    let found = &notice["sighting"];
+    let image = ImageKey::new(
+        id("home"),
+        id(found["node"].as_str().unwrap()),
+        found["local_id"].as_u64().unwrap(),
+    )
+    .to_string();
     let replies = query_raw(&s, &image, None, T).await.unwrap();
     let (_, bytes) = replies.into_iter().next().unwrap().unwrap();
     assert_eq!(bytes, jpeg);
+    let sighting = n.sighting.unwrap();
+    let stored = ImageKey::new(id("home"), sighting.node, sighting.local_id).to_string();
+    let replies = query_raw(&s, &stored, None, T).await.unwrap();
+    let (_, bytes) = replies.into_iter().next().unwrap().unwrap();
+    assert_eq!(
+        &bytes[..3],
+        &[0xFF, 0xD8, 0xFF],
+        "the stored find's evidence is a JPEG"
+    );
     // A bad parameter on the request key is refused by name.
     let e = query_one::<Notice>(&s, &format!("{key}?stale_s=-1"), None, T)
         .await
